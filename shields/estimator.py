@@ -1,0 +1,245 @@
+"""Identifier-based estimator (6)-(13) and the barrier bound (35), exact in sampled data.
+
+The sensitivity filters (9)::
+
+    θ̇_y = A0ᵀ θ_y + c0ᵀ y,     θ̇_u = A0ᵀ θ_u + c0ᵀ u,     θ(0) = 0
+
+are stacked as ``θ = [θ_y; θ_u]`` (length ``2n``) and discretised exactly for a period ``h``
+with the matrix exponential: zero-order hold on ``u`` (the env really holds it) and
+first-order hold on ``y`` (linear between the samples ``y_k``, ``y_{k+1}``, both known once the
+step returns). Lemma 1 gives ``x̂ = E_y b_y + E_u b_u`` with ``E = C0⁻¹ Θᵀ``; since
+``(Θ_yᵀ b)_m = (A0^m b)ᵀ θ_y``, the estimate at every plant vertex ``i`` is one constant
+matrix times ``θ``: ``x̂_i = M_i θ`` with ``M_i = C0⁻¹ [K(â − a_i), K(b_i)]`` and ``K(v)`` the
+matrix of rows ``(A0^m v)ᵀ``. All vertices at once: ``X̂ = M θ``, ``M`` of shape
+``(n_vertices·n, 2n)``.
+
+The barrier bound (17), (23), (35)::
+
+    B(x) = ‖x‖_c − 1  ≤  B̂ = max_i ‖x̂_i‖_c + e^{−α t} ε̄0 + d_k − 1
+
+holds because ``x = x̂(true) + e^{A0 t} ε0`` (Lemma 1), ``x̂`` is affine in the coefficients so
+``‖x̂(true)‖_c ≤ max_i ‖x̂_i‖_c`` (Lemma 3), (34) makes ``‖e^{A0 t} ε0‖_c ≤ e^{−αt}‖ε0‖_c``,
+and ``ε0 = x(0)`` because ``θ(0) = 0``. ``d_k`` bounds what the first-order hold misses:
+the error ``δ_i`` of ``x̂_i`` obeys ``δ̇ = A0 δ + (â − a_i) e(t)`` with ``e = y − y_lin``, and
+``|e(s)| ≤ s(h − s)/2 · Ÿ`` inside a step where ``|ÿ| ≤ Ÿ``, so per step it grows by at most
+``‖â − a_i‖_c Ÿ h³/12`` and decays by ``e^{−αh}``:
+``d_k = max_i ‖â − a_i‖_c · Ÿ h³/12 · (1 − e^{−αhk}) / (1 − e^{−αh})``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from shields.certificate import Certificate
+from shields.errors import ShieldConfigError
+
+
+def foh_filter_matrices(A0: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact one-step map of the stacked filters (9) for a period ``h``.
+
+    :return: ``(Φ, G)`` with ``θ_{k+1} = Φ θ_k + G [y_k, y_{k+1}, u_k]``; ``Φ`` is
+        ``(2n, 2n)``, ``G`` is ``(2n, 3)``. ``y`` is first-order held, ``u`` zero-order held.
+    """
+    n = A0.shape[0]
+    F = A0.T
+    g = np.zeros(n)
+    g[0] = 1.0
+    # Augmented state (θ, w, ẇ) with ẇ constant over the step: one expm gives both holds.
+    aug = np.zeros((n + 2, n + 2))
+    aug[:n, :n] = F
+    aug[:n, n] = g
+    aug[n, n + 1] = 1.0
+    E = expm(aug * h)
+    phi, gamma0, gamma1 = E[:n, :n], E[:n, n], E[:n, n + 1]
+    Phi = np.zeros((2 * n, 2 * n))
+    Phi[:n, :n] = phi
+    Phi[n:, n:] = phi
+    G = np.zeros((2 * n, 3))
+    # θ_y: w = y_k + (y_{k+1} − y_k) s/h  ->  Γ0 y_k + Γ1 (y_{k+1} − y_k)/h
+    G[:n, 0] = gamma0 - gamma1 / h
+    G[:n, 1] = gamma1 / h
+    G[n:, 2] = gamma0
+    return Phi, G
+
+
+def estimate_matrix(A0: np.ndarray, a_hat: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``M`` with ``x̂_i = M[i] θ`` for each coefficient vector ``(a_i, b_i)`` (13).
+
+    :param A0: estimator matrix (observable canonical form of ``a_hat``).
+    :param a_hat: its characteristic polynomial coefficients.
+    :param a: denominator coefficients, ``(m, n)`` (plant vertices, or the true plant).
+    :param b: numerator coefficients, ``(m, n)``.
+    :return: shape ``(m, n, 2n)``.
+    """
+    n = A0.shape[0]
+    powers = [np.linalg.matrix_power(A0, m) for m in range(n)]
+    c0 = np.zeros(n)
+    c0[0] = 1.0
+    C0 = np.vstack([c0 @ P for P in powers])  # observability matrix of (c0, A0)
+    C0_inv = np.linalg.inv(C0)
+
+    def K(v: np.ndarray) -> np.ndarray:
+        return np.vstack([P @ v for P in powers])
+
+    b_y = np.asarray(a_hat)[None, :] - np.atleast_2d(a)  # (7)
+    b_u = np.atleast_2d(b)  # (8)
+    return np.stack([C0_inv @ np.hstack([K(by), K(bu)]) for by, bu in zip(b_y, b_u, strict=True)])
+
+
+def output_derivative_bound(cert: Certificate, order: int, *, radius: float = 1.0) -> float:
+    """Bound on ``|y^(order)|`` (order 1 or 2) over ``x ∈ radius·Ω_c`` and ``|u| ≤ ū``.
+
+    Inside a held step ``y' = c0 A x + c0 b u`` and ``y'' = c0 A² x + c0 A b u``; the largest
+    linear functional ``v x`` over ``Ω_c`` is the support function ``max_j sqrt(v Q_j vᵀ)``.
+    """
+    if order not in (1, 2):
+        raise ShieldConfigError(f"order must be 1 or 2, got {order!r}")
+    worst = 0.0
+    for A, b in zip(cert.plant.A, cert.plant.b, strict=True):
+        row = A[0] if order == 1 else (A @ A)[0]
+        gain = b[0] if order == 1 else (A @ b)[0]
+        worst = max(worst, radius * float(cert.composite.dual(row)) + abs(gain) * cert.u_max)
+    return worst
+
+
+@dataclass(frozen=True, eq=False)
+class EstimatorModel:
+    """Precomputed matrices of the sampled-data estimator for one certificate and period.
+
+    :param Phi: filter transition ``(2n, 2n)``.
+    :param G: filter input map ``(2n, 3)`` for ``[y_k, y_{k+1}, u_k]``.
+    :param M: stacked vertex estimate map ``(n_vertices·n, 2n)``.
+    :param decay: ``e^{−αh}``.
+    :param foh_step: per-step growth of the first-order-hold error bound.
+    """
+
+    cert: Certificate
+    h: float
+    eps0_bound: float
+    Phi: np.ndarray
+    G: np.ndarray
+    M: np.ndarray
+    decay: float
+    foh_step: float
+
+    @classmethod
+    def build(
+        cls,
+        cert: Certificate,
+        h: float,
+        *,
+        eps0_bound: float = 1.0,
+        radius: float | None = None,
+    ) -> EstimatorModel:
+        """Precompute for period ``h``.
+
+        :param h: control period (s).
+        :param eps0_bound: ``ε̄0 ≥ ‖x(0)‖_c``.
+        :param radius: the bound holds while ``‖x‖_c ≤ radius`` (it sets ``Ÿ``); default
+            ``max(1, ε̄0)``, which a shield guarantees by keeping the state in ``Ω_c``.
+        """
+        if not np.isfinite(h) or h <= 0.0:
+            raise ShieldConfigError(f"period h must be finite and > 0, got {h!r}")
+        if not np.isfinite(eps0_bound) or eps0_bound < 0.0:
+            raise ShieldConfigError(f"eps0_bound must be finite and >= 0, got {eps0_bound!r}")
+        Phi, G = foh_filter_matrices(cert.A0, h)
+        M = estimate_matrix(cert.A0, cert.a_hat, cert.plant.a, cert.plant.b)
+        by_norm = float(np.max(cert.norm(cert.a_hat[None, :] - cert.plant.a)))
+        radius = max(1.0, eps0_bound) if radius is None else float(radius)
+        if not np.isfinite(radius) or radius <= 0.0:
+            raise ShieldConfigError(f"radius must be finite and > 0, got {radius!r}")
+        ydd = output_derivative_bound(cert, 2, radius=radius)
+        return cls(
+            cert=cert,
+            h=float(h),
+            eps0_bound=float(eps0_bound),
+            Phi=Phi,
+            G=G,
+            M=M.reshape(-1, M.shape[-1]),
+            decay=float(np.exp(-cert.alpha * h)),
+            foh_step=by_norm * ydd * h**3 / 12.0,
+        )
+
+    @property
+    def n(self) -> int:
+        return self.cert.A0.shape[0]
+
+    def foh_bound(self, k: np.ndarray | int) -> np.ndarray:
+        """``d_k``: bound on the norm error that the first-order hold leaves after k steps."""
+        return self.foh_step * (1.0 - self.decay ** np.asarray(k)) / (1.0 - self.decay)
+
+    @property
+    def foh_bound_limit(self) -> float:
+        return self.foh_step / (1.0 - self.decay)
+
+
+class BatchEstimator:
+    """The estimator for a batch of envs: filter states ``θ (N, 2n)`` and step counters.
+
+    :param model: precomputed matrices, see :class:`EstimatorModel`.
+    :param num_envs: batch size ``N``.
+    """
+
+    def __init__(self, model: EstimatorModel, num_envs: int = 1) -> None:
+        if int(num_envs) < 1:
+            raise ShieldConfigError(f"num_envs must be >= 1, got {num_envs!r}")
+        self.model = model
+        self.num_envs = int(num_envs)
+        n2 = model.Phi.shape[0]
+        self.theta = np.zeros((self.num_envs, n2))
+        self.steps = np.zeros(self.num_envs, dtype=np.int64)
+        # Transposed copies so the batched update is two row-major matmuls.
+        self._PhiT = np.ascontiguousarray(model.Phi.T)
+        self._GT = np.ascontiguousarray(model.G.T)
+        self._MT = np.ascontiguousarray(model.M.T)
+        self._inp = np.zeros((self.num_envs, 3))
+        self._xhat = np.zeros((self.num_envs, model.M.shape[0]))
+        self._norms = np.zeros(self.num_envs * model.cert.plant.n_vertices)
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Zero the filters (θ(0) = 0, so ε0 = x(0)) of the envs in ``mask`` (all if None)."""
+        if mask is None:
+            self.theta[:] = 0.0
+            self.steps[:] = 0
+        else:
+            self.theta[mask] = 0.0
+            self.steps[mask] = 0
+
+    def update(self, y_prev: np.ndarray, y_next: np.ndarray, u: np.ndarray) -> None:
+        """Advance the filters one period with the applied ``u`` and the samples of ``y``."""
+        inp = self._inp
+        inp[:, 0] = y_prev
+        inp[:, 1] = y_next
+        inp[:, 2] = u
+        self.theta = self.theta @ self._PhiT + inp @ self._GT
+        self.steps += 1
+
+    def vertex_estimates(self) -> np.ndarray:
+        """``x̂_i`` for every env and vertex, shape ``(N, n_vertices, n)`` (13)."""
+        np.matmul(self.theta, self._MT, out=self._xhat)
+        return self._xhat.reshape(self.num_envs, -1, self.model.n)
+
+    def barrier_bound(self) -> np.ndarray:
+        """``B̂`` of (35) for every env, shape ``(N,)``, sound in sampled data."""
+        m = self.model
+        xhat = self.vertex_estimates().reshape(-1, m.n)
+        norms = m.cert.composite.into(xhat, self._norms).reshape(self.num_envs, -1)
+        t_decay = m.decay**self.steps
+        return (
+            norms.max(axis=1)
+            + t_decay * m.eps0_bound
+            + m.foh_step * (1.0 - t_decay) / (1.0 - m.decay)
+            - 1.0
+        )
+
+
+__all__ = [
+    "BatchEstimator",
+    "EstimatorModel",
+    "estimate_matrix",
+    "foh_filter_matrices",
+    "output_derivative_bound",
+]
