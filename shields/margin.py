@@ -1,0 +1,179 @@
+"""Sampled-data soundness of the hybrid shield: how far the barrier can rise within one period.
+
+The paper's switch (Fig. 2-3) is continuous-time. In an env the action is held for a period
+``h`` and ``B̂`` is checked only at samples, so two things must be bounded.
+
+**Nominal step.** Write ``N = ‖x‖_c``. On the boundary ``N = 1`` the outward normal is
+``g = v / h(v)`` for a dual direction ``v`` with support function ``h(v) = max_j sqrt(vᵀQ_j v)``,
+and the support point is ``Q_j v / h(v)`` for an ellipsoid ``j`` attaining the max. So at a
+state of level ``r`` and any held ``|u| ≤ ū`` at vertex ``i``::
+
+    Ṅ ≤ ρ_i(r) = max_j max_v { r · vᵀ A_i Q_j v + ū vᵀ b_i : vᵀQ_j v = 1, vᵀQ_l v ≤ 1 ∀ l }
+
+a non-convex quadratic programme whose Shor (SDP) relaxation is an upper bound; it is solved
+once, offline, here (no solver on the per-step path). ``ρ(r) = max_i ρ_i(r)`` is convex in
+``r``, so on ``[r_lo, 1]`` it lies below the chord ``ρ(1) + s (1 − r)``. The comparison ODE
+``Ṅ ≤ ρ(1) + s (1 − N)`` then gives the rise margin ``m = ρ(1) (e^{s h} − 1) / s``: a state with
+``N ≤ 1 − m`` at a sample stays in ``Ω_c`` for the whole period, whatever the action.
+
+**Backup step.** The backup is ``u = k y_k`` held, not ``k y(t)``. The mismatch is
+``k (y_k − y(t))`` with ``|y(t) − y_k| ≤ Ẏ h`` (``Ẏ`` bounds ``|ẏ|`` over ``Ω_c``), so on the
+boundary ``Ṅ ≤ σ = max_{i,j,v} { vᵀ A_ci Q_j v + |k| Ẏ h · vᵀ b_i }``. When ``σ < 0`` no
+trajectory can leave ``Ω_c`` under the held backup; otherwise the period is refused.
+
+**Thresholds.** With ``B̂ ≥ B`` (see :mod:`shields.estimator`), switching to backup when
+``B̂ ≥ B̄_eff = min(B̄, −m)`` keeps every nominal step inside ``Ω_c``; the return threshold
+keeps the user's hysteresis width: ``B_eff = B̄_eff − (B̄ − B_)``. A period is refused when
+``m`` is not small, when ``σ ≥ 0``, or when ``B_eff`` lies below the floor ``d_∞ − 1`` that
+``B̂`` can never go under (the shield would never hand control back).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+from shields.certificate import Certificate
+from shields.errors import SampledDataError, ShieldConfigError
+from shields.estimator import output_derivative_bound
+
+#: The level down to which the chord bound on ρ(r) is valid; margins beyond 1 − R_LO are refused.
+R_LO = 0.5
+#: Added to every relaxation value: the SDP solver's optimality tolerance, made one-sided.
+SDP_SAFETY = 1e-6
+
+
+def _boundary_rate(cert: Certificate, A: np.ndarray, b: np.ndarray, r: float, lin: float) -> float:
+    """``max_{j,v} r·vᵀ A Q_j v + lin·vᵀ b`` over the boundary dual directions (Shor relaxation)."""
+    n = A.shape[0]
+    Qs = cert.Q
+    best = -np.inf
+    for j, Qj in enumerate(Qs):
+        W = cp.Variable((n + 1, n + 1), symmetric=True)
+        V, v = W[:n, :n], W[:n, n]
+        M = A @ Qj
+        M = 0.5 * (M + M.T)
+        cons = [W >> 0, W[n, n] == 1, cp.trace(Qj @ V) == 1]
+        cons += [cp.trace(Ql @ V) <= 1 for l, Ql in enumerate(Qs) if l != j]
+        # The quadratic part is even in v, so the |vᵀb| term may be taken with vᵀb ≥ 0.
+        cons.append(b @ v >= 0)
+        prob = cp.Problem(cp.Maximize(r * cp.trace(M @ V) + lin * (b @ v)), cons)
+        prob.solve(solver=cp.CLARABEL)
+        if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or prob.value is None:
+            raise SampledDataError(
+                f"the growth-rate relaxation for ellipsoid {j} did not solve ({prob.status})"
+            )
+        value = float(prob.value)
+        best = max(best, value + SDP_SAFETY * (1.0 + abs(value)))
+    return best
+
+
+@dataclass(frozen=True)
+class GrowthBounds:
+    """Period-independent growth rates of ``‖x‖_c`` on ``∂Ω_c``.
+
+    :param rate_at_boundary: ``ρ(1)``, the largest rise rate under any admissible input.
+    :param chord_slope: ``s``, with ``ρ(r) ≤ ρ(1) + s (1 − r)`` for ``r ∈ [R_LO, 1]``.
+    """
+
+    rate_at_boundary: float
+    chord_slope: float
+
+    @classmethod
+    def compute(cls, cert: Certificate) -> GrowthBounds:
+        plant = cert.plant
+        vertices = list(zip(plant.A, plant.b, strict=True))
+        rho1 = max(_boundary_rate(cert, A, b, 1.0, cert.u_max) for A, b in vertices)
+        rho_lo = max(_boundary_rate(cert, A, b, R_LO, cert.u_max) for A, b in vertices)
+        return cls(rate_at_boundary=rho1, chord_slope=max(0.0, (rho_lo - rho1) / (1.0 - R_LO)))
+
+    def rise_margin(self, h: float) -> float:
+        """``m(h)``: starting at ``N ≤ 1 − m`` keeps ``N ≤ 1`` for one period of any input."""
+        rho, s = max(self.rate_at_boundary, 0.0), self.chord_slope
+        return rho * h if s == 0.0 else rho * np.expm1(s * h) / s
+
+
+@dataclass(frozen=True)
+class SampledDataMargin:
+    """Everything the shield needs to be sound at period ``h``.
+
+    :param h: control period (s).
+    :param rise: ``m``, the rise margin of a nominal step.
+    :param backup_rate: ``σ`` (< 0), the boundary rate under the held backup.
+    :param estimator_floor: ``d_∞ − 1``, the lowest value ``B̂`` can take.
+    :param b_upper: ``B̄_eff``, the switch-to-backup threshold actually used.
+    :param b_lower: ``B_eff``, the return-to-nominal threshold actually used.
+    """
+
+    h: float
+    rise: float
+    backup_rate: float
+    estimator_floor: float
+    b_upper: float
+    b_lower: float
+
+
+def sampled_data_margin(
+    cert: Certificate,
+    h: float,
+    *,
+    b_upper: float = -0.01,
+    b_lower: float = -0.02,
+    foh_limit: float = 0.0,
+    growth: GrowthBounds | None = None,
+) -> SampledDataMargin:
+    """Thresholds for period ``h`` that are no looser than the sampled-data bounds allow.
+
+    :param cert: the certificate enforced.
+    :param h: control period (s).
+    :param b_upper: the user's ``B̄`` (``B_ < B̄ ≤ 0``).
+    :param b_lower: the user's ``B_`` (``−1 < B_``).
+    :param foh_limit: ``d_∞`` of the estimator (its first-order-hold error bound).
+    :param growth: precomputed :class:`GrowthBounds` (computed here if omitted).
+    :raises SampledDataError: when no sound margin exists at this period.
+    """
+    if not (-1.0 < b_lower < b_upper <= 0.0):
+        raise ShieldConfigError(
+            f"thresholds must satisfy -1 < b_lower < b_upper <= 0, got b_lower={b_lower!r}, "
+            f"b_upper={b_upper!r}"
+        )
+    if not np.isfinite(h) or h <= 0.0:
+        raise ShieldConfigError(f"period h must be finite and > 0, got {h!r}")
+    growth = growth or GrowthBounds.compute(cert)
+    rise = growth.rise_margin(h)
+    if rise >= 1.0 - R_LO:
+        raise SampledDataError(
+            f"period h={h} s is too long: one nominal step can raise ‖x‖_c by up to {rise:.3f} "
+            f"(rate {growth.rate_at_boundary:.3f}/s at ∂Ω_c); a sound margin needs < {1 - R_LO}. "
+            "Use a shorter control period."
+        )
+    ydot = output_derivative_bound(cert, 1)
+    sigma = max(
+        _boundary_rate(cert, A, b, 1.0, abs(cert.k) * ydot * h)
+        for A, b in zip(cert.plant.closed_loop(cert.k), cert.plant.b, strict=True)
+    )
+    if sigma >= 0.0:
+        raise SampledDataError(
+            f"period h={h} s is too long for the held backup u = k·y_k: the sample-and-hold "
+            f"mismatch (|k|·Ẏ·h = {abs(cert.k) * ydot * h:.3f}) lets ‖x‖_c grow on ∂Ω_c at rate "
+            f"{sigma:.3f} >= 0, so Ω_c is not invariant. Use a shorter control period."
+        )
+    upper = min(b_upper, -rise)
+    lower = upper - (b_upper - b_lower)
+    floor = foh_limit - 1.0
+    if lower <= floor:
+        raise SampledDataError(
+            f"period h={h} s leaves no room to hand control back: the return threshold "
+            f"{lower:.4f} is below the estimator's floor {floor:.4f} (first-order-hold error "
+            f"bound {foh_limit:.4f}). Use a shorter control period or a narrower hysteresis."
+        )
+    return SampledDataMargin(
+        h=float(h),
+        rise=float(rise),
+        backup_rate=float(sigma),
+        estimator_floor=float(floor),
+        b_upper=float(upper),
+        b_lower=float(lower),
+    )

@@ -1,0 +1,455 @@
+"""The quadratic norm (15) and the composite quadratic norm (19)-(21), exact and fast.
+
+``‖x‖_q = sqrt(xᵀ Q⁻¹ x)`` (15). For ``Q_1, ..., Q_N ≻ 0`` the composite norm (19)-(21) is
+
+    ‖x‖_c² = min_{γ ∈ simplex} xᵀ Q(γ)⁻¹ x,    Q(γ) = Σ_j γ_j Q_j,
+
+whose unit ball is the convex hull of the ellipsoids ``{x : xᵀ Q_j⁻¹ x ≤ 1}`` (Hu & Lin 2003)
+and whose dual norm is the support function ``h(v) = max_j sqrt(vᵀ Q_j v)``.
+``f(γ) = xᵀ Q(γ)⁻¹ x`` is convex and smooth on the closed simplex, with ``∂f/∂γ_j = -zᵀ Q_j z``
+for ``z = Q(γ)⁻¹ x``. Weak duality gives, for every ``γ``, the certificate
+
+    f(γ) / (1 + η) ≤ ‖x‖_c² ≤ f(γ),    η = max_j zᵀ Q_j z / f(γ) - 1 ≥ 0,
+
+and ``η = 0`` exactly at the optimum (the KKT conditions). Evaluation uses no solver:
+
+* one ellipsoid left: a precomputed Cholesky factor;
+* two: simultaneous diagonalisation ``Q_a = L Lᵀ``, ``L⁻¹ Q_b L⁻ᵀ = V Λ Vᵀ``, ``w = Vᵀ L⁻¹ x``
+  turns ``f`` into ``Σ_i w_i² / (λ_i + γ (1 - λ_i))``; for ``n = 2`` its minimiser is closed
+  form, otherwise a bracketed Newton iteration on ``f'`` finds it to machine precision;
+* three or more: an active-set projected Newton method over the simplex, vectorised over rows,
+  stopped by the duality-gap certificate above.
+
+Ellipsoids contained in another one (``Q_j ⪯ Q_k``) never change the hull; they are dropped
+at construction (their weight is reported as 0). Accuracy is to a few ulps times the condition
+number of the ``Q_j`` as long as ``xᵀ Q_j⁻¹ x`` is a normal float (``|x|`` roughly within
+1e-150 .. 1e150 of the ellipsoids' scale); :mod:`benchmarks.bench_norms` measures speed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.linalg import solve_triangular
+
+from shields.errors import CertificateError, CertificateMismatchError
+
+_SYM_RTOL = 1e-9  # asymmetry tolerated (relative to the largest entry) before symmetrising
+_COND_MAX = 1e12  # beyond this condition number 1e-9 accuracy cannot be promised
+_GAP_TOL = 1e-13  # relative duality gap η at which the simplex search stops
+_MAX_ITER = 200  # simplex active-set iterations (typically fewer than 10 are used)
+_NEWTON_ITER = 80  # bracketed Newton on f'(γ); bisection alone would need about 53
+_SCALAR_ROWS = 24  # below this many rows plain Python floats beat numpy's per-call overhead
+_EPS = float(np.finfo(float).eps)
+
+
+def _matrix(Q: ArrayLike, name: str) -> np.ndarray:
+    """Validate one ellipsoid matrix and return a symmetrised float64 copy."""
+    try:
+        arr = np.array(Q, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise CertificateError(f"{name} must be a numeric (n, n) matrix, got {Q!r}") from exc
+    if arr.ndim != 2 or arr.shape[0] != arr.shape[1] or arr.shape[0] == 0:
+        raise CertificateError(f"{name} must be a square (n, n) matrix, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise CertificateError(f"{name} must be finite, got {arr.tolist()}")
+    scale = float(np.max(np.abs(arr)))
+    asym = float(np.max(np.abs(arr - arr.T)))
+    if asym > _SYM_RTOL * scale:
+        raise CertificateError(
+            f"{name} must be symmetric: max |{name} - {name}ᵀ| = {asym:.3g} exceeds "
+            f"{_SYM_RTOL:g} x max |{name}| = {_SYM_RTOL * scale:.3g}"
+        )
+    arr = 0.5 * (arr + arr.T)
+    eig = np.linalg.eigvalsh(arr)
+    if not eig[0] > eig[-1] / _COND_MAX:
+        raise CertificateError(
+            f"{name} must be positive definite (condition number below {_COND_MAX:g}); its "
+            f"eigenvalues range from {eig[0]:.6g} to {eig[-1]:.6g}"
+        )
+    return arr
+
+
+def _states(X: ArrayLike, n: int, name: str = "X") -> np.ndarray:
+    """``X`` as a finite float64 array whose last axis has length ``n``."""
+    try:
+        arr = np.asarray(X, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise CertificateMismatchError(
+            f"{name} must be numeric of shape (..., {n}), got {X!r}"
+        ) from exc
+    if arr.ndim == 0 or arr.shape[-1] != n:
+        raise CertificateMismatchError(
+            f"{name} must have shape (..., {n}) to match the {n}-dimensional norm, got {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise CertificateMismatchError(
+            f"{name} must be finite; the norm of a NaN/inf vector is undefined"
+        )
+    return arr
+
+
+def quadratic_norm(X: ArrayLike, Q: ArrayLike) -> np.ndarray:
+    """Quadratic norm (15), ``sqrt(xᵀ Q⁻¹ x)``, by a Cholesky solve.
+
+    :param X: states ``(..., n)``.
+    :param Q: the ellipsoid matrix ``(n, n)``, symmetric positive definite.
+    :return: norms of shape ``(...)`` (a float for a single vector).
+    :raises CertificateError: ``Q`` is malformed; :class:`CertificateMismatchError` for bad ``X``.
+    """
+    Qm = _matrix(Q, "Q")
+    n = Qm.shape[0]
+    Xa = _states(X, n)
+    Y = solve_triangular(np.linalg.cholesky(Qm), Xa.reshape(-1, n).T, lower=True)
+    return np.sqrt(np.einsum("im,im->m", Y, Y)).reshape(Xa.shape[:-1])[()]
+
+
+def _lmax(Linv: np.ndarray, Qj: np.ndarray) -> float:
+    """Largest eigenvalue of ``L⁻¹ Q_j L⁻ᵀ``: ``≤ 1`` iff ``Q_j ⪯ L Lᵀ``."""
+    return float(np.linalg.eigvalsh(Linv @ Qj @ Linv.T)[-1])
+
+
+class CompositeNorm:
+    """Composite quadratic norm (19)-(21) of the ellipsoids ``Q_1, ..., Q_N``.
+
+    :param Q: the matrices ``Q_j``, each ``(n, n)``, symmetric (to 1e-9 relative, then
+        symmetrised) and positive definite.
+    :param method: ``"auto"`` uses the fast paths described in the module docstring;
+        ``"general"`` forces the active-set simplex method on all ``N`` ellipsoids (a
+        cross-check and a benchmark baseline).
+    :raises CertificateError: naming the offending ``Q[j]`` and why.
+    """
+
+    Q: tuple[np.ndarray, ...]
+    n: int
+    n_ellipsoids: int
+
+    def __init__(self, Q: Sequence[ArrayLike], method: Literal["auto", "general"] = "auto") -> None:
+        if isinstance(Q, np.ndarray) and Q.ndim == 2:
+            raise CertificateError(
+                f"Q must be a sequence of (n, n) matrices; got one 2-D array of shape {Q.shape} "
+                "(wrap a single matrix in a list)"
+            )
+        if method not in ("auto", "general"):
+            raise CertificateError(f"method must be 'auto' or 'general', got {method!r}")
+        try:
+            mats = [_matrix(Qj, f"Q[{j}]") for j, Qj in enumerate(Q)]
+        except TypeError as exc:
+            raise CertificateError(f"Q must be a sequence of (n, n) matrices, got {Q!r}") from exc
+        if not mats:
+            raise CertificateError("Q must hold at least one (n, n) matrix, got none")
+        n = mats[0].shape[0]
+        for j, Qj in enumerate(mats):
+            if Qj.shape != (n, n):
+                raise CertificateError(
+                    f"Q[{j}] has shape {Qj.shape} but Q[0] has shape {(n, n)}; all must match"
+                )
+            Qj.setflags(write=False)
+        self.Q = tuple(mats)
+        self.n = n
+        self.n_ellipsoids = len(mats)
+        Linv = [solve_triangular(np.linalg.cholesky(Qj), np.eye(n), lower=True) for Qj in mats]
+        self._keep = self._undominated(mats, Linv) if method == "auto" else list(range(len(mats)))
+        keep = self._keep
+        self._Lt = np.stack([np.linalg.cholesky(mats[j]).T for j in keep])  # h(v)² = |Lᵀv|²
+        self._scalar: tuple[float, ...] | None = None
+        if len(keep) == 1 and method == "auto":
+            self._mode = "single"
+            self._T = Linv[keep[0]]
+        elif len(keep) == 2 and method == "auto":
+            self._setup_pair(mats, Linv)
+        else:
+            self._mode = "general"
+            self._Qs = np.stack([mats[j] for j in keep])
+            self._Linv = np.stack([Linv[j] for j in keep])
+
+    @staticmethod
+    def _undominated(mats: list[np.ndarray], Linv: list[np.ndarray]) -> list[int]:
+        """Indices of the ellipsoids not inside another one (ties keep the lowest index)."""
+        N = len(mats)
+        inside = [[j != k and _lmax(Linv[k], mats[j]) <= 1.0 for k in range(N)] for j in range(N)]
+        return [
+            j
+            for j in range(N)
+            if not any(inside[j][k] and (not inside[k][j] or k < j) for k in range(N))
+        ]
+
+    def _setup_pair(self, mats: list[np.ndarray], Linv: list[np.ndarray]) -> None:
+        a, b = self._keep
+        lam, V = np.linalg.eigh(Linv[a] @ mats[b] @ Linv[a].T)
+        if lam[-1] <= 1.0 or lam[0] >= 1.0:  # containment hidden by round-off in _undominated
+            self._keep = [a] if lam[-1] <= 1.0 else [b]
+            self._mode = "single"
+            self._T = Linv[self._keep[0]]
+            self._Lt = self._Lt[[0] if lam[-1] <= 1.0 else [1]]
+            return
+        self._mode = "pair"
+        self._T = V.T @ Linv[a]  # w = T x diagonalises both: Q(γ)⁻¹ = Tᵀ diag(1/d(γ)) T
+        self._lam = lam
+        self._c = 1.0 - lam  # d_i(γ) = λ_i + γ c_i, γ the weight of Q_a
+        if self.n == 2:
+            t = self._T
+            self._scalar = (t[0, 0], t[0, 1], t[1, 0], t[1, 1], lam[0], lam[1],
+                            math.sqrt(1.0 - lam[0]), math.sqrt(lam[1] - 1.0),
+                            1.0 - lam[0], lam[1] - 1.0)  # fmt: skip
+            self._r = np.sqrt(np.abs(self._c))
+
+    # ----------------------------------------------------------------------------- core
+    def _solve(
+        self, X: np.ndarray, full: bool = True
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """``(‖x‖_c², γ* over the kept ellipsoids, z = Q(γ*)⁻¹ x)`` for rows ``X (m, n)``.
+
+        With ``full=False`` only the first item is computed (the others are ``None``) unless
+        the method yields them anyway.
+        """
+        if self._mode == "single":
+            W = X @ self._T.T
+            f = np.einsum("mi,mi->m", W, W)
+            return (f, np.ones((X.shape[0], 1)), W @ self._T) if full else (f, None, None)
+        if self._mode == "pair":
+            W = X @ self._T.T
+            gam = self._gamma2(W) if self.n == 2 else self._gamma_newton(W)
+            Wd = W / (self._lam + gam[:, None] * self._c)
+            f = np.einsum("mi,mi->m", W, Wd)
+            if not full:
+                return f, None, None
+            return f, np.stack([gam, 1.0 - gam], axis=1), Wd @ self._T
+        scale = np.max(np.abs(X), axis=1, keepdims=True)
+        scale[scale == 0.0] = 1.0
+        f, gam, z = _simplex_min(X / scale, self._Qs, self._Linv)
+        return f * scale[:, 0] ** 2, gam, z * scale
+
+    def _gamma2(self, W: np.ndarray) -> np.ndarray:
+        """Closed-form minimiser for n = 2 (λ_1 < 1 < λ_2).
+
+        ``f'(γ) = 0`` reads ``s_1 / d_1 = s_2 / d_2`` with ``s_i = |w_i| sqrt|1 - λ_i|``, a linear
+        equation ``s_1 d_2(γ) - s_2 d_1(γ) = 0`` whose left side falls with γ, so clipping its
+        root to ``[0, 1]`` picks the optimal endpoint when the root lies outside.
+        """
+        lam = self._lam
+        S = np.abs(W) * self._r
+        num = S[:, 0] * lam[1] - S[:, 1] * lam[0]
+        den = S[:, 0] * (lam[1] - 1.0) + S[:, 1] * (1.0 - lam[0])
+        # den = 0 only at x = 0, where num = 0 too and any γ is optimal
+        return np.clip(num / np.maximum(den, np.finfo(float).tiny), 0.0, 1.0)
+
+    def _gamma_newton(self, W: np.ndarray) -> np.ndarray:
+        """Minimiser of the convex ``f(γ) = Σ w_i² / d_i(γ)`` on [0, 1]: bracketed Newton on f'."""
+        lam, c = self._lam, self._c
+        W2 = W * W
+        fp0 = -(W2 @ (c / lam**2))
+        fp1 = -(W2 @ c)
+        gam = np.where(fp0 >= 0.0, 0.0, 1.0)  # f' rises; f'(0) ≥ 0 -> 0, f'(1) ≤ 0 -> 1
+        idx = np.flatnonzero((fp0 < 0.0) & (fp1 > 0.0))
+        W2 = W2[idx]
+        lo, hi = np.zeros(idx.size), np.ones(idx.size)
+        g = fp0[idx] / (fp0[idx] - fp1[idx])
+        for _ in range(_NEWTON_ITER):
+            if idx.size == 0:
+                break
+            D = lam + g[:, None] * c
+            A = W2 * c / (D * D)
+            fp = -A.sum(axis=1)
+            fpp = 2.0 * np.einsum("mi,mi->m", A, c / D)
+            lo = np.where(fp < 0.0, g, lo)
+            hi = np.where(fp > 0.0, g, hi)
+            gn = g - fp / fpp
+            out = ~((gn >= lo) & (gn <= hi))
+            gn[out] = 0.5 * (lo[out] + hi[out])
+            done = (np.abs(gn - g) <= 4.0 * _EPS) | (hi - lo <= 4.0 * _EPS)
+            gam[idx[done]] = gn[done]
+            idx, W2, g, lo, hi = (v[~done] for v in (idx, W2, gn, lo, hi))
+        gam[idx] = g
+        return gam
+
+    def _full_weights(self, gam: np.ndarray) -> np.ndarray:
+        out = np.zeros((gam.shape[0], self.n_ellipsoids))
+        out[:, self._keep] = gam
+        return out
+
+    # ----------------------------------------------------------------------------- API
+    def _rows(self, X: ArrayLike, name: str = "X") -> tuple[np.ndarray, tuple[int, ...]]:
+        arr = _states(X, self.n, name)
+        return np.ascontiguousarray(arr.reshape(-1, self.n)), arr.shape[:-1]
+
+    def __call__(self, X: ArrayLike) -> np.ndarray:
+        """Composite norm (21) of each row: ``(..., n) -> (...)`` (a float for one vector)."""
+        Xm, batch = self._rows(X)
+        out = np.empty(Xm.shape[0])
+        if self._scalar is not None and Xm.shape[0] < _SCALAR_ROWS:
+            self.into(Xm, out)
+        else:
+            np.sqrt(self._solve(Xm, full=False)[0], out=out)
+        return out.reshape(batch)[()]
+
+    def squared(self, X: ArrayLike) -> np.ndarray:
+        """``‖x‖_c²``, the composite Lyapunov function ``V_c`` (19): ``(..., n) -> (...)``."""
+        Xm, batch = self._rows(X)
+        return self._solve(Xm, full=False)[0].reshape(batch)[()]
+
+    def weights(self, X: ArrayLike) -> np.ndarray:
+        """An optimal ``γ*`` of (19) for each row, ``(..., N)`` (any vertex is optimal at x = 0)."""
+        Xm, batch = self._rows(X)
+        return self._full_weights(self._solve(Xm)[1]).reshape(*batch, self.n_ellipsoids)
+
+    def gradient(self, X: ArrayLike) -> np.ndarray:
+        """``∇‖x‖_c = Q(γ*)⁻¹ x / ‖x‖_c``, ``(..., n)``; at ``x = 0`` it returns the
+        subgradient 0."""
+        Xm, batch = self._rows(X)
+        f, _, z = self._solve(Xm)
+        r = np.sqrt(f)
+        return (z / np.where(r > 0.0, r, 1.0)[:, None]).reshape(*batch, self.n)
+
+    def diagonal_form(self) -> tuple[np.ndarray, np.ndarray | None] | None:
+        """``(T, λ)`` such that, with ``w = T x``, ``‖x‖_c² = min_γ Σ w_i² / (λ_i + γ(1 − λ_i))``.
+
+        ``λ`` is None when one ellipsoid is left (then ``‖x‖_c² = |w|²``); the whole result is
+        None for three or more ellipsoids, which have no such form. Lets a caller fold ``T``
+        into its own linear maps (see :mod:`shields.fastpath`). For two ellipsoids ``λ`` is
+        ascending with ``λ_1 < 1 < λ_n`` (neither ellipsoid contains the other) and ``γ`` is the
+        weight of the first kept ellipsoid.
+        """
+        if self._mode == "single":
+            return self._T.copy(), None
+        if self._mode == "pair":
+            return self._T.copy(), self._lam.copy()
+        return None
+
+    def dual(self, V: ArrayLike) -> np.ndarray:
+        """Dual norm, the support function of the unit ball: ``max_j sqrt(vᵀ Q_j v)``."""
+        Vm, batch = self._rows(V, "V")
+        U = np.einsum("jab,mb->mja", self._Lt, Vm)
+        return np.sqrt(np.einsum("mja,mja->mj", U, U).max(axis=1)).reshape(batch)[()]
+
+    def into(self, X: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Hot path: norms of the rows of ``X (m, n)`` (float64) written into ``out (m,)``.
+
+        Only shapes are checked up front; a non-finite result (from a non-finite ``X``) raises
+        :class:`CertificateMismatchError` after the fact.
+        """
+        m = X.shape[0]
+        if X.shape != (m, self.n) or out.shape != (m,):
+            raise CertificateMismatchError(
+                f"into needs X of shape (m, {self.n}) and out of shape (m,), got X {X.shape} "
+                f"and out {out.shape}"
+            )
+        sc = self._scalar
+        if sc is not None and m < _SCALAR_ROWS:
+            t00, t01, t10, t11, l1, l2, r1, r2, e1, e2 = sc
+            for i, (x0, x1) in enumerate(X.tolist()):
+                w1 = t00 * x0 + t01 * x1
+                w2 = t10 * x0 + t11 * x1
+                s1 = abs(w1) * r1
+                s2 = abs(w2) * r2
+                num = s1 * l2 - s2 * l1
+                if num <= 0.0:  # γ = 0
+                    f = w1 * w1 / l1 + w2 * w2 / l2
+                else:
+                    den = s1 * e2 + s2 * e1
+                    if num >= den:  # γ = 1
+                        f = w1 * w1 + w2 * w2
+                    else:
+                        g = num / den
+                        f = w1 * w1 / (l1 + g * e1) + w2 * w2 / (l2 - g * e2)
+                if not f < math.inf:  # also catches NaN
+                    raise CertificateMismatchError(f"X must be finite, got row {i}: {[x0, x1]}")
+                out[i] = math.sqrt(f)
+            return out
+        np.sqrt(self._solve(X, full=False)[0], out=out)
+        if not np.all(np.isfinite(out)):
+            raise CertificateMismatchError("X must be finite; into got a NaN/inf row")
+        return out
+
+    def __repr__(self) -> str:
+        return f"CompositeNorm(n={self.n}, n_ellipsoids={self.n_ellipsoids}, mode={self._mode!r})"
+
+
+def _simplex_min(
+    X: np.ndarray, Qs: np.ndarray, Linv: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Minimise ``f(γ) = xᵀ Q(γ)⁻¹ x`` over the simplex for each row of ``X`` (19)-(20).
+
+    Active-set projected Newton: start at the best vertex; on the current face take the Newton
+    step (pseudo-inverse of the projected Hessian ``H = 2 Wᵀ Q(γ)⁻¹ W``, ``W = [Q_j z]``, whose
+    null directions leave ``f`` unchanged), with a ratio test that drops a weight hitting 0 and
+    Armijo backtracking; free a vertex ``j`` once its violation ``zᵀ Q_j z - f`` exceeds the
+    spread of ``zᵀ Q_k z`` over the face. Stop when the duality gap ``η ≤ _GAP_TOL``.
+
+    :return: ``(f*, γ* (m, N), z* (m, n))``.
+    """
+    m, n = X.shape
+    N = Qs.shape[0]
+    Y = np.einsum("jab,mb->mja", Linv, X)
+    j0 = np.einsum("mja,mja->mj", Y, Y).argmin(axis=1)
+    gamma = np.zeros((m, N))
+    gamma[np.arange(m), j0] = 1.0
+    active = gamma > 0.0
+    f_out, z_out = np.empty(m), np.empty((m, n))
+    todo = np.arange(m)
+    eye = np.eye(N)
+    for _ in range(_MAX_ITER):
+        g, a, x = gamma[todo], active[todo], X[todo]
+        Qg = np.einsum("kj,jab->kab", g, Qs)
+        z = np.linalg.solve(Qg, x[:, :, None])[:, :, 0]
+        f = np.einsum("ka,ka->k", x, z)
+        Qz = np.einsum("jab,kb->kja", Qs, z)
+        q = np.einsum("kja,ka->kj", Qz, z)  # zᵀ Q_j z = -∂f/∂γ_j
+        f_out[todo], z_out[todo] = f, z
+        left = q.max(axis=1) > f * (1.0 + _GAP_TOL)
+        if not left.any():
+            break
+        if not left.all():
+            todo, g, a, x, f, Qg, Qz, q = (v[left] for v in (todo, g, a, x, f, Qg, Qz, q))
+        k = np.arange(todo.size)
+        spread = np.where(a, q, -np.inf).max(axis=1) - np.where(a, q, np.inf).min(axis=1)
+        q_out = np.where(a, -np.inf, q)
+        j_in = q_out.argmax(axis=1)
+        add = q_out[k, j_in] - f > spread
+        a[k[add], j_in[add]] = True
+
+        af = a.astype(float)
+        P = af[:, :, None] * eye - af[:, :, None] * af[:, None, :] / af.sum(axis=1)[:, None, None]
+        PW = P @ Qz
+        w, U = np.linalg.eigh(2.0 * PW @ np.linalg.solve(Qg, PW.transpose(0, 2, 1)))
+        w_inv = np.where(w > 1e-13 * w[:, -1:], 1.0 / np.where(w > 0.0, w, 1.0), 0.0)
+        d = np.einsum("kjl,kl,kil,ki->kj", U, w_inv, U, np.einsum("kjl,kl->kj", P, q))
+        d = np.einsum("kjl,kl->kj", P, d)  # keep it on the face despite eigenvector round-off
+        ratio = np.where(d < 0.0, g / np.where(d < 0.0, -d, 1.0), np.inf)
+        j_blk = ratio.argmin(axis=1)
+        t_max = ratio[k, j_blk]
+        # A zero weight that the Newton step would push negative: if it was just freed, step
+        # towards its vertex instead (a descent direction, as its violation is positive);
+        # otherwise bind it again and retry next iteration.
+        stuck = t_max <= 0.0
+        fw = stuck & add & (j_blk == j_in)
+        rebind = stuck & ~fw
+        a[k[rebind], j_blk[rebind]] = False
+        d[fw] = eye[j_in[fw]] - g[fw]
+        d[rebind] = 0.0
+        t_max[fw] = 1.0
+        t = np.minimum(1.0, t_max)
+        t[rebind] = 0.0
+        slope = -np.einsum("kj,kj->k", q, d)
+        # Inside Newton's quadratic region the full step is taken: there the predicted decrease
+        # is below the round-off of f and a value test would reject good steps.
+        ok = (-slope <= 1e-8 * f) & ~fw
+        for _ in range(60):
+            if ok.all():
+                break
+            Qt = np.einsum("kj,jab->kab", g + t[:, None] * d, Qs)
+            ft = np.einsum("ka,ka->k", x, np.linalg.solve(Qt, x[:, :, None])[:, :, 0])
+            ok |= ft <= f + 1e-4 * t * slope + 8.0 * _EPS * f
+            t = np.where(ok, t, 0.5 * t)
+        t[~ok] = 0.0
+        hit = (t == t_max) & (t > 0.0) & ~fw
+        g = np.maximum(g + t[:, None] * d, 0.0)
+        g[k[hit], j_blk[hit]] = 0.0
+        a[k[hit], j_blk[hit]] = False
+        gamma[todo] = g / g.sum(axis=1, keepdims=True)
+        active[todo] = a
+    return f_out, gamma, z_out

@@ -1,0 +1,380 @@
+"""Gymnasium wrappers around :class:`shields.core.ShieldCore`: one env, or a vector env.
+
+The shield reads only what a real controller has: the measured output (from the observation),
+the force it applied, and the certificate. It never reads ``info["privileged"]``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import RecordConstructorArgs
+from gymnasium.vector import VectorEnv, VectorWrapper
+
+from shields.certificate import Certificate
+from shields.core import ShieldCore
+from shields.errors import ShieldConfigError
+from shields.fastpath import BatchOfOne, ScalarShield
+from shields.interface import ControlInterface, LinearActionMap, ObsOutputMap
+from shields.plant import UncertainPlant
+
+
+def resolve_interface(
+    env: Any,
+    *,
+    interface: ControlInterface | None,
+    plant: UncertainPlant | None,
+    dt: float | None,
+    u_max: float | None,
+    action_map: LinearActionMap | None,
+    output_map: ObsOutputMap | None,
+) -> ControlInterface:
+    """The env's :class:`ControlInterface`, with every explicitly passed piece taking over."""
+    base = interface
+    if base is None:
+        provider = getattr(env.unwrapped, "shield_interface", None)
+        if callable(provider):
+            base = provider()
+    pieces = {
+        "plant": plant if plant is not None else getattr(base, "plant", None),
+        "dt": dt if dt is not None else getattr(base, "dt", None),
+        "u_max": u_max if u_max is not None else getattr(base, "u_max", None),
+        "action_map": action_map if action_map is not None else getattr(base, "action_map", None),
+        "output_map": output_map if output_map is not None else getattr(base, "output_map", None),
+    }
+    missing = [name for name, value in pieces.items() if value is None]
+    if missing:
+        raise ShieldConfigError(
+            f"the env {env.unwrapped.__class__.__name__} has no shield_interface(), so pass "
+            f"{', '.join(missing)} explicitly"
+        )
+    return ControlInterface(**pieces, certificate_path=getattr(base, "certificate_path", None))
+
+
+def resolve_certificate(
+    certificate: Certificate | str | Path | None, iface: ControlInterface
+) -> Certificate:
+    """Load/validate the certificate and refuse one that does not certify the env's plant."""
+    if certificate is None:
+        if iface.certificate_path is None:
+            raise ShieldConfigError(
+                "no certificate given and the env ships none: synthesize one "
+                "(`safe-exo synthesize --plant FILE.toml --out cert.json`) and pass it"
+            )
+        certificate = iface.certificate_path
+    if not isinstance(certificate, Certificate):
+        certificate = Certificate.load(certificate)
+    certificate.require_matches(iface.plant, u_max=iface.u_max)
+    return certificate
+
+
+def _action_bounds(space: gym.Space) -> tuple[float, float]:
+    if not isinstance(space, gym.spaces.Box) or int(np.prod(space.shape)) != 1:
+        raise ShieldConfigError(
+            f"a SISO shield needs a one-dimensional Box action space, got {space!r}"
+        )
+    return float(space.low.reshape(-1)[0]), float(space.high.reshape(-1)[0])
+
+
+class _ShieldMixin:
+    """Settings shared by both wrappers."""
+
+    def _setup(
+        self,
+        env: Any,
+        action_space: gym.Space,
+        num_envs: int,
+        certificate: Certificate | str | Path | None,
+        *,
+        b_upper: float,
+        b_lower: float,
+        eps0_bound: float,
+        intervention_penalty: float,
+        always_backup: bool,
+        iface_kwargs: dict[str, Any],
+    ) -> None:
+        if not np.isfinite(intervention_penalty) or intervention_penalty < 0.0:
+            raise ShieldConfigError(
+                f"intervention_penalty must be finite and >= 0, got {intervention_penalty!r}"
+            )
+        self.interface = resolve_interface(env, **iface_kwargs)
+        self.certificate = resolve_certificate(certificate, self.interface)
+        self.intervention_penalty = float(intervention_penalty)
+        self._low, self._high = _action_bounds(action_space)
+        self._amap = self.interface.action_map
+        self._omap = self.interface.output_map
+        self.core = ShieldCore(
+            self.certificate,
+            self.interface.dt,
+            u_max=self.interface.u_max,
+            num_envs=num_envs,
+            b_upper=b_upper,
+            b_lower=b_lower,
+            eps0_bound=eps0_bound,
+            always_backup=always_backup,
+        )
+        # The proposal must also lie in the action space to be passed on.
+        lo_u, hi_u = sorted((float(self._amap.to_u(self._low)), float(self._amap.to_u(self._high))))
+        self._u_box = (lo_u, hi_u)
+
+    @property
+    def margin(self) -> float:
+        """The sampled-data rise margin ``m`` of one period (see :mod:`shields.margin`)."""
+        return self.core.margin.rise
+
+    def _proposal(self, action: Any, num: int) -> tuple[np.ndarray, np.ndarray]:
+        a = np.asarray(action, dtype=float).reshape(num)
+        with np.errstate(invalid="ignore"):
+            in_box = (a >= self._low) & (a <= self._high)
+        u = np.where(in_box, self._amap.to_u(np.where(in_box, a, 0.0)), np.nan)
+        return a, u
+
+
+class BarrierShield(_ShieldMixin, gym.Wrapper, RecordConstructorArgs):
+    """Estimator-based barrier shield for one env (He, Thomas & Sentis 2020, Fig. 2-3).
+
+    Every step, the proposed action passes unless the barrier estimate ``B̂`` (35) calls for
+    the backup ``u = k y``, or the proposal is non-finite or out of bounds (then the backup is
+    applied and the step is flagged). ``info["shield"]`` reports ``active`` (backup mode this
+    step), ``overridden`` (applied != proposed), ``B_hat`` (at the new sample), the proposed and
+    applied actions, the sampled-data ``margin``, the thresholds in use and per-episode
+    counters. The reward is reduced by ``intervention_penalty`` per overridden step; the raw
+    reward stays in ``info["shield"]["raw_reward"]``.
+
+    :param env: the env to shield; configured from ``env.unwrapped.shield_interface()`` when
+        it has one, else from the explicit keywords below.
+    :param certificate: a :class:`Certificate` or a path to one; None uses the env's.
+    :param b_upper: ``B̄``: switch to backup at ``B̂ ≥ B̄`` (tightened by the margin).
+    :param b_lower: ``B_``: hand back at ``B̂ ≤ B_`` (tightened alike).
+    :param eps0_bound: ``ε̄0``, a bound on ``‖x(0)‖_c``; 1 means "starts inside Ω_c".
+    :param intervention_penalty: reward subtracted per overridden step (default 0).
+    :param always_backup: apply the backup every step (the paper's experiment (a)).
+    :param interface: a :class:`ControlInterface` replacing the env's.
+    :param plant: the uncertain plant (overrides the interface's).
+    :param dt: control period (s).
+    :param u_max: actuator limit.
+    :param action_map: action <-> force map.
+    :param output_map: observation -> output map.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        certificate: Certificate | str | Path | None = None,
+        *,
+        b_upper: float = -0.01,
+        b_lower: float = -0.02,
+        eps0_bound: float = 1.0,
+        intervention_penalty: float = 0.0,
+        always_backup: bool = False,
+        interface: ControlInterface | None = None,
+        plant: UncertainPlant | None = None,
+        dt: float | None = None,
+        u_max: float | None = None,
+        action_map: LinearActionMap | None = None,
+        output_map: ObsOutputMap | None = None,
+    ) -> None:
+        RecordConstructorArgs.__init__(
+            self,
+            certificate=certificate,
+            b_upper=b_upper,
+            b_lower=b_lower,
+            eps0_bound=eps0_bound,
+            intervention_penalty=intervention_penalty,
+            always_backup=always_backup,
+            interface=interface,
+            plant=plant,
+            dt=dt,
+            u_max=u_max,
+            action_map=action_map,
+            output_map=output_map,
+        )
+        gym.Wrapper.__init__(self, env)
+        self._setup(
+            env,
+            env.action_space,
+            1,
+            certificate,
+            b_upper=b_upper,
+            b_lower=b_lower,
+            eps0_bound=eps0_bound,
+            intervention_penalty=intervention_penalty,
+            always_backup=always_backup,
+            iface_kwargs={
+                "interface": interface,
+                "plant": plant,
+                "dt": dt,
+                "u_max": u_max,
+                "action_map": action_map,
+                "output_map": output_map,
+            },
+        )
+        self._dtype = env.action_space.dtype
+        self._shape = env.action_space.shape
+        self.kernel = ScalarShield.from_core(self.core) or BatchOfOne(self.core)
+        self._scale, self._offset = self._amap.scale, self._amap.offset
+        self._y_index, self._y_scale = self._omap.index, self._omap.scale
+        self._episode = [0, 0, 0]  # interventions, backup steps, steps
+        self._margin = self.core.margin.rise
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.kernel.reset(float(obs[self._y_index]) * self._y_scale)
+        self._episode = [0, 0, 0]
+        info["shield"] = {
+            "active": self.kernel.backup,
+            "overridden": False,
+            "B_hat": self.kernel.b_hat,
+            "margin": self.margin,
+        }
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        kernel = self.kernel
+        if type(action) is np.ndarray and action.shape == self._shape:
+            a = float(action.flat[0])
+        else:
+            try:
+                a = float(np.reshape(action, -1)[0]) if np.size(action) == 1 else math.nan
+            except (TypeError, ValueError):
+                a = math.nan
+        in_box = self._low <= a <= self._high  # False for NaN
+        u_prop = a * self._scale + self._offset if in_box else math.nan
+        u, backup, valid = kernel.decide(u_prop)
+        if backup:
+            sent = np.array(
+                min(max((u - self._offset) / self._scale, self._low), self._high), self._dtype
+            ).reshape(self._shape)
+            u = float(sent.flat[0]) * self._scale + self._offset
+            sent_value = float(sent.flat[0])
+        else:
+            sent, sent_value = action, a
+        obs, reward, terminated, truncated, info = self.env.step(sent)
+        b_hat = kernel.observe(u, float(obs[self._y_index]) * self._y_scale)
+        overridden = backup and not (valid and u == u_prop)
+        ep = self._episode
+        ep[0] += overridden
+        ep[1] += backup
+        ep[2] += 1
+        raw_reward = float(reward)
+        if overridden and self.intervention_penalty:
+            reward = raw_reward - self.intervention_penalty
+        info["shield"] = {
+            "active": backup,
+            "overridden": overridden,
+            "invalid_proposal": not valid,
+            "B_hat": b_hat,
+            "proposed_action": a,
+            "applied_action": sent_value,
+            "margin": self._margin,
+            "raw_reward": raw_reward,
+            "episode_interventions": ep[0],
+            "episode_backup_steps": ep[1],
+            "episode_steps": ep[2],
+        }
+        return obs, reward, terminated, truncated, info
+
+
+class VectorBarrierShield(_ShieldMixin, VectorWrapper):
+    """:class:`BarrierShield` for a :class:`gymnasium.vector.VectorEnv`: one batched core.
+
+    Same options as :class:`BarrierShield`. ``info["shield"]`` holds arrays of shape
+    ``(num_envs,)``. Handles the autoreset of Gymnasium's vector envs (next-step and
+    same-step modes): a sub-env that resets starts its estimator afresh.
+    """
+
+    def __init__(
+        self,
+        env: VectorEnv,
+        certificate: Certificate | str | Path | None = None,
+        *,
+        b_upper: float = -0.01,
+        b_lower: float = -0.02,
+        eps0_bound: float = 1.0,
+        intervention_penalty: float = 0.0,
+        always_backup: bool = False,
+        interface: ControlInterface | None = None,
+        plant: UncertainPlant | None = None,
+        dt: float | None = None,
+        u_max: float | None = None,
+        action_map: LinearActionMap | None = None,
+        output_map: ObsOutputMap | None = None,
+    ) -> None:
+        VectorWrapper.__init__(self, env)
+        self._setup(
+            env,
+            env.single_action_space,
+            env.num_envs,
+            certificate,
+            b_upper=b_upper,
+            b_lower=b_lower,
+            eps0_bound=eps0_bound,
+            intervention_penalty=intervention_penalty,
+            always_backup=always_backup,
+            iface_kwargs={
+                "interface": interface,
+                "plant": plant,
+                "dt": dt,
+                "u_max": u_max,
+                "action_map": action_map,
+                "output_map": output_map,
+            },
+        )
+        mode = env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
+        self._same_step = str(getattr(mode, "value", mode)) == "SameStep"
+        self._pending_reset = np.zeros(self.num_envs, dtype=bool)
+        self._interventions = np.zeros(self.num_envs, dtype=np.int64)
+        self._dtype = env.single_action_space.dtype
+
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.core.reset(self._omap.to_y(obs))
+        self._pending_reset[:] = False
+        self._interventions[:] = 0
+        return obs, info
+
+    def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        num = self.num_envs
+        a, u_prop = self._proposal(actions, num)
+        u, backup, valid = self.core.decide(u_prop)
+        sent_flat = np.where(
+            backup, np.clip(self._amap.to_action(u), self._low, self._high), a
+        ).astype(self._dtype)
+        u = np.where(backup, self._amap.to_u(sent_flat.astype(float)), u)
+        sent = sent_flat.reshape((num, *self.env.single_action_space.shape))
+        obs, reward, terminated, truncated, info = self.env.step(sent)
+        y = self._omap.to_y(obs)
+        resetting = self._pending_reset
+        b_hat = self.core.observe(u, y)
+        done = np.logical_or(terminated, truncated)
+        fresh = done if self._same_step else resetting
+        if fresh.any():
+            self.core.reset(y, fresh)
+            self._interventions[fresh] = 0
+            b_hat = self.core.b_hat
+        self._pending_reset = done.copy() if not self._same_step else np.zeros(num, dtype=bool)
+        overridden = backup & ~(valid & (u == u_prop)) & ~resetting
+        self._interventions += overridden
+        raw = np.asarray(reward, dtype=float)
+        if self.intervention_penalty:
+            reward = raw - self.intervention_penalty * overridden
+        info = dict(info)
+        info["shield"] = {
+            "active": backup & ~resetting,
+            "overridden": overridden,
+            "invalid_proposal": ~valid,
+            "B_hat": b_hat.copy(),
+            "applied_action": sent_flat.astype(float),
+            "raw_reward": raw,
+            "episode_interventions": self._interventions.copy(),
+        }
+        info["_shield"] = np.ones(num, dtype=bool)
+        return obs, reward, terminated, truncated, info

@@ -1,0 +1,126 @@
+"""The sampled-data margin against simulated worst cases on the certificate's own plant."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.linalg import expm
+
+from shields import Certificate, SampledDataError, ShieldConfigError
+from shields.margin import GrowthBounds, sampled_data_margin
+
+FIXTURE_OK = [HealthCheck.function_scoped_fixture]
+
+
+@pytest.fixture(scope="module")
+def growth(paper_certificate: Certificate) -> GrowthBounds:
+    return GrowthBounds.compute(paper_certificate)
+
+
+def _boundary(cert: Certificate, count: int) -> np.ndarray:
+    th = np.linspace(0.0, 2.0 * np.pi, count, endpoint=False)
+    d = np.stack([np.cos(th), 12.0 * np.sin(th)], axis=1)
+    return d / cert.norm(d)[:, None]
+
+
+def _fine_maps(A: np.ndarray, b: np.ndarray, h: float, count: int) -> tuple[np.ndarray, np.ndarray]:
+    n = A.shape[0]
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n], aug[:n, n] = A, b
+    E = np.stack([expm(aug * h * m / count) for m in range(1, count + 1)])
+    return E[:, :n, :n], E[:, :n, n]
+
+
+def test_boundary_rate_bounds_the_sampled_growth(paper_certificate: Certificate, growth) -> None:
+    """ρ(1) ≥ max over ∂Ω_c, |u| ≤ ū and vertices of d‖x‖_c/dt, and is tight (Shor is exact)."""
+    cert = paper_certificate
+    X = _boundary(cert, 4000)
+    G = cert.composite.gradient(X)
+    rates = [
+        np.einsum("ti,ij,tj->t", G, A, X) + cert.u_max * np.abs(G @ b)
+        for A, b in zip(cert.plant.A, cert.plant.b, strict=True)
+    ]
+    sampled = float(np.max(rates))
+    assert growth.rate_at_boundary >= sampled - 1e-9
+    assert growth.rate_at_boundary <= sampled + 1e-3
+
+
+@pytest.mark.parametrize("h", [0.005, 0.02, 0.05])
+def test_nominal_step_from_the_margin_stays_inside(
+    paper_certificate: Certificate, growth, h
+) -> None:
+    """Starting at ‖x‖_c = 1 − m, no held input at any vertex leaves Ω_c within the period."""
+    cert = paper_certificate
+    m = growth.rise_margin(h)
+    X0 = (1.0 - m) * _boundary(cert, 720)
+    worst = 0.0
+    for A, b in zip(cert.plant.A, cert.plant.b, strict=True):
+        P, q = _fine_maps(A, b, h, 20)
+        for u in (-cert.u_max, cert.u_max):
+            traj = np.einsum("mij,tj->tmi", P, X0) + q[None] * u
+            worst = max(worst, float(cert.norm(traj.reshape(-1, 2)).max()))
+    assert worst <= 1.0 + 1e-9
+    # ... and a margin is needed: from the boundary itself some held input does leave.
+    X1 = _boundary(cert, 720)
+    A, b = cert.plant.A[-1], cert.plant.b[-1]
+    P, q = _fine_maps(A, b, h, 20)
+    leave = max(
+        float(cert.norm((np.einsum("mij,tj->tmi", P, X1) + q[None] * u).reshape(-1, 2)).max())
+        for u in (-cert.u_max, cert.u_max)
+    )
+    assert leave > 1.0
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=FIXTURE_OK)
+@given(h=st.sampled_from([0.005, 0.02, 0.05, 0.1]), vertex=st.integers(0, 1))
+def test_held_backup_keeps_the_hull_invariant(paper_certificate: Certificate, h, vertex) -> None:
+    """From ∂Ω_c, u = k·y_k held for a whole period never leaves Ω_c (σ < 0 at these h)."""
+    cert = paper_certificate
+    sampled_data_margin(cert, h)  # accepted
+    A, b = cert.plant.A[vertex], cert.plant.b[vertex]
+    P, q = _fine_maps(A, b, h, 20)
+    X0 = _boundary(cert, 720)
+    u = cert.k * X0[:, 0]
+    traj = np.einsum("mij,tj->tmi", P, X0) + q[None] * u[:, None, None]
+    assert float(cert.norm(traj.reshape(-1, 2)).max()) <= 1.0 + 1e-9
+
+
+def test_margin_grows_with_the_period_and_long_periods_are_refused(
+    paper_certificate: Certificate, growth
+) -> None:
+    rises = [
+        sampled_data_margin(paper_certificate, h, growth=growth).rise for h in (0.005, 0.02, 0.05)
+    ]
+    assert rises == sorted(rises) and rises[0] > 0
+    with pytest.raises(SampledDataError, match=r"period h=0.2 s is too long"):
+        sampled_data_margin(paper_certificate, 0.2, growth=growth)
+
+
+def test_thresholds_are_tightened_not_loosened(paper_certificate: Certificate, growth) -> None:
+    m = sampled_data_margin(paper_certificate, 0.05, growth=growth)
+    assert m.b_upper == pytest.approx(min(-0.01, -m.rise))
+    assert m.b_upper - m.b_lower == pytest.approx(0.01)
+    loose = sampled_data_margin(paper_certificate, 0.02, b_upper=-0.2, b_lower=-0.3, growth=growth)
+    assert (loose.b_upper, loose.b_lower) == (-0.2, -0.3)
+
+
+def test_a_floor_above_the_return_threshold_is_refused(
+    paper_certificate: Certificate, growth
+) -> None:
+    with pytest.raises(SampledDataError, match="no room to hand control back"):
+        sampled_data_margin(paper_certificate, 0.02, b_lower=-0.99, b_upper=-0.98, foh_limit=0.05)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"b_upper": 0.1}, "-1 < b_lower < b_upper <= 0, got b_lower=-0.02, b_upper=0.1"),
+        ({"b_lower": -0.005}, "got b_lower=-0.005, b_upper=-0.01"),
+        ({"b_lower": -1.0}, "got b_lower=-1.0"),
+    ],
+)
+def test_bad_thresholds(paper_certificate: Certificate, growth, kwargs, match) -> None:
+    with pytest.raises(ShieldConfigError, match=match):
+        sampled_data_margin(paper_certificate, 0.02, growth=growth, **kwargs)

@@ -1,0 +1,230 @@
+"""BarrierShield and VectorBarrierShield on SafeExo-v0: the guarantee, the flags, the config."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
+from shields import (
+    BarrierShield,
+    Certificate,
+    CertificateMismatchError,
+    SampledDataError,
+    ShieldConfigError,
+    VectorBarrierShield,
+)
+from shields.core import ShieldCore
+
+
+class ActionRecorder(gym.Wrapper):
+    """Below the shield: records what actually reaches the env."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.received: list[np.ndarray] = []
+
+    def step(self, action: Any):
+        self.received.append(np.array(action, dtype=float))
+        return self.env.step(action)
+
+
+def tracker(obs: np.ndarray, gain: float = 4.0) -> np.ndarray:
+    """An unsafe tracker of the previewed reference: it asks for |y| > 1 when the ref does."""
+    return np.clip([gain * (obs[2] - obs[0]) + obs[2]], -1.0, 1.0).astype(np.float32)
+
+
+def run(env: gym.Env, policy, steps: int, seed: int, options: dict | None = None) -> dict:
+    obs, info = env.reset(seed=seed, options=options)
+    rng = np.random.default_rng(seed)
+    out: dict[str, list] = {"B": [], "B_hat": [], "cost": [], "active": [], "sent": []}
+    cert = env.certificate if isinstance(env, BarrierShield) else None
+    for _ in range(steps):
+        obs, _, term, trunc, info = env.step(policy(obs, rng))
+        out["cost"].append(info["cost"])
+        if cert is not None:
+            out["B"].append(float(cert.norm(info["privileged"]["x"])) - 1.0)
+            out["B_hat"].append(info["shield"]["B_hat"])
+            out["active"].append(info["shield"]["active"])
+            out["sent"].append(info["shield"]["applied_action"])
+        if term or trunc:
+            break
+    return {k: np.array(v) for k, v in out.items()}
+
+
+POLICIES = {
+    "tracker": lambda obs, rng: tracker(obs),
+    "random": lambda obs, rng: rng.uniform(-1, 1, 1).astype(np.float32),
+    "outward": lambda obs, rng: np.array([1.0 if obs[0] >= 0 else -1.0], np.float32),
+}
+
+
+@pytest.mark.parametrize("policy", sorted(POLICIES))
+@pytest.mark.parametrize("kh", [4.0, 12.0])
+def test_shielded_runs_never_violate_and_bound_holds(policy: str, kh: float) -> None:
+    env = BarrierShield(gym.make("SafeExo-v0", reference="paper"))
+    r = run(env, POLICIES[policy], 1000, seed=3, options={"kh": kh})
+    assert r["cost"].sum() == 0.0
+    assert np.all(r["B_hat"] >= r["B"] - 1e-12)
+    assert np.all(r["B"] <= 0.0)
+
+
+def test_the_same_unsafe_tracker_violates_without_the_shield() -> None:
+    r = run(
+        gym.make("SafeExo-v0", reference="paper"),
+        POLICIES["tracker"],
+        1000,
+        seed=3,
+        options={"kh": 8.0},
+    )
+    assert r["cost"].sum() > 0.0
+
+
+def test_starts_in_backup_and_hands_over_after_the_transient() -> None:
+    env = BarrierShield(gym.make("SafeExo-v0", reference="paper"))
+    _, info = env.reset(seed=0, options={"kh": 8.0})
+    assert info["shield"]["active"] and info["shield"]["B_hat"] == pytest.approx(0.0)
+    r = run(env, lambda obs, rng: np.zeros(1, np.float32), 100, seed=0, options={"kh": 8.0})
+    handover = int(np.argmin(r["active"]))
+    assert r["active"][0] and not r["active"][-1] and not r["active"][handover:].any()
+    # B̂ = e^{-αt} − 1 + d_k at rest: hand-over once it is below the return threshold.
+    t = (handover + 1) * env.unwrapped.dt
+    assert np.exp(-env.certificate.alpha * t) - 1.0 <= env.core.margin.b_lower + 1e-12
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, 1.5, -3.0])
+def test_bad_proposals_are_replaced_by_the_backup_and_flagged(bad: float) -> None:
+    inner = ActionRecorder(gym.make("SafeExo-v0"))
+    env = BarrierShield(inner)
+    env.reset(seed=1, options={"state": np.array([0.3, 2.0])})
+    for _ in range(200):  # long enough to be in nominal mode
+        _, _, _, _, info = env.step(np.array([0.0], np.float32))
+    assert not info["shield"]["active"]
+    core_y = env.kernel.y
+    _, _, _, _, info = env.step(np.array([bad], np.float32))
+    sent = inner.received[-1]
+    assert np.all(np.isfinite(sent)) and np.all(np.abs(sent) <= 1.0)
+    assert info["shield"]["overridden"] and info["shield"]["invalid_proposal"]
+    expected = env.certificate.k * core_y / env.interface.u_max
+    assert sent[0] == pytest.approx(expected, rel=1e-6)
+
+
+def test_backup_action_is_k_times_measured_output() -> None:
+    inner = ActionRecorder(gym.make("SafeExo-v0"))
+    env = BarrierShield(inner)
+    obs, _ = env.reset(seed=2, options={"state": np.array([0.6, 5.0]), "kh": 5.0})
+    y = obs[0] * env.interface.output_map.scale
+    _, _, _, _, info = env.step(np.array([0.9], np.float32))
+    assert info["shield"]["active"] and info["shield"]["overridden"]
+    assert inner.received[-1][0] == pytest.approx(env.certificate.k * y / 1.2, rel=1e-6)
+
+
+def test_wrapper_contract() -> None:
+    base = gym.make("SafeExo-v0")
+    env = BarrierShield(base, b_upper=-0.05, b_lower=-0.1, intervention_penalty=0.5)
+    assert env.action_space == base.action_space
+    assert env.spec is not None
+    kwargs = env.spec.additional_wrappers[-1].kwargs
+    assert kwargs["b_upper"] == -0.05 and kwargs["intervention_penalty"] == 0.5
+    assert isinstance(env.certificate, Certificate)
+    env.reset(seed=0)
+    _, reward, _, _, info = env.step(np.array([1.0], np.float32))
+    assert info["shield"]["overridden"]  # backup during the start-up transient
+    assert reward == pytest.approx(info["shield"]["raw_reward"] - 0.5)
+    for key in (
+        "active",
+        "overridden",
+        "B_hat",
+        "proposed_action",
+        "applied_action",
+        "margin",
+        "episode_interventions",
+    ):
+        assert key in info["shield"]
+
+
+def test_explicit_configuration_equals_the_env_interface(paper_certificate: Certificate) -> None:
+    iface = gym.make("SafeExo-v0").unwrapped.shield_interface()
+    a = BarrierShield(gym.make("SafeExo-v0", reference="paper"))
+    b = BarrierShield(
+        gym.make("SafeExo-v0", reference="paper"),
+        certificate=iface.certificate_path,
+        plant=iface.plant,
+        dt=iface.dt,
+        u_max=iface.u_max,
+        action_map=iface.action_map,
+        output_map=iface.output_map,
+    )
+    ra = run(a, POLICIES["tracker"], 400, seed=5)
+    rb = run(b, POLICIES["tracker"], 400, seed=5)
+    np.testing.assert_array_equal(ra["sent"], rb["sent"])
+
+
+def test_mismatched_certificate_is_refused() -> None:
+    with pytest.raises(CertificateMismatchError, match="outside the certificate's polytope"):
+        BarrierShield(
+            gym.make("SafeExo-v0", kh_range=(2.0, 20.0)),
+            certificate=gym.make("SafeExo-v0").unwrapped.shield_interface().certificate_path,
+        )
+    with pytest.raises(ShieldConfigError, match="ships none"):
+        BarrierShield(gym.make("SafeExo-v0", kh_range=(2.0, 20.0)))
+
+
+def test_env_without_interface_needs_explicit_pieces() -> None:
+    env = gym.make("Pendulum-v1")
+    with pytest.raises(ShieldConfigError, match="pass plant, dt, u_max, action_map, output_map"):
+        BarrierShield(env)
+
+
+@pytest.mark.parametrize("dt", [0.005, 0.02, 0.05])
+def test_holds_at_several_periods(dt: float) -> None:
+    steps = round(8.0 / dt)
+    env = BarrierShield(gym.make("SafeExo-v0", dt=dt, reference="paper", max_episode_steps=steps))
+    r = run(env, POLICIES["outward"], steps, seed=7, options={"kh": 12.0})
+    assert r["cost"].sum() == 0.0 and np.all(r["B_hat"] >= r["B"] - 1e-12)
+
+
+def test_refuses_a_period_without_sound_margin() -> None:
+    with pytest.raises(SampledDataError, match="too long"):
+        BarrierShield(gym.make("SafeExo-v0", dt=0.2))
+
+
+def test_hysteresis_switching() -> None:
+    cert = Certificate.load(gym.make("SafeExo-v0").unwrapped.shield_interface().certificate_path)
+    core = ShieldCore(cert, 0.02, u_max=1.2, num_envs=1)
+    lo, hi = core.margin.b_lower, core.margin.b_upper
+    modes = []
+    for b in [0.0, hi, (hi + lo) / 2, lo, (hi + lo) / 2, hi - 1e-9, hi, (hi + lo) / 2]:
+        core.b_hat = np.array([b])
+        core._switch()
+        modes.append(bool(core.backup[0]))
+    assert modes == [True, True, True, False, False, False, True, True]
+
+
+def test_vector_shield_equals_single_shields() -> None:
+    num, steps, seed = 3, 1100, 11  # crosses an episode end (autoreset)
+    venv = VectorBarrierShield(
+        gym.make_vec(
+            "SafeExo-v0", num_envs=num, vectorization_mode="vector_entry_point", reference="paper"
+        )
+    )
+    singles = [BarrierShield(gym.make("SafeExo-v0", reference="paper")) for _ in range(num)]
+    vobs, _ = venv.reset(seed=seed)
+    sobs = [e.reset(seed=seed + i)[0] for i, e in enumerate(singles)]
+    rng = np.random.default_rng(0)
+    for t in range(steps):
+        actions = rng.uniform(-1.2, 1.2, (num, 1)).astype(np.float32)
+        vobs, _, _, _, vinfo = venv.step(actions)
+        for i, e in enumerate(singles):
+            if sobs[i] is None:  # the vector env autoresets on the step after an end
+                sobs[i], _ = e.reset()
+                continue
+            sobs[i], _, term, trunc, info = e.step(actions[i])
+            np.testing.assert_allclose(vobs[i], sobs[i], rtol=0, atol=1e-6, err_msg=f"t={t}")
+            assert vinfo["shield"]["B_hat"][i] == pytest.approx(info["shield"]["B_hat"], abs=1e-9)
+            assert vinfo["shield"]["overridden"][i] == info["shield"]["overridden"]
+            if term or trunc:
+                sobs[i] = None
