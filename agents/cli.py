@@ -108,7 +108,13 @@ def _run_synthesize(args: argparse.Namespace) -> int:
 
 
 # -- entry point ---------------------------------------------------------------------------------
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_synthesize]
+def _add_reproduce(sub: argparse._SubParsersAction) -> None:
+    from agents.reproduce import add_reproduce_parser
+
+    add_reproduce_parser(sub)
+
+
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_synthesize, _add_reproduce]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -125,7 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``safe-exo``; returns the exit status (argparse usage errors exit with 2)."""
     args = build_parser().parse_args(argv)
-    handler: Handler = args.handler
+    handler: Handler = getattr(args, "handler", None) or args.func
     try:
         return handler(args)
     except (ShieldError, OSError) as exc:

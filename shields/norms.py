@@ -11,14 +11,17 @@ for ``z = Q(γ)⁻¹ x``. Weak duality gives, for every ``γ``, the certificate
 
     f(γ) / (1 + η) ≤ ‖x‖_c² ≤ f(γ),    η = max_j zᵀ Q_j z / f(γ) - 1 ≥ 0,
 
-and ``η = 0`` exactly at the optimum (the KKT conditions). Evaluation uses no solver:
+and ``η = 0`` exactly at the optimum (the KKT conditions). Every value returned is
+``f(γ)`` at a feasible ``γ``, so even an unconverged iteration could only over-estimate the
+norm (the safe side for a barrier). Evaluation uses no solver:
 
 * one ellipsoid left: a precomputed Cholesky factor;
 * two: simultaneous diagonalisation ``Q_a = L Lᵀ``, ``L⁻¹ Q_b L⁻ᵀ = V Λ Vᵀ``, ``w = Vᵀ L⁻¹ x``
   turns ``f`` into ``Σ_i w_i² / (λ_i + γ (1 - λ_i))``; for ``n = 2`` its minimiser is closed
   form, otherwise a bracketed Newton iteration on ``f'`` finds it to machine precision;
-* three or more: an active-set projected Newton method over the simplex, vectorised over rows,
-  stopped by the duality-gap certificate above.
+* three or more: the best point on the simplex edges (each edge solved exactly as above) and,
+  when it fails the KKT test, an active-set projected Newton method over the simplex from
+  there, vectorised over rows and stopped by the duality-gap certificate above.
 
 Ellipsoids contained in another one (``Q_j ⪯ Q_k``) never change the hull; they are dropped
 at construction (their weight is reported as 0). Accuracy is to a few ulps times the condition
@@ -166,6 +169,19 @@ class CompositeNorm:
             self._mode = "general"
             self._Qs = np.stack([mats[j] for j in keep])
             self._Linv = np.stack([Linv[j] for j in keep])
+            self._pairs = None
+            if method == "auto":  # every edge of the simplex, diagonalised for the warm start
+                pairs = [(a, b) for a in range(len(keep)) for b in range(a + 1, len(keep))]
+                eig = [
+                    np.linalg.eigh(self._Linv[a] @ self._Qs[b] @ self._Linv[a].T) for a, b in pairs
+                ]
+                self._pairs = (
+                    np.array(pairs),
+                    np.stack(
+                        [V.T @ self._Linv[a] for (a, _), (_, V) in zip(pairs, eig, strict=True)]
+                    ),
+                    np.stack([lam for lam, _ in eig]),
+                )
 
     @staticmethod
     def _undominated(mats: list[np.ndarray], Linv: list[np.ndarray]) -> list[int]:
@@ -196,7 +212,6 @@ class CompositeNorm:
             self._scalar = (t[0, 0], t[0, 1], t[1, 0], t[1, 1], lam[0], lam[1],
                             math.sqrt(1.0 - lam[0]), math.sqrt(lam[1] - 1.0),
                             1.0 - lam[0], lam[1] - 1.0)  # fmt: skip
-            self._r = np.sqrt(np.abs(self._c))
 
     # ----------------------------------------------------------------------------- core
     def _solve(
@@ -213,7 +228,7 @@ class CompositeNorm:
             return (f, np.ones((X.shape[0], 1)), W @ self._T) if full else (f, None, None)
         if self._mode == "pair":
             W = X @ self._T.T
-            gam = self._gamma2(W) if self.n == 2 else self._gamma_newton(W)
+            gam = _edge_gamma(W, self._lam)
             Wd = W / (self._lam + gam[:, None] * self._c)
             f = np.einsum("mi,mi->m", W, Wd)
             if not full:
@@ -221,51 +236,30 @@ class CompositeNorm:
             return f, np.stack([gam, 1.0 - gam], axis=1), Wd @ self._T
         scale = np.max(np.abs(X), axis=1, keepdims=True)
         scale[scale == 0.0] = 1.0
-        f, gam, z = _simplex_min(X / scale, self._Qs, self._Linv)
+        Xs = X / scale
+        f, gam, z = _simplex_min(Xs, self._Qs, self._Linv, self._edge_start(Xs))
         return f * scale[:, 0] ** 2, gam, z * scale
 
-    def _gamma2(self, W: np.ndarray) -> np.ndarray:
-        """Closed-form minimiser for n = 2 (λ_1 < 1 < λ_2).
+    def _edge_start(self, X: np.ndarray) -> np.ndarray | None:
+        """The best point on the simplex edges (vertices included), exact per edge.
 
-        ``f'(γ) = 0`` reads ``s_1 / d_1 = s_2 / d_2`` with ``s_i = |w_i| sqrt|1 - λ_i|``, a linear
-        equation ``s_1 d_2(γ) - s_2 d_1(γ) = 0`` whose left side falls with γ, so clipping its
-        root to ``[0, 1]`` picks the optimal endpoint when the root lies outside.
+        Most optima have at most two active ellipsoids (generically at most ``n``), so this
+        often already passes the KKT test and the simplex search stops at once.
         """
-        lam = self._lam
-        S = np.abs(W) * self._r
-        num = S[:, 0] * lam[1] - S[:, 1] * lam[0]
-        den = S[:, 0] * (lam[1] - 1.0) + S[:, 1] * (1.0 - lam[0])
-        # den = 0 only at x = 0, where num = 0 too and any γ is optimal
-        return np.clip(num / np.maximum(den, np.finfo(float).tiny), 0.0, 1.0)
-
-    def _gamma_newton(self, W: np.ndarray) -> np.ndarray:
-        """Minimiser of the convex ``f(γ) = Σ w_i² / d_i(γ)`` on [0, 1]: bracketed Newton on f'."""
-        lam, c = self._lam, self._c
-        W2 = W * W
-        fp0 = -(W2 @ (c / lam**2))
-        fp1 = -(W2 @ c)
-        gam = np.where(fp0 >= 0.0, 0.0, 1.0)  # f' rises; f'(0) ≥ 0 -> 0, f'(1) ≤ 0 -> 1
-        idx = np.flatnonzero((fp0 < 0.0) & (fp1 > 0.0))
-        W2 = W2[idx]
-        lo, hi = np.zeros(idx.size), np.ones(idx.size)
-        g = fp0[idx] / (fp0[idx] - fp1[idx])
-        for _ in range(_NEWTON_ITER):
-            if idx.size == 0:
-                break
-            D = lam + g[:, None] * c
-            A = W2 * c / (D * D)
-            fp = -A.sum(axis=1)
-            fpp = 2.0 * np.einsum("mi,mi->m", A, c / D)
-            lo = np.where(fp < 0.0, g, lo)
-            hi = np.where(fp > 0.0, g, hi)
-            gn = g - fp / fpp
-            out = ~((gn >= lo) & (gn <= hi))
-            gn[out] = 0.5 * (lo[out] + hi[out])
-            done = (np.abs(gn - g) <= 4.0 * _EPS) | (hi - lo <= 4.0 * _EPS)
-            gam[idx[done]] = gn[done]
-            idx, W2, g, lo, hi = (v[~done] for v in (idx, W2, gn, lo, hi))
-        gam[idx] = g
-        return gam
+        if self._pairs is None:
+            return None
+        idx, T, lam = self._pairs
+        m, P = X.shape[0], len(idx)
+        W = np.einsum("pab,mb->mpa", T, X).reshape(m * P, self.n)
+        lam_rows = np.broadcast_to(lam, (m, P, self.n)).reshape(m * P, self.n)
+        g = _edge_gamma(W, lam_rows)
+        f = np.einsum("ki,ki->k", W, W / (lam_rows + g[:, None] * (1.0 - lam_rows)))
+        best = f.reshape(m, P).argmin(axis=1)
+        g = g.reshape(m, P)[np.arange(m), best]
+        start = np.zeros((m, self._Qs.shape[0]))
+        start[np.arange(m), idx[best, 0]] = g
+        start[np.arange(m), idx[best, 1]] += 1.0 - g
+        return start
 
     def _full_weights(self, gam: np.ndarray) -> np.ndarray:
         out = np.zeros((gam.shape[0], self.n_ellipsoids))
@@ -369,12 +363,71 @@ class CompositeNorm:
         return f"CompositeNorm(n={self.n}, n_ellipsoids={self.n_ellipsoids}, mode={self._mode!r})"
 
 
+def _edge_gamma(W: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """Minimiser on [0, 1] of the convex ``f(γ) = Σ_i w_i² / d_i(γ)``, ``d_i = λ_i + γ(1 - λ_i)``.
+
+    :param W: the diagonalised states ``(m, n)``.
+    :param lam: the generalised eigenvalues, ``(n,)`` or one row per state ``(m, n)``.
+    """
+    if W.shape[1] == 2 and np.all((lam[..., 0] < 1.0) & (lam[..., 1] > 1.0)):
+        return _edge_gamma_2(W, lam)
+    return _edge_gamma_newton(W, np.broadcast_to(lam, W.shape))
+
+
+def _edge_gamma_2(W: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """Closed form for n = 2 with ``λ_1 < 1 < λ_2``.
+
+    ``f'(γ) = 0`` reads ``s_1 / d_1 = s_2 / d_2`` with ``s_i = |w_i| sqrt|1 - λ_i|``, a linear
+    equation ``s_1 d_2(γ) - s_2 d_1(γ) = 0`` whose left side falls with γ, so clipping its
+    root to ``[0, 1]`` picks the optimal endpoint when the root lies outside.
+    """
+    l1, l2 = lam[..., 0], lam[..., 1]
+    s1 = np.abs(W[:, 0]) * np.sqrt(1.0 - l1)
+    s2 = np.abs(W[:, 1]) * np.sqrt(l2 - 1.0)
+    num = s1 * l2 - s2 * l1
+    den = s1 * (l2 - 1.0) + s2 * (1.0 - l1)
+    # den = 0 only at x = 0, where num = 0 too and any γ is optimal
+    return np.clip(num / np.maximum(den, np.finfo(float).tiny), 0.0, 1.0)
+
+
+def _edge_gamma_newton(W: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """Any n: bracketed Newton on the increasing ``f'``, bisecting when a step leaves [lo, hi]."""
+    c = 1.0 - lam
+    W2 = W * W
+    fp0 = -np.einsum("mi,mi->m", W2, c / lam**2)
+    fp1 = -np.einsum("mi,mi->m", W2, c)
+    gam = np.where(fp0 >= 0.0, 0.0, 1.0)  # f' rises; f'(0) ≥ 0 -> 0, f'(1) ≤ 0 -> 1
+    idx = np.flatnonzero((fp0 < 0.0) & (fp1 > 0.0))
+    W2, lam, c = W2[idx], lam[idx], c[idx]
+    lo, hi = np.zeros(idx.size), np.ones(idx.size)
+    g = fp0[idx] / (fp0[idx] - fp1[idx])
+    for _ in range(_NEWTON_ITER):
+        if idx.size == 0:
+            break
+        D = lam + g[:, None] * c
+        A = W2 * c / (D * D)
+        fp = -A.sum(axis=1)
+        fpp = 2.0 * np.einsum("mi,mi->m", A, c / D)
+        lo = np.where(fp < 0.0, g, lo)
+        hi = np.where(fp > 0.0, g, hi)
+        gn = g - fp / fpp
+        out = ~((gn >= lo) & (gn <= hi))
+        gn[out] = 0.5 * (lo[out] + hi[out])
+        done = (np.abs(gn - g) <= 4.0 * _EPS) | (hi - lo <= 4.0 * _EPS)
+        gam[idx[done]] = gn[done]
+        keep = ~done
+        idx, W2, lam, c, g, lo, hi = (v[keep] for v in (idx, W2, lam, c, gn, lo, hi))
+    gam[idx] = g
+    return gam
+
+
 def _simplex_min(
-    X: np.ndarray, Qs: np.ndarray, Linv: np.ndarray
+    X: np.ndarray, Qs: np.ndarray, Linv: np.ndarray, start: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Minimise ``f(γ) = xᵀ Q(γ)⁻¹ x`` over the simplex for each row of ``X`` (19)-(20).
 
-    Active-set projected Newton: start at the best vertex; on the current face take the Newton
+    Active-set projected Newton: start at ``start`` (default: the best vertex), whose support
+    is the first active set; on the current face take the Newton
     step (pseudo-inverse of the projected Hessian ``H = 2 Wᵀ Q(γ)⁻¹ W``, ``W = [Q_j z]``, whose
     null directions leave ``f`` unchanged), with a ratio test that drops a weight hitting 0 and
     Armijo backtracking; free a vertex ``j`` once its violation ``zᵀ Q_j z - f`` exceeds the
@@ -384,10 +437,11 @@ def _simplex_min(
     """
     m, n = X.shape
     N = Qs.shape[0]
-    Y = np.einsum("jab,mb->mja", Linv, X)
-    j0 = np.einsum("mja,mja->mj", Y, Y).argmin(axis=1)
-    gamma = np.zeros((m, N))
-    gamma[np.arange(m), j0] = 1.0
+    if start is None:
+        Y = np.einsum("jab,mb->mja", Linv, X)
+        start = np.zeros((m, N))
+        start[np.arange(m), np.einsum("mja,mja->mj", Y, Y).argmin(axis=1)] = 1.0
+    gamma = start
     active = gamma > 0.0
     f_out, z_out = np.empty(m), np.empty((m, n))
     todo = np.arange(m)

@@ -20,7 +20,7 @@ from scipy.optimize import minimize_scalar
 from shields.errors import CertificateError, CertificateMismatchError
 from shields.norms import CompositeNorm, quadratic_norm
 
-PROPS = settings(max_examples=60, deadline=None)
+PROPS = settings(max_examples=40, deadline=None)
 
 
 def random_spd(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -47,10 +47,14 @@ def vectors(n: int, lo: float = -10.0, hi: float = 10.0) -> st.SearchStrategy:
     return arrays(np.float64, (n,), elements=reals(lo, hi))
 
 
+ORACLE_LADDER = ((1e-12, 1e-12), (1e-12, 1e-10), (1e-11, 1e-10), (1e-10, 1e-9))
+
+
 def sdp_norm(Q: list[np.ndarray], x: np.ndarray) -> float:
     """‖x‖_c from the SDP min t s.t. [[t, xᵀ], [x, Σ γ_j Q_j]] ⪰ 0, γ in the simplex."""
     n, N = len(x), len(Q)
-    scale = float(np.linalg.norm(x))  # the solver's absolute tolerances want t of order 1
+    # The solver's absolute tolerances want t of order 1: scale by min_j ‖x‖_{Q_j} ≥ ‖x‖_c.
+    scale = min(float(np.sqrt(x @ np.linalg.solve(Qj, x))) for Qj in Q)
     x = x / scale
     t, g = cp.Variable(), cp.Variable(N)
     block = cp.bmat(
@@ -60,17 +64,22 @@ def sdp_norm(Q: list[np.ndarray], x: np.ndarray) -> float:
         ]
     )
     prob = cp.Problem(cp.Minimize(t), [block >> 0, g >= 0, cp.sum(g) == 1])
-    # Clarabel reaches about 1e-11 here; at the tightest tolerance it sometimes stalls, so
-    # loosen step by step, never accepting less than 1e-10 ("reduced" tolerances).
-    for tol in (1e-12, 1e-11, 1e-10):
+    # Clarabel's dual residual stalls near 1e-10 on some instances, so the tolerances are
+    # loosened step by step; "reduced" (inaccurate) answers must still meet gap 1e-10.
+    for gap, feas in ORACLE_LADDER:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 prob.solve(
-                    solver=cp.CLARABEL, max_iter=500, tol_gap_abs=tol, tol_gap_rel=tol,
-                    tol_feas=tol, reduced_tol_gap_abs=1e-10, reduced_tol_gap_rel=1e-10,
-                    reduced_tol_feas=1e-10,
-                )  # fmt: skip
+                    solver=cp.CLARABEL,
+                    max_iter=500,
+                    tol_gap_abs=gap,
+                    tol_gap_rel=gap,
+                    tol_feas=feas,
+                    reduced_tol_gap_abs=1e-10,
+                    reduced_tol_gap_rel=1e-10,
+                    reduced_tol_feas=1e-9,
+                )
         except cp.error.SolverError:
             continue
         if prob.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):

@@ -1,0 +1,488 @@
+"""``safe-exo reproduce``: the paper's Section V (synthesis figures and Fig. 5) from this project.
+
+Everything is drawn from the project's own pieces: the certificate of :func:`shields.synthesize`
+for :func:`shields.paper_problem`, the ``SafeExo-v0`` env (its exact sampled-data dynamics, the
+paper's reference) and :class:`shields.BarrierShield` with its own estimator. There is no
+separate simulation: the true state ``x`` is read from ``info["privileged"]`` (evaluation
+only; the shield never reads it), ``B̂`` (35) from ``info["shield"]["B_hat"]`` and the vertex
+estimates ``x̂_i`` (13) from the shield's own estimator model, fed what the shield saw (its
+``B̂`` is checked against the shield's to rounding).
+
+Experiments (Section V.B): (a) release near ``∂Ω_c`` with ``ẏ = 0``, zero nominal input, backup
+``u = k y`` always on, 0-4 s; (b) start at the origin, a nominal tracker of the unsafe
+reference ``1.2 sin(0.05·2π t)`` behind the hybrid shield (``B̄ = −0.01``, ``B_ = −0.02``),
+0-20 s. Outputs in ``--out``: ``fig5.png``, ``fig5.pdf``, ``reproduce.json`` (figures and
+per-experiment summaries) and ``traces.npz`` (the recorded signals), all written atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.io import atomic_write_bytes, save_figure, write_json
+from shields.certificate import Certificate, decay_lmi, decay_rate
+from shields.plant import canonical_form
+from shields.problem import PAPER_A_HAT, PAPER_ALPHA, PAPER_ALPHA0
+
+#: Release point of experiment (a): ``RELEASE_LEVEL · d/‖d‖_c`` along ``d = RELEASE_DIRECTION``
+#: (the paper's second ellipsoid direction: ``ẏ = −12 x1 + x2 = 0``, a force held near its limit).
+RELEASE_DIRECTION = (1.0, 12.0)
+RELEASE_LEVEL = 0.99
+#: The paper's human stiffness in both runs and its thresholds of experiment (b).
+PAPER_KH = 8.0
+PAPER_B_UPPER = -0.01
+PAPER_B_LOWER = -0.02
+#: Slack on α when checking that the paper's ``â`` is feasible for our ``Q_j`` in (34).
+FEASIBILITY_SLACK = 1e-3
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class SineTracker:
+    """Feedforward + P tracker of the observed reference: ``u = r + kp (r − y)``, clipped to ``ū``.
+
+    The plant's static gain is 1 at every ``kh``, so ``u = r`` alone tracks slowly varying
+    references; it follows ``1.2 sin(·)`` and therefore asks for ``|y| > 1`` (unsafe).
+
+    :param kp: proportional gain on the force error.
+    :param u_max: actuator scale ``ū`` (action ``= u/ū``).
+    :param y_index: index of ``y/y_max`` in the observation.
+    :param ref_index: index of ``ref/y_max`` in the observation.
+    """
+
+    kp: float = 2.0
+    u_max: float = 1.2
+    y_index: int = 0
+    ref_index: int = 2
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        y, r = float(obs[self.y_index]), float(obs[self.ref_index])
+        u = r + self.kp * (r - y)
+        return np.array([np.clip(u / self.u_max, -1.0, 1.0)], dtype=np.float32)
+
+
+def zero_policy(obs: np.ndarray) -> np.ndarray:
+    """The zero nominal input of experiment (a)."""
+    return np.zeros(1, dtype=np.float32)
+
+
+@dataclass(frozen=True, eq=False)
+class Trace:
+    """Signals of one run on the control grid, ``K`` steps, ``K + 1`` samples.
+
+    :param t: sample times ``(K+1,)``.
+    :param x: true state ``(K+1, n)`` (privileged, evaluation only).
+    :param x_hat: vertex estimates ``(K+1, n_vertices, n)`` (NaN for an unshielded run).
+    :param b_hat: ``B̂`` at each sample (NaN unshielded).
+    :param ref: reference force at each sample.
+    :param active: backup applied over step ``k`` ``(K,)``.
+    :param cost: the env's ``info["cost"]`` per step ``(K,)``.
+    :param estimator_mismatch: ``max |B̂_replayed − B̂_shield|`` (see ``_EstimateRecorder``).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    x_hat: np.ndarray
+    b_hat: np.ndarray
+    ref: np.ndarray
+    active: np.ndarray
+    cost: np.ndarray
+    estimator_mismatch: float
+
+
+class _EstimateRecorder:
+    """The vertex estimates ``x̂_i`` (13) of a shield, for plotting.
+
+    The single-env wrapper runs a scalar kernel whose state is not in ``x`` coordinates, so the
+    shield's own :class:`BatchEstimator` (built on the shield's own model) is fed exactly what
+    the shield saw: the measured ``y`` and the applied ``u``. Its ``B̂`` must equal the one the
+    shield reports; the largest difference is kept as a check.
+    """
+
+    def __init__(self, shield: Any) -> None:
+        from shields.estimator import BatchEstimator
+
+        self._est = BatchEstimator(shield.core.model, 1)
+        self._amap = shield.interface.action_map
+        self._omap = shield.interface.output_map
+        self._y = np.zeros(1)
+        self.mismatch = 0.0
+
+    def reset(self, obs: np.ndarray) -> np.ndarray:
+        self._est.reset()
+        self._y = np.atleast_1d(self._omap.to_y(obs))
+        return self._est.vertex_estimates()[0].copy()
+
+    def step(self, obs: np.ndarray, shield_info: dict[str, Any]) -> np.ndarray:
+        applied = np.asarray(shield_info["applied_action"], dtype=float).reshape(-1)[:1]
+        y = np.atleast_1d(self._omap.to_y(obs))
+        self._est.update(self._y, y, self._amap.to_u(applied))
+        self._y = y
+        gap = abs(float(self._est.barrier_bound()[0]) - float(shield_info["B_hat"]))
+        self.mismatch = max(self.mismatch, gap)
+        return self._est.vertex_estimates()[0].copy()
+
+
+def run_experiment(
+    cert: Certificate | None,
+    *,
+    x0: np.ndarray,
+    seconds: float,
+    policy: Policy,
+    kh: float = PAPER_KH,
+    shield_kwargs: dict[str, Any] | None = None,
+) -> tuple[Trace, Any]:
+    """Roll ``policy`` out on ``SafeExo-v0`` from ``x0``, behind a shield unless ``cert`` is None.
+
+    :return: the trace and the shield (or the bare env when ``cert`` is None).
+    """
+    import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
+    from shields.wrapper import BarrierShield
+
+    env = gym.make("SafeExo-v0", reference="paper")
+    runner: Any = env
+    if cert is not None:
+        runner = BarrierShield(env, certificate=cert, **(shield_kwargs or {}))
+    steps = round(seconds / env.unwrapped.dt)
+    obs, info = runner.reset(seed=0, options={"state": np.asarray(x0, float), "kh": kh})
+    n = len(info["privileged"]["x"])
+    rec = _EstimateRecorder(runner) if cert is not None else None
+    xs, refs = [info["privileged"]["x"]], [info["ref"]]
+    xh = [rec.reset(obs) if rec else np.full((1, n), np.nan)]
+    bh = [info["shield"]["B_hat"] if rec else np.nan]
+    act, cost = np.zeros(steps, dtype=bool), np.zeros(steps)
+    for k in range(steps):
+        obs, _, terminated, truncated, info = runner.step(policy(obs))
+        xs.append(info["privileged"]["x"])
+        refs.append(info["ref"])
+        cost[k] = info["cost"]
+        if rec is not None:
+            xh.append(rec.step(obs, info["shield"]))
+            bh.append(info["shield"]["B_hat"])
+            act[k] = info["shield"]["active"]
+        else:
+            xh.append(xh[0])
+            bh.append(np.nan)
+        if (terminated or truncated) and k < steps - 1:
+            raise RuntimeError(f"the episode ended after {k + 1} of {steps} steps")
+    trace = Trace(
+        t=env.unwrapped.dt * np.arange(steps + 1),
+        x=np.array(xs),
+        x_hat=np.array(xh),
+        b_hat=np.array(bh),
+        ref=np.array(refs),
+        active=act,
+        cost=cost,
+        estimator_mismatch=rec.mismatch if rec else float("nan"),
+    )
+    return trace, runner
+
+
+def summarize(trace: Trace, cert: Certificate) -> dict[str, Any]:
+    """Per-experiment figures: the gap ``min_t (B̂ − B)`` (≥ 0 by (35)), peaks and backup time."""
+    norm = cert.norm(trace.x)
+    return {
+        "seconds": float(trace.t[-1]),
+        "steps": len(trace.active),
+        "min_gap_b_hat_minus_b": float(np.min(trace.b_hat - (norm - 1.0))),
+        "max_abs_y": float(np.abs(trace.x[:, 0]).max()),
+        "max_norm_c": float(norm.max()),
+        "initial_norm_c": float(norm[0]),
+        "final_norm_c": float(norm[-1]),
+        "backup_fraction": float(np.mean(trace.active)),
+        "cost_total": float(trace.cost.sum()),
+        "estimator_replay_mismatch": trace.estimator_mismatch,
+    }
+
+
+def paper_figures(cert: Certificate) -> dict[str, Any]:
+    """Our synthesis figures beside the paper's, and whether the paper's ``â`` is feasible (34).
+
+    The optimum of (34) is flat along a curve of ``â``, so our ``â`` may differ; the paper's is
+    checked at our ``Q_j``: ``λ_max(A0(â_p) Q_j + Q_j A0(â_p)ᵀ + 2 (α − slack) Q_j) ≤ 0``.
+    """
+    a_paper = np.array(PAPER_A_HAT)
+    A0p = canonical_form(a_paper, np.zeros_like(a_paper))[0]
+    eigs = [decay_lmi(A0p, Qj, cert.alpha - FEASIBILITY_SLACK)[0] for Qj in cert.Q]
+    return {
+        "ours": {
+            "rho": list(cert.rho),
+            "a_hat": cert.a_hat.tolist(),
+            "alpha": cert.alpha,
+            "alpha0": cert.alpha0,
+            "Q": [Qj.tolist() for Qj in cert.Q],
+            "directions": cert.directions.tolist(),
+            "k": cert.k,
+        },
+        "paper": {
+            "rho": None,
+            "a_hat": list(PAPER_A_HAT),
+            "alpha": PAPER_ALPHA,
+            "alpha0": PAPER_ALPHA0,
+        },
+        "paper_a_hat_check": {
+            "slack": FEASIBILITY_SLACK,
+            "max_eig": eigs,
+            "feasible": bool(max(eigs) <= 0.0),
+            "decay_rate": decay_rate(A0p, cert.Q),
+        },
+    }
+
+
+# -- Fig. 5 --------------------------------------------------------------------------------------
+def ellipse_boundary(Q: np.ndarray, num: int = 361) -> np.ndarray:
+    """Boundary of ``Ω_p = {x : xᵀ Q⁻¹ x ≤ 1}`` (15): ``L [cos θ, sin θ]`` with ``Q = L Lᵀ``."""
+    th = np.linspace(0.0, 2.0 * np.pi, num)
+    return (np.linalg.cholesky(Q) @ np.vstack([np.cos(th), np.sin(th)])).T
+
+
+def hull_boundary(cert: Certificate, num: int = 721) -> np.ndarray:
+    """Boundary of ``Ω_c`` (21): ``d(θ)/‖d(θ)‖_c``, directions scaled to the ellipsoids' extent."""
+    th = np.linspace(0.0, 2.0 * np.pi, num)
+    extent = np.sqrt(np.max([np.diag(Qj) for Qj in cert.Q], axis=0))
+    d = np.vstack([np.cos(th), np.sin(th)]).T * extent
+    return d / cert.norm(d)[:, None]
+
+
+def backup_intervals(active: np.ndarray, t: np.ndarray) -> list[tuple[float, float]]:
+    """Maximal ``[t_a, t_b)`` with the backup held over every step ``a ≤ k < b``."""
+    edges = np.diff(np.concatenate([[0], active.astype(int), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return [(float(t[a]), float(t[b])) for a, b in zip(starts, stops, strict=True)]
+
+
+_VERTEX_STYLE = (("tab:green", "--"), ("tab:purple", ":"))
+
+
+def _phase(ax: Any, cert: Certificate, trace: Trace, free: Trace | None, title: str) -> None:
+    for j, Qj in enumerate(cert.Q):
+        e = ellipse_boundary(Qj)
+        ax.plot(*e.T, color="0.5", lw=0.8, ls="--", label=r"$\Omega_{pj}$" if j == 0 else None)
+    hull = hull_boundary(cert)
+    ax.fill(*hull.T, color="0.93", zorder=0)
+    ax.plot(*hull.T, color="k", lw=1.6, label=r"$\Omega_c$")
+    x1 = np.array([-1.5, 1.5])
+    for i, f in enumerate(cert.spec.F):
+        for s in (1.0, -1.0):  # f x = ±1 solved for x2 (f[1] ≠ 0 on the exoskeleton)
+            ax.plot(x1, (s - f[0] * x1) / f[1], color="tab:red", lw=1.0, ls="-.",
+                    label=r"$|f x| = 1$ (edge of $X$)" if (i, s) == (0, 1.0) else None)
+    y_lim = cert.u_max / abs(cert.k)
+    for s in (1.0, -1.0):
+        ax.axvline(s * y_lim, color="tab:orange", lw=1.0, ls=":",
+                   label=rf"$|x_1| = \bar u/|k| = {y_lim:g}$" if s > 0 else None)
+    if free is not None:
+        ax.plot(*free.x.T, color="0.45", lw=1.0, ls=(0, (4, 2)), label=r"$x$ without shield")
+    # x first and wide, the estimates on top: where they coincide both stay visible.
+    ax.plot(*trace.x.T, color="tab:blue", lw=2.4, alpha=0.8, label=r"$x$ (true, $k_h = 8$)")
+    ax.plot(*trace.x[0], "o", color="tab:blue", ms=4)
+    for i in range(trace.x_hat.shape[1]):
+        colour, ls = _VERTEX_STYLE[i % 2]
+        ax.plot(*trace.x_hat[:, i].T, lw=1.0, ls=ls, color=colour,
+                label=rf"$\hat x_{i + 1}$ ($k_h = {cert.plant.b[i][-1]:g}$)")
+    top = 1.1 * float(np.abs(hull[:, 1]).max())
+    ax.set(xlim=(-1.25, 1.25), ylim=(-top, top), xlabel=r"$x_1 = y$", ylabel=r"$x_2$",
+           title=title)
+    ax.grid(alpha=0.3, lw=0.5)
+
+
+def _barrier(ax: Any, cert: Certificate, trace: Trace, requested: tuple[float, float],
+             used: tuple[float, float], shade: float = 0.2) -> None:
+    for j, (a, b) in enumerate(backup_intervals(trace.active, trace.t)):
+        ax.axvspan(a, b, color="tab:orange", alpha=shade, lw=0,
+                   label="backup $u = ky$ on" if j == 0 else None)
+    ax.plot(trace.t, cert.norm(trace.x) - 1.0, color="tab:blue", lw=1.4,
+            label=r"$B_c = \|x\|_c - 1$")
+    ax.plot(trace.t, trace.b_hat, color="tab:red", lw=1.4, label=r"$\max_i \hat B_c$")
+    for value, name, ls in zip(requested, (r"\bar B", r"\underline{B}"), ("--", ":"),
+                               strict=True):
+        ax.axhline(value, color="k", lw=0.8, ls=ls, label=f"${name} = {value:g}$")
+    for value, req in zip(used, requested, strict=True):
+        if not np.isclose(value, req):  # drawn only when the sampled-data margin tightened it
+            ax.axhline(value, color="0.5", lw=0.8, ls="-.", label=f"used: {value:.3g}")
+    ax.grid(alpha=0.3, lw=0.5)
+
+
+def plot_fig5(cert: Certificate, trace_a: Trace, trace_b: Trace, free_b: Trace | None,
+              margin: Any, requested: tuple[float, float]) -> Any:
+    """Fig. 5 as one four-panel figure: phase plots (a), (b) and barriers (c), (d)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(12.0, 6.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    grid = fig.add_gridspec(2, 3, width_ratios=(1.0, 1.0, 1.3))
+    ax_a, ax_b = fig.add_subplot(grid[:, 0]), fig.add_subplot(grid[:, 1])
+    ax_c, ax_d = fig.add_subplot(grid[0, 2]), fig.add_subplot(grid[1, 2])
+    _phase(ax_a, cert, trace_a, None, r"(a) released near $\partial\Omega_c$, backup always on")
+    _phase(ax_b, cert, trace_b, free_b, "(b) unsafe sinusoid, hybrid shield on")
+    used = (margin.b_upper, margin.b_lower)
+    for ax, trace, title in ((ax_c, trace_a, "(c) experiment (a)"),
+                             (ax_d, trace_b, "(d) experiment (b)")):
+        _barrier(ax, cert, trace, requested, used)
+        ax.set(xlim=(trace.t[0], trace.t[-1]), ylim=(-1.05, 0.1), xlabel="$t$ (s)",
+               ylabel="$B$", title=title)
+    # The thresholds sit 0.01 apart near 0: a zoom shows the switching between them.
+    zoom = ax_d.inset_axes((0.15, 0.13, 0.23, 0.46))
+    _barrier(zoom, cert, trace_b, requested, used, shade=0.45)
+    zoom.set(xlim=(4.4, 5.4), ylim=(-0.125, 0.005))
+    zoom.tick_params(labelsize=6)
+    ax_d.indicate_inset_zoom(zoom, edgecolor="0.3")
+    handles, labels = ax_b.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower left", ncols=4, fontsize=8, frameon=False)
+    handles, labels = ax_d.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower right", ncols=3, fontsize=8, frameon=False)
+    fig.suptitle(
+        rf"Fig. 5 reproduced ($k = {cert.k:g}$, $\alpha_0 = {cert.alpha0:g}$, "
+        rf"$\alpha = {cert.alpha:.2f}$, true $k_h = {PAPER_KH:g}$, $h = {margin.h:g}$ s): "
+        r"$\max_i \hat B_c \geq B_c$ throughout",
+        fontsize=10,
+    )
+    return fig
+
+
+def _print_figures(fig: dict[str, Any], margin: Any) -> None:
+    ours, paper, chk = fig["ours"], fig["paper"], fig["paper_a_hat_check"]
+    rows = [(f"ρ_{j + 1}", f"{r:.4f}", "n/a") for j, r in enumerate(ours["rho"])]
+    rows += [
+        (f"â{i + 1}", f"{a:.4f}", f"{p:.2f}")
+        for i, (a, p) in enumerate(zip(ours["a_hat"], paper["a_hat"], strict=True))
+    ]
+    rows += [("α", f"{ours['alpha']:.4f}", f"{paper['alpha']:.2f}")]
+    rows += [("α0", f"{ours['alpha0']:.4f}", f"{paper['alpha0']:.2f}")]
+    print("synthesis (33)-(34) for the paper's exoskeleton (Section V):")
+    print(f"  {'':4s} {'ours':>10s} {'paper':>8s}")
+    for name, a, b in rows:
+        print(f"  {name:4s} {a:>10s} {b:>8s}")
+    eig = ", ".join(f"{e:.4g}" for e in chk["max_eig"])
+    verdict = "feasible" if chk["feasible"] else "NOT feasible"
+    print(
+        f"  paper's â = ({paper['a_hat'][0]:.2f}, {paper['a_hat'][1]:.2f}) at our Q_j: "
+        f"λ_max(A0 Q_j + Q_j A0ᵀ + 2(α − {chk['slack']:g}) Q_j) = [{eig}] -> {verdict} "
+        f"(its rate: {chk['decay_rate']:.4f})"
+    )
+    print(
+        f"  sampled-data margin at dt = {margin.h:g} s: rise m = {margin.rise:.4g} per period; "
+        f"thresholds used B̄ = {margin.b_upper:.4g}, B_ = {margin.b_lower:.4g} "
+        f"(requested {PAPER_B_UPPER:g}, {PAPER_B_LOWER:g})"
+    )
+
+
+def _save_traces(path: Path, traces: dict[str, Trace]) -> Path:
+    arrays = {
+        f"{name}_{field}": getattr(tr, field)
+        for name, tr in traces.items()
+        for field in ("t", "x", "x_hat", "b_hat", "ref", "active", "cost")
+    }
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def reproduce(out: Path) -> dict[str, Any]:
+    """Run the synthesis and both experiments, write the figure and JSON to ``out``.
+
+    :return: the contents of ``reproduce.json``.
+    """
+    from shields import paper_problem, synthesize
+
+    start = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cert = synthesize(paper_problem())
+    d = np.array(RELEASE_DIRECTION)
+    x0_a = RELEASE_LEVEL * d / float(cert.norm(d[None, :])[0])
+    trace_a, _ = run_experiment(
+        cert, x0=x0_a, seconds=4.0, policy=zero_policy, shield_kwargs={"always_backup": True}
+    )
+    tracker = SineTracker(u_max=cert.u_max)
+    thresholds = {"b_upper": PAPER_B_UPPER, "b_lower": PAPER_B_LOWER}
+    trace_b, shield_b = run_experiment(
+        cert, x0=np.zeros(cert.n), seconds=20.0, policy=tracker, shield_kwargs=thresholds
+    )
+    trace_free, _ = run_experiment(None, x0=np.zeros(cert.n), seconds=20.0, policy=tracker)
+    margin = shield_b.core.margin
+    figures = paper_figures(cert)
+    _print_figures(figures, margin)
+    traces = {"a": trace_a, "b": trace_b, "b_unshielded": trace_free}
+    fig = plot_fig5(cert, trace_a, trace_b, trace_free, margin, (PAPER_B_UPPER, PAPER_B_LOWER))
+    png = save_figure(fig, out / "fig5.png", dpi=200)
+    pdf = save_figure(fig, out / "fig5.pdf")
+    npz = _save_traces(out / "traces.npz", traces)
+    summary_a, summary_b = summarize(trace_a, cert), summarize(trace_b, cert)
+    result = {
+        "figures": figures,
+        "margin": {
+            "dt": margin.h,
+            "rise": margin.rise,
+            "backup_rate": margin.backup_rate,
+            "b_upper_requested": PAPER_B_UPPER,
+            "b_lower_requested": PAPER_B_LOWER,
+            "b_upper_used": margin.b_upper,
+            "b_lower_used": margin.b_lower,
+        },
+        "experiments": {
+            "a": {
+                "description": "release near ∂Ω_c, zero nominal input, backup always on",
+                "x0": x0_a.tolist(),
+                "kh": PAPER_KH,
+                **summary_a,
+            },
+            "b": {
+                "description": "unsafe reference 1.2 sin(0.05·2π t), hybrid shield",
+                "x0": [0.0] * cert.n,
+                "kh": PAPER_KH,
+                "b_upper": PAPER_B_UPPER,
+                "b_lower": PAPER_B_LOWER,
+                "tracker_kp": tracker.kp,
+                "unshielded_max_abs_y": float(np.abs(trace_free.x[:, 0]).max()),
+                "unshielded_cost_total": float(trace_free.cost.sum()),
+                **summary_b,
+            },
+        },
+        "files": {"png": png.name, "pdf": pdf.name, "traces": npz.name},
+    }
+    for name, s in (("a", summary_a), ("b", summary_b)):
+        print(
+            f"experiment ({name}): min(B̂ − B) = {s['min_gap_b_hat_minus_b']:.4g}, "
+            f"max|y| = {s['max_abs_y']:.4f}, max‖x‖_c = {s['max_norm_c']:.4f}, "
+            f"‖x‖_c {s['initial_norm_c']:.3f} -> {s['final_norm_c']:.3f}, "
+            f"backup {100 * s['backup_fraction']:.1f}% of the time, cost {s['cost_total']:g}"
+        )
+    print(
+        f"  (b) without the shield the same tracker reaches max|y| = "
+        f"{result['experiments']['b']['unshielded_max_abs_y']:.4f}"
+    )
+    result["wall_seconds"] = time.perf_counter() - start
+    path = write_json(out / "reproduce.json", result)
+    print(f"wrote {png}, {pdf}, {path} in {result['wall_seconds']:.1f} s")
+    return result
+
+
+def _run_reproduce(args: argparse.Namespace) -> int:
+    reproduce(args.out)
+    return 0
+
+
+def add_reproduce_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``safe-exo reproduce [--out DIR]``."""
+    p = subparsers.add_parser(
+        "reproduce",
+        help="reproduce the paper's synthesis figures and Fig. 5",
+        description="Print the synthesis figures beside the paper's and regenerate Fig. 5 "
+        "(PNG and PDF) with the project's own env, estimator and shield.",
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("runs/reproduce"), metavar="DIR",
+        help="output directory (default: runs/reproduce)",
+    )
+    p.set_defaults(handler=_run_reproduce)
