@@ -114,7 +114,17 @@ def _add_reproduce(sub: argparse._SubParsersAction) -> None:
     add_reproduce_parser(sub)
 
 
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_synthesize, _add_reproduce]
+def _add_verify(sub: argparse._SubParsersAction) -> None:
+    from agents.verify import add_verify_parser
+
+    add_verify_parser(sub)
+
+
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
+    _add_synthesize,
+    _add_reproduce,
+    _add_verify,
+]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -20,5 +20,5 @@ def paper_certificate() -> Certificate:
 
 @pytest.fixture(scope="session")
 def third_order_certificate() -> Certificate:
-    """A third-order plant with box uncertainty (8 vertices) and three ellipsoids."""
+    """A third-order plant with box uncertainty (16 vertices) and two ellipsoids."""
     return synthesize(load_problem(THIRD_ORDER_TOML))

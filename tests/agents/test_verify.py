@@ -1,0 +1,255 @@
+"""``safe-exo verify``: the shield's guarantee checked by simulation, shielded vs unshielded."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
+from agents import verify
+from agents.verify import Policy, Scenario, add_verify_parser, default_scenarios, run_verify
+from shields import BarrierShield, Certificate, SampledDataError
+
+EXO_CERT = Certificate.load("safe_exo_env/data/exo_certificate.json")
+
+
+def exo_state(kh: float) -> tuple[np.ndarray, np.ndarray]:
+    """Canonical form of ``kh / (s² + 12 s + kh)``, written out independently of the package."""
+    return np.array([[-12.0, 1.0], [-kh, 0.0]]), np.array([0.0, kh])
+
+
+def run_cli(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="safe-exo")
+    add_verify_parser(parser.add_subparsers())
+    args = parser.parse_args(["verify", *argv])
+    return args.handler(args)
+
+
+@pytest.fixture(scope="module")
+def exo_report() -> verify.VerifyReport:
+    return run_verify("exo", episodes=1, steps=400, seed=0)
+
+
+def test_the_default_grid_covers_vertices_interior_starts_references_and_policies() -> None:
+    grid = default_scenarios(verify.TARGETS["exo"]())
+    assert {s.params for s in grid} == {"kh=4", "kh=12", "kh~U(4,12)"}
+    assert {s.start for s in grid} == {"rest", "inside"}
+    assert {s.policy for s in grid} == set(verify.POLICIES)
+    assert {s.reference for s in grid if s.policy == "tracker"} == {"paper", "multisine"}
+    assert len(set(grid)) == len(grid)
+
+
+def test_reduced_verify_shielded_runs_are_clean(exo_report: verify.VerifyReport) -> None:
+    assert exo_report.passed
+    for r in exo_report.results:
+        s = r.shielded
+        assert (s.violating_steps, s.at_samples, s.between_samples, s.breaches) == (0, 0, 0, 0)
+        assert s.steps == 400 and s.max_norm <= 1.0 and s.min_slack >= -1e-9
+    assert exo_report.verdict().startswith("PASS")
+
+
+def test_reduced_verify_same_scenarios_unshielded_violate(exo_report: verify.VerifyReport) -> None:
+    dangerous = [
+        r for r in exo_report.results
+        if r.scenario.policy == "adversary" or r.scenario.reference == "paper"
+    ]  # fmt: skip
+    assert len(dangerous) == 12
+    for r in dangerous:
+        assert r.unshielded.violating_steps > 0 and r.unshielded.max_norm > 1.0
+    for r in exo_report.results:
+        u = r.unshielded
+        assert u.at_samples + u.between_samples == u.violating_steps
+
+
+def test_unshielded_counts_match_an_independent_simulation(
+    exo_report: verify.VerifyReport,
+) -> None:
+    # From rest the adversary pushes +1 all the time: u = 1.2 held, at kh = 12.
+    (row,) = [r for r in exo_report.results if r.scenario.name == "adversary/multisine/kh=12/rest"]
+    A, b = exo_state(12.0)
+    h, fine = 0.02, 40
+    aug = np.zeros((3, 3))
+    aug[:2, :2], aug[:2, 2] = A, b
+    step = expm(aug * h / fine)
+    z, X = np.array([0.0, 0.0, 1.2]), []
+    for _ in range(400 * fine):
+        z = step @ z
+        X.append(z[:2])
+    X = np.array(X)
+    bad = (np.abs(X[:, 0]) > 1.0) | (np.abs(X[:, 1] / 12.0 - X[:, 0]) > 1.0)
+    at_samples = int(bad[fine - 1 :: fine].sum())
+    violating = int(bad.reshape(400, fine).any(axis=1).sum())
+    assert at_samples > 100
+    assert row.unshielded.at_samples == at_samples
+    assert row.unshielded.violating_steps == violating
+
+
+class Recorder(gym.Wrapper):
+    """Logs what every reset asked for."""
+
+    log: list[tuple[int, dict[str, Any]]] = []  # noqa: RUF012
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        Recorder.log.append((seed, dict(options or {})))
+        return self.env.reset(seed=seed, options=options)
+
+
+def test_both_arms_get_identical_seeds_and_starts_inside_omega_c() -> None:
+    base = verify.TARGETS["exo"]()
+    target = dataclasses.replace(
+        base, make_env=lambda ref, dt, steps: Recorder(base.make_env(ref, dt, steps))
+    )
+    Recorder.log.clear()
+    run_verify(target, episodes=3, steps=5, scenarios=[Scenario("random", "multisine",
+                                                                 "kh~U(4,12)", "inside")])
+    shielded, unshielded = Recorder.log[0::2], Recorder.log[1::2]
+    assert len(shielded) == len(unshielded) == 3
+    for (s1, o1), (s2, o2) in zip(shielded, unshielded, strict=True):
+        assert s1 == s2 and o1["kh"] == o2["kh"] and np.array_equal(o1["state"], o2["state"])
+        assert 4.0 <= o1["kh"] <= 12.0 and float(EXO_CERT.norm(o1["state"][None])[0]) < 1.0
+    assert len({s for s, _ in shielded}) == 3
+
+
+def test_the_shield_holds_at_several_periods_with_a_margin_growing_with_dt() -> None:
+    scenarios = [Scenario("tracker", "paper", "kh=12", "rest"),
+                 Scenario("adversary", "multisine", "kh=12", "inside")]  # fmt: skip
+    angle = np.linspace(0.0, 2.0 * np.pi, 2000, endpoint=False)
+    d = np.column_stack([np.cos(angle), np.sin(angle)])
+    ring = d / EXO_CERT.norm(d)[:, None]
+    margins = []
+    for dt in (0.005, 0.02, 0.05):
+        report = run_verify("exo", episodes=1, steps=round(6.0 / dt), dt=dt, scenarios=scenarios)
+        assert report.dt == dt and report.passed
+        assert all(r.unshielded.violating_steps > 0 for r in report.results)
+        m = report.margin["rise"]
+        margins.append(m)
+        # The margin's promise, checked by exact simulation: from level 1 - m no held input at
+        # any vertex leaves Ω_c within the period; and the bound is nearly attained (tight).
+        X0 = ring * (1.0 - m)
+        peak = 0.0
+        for kh in (4.0, 12.0):
+            A, b = exo_state(kh)
+            aug = np.zeros((3, 3))
+            aug[:2, :2], aug[:2, 2] = A, b
+            for u in (-1.2, 1.2):
+                Z = np.hstack([X0, np.full((len(X0), 1), u)])
+                for t in np.linspace(0.0, dt, 21)[1:]:
+                    peak = max(peak, float(EXO_CERT.norm(Z @ expm(aug * t)[:2].T).max()))
+        assert 1.0 - 0.1 * m < peak <= 1.0
+    assert margins[0] < margins[1] < margins[2]
+
+
+def test_a_period_without_a_sound_margin_is_refused(capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SampledDataError, match=r"h=0\.2 s"):
+        run_verify("exo", dt=0.2, episodes=1, steps=5)
+    assert run_cli(["--dt", "0.2", "--quick"]) == 2
+    err = capsys.readouterr().err
+    assert "refuses dt = 0.2 s" in err and "shorter control period" in err
+
+
+def test_paper_experiment_b_through_the_env() -> None:
+    env = gym.make("SafeExo-v0", reference="paper")  # 1000 steps = 20 s at 50 Hz
+    shielded = BarrierShield(env, b_upper=-0.01, b_lower=-0.02)
+    runs = {}
+    for name, arm in (("shielded", shielded), ("unshielded", env)):
+        obs, info = arm.reset(seed=0, options={"kh": 8.0, "state": [0.0, 0.0]})
+        policy = Policy("tracker", np.random.default_rng(0), 0.02, 1.0 / 1.2)
+        xs, costs, done = [info["privileged"]["x"]], [], False
+        while not done:
+            obs, _, terminated, truncated, info = arm.step(policy(obs))
+            xs.append(info["privileged"]["x"])
+            costs.append(info["cost"])
+            done = terminated or truncated
+        runs[name] = (np.array(xs), np.array(costs))
+    X, costs = runs["shielded"]
+    assert len(costs) == 1000 and not costs.any() and np.abs(X[:, 0]).max() <= 1.0
+    assert 0.9 <= EXO_CERT.norm(X).max() <= 1.0
+    X, costs = runs["unshielded"]
+    assert np.abs(X[:, 0]).max() > 1.0 and costs.any()
+
+
+class DropPrivileged(gym.Wrapper):
+    """An env whose info has no privileged key at all."""
+
+    def reset(self, **kwargs: Any):
+        obs, info = self.env.reset(**kwargs)
+        del info["privileged"]
+        return obs, info
+
+    def step(self, action: Any):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        del info["privileged"]
+        return obs, reward, terminated, truncated, info
+
+
+@pytest.mark.parametrize("kind", ["adversary", "bang-bang", "tracker"])
+def test_the_shield_never_reads_privileged_info(kind: str) -> None:
+    x0 = np.array([1.0, 14.0]) / float(EXO_CERT.norm(np.array([[1.0, 14.0]]))[0]) * 0.8
+    runs = []
+    for drop in (False, True):
+        base = gym.make("SafeExo-v0", reference="paper")
+        shielded = BarrierShield(DropPrivileged(base) if drop else base)
+        obs, _ = shielded.reset(seed=5, options={"kh": 6.0, "state": x0})
+        policy = Policy(kind, np.random.default_rng(2), 0.02, 1.0 / 1.2)
+        applied, b_hat, overridden = [], [], 0
+        for _ in range(400):
+            obs, _, _, _, info = shielded.step(policy(obs))
+            assert ("privileged" in info) is not drop
+            applied.append(float(np.ravel(info["shield"]["applied_action"])[0]))
+            b_hat.append(info["shield"]["B_hat"])
+            overridden += info["shield"]["overridden"]
+        runs.append((applied, b_hat))
+        assert overridden > 0
+    assert runs[0] == runs[1]
+
+
+def test_the_reuse_example_passes_the_same_verification() -> None:
+    scenarios = [
+        Scenario("tracker", "sine", "corner a-lo b-hi", "inside"),
+        Scenario("adversary", "sine", "corner random", "inside"),
+        Scenario("bang-bang", "sine", "interior", "inside"),
+        Scenario("random", "sine", "interior", "rest"),
+    ]
+    report = run_verify("third-order", episodes=1, steps=150, scenarios=scenarios)
+    assert report.passed and report.target == "third-order"
+    for r in report.results:
+        assert r.shielded.violating_steps == 0 and r.shielded.breaches == 0
+        assert r.shielded.max_norm <= 1.0
+    assert sum(r.shielded.interventions for r in report.results) > 0
+
+
+def test_a_breached_shield_fails_the_verification(monkeypatch: pytest.MonkeyPatch) -> None:
+    # ε̄0 = 0 claims that the system starts at the origin: false for starts inside Ω_c.
+    base = verify.TARGETS["exo"]()
+    broken = dataclasses.replace(base, make_shield=lambda env: BarrierShield(env, eps0_bound=0.0))
+    monkeypatch.setitem(verify.TARGETS, "exo", lambda: broken)
+    scenario = Scenario("random", "multisine", "kh=4", "inside")
+    report = run_verify("exo", episodes=1, steps=20, scenarios=[scenario])
+    assert not report.passed and report.results[0].shielded.breaches > 0
+    assert report.verdict().startswith("FAIL") and scenario.name in report.verdict()
+    assert run_cli(["--episodes", "1", "--steps", "20"]) == 1
+
+
+def test_cli_prints_the_table_and_writes_json_and_markdown(
+    tmp_path, capsys: pytest.CaptureFixture
+) -> None:
+    argv = ["--episodes", "1", "--steps", "100", "--seed", "3", "--out", str(tmp_path)]
+    assert run_cli(argv) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[-1].startswith("PASS") and "30 scenarios" in lines[-1]
+    data = json.loads((tmp_path / "verify.json").read_text())
+    assert data["passed"] is True and data["seed"] == 3 and data["steps"] == 100
+    assert len(data["scenarios"]) == 30
+    for row in data["scenarios"]:
+        assert row["shielded"]["violating_steps"] == 0 and row["shielded"]["breaches"] == 0
+        assert row["unshielded"]["breaches"] is None
+    markdown = (tmp_path / "verify.md").read_text()
+    assert markdown.count("\n| ") == 32  # header, rule, 30 rows
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["verify.json", "verify.md"]
