@@ -120,10 +120,17 @@ def _add_verify(sub: argparse._SubParsersAction) -> None:
     add_verify_parser(sub)
 
 
+def _add_bench(sub: argparse._SubParsersAction) -> None:
+    from benchmarks.suite import add_bench_parser
+
+    add_bench_parser(sub)
+
+
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_synthesize,
     _add_reproduce,
     _add_verify,
+    _add_bench,
 ]
 
 

@@ -41,6 +41,7 @@ class ShieldCore:
     :param growth: precomputed growth bounds of the certificate (computed if omitted).
     :param always_backup: apply the backup every step (the paper's experiment (a)); the
         estimator and ``B̂`` run as usual.
+    :param output_error: ``ε_y``, a bound on ``|y_measured − y|`` (sensor error, rounding).
     """
 
     def __init__(
@@ -55,6 +56,7 @@ class ShieldCore:
         eps0_bound: float = 1.0,
         growth: GrowthBounds | None = None,
         always_backup: bool = False,
+        output_error: float = 0.0,
     ) -> None:
         if not np.isfinite(u_max) or u_max <= 0.0:
             raise ShieldConfigError(f"u_max must be finite and > 0, got {u_max!r}")
@@ -65,13 +67,16 @@ class ShieldCore:
             )
         self.certificate = certificate
         self.dt = float(dt)
-        self.model = EstimatorModel.build(certificate, dt, eps0_bound=eps0_bound)
+        self.model = EstimatorModel.build(
+            certificate, dt, eps0_bound=eps0_bound, output_error=output_error
+        )
         self.margin: SampledDataMargin = sampled_data_margin(
             certificate,
             dt,
             b_upper=b_upper,
             b_lower=b_lower,
             foh_limit=self.model.foh_bound_limit,
+            output_error=output_error,
             growth=growth,
         )
         self.estimator = BatchEstimator(self.model, num_envs)
@@ -102,10 +107,9 @@ class ShieldCore:
 
         :return: ``(u_applied, backup_used, proposal_valid)``, each of shape ``(N,)``.
         """
-        with np.errstate(invalid="ignore"):
-            valid = np.abs(u_proposed) <= self._u_lim  # False for NaN and ±inf
+        valid = np.abs(u_proposed) <= self._u_lim  # False for NaN and ±inf
         use_backup = self.backup | ~valid if not self.always_backup else np.ones_like(valid)
-        u_backup = np.clip(self._k * self.y, -self._u_lim, self._u_lim)
+        u_backup = np.minimum(np.maximum(self._k * self.y, -self._u_lim), self._u_lim)
         return np.where(use_backup, u_backup, u_proposed), use_backup, valid
 
     def observe(self, u_applied: np.ndarray, y_next: np.ndarray) -> np.ndarray:

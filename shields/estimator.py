@@ -24,6 +24,10 @@ the error ``δ_i`` of ``x̂_i`` obeys ``δ̇ = A0 δ + (â − a_i) e(t)`` with 
 ``|e(s)| ≤ s(h − s)/2 · Ÿ`` inside a step where ``|ÿ| ≤ Ÿ``, so per step it grows by at most
 ``‖â − a_i‖_c Ÿ h³/12`` and decays by ``e^{−αh}``:
 ``d_k = max_i ‖â − a_i‖_c · Ÿ h³/12 · (1 − e^{−αhk}) / (1 − e^{−αh})``.
+
+A measured ``y`` that is off by at most ``ε_y`` (sensor error, or the float32 rounding of an
+observation) enters the same way: the interpolated ``y`` is then off by at most ``ε_y``
+everywhere, which adds ``‖â − a_i‖_c ε_y h`` per step to the growth of ``d_k``.
 """
 
 from __future__ import annotations
@@ -133,6 +137,7 @@ class EstimatorModel:
         *,
         eps0_bound: float = 1.0,
         radius: float | None = None,
+        output_error: float = 0.0,
     ) -> EstimatorModel:
         """Precompute for period ``h``.
 
@@ -140,6 +145,7 @@ class EstimatorModel:
         :param eps0_bound: ``ε̄0 ≥ ‖x(0)‖_c``.
         :param radius: the bound holds while ``‖x‖_c ≤ radius`` (it sets ``Ÿ``); default
             ``max(1, ε̄0)``, which a shield guarantees by keeping the state in ``Ω_c``.
+        :param output_error: ``ε_y``, a bound on ``|y_measured − y|`` at the samples.
         """
         if not np.isfinite(h) or h <= 0.0:
             raise ShieldConfigError(f"period h must be finite and > 0, got {h!r}")
@@ -151,6 +157,8 @@ class EstimatorModel:
         radius = max(1.0, eps0_bound) if radius is None else float(radius)
         if not np.isfinite(radius) or radius <= 0.0:
             raise ShieldConfigError(f"radius must be finite and > 0, got {radius!r}")
+        if not np.isfinite(output_error) or output_error < 0.0:
+            raise ShieldConfigError(f"output_error must be finite and >= 0, got {output_error!r}")
         ydd = output_derivative_bound(cert, 2, radius=radius)
         return cls(
             cert=cert,
@@ -160,7 +168,7 @@ class EstimatorModel:
             G=G,
             M=M.reshape(-1, M.shape[-1]),
             decay=float(np.exp(-cert.alpha * h)),
-            foh_step=by_norm * ydd * h**3 / 12.0,
+            foh_step=by_norm * (ydd * h**3 / 12.0 + output_error * h),
         )
 
     @property

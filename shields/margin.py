@@ -17,8 +17,9 @@ once, offline, here (no solver on the per-step path). ``ρ(r) = max_i ρ_i(r)`` 
 ``N ≤ 1 − m`` at a sample stays in ``Ω_c`` for the whole period, whatever the action.
 
 **Backup step.** The backup is ``u = k y_k`` held, not ``k y(t)``. The mismatch is
-``k (y_k − y(t))`` with ``|y(t) − y_k| ≤ Ẏ h`` (``Ẏ`` bounds ``|ẏ|`` over ``Ω_c``), so on the
-boundary ``Ṅ ≤ σ = max_{i,j,v} { vᵀ A_ci Q_j v + |k| Ẏ h · vᵀ b_i }``. When ``σ < 0`` no
+``k (y_k − y(t))`` with ``|y(t) − y_k| ≤ Ẏ h + ε_y`` (``Ẏ`` bounds ``|ẏ|`` over ``Ω_c``, ``ε_y``
+the error of the measured ``y_k``), so on the boundary
+``Ṅ ≤ σ = max_{i,j,v} { vᵀ A_ci Q_j v + |k| (Ẏ h + ε_y) · vᵀ b_i }``. When ``σ < 0`` no
 trajectory can leave ``Ω_c`` under the held backup; otherwise the period is refused.
 
 **Thresholds.** With ``B̂ ≥ B`` (see :mod:`shields.estimator`), switching to backup when
@@ -122,6 +123,7 @@ def sampled_data_margin(
     b_upper: float = -0.01,
     b_lower: float = -0.02,
     foh_limit: float = 0.0,
+    output_error: float = 0.0,
     growth: GrowthBounds | None = None,
 ) -> SampledDataMargin:
     """Thresholds for period ``h`` that are no looser than the sampled-data bounds allow.
@@ -131,6 +133,7 @@ def sampled_data_margin(
     :param b_upper: the user's ``B̄`` (``B_ < B̄ ≤ 0``).
     :param b_lower: the user's ``B_`` (``−1 < B_``).
     :param foh_limit: ``d_∞`` of the estimator (its first-order-hold error bound).
+    :param output_error: ``ε_y``, a bound on the error of the measured output.
     :param growth: precomputed :class:`GrowthBounds` (computed here if omitted).
     :raises SampledDataError: when no sound margin exists at this period.
     """
@@ -149,15 +152,15 @@ def sampled_data_margin(
             f"(rate {growth.rate_at_boundary:.3f}/s at ∂Ω_c); a sound margin needs < {1 - R_LO}. "
             "Use a shorter control period."
         )
-    ydot = output_derivative_bound(cert, 1)
+    hold_error = abs(cert.k) * (output_derivative_bound(cert, 1) * h + output_error)
     sigma = max(
-        _boundary_rate(cert, A, b, 1.0, abs(cert.k) * ydot * h)
+        _boundary_rate(cert, A, b, 1.0, hold_error)
         for A, b in zip(cert.plant.closed_loop(cert.k), cert.plant.b, strict=True)
     )
     if sigma >= 0.0:
         raise SampledDataError(
             f"period h={h} s is too long for the held backup u = k·y_k: the sample-and-hold "
-            f"mismatch (|k|·Ẏ·h = {abs(cert.k) * ydot * h:.3f}) lets ‖x‖_c grow on ∂Ω_c at rate "
+            f"mismatch (|k|·(Ẏ·h + ε_y) = {hold_error:.3f}) lets ‖x‖_c grow on ∂Ω_c at rate "
             f"{sigma:.3f} >= 0, so Ω_c is not invariant. Use a shorter control period."
         )
     upper = min(b_upper, -rise)

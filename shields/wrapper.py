@@ -80,6 +80,17 @@ def _action_bounds(space: gym.Space) -> tuple[float, float]:
     return float(space.low.reshape(-1)[0]), float(space.high.reshape(-1)[0])
 
 
+def rounding_error(cert: Certificate, space: gym.Space, eps0_bound: float) -> float:
+    """``ε_y`` of an output read from a float observation: two roundings of ``|y| ≤ y_bound``.
+
+    ``y_bound`` is the largest ``|y|`` on ``max(1, ε̄0)·Ω_c`` (the support function of ``c0``).
+    """
+    dtype = np.dtype(getattr(space, "dtype", None) or np.float64)
+    eps = float(np.finfo(dtype).eps) if dtype.kind == "f" else float(np.finfo(float).eps)
+    y_bound = max(1.0, eps0_bound) * float(cert.composite.dual(cert.plant.c0))
+    return 2.0 * eps * y_bound
+
+
 class _ShieldMixin:
     """Settings shared by both wrappers."""
 
@@ -95,6 +106,8 @@ class _ShieldMixin:
         eps0_bound: float,
         intervention_penalty: float,
         always_backup: bool,
+        output_error: float | None,
+        observation_space: gym.Space,
         iface_kwargs: dict[str, Any],
     ) -> None:
         if not np.isfinite(intervention_penalty) or intervention_penalty < 0.0:
@@ -105,6 +118,8 @@ class _ShieldMixin:
         self.certificate = resolve_certificate(certificate, self.interface)
         self.intervention_penalty = float(intervention_penalty)
         self._low, self._high = _action_bounds(action_space)
+        if output_error is None:
+            output_error = rounding_error(self.certificate, observation_space, eps0_bound)
         self._amap = self.interface.action_map
         self._omap = self.interface.output_map
         self.core = ShieldCore(
@@ -116,6 +131,7 @@ class _ShieldMixin:
             b_lower=b_lower,
             eps0_bound=eps0_bound,
             always_backup=always_backup,
+            output_error=output_error,
         )
         # The proposal must also lie in the action space to be passed on.
         lo_u, hi_u = sorted((float(self._amap.to_u(self._low)), float(self._amap.to_u(self._high))))
@@ -128,8 +144,7 @@ class _ShieldMixin:
 
     def _proposal(self, action: Any, num: int) -> tuple[np.ndarray, np.ndarray]:
         a = np.asarray(action, dtype=float).reshape(num)
-        with np.errstate(invalid="ignore"):
-            in_box = (a >= self._low) & (a <= self._high)
+        in_box = (a >= self._low) & (a <= self._high)  # False for NaN
         u = np.where(in_box, self._amap.to_u(np.where(in_box, a, 0.0)), np.nan)
         return a, u
 
@@ -153,6 +168,8 @@ class BarrierShield(_ShieldMixin, gym.Wrapper, RecordConstructorArgs):
     :param eps0_bound: ``ε̄0``, a bound on ``‖x(0)‖_c``; 1 means "starts inside Ω_c".
     :param intervention_penalty: reward subtracted per overridden step (default 0).
     :param always_backup: apply the backup every step (the paper's experiment (a)).
+    :param output_error: ``ε_y``, a bound on the error of the measured output (sensor noise);
+        None takes the rounding of the observation's float type (see :func:`rounding_error`).
     :param interface: a :class:`ControlInterface` replacing the env's.
     :param plant: the uncertain plant (overrides the interface's).
     :param dt: control period (s).
@@ -171,6 +188,7 @@ class BarrierShield(_ShieldMixin, gym.Wrapper, RecordConstructorArgs):
         eps0_bound: float = 1.0,
         intervention_penalty: float = 0.0,
         always_backup: bool = False,
+        output_error: float | None = None,
         interface: ControlInterface | None = None,
         plant: UncertainPlant | None = None,
         dt: float | None = None,
@@ -186,6 +204,7 @@ class BarrierShield(_ShieldMixin, gym.Wrapper, RecordConstructorArgs):
             eps0_bound=eps0_bound,
             intervention_penalty=intervention_penalty,
             always_backup=always_backup,
+            output_error=output_error,
             interface=interface,
             plant=plant,
             dt=dt,
@@ -204,6 +223,8 @@ class BarrierShield(_ShieldMixin, gym.Wrapper, RecordConstructorArgs):
             eps0_bound=eps0_bound,
             intervention_penalty=intervention_penalty,
             always_backup=always_backup,
+            output_error=output_error,
+            observation_space=env.observation_space,
             iface_kwargs={
                 "interface": interface,
                 "plant": plant,
@@ -299,6 +320,7 @@ class VectorBarrierShield(_ShieldMixin, VectorWrapper):
         eps0_bound: float = 1.0,
         intervention_penalty: float = 0.0,
         always_backup: bool = False,
+        output_error: float | None = None,
         interface: ControlInterface | None = None,
         plant: UncertainPlant | None = None,
         dt: float | None = None,
@@ -317,6 +339,8 @@ class VectorBarrierShield(_ShieldMixin, VectorWrapper):
             eps0_bound=eps0_bound,
             intervention_penalty=intervention_penalty,
             always_backup=always_backup,
+            output_error=output_error,
+            observation_space=env.single_observation_space,
             iface_kwargs={
                 "interface": interface,
                 "plant": plant,

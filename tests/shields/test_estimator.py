@@ -72,7 +72,9 @@ def _radius(cert: Certificate, fine: np.ndarray) -> float:
     return max(1.0, 1.05 * float(quad.min(axis=0).max()))
 
 
-def _run(cert: Certificate, seed: int, kind: str, h: float, steps: int) -> dict[str, np.ndarray]:
+def _run(
+    cert: Certificate, seed: int, kind: str, h: float, steps: int, noise: float = 0.0
+) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(seed)
     n = cert.n
     weights = rng.random(cert.plant.n_vertices) ** 3  # near a vertex as often as inside
@@ -82,12 +84,16 @@ def _run(cert: Certificate, seed: int, kind: str, h: float, steps: int) -> dict[
     u = _inputs(kind, rng, steps, h, cert.u_max)
     xs, fine = simulate(a, b, x0, u, h)
     radius = _radius(cert, fine)
-    model = EstimatorModel.build(cert, h, eps0_bound=max(1.0, float(cert.norm(x0))), radius=radius)
+    model = EstimatorModel.build(
+        cert, h, eps0_bound=max(1.0, float(cert.norm(x0))), radius=radius, output_error=noise
+    )
     est = BatchEstimator(model, 1)
+    # What the estimator measures: the true output plus an error of at most `noise`.
+    y_meas = xs[:, 0] + noise * rng.choice([-1.0, 1.0], size=len(xs)) * rng.random(len(xs))
     M_true = estimate_matrix(cert.A0, cert.a_hat, a[None], b[None])[0]
     b_hat, xhat_true = [est.barrier_bound()[0]], [M_true @ est.theta[0]]
     for k in range(steps):
-        est.update(np.array([xs[k, 0]]), np.array([xs[k + 1, 0]]), np.array([u[k]]))
+        est.update(np.array([y_meas[k]]), np.array([y_meas[k + 1]]), np.array([u[k]]))
         b_hat.append(est.barrier_bound()[0])
         xhat_true.append(M_true @ est.theta[0])
     step = expm(cert.A0 * h)
@@ -125,6 +131,16 @@ def test_true_parameter_estimate_tracks_the_state(paper_certificate: Certificate
     seed, kind, h = case
     r = _run(paper_certificate, seed, kind, h, steps=round(4.0 / h))
     assert np.all(r["track_err"] <= r["foh"] + 1e-9), float(np.max(r["track_err"] - r["foh"]))
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=FIXTURE_OK)
+@given(case=CASES, noise=st.sampled_from([1e-4, 1e-3, 1e-2]))
+def test_bound_holds_with_a_noisy_sensor(paper_certificate: Certificate, case, noise) -> None:
+    """With ``output_error = ε_y`` the bound covers any measurement error up to ε_y."""
+    seed, kind, h = case
+    r = _run(paper_certificate, seed, kind, h, steps=round(3.0 / h), noise=noise)
+    assert np.all(r["B_hat"] >= r["B"] - 1e-12)
+    assert np.all(r["track_err"] <= r["foh"] + 1e-9)
 
 
 @pytest.mark.parametrize("kind", ["random", "bang-bang", "sine"])
@@ -209,6 +225,7 @@ def test_batch_rows_are_independent_and_reset(paper_certificate: Certificate) ->
         ({"h": float("nan")}, "period h must be finite"),
         ({"h": 0.02, "eps0_bound": -1.0}, "eps0_bound must be finite and >= 0, got -1.0"),
         ({"h": 0.02, "radius": 0.0}, "radius must be finite and > 0, got 0.0"),
+        ({"h": 0.02, "output_error": -1e-3}, "output_error must be finite and >= 0, got -0.001"),
     ],
 )
 def test_bad_estimator_options(paper_certificate: Certificate, kwargs, match) -> None:

@@ -1,0 +1,10 @@
+"""``python -m benchmarks [--quick] [--out DIR] [--only NAME ...]``: see :mod:`benchmarks.suite`."""
+
+from __future__ import annotations
+
+import sys
+
+from benchmarks.suite import main
+
+if __name__ == "__main__":
+    sys.exit(main())

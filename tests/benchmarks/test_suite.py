@@ -1,0 +1,197 @@
+"""The benchmark suite's contract: files, schema, failure handling. No assertions on speed."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from benchmarks import bench_shield, suite
+
+# Tiny blocks: these tests check the plumbing, the real figures come from `python -m benchmarks`.
+TINY = bench_shield.Settings(block=40, repeats=2, vector_env_steps=64, max_vector_block=20)
+
+
+@pytest.fixture(autouse=True)
+def tiny_settings(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(bench_shield, "QUICK", TINY)
+
+
+def _load(out: Path) -> tuple[dict[str, Any], str]:
+    report = json.loads((out / "benchmarks.json").read_text(encoding="utf-8"))
+    return report, (out / "benchmarks.md").read_text(encoding="utf-8")
+
+
+def _positive(x: Any) -> bool:
+    return isinstance(x, float) and math.isfinite(x) and x > 0.0
+
+
+def test_quick_shield_run_writes_json_and_markdown(tmp_path: Path) -> None:
+    status = suite.main(["--quick", "--only", "shield", "--out", str(tmp_path)])
+    assert status == 0
+    report, md = _load(tmp_path)
+    assert {"schema_version", "command", "quick", "note", "machine", "suites", "table",
+            "failed", "total_seconds"} <= set(report)
+    assert report["quick"] is True and report["failed"] == []
+    assert list(report["suites"]) == ["shield"]
+    assert "noisy" in report["note"]
+
+    machine = report["machine"]
+    assert machine["python"] == platform.python_version()
+    assert machine["numpy"] == np.__version__
+    assert machine["nproc"] == os.cpu_count()
+    assert machine["cpu_model"]
+    assert machine["date"]
+
+    entry = report["suites"]["shield"]
+    assert entry["status"] == "ok" and entry["error"] is None
+    res = entry["result"]
+    for figures in (res, res["wall"]):
+        un, sh = figures["unshielded_us_per_step"], figures["shielded_us_per_step"]
+        assert _positive(un) and _positive(sh)
+        assert figures["ratio"] == pytest.approx(sh / un, rel=1e-12)
+        assert figures["added_us_per_step"] == pytest.approx(sh - un, rel=1e-12)
+    # Medians of the per-block samples, each arm measured in every repeat.
+    for arm in ("unshielded", "shielded"):
+        samples = res["samples_us"]["cpu"][arm]
+        assert len(samples) == TINY.repeats and all(_positive(x) for x in samples)
+        assert res[f"{arm}_us_per_step"] == pytest.approx(float(np.median(samples)))
+    assert res["meets_goal"] == (res["ratio"] <= res["ratio_goal"])
+
+    [row] = report["table"]
+    assert row["suite"] == "shield"
+    assert row["a"] == res["shielded_us_per_step"] and row["b"] == res["unshielded_us_per_step"]
+    assert row["ratio"] == pytest.approx(row["a"] / row["b"], rel=1e-12)
+
+    assert "| benchmark | measurement | A | B | A / B | goal | note |" in md
+    assert f"{row['ratio']:.3g}×" in md
+    assert "noisy" in md and report["command"] in md
+    # Written through temporary files that were renamed away.
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["benchmarks.json", "benchmarks.md"]
+
+
+def test_vector_rows_have_one_entry_per_size_with_consistent_ratios(tmp_path: Path) -> None:
+    assert suite.main(["--quick", "--only", "vector", "--out", str(tmp_path)]) == 0
+    report, _ = _load(tmp_path)
+    cases = report["suites"]["vector"]["result"]["cases"]
+    assert [c["num_envs"] for c in cases] == list(bench_shield.VECTOR_SIZES)
+    for c, row in zip(cases, report["table"], strict=True):
+        env, sh = c["env_us_per_env_step"], c["shield_us_per_env_step"]
+        assert _positive(env) and _positive(sh)
+        assert c["added_us_per_env_step"] == pytest.approx(sh - env, rel=1e-12)
+        assert row["ratio"] == pytest.approx(sh / env, rel=1e-12)
+    goal = report["suites"]["vector"]["result"]["goal"]
+    at_64 = next(c for c in cases if c["num_envs"] == 64)
+    assert goal["added_us_per_env_step"] == at_64["added_us_per_env_step"]
+    assert [r["goal"] is not None for r in report["table"]] == [n == 64 for n in (1, 8, 64, 512)]
+
+
+def test_a_failing_suite_is_recorded_and_the_next_still_runs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def boom(quick: bool = False) -> dict[str, Any]:
+        raise RuntimeError("deliberate failure in run_single")
+
+    monkeypatch.setattr(bench_shield, "run_single", boom)
+    # "shield" runs before "vector" in SUITES order whatever the --only order.
+    status = suite.main(["--quick", "--only", "vector", "shield", "--out", str(tmp_path)])
+    assert status != 0
+    report, md = _load(tmp_path)
+    assert list(report["suites"]) == ["shield", "vector"]
+    failed = report["suites"]["shield"]
+    assert failed["status"] == "error"
+    assert failed["error"] == "RuntimeError: deliberate failure in run_single"
+    assert "deliberate failure" in failed["traceback"]
+    assert "result" not in failed
+    assert report["suites"]["vector"]["status"] == "ok"
+    assert report["failed"] == ["shield"]
+    assert {r["suite"] for r in report["table"]} == {"vector"}
+    assert "**error**: RuntimeError: deliberate failure in run_single" in md
+
+
+def test_missing_module_and_bad_result_are_failures(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(bench_shield, "run_single", lambda quick=False: [1.0, 2.0])
+    suites = {
+        "ghost": suite.Suite("ghost", "benchmarks.bench_does_not_exist", "run", "absent"),
+        "shield": suite.SUITES["shield"],
+    }
+    monkeypatch.setattr(suite, "SUITES", suites)
+    status = suite.main(["--quick", "--out", str(tmp_path)])
+    assert status == 1
+    report, _ = _load(tmp_path)
+    assert report["suites"]["ghost"]["status"] == "missing"
+    assert "benchmarks.bench_does_not_exist" in report["suites"]["ghost"]["error"]
+    assert report["suites"]["shield"]["status"] == "error"
+    assert "returned list, expected a dict" in report["suites"]["shield"]["error"]
+    assert report["failed"] == ["ghost", "shield"]
+
+
+def test_bench_subcommand_registers_and_runs(tmp_path: Path) -> None:
+    parser = argparse.ArgumentParser(prog="safe-exo")
+    sub = parser.add_subparsers(dest="command", required=True)
+    suite.add_bench_parser(sub)
+    args = parser.parse_args(["bench", "--quick", "--only", "shield", "--out", str(tmp_path)])
+    assert args.handler is args.func
+    assert args.handler(args) == 0
+    assert (tmp_path / "benchmarks.json").is_file() and (tmp_path / "benchmarks.md").is_file()
+    with pytest.raises(SystemExit) as exc:
+        parser.parse_args(["bench", "--only", "no-such-suite"])
+    assert exc.value.code == 2
+
+
+def test_adapters_turn_other_modules_results_into_ratio_rows() -> None:
+    training = {"shielded_steps_per_s": 900.0, "unshielded_steps_per_s": 1000.0}
+    [row] = suite._training_rows(training)
+    assert row["ratio"] == pytest.approx(0.9) and row["meets_goal"] is True
+    synthesis = {"warmup_s": 1.0, "paper": {"median_s": 0.5, "vertices": 2},
+                 "third_order": {"median_s": 2.0, "vertices": 16}}
+    [row] = suite._synthesis_rows(synthesis)
+    assert (row["a"], row["b"], row["ratio"]) == (2.0, 0.5, 4.0)
+    norms = {"rows": [{"case": "c", "batch": 10, "us_per_call_into": 20.0,
+                       "oracle_evals_per_s": 1000.0, "max_rel_err_vs_oracle": 1e-12}]}
+    [row] = suite._norm_rows(norms)
+    # oracle 1000 µs per evaluation vs 2 µs per evaluation in a batch of 10
+    assert (row["a"], row["b"], row["ratio"]) == (1000.0, 2.0, 500.0)
+    env = {"safeexo_us": 4.0, "pendulum_us": 8.0, "safeexo_reset_us": 500.0,
+           "vector": {64: {"us_per_env_step": 0.25}},
+           "claims": {"step_no_dearer_than_pendulum": True, "vector64_at_least_10x": True}}
+    step_row, vec_row = suite._env_rows(env)
+    assert step_row["ratio"] == pytest.approx(0.5) and step_row["meets_goal"] is True
+    assert vec_row["ratio"] == pytest.approx(16.0) and vec_row["goal"] == "≥ 10×"
+    # Unknown shapes: rows in the table's format are taken as given, else ratio-like numbers.
+    given_rows = {"rows": [{"what": "x", "a": 3.0, "b": 1.5, "unit": "µs"}]}
+    assert suite.generic_rows("env", given_rows)[0]["ratio"] == pytest.approx(2.0)
+    nested = {"timing": {"env_over_pendulum_ratio": 0.25, "pendulum_us": 4.0}, "ok": True}
+    [row] = suite.generic_rows("env", nested)
+    assert row["what"] == "timing.env_over_pendulum_ratio" and row["ratio"] == 0.25
+
+
+@given(
+    st.recursive(
+        st.one_of(
+            st.floats(allow_nan=True, allow_infinity=True), st.integers(), st.booleans(),
+            st.none(), st.text(max_size=5),
+            st.floats(allow_nan=True).map(np.float64), st.integers(-5, 5).map(np.int64),
+        ),
+        lambda inner: st.one_of(
+            st.lists(inner, max_size=3), st.tuples(inner, inner),
+            st.dictionaries(st.text(max_size=3), inner, max_size=3),
+            st.lists(st.floats(allow_nan=True), max_size=3).map(np.array),
+        ),
+        max_leaves=12,
+    )
+)
+def test_jsonable_always_gives_strict_json(obj: Any) -> None:
+    text = json.dumps(suite.jsonable(obj), allow_nan=False)
+    assert json.loads(text) == suite.jsonable(obj)
