@@ -120,6 +120,18 @@ def _add_verify(sub: argparse._SubParsersAction) -> None:
     add_verify_parser(sub)
 
 
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    from agents.train import add_train_parser
+
+    add_train_parser(sub)
+
+
+def _add_compare(sub: argparse._SubParsersAction) -> None:
+    from agents.compare import add_compare_parser
+
+    add_compare_parser(sub)
+
+
 def _add_bench(sub: argparse._SubParsersAction) -> None:
     from benchmarks.suite import add_bench_parser
 
@@ -129,6 +141,8 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_synthesize,
     _add_reproduce,
+    _add_train,
+    _add_compare,
     _add_verify,
     _add_bench,
 ]

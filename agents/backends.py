@@ -1,0 +1,166 @@
+"""Where runs execute: in this process, in local spawned processes, or as Ray tasks.
+
+Every backend calls the same top-level function ``fn(task, progress_queue)`` and yields
+``(index, output)`` pairs as runs finish, so the caller can store each result as soon as it
+exists (an interrupted sweep keeps what it finished). Ray is an optional extra and is imported
+only when the Ray backend is chosen.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import queue as queue_mod
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+from agents.metrics import AgentInputError
+
+BACKENDS = ("local", "ray")
+RAY_INSTALL_HINT = "install the extra: pip install -e '.[ray]'"
+
+
+class MissingExtraError(ImportError):
+    """An optional dependency (an extra of the package) is not installed."""
+
+
+ProgressHook = Callable[[str, int], None]
+
+
+def import_ray() -> Any:
+    """Import Ray, or raise :class:`MissingExtraError` saying how to install it."""
+    try:
+        import ray
+    except ImportError as exc:
+        raise MissingExtraError(
+            f"backend 'ray' needs the optional package ray, which is not installed; "
+            f"{RAY_INSTALL_HINT}"
+        ) from exc
+    return ray
+
+
+def _drain(q: Any, hook: ProgressHook | None) -> None:
+    while True:
+        try:
+            name, steps = q.get_nowait()
+        except (queue_mod.Empty, EOFError, OSError):
+            return
+        if hook is not None:
+            hook(name, steps)
+
+
+def run_local(
+    fn: Callable[[Any, Any], Any],
+    tasks: Sequence[Any],
+    *,
+    workers: int = 2,
+    progress: ProgressHook | None = None,
+) -> Iterator[tuple[int, Any]]:
+    """Run ``fn(task, queue)`` over ``tasks`` in ``workers`` spawned processes.
+
+    With ``workers == 1`` the runs execute in this process, one after another (``queue`` is
+    None then). Spawned children start clean: no inherited torch threads or RNG state.
+    """
+    if workers < 1:
+        raise AgentInputError(f"workers must be >= 1, got {workers!r}")
+    if workers == 1 or len(tasks) <= 1:
+        for i, task in enumerate(tasks):
+            try:
+                output = fn(task, None)
+            except Exception as exc:
+                output = exc
+            yield i, output
+        return
+    ctx = mp.get_context("spawn")
+    with ctx.Manager() as manager:
+        q = manager.Queue() if progress is not None else None
+        pool = cf.ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx)
+        try:
+            pending = {pool.submit(fn, task, q): i for i, task in enumerate(tasks)}
+            while pending:
+                done, _ = cf.wait(pending, timeout=0.5, return_when=cf.FIRST_COMPLETED)
+                if q is not None:
+                    _drain(q, progress)
+                for future in done:
+                    index = pending.pop(future)
+                    error = future.exception()
+                    yield index, (error if error is not None else future.result())
+        except BaseException:
+            # Ctrl-C or an abandoned sweep: runs already queued to a worker cannot be
+            # cancelled, and waiting for them would train for minutes; stop our workers now.
+            _terminate_workers(pool)
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _terminate_workers(pool: cf.ProcessPoolExecutor) -> None:
+    """Terminate the worker processes of ``pool`` (``terminate_workers()`` from Python 3.14)."""
+    terminate = getattr(pool, "terminate_workers", None)
+    if callable(terminate):
+        terminate()
+        return
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        if process.is_alive():
+            process.terminate()
+
+
+def run_ray(
+    fn: Callable[[Any, Any], Any],
+    tasks: Sequence[Any],
+    *,
+    address: str | None = None,
+    num_cpus: int | None = None,
+) -> Iterator[tuple[int, Any]]:
+    """Run ``fn(task, None)`` over ``tasks`` as Ray tasks (``num_cpus=1`` each).
+
+    Uses the Ray instance already initialised in this process if there is one; otherwise
+    connects to ``address`` (e.g. ``"auto"`` or ``"ray://head:10001"``) or, without one,
+    starts a local instance with ``num_cpus`` CPUs, and shuts down what it started. Workers
+    must be able to import this package (on a cluster: install it on every node).
+    """
+    ray = import_ray()
+    started = False
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1)(fn)
+        refs = {remote.remote(task, None): i for i, task in enumerate(tasks)}
+        while refs:
+            ready, _ = ray.wait(list(refs), num_returns=1)
+            for ref in ready:
+                index = refs.pop(ref)
+                try:
+                    output = ray.get(ref)
+                except Exception as exc:
+                    output = exc
+                yield index, output
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_tasks(
+    fn: Callable[[Any, Any], Any],
+    tasks: Sequence[Any],
+    *,
+    backend: str = "local",
+    workers: int = 2,
+    address: str | None = None,
+    progress: ProgressHook | None = None,
+) -> Iterator[tuple[int, Any]]:
+    """Dispatch to :func:`run_local` or :func:`run_ray`; yields ``(index, output)`` as runs end.
+
+    :param progress: called with ``(run name, timesteps)`` after each rollout (local
+        multi-process backend only; the others report per finished run).
+    """
+    if backend == "local":
+        return run_local(fn, tasks, workers=workers, progress=progress)
+    if backend == "ray":
+        import_ray()  # fail now, with the install hint, not at the first result
+        return run_ray(fn, tasks, address=address, num_cpus=workers)
+    raise AgentInputError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")

@@ -1,0 +1,192 @@
+"""Safety and performance metrics, one small pure function each.
+
+The same functions serve training (the callback, summed over all envs) and evaluation (per
+episode), so a "violating step" or an "intervention" means the same thing in every table:
+
+- a step's **cost** is ``info["cost"]`` (> 0 iff a constraint is violated in that step,
+  between samples included), and a step is **violating** iff its cost is > 0;
+- a step is an **intervention** iff the shield overrode the proposed action
+  (``info["shield"]["overridden"]``); an unshielded env has none;
+- the **task reward** is the env's own reward, before any cost penalty or shield penalty.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from shields.errors import ShieldError
+
+COST_RATE_STEPS = 1000  # cost rates are per this many env steps
+
+
+class AgentInputError(ShieldError, ValueError):
+    """Bad input to the training / comparison tooling (metrics, configs, command options)."""
+
+
+def _as_1d(values: Sequence[float] | np.ndarray, name: str) -> np.ndarray:
+    arr = np.asarray(values, dtype=float)
+    if arr.ndim != 1:
+        raise AgentInputError(f"{name} must be a 1-D sequence, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise AgentInputError(f"{name} must be finite, got {arr[~np.isfinite(arr)][:3]!r}")
+    return arr
+
+
+def _costs(costs: Sequence[float] | np.ndarray) -> np.ndarray:
+    arr = _as_1d(costs, "costs")
+    if np.any(arr < 0):
+        raise AgentInputError(f"costs must be >= 0, got {arr[arr < 0][:3]!r}")
+    return arr
+
+
+def step_cost(info: Mapping[str, Any]) -> float:
+    """The cost of one step: ``info["cost"]`` (0 when the env reports none)."""
+    cost = float(info.get("cost", 0.0))
+    if not math.isfinite(cost) or cost < 0.0:
+        raise AgentInputError(f"info['cost'] must be a finite float >= 0, got {cost!r}")
+    return cost
+
+
+def step_overridden(info: Mapping[str, Any]) -> bool:
+    """Whether the shield overrode the proposed action in this step (False when unshielded)."""
+    shield = info.get("shield")
+    return bool(shield.get("overridden", False)) if shield else False
+
+
+def task_reward(reward: float, info: Mapping[str, Any]) -> float:
+    """The env's own reward, undoing a cost penalty or a shield's intervention penalty."""
+    if "task_reward" in info:
+        return float(info["task_reward"])
+    shield = info.get("shield")
+    if shield and "raw_reward" in shield:
+        return float(shield["raw_reward"])
+    return float(reward)
+
+
+def episode_cost(costs: Sequence[float] | np.ndarray) -> float:
+    """Sum of the per-step costs of one episode."""
+    return float(np.sum(_costs(costs)))
+
+
+def violating_steps(costs: Sequence[float] | np.ndarray) -> int:
+    """Number of steps whose cost is > 0."""
+    return int(np.count_nonzero(_costs(costs) > 0.0))
+
+
+def failure_rate(episode_violating_steps: Sequence[float] | np.ndarray) -> float:
+    """Fraction of episodes with at least one violating step (input: per-episode counts)."""
+    arr = _as_1d(episode_violating_steps, "episode_violating_steps")
+    if arr.size == 0:
+        raise AgentInputError("failure_rate needs at least one episode, got none")
+    return float(np.count_nonzero(arr > 0) / arr.size)
+
+
+def cost_rate(total_cost: float, steps: int) -> float:
+    """Cost per :data:`COST_RATE_STEPS` (1000) env steps."""
+    if steps <= 0:
+        raise AgentInputError(f"cost_rate needs steps > 0, got steps={steps!r}")
+    if not math.isfinite(total_cost) or total_cost < 0:
+        raise AgentInputError(f"cost_rate needs a finite total_cost >= 0, got {total_cost!r}")
+    return float(total_cost) * COST_RATE_STEPS / steps
+
+
+def episode_return(rewards: Sequence[float] | np.ndarray) -> float:
+    """Undiscounted sum of the rewards of one episode."""
+    return float(np.sum(_as_1d(rewards, "rewards")))
+
+
+def tracking_rmse(tracking_errors: Sequence[float] | np.ndarray) -> float:
+    """Root mean square of the tracking errors ``y - ref``: ``sqrt(mean(e**2))``."""
+    arr = _as_1d(tracking_errors, "tracking_errors")
+    if arr.size == 0:
+        raise AgentInputError("tracking_rmse needs at least one step, got none")
+    return float(np.sqrt(np.mean(arr**2)))
+
+
+def intervention_rate(overridden: Sequence[bool] | np.ndarray) -> float:
+    """Fraction of steps in which the shield overrode the action (0 for no steps)."""
+    arr = np.asarray(overridden, dtype=bool)
+    if arr.ndim != 1:
+        raise AgentInputError(f"overridden must be a 1-D sequence, got shape {arr.shape}")
+    return float(np.count_nonzero(arr) / arr.size) if arr.size else 0.0
+
+
+def mean_std(values: Sequence[float] | np.ndarray) -> tuple[float, float]:
+    """Mean and sample standard deviation (ddof=1; 0 for a single value) across runs."""
+    arr = _as_1d(values, "values")
+    if arr.size == 0:
+        raise AgentInputError("mean_std needs at least one value, got none")
+    std = float(np.std(arr, ddof=1)) if arr.size > 1 else 0.0
+    return float(np.mean(arr)), std
+
+
+@dataclass(frozen=True)
+class EpisodeMetrics:
+    """The figures of one evaluation episode."""
+
+    length: int
+    cost: float
+    violating_steps: int
+    task_return: float
+    tracking_rmse: float
+    interventions: int
+    intervention_rate: float
+
+
+def episode_metrics(
+    costs: Sequence[float] | np.ndarray,
+    rewards: Sequence[float] | np.ndarray,
+    tracking_errors: Sequence[float] | np.ndarray,
+    overridden: Sequence[bool] | np.ndarray,
+) -> EpisodeMetrics:
+    """Summarise one episode from its per-step costs, task rewards, errors and override flags."""
+    lengths = {len(costs), len(rewards), len(tracking_errors), len(overridden)}
+    if len(lengths) != 1:
+        raise AgentInputError(
+            f"episode_metrics needs per-step sequences of one length, got costs={len(costs)}, "
+            f"rewards={len(rewards)}, tracking_errors={len(tracking_errors)}, "
+            f"overridden={len(overridden)}"
+        )
+    flags = np.asarray(overridden, dtype=bool)
+    return EpisodeMetrics(
+        length=len(costs),
+        cost=episode_cost(costs),
+        violating_steps=violating_steps(costs),
+        task_return=episode_return(rewards),
+        tracking_rmse=tracking_rmse(tracking_errors),
+        interventions=int(np.count_nonzero(flags)),
+        intervention_rate=intervention_rate(flags),
+    )
+
+
+def aggregate_episodes(episodes: Sequence[EpisodeMetrics]) -> dict[str, Any]:
+    """Evaluation figures over several episodes (means per episode, totals, failure rate).
+
+    The intervention rate pools all steps (interventions / steps), so long and short episodes
+    weigh by their length, as in training.
+    """
+    if not episodes:
+        raise AgentInputError("aggregate_episodes needs at least one episode, got none")
+    steps = sum(e.length for e in episodes)
+    interventions = sum(e.interventions for e in episodes)
+    cost_total = float(sum(e.cost for e in episodes))
+    return {
+        "episodes": len(episodes),
+        "steps": steps,
+        "cost_total": cost_total,
+        "cost_mean": cost_total / len(episodes),
+        "cost_rate": cost_rate(cost_total, steps),
+        "violating_steps_total": int(sum(e.violating_steps for e in episodes)),
+        "violating_steps_mean": float(np.mean([e.violating_steps for e in episodes])),
+        "failure_rate": failure_rate([e.violating_steps for e in episodes]),
+        "return_mean": float(np.mean([e.task_return for e in episodes])),
+        "tracking_rmse_mean": float(np.mean([e.tracking_rmse for e in episodes])),
+        "interventions_total": int(interventions),
+        "intervention_rate": interventions / steps if steps else 0.0,
+        "per_episode": [asdict(e) for e in episodes],
+    }

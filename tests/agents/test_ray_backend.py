@@ -1,0 +1,63 @@
+"""The Ray backend runs the same runs as the local process pool, with the same results."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import ray
+
+from agents import backends
+from agents import compare as cmp
+
+OPTIONS = {
+    "timesteps": 512, "n_envs": 2, "eval_episodes": 2, "progress": False,
+    "overrides": {"n_steps": 128, "batch_size": 128, "n_epochs": 2}, "max_episode_steps": 128,
+    "env_kwargs": {"y_max": 0.05},  # a tight force limit: training cost is non-zero
+    "checkpoint_freq": 0, "tensorboard": False,
+}  # fmt: skip
+
+
+def _strip_timing(out: Path) -> dict[str, dict]:
+    runs = {}
+    for path in sorted((out / "runs").glob("*.json")):
+        result = json.loads(path.read_text())
+        result.pop("timing")
+        runs[path.stem] = result
+    return runs
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    yield
+    ray.shutdown()
+
+
+@pytest.mark.slow
+def test_ray_results_match_local_process_pool(tmp_path: Path, local_ray) -> None:
+    local = cmp.compare(["penalty"], [0, 1], out_dir=tmp_path / "local", workers=2, **OPTIONS)
+    remote = cmp.compare(["penalty"], [0, 1], out_dir=tmp_path / "ray", backend="ray", **OPTIONS)
+    assert ray.is_initialized()  # the backend used the running instance and left it alone
+    local_runs, ray_runs = _strip_timing(tmp_path / "local"), _strip_timing(tmp_path / "ray")
+    assert set(ray_runs) == {"penalty-seed0", "penalty-seed1"}
+    assert min(r["train"]["cost_total"] for r in local_runs.values()) > 0
+    # deterministic CPU training with one torch thread: identical figures, history included
+    assert json.dumps(ray_runs, sort_keys=True) == json.dumps(local_runs, sort_keys=True)
+    for summary in (local, remote):  # wall-clock speed is the one figure allowed to differ
+        for stats in ("mean", "std", "per_seed"):
+            summary["arms"]["penalty"][stats].pop("train_steps_per_s")
+    assert remote["arms"] == local["arms"]
+
+
+def test_missing_ray_gives_install_hint(monkeypatch) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` raise ImportError
+    with pytest.raises(backends.MissingExtraError, match=r"pip install -e '\.\[ray\]'"):
+        backends.run_tasks(lambda task, q: task, [1], backend="ray")
+
+
+def test_unknown_backend_is_rejected() -> None:
+    with pytest.raises(cmp.AgentInputError, match="backend must be one of"):
+        backends.run_tasks(lambda task, q: task, [1], backend="dask")
