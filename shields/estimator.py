@@ -21,13 +21,15 @@ holds because ``x = x̂(true) + e^{A0 t} ε0`` (Lemma 1), ``x̂`` is affine in t
 ``‖x̂(true)‖_c ≤ max_i ‖x̂_i‖_c`` (Lemma 3), (34) makes ``‖e^{A0 t} ε0‖_c ≤ e^{−αt}‖ε0‖_c``,
 and ``ε0 = x(0)`` because ``θ(0) = 0``. ``d_k`` bounds what the first-order hold misses:
 the error ``δ_i`` of ``x̂_i`` obeys ``δ̇ = A0 δ + (â − a_i) e(t)`` with ``e = y − y_lin``, and
-``|e(s)| ≤ s(h − s)/2 · Ÿ`` inside a step where ``|ÿ| ≤ Ÿ``, so per step it grows by at most
-``‖â − a_i‖_c Ÿ h³/12`` and decays by ``e^{−αh}``:
-``d_k = max_i ‖â − a_i‖_c · Ÿ h³/12 · (1 − e^{−αhk}) / (1 − e^{−αh})``.
+``|e(s)| ≤ s(h − s)/2 · Ÿ`` inside a step where ``|ÿ| ≤ Ÿ``. The step ``p`` periods ago
+therefore contributes at most ``c · g_p`` with ``c = Ÿ h³/12`` and
+``g_p = max_i ‖e^{A0 p h} (â − a_i)‖_c`` (later flow only contracts, by (34)), so
+``d_k = c Σ_{p<k} g_p``. ``g_p`` is tabulated up to ``P`` periods, and past it
+``g_{P+q} ≤ e^{−αhq} g_P`` bounds the tail: ``d_∞ = c (Σ_{p<P} g_p + g_P / (1 − e^{−αh}))``.
 
 A measured ``y`` that is off by at most ``ε_y`` (sensor error, or the float32 rounding of an
 observation) enters the same way: the interpolated ``y`` is then off by at most ``ε_y``
-everywhere, which adds ``‖â − a_i‖_c ε_y h`` per step to the growth of ``d_k``.
+everywhere, which adds ``ε_y h`` to ``c``.
 """
 
 from __future__ import annotations
@@ -109,6 +111,23 @@ def output_derivative_bound(cert: Certificate, order: int, *, radius: float = 1.
     return worst
 
 
+def _hold_error_table(cert: Certificate, h: float, decay: float, source: float) -> np.ndarray:
+    """``[d_0, ..., d_P, d_∞]`` of the module docstring, ``P`` about 8 decay times."""
+    periods = int(min(np.ceil(8.0 / (cert.alpha * h)), 20_000))
+    Phi0 = expm(cert.A0 * h)
+    V = (cert.a_hat[None, :] - cert.plant.a).T  # columns b_y,i
+    powers = [V]
+    for _ in range(periods):
+        powers.append(Phi0 @ powers[-1])
+    stacked = np.stack(powers).transpose(0, 2, 1)  # (P + 1, n_vertices, n)
+    g = cert.norm(stacked.reshape(-1, stacked.shape[-1])).reshape(stacked.shape[:2]).max(axis=1)
+    prefix = np.concatenate([[0.0], np.cumsum(g[:-1])])  # Σ_{p<k} g_p, k = 0..P
+    tail = prefix[-1] + g[-1] / (1.0 - decay)
+    table = source * np.concatenate([prefix, [tail]])
+    table.setflags(write=False)
+    return table
+
+
 @dataclass(frozen=True, eq=False)
 class EstimatorModel:
     """Precomputed matrices of the sampled-data estimator for one certificate and period.
@@ -117,7 +136,8 @@ class EstimatorModel:
     :param G: filter input map ``(2n, 3)`` for ``[y_k, y_{k+1}, u_k]``.
     :param M: stacked vertex estimate map ``(n_vertices·n, 2n)``.
     :param decay: ``e^{−αh}``.
-    :param foh_step: per-step growth of the first-order-hold error bound.
+    :param foh_table: ``d_k`` for ``k = 0..P`` followed by ``d_∞`` (index it with
+        ``min(k, P + 1)``).
     """
 
     cert: Certificate
@@ -127,7 +147,7 @@ class EstimatorModel:
     G: np.ndarray
     M: np.ndarray
     decay: float
-    foh_step: float
+    foh_table: np.ndarray
 
     @classmethod
     def build(
@@ -153,13 +173,14 @@ class EstimatorModel:
             raise ShieldConfigError(f"eps0_bound must be finite and >= 0, got {eps0_bound!r}")
         Phi, G = foh_filter_matrices(cert.A0, h)
         M = estimate_matrix(cert.A0, cert.a_hat, cert.plant.a, cert.plant.b)
-        by_norm = float(np.max(cert.norm(cert.a_hat[None, :] - cert.plant.a)))
         radius = max(1.0, eps0_bound) if radius is None else float(radius)
         if not np.isfinite(radius) or radius <= 0.0:
             raise ShieldConfigError(f"radius must be finite and > 0, got {radius!r}")
         if not np.isfinite(output_error) or output_error < 0.0:
             raise ShieldConfigError(f"output_error must be finite and >= 0, got {output_error!r}")
         ydd = output_derivative_bound(cert, 2, radius=radius)
+        decay = float(np.exp(-cert.alpha * h))
+        source = ydd * h**3 / 12.0 + output_error * h
         return cls(
             cert=cert,
             h=float(h),
@@ -167,8 +188,8 @@ class EstimatorModel:
             Phi=Phi,
             G=G,
             M=M.reshape(-1, M.shape[-1]),
-            decay=float(np.exp(-cert.alpha * h)),
-            foh_step=by_norm * (ydd * h**3 / 12.0 + output_error * h),
+            decay=decay,
+            foh_table=_hold_error_table(cert, h, decay, source),
         )
 
     @property
@@ -177,11 +198,12 @@ class EstimatorModel:
 
     def foh_bound(self, k: np.ndarray | int) -> np.ndarray:
         """``d_k``: bound on the norm error that the first-order hold leaves after k steps."""
-        return self.foh_step * (1.0 - self.decay ** np.asarray(k)) / (1.0 - self.decay)
+        return self.foh_table[np.minimum(k, len(self.foh_table) - 1)]
 
     @property
     def foh_bound_limit(self) -> float:
-        return self.foh_step / (1.0 - self.decay)
+        """``d_∞ ≥ d_k`` for every ``k``."""
+        return float(self.foh_table[-1])
 
 
 class BatchEstimator:
@@ -235,11 +257,10 @@ class BatchEstimator:
         m = self.model
         xhat = self.vertex_estimates().reshape(-1, m.n)
         norms = m.cert.composite.into(xhat, self._norms).reshape(self.num_envs, -1)
-        t_decay = m.decay**self.steps
         return (
             norms.max(axis=1)
-            + t_decay * m.eps0_bound
-            + m.foh_step * (1.0 - t_decay) / (1.0 - m.decay)
+            + m.decay**self.steps * m.eps0_bound
+            + m.foh_table[np.minimum(self.steps, len(m.foh_table) - 1)]
             - 1.0
         )
 

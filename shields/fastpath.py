@@ -48,7 +48,9 @@ class ScalarShield:
             self._pair = (l1, l2, math.sqrt(1.0 - l1), math.sqrt(l2 - 1.0), 1.0 - l1, l2 - 1.0)
         self._k, self._u_lim = core.certificate.k, core.certificate.u_max
         self._decay, self._eps0 = model.decay, model.eps0_bound
-        self._foh_step, self._foh_lim = model.foh_step, model.foh_bound_limit
+        self._foh = model.foh_table.tolist()
+        self._last = len(self._foh) - 1
+        self._k_step = 0
         self._upper, self._lower = core.margin.b_upper, core.margin.b_lower
         self.always_backup = core.always_backup
         self.y = 0.0
@@ -74,6 +76,7 @@ class ScalarShield:
         self._bufs[1][:] = 0.0
         self.y = float(y0)
         self._t_decay = 1.0
+        self._k_step = 0
         self.backup = True
         self.b_hat = self._eps0 - 1.0
         self._switch()
@@ -124,7 +127,9 @@ class ScalarShield:
                 if f > worst:
                     worst = f
         td = self._t_decay = self._t_decay * self._decay
-        self.b_hat = math.sqrt(worst) + td * self._eps0 + self._foh_lim * (1.0 - td) - 1.0
+        k = self._k_step = self._k_step + 1
+        d = self._foh[k] if k < self._last else self._foh[-1]
+        self.b_hat = math.sqrt(worst) + td * self._eps0 + d - 1.0
         self._switch()
         return self.b_hat
 
