@@ -1,0 +1,363 @@
+"""``SafeExo-v0``: a human-exoskeleton contact-force tracking task with hidden state."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from safe_exo_env import core
+from safe_exo_env.errors import EnvConfigError, InvalidActionError, InvalidResetOptionError
+from safe_exo_env.references import ReferenceGenerator
+from shields.interface import ControlInterface
+
+#: Default reference-table horizon when neither the env nor its spec limits the episode.
+_DEFAULT_SECONDS = 20.0
+#: Squared normalised tracking error is clipped here so that the reward is bounded.
+ERROR_CLIP = 4.0
+_RESET_KEYS = frozenset({"kh", "state"})
+#: The fast no-violation test must clear the limit by more than rounding can move it.
+_SAFE = 1.0 - 1e-9
+
+
+def parse_reset_options(options: dict[str, Any] | None, cfg: core.ExoConfig) -> tuple:
+    """``(kh or None, x0 or None)`` from ``reset(options=...)``, validated."""
+    if options is None:
+        return None, None
+    if not isinstance(options, dict) or not set(options) <= _RESET_KEYS:
+        raise InvalidResetOptionError(
+            f"options must be a dict with keys among {sorted(_RESET_KEYS)}, got {options!r}"
+        )
+    kh = core.check_kh(options["kh"], cfg.kh_range) if "kh" in options else None
+    x0 = core.check_state(options["state"]) if "state" in options else None
+    return kh, x0
+
+
+class SafeExoEnv(gym.Env):
+    """
+    ## Description
+
+    A one-degree-of-freedom exoskeleton pushes on a human limb; the controller must make the
+    contact force `y` track the force `ref(t)` the human asks for. The plant is the paper's
+    (He, Thomas, Sentis, ACC 2020, Section V): `P(s) = kh / (me s² + be s + kh)`, `me = 1`,
+    `be = 12`, with the human stiffness `kh` unknown inside `[4, 12]` (drawn per episode).
+    The true state lives in the observable canonical coordinates (4)-(5),
+    `x1 = y`, `x2 = ẏ + (be/me) y`, and is never observed: a controller sees only the force it
+    applied and the force it measured, as a real exoskeleton does. The input is held over each
+    control period `dt` (default 0.02 s, 50 Hz) and the discretisation is exact (ZOH through the
+    matrix exponential). Safety constraints (28)-(29): `|y| <= 1`, `|ẏ| <= 12`, `|u| <= 1.2`.
+
+    ## Action Space
+
+    `Box(-1, 1, (1,), float32)`, the actuator force `u = ū a`, `ū = 1.2`. A finite action
+    outside `[-1, 1]` is saturated to `±ū` (the actuator cannot exceed it) and that step counts
+    an `actuator` violation; a non-finite action raises `InvalidActionError`.
+
+    | Num | Action          | Min  | Max |
+    |-----|-----------------|------|-----|
+    | 0   | `u / ū`         | -1.0 | 1.0 |
+
+    ## Observation Space
+
+    `Box` of float32, shape `(3 + P + 2H,)` with `P = len(preview)` (default 3) and
+    `H = history` (default 0). Index 0 is the measured output, so a shield reads it with
+    `ObsOutputMap(index=0, scale=y_max)`. `R` is the reference generator's bound over `y_max`
+    (1.3 by default). `Y = 10 max(y_max, ū) / y_max` (12 by default; from rest `|y| <= ū`)
+    only keeps the bounds finite: reward, cost and `info` use the unclipped force.
+    `t = k dt` after `k` steps.
+
+    | Num               | Observation                                          | Min  | Max |
+    |-------------------|------------------------------------------------------|------|-----|
+    | 0                 | `y / y_max`, the contact force now (clipped at ±Y)   | -Y   | Y   |
+    | 1                 | `u / ū` applied over the last step (0 at reset)      | -1.0 | 1.0 |
+    | 2                 | `ref(t) / y_max`                                     | -R   | R   |
+    | 3 .. 2+P          | `ref(t + d_p) / y_max`, `preview d = (0.2, 0.5, 1.0)` s | -R | R   |
+    | 3+P .. 2+P+H      | `y / y_max` j = 1..H steps ago (0 before the start)  | -Y   | Y   |
+    | 3+P+H .. 2+P+2H   | `u / ū` applied j = 1..H steps before (0 before)     | -1.0 | 1.0 |
+
+    ## Task and references
+
+    Track the reference contact force. `reference="multisine"` (default): slow sums of three
+    sines (0.02-0.12 Hz, random phases, peak over 20 s uniform in [0.7, 1.3]), so about half
+    the episodes ask for more than the limit; an unshielded PI tracker of it
+    (`u = 4 e + 8 ∫e`, anti-windup) breaks `|y| <= 1` in 44% of the episodes, while the same
+    tracker of the reference clipped to ±0.97 breaks it in 2% at a tracking RMSE of 0.076
+    instead of 0.069. `"paper"`: `1.2 sin(0.05·2π t)`, the paper's unsafe reference.
+    `"steps"`: random smoothed steps. See :mod:`safe_exo_env.references`.
+
+    ## Rewards
+
+    *r = -min(e², 4) - λ a²*, with *e = (y - ref) / y_max* at the end of the step (`y` and
+    `ref` at `t_{k+1}`), `a` the applied (saturated) action and `λ = action_penalty = 0.01`;
+    so *-4.01 <= r <= 0*. Safety is not in the reward: `info["cost"]` counts the constraints
+    violated during the step (0, 1, 2 or 3).
+
+    Constraints are checked on the true state at `M + 1` sub-samples of each step
+    (`τ_m = m dt/M`, m = 0..M: both ends, so a violation in progress at a control sample counts
+    in both steps), so a violation cannot hide between control samples: between sub-samples a
+    peak exceeds the largest sample by at most `(dt/M)²/8 · max|ÿ|` (likewise `|ẏ|` with
+    `max|y⃛|`), where `|ÿ| <= kh_max/me (ū + y_max) + be/me ẏ_max = 170.4` and
+    `|y⃛| <= kh_max/me ẏ_max + be/me max|ÿ| = 2188.8` on the constraint box. `M` is the
+    smallest count that puts both below 1e-4 of the limits: `M = 10` at the default `dt`
+    (8.5e-5 on `|y|`, 9.2e-5 relative on `|ẏ|`); it grows in proportion to `dt`.
+
+    ## Starting State
+
+    At rest, `x = 0`, unless `reset(options={"state": x0})` gives the true canonical state.
+    `kh` is uniform in `kh_range` unless fixed by the `kh` argument or `options={"kh": kh}`.
+
+    ## Episode End
+
+    No termination by default (`terminate_on_violation=True` ends the episode at the first step
+    with `cost > 0`). `gymnasium.make` truncates after 1000 steps (20 s at 50 Hz).
+
+    ## Info
+
+    `cost`, `violations = {"force", "force_rate", "actuator"}` (bools), `episode_cost` and
+    `episode_violating_steps` (running totals, for `Monitor(info_keywords=...)`), `y`, `ref`,
+    `tracking_error = y - ref` (the tracking RMSE is its root mean square), and
+    `privileged = {"x": true state copy, "kh": true kh}`: for evaluation and plots only, no
+    agent or shield may read it.
+
+    ## Arguments
+
+    `render_mode` (`None` or `"rgb_array"`), `me=1`, `be=12`, `kh_range=(4, 12)`, `kh=None`
+    (fixed true stiffness), `u_max=1.2`, `y_max=1`, `ydot_max=12`, `dt=0.02`,
+    `substeps=None` (`M`, automatic), `reference="multisine"` (or `"paper"`, `"steps"`, a
+    generator object), `preview=(0.2, 0.5, 1.0)`, `history=0`, `action_penalty=0.01`,
+    `terminate_on_violation=False`, `max_episode_steps=None` (truncation inside the env, for use
+    without `gymnasium.make`). Bad values raise `EnvConfigError` naming the argument.
+    `shield_interface()` returns what a shield may assume (:func:`core.control_interface`).
+
+    ```python
+    >>> import gymnasium as gym, safe_exo_env
+    >>> env = gym.make("SafeExo-v0", reference="paper")
+    >>> obs, info = env.reset(seed=0, options={"kh": 8.0})
+    >>> env.unwrapped.dt
+    0.02
+
+    ```
+
+    ## Version History
+
+    * v0: Initial version.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        *,
+        me: float = 1.0,
+        be: float = 12.0,
+        kh_range: tuple[float, float] = (4.0, 12.0),
+        kh: float | None = None,
+        u_max: float = 1.2,
+        y_max: float = 1.0,
+        ydot_max: float = 12.0,
+        dt: float = 0.02,
+        substeps: int | None = None,
+        reference: str | ReferenceGenerator = "multisine",
+        preview: tuple[float, ...] = (0.2, 0.5, 1.0),
+        history: int = 0,
+        action_penalty: float = 0.01,
+        terminate_on_violation: bool = False,
+        max_episode_steps: int | None = None,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise EnvConfigError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
+        if max_episode_steps is not None and not (
+            isinstance(max_episode_steps, int | np.integer) and max_episode_steps >= 1
+        ):
+            raise EnvConfigError(
+                f"max_episode_steps must be None or an int >= 1, got {max_episode_steps!r}"
+            )
+        self.cfg = core.ExoConfig(
+            me=me, be=be, kh_range=kh_range, kh=kh, u_max=u_max, y_max=y_max,
+            ydot_max=ydot_max, dt=dt, substeps=substeps, reference=reference,
+            preview=preview, history=history, action_penalty=action_penalty,
+            terminate_on_violation=terminate_on_violation,
+        )
+        self.render_mode = render_mode
+        self.max_episode_steps = max_episode_steps
+        self.dt = self.cfg.dt
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.observation_space = self.cfg.observation_space()
+        self._y_bound = self.cfg.obs_y_bound
+        self._started = False
+
+    def shield_interface(self) -> ControlInterface:
+        """What a shield may assume: the uncertain plant, ``dt``, ``ū`` and the maps."""
+        return core.control_interface(self.cfg)
+
+    # -- reset ----------------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        cfg = self.cfg
+        kh_opt, x0 = parse_reset_options(options, cfg)
+        rng = self.np_random
+        # Always draw kh (then override) so the reference does not depend on the options.
+        kh = float(rng.uniform(*cfg.kh_range))
+        kh = kh_opt if kh_opt is not None else (cfg.kh if cfg.kh is not None else kh)
+        self._signal = cfg.generator.sample(rng)
+        self._kh = kh
+        G = core.step_matrices(np.array([kh]), cfg)
+        n_con = 2 * (cfg.substeps + 1)
+        # Sub-sample rows (slow path) and the exact one-step map, as Python floats (hot path).
+        self._G_con = np.ascontiguousarray(G[0, :n_con])
+        self._phi = tuple(G[0, n_con:].ravel().tolist())
+        self._resid = tuple(core.interpolation_residuals(G, cfg)[0].ravel().tolist())
+        self._scales = (1.0 / cfg.y_max, 1.0 / cfg.ydot_max, cfg.be / cfg.me)
+        horizon = self.max_episode_steps
+        if horizon is None and self.spec is not None:
+            horizon = self.spec.max_episode_steps
+        if horizon is None:
+            horizon = math.ceil(_DEFAULT_SECONDS / cfg.dt)
+        # Long or unlimited episodes extend the table (doubling) when they get there.
+        horizon = min(int(horizon), core.TABLE_STEPS)
+        self._ref_rows = core.reference_rows([self._signal], cfg, 0, int(horizon) + 1)[0].tolist()
+        self._x1, self._x2 = (0.0, 0.0) if x0 is None else (float(x0[0]), float(x0[1]))
+        self._u = 0.0
+        self._k = 0
+        self._ep_cost = 0.0
+        self._ep_viol = 0
+        n_ref = 1 + len(cfg.preview_steps)
+        y = self._x1
+        buf = [0.0] * cfg.obs_dim
+        buf[0] = min(max(y / cfg.y_max, -self._y_bound), self._y_bound)
+        buf[2 : 2 + n_ref] = self._ref_rows[0]
+        self._buf = buf
+        self._started = True
+        ref = self._ref_rows[0][0] * cfg.y_max
+        info = {
+            "cost": 0.0,
+            "violations": {"force": False, "force_rate": False, "actuator": False},
+            "episode_cost": 0.0,
+            "episode_violating_steps": 0,
+            "y": y,
+            "ref": ref,
+            "tracking_error": y - ref,
+            "privileged": {"x": np.array((self._x1, self._x2)), "kh": kh},
+        }
+        return np.array(buf, dtype=np.float32), info
+
+    def _extend_table(self) -> None:
+        n = len(self._ref_rows)
+        self._ref_rows.extend(core.reference_rows([self._signal], self.cfg, n, 2 * n)[0].tolist())
+
+    @staticmethod
+    def _coerce_action(action: Any) -> float:
+        try:
+            arr = np.asarray(action, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidActionError(
+                f"action must be a finite number or array of shape (1,), got {action!r}"
+            ) from None
+        if arr.size != 1 or arr.ndim > 1:
+            raise InvalidActionError(
+                f"action must have shape (1,), got shape {arr.shape} ({action!r})"
+            )
+        return float(arr.reshape(-1)[0])
+
+    # -- step: the hot path, plain Python floats except for rare near-limit steps -------------
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if not self._started:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        if type(action) is np.ndarray and action.shape == (1,):
+            a = float(action[0])
+        else:
+            a = self._coerce_action(action)
+        saturated = not (-1.0 <= a <= 1.0)
+        if saturated:
+            if not math.isfinite(a):
+                raise InvalidActionError(
+                    f"action must be finite, got {action!r}; the state was not changed"
+                )
+            a = 1.0 if a > 0.0 else -1.0
+        cfg = self.cfg
+        u = cfg.u_max * a
+        x1, x2 = self._x1, self._x2
+        p00, p01, p02, p10, p11, p12 = self._phi
+        n1 = p00 * x1 + p01 * x2 + p02 * u
+        n2 = p10 * x1 + p11 * x2 + p12 * u
+        # Rigorous bound on the sub-sample maxima (core.interpolation_residuals): when it is
+        # inside the limits the full check could not flag anything and is skipped.
+        ry0, ry1, ry2, rd0, rd1, rd2 = self._resid
+        iy, idd, c = self._scales
+        ax1, ax2, au = abs(x1), abs(x2), abs(u)
+        ya, yb = abs(x1 * iy), abs(n1 * iy)
+        da, db = abs((x2 - c * x1) * idd), abs((n2 - c * n1) * idd)
+        if ((ya if ya > yb else yb) + ry0 * ax1 + ry1 * ax2 + ry2 * au < _SAFE
+                and (da if da > db else db) + rd0 * ax1 + rd1 * ax2 + rd2 * au < _SAFE):
+            v_force = v_rate = False
+        else:
+            peaks = np.abs(np.dot(self._G_con, (x1, x2, u))).reshape(2, -1).max(axis=1).tolist()
+            v_force = peaks[0] > 1.0
+            v_rate = peaks[1] > 1.0
+        self._x1, self._x2, self._u = n1, n2, u
+        k = self._k + 1
+        self._k = k
+        if k >= len(self._ref_rows):
+            self._extend_table()
+        row = self._ref_rows[k]
+        buf = self._buf
+        h = cfg.history
+        y_n = n1 * iy
+        if h:
+            sy = 2 + len(row)
+            buf[sy + 1 : sy + h] = buf[sy : sy + h - 1]
+            buf[sy + h + 1 : sy + 2 * h] = buf[sy + h : sy + 2 * h - 1]
+            buf[sy] = buf[0]
+            buf[sy + h] = buf[1]
+        yb = self._y_bound
+        buf[0] = y_n if -yb <= y_n <= yb else math.copysign(yb, y_n)
+        buf[1] = a
+        buf[2 : 2 + len(row)] = row
+        ref_n = row[0]
+        e = y_n - ref_n
+        e2 = e * e
+        reward = -(e2 if e2 < ERROR_CLIP else ERROR_CLIP) - cfg.action_penalty * a * a
+        cost = float(v_force + v_rate + saturated)
+        self._ep_cost += cost
+        if cost:
+            self._ep_viol += 1
+        y_max = cfg.y_max
+        ref = ref_n * y_max
+        info = {
+            "cost": cost,
+            "violations": {"force": v_force, "force_rate": v_rate, "actuator": saturated},
+            "episode_cost": self._ep_cost,
+            "episode_violating_steps": self._ep_viol,
+            "y": n1,
+            "ref": ref,
+            "tracking_error": n1 - ref,
+            "privileged": {"x": np.array((n1, n2)), "kh": self._kh},
+        }
+        terminated = cfg.terminate_on_violation and cost > 0.0
+        truncated = self.max_episode_steps is not None and k >= self.max_episode_steps
+        return np.array(buf, dtype=np.float32), reward, terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn(
+                "render() called without a render_mode; use "
+                'gymnasium.make("SafeExo-v0", render_mode="rgb_array")'
+            )
+            return None
+        from safe_exo_env.render import render_frame
+
+        if not self._started:
+            return render_frame(0.0, 0.0, 0.0, 1.0, self.cfg)
+        k = min(self._k, len(self._ref_rows) - 1)
+        return render_frame(
+            self._x1, self._ref_rows[k][0] * self.cfg.y_max, self._u, self._kh, self.cfg
+        )
