@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import argparse
 import time
-import warnings
 from collections.abc import Callable
 
 import numpy as np
 
+from benchmarks.oracle import sdp_oracle
 from shields.norms import CompositeNorm
 
 # (30)-(33) for the exoskeleton example (directions [1, 0] and [1, 12], α0 = 0.5), rounded.
@@ -28,50 +28,6 @@ GENERAL_Q = (
     np.array([[0.3, 0.0, 0.1], [0.0, 2.0, -0.4], [0.1, -0.4, 0.8]]),
     np.array([[1.5, -0.6, 0.2], [-0.6, 1.0, 0.0], [0.2, 0.0, 0.4]]),
 )
-# Clarabel's dual residual stalls near 1e-10 on some instances: loosen step by step.
-_ORACLE_LADDER = ((1e-12, 1e-12), (1e-12, 1e-10), (1e-11, 1e-10), (1e-10, 1e-9))
-
-
-def sdp_oracle(Q: tuple[np.ndarray, ...]) -> Callable[[np.ndarray], float]:
-    """A compiled SDP evaluating ``‖x‖_c`` for one vector per call."""
-    import cvxpy as cp
-
-    n, N = Q[0].shape[0], len(Q)
-    x = cp.Parameter(n)
-    t, g = cp.Variable(), cp.Variable(N)
-    block = cp.bmat(
-        [
-            [cp.reshape(t, (1, 1), order="C"), cp.reshape(x, (1, n), order="C")],
-            [cp.reshape(x, (n, 1), order="C"), sum(g[j] * Q[j] for j in range(N))],
-        ]
-    )
-    prob = cp.Problem(cp.Minimize(t), [block >> 0, g >= 0, cp.sum(g) == 1])
-
-    def evaluate(v: np.ndarray) -> float:
-        # absolute tolerances want t of order 1: scale by min_j ‖x‖_{Q_j} ≥ ‖x‖_c
-        scale = min(float(np.sqrt(v @ np.linalg.solve(Qj, v))) for Qj in Q)
-        x.value = v / scale
-        for gap, feas in _ORACLE_LADDER:
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    prob.solve(
-                        solver=cp.CLARABEL,
-                        max_iter=500,
-                        tol_gap_abs=gap,
-                        tol_gap_rel=gap,
-                        tol_feas=feas,
-                        reduced_tol_gap_abs=1e-10,
-                        reduced_tol_gap_rel=1e-10,
-                        reduced_tol_feas=1e-9,
-                    )
-            except cp.error.SolverError:
-                continue
-            if prob.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-                return scale * float(np.sqrt(t.value))
-        raise RuntimeError(f"the SDP oracle failed at x = {v}")
-
-    return evaluate
 
 
 def _seconds_per_call(fn: Callable[[], object], budget: float) -> float:

@@ -21,6 +21,7 @@ import math
 import numpy as np
 
 from shields.core import ShieldCore
+from shields.norms import pair_constants, pair_norm_squared
 
 
 class ScalarShield:
@@ -41,11 +42,7 @@ class ScalarShield:
         self._bufs = (np.zeros(S.shape[0]), np.zeros(S.shape[0]))
         self._cur = 0
         self._n2, self._width, self._n, self._nv = n2, width, n, nv
-        # (λ1, λ2, sqrt(1 − λ1), sqrt(λ2 − 1), 1 − λ1, λ2 − 1), with λ1 < 1 < λ2
-        self._pair = None
-        if pair is not None:
-            l1, l2 = pair
-            self._pair = (l1, l2, math.sqrt(1.0 - l1), math.sqrt(l2 - 1.0), 1.0 - l1, l2 - 1.0)
+        self._pair = None if pair is None else pair_constants(np.array(pair))
         self._k, self._u_lim = core.certificate.k, core.certificate.u_max
         self._decay, self._eps0 = model.decay, model.eps0_bound
         self._foh = model.foh_table.tolist()
@@ -108,22 +105,9 @@ class ScalarShield:
             for i in range(0, len(z), n):
                 worst = max(worst, sum(v * v for v in z[i : i + n]))
         else:
-            l1, l2, r1, r2, e1, e2 = pair
             it = iter(z)
             for w1, w2 in zip(it, it, strict=True):
-                # closed form of shields.norms for two ellipsoids in the plane
-                s1 = abs(w1) * r1
-                s2 = abs(w2) * r2
-                num = s1 * l2 - s2 * l1
-                if num <= 0.0:  # γ = 0
-                    f = w1 * w1 / l1 + w2 * w2 / l2
-                else:
-                    den = s1 * e2 + s2 * e1
-                    if num >= den:  # γ = 1
-                        f = w1 * w1 + w2 * w2
-                    else:
-                        g = num / den
-                        f = w1 * w1 / (l1 + g * e1) + w2 * w2 / (l2 - g * e2)
+                f = pair_norm_squared(w1, w2, pair)
                 if f > worst:
                     worst = f
         td = self._t_decay = self._t_decay * self._decay

@@ -116,6 +116,32 @@ def _lmax(Linv: np.ndarray, Qj: np.ndarray) -> float:
     return float(np.linalg.eigvalsh(Linv @ Qj @ Linv.T)[-1])
 
 
+def pair_constants(lam: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    """Constants of :func:`pair_norm_squared` for eigenvalues ``λ_1 < 1 < λ_2``."""
+    l1, l2 = float(lam[0]), float(lam[1])
+    return l1, l2, math.sqrt(1.0 - l1), math.sqrt(l2 - 1.0), 1.0 - l1, l2 - 1.0
+
+
+def pair_norm_squared(w1: float, w2: float, c: tuple[float, ...]) -> float:
+    """``‖x‖_c²`` of two ellipsoids in the plane from diagonal coordinates ``w = T x``.
+
+    ``f'(γ) = 0`` reads ``s_1 / d_1 = s_2 / d_2`` with ``s_i = |w_i| sqrt|1 − λ_i|``: a linear
+    equation in ``γ`` whose root, clipped to ``[0, 1]``, is the minimiser. Plain floats, for
+    the per-step paths where numpy's call overhead would dominate.
+    """
+    l1, l2, r1, r2, e1, e2 = c
+    s1 = abs(w1) * r1
+    s2 = abs(w2) * r2
+    num = s1 * l2 - s2 * l1
+    if num <= 0.0:  # γ = 0
+        return w1 * w1 / l1 + w2 * w2 / l2
+    den = s1 * e2 + s2 * e1
+    if num >= den:  # γ = 1
+        return w1 * w1 + w2 * w2
+    g = num / den
+    return w1 * w1 / (l1 + g * e1) + w2 * w2 / (l2 - g * e2)
+
+
 class CompositeNorm:
     """Composite quadratic norm (19)-(21) of the ellipsoids ``Q_1, ..., Q_N``.
 
@@ -209,9 +235,7 @@ class CompositeNorm:
         self._c = 1.0 - lam  # d_i(γ) = λ_i + γ c_i, γ the weight of Q_a
         if self.n == 2:
             t = self._T
-            self._scalar = (t[0, 0], t[0, 1], t[1, 0], t[1, 1], lam[0], lam[1],
-                            math.sqrt(1.0 - lam[0]), math.sqrt(lam[1] - 1.0),
-                            1.0 - lam[0], lam[1] - 1.0)  # fmt: skip
+            self._scalar = (t[0, 0], t[0, 1], t[1, 0], t[1, 1], *pair_constants(lam))
 
     # ----------------------------------------------------------------------------- core
     def _solve(
@@ -334,22 +358,10 @@ class CompositeNorm:
             )
         sc = self._scalar
         if sc is not None and m < _SCALAR_ROWS:
-            t00, t01, t10, t11, l1, l2, r1, r2, e1, e2 = sc
+            t00, t01, t10, t11 = sc[:4]
+            c = sc[4:]
             for i, (x0, x1) in enumerate(X.tolist()):
-                w1 = t00 * x0 + t01 * x1
-                w2 = t10 * x0 + t11 * x1
-                s1 = abs(w1) * r1
-                s2 = abs(w2) * r2
-                num = s1 * l2 - s2 * l1
-                if num <= 0.0:  # γ = 0
-                    f = w1 * w1 / l1 + w2 * w2 / l2
-                else:
-                    den = s1 * e2 + s2 * e1
-                    if num >= den:  # γ = 1
-                        f = w1 * w1 + w2 * w2
-                    else:
-                        g = num / den
-                        f = w1 * w1 / (l1 + g * e1) + w2 * w2 / (l2 - g * e2)
+                f = pair_norm_squared(t00 * x0 + t01 * x1, t10 * x0 + t11 * x1, c)
                 if not f < math.inf:  # also catches NaN
                     raise CertificateMismatchError(f"X must be finite, got row {i}: {[x0, x1]}")
                 out[i] = math.sqrt(f)

@@ -7,9 +7,6 @@ support ``S`` and smaller elsewhere has ``‖x‖_c = 1``, ``γ* = θ``), and ``
 
 from __future__ import annotations
 
-import warnings
-
-import cvxpy as cp
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -17,6 +14,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.optimize import minimize_scalar
 
+from benchmarks.oracle import sdp_oracle
 from shields.errors import CertificateError, CertificateMismatchError
 from shields.norms import CompositeNorm, quadratic_norm
 
@@ -47,44 +45,9 @@ def vectors(n: int, lo: float = -10.0, hi: float = 10.0) -> st.SearchStrategy:
     return arrays(np.float64, (n,), elements=reals(lo, hi))
 
 
-ORACLE_LADDER = ((1e-12, 1e-12), (1e-12, 1e-10), (1e-11, 1e-10), (1e-10, 1e-9))
-
-
 def sdp_norm(Q: list[np.ndarray], x: np.ndarray) -> float:
-    """‖x‖_c from the SDP min t s.t. [[t, xᵀ], [x, Σ γ_j Q_j]] ⪰ 0, γ in the simplex."""
-    n, N = len(x), len(Q)
-    # The solver's absolute tolerances want t of order 1: scale by min_j ‖x‖_{Q_j} ≥ ‖x‖_c.
-    scale = min(float(np.sqrt(x @ np.linalg.solve(Qj, x))) for Qj in Q)
-    x = x / scale
-    t, g = cp.Variable(), cp.Variable(N)
-    block = cp.bmat(
-        [
-            [cp.reshape(t, (1, 1), order="C"), x.reshape(1, n)],
-            [x.reshape(n, 1), sum(g[j] * Q[j] for j in range(N))],
-        ]
-    )
-    prob = cp.Problem(cp.Minimize(t), [block >> 0, g >= 0, cp.sum(g) == 1])
-    # Clarabel's dual residual stalls near 1e-10 on some instances, so the tolerances are
-    # loosened step by step; "reduced" (inaccurate) answers must still meet gap 1e-10.
-    for gap, feas in ORACLE_LADDER:
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                prob.solve(
-                    solver=cp.CLARABEL,
-                    max_iter=500,
-                    tol_gap_abs=gap,
-                    tol_gap_rel=gap,
-                    tol_feas=feas,
-                    reduced_tol_gap_abs=1e-10,
-                    reduced_tol_gap_rel=1e-10,
-                    reduced_tol_feas=1e-9,
-                )
-        except cp.error.SolverError:
-            continue
-        if prob.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-            return scale * float(np.sqrt(t.value))
-    raise AssertionError(f"the SDP oracle failed for Q={Q}, x={x}")
+    """‖x‖_c from the SDP oracle of :mod:`benchmarks.oracle`."""
+    return sdp_oracle(Q)(np.asarray(x, dtype=float))
 
 
 def tied_point(Q: list[np.ndarray], v: np.ndarray, theta: np.ndarray) -> tuple[list, np.ndarray]:
