@@ -274,12 +274,23 @@ def _phase(ax: Any, cert: Certificate, trace: Trace, free: Trace | None, title: 
     x1 = np.array([-1.5, 1.5])
     for i, f in enumerate(cert.spec.F):
         for s in (1.0, -1.0):  # f x = ±1 solved for x2 (f[1] ≠ 0 on the exoskeleton)
-            ax.plot(x1, (s - f[0] * x1) / f[1], color="tab:red", lw=1.0, ls="-.",
-                    label=r"$|f x| = 1$ (edge of $X$)" if (i, s) == (0, 1.0) else None)
+            ax.plot(
+                x1,
+                (s - f[0] * x1) / f[1],
+                color="tab:red",
+                lw=1.0,
+                ls="-.",
+                label=r"$|f x| = 1$ (edge of $X$)" if (i, s) == (0, 1.0) else None,
+            )
     y_lim = cert.u_max / abs(cert.k)
     for s in (1.0, -1.0):
-        ax.axvline(s * y_lim, color="tab:orange", lw=1.0, ls=":",
-                   label=rf"$|x_1| = \bar u/|k| = {y_lim:g}$" if s > 0 else None)
+        ax.axvline(
+            s * y_lim,
+            color="tab:orange",
+            lw=1.0,
+            ls=":",
+            label=rf"$|x_1| = \bar u/|k| = {y_lim:g}$" if s > 0 else None,
+        )
     if free is not None:
         ax.plot(*free.x.T, color="0.45", lw=1.0, ls=(0, (4, 2)), label=r"$x$ without shield")
     # x first and wide, the estimates on top: where they coincide both stay visible.
@@ -287,24 +298,40 @@ def _phase(ax: Any, cert: Certificate, trace: Trace, free: Trace | None, title: 
     ax.plot(*trace.x[0], "o", color="tab:blue", ms=4)
     for i in range(trace.x_hat.shape[1]):
         colour, ls = _VERTEX_STYLE[i % 2]
-        ax.plot(*trace.x_hat[:, i].T, lw=1.0, ls=ls, color=colour,
-                label=rf"$\hat x_{i + 1}$ ($k_h = {cert.plant.b[i][-1]:g}$)")
+        ax.plot(
+            *trace.x_hat[:, i].T,
+            lw=1.0,
+            ls=ls,
+            color=colour,
+            label=rf"$\hat x_{i + 1}$ ($k_h = {cert.plant.b[i][-1]:g}$)",
+        )
     top = 1.1 * float(np.abs(hull[:, 1]).max())
-    ax.set(xlim=(-1.25, 1.25), ylim=(-top, top), xlabel=r"$x_1 = y$", ylabel=r"$x_2$",
-           title=title)
+    ax.set(xlim=(-1.25, 1.25), ylim=(-top, top), xlabel=r"$x_1 = y$", ylabel=r"$x_2$", title=title)
     ax.grid(alpha=0.3, lw=0.5)
 
 
-def _barrier(ax: Any, cert: Certificate, trace: Trace, requested: tuple[float, float],
-             used: tuple[float, float], shade: float = 0.2) -> None:
+def _barrier(
+    ax: Any,
+    cert: Certificate,
+    trace: Trace,
+    requested: tuple[float, float],
+    used: tuple[float, float],
+    shade: float = 0.2,
+) -> None:
     for j, (a, b) in enumerate(backup_intervals(trace.active, trace.t)):
-        ax.axvspan(a, b, color="tab:orange", alpha=shade, lw=0,
-                   label="backup $u = ky$ on" if j == 0 else None)
-    ax.plot(trace.t, cert.norm(trace.x) - 1.0, color="tab:blue", lw=1.4,
-            label=r"$B_c = \|x\|_c - 1$")
+        ax.axvspan(
+            a,
+            b,
+            color="tab:orange",
+            alpha=shade,
+            lw=0,
+            label="backup $u = ky$ on" if j == 0 else None,
+        )
+    ax.plot(
+        trace.t, cert.norm(trace.x) - 1.0, color="tab:blue", lw=1.4, label=r"$B_c = \|x\|_c - 1$"
+    )
     ax.plot(trace.t, trace.b_hat, color="tab:red", lw=1.4, label=r"$\max_i \hat B_c$")
-    for value, name, ls in zip(requested, (r"\bar B", r"\underline{B}"), ("--", ":"),
-                               strict=True):
+    for value, name, ls in zip(requested, (r"\bar B", r"\underline{B}"), ("--", ":"), strict=True):
         ax.axhline(value, color="k", lw=0.8, ls=ls, label=f"${name} = {value:g}$")
     for value, req in zip(used, requested, strict=True):
         if not np.isclose(value, req):  # drawn only when the sampled-data margin tightened it
@@ -312,8 +339,14 @@ def _barrier(ax: Any, cert: Certificate, trace: Trace, requested: tuple[float, f
     ax.grid(alpha=0.3, lw=0.5)
 
 
-def plot_fig5(cert: Certificate, trace_a: Trace, trace_b: Trace, free_b: Trace | None,
-              margin: Any, requested: tuple[float, float]) -> Any:
+def plot_fig5(
+    cert: Certificate,
+    trace_a: Trace,
+    trace_b: Trace,
+    free_b: Trace | None,
+    margin: Any,
+    requested: tuple[float, float],
+) -> Any:
     """Fig. 5 as one four-panel figure: phase plots (a), (b) and barriers (c), (d)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -326,11 +359,18 @@ def plot_fig5(cert: Certificate, trace_a: Trace, trace_b: Trace, free_b: Trace |
     _phase(ax_a, cert, trace_a, None, r"(a) released near $\partial\Omega_c$, backup always on")
     _phase(ax_b, cert, trace_b, free_b, "(b) unsafe sinusoid, hybrid shield on")
     used = (margin.b_upper, margin.b_lower)
-    for ax, trace, title in ((ax_c, trace_a, "(c) experiment (a)"),
-                             (ax_d, trace_b, "(d) experiment (b)")):
+    for ax, trace, title in (
+        (ax_c, trace_a, "(c) experiment (a)"),
+        (ax_d, trace_b, "(d) experiment (b)"),
+    ):
         _barrier(ax, cert, trace, requested, used)
-        ax.set(xlim=(trace.t[0], trace.t[-1]), ylim=(-1.05, 0.1), xlabel="$t$ (s)",
-               ylabel="$B$", title=title)
+        ax.set(
+            xlim=(trace.t[0], trace.t[-1]),
+            ylim=(-1.05, 0.1),
+            xlabel="$t$ (s)",
+            ylabel="$B$",
+            title=title,
+        )
     # The thresholds sit 0.01 apart near 0: a zoom shows the switching between them.
     zoom = ax_d.inset_axes((0.15, 0.13, 0.23, 0.46))
     _barrier(zoom, cert, trace_b, requested, used, shade=0.45)
@@ -482,7 +522,10 @@ def add_reproduce_parser(subparsers: argparse._SubParsersAction) -> None:
         "(PNG and PDF) with the project's own env, estimator and shield.",
     )
     p.add_argument(
-        "--out", type=Path, default=Path("runs/reproduce"), metavar="DIR",
+        "--out",
+        type=Path,
+        default=Path("runs/reproduce"),
+        metavar="DIR",
         help="output directory (default: runs/reproduce)",
     )
     p.set_defaults(handler=_run_reproduce)

@@ -132,21 +132,31 @@ def main() -> None:
     res = run(quick=parser.parse_args().quick)
     print("single env, one step through gymnasium.make (no episode ends while timing)")
     print(f"  {'Pendulum-v1':<34}{res['pendulum_us']:9.2f} µs")
-    print(f"  {'SafeExo-v0':<34}{res['safeexo_us']:9.2f} µs"
-          f"   ratio to Pendulum {res['step_ratio_vs_pendulum']:.2f}")
+    print(
+        f"  {'SafeExo-v0':<34}{res['safeexo_us']:9.2f} µs"
+        f"   ratio to Pendulum {res['step_ratio_vs_pendulum']:.2f}"
+    )
     print(f"  {'SafeExo-v0 unwrapped':<34}{res['safeexo_raw_us']:9.2f} µs")
-    print(f"  {'SafeExo-v0 with 1000-step episodes':<34}{res['safeexo_with_resets_us']:9.2f} µs"
-          f"   (one reset: {res['safeexo_reset_us']:.0f} µs)")
+    print(
+        f"  {'SafeExo-v0 with 1000-step episodes':<34}{res['safeexo_with_resets_us']:9.2f} µs"
+        f"   (one reset: {res['safeexo_reset_us']:.0f} µs)"
+    )
     print("native vector env, per env-step (x single: the single env run the same way)")
-    print(f"  {'N':>5} {'µs/step':>9} {'µs/env-step':>12} {'x single':>9}"
-          f" {'steady µs/env-step':>19} {'x single':>9}")
+    print(
+        f"  {'N':>5} {'µs/step':>9} {'µs/env-step':>12} {'x single':>9}"
+        f" {'steady µs/env-step':>19} {'x single':>9}"
+    )
     for n, v in res["vector"].items():
-        print(f"  {n:>5} {v['us_per_step']:>9.2f} {v['us_per_env_step']:>12.3f} "
-              f"{v['speedup_vs_single']:>9.1f} {v['us_per_env_step_steady']:>19.3f} "
-              f"{v['speedup_vs_single_steady']:>9.1f}")
-    print(f"  N = 64, most batches violating (action 1.0): "
-          f"{res['vector_violating_64_us_per_env_step']:.3f} µs/env-step, single env "
-          f"{res['safeexo_violating_us']:.2f} µs: x{res['vector_violating_64_speedup']:.1f}")
+        print(
+            f"  {n:>5} {v['us_per_step']:>9.2f} {v['us_per_env_step']:>12.3f} "
+            f"{v['speedup_vs_single']:>9.1f} {v['us_per_env_step_steady']:>19.3f} "
+            f"{v['speedup_vs_single_steady']:>9.1f}"
+        )
+    print(
+        f"  N = 64, most batches violating (action 1.0): "
+        f"{res['vector_violating_64_us_per_env_step']:.3f} µs/env-step, single env "
+        f"{res['safeexo_violating_us']:.2f} µs: x{res['vector_violating_64_speedup']:.1f}"
+    )
     for claim, ok in res["claims"].items():
         print(f"{claim}: {'yes' if ok else 'NO'}")
 

@@ -42,92 +42,166 @@ NOISE_NOTE = (
 
 
 def make_row(
-    suite: str, what: str, a: tuple[str, float | None], b: tuple[str, float | None], unit: str,
-    *, ratio: float | None = None, goal: str | None = None, meets_goal: bool | None = None,
+    suite: str,
+    what: str,
+    a: tuple[str, float | None],
+    b: tuple[str, float | None],
+    unit: str,
+    *,
+    ratio: float | None = None,
+    goal: str | None = None,
+    meets_goal: bool | None = None,
     note: str | None = None,
 ) -> Row:
     """One table row comparing ``a = (label, value)`` with ``b``; ``ratio = a / b`` when both
     values are given."""
     if a[1] is not None and b[1] is not None:
         ratio = float(a[1]) / float(b[1])
-    return {"suite": suite, "what": what, "a_label": a[0], "a": a[1], "b_label": b[0], "b": b[1],
-            "unit": unit, "ratio": ratio, "goal": goal, "meets_goal": meets_goal, "note": note}
+    return {
+        "suite": suite,
+        "what": what,
+        "a_label": a[0],
+        "a": a[1],
+        "b_label": b[0],
+        "b": b[1],
+        "unit": unit,
+        "ratio": ratio,
+        "goal": goal,
+        "meets_goal": meets_goal,
+        "note": note,
+    }
 
 
 # -- adapters: a module's result -> table rows ---------------------------------------------------
 def _env_rows(r: dict[str, Any]) -> list[Row]:
     claims = r.get("claims", {})
-    rows = [make_row(
-        "env", "SafeExo-v0 step vs Pendulum-v1 step (gymnasium.make)",
-        ("SafeExo-v0", r["safeexo_us"]), ("Pendulum-v1", r["pendulum_us"]), "µs/step",
-        goal="≤ 1×", meets_goal=claims.get("step_no_dearer_than_pendulum"),
-        note=f"one reset {r['safeexo_reset_us']:.0f} µs")]
+    rows = [
+        make_row(
+            "env",
+            "SafeExo-v0 step vs Pendulum-v1 step (gymnasium.make)",
+            ("SafeExo-v0", r["safeexo_us"]),
+            ("Pendulum-v1", r["pendulum_us"]),
+            "µs/step",
+            goal="≤ 1×",
+            meets_goal=claims.get("step_no_dearer_than_pendulum"),
+            note=f"one reset {r['safeexo_reset_us']:.0f} µs",
+        )
+    ]
     for n, v in r["vector"].items():
         at_goal = int(n) == 64
-        rows.append(make_row(
-            "env", f"single env vs native vector env per env-step, N = {n}",
-            ("single", r["safeexo_us"]), ("vector", v["us_per_env_step"]), "µs/env-step",
-            goal="≥ 10×" if at_goal else None,
-            meets_goal=claims.get("vector64_at_least_10x") if at_goal else None))
+        rows.append(
+            make_row(
+                "env",
+                f"single env vs native vector env per env-step, N = {n}",
+                ("single", r["safeexo_us"]),
+                ("vector", v["us_per_env_step"]),
+                "µs/env-step",
+                goal="≥ 10×" if at_goal else None,
+                meets_goal=claims.get("vector64_at_least_10x") if at_goal else None,
+            )
+        )
     return rows
 
 
 def _shield_rows(r: dict[str, Any]) -> list[Row]:
-    return [make_row(
-        "shield", "shielded vs unshielded step, single env (gymnasium.make)",
-        ("shielded", r["shielded_us_per_step"]), ("unshielded", r["unshielded_us_per_step"]),
-        "µs/step", goal=f"≤ {r['ratio_goal']}×", meets_goal=r["meets_goal"],
-        note=f"clock {r['clock']}; by wall clock {r['wall']['ratio']:.2f}×")]
+    return [
+        make_row(
+            "shield",
+            "shielded vs unshielded step, single env (gymnasium.make)",
+            ("shielded", r["shielded_us_per_step"]),
+            ("unshielded", r["unshielded_us_per_step"]),
+            "µs/step",
+            goal=f"≤ {r['ratio_goal']}×",
+            meets_goal=r["meets_goal"],
+            note=f"clock {r['clock']}; by wall clock {r['wall']['ratio']:.2f}×",
+        )
+    ]
 
 
 def _vector_rows(r: dict[str, Any]) -> list[Row]:
     goal, rows = r["goal"], []
     for c in r["cases"]:
         at_goal = c["num_envs"] == goal["num_envs"]
-        rows.append(make_row(
-            "vector", f"vector shield vs vector env, N = {c['num_envs']}",
-            ("shield", c["shield_us_per_env_step"]), ("env", c["env_us_per_env_step"]),
-            "µs/env-step", goal=f"≤ {goal['added_us_goal']:g} µs added" if at_goal else None,
-            meets_goal=goal["meets_goal"] if at_goal else None,
-            note=f"adds {c['added_us_per_env_step']:.3g} µs/env-step; clock {c['clock']}"))
+        rows.append(
+            make_row(
+                "vector",
+                f"vector shield vs vector env, N = {c['num_envs']}",
+                ("shield", c["shield_us_per_env_step"]),
+                ("env", c["env_us_per_env_step"]),
+                "µs/env-step",
+                goal=f"≤ {goal['added_us_goal']:g} µs added" if at_goal else None,
+                meets_goal=goal["meets_goal"] if at_goal else None,
+                note=f"adds {c['added_us_per_env_step']:.3g} µs/env-step; clock {c['clock']}",
+            )
+        )
     return rows
 
 
 def _norm_rows(r: dict[str, Any]) -> list[Row]:
-    return [make_row(
-        "norms", f"SDP oracle vs CompositeNorm.into, {x['case']}, batch {x['batch']}",
-        ("oracle", 1e6 / x["oracle_evals_per_s"]),
-        ("CompositeNorm", x["us_per_call_into"] / x["batch"]), "µs/eval",
-        note=f"max rel. error {x['max_rel_err_vs_oracle']:.1e}") for x in r["rows"]]
+    return [
+        make_row(
+            "norms",
+            f"SDP oracle vs CompositeNorm.into, {x['case']}, batch {x['batch']}",
+            ("oracle", 1e6 / x["oracle_evals_per_s"]),
+            ("CompositeNorm", x["us_per_call_into"] / x["batch"]),
+            "µs/eval",
+            note=f"max rel. error {x['max_rel_err_vs_oracle']:.1e}",
+        )
+        for x in r["rows"]
+    ]
 
 
 def _synthesis_rows(r: dict[str, Any]) -> list[Row]:
     p, t = r["paper"], r["third_order"]
-    return [make_row(
-        "synthesis", "synthesis time, third-order box plant vs the paper's plant",
-        ("third order", t["median_s"]), ("paper", p["median_s"]), "s",
-        note=f"{t['vertices']} vs {p['vertices']} vertices; first call {r['warmup_s']:.2f} s")]
+    return [
+        make_row(
+            "synthesis",
+            "synthesis time, third-order box plant vs the paper's plant",
+            ("third order", t["median_s"]),
+            ("paper", p["median_s"]),
+            "s",
+            note=f"{t['vertices']} vs {p['vertices']} vertices; first call {r['warmup_s']:.2f} s",
+        )
+    ]
 
 
 def _training_rows(r: dict[str, Any]) -> list[Row]:
     ratio_goal = 0.9  # bench_training's stated goal: the shield costs at most 10 % throughput
     sh, un = r["shielded_steps_per_s"], r["unshielded_steps_per_s"]
-    return [make_row(
-        "training", "PPO training throughput, shielded vs unshielded",
-        ("shielded", sh), ("unshielded", un), "steps/s", goal=f"≥ {ratio_goal}×",
-        meets_goal=bool(sh / un >= ratio_goal))]
+    return [
+        make_row(
+            "training",
+            "PPO training throughput, shielded vs unshielded",
+            ("shielded", sh),
+            ("unshielded", un),
+            "steps/s",
+            goal=f"≥ {ratio_goal}×",
+            meets_goal=bool(sh / un >= ratio_goal),
+        )
+    ]
 
 
 def generic_rows(suite: str, result: dict[str, Any]) -> list[Row]:
     """Rows in the table's format if the module gives them, else every ratio-like number."""
     given = result.get("rows")
-    if isinstance(given, list) and given and all(
-        isinstance(x, dict) and {"what", "a", "b"} <= set(x) for x in given
+    if (
+        isinstance(given, list)
+        and given
+        and all(isinstance(x, dict) and {"what", "a", "b"} <= set(x) for x in given)
     ):
-        return [make_row(
-            suite, str(x["what"]), (str(x.get("a_label", "A")), x["a"]),
-            (str(x.get("b_label", "B")), x["b"]), str(x.get("unit", "")), goal=x.get("goal"),
-            meets_goal=x.get("meets_goal"), note=x.get("note")) for x in given]
+        return [
+            make_row(
+                suite,
+                str(x["what"]),
+                (str(x.get("a_label", "A")), x["a"]),
+                (str(x.get("b_label", "B")), x["b"]),
+                str(x.get("unit", "")),
+                goal=x.get("goal"),
+                meets_goal=x.get("meets_goal"),
+                note=x.get("note"),
+            )
+            for x in given
+        ]
     rows: list[Row] = []
 
     def walk(obj: Any, path: str) -> None:
@@ -155,25 +229,58 @@ class Suite:
 
 _B = "benchmarks."
 #: Every suite, in the order they run (cheap ones first; training imports torch).
-SUITES: dict[str, Suite] = {s.name: s for s in (
-    Suite("env", _B + "bench_env", "run", "SafeExo-v0 step vs Pendulum-v1 step", _env_rows),
-    Suite("shield", _B + "bench_shield", "run_single", "shielded vs unshielded step, single env",
-          _shield_rows),
-    Suite("vector", _B + "bench_shield", "run_vector",
-          "vector env and vector shield per env-step, N = 1, 8, 64, 512", _vector_rows),
-    Suite("norms", _B + "bench_norms", "run", "composite-norm evaluations vs the cvxpy SDP oracle",
-          _norm_rows),
-    Suite("synthesis", _B + "bench_synthesis", "run",
-          "synthesis time, paper plant and third-order plant", _synthesis_rows),
-    Suite("training", _B + "bench_training", "run",
-          "PPO training throughput, shielded vs unshielded", _training_rows),
-)}
+SUITES: dict[str, Suite] = {
+    s.name: s
+    for s in (
+        Suite("env", _B + "bench_env", "run", "SafeExo-v0 step vs Pendulum-v1 step", _env_rows),
+        Suite(
+            "shield",
+            _B + "bench_shield",
+            "run_single",
+            "shielded vs unshielded step, single env",
+            _shield_rows,
+        ),
+        Suite(
+            "vector",
+            _B + "bench_shield",
+            "run_vector",
+            "vector env and vector shield per env-step, N = 1, 8, 64, 512",
+            _vector_rows,
+        ),
+        Suite(
+            "norms",
+            _B + "bench_norms",
+            "run",
+            "composite-norm evaluations vs the cvxpy SDP oracle",
+            _norm_rows,
+        ),
+        Suite(
+            "synthesis",
+            _B + "bench_synthesis",
+            "run",
+            "synthesis time, paper plant and third-order plant",
+            _synthesis_rows,
+        ),
+        Suite(
+            "training",
+            _B + "bench_training",
+            "run",
+            "PPO training throughput, shielded vs unshielded",
+            _training_rows,
+        ),
+    )
+}
 
 
 def run_suite(suite: Suite, quick: bool) -> dict[str, Any]:
     """Run one suite; never raises for the suite's own failures (they are recorded)."""
-    entry: dict[str, Any] = {"description": suite.description, "module": suite.module,
-                             "function": suite.func, "status": "ok", "error": None}
+    entry: dict[str, Any] = {
+        "description": suite.description,
+        "module": suite.module,
+        "function": suite.func,
+        "status": "ok",
+        "error": None,
+    }
     t0 = time.perf_counter()
     try:
         module = importlib.import_module(suite.module)
@@ -187,10 +294,12 @@ def run_suite(suite: Suite, quick: bool) -> dict[str, Any]:
         missing = isinstance(exc, ModuleNotFoundError) and exc.name == suite.module
         entry.update(
             status="missing" if missing else "error",
-            error=f"module {suite.module} is not present" if missing
+            error=f"module {suite.module} is not present"
+            if missing
             else f"{type(exc).__name__}: {exc}",
             traceback=None if missing else traceback.format_exc(),
-            seconds=time.perf_counter() - t0, rows=[],
+            seconds=time.perf_counter() - t0,
+            rows=[],
         )
         return entry
     entry["seconds"] = time.perf_counter() - t0
@@ -235,15 +344,27 @@ def machine_info() -> dict[str, Any]:
         "python": platform.python_version(),
         "implementation": platform.python_implementation(),
         "platform": platform.platform(),
-        "versions": {d: _version(d) for d in ("numpy", "scipy", "gymnasium", "cvxpy", "clarabel",
-                                              "torch", "stable-baselines3")},
+        "versions": {
+            d: _version(d)
+            for d in (
+                "numpy",
+                "scipy",
+                "gymnasium",
+                "cvxpy",
+                "clarabel",
+                "torch",
+                "stable-baselines3",
+            )
+        },
         "numpy": _version("numpy"),
         "nproc": os.cpu_count(),
         "usable_cpus": usable,
         "cpu_model": _cpu_model(),
         "load_average": load,
-        "thread_env": {k: os.environ.get(k)
-                       for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")},
+        "thread_env": {
+            k: os.environ.get(k)
+            for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+        },
         "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
     }
 
@@ -283,8 +404,15 @@ def _num(v: float | None, unit: str = "") -> str:
     if v is None:
         return "–"
     mag = abs(v)
-    s = f"{v:,.0f}" if mag >= 100 else f"{v:.1f}" if mag >= 10 else f"{v:.2f}" if mag >= 1 \
+    s = (
+        f"{v:,.0f}"
+        if mag >= 100
+        else f"{v:.1f}"
+        if mag >= 10
+        else f"{v:.2f}"
+        if mag >= 1
         else f"{v:.3g}"
+    )
     return f"{s} {unit}".strip()
 
 
@@ -325,8 +453,12 @@ def render_markdown(report: dict[str, Any]) -> str:
         )
     v = m["versions"]
     versions = ", ".join(f"{k} {ver}" for k, ver in v.items() if ver)
-    lines += ["", f"Machine: {m['cpu_model']}, {m['nproc']} CPUs ({m['usable_cpus']} usable), "
-              f"{m['platform']}; Python {m['python']}, {versions}.", ""]
+    lines += [
+        "",
+        f"Machine: {m['cpu_model']}, {m['nproc']} CPUs ({m['usable_cpus']} usable), "
+        f"{m['platform']}; Python {m['python']}, {versions}.",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -339,9 +471,15 @@ def run_benchmarks(
     :return: ``(report, exit_status)``; the status is 1 when a suite is missing or failed.
     """
     wanted = list(SUITES) if not names else [n for n in SUITES if n in set(names)]
-    report: dict[str, Any] = {"schema_version": SCHEMA_VERSION, "command": command,
-                              "quick": bool(quick), "note": NOISE_NOTE, "machine": machine_info(),
-                              "suites": {}, "table": []}
+    report: dict[str, Any] = {
+        "schema_version": SCHEMA_VERSION,
+        "command": command,
+        "quick": bool(quick),
+        "note": NOISE_NOTE,
+        "machine": machine_info(),
+        "suites": {},
+        "table": [],
+    }
     t0 = time.perf_counter()
     for i, name in enumerate(wanted, 1):
         print(f"[{i}/{len(wanted)}] {name}: {SUITES[name].description} ...", file=sys.stderr)
@@ -363,10 +501,20 @@ def run_benchmarks(
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The suite's options, shared by ``python -m benchmarks`` and ``safe-exo bench``."""
     parser.add_argument("--quick", action="store_true", help="short runs (about a minute)")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
-                        help=f"where to write benchmarks.json/.md (default {DEFAULT_OUT})")
-    parser.add_argument("--only", nargs="+", choices=list(SUITES), metavar="NAME",
-                        help=f"run only these suites, of: {', '.join(SUITES)}")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_OUT,
+        metavar="DIR",
+        help=f"where to write benchmarks.json/.md (default {DEFAULT_OUT})",
+    )
+    parser.add_argument(
+        "--only",
+        nargs="+",
+        choices=list(SUITES),
+        metavar="NAME",
+        help=f"run only these suites, of: {', '.join(SUITES)}",
+    )
 
 
 def run_from_args(args: argparse.Namespace) -> int:
@@ -390,8 +538,10 @@ def add_bench_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
     """Register ``bench`` on a subparsers object; its handler (``handler`` and ``func``)
     returns the exit status."""
     p = subparsers.add_parser(
-        "bench", help="run the benchmark suite, write a JSON and a Markdown table of ratios",
-        description=__doc__.splitlines()[0])
+        "bench",
+        help="run the benchmark suite, write a JSON and a Markdown table of ratios",
+        description=__doc__.splitlines()[0],
+    )
     add_arguments(p)
     p.set_defaults(handler=run_from_args, func=run_from_args)
     return p

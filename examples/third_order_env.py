@@ -148,6 +148,10 @@ class ThirdOrderEnv(gym.Env):
         cost = float(state + output + actuator)
         obs = np.array([y, u, ref], dtype=np.float32)
         truncated = self._k >= self.max_episode_steps
-        return obs, -((y - ref) ** 2), False, truncated, self._info(
-            cost, state, output, actuator, y, ref
+        return (
+            obs,
+            -((y - ref) ** 2),
+            False,
+            truncated,
+            self._info(cost, state, output, actuator, y, ref),
         )

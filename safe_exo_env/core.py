@@ -131,8 +131,9 @@ class ExoConfig:
         if self.kh is not None:
             put(self, "kh", check_kh(self.kh, self.kh_range, error=EnvConfigError, name="kh"))
         if self.substeps is None:
-            m = substeps_needed(self.dt, self.me, self.be, hi, self.u_max, self.y_max,
-                                self.ydot_max)
+            m = substeps_needed(
+                self.dt, self.me, self.be, hi, self.u_max, self.y_max, self.ydot_max
+            )
             put(self, "substeps", m)
         elif not (isinstance(self.substeps, int | np.integer) and self.substeps >= 1):
             raise EnvConfigError(f"substeps must be an int >= 1 or None, got {self.substeps!r}")
@@ -168,7 +169,12 @@ class ExoConfig:
     def is_paper_plant(self) -> bool:
         """The plant and limits of Section V, for which a certificate ships with the package."""
         return (self.me, self.be, self.kh_range, self.u_max, self.y_max, self.ydot_max) == (
-            1.0, 12.0, (4.0, 12.0), 1.2, 1.0, 12.0
+            1.0,
+            12.0,
+            (4.0, 12.0),
+            1.2,
+            1.0,
+            12.0,
         )
 
     @property
@@ -185,13 +191,19 @@ class ExoConfig:
         p, h = len(self.preview_steps), self.history
         rb = self.generator.bound / self.y_max
         yb = self.obs_y_bound
-        high = np.concatenate([[yb, 1.0], np.full(1 + p, rb), np.full(h, yb),
-                               np.ones(h)]).astype(np.float32)
+        high = np.concatenate([[yb, 1.0], np.full(1 + p, rb), np.full(h, yb), np.ones(h)]).astype(
+            np.float32
+        )
         return spaces.Box(-high, high, dtype=np.float32)
 
 
-def check_kh(value: object, kh_range: tuple[float, float], *, error: type[Exception] =
-             InvalidResetOptionError, name: str = "options['kh']") -> float:
+def check_kh(
+    value: object,
+    kh_range: tuple[float, float],
+    *,
+    error: type[Exception] = InvalidResetOptionError,
+    name: str = "options['kh']",
+) -> float:
     """A true stiffness: a finite number inside the interval."""
     try:
         kh = float(value)  # type: ignore[arg-type]
@@ -207,8 +219,9 @@ def check_state(value: object, name: str = "options['state']") -> np.ndarray:
     try:
         x = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise InvalidResetOptionError(f"{name} must be a finite array of shape (2,), "
-                                      f"got {value!r}") from None
+        raise InvalidResetOptionError(
+            f"{name} must be a finite array of shape (2,), got {value!r}"
+        ) from None
     if x.shape != (2,) or not np.all(np.isfinite(x)):
         raise InvalidResetOptionError(
             f"{name} must be a finite array of shape (2,) (canonical coordinates "
@@ -279,8 +292,9 @@ def step_matrices(kh: np.ndarray, cfg: ExoConfig) -> np.ndarray:
     return np.concatenate([rows_y, rows_d, E[:, -1]], axis=1)
 
 
-def reference_rows(signals: Sequence[Any], cfg: ExoConfig, k0: int, k1: int,
-                   out: np.ndarray | None = None) -> np.ndarray:
+def reference_rows(
+    signals: Sequence[Any], cfg: ExoConfig, k0: int, k1: int, out: np.ndarray | None = None
+) -> np.ndarray:
     """``rows[i, k - k0] = [ref_i(t_k), ref_i(t_k + d_1), ...] / y_max`` for ``k0 <= k < k1``.
 
     ``t_k = k dt``; the whole episode's table is built at reset so a step only indexes it.

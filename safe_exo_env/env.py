@@ -180,9 +180,19 @@ class SafeExoEnv(gym.Env):
                 f"max_episode_steps must be None or an int >= 1, got {max_episode_steps!r}"
             )
         self.cfg = core.ExoConfig(
-            me=me, be=be, kh_range=kh_range, kh=kh, u_max=u_max, y_max=y_max,
-            ydot_max=ydot_max, dt=dt, substeps=substeps, reference=reference,
-            preview=preview, history=history, action_penalty=action_penalty,
+            me=me,
+            be=be,
+            kh_range=kh_range,
+            kh=kh,
+            u_max=u_max,
+            y_max=y_max,
+            ydot_max=ydot_max,
+            dt=dt,
+            substeps=substeps,
+            reference=reference,
+            preview=preview,
+            history=history,
+            action_penalty=action_penalty,
             terminate_on_violation=terminate_on_violation,
         )
         self.render_mode = render_mode
@@ -296,8 +306,9 @@ class SafeExoEnv(gym.Env):
         ax1, ax2, au = abs(x1), abs(x2), abs(u)
         ya, yb = abs(x1 * iy), abs(n1 * iy)
         da, db = abs((x2 - c * x1) * idd), abs((n2 - c * n1) * idd)
-        if ((ya if ya > yb else yb) + ry0 * ax1 + ry1 * ax2 + ry2 * au < _SAFE
-                and (da if da > db else db) + rd0 * ax1 + rd1 * ax2 + rd2 * au < _SAFE):
+        if (ya if ya > yb else yb) + ry0 * ax1 + ry1 * ax2 + ry2 * au < _SAFE and (
+            da if da > db else db
+        ) + rd0 * ax1 + rd1 * ax2 + rd2 * au < _SAFE:
             v_force = v_rate = False
         else:
             peaks = np.abs(np.dot(self._G_con, (x1, x2, u))).reshape(2, -1).max(axis=1).tolist()

@@ -60,12 +60,19 @@ class SineSignal:
 
     def __call__(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)
-        return _sines(self.amplitudes[None], self.frequencies[None], self.phases[None],
-                      t.reshape(-1), self.fade_in, self.bound)[0].reshape(t.shape)
+        return _sines(
+            self.amplitudes[None],
+            self.frequencies[None],
+            self.phases[None],
+            t.reshape(-1),
+            self.fade_in,
+            self.bound,
+        )[0].reshape(t.shape)
 
 
-def _sines(A: np.ndarray, F: np.ndarray, P: np.ndarray, t: np.ndarray, fade_in: float,
-           bound: float) -> np.ndarray:
+def _sines(
+    A: np.ndarray, F: np.ndarray, P: np.ndarray, t: np.ndarray, fade_in: float, bound: float
+) -> np.ndarray:
     """Batched :class:`SineSignal` evaluation: ``A, F, P (n, K)``, ``t (T,)`` -> ``(n, T)``."""
     arg = _TWO_PI * t[None, :, None] * F[:, None, :] + P[:, None, :]
     r = np.einsum("ntk,nk->nt", np.sin(arg), A)
@@ -74,8 +81,17 @@ def _sines(A: np.ndarray, F: np.ndarray, P: np.ndarray, t: np.ndarray, fade_in: 
     return np.clip(r, -bound, bound, out=r)
 
 
-def _sines_grid(A: np.ndarray, F: np.ndarray, P: np.ndarray, k0: int, count: int, h: float,
-                fade_in: float, bound: float, block: int = 32) -> np.ndarray:
+def _sines_grid(
+    A: np.ndarray,
+    F: np.ndarray,
+    P: np.ndarray,
+    k0: int,
+    count: int,
+    h: float,
+    fade_in: float,
+    bound: float,
+    block: int = 32,
+) -> np.ndarray:
     """:func:`_sines` on the regular grid ``t_j = (k0 + j) h``, ``j < count``, ``(n, count)``.
 
     Angle addition, ``sin(α_q + β_r) = sin α_q cos β_r + cos α_q sin β_r`` with ``j = q B + r``,
@@ -197,8 +213,9 @@ class MultiSineReference:
         P = _TWO_PI * U[:, k : 2 * k]
         W = 0.5 + 0.5 * U[:, 2 * k : 3 * k]
         # Peak over the window on a 0.05 s grid (at 20 s): resolved to 2e-4 relative at 0.12 Hz.
-        unit = _sines_grid(W, F, P, 0, _NORM_POINTS + 1, self.window / _NORM_POINTS,
-                           self.fade_in, math.inf)
+        unit = _sines_grid(
+            W, F, P, 0, _NORM_POINTS + 1, self.window / _NORM_POINTS, self.fade_in, math.inf
+        )
         peak = p_lo + (p_hi - p_lo) * U[:, 3 * k]
         A = W * (peak / np.maximum(np.abs(unit).max(axis=1), 1e-12))[:, None]
         return [SineSignal(A[i], F[i], P[i], self.fade_in, self.bound) for i in range(len(U))]
@@ -248,13 +265,23 @@ def evaluate_grid(signals: Sequence[object], k0: int, count: int, h: float) -> n
     are evaluated as one batch."""
     first = signals[0]
     if isinstance(first, SineSignal) and all(
-        type(s) is SineSignal and s.amplitudes.shape == first.amplitudes.shape
-        and s.fade_in == first.fade_in and s.bound == first.bound
+        type(s) is SineSignal
+        and s.amplitudes.shape == first.amplitudes.shape
+        and s.fade_in == first.fade_in
+        and s.bound == first.bound
         for s in signals
     ):
         stack = lambda name: np.stack([getattr(s, name) for s in signals])  # noqa: E731
-        return _sines_grid(stack("amplitudes"), stack("frequencies"), stack("phases"), k0,
-                           count, h, first.fade_in, first.bound)
+        return _sines_grid(
+            stack("amplitudes"),
+            stack("frequencies"),
+            stack("phases"),
+            k0,
+            count,
+            h,
+            first.fade_in,
+            first.bound,
+        )
     t = (k0 + np.arange(count)) * h
     return np.stack([np.asarray(s(t), dtype=float) for s in signals])  # type: ignore[operator]
 

@@ -139,8 +139,12 @@ class SafeExoVectorEnv(VectorEnv):
                     f"options['kh'] must be a number or an array of shape ({n},), "
                     f"got {options['kh']!r}"
                 )
-            kh = np.array([core.check_kh(v, self.cfg.kh_range, name=f"options['kh'][{i}]")
-                           for i, v in enumerate(raw)])
+            kh = np.array(
+                [
+                    core.check_kh(v, self.cfg.kh_range, name=f"options['kh'][{i}]")
+                    for i, v in enumerate(raw)
+                ]
+            )
         if "state" in options:
             s = np.asarray(options["state"], dtype=object)
             if s.shape == (2,):
@@ -149,8 +153,9 @@ class SafeExoVectorEnv(VectorEnv):
                 raise InvalidResetOptionError(
                     f"options['state'] must have shape (2,) or ({n}, 2), got {options['state']!r}"
                 )
-            x0 = np.stack([core.check_state(row, name=f"options['state'][{i}]")
-                           for i, row in enumerate(s)])
+            x0 = np.stack(
+                [core.check_state(row, name=f"options['state'][{i}]") for i, row in enumerate(s)]
+            )
         return kh, x0
 
     def _reset_envs(self, idx: np.ndarray, kh_opt: np.ndarray | None, x0: np.ndarray | None):
@@ -222,8 +227,11 @@ class SafeExoVectorEnv(VectorEnv):
         zeros = np.zeros(n)
         info = {
             "cost": zeros,
-            "violations": {"force": np.zeros(n, dtype=bool), "force_rate": np.zeros(n, dtype=bool),
-                           "actuator": np.zeros(n, dtype=bool)},
+            "violations": {
+                "force": np.zeros(n, dtype=bool),
+                "force_rate": np.zeros(n, dtype=bool),
+                "actuator": np.zeros(n, dtype=bool),
+            },
             "episode_cost": zeros.copy(),
             "episode_violating_steps": np.zeros(n, dtype=np.int64),
             "y": y,
@@ -253,8 +261,10 @@ class SafeExoVectorEnv(VectorEnv):
     def _check_finite(self, a: np.ndarray) -> None:
         if not np.all(np.isfinite(a)):
             bad = np.flatnonzero(~np.isfinite(a)).tolist()
-            msg = (f"actions must be finite, got {a[bad].tolist()} at sub-envs {bad}; "
-                   "no state was changed")
+            msg = (
+                f"actions must be finite, got {a[bad].tolist()} at sub-envs {bad}; "
+                "no state was changed"
+            )
             self._Z[2] = 0.0  # the rejected actions must not linger (render() reads them)
             raise InvalidActionError(msg)
 
@@ -402,8 +412,12 @@ class SafeExoVectorEnv(VectorEnv):
         steps = self._steps if self._k < 0 else np.full(self.num_envs, self._k)
         refs = self._table[self._rows, np.minimum(steps, self._table.shape[1] - 1), 0]
         return tuple(
-            render_frame(float(self._Z[0, i]), float(refs[i]) * y_max,
-                         float(self._Z[2, i]) * self.cfg.u_max, float(self._kh[i]) or 1.0,
-                         self.cfg)
+            render_frame(
+                float(self._Z[0, i]),
+                float(refs[i]) * y_max,
+                float(self._Z[2, i]) * self.cfg.u_max,
+                float(self._kh[i]) or 1.0,
+                self.cfg,
+            )
             for i in range(self.num_envs)
         )

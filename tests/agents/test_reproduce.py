@@ -53,7 +53,7 @@ def composite_norm_upper(X: np.ndarray, Q: list[np.ndarray], grid: int = 4001) -
     P = g * Q[0] + (1.0 - g) * Q[1]  # (grid, 2, 2)
     det = P[:, 0, 0] * P[:, 1, 1] - P[:, 0, 1] ** 2
     x1, x2 = X[:, 0][None, :], X[:, 1][None, :]
-    quad = (P[:, 1, 1, None] * x1**2 - 2 * P[:, 0, 1, None] * x1 * x2 + P[:, 0, 0, None] * x2**2)
+    quad = P[:, 1, 1, None] * x1**2 - 2 * P[:, 0, 1, None] * x1 * x2 + P[:, 0, 0, None] * x2**2
     return np.sqrt((quad / det[:, None]).min(axis=0))
 
 

@@ -107,8 +107,12 @@ def test_both_arms_get_identical_seeds_and_starts_inside_omega_c() -> None:
         base, make_env=lambda ref, dt, steps: Recorder(base.make_env(ref, dt, steps))
     )
     Recorder.log.clear()
-    run_verify(target, episodes=3, steps=5, scenarios=[Scenario("random", "multisine",
-                                                                 "kh~U(4,12)", "inside")])
+    run_verify(
+        target,
+        episodes=3,
+        steps=5,
+        scenarios=[Scenario("random", "multisine", "kh~U(4,12)", "inside")],
+    )
     shielded, unshielded = Recorder.log[0::2], Recorder.log[1::2]
     assert len(shielded) == len(unshielded) == 3
     for (s1, o1), (s2, o2) in zip(shielded, unshielded, strict=True):

@@ -39,8 +39,17 @@ def test_quick_shield_run_writes_json_and_markdown(tmp_path: Path) -> None:
     status = suite.main(["--quick", "--only", "shield", "--out", str(tmp_path)])
     assert status == 0
     report, md = _load(tmp_path)
-    assert {"schema_version", "command", "quick", "note", "machine", "suites", "table",
-            "failed", "total_seconds"} <= set(report)
+    assert {
+        "schema_version",
+        "command",
+        "quick",
+        "note",
+        "machine",
+        "suites",
+        "table",
+        "failed",
+        "total_seconds",
+    } <= set(report)
     assert report["quick"] is True and report["failed"] == []
     assert list(report["suites"]) == ["shield"]
     assert "noisy" in report["note"]
@@ -154,18 +163,34 @@ def test_adapters_turn_other_modules_results_into_ratio_rows() -> None:
     training = {"shielded_steps_per_s": 900.0, "unshielded_steps_per_s": 1000.0}
     [row] = suite._training_rows(training)
     assert row["ratio"] == pytest.approx(0.9) and row["meets_goal"] is True
-    synthesis = {"warmup_s": 1.0, "paper": {"median_s": 0.5, "vertices": 2},
-                 "third_order": {"median_s": 2.0, "vertices": 16}}
+    synthesis = {
+        "warmup_s": 1.0,
+        "paper": {"median_s": 0.5, "vertices": 2},
+        "third_order": {"median_s": 2.0, "vertices": 16},
+    }
     [row] = suite._synthesis_rows(synthesis)
     assert (row["a"], row["b"], row["ratio"]) == (2.0, 0.5, 4.0)
-    norms = {"rows": [{"case": "c", "batch": 10, "us_per_call_into": 20.0,
-                       "oracle_evals_per_s": 1000.0, "max_rel_err_vs_oracle": 1e-12}]}
+    norms = {
+        "rows": [
+            {
+                "case": "c",
+                "batch": 10,
+                "us_per_call_into": 20.0,
+                "oracle_evals_per_s": 1000.0,
+                "max_rel_err_vs_oracle": 1e-12,
+            }
+        ]
+    }
     [row] = suite._norm_rows(norms)
     # oracle 1000 µs per evaluation vs 2 µs per evaluation in a batch of 10
     assert (row["a"], row["b"], row["ratio"]) == (1000.0, 2.0, 500.0)
-    env = {"safeexo_us": 4.0, "pendulum_us": 8.0, "safeexo_reset_us": 500.0,
-           "vector": {64: {"us_per_env_step": 0.25}},
-           "claims": {"step_no_dearer_than_pendulum": True, "vector64_at_least_10x": True}}
+    env = {
+        "safeexo_us": 4.0,
+        "pendulum_us": 8.0,
+        "safeexo_reset_us": 500.0,
+        "vector": {64: {"us_per_env_step": 0.25}},
+        "claims": {"step_no_dearer_than_pendulum": True, "vector64_at_least_10x": True},
+    }
     step_row, vec_row = suite._env_rows(env)
     assert step_row["ratio"] == pytest.approx(0.5) and step_row["meets_goal"] is True
     assert vec_row["ratio"] == pytest.approx(16.0) and vec_row["goal"] == "≥ 10×"
@@ -180,12 +205,17 @@ def test_adapters_turn_other_modules_results_into_ratio_rows() -> None:
 @given(
     st.recursive(
         st.one_of(
-            st.floats(allow_nan=True, allow_infinity=True), st.integers(), st.booleans(),
-            st.none(), st.text(max_size=5),
-            st.floats(allow_nan=True).map(np.float64), st.integers(-5, 5).map(np.int64),
+            st.floats(allow_nan=True, allow_infinity=True),
+            st.integers(),
+            st.booleans(),
+            st.none(),
+            st.text(max_size=5),
+            st.floats(allow_nan=True).map(np.float64),
+            st.integers(-5, 5).map(np.int64),
         ),
         lambda inner: st.one_of(
-            st.lists(inner, max_size=3), st.tuples(inner, inner),
+            st.lists(inner, max_size=3),
+            st.tuples(inner, inner),
             st.dictionaries(st.text(max_size=3), inner, max_size=3),
             st.lists(st.floats(allow_nan=True), max_size=3).map(np.array),
         ),

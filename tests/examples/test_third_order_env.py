@@ -125,8 +125,10 @@ def _starts(cert) -> list[dict]:
 def test_shielded_runs_are_safe_and_the_bound_holds(shielded: BarrierShield, kind: str) -> None:
     cert = shielded.certificate
     for options in _starts(cert):
-        policy = AggressiveTracker() if kind == "aggressive" else Policy(
-            kind, np.random.default_rng(1), shielded.env.unwrapped.dt, 1.0
+        policy = (
+            AggressiveTracker()
+            if kind == "aggressive"
+            else Policy(kind, np.random.default_rng(1), shielded.env.unwrapped.dt, 1.0)
         )
         infos = _run(shielded, policy, options)
         X = np.array([i["privileged"]["x"] for i in infos])

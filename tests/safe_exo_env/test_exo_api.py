@@ -82,8 +82,10 @@ def test_action_and_observation_spaces() -> None:
 
 
 def test_monitor_reads_the_episode_counters() -> None:
-    env = Monitor(gym.make("SafeExo-v0", max_episode_steps=40, y_max=0.05),
-                  info_keywords=("episode_cost", "episode_violating_steps"))
+    env = Monitor(
+        gym.make("SafeExo-v0", max_episode_steps=40, y_max=0.05),
+        info_keywords=("episode_cost", "episode_violating_steps"),
+    )
     env.reset(seed=0)
     costs = []
     done = False
@@ -257,7 +259,8 @@ def test_shield_interface_exposes_the_interval_not_the_truth() -> None:
     assert iface.dt == env.unwrapped.dt and iface.u_max == 1.2
     assert iface.action_map.to_u(np.array([1.0]))[0] == pytest.approx(1.2)
     assert iface.certificate_path == Path(safe_exo_env.__file__).parent / "data" / (
-        "exo_certificate.json")
+        "exo_certificate.json"
+    )
     for _ in range(30):
         obs, *_, info = env.step(np.array([0.8], dtype=np.float32))
         assert iface.output_map.to_y(obs) == pytest.approx(info["y"], abs=1e-6)

@@ -31,8 +31,15 @@ def _rhs(kh: float, u: float, me: float = ME, be: float = BE):
 
 def integrate(q0, kh, u, t1, *, me=ME, be=BE, fine: int = 0):
     """Physical state ``(y, ẏ)`` after ``t1`` s at constant ``u`` (``t1 < 0``: backwards)."""
-    sol = solve_ivp(_rhs(kh, u, me, be), (0.0, t1), list(q0), method="DOP853",
-                    rtol=1e-12, atol=1e-14, dense_output=bool(fine))
+    sol = solve_ivp(
+        _rhs(kh, u, me, be),
+        (0.0, t1),
+        list(q0),
+        method="DOP853",
+        rtol=1e-12,
+        atol=1e-14,
+        dense_output=bool(fine),
+    )
     if not fine:
         return sol.y[:, -1]
     return sol.y[:, -1], sol.sol(np.linspace(0.0, t1, fine + 1))
@@ -292,8 +299,15 @@ def test_observation_is_the_documented_function_of_measurements() -> None:
         acts.append(float(np.float32(a)))
         hist = lambda seq, j, k=k: seq[k - j] if k - j >= 0 else 0.0  # noqa: E731
         t = k * DT
-        expected = [ys[k], acts[k], *ref(t + np.array([0.0, 0.2, 0.5, 1.0])),
-                    hist(ys, 1), hist(ys, 2), hist(acts, 1), hist(acts, 2)]
+        expected = [
+            ys[k],
+            acts[k],
+            *ref(t + np.array([0.0, 0.2, 0.5, 1.0])),
+            hist(ys, 1),
+            hist(ys, 2),
+            hist(acts, 1),
+            hist(acts, 2),
+        ]
         np.testing.assert_allclose(obs, np.array(expected, dtype=np.float32), rtol=0, atol=1e-7)
 
 

@@ -14,8 +14,9 @@ from safe_exo_env.errors import EnvConfigError
 KEYS = ("cost", "episode_cost", "episode_violating_steps", "y", "ref", "tracking_error")
 
 
-def compare_with_singles(kwargs: dict, num: int, limit: int, steps: int, seed: int,
-                         actions_hi: float = 1.3) -> dict:
+def compare_with_singles(
+    kwargs: dict, num: int, limit: int, steps: int, seed: int, actions_hi: float = 1.3
+) -> dict:
     """Step the vector env and ``num`` single envs side by side (NEXT_STEP autoreset)."""
     venv = gym.make_vec("SafeExo-v0", num_envs=num, max_episode_steps=limit, **kwargs)
     assert isinstance(venv.unwrapped, SafeExoVectorEnv)
@@ -47,8 +48,13 @@ def compare_with_singles(kwargs: dict, num: int, limit: int, steps: int, seed: i
                 assert vinfo[key][i] == pytest.approx(info[key], abs=1e-10), f"{msg} {key}"
             for key, flag in info["violations"].items():
                 assert vinfo["violations"][key][i] == flag, f"{msg} {key}"
-            np.testing.assert_allclose(vinfo["privileged"]["x"][i], info["privileged"]["x"],
-                                       rtol=0, atol=1e-10, err_msg=msg)
+            np.testing.assert_allclose(
+                vinfo["privileged"]["x"][i],
+                info["privileged"]["x"],
+                rtol=0,
+                atol=1e-10,
+                err_msg=msg,
+            )
             assert vinfo["privileged"]["kh"][i] == info["privileged"]["kh"]
             seen["cost"] += info["cost"]
         seen["desync"] |= venv.unwrapped._k < 0
@@ -61,15 +67,22 @@ def test_vector_env_equals_single_envs_across_autoresets() -> None:
 
 
 def test_vector_env_equals_single_envs_with_history_and_violations() -> None:
-    seen = compare_with_singles({"history": 3, "reference": "steps", "y_max": 0.2}, num=3,
-                                limit=25, steps=70, seed=1)
+    seen = compare_with_singles(
+        {"history": 3, "reference": "steps", "y_max": 0.2}, num=3, limit=25, steps=70, seed=1
+    )
     assert seen["cost"] > 10
 
 
 def test_vector_env_equals_single_envs_when_episodes_end_at_different_steps() -> None:
     # Terminating at the first violation desynchronises the sub-envs' episode clocks.
-    seen = compare_with_singles({"terminate_on_violation": True, "y_max": 0.05}, num=4, limit=60,
-                                steps=150, seed=3, actions_hi=1.0)
+    seen = compare_with_singles(
+        {"terminate_on_violation": True, "y_max": 0.05},
+        num=4,
+        limit=60,
+        steps=150,
+        seed=3,
+        actions_hi=1.0,
+    )
     assert seen["desync"] and seen["resets"] > 4
 
 
