@@ -21,6 +21,9 @@ from shields.errors import (
     InfeasibleSynthesisError as InfeasibleSynthesisError,
 )
 from shields.errors import (
+    InvalidStateError as InvalidStateError,
+)
+from shields.errors import (
     PlantSpecError as PlantSpecError,
 )
 from shields.errors import (

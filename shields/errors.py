@@ -38,3 +38,7 @@ class SampledDataError(ShieldError, ValueError):
 
 class ShieldConfigError(ShieldError, ValueError):
     """A shield or estimator was configured with inconsistent or out-of-range options."""
+
+
+class InvalidStateError(ShieldError, ValueError):
+    """A state (or batch of states) given to a norm has the wrong shape or is not finite."""

@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import solve_triangular
 
-from shields.errors import CertificateError, CertificateMismatchError
+from shields.errors import CertificateError, InvalidStateError
 
 _SYM_RTOL = 1e-9  # asymmetry tolerated (relative to the largest entry) before symmetrising
 _COND_MAX = 1e12  # beyond this condition number 1e-9 accuracy cannot be promised
@@ -82,15 +82,15 @@ def _states(X: ArrayLike, n: int, name: str = "X") -> np.ndarray:
     try:
         arr = np.asarray(X, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise CertificateMismatchError(
+        raise InvalidStateError(
             f"{name} must be numeric of shape (..., {n}), got {X!r}"
         ) from exc
     if arr.ndim == 0 or arr.shape[-1] != n:
-        raise CertificateMismatchError(
+        raise InvalidStateError(
             f"{name} must have shape (..., {n}) to match the {n}-dimensional norm, got {arr.shape}"
         )
     if not np.all(np.isfinite(arr)):
-        raise CertificateMismatchError(
+        raise InvalidStateError(
             f"{name} must be finite; the norm of a NaN/inf vector is undefined"
         )
     return arr
@@ -102,7 +102,7 @@ def quadratic_norm(X: ArrayLike, Q: ArrayLike) -> np.ndarray:
     :param X: states ``(..., n)``.
     :param Q: the ellipsoid matrix ``(n, n)``, symmetric positive definite.
     :return: norms of shape ``(...)`` (a float for a single vector).
-    :raises CertificateError: ``Q`` is malformed; :class:`CertificateMismatchError` for bad ``X``.
+    :raises CertificateError: ``Q`` is malformed; :class:`InvalidStateError` for bad ``X``.
     """
     Qm = _matrix(Q, "Q")
     n = Qm.shape[0]
@@ -348,11 +348,11 @@ class CompositeNorm:
         """Hot path: norms of the rows of ``X (m, n)`` (float64) written into ``out (m,)``.
 
         Only shapes are checked up front; a non-finite result (from a non-finite ``X``) raises
-        :class:`CertificateMismatchError` after the fact.
+        :class:`InvalidStateError` after the fact.
         """
         m = X.shape[0]
         if X.shape != (m, self.n) or out.shape != (m,):
-            raise CertificateMismatchError(
+            raise InvalidStateError(
                 f"into needs X of shape (m, {self.n}) and out of shape (m,), got X {X.shape} "
                 f"and out {out.shape}"
             )
@@ -363,12 +363,12 @@ class CompositeNorm:
             for i, (x0, x1) in enumerate(X.tolist()):
                 f = pair_norm_squared(t00 * x0 + t01 * x1, t10 * x0 + t11 * x1, c)
                 if not f < math.inf:  # also catches NaN
-                    raise CertificateMismatchError(f"X must be finite, got row {i}: {[x0, x1]}")
+                    raise InvalidStateError(f"X must be finite, got row {i}: {[x0, x1]}")
                 out[i] = math.sqrt(f)
             return out
         np.sqrt(self._solve(X, full=False)[0], out=out)
         if not np.all(np.isfinite(out)):
-            raise CertificateMismatchError("X must be finite; into got a NaN/inf row")
+            raise InvalidStateError("X must be finite; into got a NaN/inf row")
         return out
 
     def __repr__(self) -> str:

@@ -15,7 +15,7 @@ from hypothesis.extra.numpy import arrays
 from scipy.optimize import minimize_scalar
 
 from benchmarks.oracle import sdp_oracle
-from shields.errors import CertificateError, CertificateMismatchError
+from shields.errors import CertificateError, InvalidStateError
 from shields.norms import CompositeNorm, quadratic_norm
 
 PROPS = settings(max_examples=40, deadline=None)
@@ -327,23 +327,23 @@ def test_bad_method_and_quadratic_norm_matrix_raise() -> None:
 @pytest.mark.parametrize("N", [1, 2, 3])
 def test_bad_states_raise(N: int) -> None:
     norm = CompositeNorm([GOOD, np.diag([3.0, 0.2]), np.diag([0.4, 3.0])][:N])
-    with pytest.raises(CertificateMismatchError, match=r"X must have shape \(\.\.\., 2\).*\(3,\)"):
+    with pytest.raises(InvalidStateError, match=r"X must have shape \(\.\.\., 2\).*\(3,\)"):
         norm(np.ones(3))
-    with pytest.raises(CertificateMismatchError, match="X must have shape"):
+    with pytest.raises(InvalidStateError, match="X must have shape"):
         norm(1.0)
-    with pytest.raises(CertificateMismatchError, match="X must be finite"):
+    with pytest.raises(InvalidStateError, match="X must be finite"):
         norm([[1.0, np.nan]])
-    with pytest.raises(CertificateMismatchError, match="X must be finite"):
+    with pytest.raises(InvalidStateError, match="X must be finite"):
         norm.gradient([np.inf, 1.0])
-    with pytest.raises(CertificateMismatchError, match="X must have shape"):
+    with pytest.raises(InvalidStateError, match="X must have shape"):
         quadratic_norm(np.ones((4, 3)), GOOD)
     out = np.empty(2)
-    with pytest.raises(CertificateMismatchError, match=r"out of shape \(m,\).*out \(3,\)"):
+    with pytest.raises(InvalidStateError, match=r"out of shape \(m,\).*out \(3,\)"):
         norm.into(np.ones((2, 2)), np.empty(3))
-    with pytest.raises(CertificateMismatchError, match=r"X of shape \(m, 2\)"):
+    with pytest.raises(InvalidStateError, match=r"X of shape \(m, 2\)"):
         norm.into(np.ones((2, 3)), out)
     for m in (2, 40):  # the scalar and the vectorised branch
         X = np.ones((m, 2))
         X[-1, 0] = np.nan
-        with pytest.raises(CertificateMismatchError, match="X must be finite"):
+        with pytest.raises(InvalidStateError, match="X must be finite"):
             norm.into(X, np.empty(m))
