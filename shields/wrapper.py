@@ -80,15 +80,22 @@ def _action_bounds(space: gym.Space) -> tuple[float, float]:
     return float(space.low.reshape(-1)[0]), float(space.high.reshape(-1)[0])
 
 
-def rounding_error(cert: Certificate, space: gym.Space, eps0_bound: float) -> float:
-    """``ε_y`` of an output read from a float observation: two roundings of ``|y| ≤ y_bound``.
-
-    ``y_bound`` is the largest ``|y|`` on ``max(1, ε̄0)·Ω_c`` (the support function of ``c0``).
-    """
+def _eps(space: gym.Space) -> float:
     dtype = np.dtype(getattr(space, "dtype", None) or np.float64)
-    eps = float(np.finfo(dtype).eps) if dtype.kind == "f" else float(np.finfo(float).eps)
+    return float(np.finfo(dtype if dtype.kind == "f" else np.float64).eps)
+
+
+def rounding_error(
+    cert: Certificate, observation_space: gym.Space, action_space: gym.Space, eps0_bound: float
+) -> float:
+    """``ε_y`` for an output read from a float observation and a backup sent as a float action.
+
+    Two roundings of ``|y| ≤ y_bound`` (``y_bound`` is the largest ``|y|`` on
+    ``max(1, ε̄0)·Ω_c``, the support function of ``c0``), plus the rounding of the backup
+    action, ``|Δu| ≤ eps·ū``, which acts like an output error of ``eps·ū/|k|`` in ``u = k y``.
+    """
     y_bound = max(1.0, eps0_bound) * float(cert.composite.dual(cert.plant.c0))
-    return 2.0 * eps * y_bound
+    return 2.0 * _eps(observation_space) * y_bound + _eps(action_space) * cert.u_max / abs(cert.k)
 
 
 class _ShieldMixin:
@@ -119,7 +126,9 @@ class _ShieldMixin:
         self.intervention_penalty = float(intervention_penalty)
         self._low, self._high = _action_bounds(action_space)
         if output_error is None:
-            output_error = rounding_error(self.certificate, observation_space, eps0_bound)
+            output_error = rounding_error(
+                self.certificate, observation_space, action_space, eps0_bound
+            )
         self._amap = self.interface.action_map
         self._omap = self.interface.output_map
         self.core = ShieldCore(

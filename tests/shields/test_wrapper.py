@@ -18,6 +18,7 @@ from shields import (
     VectorBarrierShield,
 )
 from shields.core import ShieldCore
+from shields.wrapper import rounding_error
 
 
 class ActionRecorder(gym.Wrapper):
@@ -228,3 +229,19 @@ def test_vector_shield_equals_single_shields() -> None:
             assert vinfo["shield"]["overridden"][i] == info["shield"]["overridden"]
             if term or trunc:
                 sobs[i] = None
+
+
+def test_default_output_error_covers_float32_rounding(paper_certificate: Certificate) -> None:
+    """|y| ≤ 1 on Ω_c (c0 Q_j c0ᵀ ≤ ū²/k² = 1), two roundings of y, one of the backup action."""
+    f32 = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+    f64 = gym.spaces.Box(-1.0, 1.0, (1,), np.float64)
+    eps32 = float(np.finfo(np.float32).eps)
+    y_bound = max(np.sqrt(Q[0, 0]) for Q in paper_certificate.Q)
+    expected = 2 * eps32 * y_bound + eps32 * 1.2 / 1.2
+    assert rounding_error(paper_certificate, f32, f32, 1.0) == pytest.approx(expected)
+    assert rounding_error(paper_certificate, f64, f64, 1.0) < 1e-14
+    env = BarrierShield(gym.make("SafeExo-v0"), output_error=1e-3)
+    assert (
+        env.core.model.foh_bound_limit
+        > BarrierShield(gym.make("SafeExo-v0")).core.model.foh_bound_limit
+    )
