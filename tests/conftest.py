@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from shields import Certificate, load_problem, paper_problem, synthesize
+
+# CI draws the same examples on every run, so a red build always reproduces locally with
+# HYPOTHESIS_PROFILE=ci; local runs keep exploring new ones.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+settings.load_profile(
+    os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "default")
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 THIRD_ORDER_TOML = ROOT / "examples" / "third_order.toml"
