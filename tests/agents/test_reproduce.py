@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from scipy.linalg import eigh
 
 from agents.cli import main
-from agents.reproduce import backup_intervals, ellipse_boundary, hull_boundary
+from agents.fig5 import backup_intervals, ellipse_boundary, hull_boundary
 from shields import Certificate
 
 # Section V of He, Thomas & Sentis (ACC 2020), typed from the paper's text.

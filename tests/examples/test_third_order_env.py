@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 from scipy import signal
 from scipy.linalg import expm
 
-from agents.verify import EXAMPLES, Policy, third_order_module, third_order_shield
+from agents.targets import EXAMPLES, third_order_module, third_order_shield
+from agents.verify import Policy
 from shields import BarrierShield, ShieldConfigError, load_problem
 
 ThirdOrderEnv = third_order_module().ThirdOrderEnv
