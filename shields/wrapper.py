@@ -98,6 +98,9 @@ def rounding_error(
     return 2.0 * _eps(observation_space) * y_bound + _eps(action_space) * cert.u_max / abs(cert.k)
 
 
+_INTERFACE_KEYS = ("interface", "plant", "dt", "u_max", "action_map", "output_map")
+
+
 class _ShieldMixin:
     """Settings shared by both wrappers."""
 
@@ -105,29 +108,24 @@ class _ShieldMixin:
         self,
         env: Any,
         action_space: gym.Space,
-        num_envs: int,
-        certificate: Certificate | str | Path | None,
-        *,
-        b_upper: float,
-        b_lower: float,
-        eps0_bound: float,
-        intervention_penalty: float,
-        always_backup: bool,
-        output_error: float | None,
         observation_space: gym.Space,
-        iface_kwargs: dict[str, Any],
+        num_envs: int,
+        options: dict[str, Any],
     ) -> None:
-        if not np.isfinite(intervention_penalty) or intervention_penalty < 0.0:
+        """Configure from the constructor's keywords (the same for both wrappers)."""
+        penalty = options["intervention_penalty"]
+        if not np.isfinite(penalty) or penalty < 0.0:
             raise ShieldConfigError(
-                f"intervention_penalty must be finite and >= 0, got {intervention_penalty!r}"
+                f"intervention_penalty must be finite and >= 0, got {penalty!r}"
             )
-        self.interface = resolve_interface(env, **iface_kwargs)
-        self.certificate = resolve_certificate(certificate, self.interface)
-        self.intervention_penalty = float(intervention_penalty)
+        self.interface = resolve_interface(env, **{key: options[key] for key in _INTERFACE_KEYS})
+        self.certificate = resolve_certificate(options["certificate"], self.interface)
+        self.intervention_penalty = float(penalty)
         self._low, self._high = _action_bounds(action_space)
+        output_error = options["output_error"]
         if output_error is None:
             output_error = rounding_error(
-                self.certificate, observation_space, action_space, eps0_bound
+                self.certificate, observation_space, action_space, options["eps0_bound"]
             )
         self._amap = self.interface.action_map
         self._omap = self.interface.output_map
@@ -136,15 +134,12 @@ class _ShieldMixin:
             self.interface.dt,
             u_max=self.interface.u_max,
             num_envs=num_envs,
-            b_upper=b_upper,
-            b_lower=b_lower,
-            eps0_bound=eps0_bound,
-            always_backup=always_backup,
+            b_upper=options["b_upper"],
+            b_lower=options["b_lower"],
+            eps0_bound=options["eps0_bound"],
+            always_backup=options["always_backup"],
             output_error=output_error,
         )
-        # The proposal must also lie in the action space to be passed on.
-        lo_u, hi_u = sorted((float(self._amap.to_u(self._low)), float(self._amap.to_u(self._high))))
-        self._u_box = (lo_u, hi_u)
 
     @property
     def margin(self) -> float:
@@ -205,44 +200,24 @@ class BarrierShield(_ShieldMixin, gym.Wrapper, RecordConstructorArgs):
         action_map: LinearActionMap | None = None,
         output_map: ObsOutputMap | None = None,
     ) -> None:
-        RecordConstructorArgs.__init__(
-            self,
-            certificate=certificate,
-            b_upper=b_upper,
-            b_lower=b_lower,
-            eps0_bound=eps0_bound,
-            intervention_penalty=intervention_penalty,
-            always_backup=always_backup,
-            output_error=output_error,
-            interface=interface,
-            plant=plant,
-            dt=dt,
-            u_max=u_max,
-            action_map=action_map,
-            output_map=output_map,
-        )
+        options = {
+            "certificate": certificate,
+            "b_upper": b_upper,
+            "b_lower": b_lower,
+            "eps0_bound": eps0_bound,
+            "intervention_penalty": intervention_penalty,
+            "always_backup": always_backup,
+            "output_error": output_error,
+            "interface": interface,
+            "plant": plant,
+            "dt": dt,
+            "u_max": u_max,
+            "action_map": action_map,
+            "output_map": output_map,
+        }
+        RecordConstructorArgs.__init__(self, **options)
         gym.Wrapper.__init__(self, env)
-        self._setup(
-            env,
-            env.action_space,
-            1,
-            certificate,
-            b_upper=b_upper,
-            b_lower=b_lower,
-            eps0_bound=eps0_bound,
-            intervention_penalty=intervention_penalty,
-            always_backup=always_backup,
-            output_error=output_error,
-            observation_space=env.observation_space,
-            iface_kwargs={
-                "interface": interface,
-                "plant": plant,
-                "dt": dt,
-                "u_max": u_max,
-                "action_map": action_map,
-                "output_map": output_map,
-            },
-        )
+        self._setup(env, env.action_space, env.observation_space, 1, options)
         self._dtype = env.action_space.dtype
         self._shape = env.action_space.shape
         self.kernel = ScalarShield.from_core(self.core) or BatchOfOne(self.core)
@@ -338,26 +313,23 @@ class VectorBarrierShield(_ShieldMixin, VectorWrapper):
         output_map: ObsOutputMap | None = None,
     ) -> None:
         VectorWrapper.__init__(self, env)
+        options = {
+            "certificate": certificate,
+            "b_upper": b_upper,
+            "b_lower": b_lower,
+            "eps0_bound": eps0_bound,
+            "intervention_penalty": intervention_penalty,
+            "always_backup": always_backup,
+            "output_error": output_error,
+            "interface": interface,
+            "plant": plant,
+            "dt": dt,
+            "u_max": u_max,
+            "action_map": action_map,
+            "output_map": output_map,
+        }
         self._setup(
-            env,
-            env.single_action_space,
-            env.num_envs,
-            certificate,
-            b_upper=b_upper,
-            b_lower=b_lower,
-            eps0_bound=eps0_bound,
-            intervention_penalty=intervention_penalty,
-            always_backup=always_backup,
-            output_error=output_error,
-            observation_space=env.single_observation_space,
-            iface_kwargs={
-                "interface": interface,
-                "plant": plant,
-                "dt": dt,
-                "u_max": u_max,
-                "action_map": action_map,
-                "output_map": output_map,
-            },
+            env, env.single_action_space, env.single_observation_space, env.num_envs, options
         )
         mode = env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
         self._same_step = str(getattr(mode, "value", mode)) == "SameStep"
