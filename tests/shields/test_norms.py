@@ -121,7 +121,9 @@ def test_constructed_optimum_is_exact(Q: list, data: st.DataObject) -> None:
 def test_homogeneity(Q: list, data: st.DataObject) -> None:
     n = Q[0].shape[0]
     x = data.draw(vectors(n))
-    lam = data.draw(reals(-1e3, 1e3))
+    # |λ| ≥ 1e-40 (or 0) keeps λx inside the documented range |x| ≳ 1e-150, where ‖x‖_c²
+    # is still a normal float.
+    lam = data.draw(st.floats(-1e3, 1e3).map(lambda t: 0.0 if abs(t) < 1e-40 else t))
     norm = CompositeNorm(Q)
     assert abs(norm(lam * x) - abs(lam) * norm(x)) <= 1e-12 * abs(lam) * norm(x) + 1e-300
 
