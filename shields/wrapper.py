@@ -99,6 +99,17 @@ def rounding_error(
 
 
 _INTERFACE_KEYS = ("interface", "plant", "dt", "u_max", "action_map", "output_map")
+#: The constructor keywords shared by both wrappers (recorded, then passed to ``_setup``).
+_OPTION_KEYS = (
+    "certificate",
+    "b_upper",
+    "b_lower",
+    "eps0_bound",
+    "intervention_penalty",
+    "always_backup",
+    "output_error",
+    *_INTERFACE_KEYS,
+)
 
 
 class _ShieldMixin:
@@ -200,21 +211,8 @@ class BarrierShield(_ShieldMixin, gym.Wrapper, RecordConstructorArgs):
         action_map: LinearActionMap | None = None,
         output_map: ObsOutputMap | None = None,
     ) -> None:
-        options = {
-            "certificate": certificate,
-            "b_upper": b_upper,
-            "b_lower": b_lower,
-            "eps0_bound": eps0_bound,
-            "intervention_penalty": intervention_penalty,
-            "always_backup": always_backup,
-            "output_error": output_error,
-            "interface": interface,
-            "plant": plant,
-            "dt": dt,
-            "u_max": u_max,
-            "action_map": action_map,
-            "output_map": output_map,
-        }
+        scope = locals()
+        options = {key: scope[key] for key in _OPTION_KEYS}
         RecordConstructorArgs.__init__(self, **options)
         gym.Wrapper.__init__(self, env)
         self._setup(env, env.action_space, env.observation_space, 1, options)
@@ -313,21 +311,8 @@ class VectorBarrierShield(_ShieldMixin, VectorWrapper):
         output_map: ObsOutputMap | None = None,
     ) -> None:
         VectorWrapper.__init__(self, env)
-        options = {
-            "certificate": certificate,
-            "b_upper": b_upper,
-            "b_lower": b_lower,
-            "eps0_bound": eps0_bound,
-            "intervention_penalty": intervention_penalty,
-            "always_backup": always_backup,
-            "output_error": output_error,
-            "interface": interface,
-            "plant": plant,
-            "dt": dt,
-            "u_max": u_max,
-            "action_map": action_map,
-            "output_map": output_map,
-        }
+        scope = locals()
+        options = {key: scope[key] for key in _OPTION_KEYS}
         self._setup(
             env, env.single_action_space, env.single_observation_space, env.num_envs, options
         )
