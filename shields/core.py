@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from shields.certificate import Certificate
-from shields.errors import ShieldConfigError
+from shields.errors import InvalidStateError, ShieldConfigError
 from shields.estimator import BatchEstimator, EstimatorModel
 from shields.margin import GrowthBounds, SampledDataMargin, sampled_data_margin
 
@@ -90,6 +90,9 @@ class ShieldCore:
 
     def reset(self, y0: np.ndarray, mask: np.ndarray | None = None) -> None:
         """Start the envs in ``mask`` (all if None) afresh with first measurement ``y0``."""
+        y0 = np.broadcast_to(np.asarray(y0, dtype=float), self.y.shape)
+        if not np.all(np.isfinite(y0 if mask is None else y0[mask])):
+            raise InvalidStateError(f"the first measured output y0 is not finite: {y0}")
         self.estimator.reset(mask)
         b_hat = self.estimator.barrier_bound()
         if mask is None:
@@ -97,7 +100,7 @@ class ShieldCore:
             self.backup[:] = True
             self.b_hat[:] = b_hat
         else:
-            self.y[mask] = np.broadcast_to(y0, self.y.shape)[mask]
+            self.y[mask] = y0[mask]
             self.backup[mask] = True
             self.b_hat[mask] = b_hat[mask]
         self._switch()
@@ -113,7 +116,15 @@ class ShieldCore:
         return np.where(use_backup, u_backup, u_proposed), use_backup, valid
 
     def observe(self, u_applied: np.ndarray, y_next: np.ndarray) -> np.ndarray:
-        """Advance the estimator with what was applied and measured; return the new ``B̂``."""
+        """Advance the estimator with what was applied and measured; return the new ``B̂``.
+
+        :raises InvalidStateError: when a measured output is not finite (the state is kept).
+        """
+        if not np.isfinite(y_next).all():
+            raise InvalidStateError(
+                f"measured output y is not finite in env(s) {np.flatnonzero(~np.isfinite(y_next))}"
+                f": {y_next[~np.isfinite(y_next)]}"
+            )
         self.estimator.update(self.y, y_next, u_applied)
         self.y[:] = y_next
         self.b_hat = self.estimator.barrier_bound()

@@ -1,59 +1,220 @@
-"""The single-env kernel of :class:`shields.core.ShieldCore`, in Python floats.
+"""The single-env kernel of :class:`shields.core.ShieldCore`, compiled to straight-line floats.
 
-A Gymnasium step of ``SafeExo-v0`` costs about ten microseconds, and numpy spends about one
-per call on tiny arrays, so a batch-of-one pass through the numpy core would cost several
-env steps. This kernel does the same arithmetic with the same precomputed model:
+A Gymnasium step of ``SafeExo-v0`` costs about three microseconds, and numpy spends about one
+per call on tiny arrays, so a batch-of-one pass through the numpy core would cost several env
+steps. This kernel does the core's per-sample arithmetic in Python floats:
 
-* one matmul per step gives both the new filter state and every vertex estimate, already
-  in the coordinates that diagonalise the composite norm: ``[θ'; W θ'] = S [θ; y_k; y_{k+1}; u]``
-  with ``S = [[Φ, G], [T M Φ, T M G]]``;
-* the composite norm of each vertex estimate then takes a closed form (one ellipsoid, or two
-  ellipsoids in the plane) in plain floats.
+* the filter update ``θ' = Φ θ + G [y_k; y_{k+1}; u_k]`` (first-order hold on ``y``, see
+  :mod:`shields.estimator`), in the modal coordinates of ``Φ`` when it has real eigenvalues;
+* the vertex estimates (13) straight in coordinates that diagonalise the composite norm,
+  ``p = D T M_i θ'`` (``T`` from :meth:`shields.norms.CompositeNorm.diagonal_form`, ``D``
+  a diagonal scaling that simplifies the closed form below);
+* the composite norm of each estimate in closed form, the largest over the vertices, ``B̂``
+  (35), and the hysteresis switch of Fig. 3.
 
-It is used only when such a closed form exists; otherwise the wrapper runs the numpy core.
-The tests check it against the numpy core step by step.
+Closed form for two ellipsoids in the plane (:func:`shields.norms.pair_norm_squared`): with
+``w = T x``, ``λ_1 < 1 < λ_2``, ``e_1 = 1 − λ_1``, ``e_2 = λ_2 − 1``, ``s_i = |w_i| √e_i`` and
+``κ = e_2 λ_1 + e_1 λ_2``, the minimiser of ``Σ w_i² / d_i(γ)`` is ``γ = 0`` when
+``s_1 λ_2 ≤ s_2 λ_1``, ``γ = 1`` when ``s_1 ≥ s_2``, and otherwise satisfies ``d_i ∝ s_i``, so
+that ``‖x‖_c² = (e_2 s_1 + e_1 s_2)² / (e_1 e_2 κ)``. Scaling the coordinates to
+``p_1 = w_1 e_2 √e_1 / √(e_1 e_2 κ)`` and ``p_2 = w_2 e_1 √e_2 / √(e_1 e_2 κ)`` turns the
+interior case into ``(|p_1| + |p_2|)²`` and each end into a weighted sum of squares.
+
+At construction the matrices are written out as one Python function with their entries as
+literals (``repr`` round-trips floats exactly) and zero entries dropped, then compiled once, as
+``sympy.lambdify`` does; :attr:`ScalarShield.source` keeps the text. The kernel exists only
+when such a closed form does (one ellipsoid, or two with ``n = 2``); otherwise the wrapper runs
+the numpy core through :class:`BatchOfOne`. The tests check both against the numpy core.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
+from types import MethodType
 
 import numpy as np
 
 from shields.core import ShieldCore
-from shields.norms import pair_constants, pair_norm_squared
+from shields.errors import InvalidStateError
+from shields.estimator import EstimatorModel
+
+_MODAL_COND = 1e6  # modal coordinates only with a well-conditioned eigenvector basis
+_OFFSET_FLOOR = 1e-17  # past the table, B̂ may exceed the exact bound by at most this much
+_OFFSET_MAX = 250_000  # cap on the table of offsets (2 MB)
+
+
+def _linear(row: np.ndarray, names: Sequence[str]) -> str:
+    terms = [f"{float(c)!r} * {v}" for c, v in zip(row, names, strict=True) if c != 0.0]
+    return " + ".join(terms) if terms else "0.0"
+
+
+def _modal_basis(Phi: np.ndarray) -> np.ndarray:
+    """``V`` with ``V⁻¹ Φ V`` diagonal, block by block (the y- and u-filters), or the identity
+    when a block has complex eigenvalues or an ill-conditioned eigenbasis (then the update
+    stays in filter coordinates)."""
+    n2 = Phi.shape[0]
+    n = n2 // 2
+    blocks = (Phi[:n, :n], Phi[n:, n:])
+    if np.any(Phi[:n, n:]) or np.any(Phi[n:, :n]):
+        return np.eye(n2)
+    V = np.zeros((n2, n2))
+    for i, block in enumerate(blocks):
+        lam, vec = np.linalg.eig(block)
+        if np.any(np.iscomplex(lam)) or np.linalg.cond(vec) > _MODAL_COND:
+            return np.eye(n2)
+        V[i * n : (i + 1) * n, i * n : (i + 1) * n] = vec.real
+    return V
+
+
+def _pair_lines(p1: str, p2: str, lam: tuple[float, float]) -> tuple[list[str], np.ndarray]:
+    """Lines setting ``f = ‖x‖_c²`` from ``p = D w`` (module docstring), and ``D``."""
+    l1, l2 = lam
+    e1, e2 = 1.0 - l1, l2 - 1.0
+    kappa = e2 * l1 + e1 * l2
+    c = e1 * e2 * kappa
+    # w_i² in terms of p_i: w_1² = p_1² c / (e_2² e_1), w_2² = p_2² c / (e_1² e_2).
+    a1, a2 = c / (e2 * e2 * e1), c / (e1 * e1 * e2)
+    lines = [
+        f"A = {p1} if {p1} >= 0.0 else -{p1}",
+        f"B = {p2} if {p2} >= 0.0 else -{p2}",
+        f"if A * {l2 * e1 / (l1 * e2)!r} <= B:",  # γ = 0: the first ellipsoid
+        f"    f = A * A * {a1 / l1!r} + B * B * {a2 / l2!r}",
+        f"elif A * {e1 / e2!r} >= B:",  # γ = 1: the second
+        f"    f = A * A * {a1!r} + B * B * {a2!r}",
+        "else:",
+        "    f = (A + B) * (A + B)",
+    ]
+    return lines, np.diag([e2 * math.sqrt(e1), e1 * math.sqrt(e2)]) / math.sqrt(c)
+
+
+def offset_table(model: EstimatorModel) -> tuple[tuple[float, ...], float]:
+    """``c_k = ε̄0 e^{−αkh} + d_k − 1``, the part of ``B̂`` (35) that depends only on ``k``.
+
+    Tabulated until ``ε̄0 e^{−αkh}`` falls below :data:`_OFFSET_FLOOR` (or for
+    :data:`_OFFSET_MAX` steps); the returned tail ``ε̄0 e^{−αKh} + d_∞ − 1`` bounds every later
+    ``c_k`` from above, so the bound stays sound past the table.
+    """
+    foh = model.foh_table
+    eps0, decay = model.eps0_bound, model.decay
+    steps = len(foh) - 1
+    if eps0 > _OFFSET_FLOOR:
+        steps = max(steps, math.ceil(math.log(_OFFSET_FLOOR / eps0) / math.log(decay)))
+    k = np.arange(min(steps, _OFFSET_MAX))
+    table = eps0 * decay**k + foh[np.minimum(k, len(foh) - 1)] - 1.0
+    tail = eps0 * decay ** len(k) + float(foh[-1]) - 1.0
+    return tuple(table.tolist()), tail
+
+
+def observe_source(
+    model: EstimatorModel,
+    T: np.ndarray,
+    lam: tuple[float, float] | None,
+    *,
+    offset_tail: float,
+    b_upper: float,
+    b_lower: float,
+) -> tuple[str, np.ndarray]:
+    """Source of ``observe(self, u, y1) -> B̂``, and the basis ``V`` of its state (``θ = V ϑ``).
+
+    :param model: the estimator's matrices.
+    :param T: the norm's diagonalising map; ``lam`` its two eigenvalues, or None for one
+        ellipsoid (``‖x‖_c = |T x|``).
+    :param offset_tail: the offset used past the end of the table ``offset`` of
+        :func:`offset_table` that the function reads.
+    :param b_upper: ``B̄`` in effect (nominal → backup at ``B̂ ≥ B̄``).
+    :param b_lower: ``B_`` in effect (backup → nominal at ``B̂ ≤ B_``).
+    """
+    n = model.n
+    n2 = 2 * n
+    V = _modal_basis(model.Phi)
+    Vinv = np.linalg.inv(V)
+    step = np.hstack([Vinv @ model.Phi @ V, Vinv @ model.G])
+    # V⁻¹ Φ V is diagonal up to rounding: dropping that noise saves its terms.
+    step[:, :n2][np.abs(step[:, :n2]) < 1e-15 * np.abs(step[:, :n2]).max()] = 0.0
+    theta = [f"t{i}" for i in range(n2)]
+    new = [f"q{i}" for i in range(n2)]
+    body = [f"{', '.join(theta)}, y0, k = self._state"]
+    body += [
+        f"{q} = {_linear(row, [*theta, 'y0', 'y1', 'u'])}" for q, row in zip(new, step, strict=True)
+    ]
+    for v in range(model.M.shape[0] // n):
+        p = [f"p{v}_{i}" for i in range(n)]
+        if lam is None:
+            rows, norm = T, [f"f = {' + '.join(f'{pi} * {pi}' for pi in p)}"]
+        else:
+            norm, D = _pair_lines(p[0], p[1], lam)
+            rows = D @ T
+        W = rows @ model.M[v * n : (v + 1) * n] @ V
+        body += [f"{pi} = {_linear(row, new)}" for pi, row in zip(p, W, strict=True)]
+        body += norm
+        body += ["worst = f"] if v == 0 else ["if f > worst:", "    worst = f"]
+    body += [
+        "k += 1",
+        "try:",
+        "    b = sqrt(worst) + offset[k]",
+        "except IndexError:",  # past the table (costs nothing until raised)
+        f"    b = sqrt(worst) + {offset_tail!r}",
+        # NaN and inf fail this test; the state is left as it was.
+        "if not b < inf:",
+        "    raise InvalidStateError(",
+        "        f'B_hat = {b} is not finite: measured output y = {y1!r}, applied u = {u!r}'",
+        "    )",
+        f"self._state = ({', '.join(new)}, y1, k)",
+        "self.b_hat = b",
+        f"self.backup = b > {b_lower!r} if self.backup else b >= {b_upper!r}",
+        "return b",
+    ]
+    return "def observe(self, u, y1):\n" + "\n".join(f"    {line}" for line in body) + "\n", V
 
 
 class ScalarShield:
-    """Same state machine as ``ShieldCore(num_envs=1)``; build with :meth:`from_core`."""
+    """The state machine of ``ShieldCore(num_envs=1)`` in floats; build with :meth:`from_core`.
 
-    def __init__(self, core: ShieldCore, T: np.ndarray, pair: tuple[float, float] | None) -> None:
+    ``observe(u, y_next) -> B̂`` is the generated function (see the module docstring): it
+    advances the estimator with the applied ``u`` and the new sample ``y_next``, then updates
+    ``b_hat`` and ``backup``. It raises :class:`InvalidStateError` when ``B̂`` is not finite
+    (a NaN or infinite measurement), like the numpy core.
+    """
+
+    observe: Callable[[float, float], float]
+    source: str
+
+    def __init__(self, core: ShieldCore, T: np.ndarray, lam: tuple[float, float] | None) -> None:
         model = core.model
-        n, nv = model.n, core.certificate.plant.n_vertices
-        step = np.hstack([model.Phi, model.G])  # θ' = step @ [θ; y_k; y_{k+1}; u]
-        W = np.vstack([T @ model.M[i * n : (i + 1) * n] for i in range(nv)])
-        n2, width = 2 * n, step.shape[1]
-        # Output layout [θ'; (3 slots for y_k, y_{k+1}, u); W θ']: its head is the next
-        # step's input, so two alternating buffers need no copy of θ.
-        S = np.zeros((width + nv * n, width))
-        S[:n2] = step
-        S[width:] = W @ step
-        self._S = S
-        self._bufs = (np.zeros(S.shape[0]), np.zeros(S.shape[0]))
-        self._cur = 0
-        self._n2, self._width, self._n, self._nv = n2, width, n, nv
-        self._pair = None if pair is None else pair_constants(np.array(pair))
-        self._k, self._u_lim = core.certificate.k, core.certificate.u_max
-        self._decay, self._eps0 = model.decay, model.eps0_bound
-        self._foh = model.foh_table.tolist()
-        self._last = len(self._foh) - 1
-        self._k_step = 0
-        self._upper, self._lower = core.margin.b_upper, core.margin.b_lower
-        self.always_backup = core.always_backup
-        self.y = 0.0
-        self.b_hat = 0.0
-        self.backup = True
-        self._t_decay = 1.0
+        self._offsets, tail = offset_table(model)
+        self.source, self.basis = observe_source(
+            model,
+            T,
+            lam,
+            offset_tail=tail,
+            b_upper=core.margin.b_upper,
+            b_lower=core.margin.b_lower,
+        )
+        self._compile()
+        self._n2 = 2 * model.n
+        self._eps0 = model.eps0_bound
+        self._lower = core.margin.b_lower
+        self.reset(0.0)
+
+    def _compile(self) -> None:
+        scope = {
+            "sqrt": math.sqrt,
+            "inf": math.inf,
+            "offset": self._offsets,
+            "InvalidStateError": InvalidStateError,
+        }
+        exec(compile(self.source, "<shields.fastpath.ScalarShield.observe>", "exec"), scope)
+        self.observe = MethodType(scope["observe"], self)
+
+    def __getstate__(self) -> dict[str, object]:
+        state = self.__dict__.copy()
+        del state["observe"]  # generated code does not pickle; it is rebuilt from ``source``
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._compile()
 
     @classmethod
     def from_core(cls, core: ShieldCore) -> ScalarShield | None:
@@ -68,60 +229,24 @@ class ScalarShield:
             return None
         return cls(core, T, (float(lam[0]), float(lam[1])))
 
+    @property
+    def y(self) -> float:
+        """The latest measured output ``y_k``."""
+        return self._state[self._n2]
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The filter state ``θ`` (the kernel keeps it in the basis ``V``: ``θ = V ϑ``)."""
+        return self.basis @ np.array(self._state[: self._n2])
+
     def reset(self, y0: float) -> None:
-        self._bufs[0][:] = 0.0
-        self._bufs[1][:] = 0.0
-        self.y = float(y0)
-        self._t_decay = 1.0
-        self._k_step = 0
-        self.backup = True
+        """Start afresh (``θ = 0``) with the first measurement ``y0``."""
+        y0 = float(y0)
+        if not math.isfinite(y0):
+            raise InvalidStateError(f"the first measured output y0 = {y0!r} is not finite")
+        self._state = (0.0,) * self._n2 + (y0, 0)  # ϑ, y_k, k
         self.b_hat = self._eps0 - 1.0
-        self._switch()
-
-    def decide(self, u_proposed: float) -> tuple[float, bool, bool]:
-        """``(u_applied, backup_used, proposal_valid)``; NaN compares false, so it is invalid."""
-        lim = self._u_lim
-        valid = -lim <= u_proposed <= lim
-        if self.backup or not valid or self.always_backup:
-            u = self._k * self.y
-            return (lim if u > lim else -lim if u < -lim else u), True, valid
-        return u_proposed, False, valid
-
-    def observe(self, u: float, y_next: float) -> float:
-        cur = self._bufs[self._cur]
-        self._cur ^= 1
-        nxt = self._bufs[self._cur]
-        n2, width = self._n2, self._width
-        cur[n2] = self.y
-        cur[n2 + 1] = y_next
-        cur[n2 + 2] = u
-        np.dot(self._S, cur[:width], out=nxt)
-        z = nxt[width:].tolist()
-        self.y = y_next
-        pair = self._pair
-        worst = 0.0
-        if pair is None:
-            n = self._n
-            for i in range(0, len(z), n):
-                worst = max(worst, sum(v * v for v in z[i : i + n]))
-        else:
-            it = iter(z)
-            for w1, w2 in zip(it, it, strict=True):
-                f = pair_norm_squared(w1, w2, pair)
-                if f > worst:
-                    worst = f
-        td = self._t_decay = self._t_decay * self._decay
-        k = self._k_step = self._k_step + 1
-        d = self._foh[k] if k < self._last else self._foh[-1]
-        self.b_hat = math.sqrt(worst) + td * self._eps0 + d - 1.0
-        self._switch()
-        return self.b_hat
-
-    def _switch(self) -> None:
-        if self.backup:
-            self.backup = self.b_hat > self._lower
-        else:
-            self.backup = self.b_hat >= self._upper
+        self.backup = self.b_hat > self._lower
 
 
 class BatchOfOne:
@@ -137,6 +262,10 @@ class BatchOfOne:
         return float(self.core.y[0])
 
     @property
+    def theta(self) -> np.ndarray:
+        return self.core.estimator.theta[0].copy()
+
+    @property
     def b_hat(self) -> float:
         return float(self.core.b_hat[0])
 
@@ -146,11 +275,6 @@ class BatchOfOne:
 
     def reset(self, y0: float) -> None:
         self.core.reset(np.array([y0]))
-
-    def decide(self, u_proposed: float) -> tuple[float, bool, bool]:
-        self._u[0] = u_proposed
-        u, backup, valid = self.core.decide(self._u)
-        return float(u[0]), bool(backup[0]), bool(valid[0])
 
     def observe(self, u: float, y_next: float) -> float:
         self._u[0], self._y[0] = u, y_next

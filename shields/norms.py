@@ -82,17 +82,13 @@ def _states(X: ArrayLike, n: int, name: str = "X") -> np.ndarray:
     try:
         arr = np.asarray(X, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise InvalidStateError(
-            f"{name} must be numeric of shape (..., {n}), got {X!r}"
-        ) from exc
+        raise InvalidStateError(f"{name} must be numeric of shape (..., {n}), got {X!r}") from exc
     if arr.ndim == 0 or arr.shape[-1] != n:
         raise InvalidStateError(
             f"{name} must have shape (..., {n}) to match the {n}-dimensional norm, got {arr.shape}"
         )
     if not np.all(np.isfinite(arr)):
-        raise InvalidStateError(
-            f"{name} must be finite; the norm of a NaN/inf vector is undefined"
-        )
+        raise InvalidStateError(f"{name} must be finite; the norm of a NaN/inf vector is undefined")
     return arr
 
 

@@ -7,6 +7,8 @@ the force it applied, and the certificate. It never reads ``info["privileged"]``
 from __future__ import annotations
 
 import math
+import struct
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, SupportsFloat
 
@@ -98,6 +100,68 @@ def rounding_error(
     return 2.0 * _eps(observation_space) * y_bound + _eps(action_space) * cert.u_max / abs(cert.k)
 
 
+def _float_key(x: float) -> int:
+    """An integer that orders floats as ``<`` does (``-0.0`` and ``0.0`` alike)."""
+    bits = struct.unpack("<Q", struct.pack("<d", x))[0]
+    return bits if bits < 1 << 63 else -(bits & 0x7FFF_FFFF_FFFF_FFFF)
+
+
+def _key_float(key: int) -> float:
+    bits = key if key >= 0 else (-key) | (1 << 63)
+    return struct.unpack("<d", struct.pack("<Q", bits))[0]
+
+
+def _first_true(pred: Callable[[float], bool], lo: float, hi: float) -> float:
+    """The least float in ``[lo, hi]`` where the monotone ``pred`` holds (``pred(hi)`` holds)."""
+    i, j = _float_key(lo), _float_key(hi)
+    while i < j:  # about 64 halvings of the float line
+        mid = (i + j) // 2
+        if pred(_key_float(mid)):
+            j = mid
+        else:
+            i = mid + 1
+    return _key_float(j)
+
+
+def admissible_actions(
+    low: float, high: float, action_map: LinearActionMap, u_max: float
+) -> tuple[float, float]:
+    """The set ``[a_lo, a_hi]`` of actions in ``[low, high]`` whose force
+    ``fl(scale·a + offset)`` lies in ``[−ū, ū]``, exact to the float (``(inf, −inf)`` if empty).
+
+    Float rounding of ``scale·a + offset`` is monotone in ``a``, so these actions form an
+    interval, found by bisection over the floats; one chained comparison then decides a
+    proposal's validity exactly as ``|to_u(a)| ≤ ū`` does.
+    """
+    scale, offset = float(action_map.scale), float(action_map.offset)
+    big = float(np.finfo(float).max)
+
+    def force(a: float) -> float:
+        return a * scale + offset
+
+    if scale > 0.0:
+        lo = _first_true(lambda a: force(a) >= -u_max, -big, big)
+        hi = -_first_true(lambda a: force(-a) <= u_max, -big, big)
+    else:
+        lo = _first_true(lambda a: force(a) <= u_max, -big, big)
+        hi = -_first_true(lambda a: force(-a) >= -u_max, -big, big)
+    lo, hi = max(lo, low), min(hi, high)
+    if not (lo <= hi and -u_max <= force(lo) <= u_max and -u_max <= force(hi) <= u_max):
+        return math.inf, -math.inf
+    return lo, hi
+
+
+def _scalar(action: Any) -> float:
+    """The one real number in ``action`` as a float, or NaN (so: unsafe) when there is not one."""
+    try:
+        arr = np.asarray(action)
+        if arr.size != 1 or arr.dtype.kind == "c":
+            return math.nan
+        return float(arr.reshape(-1)[0])
+    except (TypeError, ValueError):
+        return math.nan
+
+
 _INTERFACE_KEYS = ("interface", "plant", "dt", "u_max", "action_map", "output_map")
 #: The constructor keywords shared by both wrappers (recorded, then passed to ``_setup``).
 _OPTION_KEYS = (
@@ -158,7 +222,10 @@ class _ShieldMixin:
         return self.core.margin.rise
 
     def _proposal(self, action: Any, num: int) -> tuple[np.ndarray, np.ndarray]:
-        a = np.asarray(action, dtype=float).reshape(num)
+        a = np.asarray(action)
+        if a.dtype.kind == "c":  # no complex force: every proposal is invalid
+            a = np.full(a.shape, np.nan)
+        a = a.astype(float, copy=False).reshape(num)
         in_box = (a >= self._low) & (a <= self._high)  # False for NaN
         u = np.where(in_box, self._amap.to_u(np.where(in_box, a, 0.0)), np.nan)
         return a, u
@@ -219,8 +286,15 @@ class BarrierShield(_ShieldMixin, gym.Wrapper, RecordConstructorArgs):
         self._dtype = env.action_space.dtype
         self._shape = env.action_space.shape
         self.kernel = ScalarShield.from_core(self.core) or BatchOfOne(self.core)
-        self._scale, self._offset = self._amap.scale, self._amap.offset
-        self._y_index, self._y_scale = self._omap.index, self._omap.scale
+        self._consts = (
+            *admissible_actions(self._low, self._high, self._amap, self.certificate.u_max),
+            float(self._amap.scale),
+            float(self._amap.offset),
+            int(self._omap.index),
+            float(self._omap.scale),
+            self.core.always_backup,
+        )
+        self._k = self.certificate.k
         self._episode = [0, 0, 0]  # interventions, backup steps, steps
         self._margin = self.core.margin.rise
 
@@ -228,7 +302,7 @@ class BarrierShield(_ShieldMixin, gym.Wrapper, RecordConstructorArgs):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
-        self.kernel.reset(float(obs[self._y_index]) * self._y_scale)
+        self.kernel.reset(float(obs[self._omap.index]) * self._omap.scale)
         self._episode = [0, 0, 0]
         info["shield"] = {
             "active": self.kernel.backup,
@@ -239,35 +313,42 @@ class BarrierShield(_ShieldMixin, gym.Wrapper, RecordConstructorArgs):
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        a_lo, a_hi, scale, offset, y_index, y_scale, always = self._consts
+        try:
+            a = action.item()  # one number from an array, a numpy scalar or a tensor
+            valid = a_lo <= a <= a_hi  # False for NaN
+        except (AttributeError, ValueError, TypeError):
+            a = _scalar(action)
+            valid = a_lo <= a <= a_hi
         kernel = self.kernel
-        if type(action) is np.ndarray and action.shape == self._shape:
-            a = float(action.flat[0])
-        else:
-            try:
-                a = float(np.reshape(action, -1)[0]) if np.size(action) == 1 else math.nan
-            except (TypeError, ValueError):
-                a = math.nan
-        in_box = self._low <= a <= self._high  # False for NaN
-        u_prop = a * self._scale + self._offset if in_box else math.nan
-        u, backup, valid = kernel.decide(u_prop)
-        if backup:
+        backup = kernel.backup or not valid or always
+        if backup:  # u = k y_k within ū, sent in the env's action type and applied as sent
+            u_lim = self.certificate.u_max
+            u = min(max(self._k * kernel.y, -u_lim), u_lim)
             sent = np.array(
-                min(max((u - self._offset) / self._scale, self._low), self._high), self._dtype
+                (min(max((u - offset) / scale, self._low), self._high),), self._dtype
             ).reshape(self._shape)
-            u = float(sent.flat[0]) * self._scale + self._offset
-            sent_value = float(sent.flat[0])
+            sent_value = sent.item(0)
+            u = sent_value * scale + offset
         else:
-            sent, sent_value = action, a
+            u, sent, sent_value = a * scale + offset, action, a
         obs, reward, terminated, truncated, info = self.env.step(sent)
-        b_hat = kernel.observe(u, float(obs[self._y_index]) * self._y_scale)
-        overridden = backup and not (valid and u == u_prop)
+        try:
+            y = obs.item(y_index) * y_scale
+        except AttributeError:
+            y = float(obs[y_index]) * y_scale
+        b_hat = kernel.observe(u, y)
+        raw_reward = reward
         ep = self._episode
-        ep[0] += overridden
-        ep[1] += backup
+        if backup:
+            overridden = not (valid and u == a * scale + offset)
+            ep[0] += overridden
+            ep[1] += 1
+            if overridden and self.intervention_penalty:
+                reward = raw_reward - self.intervention_penalty
+        else:
+            overridden = False
         ep[2] += 1
-        raw_reward = float(reward)
-        if overridden and self.intervention_penalty:
-            reward = raw_reward - self.intervention_penalty
         info["shield"] = {
             "active": backup,
             "overridden": overridden,

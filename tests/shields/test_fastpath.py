@@ -2,15 +2,29 @@
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import math
+import pickle
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from shields import Certificate
+from shields import (
+    Certificate,
+    InvalidStateError,
+    fastpath,
+    load_problem,
+    paper_problem,
+    synthesize,
+)
 from shields.core import ShieldCore
-from shields.fastpath import BatchOfOne, ScalarShield
+from shields.fastpath import BatchOfOne, ScalarShield, offset_table
 from shields.margin import GrowthBounds
+from shields.norms import CompositeNorm, pair_constants, pair_norm_squared
 
 
 @pytest.fixture(scope="module")
@@ -22,10 +36,22 @@ def _drive(kernel, ys: np.ndarray, us: np.ndarray) -> list[tuple]:
     kernel.reset(float(ys[0]))
     out = []
     for k in range(len(us)):
-        u, backup, valid = kernel.decide(float(us[k]))
-        b_hat = kernel.observe(u, float(ys[k + 1]))
-        out.append((u, backup, valid, b_hat, kernel.backup))
+        b_hat = kernel.observe(float(us[k]), float(ys[k + 1]))
+        out.append((b_hat, kernel.backup, kernel.y, kernel.theta))
     return out
+
+
+def _signals(seed: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    ys = np.cumsum(rng.normal(0, 0.02, steps + 1)) * rng.uniform(0.1, 3.0)
+    return ys, rng.uniform(-1.2, 1.2, steps)
+
+
+def _assert_same(fast: list[tuple], ref: list[tuple]) -> None:
+    for a, b in zip(fast, ref, strict=True):
+        assert a[0] == pytest.approx(b[0], rel=1e-9, abs=1e-12)
+        assert a[1:3] == b[1:3]
+        np.testing.assert_allclose(a[3], b[3], rtol=1e-9, atol=1e-12)
 
 
 @settings(
@@ -35,20 +61,120 @@ def _drive(kernel, ys: np.ndarray, us: np.ndarray) -> list[tuple]:
 def test_scalar_kernel_matches_the_numpy_core(
     paper_certificate: Certificate, growth: GrowthBounds, seed, dt
 ) -> None:
-    rng = np.random.default_rng(seed)
-    steps = 400
-    ys = np.cumsum(rng.normal(0, 0.02, steps + 1)) * rng.uniform(0.1, 3.0)
-    us = rng.uniform(-1.5, 1.5, steps)  # some proposals beyond ū = 1.2 (invalid)
-    us[rng.random(steps) < 0.02] = np.nan
+    ys, us = _signals(seed, 400)
     fast = ScalarShield.from_core(ShieldCore(paper_certificate, dt, u_max=1.2, growth=growth))
     ref = BatchOfOne(ShieldCore(paper_certificate, dt, u_max=1.2, growth=growth))
     assert fast is not None
-    for a, b in zip(_drive(fast, ys, us), _drive(ref, ys, us), strict=True):
-        assert a[1:3] == b[1:3] and a[4] == b[4]
-        assert a[0] == pytest.approx(b[0], rel=1e-12, abs=1e-15)
-        assert a[3] == pytest.approx(b[3], rel=1e-9, abs=1e-12)
+    _assert_same(_drive(fast, ys, us), _drive(ref, ys, us))
+
+
+def test_kernel_in_filter_coordinates_matches_too(
+    paper_certificate: Certificate, growth: GrowthBounds, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With no modal basis allowed, the kernel runs on the filter states themselves."""
+    monkeypatch.setattr(fastpath, "_MODAL_COND", 0.0)
+    core = ShieldCore(paper_certificate, 0.02, u_max=1.2, growth=growth)
+    fast = ScalarShield.from_core(core)
+    assert fast is not None and np.array_equal(fast.basis, np.eye(4))
+    ys, us = _signals(3, 600)
+    _assert_same(_drive(fast, ys, us), _drive(BatchOfOne(core), ys, us))
+
+
+@pytest.mark.parametrize("source", ["paper", "third_order"])
+def test_one_ellipsoid_kernel_matches_the_numpy_core(source: str) -> None:
+    """One direction, so one ellipsoid: ``‖x‖_c = |T x|`` in any dimension (here n = 2, 3)."""
+    if source == "paper":
+        problem = paper_problem()
+    else:
+        problem = load_problem(Path(__file__).parents[2] / "examples" / "third_order.toml")
+    cert = synthesize(dataclasses.replace(problem, directions=problem.directions[-1:]))
+    core = ShieldCore(cert, 0.02, u_max=cert.u_max)
+    fast = ScalarShield.from_core(core)
+    assert fast is not None and cert.composite.diagonal_form()[1] is None
+    ys, us = _signals(5, 300)
+    ys, us = 0.2 * ys, us * cert.u_max / 1.2
+    _assert_same(_drive(fast, ys, us), _drive(BatchOfOne(core), ys, us))
 
 
 def test_no_closed_form_in_three_dimensions(third_order_certificate: Certificate) -> None:
     core = ShieldCore(third_order_certificate, 0.02, u_max=third_order_certificate.u_max)
     assert ScalarShield.from_core(core) is None
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    l1=st.floats(1e-3, 0.999),
+    l2=st.floats(1.001, 1e3),
+    w=st.tuples(st.floats(-1e3, 1e3), st.floats(-1e3, 1e3)),
+)
+def test_generated_pair_norm_equals_the_closed_form_and_the_norm(l1, l2, w) -> None:
+    """The rescaled closed form of the module docstring, against pair_norm_squared and against
+    the composite norm of the two ellipsoids ``diag(1, 1)`` and ``diag(λ_1, λ_2)``."""
+    lines, D = fastpath._pair_lines("p1", "p2", (l1, l2))
+    p = D @ np.array(w)
+    local = {"p1": float(p[0]), "p2": float(p[1])}
+    exec("\n".join(lines), {}, local)
+    expected = pair_norm_squared(w[0], w[1], pair_constants(np.array([l1, l2])))
+    assert local["f"] == pytest.approx(expected, rel=1e-11, abs=1e-300)
+    oracle = CompositeNorm([np.eye(2), np.diag([l1, l2])], method="general")
+    assert math.sqrt(local["f"]) == pytest.approx(float(oracle(np.array(w))), rel=1e-9, abs=1e-12)
+
+
+def test_modal_basis_only_for_real_eigenvalues() -> None:
+    real = np.array([[0.9, 0.1], [0.0, 0.5]])
+    Phi = np.block([[real, np.zeros((2, 2))], [np.zeros((2, 2)), real]])
+    V = fastpath._modal_basis(Phi)
+    D = np.linalg.solve(V, Phi @ V)
+    np.testing.assert_allclose(D, np.diag(np.diag(D)), atol=1e-15)
+    rotation = np.array([[0.9, -0.2], [0.2, 0.9]])  # complex pair
+    Phi_c = np.block([[rotation, np.zeros((2, 2))], [np.zeros((2, 2)), rotation]])
+    assert np.array_equal(fastpath._modal_basis(Phi_c), np.eye(4))
+    coupled = Phi.copy()
+    coupled[0, 3] = 0.1
+    assert np.array_equal(fastpath._modal_basis(coupled), np.eye(4))
+
+
+@pytest.mark.parametrize("eps0", [0.0, 0.5, 1.0, 3.0])
+@pytest.mark.parametrize("dt", [0.005, 0.05])
+def test_offset_table_is_the_time_varying_part_and_its_tail_bounds_the_rest(
+    paper_certificate: Certificate, growth: GrowthBounds, eps0: float, dt: float
+) -> None:
+    core = ShieldCore(paper_certificate, dt, u_max=1.2, eps0_bound=eps0, growth=growth)
+    model = core.model
+    table, tail = offset_table(model)
+    foh = model.foh_table
+    k = np.arange(len(table) + 5000)
+    exact = eps0 * model.decay**k + foh[np.minimum(k, len(foh) - 1)] - 1.0
+    np.testing.assert_allclose(table, exact[: len(table)], rtol=0, atol=1e-15)
+    assert np.all(exact[len(table) :] <= tail)
+    assert tail - exact[-1] <= 2e-16 + eps0 * model.decay ** len(table)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_measurement_raises_and_leaves_the_state(
+    paper_certificate: Certificate, growth: GrowthBounds, bad: float
+) -> None:
+    for kernel in (
+        ScalarShield.from_core(ShieldCore(paper_certificate, 0.02, u_max=1.2, growth=growth)),
+        BatchOfOne(ShieldCore(paper_certificate, 0.02, u_max=1.2, growth=growth)),
+    ):
+        kernel.reset(0.1)
+        kernel.observe(0.3, 0.12)
+        before = (kernel.b_hat, kernel.backup)
+        with pytest.raises(InvalidStateError, match="not finite"):
+            kernel.observe(0.3, bad)
+        assert (kernel.b_hat, kernel.backup) == before
+        with pytest.raises(InvalidStateError, match="not finite"):
+            kernel.reset(bad)
+
+
+def test_kernel_survives_pickle_and_deepcopy(
+    paper_certificate: Certificate, growth: GrowthBounds
+) -> None:
+    kernel = ScalarShield.from_core(ShieldCore(paper_certificate, 0.02, u_max=1.2, growth=growth))
+    ys, us = _signals(9, 200)
+    _drive(kernel, ys[:101], us[:100])
+    clones = [pickle.loads(pickle.dumps(kernel)), copy.deepcopy(kernel)]
+    for k in range(100, 200):
+        b = kernel.observe(float(us[k]), float(ys[k + 1]))
+        assert all(c.observe(float(us[k]), float(ys[k + 1])) == b for c in clones)

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
 from shields import (
@@ -18,7 +21,8 @@ from shields import (
     VectorBarrierShield,
 )
 from shields.core import ShieldCore
-from shields.wrapper import rounding_error
+from shields.interface import LinearActionMap
+from shields.wrapper import admissible_actions, rounding_error
 
 
 class ActionRecorder(gym.Wrapper):
@@ -111,6 +115,78 @@ def test_bad_proposals_are_replaced_by_the_backup_and_flagged(bad: float) -> Non
     assert info["shield"]["overridden"] and info["shield"]["invalid_proposal"]
     expected = env.certificate.k * core_y / env.interface.u_max
     assert sent[0] == pytest.approx(expected, rel=1e-6)
+
+
+def _nominal_shield() -> tuple[BarrierShield, ActionRecorder]:
+    inner = ActionRecorder(gym.make("SafeExo-v0"))
+    env = BarrierShield(inner)
+    env.reset(seed=1, options={"state": np.array([0.3, 2.0])})
+    for _ in range(200):
+        _, _, _, _, info = env.step(np.array([0.0], np.float32))
+    assert not info["shield"]["active"]
+    return env, inner
+
+
+@pytest.mark.parametrize(
+    "action",
+    [
+        np.array([0.25], np.float32),
+        np.array([0.25]),
+        np.float32(0.25),
+        0.25,
+        [0.25],
+        (0.25,),
+        np.array([1], np.int64),
+    ],
+    ids=["f32", "f64", "np-scalar", "float", "list", "tuple", "int"],
+)
+def test_any_single_number_is_a_proposal_and_passes_unchanged(action: Any) -> None:
+    env, inner = _nominal_shield()
+    _, _, _, _, info = env.step(action)
+    assert not info["shield"]["overridden"] and not info["shield"]["invalid_proposal"]
+    assert info["shield"]["proposed_action"] == float(np.reshape(action, -1)[0])
+    assert inner.received[-1] is action or np.array_equal(inner.received[-1], action)
+
+
+@pytest.mark.parametrize(
+    "action",
+    [np.array([0.1, 0.2], np.float32), np.array([]), "one", [None], np.array([1j])],
+    ids=["two", "empty", "str", "none", "complex"],
+)
+def test_anything_but_one_real_number_is_an_invalid_proposal(action: Any) -> None:
+    env, inner = _nominal_shield()
+    _, _, _, _, info = env.step(action)
+    assert info["shield"]["overridden"] and info["shield"]["invalid_proposal"]
+    sent = inner.received[-1]
+    assert sent.shape == (1,) and np.isfinite(sent).all() and abs(sent[0]) <= 1.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    low=st.floats(-3.0, 0.0),
+    width=st.floats(0.0, 6.0),
+    scale=st.floats(0.05, 20.0) | st.floats(-20.0, -0.05),
+    offset=st.floats(-2.0, 2.0),
+    u_max=st.floats(0.01, 10.0),
+    probes=st.lists(st.floats(-10.0, 10.0), max_size=20),
+)
+def test_admissible_actions_is_exactly_the_valid_set(
+    low, width, scale, offset, u_max, probes
+) -> None:
+    """Oracle: ``low ≤ a ≤ high`` and ``|fl(scale·a + offset)| ≤ ū``, at random actions and at
+    the interval's ends and their float neighbours."""
+    high = low + width
+    a_lo, a_hi = admissible_actions(low, high, LinearActionMap(scale, offset), u_max)
+
+    def valid(a: float) -> bool:
+        return low <= a <= high and abs(a * scale + offset) <= u_max
+
+    candidates = list(probes)
+    for end in (a_lo, a_hi, low, high):
+        if math.isfinite(end):
+            candidates += [end, math.nextafter(end, -math.inf), math.nextafter(end, math.inf)]
+    for a in candidates:
+        assert (a_lo <= a <= a_hi) == valid(a), (a, a_lo, a_hi)
 
 
 def test_backup_action_is_k_times_measured_output() -> None:
@@ -218,6 +294,7 @@ def test_vector_shield_equals_single_shields() -> None:
     rng = np.random.default_rng(0)
     for t in range(steps):
         actions = rng.uniform(-1.2, 1.2, (num, 1)).astype(np.float32)
+        actions[rng.random((num, 1)) < 0.01] = np.nan
         vobs, _, _, _, vinfo = venv.step(actions)
         for i, e in enumerate(singles):
             if sobs[i] is None:  # the vector env autoresets on the step after an end
@@ -226,7 +303,8 @@ def test_vector_shield_equals_single_shields() -> None:
             sobs[i], _, term, trunc, info = e.step(actions[i])
             np.testing.assert_allclose(vobs[i], sobs[i], rtol=0, atol=1e-6, err_msg=f"t={t}")
             assert vinfo["shield"]["B_hat"][i] == pytest.approx(info["shield"]["B_hat"], abs=1e-9)
-            assert vinfo["shield"]["overridden"][i] == info["shield"]["overridden"]
+            for key in ("overridden", "active", "invalid_proposal", "applied_action"):
+                assert vinfo["shield"][key][i] == info["shield"][key], (key, t)
             if term or trunc:
                 sobs[i] = None
 
