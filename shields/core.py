@@ -2,8 +2,8 @@
 
 Per env and per period, with the mode decided at sample ``k``:
 
-1. :meth:`ShieldCore.decide`: in backup mode, or when the proposal is not finite or exceeds
-   ``ū``, apply ``u = k·y_k`` (clipped to ``ū``); otherwise pass the proposal.
+1. the wrapper decides: in backup mode (``backup``), or when the proposal is not finite or
+   exceeds ``ū``, apply ``u = k·y_k`` (:meth:`ShieldCore.backup_force`); otherwise pass it.
 2. the env holds ``u`` for one period and returns ``y_{k+1}``.
 3. :meth:`ShieldCore.observe`: update the filters (first-order hold on ``y``), compute ``B̂``
    (35) and switch with hysteresis: nominal → backup when ``B̂ ≥ B̄_eff``, backup → nominal
@@ -105,15 +105,9 @@ class ShieldCore:
             self.b_hat[mask] = b_hat[mask]
         self._switch()
 
-    def decide(self, u_proposed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The force to apply this period.
-
-        :return: ``(u_applied, backup_used, proposal_valid)``, each of shape ``(N,)``.
-        """
-        valid = np.abs(u_proposed) <= self._u_lim  # False for NaN and ±inf
-        use_backup = self.backup | ~valid if not self.always_backup else np.ones_like(valid)
-        u_backup = np.minimum(np.maximum(self._k * self.y, -self._u_lim), self._u_lim)
-        return np.where(use_backup, u_backup, u_proposed), use_backup, valid
+    def backup_force(self) -> np.ndarray:
+        """The backup ``u = k·y_k`` (within ``ū``) for every env at the latest sample."""
+        return np.clip(self._k * self.y, -self._u_lim, self._u_lim)
 
     def observe(self, u_applied: np.ndarray, y_next: np.ndarray) -> np.ndarray:
         """Advance the estimator with what was applied and measured; return the new ``B̂``.

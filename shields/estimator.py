@@ -34,6 +34,7 @@ everywhere, which adds ``ε_y h`` to ``c``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +42,9 @@ from scipy.linalg import expm
 
 from shields.certificate import Certificate
 from shields.errors import ShieldConfigError
+
+_OFFSET_FLOOR = 1e-17  # past the table, B̂ may exceed the exact bound by at most this much
+_OFFSET_MAX = 250_000  # cap on the table of offsets (2 MB as Python floats)
 
 
 def foh_filter_matrices(A0: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -206,6 +210,24 @@ class EstimatorModel:
         return float(self.foh_table[-1])
 
 
+def offset_table(model: EstimatorModel) -> tuple[tuple[float, ...], float]:
+    """``c_k = ε̄0 e^{−αkh} + d_k − 1``, the part of ``B̂`` (35) that depends only on ``k``.
+
+    Tabulated until ``ε̄0 e^{−αkh}`` falls below :data:`_OFFSET_FLOOR` (or for
+    :data:`_OFFSET_MAX` steps); the returned tail ``ε̄0 e^{−αKh} + d_∞ − 1`` bounds every later
+    ``c_k`` from above, so the bound stays sound past the table.
+    """
+    foh = model.foh_table
+    eps0, decay = model.eps0_bound, model.decay
+    steps = len(foh) - 1
+    if eps0 > _OFFSET_FLOOR:
+        steps = max(steps, math.ceil(math.log(_OFFSET_FLOOR / eps0) / math.log(decay)))
+    k = np.arange(min(steps, _OFFSET_MAX))
+    table = eps0 * decay**k + foh[np.minimum(k, len(foh) - 1)] - 1.0
+    tail = eps0 * decay ** len(k) + float(foh[-1]) - 1.0
+    return tuple(table.tolist()), tail
+
+
 class BatchEstimator:
     """The estimator for a batch of envs: filter states ``θ (N, 2n)`` and step counters.
 
@@ -219,15 +241,21 @@ class BatchEstimator:
         self.model = model
         self.num_envs = int(num_envs)
         n2 = model.Phi.shape[0]
-        self.theta = np.zeros((self.num_envs, n2))
+        self._n2 = n2
+        # One row per env: [θ | y_k | y_{k+1} | u_k], so the update is one matmul.
+        self._inp = np.zeros((self.num_envs, n2 + 3))
+        self._stepT = np.ascontiguousarray(np.hstack([model.Phi, model.G]).T)
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
-        # Transposed copies so the batched update is two row-major matmuls.
-        self._PhiT = np.ascontiguousarray(model.Phi.T)
-        self._GT = np.ascontiguousarray(model.G.T)
         self._MT = np.ascontiguousarray(model.M.T)
-        self._inp = np.zeros((self.num_envs, 3))
         self._xhat = np.zeros((self.num_envs, model.M.shape[0]))
         self._norms = np.zeros(self.num_envs * model.cert.plant.n_vertices)
+        table, tail = offset_table(model)
+        self._offsets = np.append(table, tail)
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The filter states ``θ``, shape ``(N, 2n)`` (a view)."""
+        return self._inp[:, : self._n2]
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Zero the filters (θ(0) = 0, so ε0 = x(0)) of the envs in ``mask`` (all if None)."""
@@ -240,11 +268,11 @@ class BatchEstimator:
 
     def update(self, y_prev: np.ndarray, y_next: np.ndarray, u: np.ndarray) -> None:
         """Advance the filters one period with the applied ``u`` and the samples of ``y``."""
-        inp = self._inp
-        inp[:, 0] = y_prev
-        inp[:, 1] = y_next
-        inp[:, 2] = u
-        self.theta = self.theta @ self._PhiT + inp @ self._GT
+        inp, n2 = self._inp, self._n2
+        inp[:, n2] = y_prev
+        inp[:, n2 + 1] = y_next
+        inp[:, n2 + 2] = u
+        inp[:, :n2] = inp @ self._stepT
         self.steps += 1
 
     def vertex_estimates(self) -> np.ndarray:
@@ -257,12 +285,8 @@ class BatchEstimator:
         m = self.model
         xhat = self.vertex_estimates().reshape(-1, m.n)
         norms = m.cert.composite.into(xhat, self._norms).reshape(self.num_envs, -1)
-        return (
-            norms.max(axis=1)
-            + m.decay**self.steps * m.eps0_bound
-            + m.foh_table[np.minimum(self.steps, len(m.foh_table) - 1)]
-            - 1.0
-        )
+        offsets = self._offsets
+        return norms.max(axis=1) + offsets[np.minimum(self.steps, len(offsets) - 1)]
 
 
 __all__ = [
@@ -270,5 +294,6 @@ __all__ = [
     "EstimatorModel",
     "estimate_matrix",
     "foh_filter_matrices",
+    "offset_table",
     "output_derivative_bound",
 ]

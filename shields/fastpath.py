@@ -12,13 +12,8 @@ steps. This kernel does the core's per-sample arithmetic in Python floats:
 * the composite norm of each estimate in closed form, the largest over the vertices, ``B̂``
   (35), and the hysteresis switch of Fig. 3.
 
-Closed form for two ellipsoids in the plane (:func:`shields.norms.pair_norm_squared`): with
-``w = T x``, ``λ_1 < 1 < λ_2``, ``e_1 = 1 − λ_1``, ``e_2 = λ_2 − 1``, ``s_i = |w_i| √e_i`` and
-``κ = e_2 λ_1 + e_1 λ_2``, the minimiser of ``Σ w_i² / d_i(γ)`` is ``γ = 0`` when
-``s_1 λ_2 ≤ s_2 λ_1``, ``γ = 1`` when ``s_1 ≥ s_2``, and otherwise satisfies ``d_i ∝ s_i``, so
-that ``‖x‖_c² = (e_2 s_1 + e_1 s_2)² / (e_1 e_2 κ)``. Scaling the coordinates to
-``p_1 = w_1 e_2 √e_1 / √(e_1 e_2 κ)`` and ``p_2 = w_2 e_1 √e_2 / √(e_1 e_2 κ)`` turns the
-interior case into ``(|p_1| + |p_2|)²`` and each end into a weighted sum of squares.
+The closed form for two ellipsoids in the plane is :class:`shields.norms.PairForm`: in its
+rescaled coordinates ``p`` it costs two absolute values, two comparisons and a few products.
 
 At construction the matrices are written out as one Python function with their entries as
 literals (``repr`` round-trips floats exactly) and zero entries dropped, then compiled once, as
@@ -37,11 +32,10 @@ import numpy as np
 
 from shields.core import ShieldCore
 from shields.errors import InvalidStateError
-from shields.estimator import EstimatorModel
+from shields.estimator import EstimatorModel, offset_table
+from shields.norms import PairForm
 
 _MODAL_COND = 1e6  # modal coordinates only with a well-conditioned eigenvector basis
-_OFFSET_FLOOR = 1e-17  # past the table, B̂ may exceed the exact bound by at most this much
-_OFFSET_MAX = 250_000  # cap on the table of offsets (2 MB)
 
 
 def _linear(row: np.ndarray, names: Sequence[str]) -> str:
@@ -67,43 +61,19 @@ def _modal_basis(Phi: np.ndarray) -> np.ndarray:
     return V
 
 
-def _pair_lines(p1: str, p2: str, lam: tuple[float, float]) -> tuple[list[str], np.ndarray]:
-    """Lines setting ``f = ‖x‖_c²`` from ``p = D w`` (module docstring), and ``D``."""
-    l1, l2 = lam
-    e1, e2 = 1.0 - l1, l2 - 1.0
-    kappa = e2 * l1 + e1 * l2
-    c = e1 * e2 * kappa
-    # w_i² in terms of p_i: w_1² = p_1² c / (e_2² e_1), w_2² = p_2² c / (e_1² e_2).
-    a1, a2 = c / (e2 * e2 * e1), c / (e1 * e1 * e2)
-    lines = [
+def _pair_lines(p1: str, p2: str, form: PairForm) -> list[str]:
+    """Lines setting ``f = ‖x‖_c²`` from ``p = D w`` (see :class:`shields.norms.PairForm`)."""
+    (g00, g01), (g10, g11) = form.g0, form.g1
+    return [
         f"A = {p1} if {p1} >= 0.0 else -{p1}",
         f"B = {p2} if {p2} >= 0.0 else -{p2}",
-        f"if A * {l2 * e1 / (l1 * e2)!r} <= B:",  # γ = 0: the first ellipsoid
-        f"    f = A * A * {a1 / l1!r} + B * B * {a2 / l2!r}",
-        f"elif A * {e1 / e2!r} >= B:",  # γ = 1: the second
-        f"    f = A * A * {a1!r} + B * B * {a2!r}",
+        f"if A * {form.r0!r} <= B:",  # γ = 0: the first ellipsoid
+        f"    f = A * A * {g00!r} + B * B * {g01!r}",
+        f"elif A * {form.r1!r} >= B:",  # γ = 1: the second
+        f"    f = A * A * {g10!r} + B * B * {g11!r}",
         "else:",
         "    f = (A + B) * (A + B)",
     ]
-    return lines, np.diag([e2 * math.sqrt(e1), e1 * math.sqrt(e2)]) / math.sqrt(c)
-
-
-def offset_table(model: EstimatorModel) -> tuple[tuple[float, ...], float]:
-    """``c_k = ε̄0 e^{−αkh} + d_k − 1``, the part of ``B̂`` (35) that depends only on ``k``.
-
-    Tabulated until ``ε̄0 e^{−αkh}`` falls below :data:`_OFFSET_FLOOR` (or for
-    :data:`_OFFSET_MAX` steps); the returned tail ``ε̄0 e^{−αKh} + d_∞ − 1`` bounds every later
-    ``c_k`` from above, so the bound stays sound past the table.
-    """
-    foh = model.foh_table
-    eps0, decay = model.eps0_bound, model.decay
-    steps = len(foh) - 1
-    if eps0 > _OFFSET_FLOOR:
-        steps = max(steps, math.ceil(math.log(_OFFSET_FLOOR / eps0) / math.log(decay)))
-    k = np.arange(min(steps, _OFFSET_MAX))
-    table = eps0 * decay**k + foh[np.minimum(k, len(foh) - 1)] - 1.0
-    tail = eps0 * decay ** len(k) + float(foh[-1]) - 1.0
-    return tuple(table.tolist()), tail
 
 
 def observe_source(
@@ -143,8 +113,8 @@ def observe_source(
         if lam is None:
             rows, norm = T, [f"f = {' + '.join(f'{pi} * {pi}' for pi in p)}"]
         else:
-            norm, D = _pair_lines(p[0], p[1], lam)
-            rows = D @ T
+            form = PairForm.of(lam)
+            rows, norm = form.D @ T, _pair_lines(p[0], p[1], form)
         W = rows @ model.M[v * n : (v + 1) * n] @ V
         body += [f"{pi} = {_linear(row, new)}" for pi, row in zip(p, W, strict=True)]
         body += norm

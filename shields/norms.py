@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -46,7 +46,7 @@ _COND_MAX = 1e12  # beyond this condition number 1e-9 accuracy cannot be promise
 _GAP_TOL = 1e-13  # relative duality gap η at which the simplex search stops
 _MAX_ITER = 200  # simplex active-set iterations (typically fewer than 10 are used)
 _NEWTON_ITER = 80  # bracketed Newton on f'(γ); bisection alone would need about 53
-_SCALAR_ROWS = 24  # below this many rows plain Python floats beat numpy's per-call overhead
+_SCALAR_ROWS = 12  # below this many rows plain Python floats beat numpy's per-call overhead
 _EPS = float(np.finfo(float).eps)
 
 
@@ -136,6 +136,49 @@ def pair_norm_squared(w1: float, w2: float, c: tuple[float, ...]) -> float:
         return w1 * w1 + w2 * w2
     g = num / den
     return w1 * w1 / (l1 + g * e1) + w2 * w2 / (l2 - g * e2)
+
+
+class PairForm(NamedTuple):
+    """The two-ellipsoid closed form in the plane, rescaled so that it costs a few products.
+
+    With ``w = T x`` (:meth:`CompositeNorm.diagonal_form`), ``λ_1 < 1 < λ_2``,
+    ``e_1 = 1 − λ_1``, ``e_2 = λ_2 − 1``, ``s_i = |w_i| √e_i`` and ``κ = e_2 λ_1 + e_1 λ_2``, the
+    minimiser of ``Σ w_i² / d_i(γ)`` is ``γ = 0`` when ``s_1 λ_2 ≤ s_2 λ_1``, ``γ = 1`` when
+    ``s_1 ≥ s_2``, and otherwise satisfies ``d_i ∝ s_i``, where
+    ``‖x‖_c² = (e_2 s_1 + e_1 s_2)² / (e_1 e_2 κ)``. In the coordinates ``p = D w`` with
+    ``D = diag(e_2 √e_1, e_1 √e_2) / √(e_1 e_2 κ)`` and ``A = |p_1|``, ``B = |p_2|``:
+
+    * ``A·r0 ≤ B`` (``γ = 0``): ``‖x‖_c² = g0 · (A², B²)``;
+    * else ``A·r1 ≥ B`` (``γ = 1``): ``‖x‖_c² = g1 · (A², B²)``;
+    * else: ``‖x‖_c² = (A + B)²``.
+    """
+
+    D: np.ndarray
+    r0: float
+    r1: float
+    g0: tuple[float, float]
+    g1: tuple[float, float]
+
+    @classmethod
+    def of(cls, lam: Sequence[float]) -> PairForm:
+        l1, l2 = float(lam[0]), float(lam[1])
+        e1, e2 = 1.0 - l1, l2 - 1.0
+        c = e1 * e2 * (e2 * l1 + e1 * l2)
+        a1, a2 = c / (e2 * e2 * e1), c / (e1 * e1 * e2)  # w_1² = a1 p_1², w_2² = a2 p_2²
+        D = np.diag([e2 * math.sqrt(e1), e1 * math.sqrt(e2)]) / math.sqrt(c)
+        return cls(D, l2 * e1 / (l1 * e2), e1 / e2, (a1 / l1, a2 / l2), (a1, a2))
+
+    def squared(self, P: np.ndarray) -> np.ndarray:
+        """``‖x‖_c²`` for rows ``P = (D T X)ᵀ`` of shape ``(m, 2)``."""
+        AB = np.abs(P)
+        A, B = AB[:, 0], AB[:, 1]
+        S = AB * AB
+        s = A + B
+        return np.where(
+            A * self.r0 <= B,
+            S @ np.array(self.g0),
+            np.where(A * self.r1 >= B, S @ np.array(self.g1), s * s),
+        )
 
 
 class CompositeNorm:
@@ -232,6 +275,8 @@ class CompositeNorm:
         if self.n == 2:
             t = self._T
             self._scalar = (t[0, 0], t[0, 1], t[1, 0], t[1, 1], *pair_constants(lam))
+            self._plane = PairForm.of(lam)
+            self._plane_map = np.ascontiguousarray((self._plane.D @ self._T).T)
 
     # ----------------------------------------------------------------------------- core
     def _solve(
@@ -246,6 +291,8 @@ class CompositeNorm:
             W = X @ self._T.T
             f = np.einsum("mi,mi->m", W, W)
             return (f, np.ones((X.shape[0], 1)), W @ self._T) if full else (f, None, None)
+        if self._mode == "pair" and self.n == 2 and not full:
+            return self._plane.squared(X @ self._plane_map), None, None
         if self._mode == "pair":
             W = X @ self._T.T
             gam = _edge_gamma(W, self._lam)

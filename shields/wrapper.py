@@ -221,15 +221,6 @@ class _ShieldMixin:
         """The sampled-data rise margin ``m`` of one period (see :mod:`shields.margin`)."""
         return self.core.margin.rise
 
-    def _proposal(self, action: Any, num: int) -> tuple[np.ndarray, np.ndarray]:
-        a = np.asarray(action)
-        if a.dtype.kind == "c":  # no complex force: every proposal is invalid
-            a = np.full(a.shape, np.nan)
-        a = a.astype(float, copy=False).reshape(num)
-        in_box = (a >= self._low) & (a <= self._high)  # False for NaN
-        u = np.where(in_box, self._amap.to_u(np.where(in_box, a, 0.0)), np.nan)
-        return a, u
-
 
 class BarrierShield(_ShieldMixin, gym.Wrapper, RecordConstructorArgs):
     """Estimator-based barrier shield for one env (He, Thomas & Sentis 2020, Fig. 2-3).
@@ -402,6 +393,9 @@ class VectorBarrierShield(_ShieldMixin, VectorWrapper):
         self._pending_reset = np.zeros(self.num_envs, dtype=bool)
         self._interventions = np.zeros(self.num_envs, dtype=np.int64)
         self._dtype = env.single_action_space.dtype
+        self._a_lo, self._a_hi = admissible_actions(
+            self._low, self._high, self._amap, self.certificate.u_max
+        )
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
@@ -414,13 +408,26 @@ class VectorBarrierShield(_ShieldMixin, VectorWrapper):
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         num = self.num_envs
-        a, u_prop = self._proposal(actions, num)
-        u, backup, valid = self.core.decide(u_prop)
-        sent_flat = np.where(
-            backup, np.clip(self._amap.to_action(u), self._low, self._high), a
-        ).astype(self._dtype)
-        u = np.where(backup, self._amap.to_u(sent_flat.astype(float)), u)
-        sent = sent_flat.reshape((num, *self.env.single_action_space.shape))
+        try:
+            a = np.asarray(actions)
+            if a.dtype.kind == "c" or a.size != num:  # no complex force; one number per env
+                raise TypeError
+            a = a.astype(float).reshape(num)
+        except (TypeError, ValueError):
+            a = np.full(num, np.nan)  # so every proposal is invalid
+        valid = (a >= self._a_lo) & (a <= self._a_hi)  # False for NaN
+        u_prop = self._amap.to_u(a)
+        backup = self.core.backup | ~valid if not self.core.always_backup else np.ones(num, bool)
+        if backup.any():  # u = k y_k within ū, sent in the action dtype and applied as sent
+            backup_action = np.clip(
+                self._amap.to_action(self.core.backup_force()), self._low, self._high
+            )
+            applied = np.where(backup, backup_action, a).astype(self._dtype)
+            sent = applied.reshape((num, *self.env.single_action_space.shape))
+            applied = applied.astype(float)
+            u = np.where(backup, self._amap.to_u(applied), u_prop)
+        else:
+            sent, applied, u = actions, a, u_prop
         obs, reward, terminated, truncated, info = self.env.step(sent)
         y = self._omap.to_y(obs)
         resetting = self._pending_reset
@@ -432,7 +439,7 @@ class VectorBarrierShield(_ShieldMixin, VectorWrapper):
             self._interventions[fresh] = 0
             b_hat = self.core.b_hat
         self._pending_reset = done.copy() if not self._same_step else np.zeros(num, dtype=bool)
-        overridden = backup & ~(valid & (u == u_prop)) & ~resetting
+        overridden = backup & ~(valid & (u == u_prop)) & ~resetting  # NaN == NaN is False
         self._interventions += overridden
         raw = np.asarray(reward, dtype=float)
         if self.intervention_penalty:
@@ -443,7 +450,7 @@ class VectorBarrierShield(_ShieldMixin, VectorWrapper):
             "overridden": overridden,
             "invalid_proposal": ~valid,
             "B_hat": b_hat.copy(),
-            "applied_action": sent_flat.astype(float),
+            "applied_action": applied,
             "raw_reward": raw,
             "episode_interventions": self._interventions.copy(),
         }

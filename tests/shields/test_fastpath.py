@@ -24,7 +24,7 @@ from shields import (
 from shields.core import ShieldCore
 from shields.fastpath import BatchOfOne, ScalarShield, offset_table
 from shields.margin import GrowthBounds
-from shields.norms import CompositeNorm, pair_constants, pair_norm_squared
+from shields.norms import CompositeNorm, PairForm, pair_constants, pair_norm_squared
 
 
 @pytest.fixture(scope="module")
@@ -110,14 +110,17 @@ def test_no_closed_form_in_three_dimensions(third_order_certificate: Certificate
 def test_generated_pair_norm_equals_the_closed_form_and_the_norm(l1, l2, w) -> None:
     """The rescaled closed form of the module docstring, against pair_norm_squared and against
     the composite norm of the two ellipsoids ``diag(1, 1)`` and ``diag(λ_1, λ_2)``."""
-    lines, D = fastpath._pair_lines("p1", "p2", (l1, l2))
-    p = D @ np.array(w)
+    form = PairForm.of((l1, l2))
+    lines = fastpath._pair_lines("p1", "p2", form)
+    p = form.D @ np.array(w)
     local = {"p1": float(p[0]), "p2": float(p[1])}
     exec("\n".join(lines), {}, local)
     expected = pair_norm_squared(w[0], w[1], pair_constants(np.array([l1, l2])))
     assert local["f"] == pytest.approx(expected, rel=1e-11, abs=1e-300)
     oracle = CompositeNorm([np.eye(2), np.diag([l1, l2])], method="general")
     assert math.sqrt(local["f"]) == pytest.approx(float(oracle(np.array(w))), rel=1e-9, abs=1e-12)
+    batched = form.squared(p[None, :])[0]  # the numpy form, as CompositeNorm uses it
+    assert batched == pytest.approx(local["f"], rel=1e-14, abs=1e-300)
 
 
 def test_modal_basis_only_for_real_eigenvalues() -> None:
