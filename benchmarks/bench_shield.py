@@ -57,7 +57,7 @@ class Settings:
     """
 
     block: int = 2000
-    repeats: int = 9
+    repeats: int = 25
     vector_env_steps: int = 16_384
     max_vector_block: int = 2000
     seed: int = 0

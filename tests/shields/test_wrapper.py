@@ -323,3 +323,22 @@ def test_default_output_error_covers_float32_rounding(paper_certificate: Certifi
         env.core.model.foh_bound_limit
         > BarrierShield(gym.make("SafeExo-v0")).core.model.foh_bound_limit
     )
+
+
+@pytest.mark.parametrize(
+    "junk",
+    [np.full((3, 1), 0.5j), np.zeros((2, 1), np.float32), [[None]] * 3],
+    ids=["complex", "wrong-size", "objects"],
+)
+def test_vector_shield_treats_junk_actions_as_invalid(junk: Any) -> None:
+    venv = VectorBarrierShield(
+        gym.make_vec("SafeExo-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    )
+    venv.reset(seed=4, options={"state": np.array([0.3, 2.0])})
+    for _ in range(200):  # every env in nominal mode
+        _, _, _, _, info = venv.step(np.zeros((3, 1), np.float32))
+    assert not info["shield"]["active"].any()
+    _, _, _, _, info = venv.step(junk)
+    assert info["shield"]["invalid_proposal"].all() and info["shield"]["overridden"].all()
+    assert np.isfinite(info["shield"]["applied_action"]).all()
+    assert (np.abs(info["shield"]["applied_action"]) <= 1.0).all()
