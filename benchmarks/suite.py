@@ -92,12 +92,17 @@ def _env_rows(r: dict[str, Any]) -> list[Row]:
         rows.append(
             make_row(
                 "env",
-                f"single env vs native vector env per env-step, N = {n}",
-                ("single", r["safeexo_us"]),
+                f"single env vs native vector env per env-step, N = {n}, episode resets included",
+                ("single", r.get("safeexo_with_resets_us", r["safeexo_us"])),
                 ("vector", v["us_per_env_step"]),
                 "µs/env-step",
                 goal="≥ 10×" if at_goal else None,
                 meets_goal=claims.get("vector64_at_least_10x") if at_goal else None,
+                note=(
+                    f"without resets {v['speedup_vs_single_steady']:.1f}×"
+                    if "speedup_vs_single_steady" in v
+                    else None
+                ),
             )
         )
     return rows

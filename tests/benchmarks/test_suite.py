@@ -186,6 +186,7 @@ def test_adapters_turn_other_modules_results_into_ratio_rows() -> None:
     assert (row["a"], row["b"], row["ratio"]) == (1000.0, 2.0, 500.0)
     env = {
         "safeexo_us": 4.0,
+        "safeexo_with_resets_us": 5.0,
         "pendulum_us": 8.0,
         "safeexo_reset_us": 500.0,
         "vector": {64: {"us_per_env_step": 0.25}},
@@ -193,7 +194,8 @@ def test_adapters_turn_other_modules_results_into_ratio_rows() -> None:
     }
     step_row, vec_row = suite._env_rows(env)
     assert step_row["ratio"] == pytest.approx(0.5) and step_row["meets_goal"] is True
-    assert vec_row["ratio"] == pytest.approx(16.0) and vec_row["goal"] == "≥ 10×"
+    # the vector figure includes autoresets, so it is compared with the single env's (5 µs)
+    assert vec_row["ratio"] == pytest.approx(20.0) and vec_row["goal"] == "≥ 10×"
     # Unknown shapes: rows in the table's format are taken as given, else ratio-like numbers.
     given_rows = {"rows": [{"what": "x", "a": 3.0, "b": 1.5, "unit": "µs"}]}
     assert suite.generic_rows("env", given_rows)[0]["ratio"] == pytest.approx(2.0)
