@@ -99,7 +99,7 @@ def _env_rows(r: dict[str, Any]) -> list[Row]:
                 goal="≥ 10×" if at_goal else None,
                 meets_goal=claims.get("vector64_at_least_10x") if at_goal else None,
                 note=(
-                    f"without resets {v['speedup_vs_single_steady']:.1f}×"
+                    f"without resets {v['speedup_vs_single_steady']:.3g}×"
                     if "speedup_vs_single_steady" in v
                     else None
                 ),
