@@ -23,7 +23,7 @@ import argparse
 import json
 import statistics
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -32,6 +32,7 @@ import numpy as np
 
 import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
 import shields
+from agents.targets import third_order_module, third_order_shield
 
 ENV_ID = "SafeExo-v0"
 VECTOR_SIZES: tuple[int, ...] = (1, 8, 64, 512)
@@ -136,20 +137,17 @@ def _medians(samples: dict[str, dict[str, list[float]]], clock: str) -> dict[str
     return {name: statistics.median(v) for name, v in samples[clock].items()}
 
 
-def run_single(quick: bool = False, settings: Settings | None = None) -> dict[str, Any]:
-    """Single-env step: shielded vs unshielded (µs/step, medians) and their ratio.
-
-    The headline figures use process CPU time (see :data:`CLOCK`); ``"wall"`` holds the same
-    figures by wall clock.
-    """
-    s = settings or (QUICK if quick else FULL)
+def _single_pair(
+    make_plain: Callable[[], gym.Env], make_shielded: Callable[[], gym.Env], s: Settings
+) -> dict[str, Any]:
+    """Shielded vs unshielded single env (µs/step, medians), both clocks."""
     rng = np.random.default_rng(s.seed)
     actions = list(rng.uniform(-1.0, 1.0, size=(s.block, 1)).astype(np.float32))
     t0 = time.perf_counter()
-    shielded_env = shields.BarrierShield(gym.make(ENV_ID))
+    shielded_env = make_shielded()
     construct_s = time.perf_counter() - t0
     runners = {
-        "unshielded": _Runner(gym.make(ENV_ID), actions, s.seed),
+        "unshielded": _Runner(make_plain(), actions, s.seed),
         "shielded": _Runner(shielded_env, actions, s.seed),
     }
     samples = _interleaved(runners, s.block, s.repeats, 1)
@@ -164,12 +162,9 @@ def run_single(quick: bool = False, settings: Settings | None = None) -> dict[st
             "added_us_per_step": sh - un,
         }
 
-    head = figures("cpu")
     return {
         "clock": CLOCK,
-        **head,
-        "ratio_goal": SINGLE_RATIO_GOAL,
-        "meets_goal": bool(head["ratio"] <= SINGLE_RATIO_GOAL),
+        **figures("cpu"),
         "wall": figures("wall"),
         "samples_us": samples,
         "steps_per_block": s.block,
@@ -179,6 +174,27 @@ def run_single(quick: bool = False, settings: Settings | None = None) -> dict[st
             k: (r.reset_seconds / r.resets * 1e3 if r.resets else None) for k, r in runners.items()
         },
         "shield_construct_s": construct_s,
+    }
+
+
+def run_single(quick: bool = False, settings: Settings | None = None) -> dict[str, Any]:
+    """Single-env step: shielded vs unshielded (µs/step, medians) and their ratio.
+
+    The headline figures are ``SafeExo-v0``'s, by process CPU time (see :data:`CLOCK`);
+    ``"wall"`` holds the same figures by wall clock. ``"third_order"`` measures the README's
+    "shield your own env" example (``examples/third_order_env.py``, 16 vertices, n = 3) alike.
+    """
+    s = settings or (QUICK if quick else FULL)
+    head = _single_pair(
+        lambda: gym.make(ENV_ID), lambda: shields.BarrierShield(gym.make(ENV_ID)), s
+    )
+    example = third_order_module().ThirdOrderEnv
+    reuse = _single_pair(example, lambda: third_order_shield(example()), s)
+    return {
+        **head,
+        "ratio_goal": SINGLE_RATIO_GOAL,
+        "meets_goal": bool(head["ratio"] <= SINGLE_RATIO_GOAL),
+        "third_order": reuse,
     }
 
 

@@ -109,7 +109,7 @@ def _env_rows(r: dict[str, Any]) -> list[Row]:
 
 
 def _shield_rows(r: dict[str, Any]) -> list[Row]:
-    return [
+    rows = [
         make_row(
             "shield",
             "shielded vs unshielded step, single env (gymnasium.make)",
@@ -121,6 +121,19 @@ def _shield_rows(r: dict[str, Any]) -> list[Row]:
             note=f"clock {r['clock']}; by wall clock {r['wall']['ratio']:.2f}×",
         )
     ]
+    if "third_order" in r:
+        t = r["third_order"]
+        rows.append(
+            make_row(
+                "shield",
+                "shielded vs unshielded step, the third-order example (16 vertices, n = 3)",
+                ("shielded", t["shielded_us_per_step"]),
+                ("unshielded", t["unshielded_us_per_step"]),
+                "µs/step",
+                note=f"adds {t['added_us_per_step']:.3g} µs/step; clock {t['clock']}",
+            )
+        )
+    return rows
 
 
 def _vector_rows(r: dict[str, Any]) -> list[Row]:

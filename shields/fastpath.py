@@ -9,17 +9,19 @@ steps. This kernel does the core's per-sample arithmetic in Python floats:
 * the vertex estimates (13) straight in coordinates that diagonalise the composite norm,
   ``p = D T M_i θ'`` (``T`` from :meth:`shields.norms.CompositeNorm.diagonal_form`, ``D``
   a diagonal scaling that simplifies the closed form below);
-* the composite norm of each estimate in closed form, the largest over the vertices, ``B̂``
-  (35), and the hysteresis switch of Fig. 3.
+* the composite norm of each estimate (in closed form for one ellipsoid, or two in the
+  plane; for two in higher dimension by a bracketed Newton iteration, see
+  :func:`newton_source`), the largest over the vertices, ``B̂`` (35), and the hysteresis switch
+  of Fig. 3.
 
 The closed form for two ellipsoids in the plane is :class:`shields.norms.PairForm`: in its
 rescaled coordinates ``p`` it costs two absolute values, two comparisons and a few products.
 
 At construction the matrices are written out as one Python function with their entries as
 literals (``repr`` round-trips floats exactly) and zero entries dropped, then compiled once, as
-``sympy.lambdify`` does; :attr:`ScalarShield.source` keeps the text. The kernel exists only
-when such a closed form does (one ellipsoid, or two with ``n = 2``); otherwise the wrapper runs
-the numpy core through :class:`BatchOfOne`. The tests check both against the numpy core.
+``sympy.lambdify`` does; :attr:`ScalarShield.source` keeps the text. The kernel exists for one
+or two ellipsoids; with three or more the wrapper runs the numpy core through
+:class:`BatchOfOne`. The tests check both against the numpy core.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ import numpy as np
 from shields.core import ShieldCore
 from shields.errors import InvalidStateError
 from shields.estimator import EstimatorModel, offset_table
-from shields.norms import PairForm
+from shields.norms import _EPS, _NEWTON_ITER, PairForm
 
 _MODAL_COND = 1e6  # modal coordinates only with a well-conditioned eigenvector basis
 
@@ -76,10 +78,58 @@ def _pair_lines(p1: str, p2: str, form: PairForm) -> list[str]:
     ]
 
 
+def newton_source(lam: Sequence[float], name: str = "pair_min") -> str:
+    """Source of ``name(w_1, ..., w_n) -> ‖x‖_c²`` for two ellipsoids in any dimension.
+
+    ``w = T x`` are the diagonal coordinates and ``lam`` the generalised eigenvalues. It is the
+    bracketed Newton iteration on ``f'(γ)`` of :func:`shields.norms._edge_gamma_newton`,
+    unrolled over the coordinates with the constants as literals; ``f`` is evaluated at the
+    feasible ``γ`` found, so an unconverged iteration could only over-estimate the norm.
+    """
+    n = len(lam)
+    lam = [float(v) for v in lam]
+    c = [1.0 - v for v in lam]
+    idx = range(n)
+
+    def total(term: Callable[[int], str]) -> str:
+        return " + ".join(term(i) for i in idx)
+
+    body = [
+        *(f"a{i} = w{i} * w{i}" for i in idx),
+        f"fp0 = -({total(lambda i: f'a{i} * {c[i] / lam[i] ** 2!r}')})",
+        "if fp0 >= 0.0:",  # f' rises: f'(0) ≥ 0 means γ = 0
+        f"    return {total(lambda i: f'a{i} * {1.0 / lam[i]!r}')}",
+        f"fp1 = -({total(lambda i: f'a{i} * {c[i]!r}')})",
+        "if fp1 <= 0.0:",  # f'(1) ≤ 0: γ = 1, where every d_i = 1
+        f"    return {total(lambda i: f'a{i}')}",
+        "lo, hi = 0.0, 1.0",
+        "g = fp0 / (fp0 - fp1)",
+        f"for _ in range({_NEWTON_ITER}):",
+        *(f"    d{i} = {lam[i]!r} + g * {c[i]!r}" for i in idx),
+        *(f"    b{i} = a{i} * {c[i]!r} / (d{i} * d{i})" for i in idx),
+        f"    fp = -({total(lambda i: f'b{i}')})",
+        f"    fpp = 2.0 * ({total(lambda i: f'b{i} * {c[i]!r} / d{i}')})",
+        "    if fp < 0.0:",
+        "        lo = g",
+        "    elif fp > 0.0:",
+        "        hi = g",
+        "    gn = g - fp / fpp if fpp > 0.0 else 0.5 * (lo + hi)",
+        "    if not lo <= gn <= hi:",
+        "        gn = 0.5 * (lo + hi)",
+        f"    if abs(gn - g) <= {4.0 * _EPS!r} or hi - lo <= {4.0 * _EPS!r}:",
+        "        g = gn",
+        "        break",
+        "    g = gn",
+        f"return {total(lambda i: f'a{i} / ({lam[i]!r} + g * {c[i]!r})')}",
+    ]
+    args = ", ".join(f"w{i}" for i in idx)
+    return f"def {name}({args}):\n" + "\n".join(f"    {line}" for line in body) + "\n"
+
+
 def observe_source(
     model: EstimatorModel,
     T: np.ndarray,
-    lam: tuple[float, float] | None,
+    lam: tuple[float, ...] | None,
     *,
     offset_tail: float,
     b_upper: float,
@@ -88,8 +138,8 @@ def observe_source(
     """Source of ``observe(self, u, y1) -> B̂``, and the basis ``V`` of its state (``θ = V ϑ``).
 
     :param model: the estimator's matrices.
-    :param T: the norm's diagonalising map; ``lam`` its two eigenvalues, or None for one
-        ellipsoid (``‖x‖_c = |T x|``).
+    :param T: the norm's diagonalising map; ``lam`` its generalised eigenvalues (two
+        ellipsoids), or None for one ellipsoid (``‖x‖_c = |T x|``).
     :param offset_tail: the offset used past the end of the table ``offset`` of
         :func:`offset_table` that the function reads.
     :param b_upper: ``B̄`` in effect (nominal → backup at ``B̂ ≥ B̄``).
@@ -112,9 +162,11 @@ def observe_source(
         p = [f"p{v}_{i}" for i in range(n)]
         if lam is None:
             rows, norm = T, [f"f = {' + '.join(f'{pi} * {pi}' for pi in p)}"]
-        else:
+        elif n == 2:
             form = PairForm.of(lam)
             rows, norm = form.D @ T, _pair_lines(p[0], p[1], form)
+        else:  # no closed form: the bracketed Newton of newton_source, defined first
+            rows, norm = T, [f"f = pair_min({', '.join(p)})"]
         W = rows @ model.M[v * n : (v + 1) * n] @ V
         body += [f"{pi} = {_linear(row, new)}" for pi, row in zip(p, W, strict=True)]
         body += norm
@@ -135,7 +187,10 @@ def observe_source(
         f"self.backup = b > {b_lower!r} if self.backup else b >= {b_upper!r}",
         "return b",
     ]
-    return "def observe(self, u, y1):\n" + "\n".join(f"    {line}" for line in body) + "\n", V
+    source = "def observe(self, u, y1):\n" + "\n".join(f"    {line}" for line in body) + "\n"
+    if lam is not None and n > 2:
+        source = newton_source(lam) + "\n\n" + source
+    return source, V
 
 
 class ScalarShield:
@@ -150,7 +205,7 @@ class ScalarShield:
     observe: Callable[[float, float], float]
     source: str
 
-    def __init__(self, core: ShieldCore, T: np.ndarray, lam: tuple[float, float] | None) -> None:
+    def __init__(self, core: ShieldCore, T: np.ndarray, lam: tuple[float, ...] | None) -> None:
         model = core.model
         self._offsets, tail = offset_table(model)
         self.source, self.basis = observe_source(
@@ -188,16 +243,12 @@ class ScalarShield:
 
     @classmethod
     def from_core(cls, core: ShieldCore) -> ScalarShield | None:
-        """The kernel for ``core``'s certificate, or None when its norm has no closed form."""
+        """The kernel for ``core``'s certificate, or None for three or more ellipsoids."""
         diag = core.certificate.composite.diagonal_form()
         if diag is None:
             return None
         T, lam = diag
-        if lam is None:
-            return cls(core, T, None)
-        if len(lam) != 2:
-            return None
-        return cls(core, T, (float(lam[0]), float(lam[1])))
+        return cls(core, T, None if lam is None else tuple(float(v) for v in lam))
 
     @property
     def y(self) -> float:

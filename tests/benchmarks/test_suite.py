@@ -76,10 +76,16 @@ def test_quick_shield_run_writes_json_and_markdown(tmp_path: Path) -> None:
         assert res[f"{arm}_us_per_step"] == pytest.approx(float(np.median(samples)))
     assert res["meets_goal"] == (res["ratio"] <= res["ratio_goal"])
 
-    [row] = report["table"]
-    assert row["suite"] == "shield"
+    row, reuse_row = report["table"]
+    assert row["suite"] == reuse_row["suite"] == "shield"
     assert row["a"] == res["shielded_us_per_step"] and row["b"] == res["unshielded_us_per_step"]
     assert row["ratio"] == pytest.approx(row["a"] / row["b"], rel=1e-12)
+    reuse = res["third_order"]  # the "shield your own env" example, measured alike
+    assert (reuse_row["a"], reuse_row["b"]) == (
+        reuse["shielded_us_per_step"],
+        reuse["unshielded_us_per_step"],
+    )
+    assert len(reuse["samples_us"]["cpu"]["shielded"]) == TINY.repeats
 
     assert "| benchmark | measurement | A | B | A / B | goal | note |" in md
     assert f"{row['ratio']:.3g}×" in md

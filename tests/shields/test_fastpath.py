@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from shields import (
@@ -96,9 +96,54 @@ def test_one_ellipsoid_kernel_matches_the_numpy_core(source: str) -> None:
     _assert_same(_drive(fast, ys, us), _drive(BatchOfOne(core), ys, us))
 
 
-def test_no_closed_form_in_three_dimensions(third_order_certificate: Certificate) -> None:
-    core = ShieldCore(third_order_certificate, 0.02, u_max=third_order_certificate.u_max)
-    assert ScalarShield.from_core(core) is None
+def test_two_ellipsoids_in_three_dimensions_match_the_numpy_core(
+    third_order_certificate: Certificate,
+) -> None:
+    """n = 3, two ellipsoids, 16 vertices: the kernel's unrolled Newton iteration."""
+    cert = third_order_certificate
+    core = ShieldCore(cert, 0.02, u_max=cert.u_max)
+    fast = ScalarShield.from_core(core)
+    assert fast is not None and "def pair_min(w0, w1, w2):" in fast.source
+    ys, us = _signals(7, 400)
+    ys, us = 0.3 * ys, us * cert.u_max / 1.2
+    _assert_same(_drive(fast, ys, us), _drive(BatchOfOne(core), ys, us))
+
+
+def test_three_ellipsoids_have_no_kernel() -> None:
+    problem = paper_problem()
+    directions = np.array([[1.0, 0.0], [1.0, 12.0], [1.0, 5.0]])
+    cert = synthesize(dataclasses.replace(problem, directions=directions))
+    assert cert.composite.n_ellipsoids == 3
+    assert ScalarShield.from_core(ShieldCore(cert, 0.02, u_max=1.2)) is None
+
+
+def _spd(draw: st.DrawFn, n: int) -> np.ndarray:
+    A = np.array(draw(st.lists(st.floats(-2.0, 2.0), min_size=n * n, max_size=n * n)))
+    return A.reshape(n, n) @ A.reshape(n, n).T + 0.05 * np.eye(n)
+
+
+@st.composite
+def _pairs(draw: st.DrawFn) -> tuple[list[np.ndarray], np.ndarray]:
+    n = draw(st.integers(3, 4))
+    Q = [_spd(draw, n), _spd(draw, n)]
+    x = np.array(draw(st.lists(st.floats(-10.0, 10.0), min_size=n, max_size=n)))
+    return Q, x
+
+
+@settings(max_examples=200, deadline=None)
+@given(case=_pairs())
+def test_generated_newton_equals_the_norm(case) -> None:
+    """The unrolled Newton of two ellipsoids against the general (active-set) method."""
+    Q, x = case
+    norm = CompositeNorm(Q)
+    diag = norm.diagonal_form()
+    assume(diag is not None and diag[1] is not None)  # else one ellipsoid contains the other
+    T, lam = diag
+    scope: dict = {}
+    exec(fastpath.newton_source(lam), scope)
+    f = scope["pair_min"](*(T @ x).tolist())
+    oracle = float(CompositeNorm(Q, method="general")(x))
+    assert math.sqrt(f) == pytest.approx(oracle, rel=1e-9, abs=1e-12)
 
 
 @settings(max_examples=300, deadline=None)
