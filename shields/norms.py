@@ -112,32 +112,6 @@ def _lmax(Linv: np.ndarray, Qj: np.ndarray) -> float:
     return float(np.linalg.eigvalsh(Linv @ Qj @ Linv.T)[-1])
 
 
-def pair_constants(lam: np.ndarray) -> tuple[float, float, float, float, float, float]:
-    """Constants of :func:`pair_norm_squared` for eigenvalues ``λ_1 < 1 < λ_2``."""
-    l1, l2 = float(lam[0]), float(lam[1])
-    return l1, l2, math.sqrt(1.0 - l1), math.sqrt(l2 - 1.0), 1.0 - l1, l2 - 1.0
-
-
-def pair_norm_squared(w1: float, w2: float, c: tuple[float, ...]) -> float:
-    """``‖x‖_c²`` of two ellipsoids in the plane from diagonal coordinates ``w = T x``.
-
-    ``f'(γ) = 0`` reads ``s_1 / d_1 = s_2 / d_2`` with ``s_i = |w_i| sqrt|1 − λ_i|``: a linear
-    equation in ``γ`` whose root, clipped to ``[0, 1]``, is the minimiser. Plain floats, for
-    the per-step paths where numpy's call overhead would dominate.
-    """
-    l1, l2, r1, r2, e1, e2 = c
-    s1 = abs(w1) * r1
-    s2 = abs(w2) * r2
-    num = s1 * l2 - s2 * l1
-    if num <= 0.0:  # γ = 0
-        return w1 * w1 / l1 + w2 * w2 / l2
-    den = s1 * e2 + s2 * e1
-    if num >= den:  # γ = 1
-        return w1 * w1 + w2 * w2
-    g = num / den
-    return w1 * w1 / (l1 + g * e1) + w2 * w2 / (l2 - g * e2)
-
-
 class PairForm(NamedTuple):
     """The two-ellipsoid closed form in the plane, rescaled so that it costs a few products.
 
@@ -167,6 +141,18 @@ class PairForm(NamedTuple):
         a1, a2 = c / (e2 * e2 * e1), c / (e1 * e1 * e2)  # w_1² = a1 p_1², w_2² = a2 p_2²
         D = np.diag([e2 * math.sqrt(e1), e1 * math.sqrt(e2)]) / math.sqrt(c)
         return cls(D, l2 * e1 / (l1 * e2), e1 / e2, (a1 / l1, a2 / l2), (a1, a2))
+
+    def scalar(self, p1: float, p2: float) -> float:
+        """``‖x‖_c²`` for one ``p = D T x``, in plain floats (for few rows, where numpy's
+        per-call overhead would dominate)."""
+        _, r0, r1, (a0, b0), (a1, b1) = self
+        A = p1 if p1 >= 0.0 else -p1
+        B = p2 if p2 >= 0.0 else -p2
+        if A * r0 <= B:
+            return A * A * a0 + B * B * b0
+        if A * r1 >= B:
+            return A * A * a1 + B * B * b1
+        return (A + B) * (A + B)
 
     def squared(self, P: np.ndarray) -> np.ndarray:
         """``‖x‖_c²`` for rows ``P = (D T X)ᵀ`` of shape ``(m, 2)``."""
@@ -273,10 +259,10 @@ class CompositeNorm:
         self._lam = lam
         self._c = 1.0 - lam  # d_i(γ) = λ_i + γ c_i, γ the weight of Q_a
         if self.n == 2:
-            t = self._T
-            self._scalar = (t[0, 0], t[0, 1], t[1, 0], t[1, 1], *pair_constants(lam))
             self._plane = PairForm.of(lam)
             self._plane_map = np.ascontiguousarray((self._plane.D @ self._T).T)
+            (t00, t10), (t01, t11) = self._plane_map.tolist()
+            self._scalar = (t00, t01, t10, t11)
 
     # ----------------------------------------------------------------------------- core
     def _solve(
@@ -401,10 +387,10 @@ class CompositeNorm:
             )
         sc = self._scalar
         if sc is not None and m < _SCALAR_ROWS:
-            t00, t01, t10, t11 = sc[:4]
-            c = sc[4:]
+            t00, t01, t10, t11 = sc
+            plane = self._plane.scalar
             for i, (x0, x1) in enumerate(X.tolist()):
-                f = pair_norm_squared(t00 * x0 + t01 * x1, t10 * x0 + t11 * x1, c)
+                f = plane(t00 * x0 + t01 * x1, t10 * x0 + t11 * x1)
                 if not f < math.inf:  # also catches NaN
                     raise InvalidStateError(f"X must be finite, got row {i}: {[x0, x1]}")
                 out[i] = math.sqrt(f)

@@ -204,6 +204,9 @@ class _ShieldMixin:
             )
         self._amap = self.interface.action_map
         self._omap = self.interface.output_map
+        self._a_lo, self._a_hi = admissible_actions(
+            self._low, self._high, self._amap, self.certificate.u_max
+        )
         self.core = ShieldCore(
             self.certificate,
             self.interface.dt,
@@ -278,7 +281,8 @@ class BarrierShield(_ShieldMixin, gym.Wrapper, RecordConstructorArgs):
         self._shape = env.action_space.shape
         self.kernel = ScalarShield.from_core(self.core) or BatchOfOne(self.core)
         self._consts = (
-            *admissible_actions(self._low, self._high, self._amap, self.certificate.u_max),
+            self._a_lo,
+            self._a_hi,
             float(self._amap.scale),
             float(self._amap.offset),
             int(self._omap.index),
@@ -393,9 +397,6 @@ class VectorBarrierShield(_ShieldMixin, VectorWrapper):
         self._pending_reset = np.zeros(self.num_envs, dtype=bool)
         self._interventions = np.zeros(self.num_envs, dtype=np.int64)
         self._dtype = env.single_action_space.dtype
-        self._a_lo, self._a_hi = admissible_actions(
-            self._low, self._high, self._amap, self.certificate.u_max
-        )
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None

@@ -24,7 +24,33 @@ from shields import (
 from shields.core import ShieldCore
 from shields.fastpath import BatchOfOne, ScalarShield, offset_table
 from shields.margin import GrowthBounds
-from shields.norms import CompositeNorm, PairForm, pair_constants, pair_norm_squared
+from shields.norms import CompositeNorm, PairForm
+
+
+def pair_constants(lam: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    """Constants of :func:`pair_norm_squared` for eigenvalues ``λ_1 < 1 < λ_2``."""
+    l1, l2 = float(lam[0]), float(lam[1])
+    return l1, l2, math.sqrt(1.0 - l1), math.sqrt(l2 - 1.0), 1.0 - l1, l2 - 1.0
+
+
+def pair_norm_squared(w1: float, w2: float, c: tuple[float, ...]) -> float:
+    """``‖x‖_c²`` of two ellipsoids in the plane from diagonal coordinates ``w = T x``.
+
+    ``f'(γ) = 0`` reads ``s_1 / d_1 = s_2 / d_2`` with ``s_i = |w_i| sqrt|1 − λ_i|``: a linear
+    equation in ``γ`` whose root, clipped to ``[0, 1]``, is the minimiser. The unscaled form
+    of the closed form, kept here as an oracle derived independently of ``PairForm``.
+    """
+    l1, l2, r1, r2, e1, e2 = c
+    s1 = abs(w1) * r1
+    s2 = abs(w2) * r2
+    num = s1 * l2 - s2 * l1
+    if num <= 0.0:  # γ = 0
+        return w1 * w1 / l1 + w2 * w2 / l2
+    den = s1 * e2 + s2 * e1
+    if num >= den:  # γ = 1
+        return w1 * w1 + w2 * w2
+    g = num / den
+    return w1 * w1 / (l1 + g * e1) + w2 * w2 / (l2 - g * e2)
 
 
 @pytest.fixture(scope="module")
