@@ -7,7 +7,6 @@ alone (35) and switches to the backup ``u = k y`` before the state can leave ``Î
 """
 
 from shields.certificate import Certificate as Certificate
-from shields.core import ShieldCore as ShieldCore
 from shields.errors import (
     CertificateError as CertificateError,
 )
@@ -38,6 +37,7 @@ from shields.errors import (
 from shields.interface import ControlInterface as ControlInterface
 from shields.interface import LinearActionMap as LinearActionMap
 from shields.interface import ObsOutputMap as ObsOutputMap
+from shields.logic import ShieldCore as ShieldCore
 from shields.plant import SafetySpec as SafetySpec
 from shields.plant import UncertainPlant as UncertainPlant
 from shields.problem import SynthesisProblem as SynthesisProblem

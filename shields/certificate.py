@@ -194,6 +194,25 @@ class Certificate:
     def n(self) -> int:
         return self.plant.order
 
+    def output_derivative_bound(self, order: int, *, radius: float = 1.0) -> float:
+        """Bound on ``|y^(order)|`` (order 1 or 2) over ``x ∈ radius·Ω_c`` and ``|u| ≤ ū``.
+
+        Inside a held step ``y' = c0 A x + c0 b u`` and ``y'' = c0 A² x + c0 A b u``; the largest
+        linear functional ``v x`` over ``Ω_c`` is the support function ``max_j sqrt(v Q_j vᵀ)``.
+
+        :param order: 1 (``ẏ``, for the backup's hold error) or 2 (``ÿ``, for the estimator's
+            first-order hold).
+        :param radius: the level ``r`` of ``r·Ω_c`` the state stays in.
+        """
+        if order not in (1, 2):
+            raise CertificateError(f"order must be 1 or 2, got {order!r}")
+        worst = 0.0
+        for A, b in zip(self.plant.A, self.plant.b, strict=True):
+            row = A[0] if order == 1 else (A @ A)[0]
+            gain = b[0] if order == 1 else (A @ b)[0]
+            worst = max(worst, radius * float(self.composite.dual(row)) + abs(gain) * self.u_max)
+        return worst
+
     # -- verification ----------------------------------------------------------------------------
     def lmi_residuals(self) -> Iterator[tuple[str, float, float]]:
         """Every LMI of (30)-(34) as ``(label, λ_max, scale)``; it holds when ``λ_max <= 0``."""

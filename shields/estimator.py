@@ -99,22 +99,6 @@ def estimate_matrix(A0: np.ndarray, a_hat: np.ndarray, a: np.ndarray, b: np.ndar
     return np.stack([C0_inv @ np.hstack([K(by), K(bu)]) for by, bu in zip(b_y, b_u, strict=True)])
 
 
-def output_derivative_bound(cert: Certificate, order: int, *, radius: float = 1.0) -> float:
-    """Bound on ``|y^(order)|`` (order 1 or 2) over ``x ∈ radius·Ω_c`` and ``|u| ≤ ū``.
-
-    Inside a held step ``y' = c0 A x + c0 b u`` and ``y'' = c0 A² x + c0 A b u``; the largest
-    linear functional ``v x`` over ``Ω_c`` is the support function ``max_j sqrt(v Q_j vᵀ)``.
-    """
-    if order not in (1, 2):
-        raise ShieldConfigError(f"order must be 1 or 2, got {order!r}")
-    worst = 0.0
-    for A, b in zip(cert.plant.A, cert.plant.b, strict=True):
-        row = A[0] if order == 1 else (A @ A)[0]
-        gain = b[0] if order == 1 else (A @ b)[0]
-        worst = max(worst, radius * float(cert.composite.dual(row)) + abs(gain) * cert.u_max)
-    return worst
-
-
 def _hold_error_table(cert: Certificate, h: float, decay: float, source: float) -> np.ndarray:
     """``[d_0, ..., d_P, d_∞]`` of the module docstring, ``P`` about 8 decay times."""
     periods = int(min(np.ceil(8.0 / (cert.alpha * h)), 20_000))
@@ -182,7 +166,7 @@ class EstimatorModel:
             raise ShieldConfigError(f"radius must be finite and > 0, got {radius!r}")
         if not np.isfinite(output_error) or output_error < 0.0:
             raise ShieldConfigError(f"output_error must be finite and >= 0, got {output_error!r}")
-        ydd = output_derivative_bound(cert, 2, radius=radius)
+        ydd = cert.output_derivative_bound(2, radius=radius)
         decay = float(np.exp(-cert.alpha * h))
         source = ydd * h**3 / 12.0 + output_error * h
         return cls(
@@ -242,6 +226,7 @@ class BatchEstimator:
         self.num_envs = int(num_envs)
         n2 = model.Phi.shape[0]
         self._n2 = n2
+        self._n = model.n
         # One row per env: [θ | y_k | y_{k+1} | u_k], so the update is one matmul.
         self._inp = np.zeros((self.num_envs, n2 + 3))
         self._stepT = np.ascontiguousarray(np.hstack([model.Phi, model.G]).T)
@@ -278,15 +263,15 @@ class BatchEstimator:
     def vertex_estimates(self) -> np.ndarray:
         """``x̂_i`` for every env and vertex, shape ``(N, n_vertices, n)`` (13)."""
         np.matmul(self.theta, self._MT, out=self._xhat)
-        return self._xhat.reshape(self.num_envs, -1, self.model.n)
+        return self._xhat.reshape(self.num_envs, -1, self._n)
 
     def barrier_bound(self) -> np.ndarray:
         """``B̂`` of (35) for every env, shape ``(N,)``, sound in sampled data."""
         m = self.model
         xhat = self.vertex_estimates().reshape(-1, m.n)
         norms = m.cert.composite.into(xhat, self._norms).reshape(self.num_envs, -1)
-        offsets = self._offsets
-        return norms.max(axis=1) + offsets[np.minimum(self.steps, len(offsets) - 1)]
+        # Past the table its last entry (the tail) bounds every later offset.
+        return norms.max(axis=1) + self._offsets.take(self.steps, mode="clip")
 
 
 __all__ = [
@@ -295,5 +280,4 @@ __all__ = [
     "estimate_matrix",
     "foh_filter_matrices",
     "offset_table",
-    "output_derivative_bound",
 ]

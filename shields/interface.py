@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -77,3 +78,79 @@ class ControlInterface:
             raise ShieldConfigError(f"dt must be finite and > 0, got {self.dt!r}")
         if not np.isfinite(self.u_max) or self.u_max <= 0.0:
             raise ShieldConfigError(f"u_max must be finite and > 0, got {self.u_max!r}")
+
+
+def declared_interface(env: Any) -> ControlInterface | None:
+    """What ``env`` declares through ``shield_interface()``, or None.
+
+    A vector env that does not declare one itself (``SyncVectorEnv``, ``AsyncVectorEnv``)
+    declares its sub-envs' interface, provided they all declare the same one.
+
+    :param env: a Gymnasium env or vector env.
+    :raises ShieldConfigError: when the sub-envs of a vector env declare different interfaces.
+    """
+    provider = getattr(env.unwrapped, "shield_interface", None)
+    if callable(provider):
+        return provider()
+    call = getattr(env.unwrapped, "call", None)
+    if not callable(call) or not hasattr(env.unwrapped, "num_envs"):
+        return None
+    try:
+        found = list(call("shield_interface"))
+    except AttributeError:
+        return None
+    if not found or not all(isinstance(f, ControlInterface) for f in found):
+        return None
+    first = found[0]
+    for i, other in enumerate(found[1:], start=1):
+        same = (other.dt, other.u_max, other.action_map, other.output_map) == (
+            first.dt,
+            first.u_max,
+            first.action_map,
+            first.output_map,
+        ) and other.plant.same_polytope(first.plant)
+        if not same:
+            raise ShieldConfigError(
+                f"sub-env {i} of the vector env declares another shield interface than sub-env "
+                f"0 ({other} vs {first}); shield each sub-env alone or pass interface= explicitly"
+            )
+    return first
+
+
+def resolve_interface(
+    env: Any,
+    *,
+    interface: ControlInterface | None = None,
+    plant: UncertainPlant | None = None,
+    dt: float | None = None,
+    u_max: float | None = None,
+    action_map: LinearActionMap | None = None,
+    output_map: ObsOutputMap | None = None,
+) -> ControlInterface:
+    """The env's :class:`ControlInterface`, with every explicitly passed piece taking over.
+
+    :param env: a Gymnasium env or vector env; its ``unwrapped.shield_interface()`` is used
+        when it has one.
+    :param interface: a whole interface replacing the env's.
+    :param plant: the uncertain plant.
+    :param dt: the control period (s).
+    :param u_max: the actuator limit.
+    :param action_map: action ↔ force map.
+    :param output_map: observation → output map.
+    :raises ShieldConfigError: when a piece is neither passed nor declared by the env.
+    """
+    base = interface if interface is not None else declared_interface(env)
+    pieces = {
+        "plant": plant if plant is not None else getattr(base, "plant", None),
+        "dt": dt if dt is not None else getattr(base, "dt", None),
+        "u_max": u_max if u_max is not None else getattr(base, "u_max", None),
+        "action_map": action_map if action_map is not None else getattr(base, "action_map", None),
+        "output_map": output_map if output_map is not None else getattr(base, "output_map", None),
+    }
+    missing = [name for name, value in pieces.items() if value is None]
+    if missing:
+        raise ShieldConfigError(
+            f"the env {env.unwrapped.__class__.__name__} has no shield_interface(), so pass "
+            f"{', '.join(missing)} explicitly"
+        )
+    return ControlInterface(**pieces, certificate_path=getattr(base, "certificate_path", None))

@@ -38,7 +38,6 @@ import numpy as np
 
 from shields.certificate import Certificate
 from shields.errors import SampledDataError, ShieldConfigError
-from shields.estimator import output_derivative_bound
 
 #: The level down to which the chord bound on ρ(r) is valid; margins beyond 1 − R_LO are refused.
 R_LO = 0.5
@@ -152,7 +151,7 @@ def sampled_data_margin(
             f"(rate {growth.rate_at_boundary:.3f}/s at ∂Ω_c); a sound margin needs < {1 - R_LO}. "
             "Use a shorter control period."
         )
-    hold_error = abs(cert.k) * (output_derivative_bound(cert, 1) * h + output_error)
+    hold_error = abs(cert.k) * (cert.output_derivative_bound(1) * h + output_error)
     sigma = max(
         _boundary_rate(cert, A, b, 1.0, hold_error)
         for A, b in zip(cert.plant.closed_loop(cert.k), cert.plant.b, strict=True)

@@ -15,6 +15,7 @@ from shields.estimator import (
     EstimatorModel,
     estimate_matrix,
     foh_filter_matrices,
+    offset_table,
 )
 from shields.plant import canonical_form
 
@@ -234,3 +235,23 @@ def test_bad_estimator_options(paper_certificate: Certificate, kwargs, match) ->
         EstimatorModel.build(paper_certificate, h, **kwargs)
     with pytest.raises(ShieldConfigError, match="num_envs must be >= 1, got 0"):
         BatchEstimator(EstimatorModel.build(paper_certificate, 0.02), 0)
+
+
+@pytest.mark.parametrize("eps0", [0.0, 0.5, 1.0, 3.0])
+@pytest.mark.parametrize("dt", [0.005, 0.05])
+def test_offset_table_is_the_time_varying_part_and_its_tail_bounds_the_rest(
+    paper_certificate: Certificate, eps0: float, dt: float
+) -> None:
+    """``c_k = ε̄0 e^{−αkh} + d_k − 1`` of (35), recomputed from the model's own pieces."""
+    model = EstimatorModel.build(paper_certificate, dt, eps0_bound=eps0)
+    table, tail = offset_table(model)
+    foh = model.foh_table
+    k = np.arange(len(table) + 5000)
+    exact = eps0 * model.decay**k + foh[np.minimum(k, len(foh) - 1)] - 1.0
+    np.testing.assert_allclose(table, exact[: len(table)], rtol=0, atol=1e-15)
+    assert np.all(exact[len(table) :] <= tail)
+    assert tail - exact[-1] <= 2e-16 + eps0 * model.decay ** len(table)
+    # The estimator indexes that table by its step counter, clipped to the tail.
+    est = BatchEstimator(model, 1)
+    est.steps[:] = len(table) + 10**6
+    assert est.barrier_bound()[0] == pytest.approx(tail, abs=0.0)

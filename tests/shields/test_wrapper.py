@@ -20,9 +20,10 @@ from shields import (
     ShieldConfigError,
     VectorBarrierShield,
 )
-from shields.core import ShieldCore
+from shields.actions import admissible_actions
 from shields.interface import LinearActionMap
-from shields.wrapper import admissible_actions, rounding_error
+from shields.logic import INFO_KEYS
+from shields.wrapper import rounding_error
 
 
 class ActionRecorder(gym.Wrapper):
@@ -108,7 +109,7 @@ def test_bad_proposals_are_replaced_by_the_backup_and_flagged(bad: float) -> Non
     for _ in range(200):  # long enough to be in nominal mode
         _, _, _, _, info = env.step(np.array([0.0], np.float32))
     assert not info["shield"]["active"]
-    core_y = env.kernel.y
+    core_y = env.core.y[0]
     _, _, _, _, info = env.step(np.array([bad], np.float32))
     sent = inner.received[-1]
     assert np.all(np.isfinite(sent)) and np.all(np.abs(sent) <= 1.0)
@@ -269,18 +270,6 @@ def test_refuses_a_period_without_sound_margin() -> None:
         BarrierShield(gym.make("SafeExo-v0", dt=0.2))
 
 
-def test_hysteresis_switching() -> None:
-    cert = Certificate.load(gym.make("SafeExo-v0").unwrapped.shield_interface().certificate_path)
-    core = ShieldCore(cert, 0.02, u_max=1.2, num_envs=1)
-    lo, hi = core.margin.b_lower, core.margin.b_upper
-    modes = []
-    for b in [0.0, hi, (hi + lo) / 2, lo, (hi + lo) / 2, hi - 1e-9, hi, (hi + lo) / 2]:
-        core.b_hat = np.array([b])
-        core._switch()
-        modes.append(bool(core.backup[0]))
-    assert modes == [True, True, True, False, False, False, True, True]
-
-
 def test_vector_shield_equals_single_shields() -> None:
     num, steps, seed = 3, 1100, 11  # crosses an episode end (autoreset)
     venv = VectorBarrierShield(
@@ -342,3 +331,60 @@ def test_vector_shield_treats_junk_actions_as_invalid(junk: Any) -> None:
     assert info["shield"]["invalid_proposal"].all() and info["shield"]["overridden"].all()
     assert np.isfinite(info["shield"]["applied_action"]).all()
     assert (np.abs(info["shield"]["applied_action"]) <= 1.0).all()
+
+
+def test_both_wrappers_report_one_info_schema() -> None:
+    single = BarrierShield(gym.make("SafeExo-v0"))
+    vector = VectorBarrierShield(
+        gym.make_vec("SafeExo-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    )
+    single.reset(seed=0)
+    vector.reset(seed=0)
+    _, _, _, _, info_s = single.step(np.array([0.1], np.float32))
+    _, _, _, _, info_v = vector.step(np.full((2, 1), 0.1, np.float32))
+    assert list(info_s["shield"]) == list(INFO_KEYS) == list(info_v["shield"])
+    for key in INFO_KEYS:
+        assert np.shape(info_v["shield"][key]) == (2,), key
+        assert np.ndim(info_s["shield"][key]) == 0, key
+        assert info_v["shield"][key][0] == pytest.approx(info_s["shield"][key]), key
+
+
+@pytest.mark.parametrize("autoreset", ["NextStep", "SameStep", "Disabled"])
+def test_vector_partial_reset_restarts_only_the_named_envs(autoreset: str) -> None:
+    """With a tight initial bound a restarted estimator must belong to a restarted env."""
+    mode = gym.vector.AutoresetMode(autoreset)
+    venv = VectorBarrierShield(
+        gym.make_vec(
+            "SafeExo-v0",
+            num_envs=3,
+            vectorization_mode="sync",
+            vector_kwargs={"autoreset_mode": mode},
+            reference="paper",
+        ),
+        eps0_bound=0.0,
+    )
+    venv.reset(seed=5)
+    for _ in range(150):
+        _, _, _, _, info = venv.step(np.zeros((3, 1), np.float32))
+    steps_before = info["shield"]["episode_steps"].copy()
+    if mode is gym.vector.AutoresetMode.DISABLED:
+        mask = np.array([False, True, False])
+        venv.reset(options={"reset_mask": mask})
+        _, _, _, _, info = venv.step(np.zeros((3, 1), np.float32))
+        assert info["shield"]["episode_steps"].tolist() == [151, 1, 151]
+    else:
+        _, _, _, _, info = venv.step(np.zeros((3, 1), np.float32))
+        np.testing.assert_array_equal(info["shield"]["episode_steps"], steps_before + 1)
+    # The guarantee: the bound holds at every env (B from the privileged state).
+    cert = venv.certificate
+    B = cert.norm(np.stack(info["privileged"]["x"])) - 1.0
+    assert np.all(info["shield"]["B_hat"] >= B - 1e-9)
+
+
+def test_wrapper_examples_run() -> None:
+    import doctest
+
+    import shields.wrapper
+
+    result = doctest.testmod(shields.wrapper, optionflags=doctest.ELLIPSIS)
+    assert result.attempted >= 6 and result.failed == 0

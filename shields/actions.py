@@ -1,0 +1,106 @@
+"""Which actions a shield may pass: the admissible interval, and proposals read as numbers.
+
+A proposal passes only when it is one finite real number ``a`` in the action box whose force
+``fl(scale·a + offset)`` lies in ``[−ū, ū]``. :func:`admissible_actions` computes that set once,
+at construction, as an interval exact to the float, so that the per-step test is one chained
+comparison; :func:`as_proposals` reads whatever a policy returned as one float per env, NaN
+where it is not one real number (so it fails that comparison and the backup is applied).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from shields.errors import ShieldConfigError
+from shields.interface import LinearActionMap
+
+
+def action_bounds(space: gym.Space) -> tuple[float, float]:
+    """``(low, high)`` of a one-dimensional Box action space.
+
+    :param space: the env's (single) action space.
+    :raises ShieldConfigError: for any other space (a SISO shield has one input).
+    """
+    if not isinstance(space, gym.spaces.Box) or int(np.prod(space.shape)) != 1:
+        raise ShieldConfigError(
+            f"a SISO shield needs a one-dimensional Box action space, got {space!r}"
+        )
+    return float(space.low.reshape(-1)[0]), float(space.high.reshape(-1)[0])
+
+
+def _float_key(x: float) -> int:
+    """An integer that orders floats as ``<`` does (``-0.0`` and ``0.0`` alike)."""
+    bits = struct.unpack("<Q", struct.pack("<d", x))[0]
+    return bits if bits < 1 << 63 else -(bits & 0x7FFF_FFFF_FFFF_FFFF)
+
+
+def _key_float(key: int) -> float:
+    bits = key if key >= 0 else (-key) | (1 << 63)
+    return struct.unpack("<d", struct.pack("<Q", bits))[0]
+
+
+def _first_true(pred: Callable[[float], bool], lo: float, hi: float) -> float:
+    """The least float in ``[lo, hi]`` where the monotone ``pred`` holds (``pred(hi)`` holds)."""
+    i, j = _float_key(lo), _float_key(hi)
+    while i < j:  # about 64 halvings of the float line
+        mid = (i + j) // 2
+        if pred(_key_float(mid)):
+            j = mid
+        else:
+            i = mid + 1
+    return _key_float(j)
+
+
+def admissible_actions(
+    low: float, high: float, action_map: LinearActionMap, u_max: float
+) -> tuple[float, float]:
+    """The set ``[a_lo, a_hi]`` of actions in ``[low, high]`` whose force
+    ``fl(scale·a + offset)`` lies in ``[−ū, ū]``, exact to the float (``(inf, −inf)`` if empty).
+
+    Float rounding of ``scale·a + offset`` is monotone in ``a``, so these actions form an
+    interval, found by bisection over the floats; one chained comparison then decides a
+    proposal's validity exactly as ``|to_u(a)| ≤ ū`` does.
+
+    :param low: lower end of the action box.
+    :param high: upper end of the action box.
+    :param action_map: action → force map.
+    :param u_max: the largest admissible ``|u|`` (the certificate's ``ū``).
+    """
+    scale, offset = float(action_map.scale), float(action_map.offset)
+    big = float(np.finfo(float).max)
+
+    def force(a: float) -> float:
+        return a * scale + offset
+
+    if scale > 0.0:
+        lo = _first_true(lambda a: force(a) >= -u_max, -big, big)
+        hi = -_first_true(lambda a: force(-a) <= u_max, -big, big)
+    else:
+        lo = _first_true(lambda a: force(a) <= u_max, -big, big)
+        hi = -_first_true(lambda a: force(-a) >= -u_max, -big, big)
+    lo, hi = max(lo, low), min(hi, high)
+    if not (lo <= hi and -u_max <= force(lo) <= u_max and -u_max <= force(hi) <= u_max):
+        return math.inf, -math.inf
+    return lo, hi
+
+
+def as_proposals(actions: Any, num_envs: int) -> np.ndarray:
+    """The proposals as ``num_envs`` floats; all NaN unless ``actions`` holds exactly one real
+    number per env (complex values, objects, strings or a wrong size are not proposals).
+
+    :param actions: what the policy returned: an array, a list, a scalar, a tensor.
+    :param num_envs: the number of envs (1 for a single env).
+    """
+    try:
+        arr = np.asarray(actions)
+        if arr.size == num_envs and arr.dtype.kind in "fiu":
+            return arr.astype(float).reshape(num_envs)
+    except (TypeError, ValueError):
+        pass
+    return np.full(num_envs, np.nan)

@@ -1,0 +1,277 @@
+"""The hybrid shield (Fig. 2-3) for a batch of envs: decide, observe, switch, report.
+
+Per env and per period, with the mode decided at sample ``k``:
+
+1. :meth:`ShieldCore.decide`: in backup mode, or when the proposal is not a valid action (not
+   finite, outside the action box, or mapped to a force beyond ``ū``), apply the backup
+   ``u = k·y_k`` (within ``ū``, rounded to the env's action type and applied as sent);
+   otherwise pass the proposal.
+2. the env holds ``u`` for one period and returns ``y_{k+1}``.
+3. :meth:`ShieldCore.observe`: update the filters (first-order hold on ``y``), compute ``B̂``
+   (35) and switch with hysteresis: nominal → backup when ``B̂ ≥ B̄_eff``, backup → nominal
+   when ``B̂ ≤ B_eff`` (thresholds of :mod:`shields.margin`).
+
+Every env starts in backup mode: with ``θ(0) = 0``, ``B̂(0) = ε̄0 − 1``, which is 0 for the
+default "starts inside Ω_c" bound, so control is handed over once ``e^{−αt}`` has decayed.
+
+Why it is safe: at a nominal sample ``B ≤ B̂ < B̄_eff ≤ −m`` so ``‖x‖_c < 1 − m`` and the period
+ends inside ``Ω_c`` (the rise margin ``m``); the held backup keeps ``Ω_c`` invariant. By
+induction the state never leaves ``Ω_c``, hence never violates ``X`` or ``U``.
+
+Both Gymnasium wrappers (:mod:`shields.wrapper`) are thin adapters over this one core, for one
+env or many: the switch rule, the reset, the offsets of ``B̂`` and the ``info["shield"]``
+schema (:data:`INFO_KEYS`) exist only here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from shields.actions import admissible_actions
+from shields.certificate import Certificate
+from shields.errors import InvalidStateError, ShieldConfigError
+from shields.estimator import BatchEstimator, EstimatorModel
+from shields.interface import LinearActionMap
+from shields.margin import GrowthBounds, SampledDataMargin, sampled_data_margin
+
+#: The keys of ``info["shield"]``, the same for one env (Python scalars) and a vector env
+#: (arrays of shape ``(num_envs,)``):
+#:
+#: * ``active``: the backup was applied this step (backup mode, or an invalid proposal);
+#: * ``overridden``: the applied action differs from the proposed one;
+#: * ``invalid_proposal``: the proposal was not one finite action inside the action box whose
+#:   force lies within ``ū`` (it is then replaced by the backup);
+#: * ``B_hat``: the barrier bound ``B̂`` (35) at the new sample;
+#: * ``proposed_action``, ``applied_action``: as numbers (NaN for a proposal that was not one);
+#: * ``margin``: the sampled-data rise margin ``m`` of one period;
+#: * ``raw_reward``: the env's reward before the intervention penalty;
+#: * ``episode_interventions``, ``episode_backup_steps``, ``episode_steps``: counters since the
+#:   env's last reset.
+INFO_KEYS = (
+    "active",
+    "overridden",
+    "invalid_proposal",
+    "B_hat",
+    "proposed_action",
+    "applied_action",
+    "margin",
+    "raw_reward",
+    "episode_interventions",
+    "episode_backup_steps",
+    "episode_steps",
+)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What :meth:`ShieldCore.decide` chose for every env (arrays of shape ``(num_envs,)``).
+
+    :param proposed: the proposed actions as floats (NaN where a proposal was not a number).
+    :param valid: the proposal is an admissible action.
+    :param backup: the backup is applied.
+    :param applied: the applied actions, as the env receives them (rounded to its type).
+    :param u: the applied forces ``u``.
+    :param overridden: ``applied`` differs from the proposal.
+    """
+
+    proposed: np.ndarray
+    valid: np.ndarray
+    backup: np.ndarray
+    applied: np.ndarray
+    u: np.ndarray
+    overridden: np.ndarray
+
+
+def _frozen(arr: np.ndarray) -> np.ndarray:
+    arr.setflags(write=False)
+    return arr
+
+
+class ShieldCore:
+    """Batched shield state and logic, shared by the single and the vector wrapper.
+
+    :param certificate: the certificate enforced.
+    :param dt: control period (s).
+    :param u_max: actuator limit of the env; the certificate's backup must stay within it.
+    :param num_envs: batch size.
+    :param b_upper: ``B̄`` (paper: −0.01).
+    :param b_lower: ``B_`` (paper: −0.02).
+    :param eps0_bound: ``ε̄0 ≥ ‖x(0)‖_c`` (1: "the system starts inside Ω_c").
+    :param growth: precomputed growth bounds of the certificate (computed if omitted).
+    :param always_backup: apply the backup every step (the paper's experiment (a)); the
+        estimator and ``B̂`` run as usual.
+    :param output_error: ``ε_y``, a bound on ``|y_measured − y|`` (sensor error, rounding).
+    :param action_map: action ↔ force ``u`` (default: the action is the force).
+    :param action_bounds: ``(low, high)`` of the action box (default ``(−u_max, u_max)``).
+    :param action_dtype: the env's action type; the backup is rounded to it before it is
+        applied, so that the force the estimator sees is the one the env applies.
+    """
+
+    def __init__(
+        self,
+        certificate: Certificate,
+        dt: float,
+        *,
+        u_max: float,
+        num_envs: int = 1,
+        b_upper: float = -0.01,
+        b_lower: float = -0.02,
+        eps0_bound: float = 1.0,
+        growth: GrowthBounds | None = None,
+        always_backup: bool = False,
+        output_error: float = 0.0,
+        action_map: LinearActionMap | None = None,
+        action_bounds: tuple[float, float] | None = None,
+        action_dtype: Any = np.float64,
+    ) -> None:
+        if not np.isfinite(u_max) or u_max <= 0.0:
+            raise ShieldConfigError(f"u_max must be finite and > 0, got {u_max!r}")
+        if certificate.u_max > u_max * (1.0 + 1e-12):
+            raise ShieldConfigError(
+                f"the certificate's backup needs |u| up to {certificate.u_max}, but the env's "
+                f"actuator limit is u_max={u_max}"
+            )
+        self.certificate = certificate
+        self.dt = float(dt)
+        self.model = EstimatorModel.build(
+            certificate, dt, eps0_bound=eps0_bound, output_error=output_error
+        )
+        self.margin: SampledDataMargin = sampled_data_margin(
+            certificate,
+            dt,
+            b_upper=b_upper,
+            b_lower=b_lower,
+            foh_limit=self.model.foh_bound_limit,
+            output_error=output_error,
+            growth=growth,
+        )
+        self.estimator = BatchEstimator(self.model, num_envs)
+        self.num_envs = self.estimator.num_envs
+        self.always_backup = bool(always_backup)
+        self.action_map = action_map or LinearActionMap(1.0)
+        low, high = action_bounds if action_bounds is not None else (-u_max, u_max)
+        self.action_bounds = (float(low), float(high))
+        self.action_dtype = np.dtype(action_dtype)
+        self.admissible = admissible_actions(low, high, self.action_map, certificate.u_max)
+        n = self.num_envs
+        self.y = np.zeros(n)
+        # b_hat, backup and the counters are replaced, never written in place, so that a
+        # report can hand them out without a copy.
+        self.b_hat = np.zeros(n)
+        self.backup = np.ones(n, dtype=bool)
+        #: Per-episode counters: interventions, backup steps, steps.
+        self.interventions = np.zeros(n, dtype=np.int64)
+        self.backup_steps = np.zeros(n, dtype=np.int64)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self._all = _frozen(np.ones(n, dtype=bool))
+        self._none = _frozen(np.zeros(n, dtype=bool))
+        self._margin = _frozen(np.full(n, self.margin.rise))
+
+    # -- the three steps of a period ---------------------------------------------------------
+    def reset(self, y0: np.ndarray, mask: np.ndarray | None = None) -> None:
+        """Start the envs in ``mask`` (all if None) afresh with first measurement ``y0``.
+
+        :param y0: the first measured outputs, shape ``(num_envs,)`` (or broadcastable).
+        :param mask: boolean ``(num_envs,)``, the envs that start a new episode.
+        :raises InvalidStateError: when a first measurement (of an env in ``mask``) is not
+            finite; nothing is changed then.
+        """
+        sel = slice(None) if mask is None else mask
+        y0 = np.broadcast_to(np.asarray(y0, dtype=float), self.y.shape)
+        if not np.all(np.isfinite(y0[sel])):
+            raise InvalidStateError(f"the first measured output y0 is not finite: {y0[sel]}")
+        self.estimator.reset(mask)
+        self.y[sel] = y0[sel]
+        fresh = self._all if mask is None else mask
+        self.backup = self.backup | fresh
+        self.b_hat = np.where(fresh, self.estimator.barrier_bound(), self.b_hat)
+        self.interventions = np.where(fresh, 0, self.interventions)
+        self.backup_steps = np.where(fresh, 0, self.backup_steps)
+        self.steps = np.where(fresh, 0, self.steps)
+        self._switch()
+
+    def decide(self, proposed: np.ndarray) -> Decision:
+        """Pass each proposal, or replace it by the backup ``u = k·y_k`` (within ``ū``).
+
+        :param proposed: the proposed actions as floats, shape ``(num_envs,)``; NaN marks a
+            proposal that was not a number (see :func:`shields.actions.as_proposals`).
+        """
+        a_lo, a_hi = self.admissible
+        valid = (proposed >= a_lo) & (proposed <= a_hi)  # False for NaN
+        backup = self._all if self.always_backup else self.backup | ~valid
+        amap = self.action_map
+        u_proposed = proposed * amap.scale + amap.offset
+        if not backup.any():
+            return Decision(proposed, valid, backup, proposed, u_proposed, self._none)
+        # The backup is sent in the env's action type and applied as sent.
+        cert = self.certificate
+        force = np.clip(cert.k * self.y, -cert.u_max, cert.u_max)
+        action = np.clip(amap.to_action(force), *self.action_bounds).astype(self.action_dtype)
+        applied = np.where(backup, action.astype(float), proposed)
+        u = np.where(backup, amap.to_u(applied), u_proposed)
+        overridden = backup & ~(valid & (u == u_proposed))  # NaN == NaN is False
+        return Decision(proposed, valid, backup, applied, u, overridden)
+
+    def observe(self, u_applied: np.ndarray, y_next: np.ndarray) -> np.ndarray:
+        """Advance the estimator with what was applied and measured; return the new ``B̂``.
+
+        :param u_applied: the forces held over the period, shape ``(num_envs,)``.
+        :param y_next: the measured outputs at the new sample, shape ``(num_envs,)``.
+        :raises InvalidStateError: when a measured output is not finite (the state is kept).
+        """
+        if not np.isfinite(y_next).all():
+            bad = ~np.isfinite(y_next)
+            raise InvalidStateError(
+                f"measured output y is not finite in env(s) {np.flatnonzero(bad)}: {y_next[bad]}"
+            )
+        self.estimator.update(self.y, y_next, u_applied)
+        self.y[:] = y_next
+        self.b_hat = self.estimator.barrier_bound()
+        self._switch()
+        return self.b_hat
+
+    def _switch(self) -> None:
+        """The hysteresis of Fig. 3 with the sampled-data thresholds."""
+        m = self.margin
+        self.backup = np.where(self.backup, self.b_hat > m.b_lower, self.b_hat >= m.b_upper)
+
+    # -- reporting ---------------------------------------------------------------------------
+    def report(self, decision: Decision, raw_reward: Any, counted: np.ndarray | None = None):
+        """``info["shield"]`` (keys :data:`INFO_KEYS`, arrays) after a step, and count it.
+
+        :param decision: what :meth:`decide` chose for the step.
+        :param raw_reward: the env's rewards, shape ``(num_envs,)``.
+        :param counted: the envs whose step was a real step (default all); the others (a
+            vector env's autoreset step) report neither activity nor an intervention.
+        """
+        active, overridden = decision.backup, decision.overridden
+        if counted is not None:
+            active, overridden = active & counted, overridden & counted
+        self.interventions = self.interventions + overridden
+        self.backup_steps = self.backup_steps + active
+        self.steps = self.steps + (1 if counted is None else counted)
+        return {
+            "active": active,
+            "overridden": overridden,
+            "invalid_proposal": ~decision.valid,
+            "B_hat": self.b_hat,
+            "proposed_action": decision.proposed,
+            "applied_action": decision.applied,
+            "margin": self._margin,
+            "raw_reward": np.asarray(raw_reward, dtype=float),
+            "episode_interventions": self.interventions,
+            "episode_backup_steps": self.backup_steps,
+            "episode_steps": self.steps,
+        }
+
+    def reset_report(self) -> dict[str, np.ndarray]:
+        """``info["shield"]`` at a reset: the mode, ``B̂(0)`` and the margin (no step yet)."""
+        return {
+            "active": self.backup,
+            "overridden": self._none,
+            "B_hat": self.b_hat,
+            "margin": self._margin,
+        }

@@ -1,0 +1,175 @@
+"""The one shield core: batch rows are independent envs, the switch, the reset and the report."""
+
+from __future__ import annotations
+
+import copy
+import math
+import pickle
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from shields import Certificate, InvalidStateError, ShieldCore
+from shields.interface import LinearActionMap
+from shields.logic import INFO_KEYS
+from shields.margin import GrowthBounds
+
+FIXTURE_OK = [HealthCheck.function_scoped_fixture]
+
+
+@pytest.fixture(scope="module")
+def growth(paper_certificate: Certificate) -> GrowthBounds:
+    return GrowthBounds.compute(paper_certificate)
+
+
+def _core(cert: Certificate, growth: GrowthBounds, num_envs: int = 1, **kw) -> ShieldCore:
+    return ShieldCore(cert, 0.02, u_max=1.2, num_envs=num_envs, growth=growth, **kw)
+
+
+def _signals(seed: int, steps: int, num: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    ys = np.cumsum(rng.normal(0, 0.02, (steps + 1, num)), axis=0) * rng.uniform(0.1, 3.0, num)
+    props = rng.uniform(-1.5, 1.5, (steps, num))
+    props[rng.random((steps, num)) < 0.05] = np.nan
+    return ys, props
+
+
+def _drive(core: ShieldCore, ys: np.ndarray, props: np.ndarray) -> list[dict]:
+    core.reset(ys[0])
+    out = []
+    for k in range(len(props)):
+        d = core.decide(props[k])
+        core.observe(d.u, ys[k + 1])
+        out.append({key: np.array(v) for key, v in core.report(d, np.zeros(core.num_envs)).items()})
+    return out
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=FIXTURE_OK)
+@given(seed=st.integers(0, 2**31 - 1), num=st.integers(2, 6))
+def test_a_batch_is_independent_envs(
+    paper_certificate: Certificate, growth: GrowthBounds, seed: int, num: int
+) -> None:
+    """Row ``i`` of a batch of ``num`` does exactly what a batch of one does with row i's data."""
+    ys, props = _signals(seed, 300, num)
+    batch = _drive(_core(paper_certificate, growth, num), ys, props)
+    for i in range(num):
+        single = _drive(_core(paper_certificate, growth, 1), ys[:, i : i + 1], props[:, i : i + 1])
+        for t, (b, s) in enumerate(zip(batch, single, strict=True)):
+            for key in INFO_KEYS:
+                np.testing.assert_allclose(
+                    b[key][i], s[key][0], rtol=1e-12, atol=1e-14, err_msg=f"{key} t={t}"
+                )
+
+
+def test_switch_has_hysteresis_at_the_effective_thresholds(
+    paper_certificate: Certificate, growth: GrowthBounds
+) -> None:
+    core = _core(paper_certificate, growth, 1)
+    lo, hi = core.margin.b_lower, core.margin.b_upper
+    core.reset(np.zeros(1))
+    modes = []
+    for b in (0.0, (lo + hi) / 2, lo, math.nextafter(lo, -1), (lo + hi) / 2, hi, hi, lo + 1e-9):
+        core.b_hat = np.array([b])
+        core._switch()
+        modes.append(bool(core.backup[0]))
+    # backup stays while B̂ > B_; nominal stays while B̂ < B̄
+    assert modes == [True, True, False, False, False, True, True, True]
+
+
+def test_decide_passes_valid_proposals_and_replaces_the_rest(
+    paper_certificate: Certificate, growth: GrowthBounds
+) -> None:
+    amap = LinearActionMap(1.2)
+    core = _core(paper_certificate, growth, 4, action_map=amap, action_bounds=(-1.0, 1.0))
+    core.reset(np.array([0.1, -0.2, 0.3, 0.4]))
+    core.backup = np.array([False, False, False, True])
+    d = core.decide(np.array([0.5, np.nan, 1.5, 0.5]))
+    assert d.valid.tolist() == [True, False, False, True]
+    assert d.backup.tolist() == [False, True, True, True]
+    assert d.overridden.tolist() == [False, True, True, True]
+    backup_u = np.clip(paper_certificate.k * core.y, -1.2, 1.2)
+    np.testing.assert_allclose(d.u, [0.6, *backup_u[1:]], rtol=1e-15)
+    np.testing.assert_allclose(d.applied, d.u / 1.2, rtol=1e-15)
+
+
+def test_backup_is_rounded_to_the_action_type_and_applied_as_sent(
+    paper_certificate: Certificate, growth: GrowthBounds
+) -> None:
+    core = _core(
+        paper_certificate,
+        growth,
+        1,
+        action_map=LinearActionMap(1.2),
+        action_bounds=(-1.0, 1.0),
+        action_dtype=np.float32,
+    )
+    core.reset(np.array([0.123456789]))
+    d = core.decide(np.array([np.nan]))
+    sent = np.float32(d.applied[0])
+    assert d.applied[0] == float(sent)  # representable in float32: what the env receives
+    assert d.u[0] == float(sent) * 1.2  # and the force the estimator is told about
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_measurement_raises_and_leaves_the_state(
+    paper_certificate: Certificate, growth: GrowthBounds, bad: float
+) -> None:
+    core = _core(paper_certificate, growth, 2)
+    core.reset(np.array([0.1, 0.2]))
+    core.observe(np.array([0.3, 0.3]), np.array([0.12, 0.2]))
+    before = (core.b_hat.copy(), core.backup.copy(), core.estimator.theta.copy())
+    with pytest.raises(InvalidStateError, match="not finite"):
+        core.observe(np.array([0.3, 0.3]), np.array([0.1, bad]))
+    np.testing.assert_array_equal(core.b_hat, before[0])
+    np.testing.assert_array_equal(core.backup, before[1])
+    np.testing.assert_array_equal(core.estimator.theta, before[2])
+    with pytest.raises(InvalidStateError, match="not finite"):
+        core.reset(np.array([bad, 0.0]))
+
+
+def test_a_masked_reset_restarts_only_those_envs(
+    paper_certificate: Certificate, growth: GrowthBounds
+) -> None:
+    ys, props = _signals(3, 100, 3)
+    core = _core(paper_certificate, growth, 3)
+    ref = _core(paper_certificate, growth, 3)
+    _drive(core, ys, props)
+    _drive(ref, ys, props)
+    core.reset(np.array([0.0, 0.5, 0.0]), np.array([False, True, False]))
+    assert core.estimator.steps.tolist() == [100, 0, 100]
+    assert core.steps.tolist() == [100, 0, 100] and core.backup[1]
+    np.testing.assert_array_equal(core.estimator.theta[[0, 2]], ref.estimator.theta[[0, 2]])
+    assert core.b_hat[1] == pytest.approx(core.model.eps0_bound - 1.0 + core.model.foh_table[0])
+
+
+def test_report_counts_only_the_counted_envs(
+    paper_certificate: Certificate, growth: GrowthBounds
+) -> None:
+    core = _core(paper_certificate, growth, 2, always_backup=True)
+    core.reset(np.zeros(2))
+    d = core.decide(np.array([0.5, 0.5]))
+    rep = core.report(d, np.zeros(2), counted=np.array([True, False]))
+    assert set(rep) == set(INFO_KEYS)
+    assert rep["active"].tolist() == [True, False]
+    assert rep["episode_steps"].tolist() == [1, 0]
+    assert rep["episode_backup_steps"].tolist() == [1, 0]
+
+
+def test_core_survives_pickle_and_deepcopy(
+    paper_certificate: Certificate, growth: GrowthBounds
+) -> None:
+    """Search-based attackers clone env and shield mid-episode: a clone must go on identically."""
+    ys, props = _signals(9, 200, 1)
+    core = _core(paper_certificate, growth, 1)
+    _drive(core, ys[:101], props[:100])
+    clones = [pickle.loads(pickle.dumps(core)), copy.deepcopy(core)]
+    for k in range(100, 200):
+        outs = []
+        for c in (core, *clones):
+            d = c.decide(props[k])
+            outs.append((c.observe(d.u, ys[k + 1]).copy(), d.u.copy(), c.backup.copy()))
+        for other in outs[1:]:
+            for a, b in zip(outs[0], other, strict=True):
+                np.testing.assert_array_equal(a, b)
