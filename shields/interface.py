@@ -32,11 +32,14 @@ class LinearActionMap:
                 f"scale={self.scale!r}, offset={self.offset!r}"
             )
 
-    def to_u(self, action: np.ndarray) -> np.ndarray:
-        return np.asarray(action, dtype=float) * self.scale + self.offset
+    # Plain arithmetic, so that floats and arrays alike go through the one rule.
+    def to_u(self, action: Any) -> Any:
+        """The force of an action (a float, or an array of them)."""
+        return action * self.scale + self.offset
 
-    def to_action(self, u: np.ndarray) -> np.ndarray:
-        return (np.asarray(u, dtype=float) - self.offset) / self.scale
+    def to_action(self, u: Any) -> Any:
+        """The action of a force (a float, or an array of them)."""
+        return (u - self.offset) / self.scale
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,9 @@ schema (:data:`INFO_KEYS`) exist only here.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+import math
+import operator
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -65,9 +66,9 @@ INFO_KEYS = (
 )
 
 
-@dataclass(frozen=True)
-class Decision:
-    """What :meth:`ShieldCore.decide` chose for every env (arrays of shape ``(num_envs,)``).
+class Decision(NamedTuple):
+    """What :meth:`ShieldCore.decide` chose for every env (arrays of shape ``(num_envs,)``;
+    floats and bools in :class:`SingleShieldCore`).
 
     :param proposed: the proposed actions as floats (NaN where a proposal was not a number).
     :param valid: the proposal is an admissible action.
@@ -203,7 +204,7 @@ class ShieldCore:
         valid = (proposed >= a_lo) & (proposed <= a_hi)  # False for NaN
         backup = self._all if self.always_backup else self.backup | ~valid
         amap = self.action_map
-        u_proposed = proposed * amap.scale + amap.offset
+        u_proposed = amap.to_u(proposed)
         if not backup.any():
             return Decision(proposed, valid, backup, proposed, u_proposed, self._none)
         # The backup is sent in the env's action type and applied as sent.
@@ -274,4 +275,120 @@ class ShieldCore:
             "overridden": self._none,
             "B_hat": self.b_hat,
             "margin": self._margin,
+        }
+
+
+class SingleShieldCore:
+    """:class:`ShieldCore` for one env, in Python floats: the same rules, written for ``N = 1``.
+
+    A batch of one pays numpy's per-call overhead some 25 times a step, more than the
+    arithmetic itself, so the single-env wrapper uses this twin. It is built from a batched
+    core of one env (model, margin, admissible interval and offsets are that core's) and
+    repeats only the per-step arithmetic of :meth:`ShieldCore.decide`, :meth:`ShieldCore.observe`
+    (the filter update ``θ ← [Φ G]·[θ; y_k; y_{k+1}; u_k]`` and ``x̂_i = M_i θ`` of
+    :mod:`shields.estimator`) and :meth:`ShieldCore.report`, on floats. ``tests/shields/
+    test_logic.py`` checks that both give the same decisions, ``B̂`` and reports.
+
+    :param core: a batched core with ``num_envs = 1``.
+    """
+
+    def __init__(self, core: ShieldCore) -> None:
+        if core.num_envs != 1:
+            raise ShieldConfigError(
+                f"SingleShieldCore needs a core of one env, got {core.num_envs}"
+            )
+        self.batched = core
+        self.certificate, self.model, self.margin = core.certificate, core.model, core.margin
+        self.always_backup = core.always_backup
+        self.action_dtype = core.action_dtype
+        est = core.estimator
+        self._step_rows = est._stepT.T.tolist()
+        self._xhat_rows = self.model.M.tolist()
+        self._offsets = est._offsets.tolist()
+        self._n = self.model.n
+        self._norm_in = np.zeros((self.model.M.shape[0] // self._n, self._n))
+        self._norm_out = np.zeros(self._norm_in.shape[0])
+        self.theta = [0.0] * len(self._step_rows)
+        self.steps = 0
+        self.y = 0.0
+        self.b_hat = 0.0
+        self.backup = True
+        self.interventions = self.backup_steps = 0
+
+    def reset(self, y0: float) -> None:
+        """Start afresh with first measurement ``y0`` (see :meth:`ShieldCore.reset`)."""
+        if not math.isfinite(y0):
+            raise InvalidStateError(f"the first measured output y0 is not finite: {y0}")
+        self.theta = [0.0] * len(self.theta)
+        self.y, self.steps, self.backup = float(y0), 0, True
+        self.interventions = self.backup_steps = 0
+        self.b_hat = self._barrier_bound()
+        self._switch()
+
+    def decide(self, proposed: float) -> Decision:
+        """See :meth:`ShieldCore.decide`; ``proposed`` is one float (NaN: not a number)."""
+        core = self.batched
+        a_lo, a_hi = core.admissible
+        valid = a_lo <= proposed <= a_hi  # False for NaN
+        backup = self.always_backup or self.backup or not valid
+        amap = core.action_map
+        u_proposed = amap.to_u(proposed)
+        if not backup:
+            return Decision(proposed, valid, False, proposed, u_proposed, False)
+        cert = self.certificate
+        force = min(max(cert.k * self.y, -cert.u_max), cert.u_max)
+        low, high = core.action_bounds
+        applied = float(self.action_dtype.type(min(max(amap.to_action(force), low), high)))
+        u = amap.to_u(applied)
+        return Decision(proposed, valid, True, applied, u, not (valid and u == u_proposed))
+
+    def observe(self, u_applied: float, y_next: float) -> float:
+        """See :meth:`ShieldCore.observe`."""
+        if not math.isfinite(y_next):
+            raise InvalidStateError(f"measured output y is not finite in env(s) [0]: {y_next}")
+        inp = [*self.theta, self.y, y_next, u_applied]
+        self.theta = [sum(map(operator.mul, row, inp)) for row in self._step_rows]
+        self.y = float(y_next)
+        self.steps += 1
+        self.b_hat = self._barrier_bound()
+        self._switch()
+        return self.b_hat
+
+    def _barrier_bound(self) -> float:
+        theta = self.theta
+        xhat = [sum(map(operator.mul, row, theta)) for row in self._xhat_rows]
+        self._norm_in.flat[:] = xhat
+        norms = self.certificate.composite.into(self._norm_in, self._norm_out)
+        offsets = self._offsets
+        return max(norms.tolist()) + offsets[min(self.steps, len(offsets) - 1)]
+
+    def _switch(self) -> None:
+        m = self.margin
+        self.backup = self.b_hat > m.b_lower if self.backup else self.b_hat >= m.b_upper
+
+    def report(self, decision: Decision, raw_reward: Any) -> dict[str, Any]:
+        """See :meth:`ShieldCore.report`: the same keys, as Python scalars."""
+        self.interventions += decision.overridden
+        self.backup_steps += decision.backup
+        return {
+            "active": decision.backup,
+            "overridden": decision.overridden,
+            "invalid_proposal": not decision.valid,
+            "B_hat": self.b_hat,
+            "proposed_action": decision.proposed,
+            "applied_action": decision.applied,
+            "margin": self.margin.rise,
+            "raw_reward": float(raw_reward),
+            "episode_interventions": self.interventions,
+            "episode_backup_steps": self.backup_steps,
+            "episode_steps": self.steps,
+        }
+
+    def reset_report(self) -> dict[str, Any]:
+        """See :meth:`ShieldCore.reset_report`."""
+        return {
+            "active": self.backup,
+            "overridden": False,
+            "B_hat": self.b_hat,
+            "margin": self.margin.rise,
         }

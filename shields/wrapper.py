@@ -22,7 +22,7 @@ from shields.actions import action_bounds, as_proposals
 from shields.certificate import Certificate
 from shields.errors import ShieldConfigError
 from shields.interface import ControlInterface, LinearActionMap, ObsOutputMap, resolve_interface
-from shields.logic import ShieldCore
+from shields.logic import ShieldCore, SingleShieldCore
 from shields.plant import UncertainPlant
 
 
@@ -105,7 +105,7 @@ class _Shield:
 
     interface: ControlInterface
     certificate: Certificate
-    core: ShieldCore
+    core: ShieldCore | SingleShieldCore
     settings: ShieldSettings
 
     def _configure(
@@ -248,25 +248,25 @@ class BarrierShield(_Shield, gym.Wrapper, RecordConstructorArgs):
             ),
         )
         self._shape = env.action_space.shape
+        self.core = SingleShieldCore(self.core)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
-        self.core.reset(self._omap.to_y(obs).reshape(1))
-        info["shield"] = {key: value.item() for key, value in self.core.reset_report().items()}
+        self.core.reset(float(self._omap.to_y(obs)))
+        info["shield"] = self.core.reset_report()
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         core = self.core
-        decision = core.decide(as_proposals(action, 1))
-        if decision.backup[0]:
-            action = decision.applied.astype(core.action_dtype).reshape(self._shape)
+        decision = core.decide(as_proposals(action, 1).item())
+        if decision.backup:
+            action = np.full(self._shape, decision.applied, core.action_dtype)
         obs, reward, terminated, truncated, info = self.env.step(action)
-        core.observe(decision.u, self._omap.to_y(obs).reshape(1))
-        report = core.report(decision, reward)
-        info["shield"] = {key: value.item() for key, value in report.items()}
-        if self.intervention_penalty and decision.overridden[0]:
+        core.observe(decision.u, float(self._omap.to_y(obs)))
+        info["shield"] = core.report(decision, reward)
+        if self.intervention_penalty and decision.overridden:
             reward = reward - self.intervention_penalty
         return obs, reward, terminated, truncated, info
 

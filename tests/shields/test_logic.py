@@ -11,9 +11,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from shields import Certificate, InvalidStateError, ShieldCore
+from shields import Certificate, InvalidStateError, ShieldConfigError, ShieldCore
 from shields.interface import LinearActionMap
-from shields.logic import INFO_KEYS
+from shields.logic import INFO_KEYS, SingleShieldCore
 from shields.margin import GrowthBounds
 
 FIXTURE_OK = [HealthCheck.function_scoped_fixture]
@@ -173,3 +173,84 @@ def test_core_survives_pickle_and_deepcopy(
         for other in outs[1:]:
             for a, b in zip(outs[0], other, strict=True):
                 np.testing.assert_array_equal(a, b)
+
+
+def _drive_single(core: SingleShieldCore, ys: np.ndarray, props: np.ndarray) -> list[dict]:
+    core.reset(float(ys[0, 0]))
+    out = []
+    for k in range(len(props)):
+        d = core.decide(float(props[k, 0]))
+        core.observe(d.u, float(ys[k + 1, 0]))
+        out.append(core.report(d, 0.0))
+    return out
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=FIXTURE_OK)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    always=st.booleans(),
+    dtype=st.sampled_from([np.float32, np.float64]),
+    scale=st.sampled_from([1.0, 1.2, -0.7]),
+)
+def test_the_single_env_twin_equals_a_batch_of_one(
+    paper_certificate: Certificate,
+    growth: GrowthBounds,
+    seed: int,
+    always: bool,
+    dtype: type,
+    scale: float,
+) -> None:
+    kw = dict(
+        always_backup=always,
+        action_map=LinearActionMap(scale, 0.05),
+        action_bounds=(-1.0, 1.0),
+        action_dtype=dtype,
+    )
+    ys, props = _signals(seed, 300, 1)
+    batch = _drive(_core(paper_certificate, growth, 1, **kw), ys, props)
+    single = _drive_single(SingleShieldCore(_core(paper_certificate, growth, 1, **kw)), ys, props)
+    for t, (b, s) in enumerate(zip(batch, single, strict=True)):
+        assert list(s) == list(INFO_KEYS)
+        for key in INFO_KEYS:
+            assert type(s[key]) in (bool, int, float), key
+            np.testing.assert_allclose(
+                b[key][0], s[key], rtol=1e-12, atol=1e-14, err_msg=f"{key} t={t}"
+            )
+
+
+def test_the_twin_equals_the_batch_on_a_third_order_plant(
+    third_order_certificate: Certificate,
+) -> None:
+    """16 vertices, n = 3: the filter and vertex-estimate arithmetic in every dimension."""
+    cert = third_order_certificate
+    ys, props = _signals(4, 200, 1)
+    ys *= 0.2
+
+    def make() -> ShieldCore:
+        return ShieldCore(cert, 0.02, u_max=cert.u_max, num_envs=1)
+
+    batch = _drive(make(), ys, props * cert.u_max)
+    single = _drive_single(SingleShieldCore(make()), ys, props * cert.u_max)
+    for b, s in zip(batch, single, strict=True):
+        assert b["B_hat"][0] == pytest.approx(s["B_hat"], rel=1e-12, abs=1e-14)
+        assert bool(b["active"][0]) is s["active"]
+
+
+def test_the_twin_refuses_a_batch(paper_certificate: Certificate, growth: GrowthBounds) -> None:
+    with pytest.raises(ShieldConfigError, match="one env"):
+        SingleShieldCore(_core(paper_certificate, growth, 2))
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_the_twin_refuses_non_finite_measurements(
+    paper_certificate: Certificate, growth: GrowthBounds, bad: float
+) -> None:
+    core = SingleShieldCore(_core(paper_certificate, growth, 1))
+    core.reset(0.1)
+    core.observe(0.2, 0.11)
+    before = (core.b_hat, core.backup, list(core.theta))
+    with pytest.raises(InvalidStateError, match="not finite"):
+        core.observe(0.2, bad)
+    assert (core.b_hat, core.backup, core.theta) == before
+    with pytest.raises(InvalidStateError, match="not finite"):
+        core.reset(bad)

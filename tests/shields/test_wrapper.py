@@ -109,7 +109,7 @@ def test_bad_proposals_are_replaced_by_the_backup_and_flagged(bad: float) -> Non
     for _ in range(200):  # long enough to be in nominal mode
         _, _, _, _, info = env.step(np.array([0.0], np.float32))
     assert not info["shield"]["active"]
-    core_y = env.core.y[0]
+    core_y = env.core.y
     _, _, _, _, info = env.step(np.array([bad], np.float32))
     sent = inner.received[-1]
     assert np.all(np.isfinite(sent)) and np.all(np.abs(sent) <= 1.0)
