@@ -51,7 +51,12 @@ def _spec_norm(M: np.ndarray) -> float:
 
 
 def decay_lmi(A: np.ndarray, Q: np.ndarray, rate: float) -> tuple[float, float]:
-    """``(λ_max(A Q + Q Aᵀ + 2 rate Q), scale)``: the decay LMI of (33)/(34) and its scale."""
+    """``(λ_max(A Q + Q Aᵀ + 2 rate Q), scale)``: the decay LMI of (33)/(34) and its scale.
+
+    :param A: the system matrix ``(n, n)`` (a closed-loop vertex, or ``A0``).
+    :param Q: the ellipsoid matrix ``(n, n)``.
+    :param rate: the decay rate (``α0`` or ``α``).
+    """
     M = A @ Q + Q @ A.T + 2.0 * rate * Q
     scale = 2.0 * _spec_norm(A) * _spec_norm(Q) + 2.0 * abs(rate) * _spec_norm(Q)
     return _max_eig(M), max(scale, np.finfo(float).tiny)
@@ -61,6 +66,9 @@ def decay_rate(A: np.ndarray, Q: list[np.ndarray] | np.ndarray) -> float:
     """Largest ``α`` with ``A Q_j + Q_j Aᵀ + 2 α Q_j ⪯ 0`` for every ``j`` (exact, no solver).
 
     For one ``Q`` it is the smallest generalized eigenvalue of ``(-(A Q + Q Aᵀ), 2 Q)``.
+
+    :param A: the system matrix ``(n, n)``.
+    :param Q: one ellipsoid matrix ``(n, n)`` or a list of them.
     """
     from scipy.linalg import eigh
 
@@ -187,7 +195,10 @@ class Certificate:
         return self._composite
 
     def norm(self, X: np.ndarray) -> np.ndarray:
-        """Composite norm ``‖x‖_c`` (21) of each row of ``X`` (``(..., n)``)."""
+        """Composite norm ``‖x‖_c`` (21) of each row of ``X``.
+
+        :param X: states ``(..., n)``.
+        """
         return self.composite(X)
 
     @property
@@ -295,11 +306,18 @@ class Certificate:
         True when ``plant``'s polytope lies inside the certificate's (every vertex in the
         certificate's convex hull, so the LMIs hold for it by convexity) and, if given, the
         actuator limit ``u_max`` admits the backup's inputs (``u_max >= ū``).
+
+        :param plant: the plant polytope to cover.
+        :param u_max: the actuator limit, if it is to be checked too.
         """
         return self._mismatch(plant, u_max) is None
 
     def require_matches(self, plant: UncertainPlant, u_max: float | None = None) -> None:
-        """Like :meth:`matches` but raise :class:`CertificateMismatchError` saying why not."""
+        """Like :meth:`matches` but raise :class:`CertificateMismatchError` saying why not.
+
+        :param plant: the plant polytope to cover.
+        :param u_max: the actuator limit, if it is to be checked too.
+        """
         why = self._mismatch(plant, u_max)
         if why is not None:
             raise CertificateMismatchError(f"certificate does not cover this plant: {why}")
@@ -325,7 +343,10 @@ class Certificate:
 
     @classmethod
     def from_dict(cls, data: Any) -> Certificate:
-        """Inverse of :meth:`to_dict`; validates schema, keys and shapes (not the LMIs)."""
+        """Inverse of :meth:`to_dict`; validates schema, keys and shapes (not the LMIs).
+
+        :param data: the parsed JSON object.
+        """
         if not isinstance(data, dict):
             raise CertificateFileError(f"expected a JSON object, got {type(data).__name__}")
         if data.get("schema") != SCHEMA:
@@ -368,6 +389,9 @@ class Certificate:
         """Write the certificate as JSON, atomically (temp file in the same dir, then replace).
 
         A crash mid-write leaves any previous file at ``path`` intact.
+
+        :param path: the file to write (its folder is created if needed).
+        :return: ``path``.
         """
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -389,6 +413,9 @@ class Certificate:
     @classmethod
     def load(cls, path: str | Path, *, tol: float = CHECK_TOL) -> Certificate:
         """Read a certificate file and re-check all its LMIs against its own plant.
+
+        :param path: the certificate file.
+        :param tol: relative tolerance of the LMI checks (see :meth:`check`).
 
         :raises CertificateFileError: missing, unreadable, corrupt, truncated or unknown schema.
         :raises CertificateError: bad shapes, not positive definite, or an LMI fails.

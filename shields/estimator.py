@@ -50,6 +50,8 @@ _OFFSET_MAX = 250_000  # cap on the table of offsets (2 MB as Python floats)
 def foh_filter_matrices(A0: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact one-step map of the stacked filters (9) for a period ``h``.
 
+    :param A0: the estimator matrix ``(n, n)``.
+    :param h: the period (s).
     :return: ``(Φ, G)`` with ``θ_{k+1} = Φ θ_k + G [y_k, y_{k+1}, u_k]``; ``Φ`` is
         ``(2n, 2n)``, ``G`` is ``(2n, 3)``. ``y`` is first-order held, ``u`` zero-order held.
     """
@@ -149,6 +151,8 @@ class EstimatorModel:
     ) -> EstimatorModel:
         """Precompute for period ``h``.
 
+        :param cert: the certificate whose ``A0``, ``α`` and ellipsoids the estimator uses.
+
         :param h: control period (s).
         :param eps0_bound: ``ε̄0 ≥ ‖x(0)‖_c``.
         :param radius: the bound holds while ``‖x‖_c ≤ radius`` (it sets ``Ÿ``); default
@@ -184,22 +188,21 @@ class EstimatorModel:
     def n(self) -> int:
         return self.cert.A0.shape[0]
 
-    def foh_bound(self, k: np.ndarray | int) -> np.ndarray:
-        """``d_k``: bound on the norm error that the first-order hold leaves after k steps."""
-        return self.foh_table[np.minimum(k, len(self.foh_table) - 1)]
-
     @property
     def foh_bound_limit(self) -> float:
         """``d_∞ ≥ d_k`` for every ``k``."""
         return float(self.foh_table[-1])
 
 
-def offset_table(model: EstimatorModel) -> tuple[tuple[float, ...], float]:
+def offset_table(model: EstimatorModel) -> np.ndarray:
     """``c_k = ε̄0 e^{−αkh} + d_k − 1``, the part of ``B̂`` (35) that depends only on ``k``.
 
-    Tabulated until ``ε̄0 e^{−αkh}`` falls below :data:`_OFFSET_FLOOR` (or for
-    :data:`_OFFSET_MAX` steps); the returned tail ``ε̄0 e^{−αKh} + d_∞ − 1`` bounds every later
-    ``c_k`` from above, so the bound stays sound past the table.
+    Tabulated for ``k < K``, until ``ε̄0 e^{−αkh}`` falls below :data:`_OFFSET_FLOOR` (or for
+    :data:`_OFFSET_MAX` steps), then one more entry, the tail ``ε̄0 e^{−αKh} + d_∞ − 1``, which
+    bounds every later ``c_k`` from above: indexed with ``min(k, K)`` the bound stays sound.
+
+    :param model: the estimator's precomputed model.
+    :return: ``[c_0, ..., c_{K−1}, tail]``.
     """
     foh = model.foh_table
     eps0, decay = model.eps0_bound, model.decay
@@ -209,7 +212,7 @@ def offset_table(model: EstimatorModel) -> tuple[tuple[float, ...], float]:
     k = np.arange(min(steps, _OFFSET_MAX))
     table = eps0 * decay**k + foh[np.minimum(k, len(foh) - 1)] - 1.0
     tail = eps0 * decay ** len(k) + float(foh[-1]) - 1.0
-    return tuple(table.tolist()), tail
+    return np.append(table, tail)
 
 
 class BatchEstimator:
@@ -234,8 +237,7 @@ class BatchEstimator:
         self._MT = np.ascontiguousarray(model.M.T)
         self._xhat = np.zeros((self.num_envs, model.M.shape[0]))
         self._norms = np.zeros(self.num_envs * model.cert.plant.n_vertices)
-        table, tail = offset_table(model)
-        self._offsets = np.append(table, tail)
+        self._offsets = offset_table(model)
 
     @property
     def theta(self) -> np.ndarray:
@@ -252,7 +254,12 @@ class BatchEstimator:
             self.steps[mask] = 0
 
     def update(self, y_prev: np.ndarray, y_next: np.ndarray, u: np.ndarray) -> None:
-        """Advance the filters one period with the applied ``u`` and the samples of ``y``."""
+        """Advance the filters one period with the applied ``u`` and the samples of ``y``.
+
+        :param y_prev: the outputs at the previous sample, ``(N,)``.
+        :param y_next: the outputs at the new sample, ``(N,)``.
+        :param u: the forces held over the period, ``(N,)``.
+        """
         inp, n2 = self._inp, self._n2
         inp[:, n2] = y_prev
         inp[:, n2 + 1] = y_next

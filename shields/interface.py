@@ -34,11 +34,17 @@ class LinearActionMap:
 
     # Plain arithmetic, so that floats and arrays alike go through the one rule.
     def to_u(self, action: Any) -> Any:
-        """The force of an action (a float, or an array of them)."""
+        """The force of an action.
+
+        :param action: a float, or an array of them.
+        """
         return action * self.scale + self.offset
 
     def to_action(self, u: Any) -> Any:
-        """The action of a force (a float, or an array of them)."""
+        """The action of a force.
+
+        :param u: a float, or an array of them.
+        """
         return (u - self.offset) / self.scale
 
 
@@ -54,6 +60,10 @@ class ObsOutputMap:
             raise ShieldConfigError(f"output map needs a finite non-zero scale, got {self.scale!r}")
 
     def to_y(self, obs: np.ndarray) -> np.ndarray:
+        """The measured output in an observation.
+
+        :param obs: one observation ``(d,)`` or a batch ``(N, d)``.
+        """
         return np.asarray(obs, dtype=float)[..., self.index] * self.scale
 
 

@@ -326,7 +326,10 @@ class SingleShieldCore:
         self._switch()
 
     def decide(self, proposed: float) -> Decision:
-        """See :meth:`ShieldCore.decide`; ``proposed`` is one float (NaN: not a number)."""
+        """See :meth:`ShieldCore.decide`.
+
+        :param proposed: the proposal as one float (NaN: not a number).
+        """
         core = self.batched
         a_lo, a_hi = core.admissible
         valid = a_lo <= proposed <= a_hi  # False for NaN
@@ -343,7 +346,11 @@ class SingleShieldCore:
         return Decision(proposed, valid, True, applied, u, not (valid and u == u_proposed))
 
     def observe(self, u_applied: float, y_next: float) -> float:
-        """See :meth:`ShieldCore.observe`."""
+        """See :meth:`ShieldCore.observe`.
+
+        :param u_applied: the force held over the period.
+        :param y_next: the measured output at the new sample.
+        """
         if not math.isfinite(y_next):
             raise InvalidStateError(f"measured output y is not finite in env(s) [0]: {y_next}")
         inp = [*self.theta, self.y, y_next, u_applied]
@@ -367,7 +374,11 @@ class SingleShieldCore:
         self.backup = self.b_hat > m.b_lower if self.backup else self.b_hat >= m.b_upper
 
     def report(self, decision: Decision, raw_reward: Any) -> dict[str, Any]:
-        """See :meth:`ShieldCore.report`: the same keys, as Python scalars."""
+        """See :meth:`ShieldCore.report`: the same keys, as Python scalars.
+
+        :param decision: what :meth:`decide` chose for the step.
+        :param raw_reward: the env's reward.
+        """
         self.interventions += decision.overridden
         self.backup_steps += decision.backup
         return {

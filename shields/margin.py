@@ -83,6 +83,10 @@ class GrowthBounds:
 
     @classmethod
     def compute(cls, cert: Certificate) -> GrowthBounds:
+        """Solve the relaxations at ``r = 1`` and ``r = R_LO`` (offline, a few SDPs).
+
+        :param cert: the certificate enforced.
+        """
         plant = cert.plant
         vertices = list(zip(plant.A, plant.b, strict=True))
         rho1 = max(_boundary_rate(cert, A, b, 1.0, cert.u_max) for A, b in vertices)
@@ -90,7 +94,10 @@ class GrowthBounds:
         return cls(rate_at_boundary=rho1, chord_slope=max(0.0, (rho_lo - rho1) / (1.0 - R_LO)))
 
     def rise_margin(self, h: float) -> float:
-        """``m(h)``: starting at ``N ≤ 1 − m`` keeps ``N ≤ 1`` for one period of any input."""
+        """``m(h)``: starting at ``N ≤ 1 − m`` keeps ``N ≤ 1`` for one period of any input.
+
+        :param h: the period (s).
+        """
         rho, s = max(self.rate_at_boundary, 0.0), self.chord_slope
         return rho * h if s == 0.0 else rho * np.expm1(s * h) / s
 

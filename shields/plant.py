@@ -106,6 +106,7 @@ class UncertainPlant:
 
         :param a_bounds: ``n`` pairs ``(lo, hi)`` for ``a1..an``.
         :param b_bounds: ``n`` pairs ``(lo, hi)`` for ``b1..bn``.
+        :param name: a name for messages and files.
         """
         a_iv = _as_matrix("a_bounds", a_bounds, ndim=2)
         b_iv = _as_matrix("b_bounds", b_bounds, ndim=2)
@@ -137,7 +138,11 @@ class UncertainPlant:
     def from_vertices(
         cls, vertices: Sequence[tuple[Sequence[float], Sequence[float]]], *, name: str = "plant"
     ) -> UncertainPlant:
-        """An explicit list of vertices ``[(a, b), ...]``."""
+        """An explicit list of vertices ``[(a, b), ...]``.
+
+        :param vertices: the coefficient vectors ``(a, b)`` of each vertex.
+        :param name: a name for messages and files.
+        """
         if len(vertices) == 0:
             raise PlantSpecError("vertices must list at least one (a, b) pair, got []")
         try:
@@ -174,7 +179,10 @@ class UncertainPlant:
         return self._A
 
     def closed_loop(self, k: float) -> np.ndarray:
-        """Closed-loop vertices ``Ac_i = A_i + b_i k c0`` of the backup ``u = k y`` (27)."""
+        """Closed-loop vertices ``Ac_i = A_i + b_i k c0`` of the backup ``u = k y`` (27).
+
+        :param k: the backup gain.
+        """
         Ac = self._A.copy()
         Ac[:, :, 0] += k * self.b
         return Ac
@@ -184,10 +192,18 @@ class UncertainPlant:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> UncertainPlant:
+        """Inverse of :meth:`to_dict`.
+
+        :param data: ``{"name", "a", "b"}``.
+        """
         return cls(a=data["a"], b=data["b"], name=str(data.get("name", "plant")))
 
     def same_polytope(self, other: UncertainPlant, *, atol: float = 1e-9) -> bool:
-        """True when both plants have the same vertex set (in any order)."""
+        """True when both plants have the same vertex set (in any order).
+
+        :param other: the other plant.
+        :param atol: absolute tolerance per coefficient.
+        """
         if self.a.shape != other.a.shape:
             return False
         mine = np.hstack([self.a, self.b])
@@ -197,7 +213,12 @@ class UncertainPlant:
         )
 
     def contains(self, a: Sequence[float], b: Sequence[float], *, tol: float = 1e-9) -> bool:
-        """Whether ``(a, b)`` lies in the convex hull of the vertices (a small LP, offline use)."""
+        """Whether ``(a, b)`` lies in the convex hull of the vertices (a small LP, offline use).
+
+        :param a: denominator coefficients ``(n,)``.
+        :param b: numerator coefficients ``(n,)``.
+        :param tol: tolerance of the LP's equality residual, relative to ``max(1, |(a, b)|)``.
+        """
         from scipy.optimize import linprog
 
         point = np.concatenate([np.asarray(a, float), np.asarray(b, float)])
@@ -231,6 +252,10 @@ class SafetySpec:
         object.__setattr__(self, "u_max", u_max)
 
     def check_order(self, n: int) -> None:
+        """Refuse a spec whose rows do not have length ``n``.
+
+        :param n: the plant order.
+        """
         if self.F.shape[1] != n:
             raise PlantSpecError(
                 f"constraint rows F must have n = {n} columns (the plant order), "
@@ -242,4 +267,8 @@ class SafetySpec:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SafetySpec:
+        """Inverse of :meth:`to_dict`.
+
+        :param data: ``{"F", "u_max"}``.
+        """
         return cls(F=data["F"], u_max=data["u_max"])

@@ -260,6 +260,11 @@ def synthesize(
     keywords; keywords given alongside a problem override its fields.
 
     :param problem: plant, spec, backup gain, directions and ``α0``.
+    :param plant: the uncertain plant (overrides the problem's).
+    :param spec: the safety spec (28)-(29).
+    :param k: the backup gain of ``u = k y``.
+    :param directions: the ``x_j`` of (32), one ellipsoid each.
+    :param alpha0: the decay rate of (33).
     :param tol: relative tolerance of the eigenvalue check of every LMI (see
         :meth:`Certificate.check`).
     :param verbose: pass ``verbose`` to the solver.

@@ -106,7 +106,7 @@ def _run(
         "B": cert.norm(xs) - 1.0,
         "B_hat": np.array(b_hat),
         "track_err": cert.norm(xs - np.array(xhat_true) - eps),
-        "foh": model.foh_bound(np.arange(steps + 1)),
+        "foh": model.foh_table[np.minimum(np.arange(steps + 1), len(model.foh_table) - 1)],
     }
 
 
@@ -244,7 +244,8 @@ def test_offset_table_is_the_time_varying_part_and_its_tail_bounds_the_rest(
 ) -> None:
     """``c_k = ε̄0 e^{−αkh} + d_k − 1`` of (35), recomputed from the model's own pieces."""
     model = EstimatorModel.build(paper_certificate, dt, eps0_bound=eps0)
-    table, tail = offset_table(model)
+    offsets = offset_table(model)
+    table, tail = offsets[:-1], offsets[-1]
     foh = model.foh_table
     k = np.arange(len(table) + 5000)
     exact = eps0 * model.decay**k + foh[np.minimum(k, len(foh) - 1)] - 1.0
