@@ -26,7 +26,6 @@ schema (:data:`INFO_KEYS`) exist only here.
 from __future__ import annotations
 
 import math
-import operator
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -302,24 +301,34 @@ class SingleShieldCore:
         self.always_backup = core.always_backup
         self.action_dtype = core.action_dtype
         est = core.estimator
-        self._step_rows = est._stepT.T.tolist()
-        self._xhat_rows = self.model.M.tolist()
+        # The estimator's matrices, for one row: [θ | y_k | y_{k+1} | u_k] -> θ -> x̂.
+        self._step = np.ascontiguousarray(est._stepT.T)
+        self._M = self.model.M
+        self._n2 = self._step.shape[0]
+        self._inp = np.zeros(self._step.shape[1])
+        self._theta = np.zeros(self._n2)
+        self._xhat_shape = (self._M.shape[0] // self.model.n, self.model.n)
+        self._norms = np.zeros(self._xhat_shape[0])
         self._offsets = est._offsets.tolist()
-        self._n = self.model.n
-        self._norm_in = np.zeros((self.model.M.shape[0] // self._n, self._n))
-        self._norm_out = np.zeros(self._norm_in.shape[0])
-        self.theta = [0.0] * len(self._step_rows)
         self.steps = 0
         self.y = 0.0
         self.b_hat = 0.0
         self.backup = True
         self.interventions = self.backup_steps = 0
 
+    @property
+    def theta(self) -> np.ndarray:
+        """The filter state ``θ``, ``(2n,)`` (a copy)."""
+        return self._inp[: self._n2].copy()
+
     def reset(self, y0: float) -> None:
-        """Start afresh with first measurement ``y0`` (see :meth:`ShieldCore.reset`)."""
+        """Start afresh with first measurement ``y0`` (see :meth:`ShieldCore.reset`).
+
+        :param y0: the first measured output.
+        """
         if not math.isfinite(y0):
             raise InvalidStateError(f"the first measured output y0 is not finite: {y0}")
-        self.theta = [0.0] * len(self.theta)
+        self._inp[:] = 0.0
         self.y, self.steps, self.backup = float(y0), 0, True
         self.interventions = self.backup_steps = 0
         self.b_hat = self._barrier_bound()
@@ -353,8 +362,12 @@ class SingleShieldCore:
         """
         if not math.isfinite(y_next):
             raise InvalidStateError(f"measured output y is not finite in env(s) [0]: {y_next}")
-        inp = [*self.theta, self.y, y_next, u_applied]
-        self.theta = [sum(map(operator.mul, row, inp)) for row in self._step_rows]
+        inp, n2 = self._inp, self._n2
+        inp[n2] = self.y
+        inp[n2 + 1] = y_next
+        inp[n2 + 2] = u_applied
+        np.dot(self._step, inp, out=self._theta)
+        inp[:n2] = self._theta
         self.y = float(y_next)
         self.steps += 1
         self.b_hat = self._barrier_bound()
@@ -362,10 +375,8 @@ class SingleShieldCore:
         return self.b_hat
 
     def _barrier_bound(self) -> float:
-        theta = self.theta
-        xhat = [sum(map(operator.mul, row, theta)) for row in self._xhat_rows]
-        self._norm_in.flat[:] = xhat
-        norms = self.certificate.composite.into(self._norm_in, self._norm_out)
+        xhat = (self._M @ self._inp[: self._n2]).reshape(self._xhat_shape)
+        norms = self.certificate.composite.into(xhat, self._norms)
         offsets = self._offsets
         return max(norms.tolist()) + offsets[min(self.steps, len(offsets) - 1)]
 

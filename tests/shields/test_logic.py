@@ -248,9 +248,9 @@ def test_the_twin_refuses_non_finite_measurements(
     core = SingleShieldCore(_core(paper_certificate, growth, 1))
     core.reset(0.1)
     core.observe(0.2, 0.11)
-    before = (core.b_hat, core.backup, list(core.theta))
+    before = (core.b_hat, core.backup, core.theta.tolist())
     with pytest.raises(InvalidStateError, match="not finite"):
         core.observe(0.2, bad)
-    assert (core.b_hat, core.backup, core.theta) == before
+    assert (core.b_hat, core.backup, core.theta.tolist()) == before
     with pytest.raises(InvalidStateError, match="not finite"):
         core.reset(bad)
