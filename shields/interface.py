@@ -8,10 +8,12 @@ period, the input bound and the maps between actions, forces and observations.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from shields.errors import ShieldConfigError
@@ -93,6 +95,53 @@ class ControlInterface:
             raise ShieldConfigError(f"u_max must be finite and > 0, got {self.u_max!r}")
 
 
+#: Wrappers that change neither actions nor observations (nor the episode's start), so an
+#: interface read from ``env.unwrapped`` still describes what passes through them.
+TRANSPARENT_WRAPPERS: tuple[type, ...] = (
+    gym.wrappers.TimeLimit,
+    gym.wrappers.OrderEnforcing,
+    gym.wrappers.PassiveEnvChecker,
+    gym.wrappers.RecordEpisodeStatistics,
+    gym.wrappers.vector.RecordEpisodeStatistics,
+    gym.wrappers.vector.DictInfoToList,
+)
+
+
+def _is_transparent(wrapper: Any) -> bool:
+    # A user's wrapper that passes actions and observations through unchanged may say so.
+    return isinstance(wrapper, TRANSPARENT_WRAPPERS) or bool(
+        getattr(type(wrapper), "shield_transparent", False)
+    )
+
+
+def check_wrappers(env: Any) -> None:
+    """Refuse wrappers between the shield and ``env.unwrapped`` that may change what passes.
+
+    The interface an env declares describes its own actions and observations. A wrapper above
+    it that changes either (any action or observation wrapper, or one that overrides ``step``,
+    ``reset``, ``action_space`` or ``observation_space``) would make the shield check and send
+    actions in one space and read outputs in another, which voids the guarantee. The wrappers
+    of :data:`TRANSPARENT_WRAPPERS` are fine, and so is a wrapper class that sets
+    ``shield_transparent = True`` (it promises to pass both through unchanged).
+
+    :param env: the env (or vector env) handed to the shield.
+    :raises ShieldConfigError: naming the first wrapper that is not transparent.
+    """
+    layer = env
+    while hasattr(layer, "env") and layer is not layer.unwrapped:
+        if not _is_transparent(layer):
+            raise ShieldConfigError(
+                f"{type(layer).__name__} sits between the shield and "
+                f"{type(layer.unwrapped).__name__}: it may change actions or observations, so "
+                "the control interface the env declares no longer describes what the shield "
+                "sees. Shield the env first and wrap the shield (e.g. "
+                f"{type(layer).__name__}(BarrierShield(env))), or pass interface= (or both "
+                "action_map= and output_map=) for the wrapped spaces explicitly; a wrapper that "
+                "passes both through unchanged may set shield_transparent = True"
+            )
+        layer = layer.env
+
+
 def declared_interface(env: Any) -> ControlInterface | None:
     """What ``env`` declares through ``shield_interface()``, or None.
 
@@ -153,6 +202,20 @@ def resolve_interface(
     :raises ShieldConfigError: when a piece is neither passed nor declared by the env.
     """
     base = interface if interface is not None else declared_interface(env)
+    if interface is None and (action_map is None or output_map is None):
+        check_wrappers(env)
+    own_dt = getattr(env.unwrapped, "dt", None)
+    declared_dt = getattr(base, "dt", None)
+    for label, other in (
+        ("the env's dt attribute", own_dt),
+        ("its control interface", declared_dt),
+    ):
+        if dt is not None and other is not None and not math.isclose(dt, other, rel_tol=1e-12):
+            raise ShieldConfigError(
+                f"dt={dt!r} was passed but {label} says the control period is {other!r} s: "
+                "a shield told another period than the env's is not sound; drop dt= or "
+                "make the env step at that period"
+            )
     pieces = {
         "plant": plant if plant is not None else getattr(base, "plant", None),
         "dt": dt if dt is not None else getattr(base, "dt", None),

@@ -27,7 +27,9 @@ from shields.wrapper import rounding_error
 
 
 class ActionRecorder(gym.Wrapper):
-    """Below the shield: records what actually reaches the env."""
+    """Below the shield: records what actually reaches the env (and changes nothing)."""
+
+    shield_transparent = True
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
@@ -388,3 +390,41 @@ def test_wrapper_examples_run() -> None:
 
     result = doctest.testmod(shields.wrapper, optionflags=doctest.ELLIPSIS)
     assert result.attempted >= 6 and result.failed == 0
+
+
+@pytest.mark.parametrize(
+    "wrap",
+    [
+        lambda e: gym.wrappers.RescaleAction(e, 0.0, 1.0),
+        lambda e: gym.wrappers.TransformObservation(e, lambda o: o * 0.5, e.observation_space),
+        lambda e: gym.wrappers.ClipAction(e),
+    ],
+    ids=["rescale-action", "transform-observation", "clip-action"],
+)
+def test_a_wrapper_that_may_change_actions_or_observations_is_refused(wrap) -> None:
+    with pytest.raises(ShieldConfigError, match="sits between the shield"):
+        BarrierShield(wrap(gym.make("SafeExo-v0")))
+
+
+def test_transparent_wrappers_and_explicit_maps_are_accepted() -> None:
+    env = gym.wrappers.RecordEpisodeStatistics(gym.make("SafeExo-v0"))
+    assert BarrierShield(env).certificate is not None
+    rescaled = gym.wrappers.RescaleAction(gym.make("SafeExo-v0"), 0.0, 1.0)
+    iface = gym.make("SafeExo-v0").unwrapped.shield_interface()
+    # The user states the map of the wrapped space: action a in [0, 1] -> u = 2.4 a - 1.2.
+    shield = BarrierShield(
+        rescaled,
+        action_map=LinearActionMap(2.4, -1.2),
+        output_map=iface.output_map,
+    )
+    shield.reset(seed=0)
+    total = 0.0
+    for _ in range(300):  # action 0 is the most negative force: the shield must hold
+        _, _, _, _, info = shield.step(np.array([0.0], np.float32))
+        total += info["cost"]
+    assert total == 0.0
+
+
+def test_a_period_other_than_the_envs_is_refused() -> None:
+    with pytest.raises(ShieldConfigError, match="control period"):
+        BarrierShield(gym.make("SafeExo-v0", dt=0.02), dt=0.01)
