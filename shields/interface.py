@@ -79,6 +79,11 @@ class ControlInterface:
     :param action_map: action <-> force ``u``.
     :param output_map: observation -> measured output ``y``.
     :param certificate_path: a certificate file synthesized for this plant, if the env ships one.
+    :param limits: the env's state constraints as rows ``f_i`` of ``|f_i x| ≤ 1`` (28), in the
+        plant's observable canonical coordinates; a shield refuses a certificate whose
+        ``Ω_c`` does not lie inside them. None: the env declares no limits.
+    :param reset_state_key: the ``reset(options=...)`` key, if any, that sets the initial state
+        ``x(0)`` in those coordinates; a shield reads it to refuse starts outside ``Ω_c``.
     """
 
     plant: UncertainPlant
@@ -87,12 +92,20 @@ class ControlInterface:
     action_map: LinearActionMap
     output_map: ObsOutputMap
     certificate_path: Path | None = None
+    limits: np.ndarray | None = None
+    reset_state_key: str | None = None
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.dt) or self.dt <= 0.0:
             raise ShieldConfigError(f"dt must be finite and > 0, got {self.dt!r}")
         if not np.isfinite(self.u_max) or self.u_max <= 0.0:
             raise ShieldConfigError(f"u_max must be finite and > 0, got {self.u_max!r}")
+        if self.limits is not None:
+            rows = np.array(self.limits, dtype=float).reshape(-1, self.plant.order)
+            if not np.all(np.isfinite(rows)):
+                raise ShieldConfigError(f"limits must be finite rows, got {self.limits!r}")
+            rows.setflags(write=False)
+            object.__setattr__(self, "limits", rows)
 
 
 #: Wrappers that change neither actions nor observations (nor the episode's start), so an
@@ -229,4 +242,9 @@ def resolve_interface(
             f"the env {env.unwrapped.__class__.__name__} has no shield_interface(), so pass "
             f"{', '.join(missing)} explicitly"
         )
-    return ControlInterface(**pieces, certificate_path=getattr(base, "certificate_path", None))
+    return ControlInterface(
+        **pieces,
+        certificate_path=getattr(base, "certificate_path", None),
+        limits=getattr(base, "limits", None),
+        reset_state_key=getattr(base, "reset_state_key", None),
+    )

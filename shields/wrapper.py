@@ -20,7 +20,7 @@ from gymnasium.vector import VectorEnv, VectorWrapper
 
 from shields.actions import action_bounds, as_proposals
 from shields.certificate import Certificate
-from shields.errors import ShieldConfigError
+from shields.errors import CertificateMismatchError, InvalidStateError, ShieldConfigError
 from shields.interface import ControlInterface, LinearActionMap, ObsOutputMap, resolve_interface
 from shields.logic import ShieldCore, SingleShieldCore
 from shields.plant import UncertainPlant
@@ -46,6 +46,15 @@ def resolve_certificate(
     if not isinstance(certificate, Certificate):
         certificate = Certificate.load(certificate)
     certificate.require_matches(iface.plant, u_max=iface.u_max)
+    if iface.limits is not None:
+        reach = certificate.composite.dual(iface.limits)  # max |f x| over Ω_c, per row
+        for f, r in zip(iface.limits, np.atleast_1d(reach), strict=True):
+            if r > 1.0 + 1e-9:
+                raise CertificateMismatchError(
+                    f"the certificate does not cover the env's limit |f x| <= 1 with f = "
+                    f"{f.tolist()}: its certified set reaches |f x| = {r:.4g}. Synthesize a "
+                    "certificate for the env's limits (put the row in [constraints] F)"
+                )
     return certificate
 
 
@@ -150,6 +159,33 @@ class _Shield:
         """The sampled-data rise margin ``m`` of one period (see :mod:`shields.margin`)."""
         return self.core.margin.rise
 
+    def _check_start(self, options: dict[str, Any] | None) -> None:
+        """Refuse, before the env resets, an initial state the shield cannot certify.
+
+        With the filters started at zero the estimator's initial error is ``x(0)`` itself, so
+        ``B̂ ≥ B`` (35) needs ``‖x(0)‖_c ≤ ε̄0``; and only a start inside ``Ω_c`` is certified.
+        The state is the user's own reset option (declared by the env's interface), not
+        something the shield measures.
+        """
+        key = self.interface.reset_state_key
+        if key is None or not options or options.get(key) is None:
+            return
+        norms = np.atleast_1d(self.certificate.norm(np.asarray(options[key], dtype=float)))
+        worst = float(norms.max())
+        eps0 = self.settings.eps0_bound
+        if worst > 1.0:
+            raise InvalidStateError(
+                f"reset option {key!r} = {np.asarray(options[key]).tolist()} starts outside the "
+                f"certified set: ‖x0‖_c = {worst:.6g} > 1, which no shield can certify; start "
+                "inside Ω_c (‖x0‖_c ≤ 1)"
+            )
+        if worst > eps0:
+            raise InvalidStateError(
+                f"reset option {key!r} = {np.asarray(options[key]).tolist()} has ‖x0‖_c = "
+                f"{worst:.6g}, above the shield's initial-error bound eps0_bound={eps0!r}, so "
+                "B̂ would not bound B; construct the shield with eps0_bound >= ‖x0‖_c"
+            )
+
 
 class BarrierShield(_Shield, gym.Wrapper, RecordConstructorArgs):
     """Estimator-based barrier shield for one env (He, Thomas & Sentis 2020, Fig. 2-3).
@@ -253,6 +289,7 @@ class BarrierShield(_Shield, gym.Wrapper, RecordConstructorArgs):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
+        self._check_start(options)
         obs, info = self.env.reset(seed=seed, options=options)
         self.core.reset(float(self._omap.to_y(obs)))
         info["shield"] = self.core.reset_report()
@@ -355,6 +392,7 @@ class VectorBarrierShield(_Shield, VectorWrapper):
         # Read before the call: Gymnasium's vector envs pop the mask from the options.
         mask = None if options is None else options.get("reset_mask")
         mask = None if mask is None else np.array(mask, dtype=bool)
+        self._check_start(options)
         obs, info = self.env.reset(seed=seed, options=options)
         self.core.reset(self._omap.to_y(obs), mask)
         if mask is None:

@@ -16,6 +16,7 @@ from shields import (
     BarrierShield,
     Certificate,
     CertificateMismatchError,
+    InvalidStateError,
     SampledDataError,
     ShieldConfigError,
     VectorBarrierShield,
@@ -428,3 +429,44 @@ def test_transparent_wrappers_and_explicit_maps_are_accepted() -> None:
 def test_a_period_other_than_the_envs_is_refused() -> None:
     with pytest.raises(ShieldConfigError, match="control period"):
         BarrierShield(gym.make("SafeExo-v0", dt=0.02), dt=0.01)
+
+
+def _declared(**changes: Any):
+    import dataclasses
+
+    iface = gym.make("SafeExo-v0").unwrapped.shield_interface()
+    return dataclasses.replace(iface, **changes)
+
+
+def test_a_certificate_for_other_limits_is_refused() -> None:
+    """``Ω_c`` of the shipped certificate reaches ``|y| = 1``: it cannot certify ``|y| ≤ 0.5``."""
+    with pytest.raises(CertificateMismatchError, match=r"reaches \|f x\| = 2"):
+        BarrierShield(gym.make("SafeExo-v0"), interface=_declared(limits=[[2.0, 0.0]]))
+    paper_rows = [[1.0, 0.0], [-1.0, 1.0 / 12.0]]  # |y| ≤ 1, |ẏ| ≤ 12 in canonical coordinates
+    assert BarrierShield(gym.make("SafeExo-v0"), interface=_declared(limits=paper_rows))
+
+
+@pytest.mark.parametrize("vector", [False, True])
+def test_a_start_outside_the_certified_set_is_refused_before_the_env_resets(vector: bool) -> None:
+    iface = _declared(reset_state_key="state")
+    if vector:
+        env = VectorBarrierShield(
+            gym.make_vec("SafeExo-v0", num_envs=2, vectorization_mode="vector_entry_point"),
+            interface=iface,
+        )
+        bad = np.array([[0.0, 0.0], [0.0, 11.0]])
+    else:
+        env = BarrierShield(gym.make("SafeExo-v0"), interface=iface)
+        bad = np.array([0.0, 11.0])
+    env.reset(seed=0, options={"state": bad * 0.5})  # ‖·‖_c ≈ 0.8: inside, accepted
+    with pytest.raises(InvalidStateError, match=r"outside the certified set: ‖x0‖_c = 1\.\d+ > 1"):
+        env.reset(seed=0, options={"state": bad})
+
+
+def test_a_start_above_the_initial_error_bound_is_refused() -> None:
+    env = BarrierShield(
+        gym.make("SafeExo-v0"), interface=_declared(reset_state_key="state"), eps0_bound=0.5
+    )
+    with pytest.raises(InvalidStateError, match=r"eps0_bound=0\.5"):
+        env.reset(seed=0, options={"state": np.array([0.0, 6.0])})
+    env.reset(seed=0, options={"state": np.array([0.0, 1.0])})
