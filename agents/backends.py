@@ -14,15 +14,10 @@ import queue as queue_mod
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-from agents.metrics import AgentInputError
+from agents.errors import AgentInputError, MissingExtraError
 
 BACKENDS = ("local", "ray")
 RAY_INSTALL_HINT = "install the extra: pip install -e '.[ray]'"
-
-
-class MissingExtraError(ImportError):
-    """An optional dependency (an extra of the package) is not installed."""
-
 
 ProgressHook = Callable[[str, int], None]
 

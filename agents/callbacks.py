@@ -18,6 +18,7 @@ import gymnasium as gym
 from stable_baselines3.common.callbacks import BaseCallback
 
 from agents import metrics
+from agents.errors import AgentInputError
 from agents.io import save_model
 
 EPISODE_KEYS = ("ep_cost", "ep_violating_steps", "ep_interventions", "ep_task_return")
@@ -33,7 +34,7 @@ class CostPenalty(gym.Wrapper):
     def __init__(self, env: gym.Env, penalty_lambda: float) -> None:
         super().__init__(env)
         if not math.isfinite(penalty_lambda) or penalty_lambda < 0:
-            raise metrics.AgentInputError(
+            raise AgentInputError(
                 f"penalty_lambda must be a finite float >= 0, got {penalty_lambda!r}"
             )
         self.penalty_lambda = float(penalty_lambda)
@@ -208,7 +209,7 @@ class AtomicCheckpointCallback(BaseCallback):
     def __init__(self, save_freq: int, save_dir: str | Path, verbose: int = 0) -> None:
         super().__init__(verbose)
         if save_freq <= 0:
-            raise metrics.AgentInputError(f"save_freq must be > 0 timesteps, got {save_freq!r}")
+            raise AgentInputError(f"save_freq must be > 0 timesteps, got {save_freq!r}")
         self.save_freq = int(save_freq)
         self.save_dir = Path(save_dir)
         self._saved = 0

@@ -6,9 +6,8 @@ Files under ``--out DIR``:
   evaluation (and, for ``unshielded``, the evaluation under the shield); written as soon as the
   run ends, after ``models/<arm>-seed<k>.zip`` (the final model);
 - ``checkpoints/<arm>-seed<k>/model_<t>_steps.zip`` and ``tb/<arm>-seed<k>_<i>/`` (TensorBoard);
-- ``summary.json`` (``{"arms": {ARM: {"train_cost_total": ..., "eval_cost_total": ..., ...}}}``,
-  totals summed over seeds), ``summary.csv``, ``summary.md``, ``runs.csv`` (one row per run);
-- ``plots/train_violations.png``, ``plots/train_return.png``, ``plots/eval_bars.png``.
+- ``summary.json``, ``summary.csv``, ``summary.md``, ``runs.csv`` and ``plots/*.png``, written
+  by :func:`agents.summary.write_summary`.
 
 A run whose JSON exists with the same config hash is not run again, so re-running an
 interrupted compare finishes only what is missing. Every file is replaced atomically.
@@ -24,58 +23,26 @@ from pathlib import Path
 from typing import Any
 
 from agents import backends
-from agents.io import (
-    atomic_write_bytes,
-    atomic_write_text,
-    markdown_table,
-    read_json,
-    write_csv,
-    write_json,
-)
-from agents.metrics import AgentInputError, mean_std
-from agents.plots import write_plots
-from agents.train import (
-    ARMS,
-    DEFAULT_PENALTY_LAMBDA,
-    DEPLOY_ARM,
-    RunConfig,
-    RunOutput,
-    RunTask,
-    execute_task,
-    make_run_config,
-)
+from agents.config import ARMS, DEFAULT_PENALTY_LAMBDA, DEPLOY_ARM, RunConfig, make_run_config
+from agents.errors import AgentInputError, CompareError
+from agents.io import read_json
+from agents.summary import format_table, summarize, text_table, write_summary
+from agents.train import RunOutput, RunTask, execute_task
+from shields.fileio import atomic_write_bytes, write_json
 
 DEFAULT_ARMS = ARMS
 DEFAULT_SEEDS = 2
 DEFAULT_OUT = "runs/compare"
 
-# Per-arm totals, each the sum over seeds of the per-run column without "_total".
-TOTALS = (
-    "train_timesteps_total", "train_cost_total", "train_violating_steps_total",
-    "train_interventions_total", "eval_episodes_total", "eval_cost_total",
-    "eval_violating_steps_total",
-)  # fmt: skip
-# Printed columns: (per-run column, label, format of mean and std over seeds).
-TABLE = (
-    ("train_cost", "train cost", ".1f"),
-    ("train_violating_steps", "train viol. steps", ".1f"),
-    ("train_cost_rate", "train cost/1k steps", ".2f"),
-    ("eval_cost_mean", "eval cost/ep", ".2f"),
-    ("eval_violating_steps_mean", "eval viol. steps/ep", ".2f"),
-    ("eval_failure_rate", "eval failure rate", ".2f"),
-    ("eval_return_mean", "eval return", ".2f"),
-    ("eval_tracking_rmse_mean", "eval RMSE", ".4f"),
-    ("eval_intervention_rate", "eval interv. rate", ".3f"),
-    ("train_steps_per_s", "train steps/s", ".0f"),
-)
-
-
-class CompareError(RuntimeError):
-    """Some runs of a comparison failed; the finished ones are saved and will be skipped."""
-
 
 def parse_seeds(text: str | int | Sequence[int]) -> list[int]:
-    """``"3"`` -> ``[0, 1, 2]`` (a count); ``"0,4,7"`` or ``"7,"`` -> that list."""
+    """The seeds of ``--seeds``: ``"3"`` -> ``[0, 1, 2]`` (a count); ``"0,4,7"`` or ``"7,"``
+    -> that list.
+
+    :param text: a count or a comma-separated list (or an int, or a sequence of ints).
+    :return: distinct seeds >= 0, at least one.
+    :raises AgentInputError: for anything else.
+    """
     if isinstance(text, int):
         items: list[int] = list(range(text)) if text >= 1 else []
     elif isinstance(text, str):
@@ -97,7 +64,12 @@ def parse_seeds(text: str | int | Sequence[int]) -> list[int]:
 
 
 def parse_arms(text: str | Sequence[str]) -> list[str]:
-    """Comma-separated training arms (``DEPLOY_ARM`` comes with ``unshielded``)."""
+    """The training arms of ``--arms`` (``DEPLOY_ARM`` comes with ``unshielded``).
+
+    :param text: comma-separated names from :data:`~agents.config.ARMS` (or a sequence).
+    :return: the distinct arms, in the order given.
+    :raises AgentInputError: for an unknown, repeated or missing arm.
+    """
     arms = [a.strip() for a in text.split(",")] if isinstance(text, str) else list(text)
     arms = [a for a in arms if a]
     bad = [a for a in arms if a not in ARMS]
@@ -107,109 +79,6 @@ def parse_arms(text: str | Sequence[str]) -> list[str]:
             f"added with 'unshielded'), got {text!r}"
         )
     return arms
-
-
-def run_row(result: Mapping[str, Any], *, deployed: bool = False) -> dict[str, Any]:
-    """Flatten one run into the scalars of the tables (``deployed``: the shielded evaluation
-    of an unshielded run, reported as :data:`DEPLOY_ARM` with the same training)."""
-    train, timing = result["train"], result["timing"]
-    ev = result["eval_deployed_shielded"] if deployed else result["eval"]
-    return {
-        "arm": DEPLOY_ARM if deployed else result["arm"],
-        "seed": result["seed"],
-        "train_timesteps": train["timesteps"],
-        "train_cost": train["cost_total"],
-        "train_violating_steps": train["violating_steps_total"],
-        "train_interventions": train["interventions_total"],
-        "train_cost_rate": train["cost_rate"],
-        "train_intervention_rate": train["intervention_rate"],
-        "train_failure_rate": train["failure_rate"],
-        "train_final_return": train["final_return_mean"],
-        "eval_episodes": ev["episodes"],
-        "eval_cost": ev["cost_total"],
-        "eval_cost_mean": ev["cost_mean"],
-        "eval_violating_steps": ev["violating_steps_total"],
-        "eval_violating_steps_mean": ev["violating_steps_mean"],
-        "eval_failure_rate": ev["failure_rate"],
-        "eval_return_mean": ev["return_mean"],
-        "eval_tracking_rmse_mean": ev["tracking_rmse_mean"],
-        "eval_intervention_rate": ev["intervention_rate"],
-        "train_steps_per_s": timing["train_steps_per_s"],
-    }
-
-
-ROW_FIELDS = (
-    "arm", "seed", "train_timesteps", "train_cost", "train_violating_steps",
-    "train_interventions", "train_cost_rate", "train_intervention_rate", "train_failure_rate",
-    "train_final_return", "eval_episodes", "eval_cost", "eval_cost_mean", "eval_violating_steps",
-    "eval_violating_steps_mean", "eval_failure_rate", "eval_return_mean",
-    "eval_tracking_rmse_mean", "eval_intervention_rate", "train_steps_per_s",
-)  # fmt: skip
-STAT_FIELDS = tuple(f for f in ROW_FIELDS if f not in ("arm", "seed"))
-
-
-def summarize(results: Sequence[Mapping[str, Any]], arms: Sequence[str]) -> dict[str, Any]:
-    """Per-arm totals (summed over seeds) and mean/std over seeds of every per-run scalar."""
-    rows_by_arm = rows_by_arm_of(results, arms)
-    out: dict[str, Any] = {}
-    for arm, rows in rows_by_arm.items():
-        entry: dict[str, Any] = {
-            "seeds": [r["seed"] for r in rows],
-            "n_runs": len(rows),
-            "trained_as": "unshielded" if arm == DEPLOY_ARM else arm,
-            "evaluated_with_shield": arm in ("shielded", DEPLOY_ARM),
-        }
-        for total in TOTALS:
-            entry[total] = sum(r[total.removesuffix("_total")] for r in rows)
-        entry["mean"], entry["std"], entry["per_seed"] = {}, {}, {}
-        for f in STAT_FIELDS:
-            values = [r[f] for r in rows]
-            entry["per_seed"][f] = values
-            finite = [v for v in values if v is not None and math.isfinite(v)]
-            m, s = mean_std(finite) if finite else (None, None)
-            entry["mean"][f], entry["std"][f] = m, s
-        out[arm] = entry
-    return {"arms": out}
-
-
-def rows_by_arm_of(
-    results: Sequence[Mapping[str, Any]], arms: Sequence[str]
-) -> dict[str, list[dict[str, Any]]]:
-    """Table rows grouped by reported arm, in order: requested arms, then :data:`DEPLOY_ARM`."""
-    order = list(arms) + ([DEPLOY_ARM] if "unshielded" in arms else [])
-    grouped: dict[str, list[dict[str, Any]]] = {a: [] for a in order}
-    for result in sorted(results, key=lambda r: (r["arm"], r["seed"])):
-        if result["arm"] in grouped:
-            grouped[result["arm"]].append(run_row(result))
-        if result["arm"] == "unshielded" and DEPLOY_ARM in grouped:
-            grouped[DEPLOY_ARM].append(run_row(result, deployed=True))
-    return {a: rows for a, rows in grouped.items() if rows}
-
-
-def _fmt(mean: float | None, std: float | None, spec: str) -> str:
-    if mean is None:
-        return "n/a"
-    return f"{mean:{spec}} ± {std:{spec}}"
-
-
-def format_table(summary: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]:
-    """Headers and rows (mean ± std over seeds) of the comparison table."""
-    headers = ["arm", "seeds", *(label for _, label, _ in TABLE)]
-    rows = []
-    for arm, e in summary["arms"].items():
-        cells = [_fmt(e["mean"][k], e["std"][k], spec) for k, _, spec in TABLE]
-        rows.append([arm, str(e["n_runs"]), *cells])
-    return headers, rows
-
-
-def text_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    widths = [max(len(str(c)) for c in col) for col in zip(headers, *rows, strict=True)]
-
-    def line(cells: Sequence[Any]) -> str:
-        return "  ".join(str(c).ljust(w) for c, w in zip(cells, widths, strict=True)).rstrip()
-
-    lines = [line(headers), line(["-" * w for w in widths]), *(line(r) for r in rows)]
-    return "\n".join(lines) + "\n"
 
 
 def _load_finished(path: Path, config: RunConfig) -> dict[str, Any] | None:
@@ -245,9 +114,27 @@ def compare(
 ) -> dict[str, Any]:
     """Run (or resume) the comparison and write every result file; return the summary.
 
+    :param arms: training arms (see :func:`parse_arms`).
+    :param seeds: training seeds or their count (see :func:`parse_seeds`).
+    :param out_dir: the output directory (see the module docstring).
+    :param timesteps: training env steps per run (None: the YAML's).
+    :param n_envs: training envs per run (None: the YAML's).
+    :param eval_episodes: evaluation episodes per run.
+    :param workers: parallel runs (local processes, or the CPUs of a new local Ray instance).
+    :param backend: one of :data:`agents.backends.BACKENDS`.
+    :param address: the Ray cluster address (backend ``ray``; None: a local instance).
+    :param penalty_lambda: λ of the penalty arm.
+    :param progress: show progress bars.
+    :param hyperparams_path: the YAML file (None: the packaged one).
+    :param overrides: PPO keyword arguments replacing the file's.
+    :param max_episode_steps: override of the env's time limit.
     :param env_kwargs: keyword arguments of ``gymnasium.make`` for every arm's env.
+    :param checkpoint_freq: timesteps between checkpoints (0: final model only).
+    :param tensorboard: write TensorBoard logs.
     :param run_fn: the run function handed to the backend (a top-level function for the
         process and Ray backends).
+    :param log: receives the messages for the user (resuming, ...).
+    :return: the summary (see :mod:`agents.summary`), as written to ``summary.json``.
     :raises CompareError: if some runs failed (the others are saved).
     """
     arms = parse_arms(arms)
@@ -255,12 +142,20 @@ def compare(
     out = Path(out_dir)
     configs = [
         make_run_config(
-            arm, seed, timesteps=timesteps, n_envs=n_envs, eval_episodes=eval_episodes,
-            penalty_lambda=penalty_lambda, hyperparams_path=hyperparams_path,
-            overrides=overrides, max_episode_steps=max_episode_steps, env_kwargs=env_kwargs,
+            arm,
+            seed,
+            timesteps=timesteps,
+            n_envs=n_envs,
+            eval_episodes=eval_episodes,
+            penalty_lambda=penalty_lambda,
+            hyperparams_path=hyperparams_path,
+            overrides=overrides,
+            max_episode_steps=max_episode_steps,
+            env_kwargs=env_kwargs,
         )
-        for arm in arms for seed in seeds
-    ]  # fmt: skip
+        for arm in arms
+        for seed in seeds
+    ]
     results: dict[str, dict[str, Any]] = {}
     for config in configs:
         done = _load_finished(out / "runs" / f"{config.name}.json", config)
@@ -272,31 +167,41 @@ def compare(
     serial = backend == "local" and (workers == 1 or len(pending) <= 1)
     tasks = [
         RunTask(
-            config=c, checkpoint_dir=str(out / "checkpoints" / c.name),
+            config=c,
+            checkpoint_dir=str(out / "checkpoints" / c.name),
             checkpoint_freq=checkpoint_freq,
             tensorboard_dir=str(out / "tb") if tensorboard else None,
             progress_bar=progress and serial,
         )
         for c in pending
-    ]  # fmt: skip
-    failures = _execute(tasks, out, results, run_fn, backend, workers, address,
-                        progress and not serial and bool(tasks))  # fmt: skip
+    ]
+    bar = progress and not serial and bool(tasks)
+    failures = _execute(tasks, out, results, run_fn, backend, workers, address, bar)
     if failures:
         lines = "; ".join(f"{name}: {type(e).__name__}: {e}" for name, e in failures)
         raise CompareError(f"{len(failures)} run(s) failed (finished ones are saved): {lines}")
     ordered = [results[c.name] for c in configs]
     summary = summarize(ordered, arms)
     summary["config"] = {
-        "arms": arms, "seeds": seeds, "configs": {c.name: c.to_dict() for c in configs},
-    }  # fmt: skip
-    _write_outputs(out, ordered, arms, summary)
+        "arms": arms,
+        "seeds": seeds,
+        "configs": {c.name: c.to_dict() for c in configs},
+    }
+    write_summary(out, ordered, arms, summary)
     return summary
 
 
 def _execute(
-    tasks: list[RunTask], out: Path, results: dict[str, dict[str, Any]], run_fn: Callable,
-    backend: str, workers: int, address: str | None, bar: bool,
-) -> list[tuple[str, BaseException]]:  # fmt: skip
+    tasks: list[RunTask],
+    out: Path,
+    results: dict[str, dict[str, Any]],
+    run_fn: Callable[[RunTask, Any], RunOutput],
+    backend: str,
+    workers: int,
+    address: str | None,
+    bar: bool,
+) -> list[tuple[str, BaseException]]:
+    """Run ``tasks`` on the backend, saving each run's model and JSON as soon as it ends."""
     from tqdm.auto import tqdm
 
     totals = [_rounded_steps(t.config) for t in tasks]
@@ -310,8 +215,14 @@ def _execute(
 
     failures: list[tuple[str, BaseException]] = []
     try:
-        stream = backends.run_tasks(run_fn, tasks, backend=backend, workers=workers,
-                                    address=address, progress=hook if bar else None)  # fmt: skip
+        stream = backends.run_tasks(
+            run_fn,
+            tasks,
+            backend=backend,
+            workers=workers,
+            address=address,
+            progress=hook if bar else None,
+        )
         for index, output in stream:
             config = tasks[index].config
             hook(config.name, totals[index])
@@ -329,40 +240,25 @@ def _execute(
 
 
 def _rounded_steps(config: RunConfig) -> int:
+    """The steps SB3 will take: ``timesteps`` rounded up to whole rollouts (SB3's n_steps
+    default is 2048)."""
     per_rollout = int(config.hyperparams.get("n_steps", 2048)) * config.n_envs
     return math.ceil(config.timesteps / per_rollout) * per_rollout
 
 
-def _write_outputs(
-    out: Path, results: Sequence[Mapping[str, Any]], arms: Sequence[str], summary: dict[str, Any]
-) -> None:
-    grouped = rows_by_arm_of(results, arms)
-    write_csv(out / "runs.csv", [r for rows in grouped.values() for r in rows], ROW_FIELDS)
-    stat_cols = [f"{f}_{s}" for f in STAT_FIELDS for s in ("mean", "std")]
-    summary_rows = [
-        {"arm": arm, "n_runs": e["n_runs"], **{t: e[t] for t in TOTALS},
-         **{f"{f}_{s}": e[s][f] for f in STAT_FIELDS for s in ("mean", "std")}}
-        for arm, e in summary["arms"].items()
-    ]  # fmt: skip
-    write_csv(out / "summary.csv", summary_rows, ["arm", "n_runs", *TOTALS, *stat_cols])
-    headers, rows = format_table(summary)
-    seeds = summary["config"]["seeds"]
-    md = (
-        "# safe-exo compare\n\nMean ± std over seeds "
-        f"{seeds}; evaluation on fixed seeds, deterministic policy.\n\n"
-        + markdown_table(headers, rows)
+def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``safe-exo compare``: shielded vs unshielded vs penalty PPO over seeds.
+
+    :param subparsers: the ``add_subparsers()`` object of the ``safe-exo`` parser.
+    :return: the subcommand's parser (its ``handler`` returns the exit status).
+    """
+    p = subparsers.add_parser(
+        "compare",
+        help="compare arms of PPO over seeds (resumable)",
+        description="Train and evaluate every arm × seed of PPO (in parallel), then write "
+        "summary.json/.csv/.md, runs.csv and plots to OUT. Finished runs with the same "
+        "settings are reused, so an interrupted comparison resumes.",
     )
-    atomic_write_text(out / "summary.md", md)
-    write_json(out / "summary.json", summary)
-    runs_by_arm = {arm: [] for arm in arms}
-    for result in results:
-        runs_by_arm[result["arm"]].append(result)
-    write_plots(out, runs_by_arm, summary["arms"])
-
-
-def add_compare_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``compare``: shielded vs unshielded vs penalty PPO over seeds."""
-    p = subparsers.add_parser("compare", help="compare arms of PPO over seeds (resumable)")
     p.add_argument(
         "--arms",
         default=",".join(DEFAULT_ARMS),
@@ -389,19 +285,27 @@ def add_compare_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--hyperparams", default=None, help="rl-zoo style YAML (default: packaged)")
     p.add_argument("--checkpoint-freq", type=int, default=25_000, help="timesteps; 0: final only")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
-    p.set_defaults(func=_compare_command)
+    p.set_defaults(handler=_run_compare)
     return p
 
 
-def _compare_command(args: argparse.Namespace) -> int:
+def _run_compare(args: argparse.Namespace) -> int:
     try:
         summary = compare(
-            args.arms, args.seeds, out_dir=args.out, timesteps=args.timesteps,
-            n_envs=args.n_envs, eval_episodes=args.eval_episodes, workers=args.workers,
-            backend=args.backend, address=args.address, penalty_lambda=args.penalty_lambda,
-            progress=not args.no_progress, hyperparams_path=args.hyperparams,
+            args.arms,
+            args.seeds,
+            out_dir=args.out,
+            timesteps=args.timesteps,
+            n_envs=args.n_envs,
+            eval_episodes=args.eval_episodes,
+            workers=args.workers,
+            backend=args.backend,
+            address=args.address,
+            penalty_lambda=args.penalty_lambda,
+            progress=not args.no_progress,
+            hyperparams_path=args.hyperparams,
             checkpoint_freq=args.checkpoint_freq,
-        )  # fmt: skip
+        )
     except CompareError as exc:
         print(f"safe-exo compare: {exc}", file=sys.stderr)
         return 1

@@ -19,13 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from shields.errors import ShieldError
+from agents.errors import AgentInputError
 
 COST_RATE_STEPS = 1000  # cost rates are per this many env steps
-
-
-class AgentInputError(ShieldError, ValueError):
-    """Bad input to the training / comparison tooling (metrics, configs, command options)."""
 
 
 def _as_1d(values: Sequence[float] | np.ndarray, name: str) -> np.ndarray:

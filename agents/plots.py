@@ -87,12 +87,16 @@ def write_plots(
     plots = Path(out_dir) / "plots"
     return [
         plot_history(
-            runs_by_arm, "cumulative_violating_steps", "cumulative training violating steps",
+            runs_by_arm,
+            "cumulative_violating_steps",
+            "cumulative training violating steps",
             plots / "train_violations.png",
         ),
         plot_history(
-            runs_by_arm, "mean_episode_return", "training return (recent episodes)",
+            runs_by_arm,
+            "mean_episode_return",
+            "training return (recent episodes)",
             plots / "train_return.png",
         ),
         plot_eval_bars(summary_arms, plots / "eval_bars.png"),
-    ]  # fmt: skip
+    ]

@@ -29,8 +29,9 @@ import gymnasium as gym
 import numpy as np
 
 from agents.fig5 import plot_fig5
-from agents.io import atomic_write_bytes, save_figure, write_json
+from agents.io import save_figure
 from shields.certificate import Certificate, decay_lmi, decay_rate
+from shields.fileio import atomic_write_bytes, write_json
 from shields.plant import canonical_form
 from shields.problem import PAPER_A_HAT, PAPER_ALPHA, PAPER_ALPHA0
 
@@ -365,8 +366,12 @@ def _run_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_reproduce_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Register ``safe-exo reproduce [--out DIR]``."""
+def add_reproduce_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``safe-exo reproduce [--out DIR]``.
+
+    :param subparsers: the ``add_subparsers()`` object of the ``safe-exo`` parser.
+    :return: the subcommand's parser (its ``handler`` returns the exit status).
+    """
     p = subparsers.add_parser(
         "reproduce",
         help="reproduce the paper's synthesis figures and Fig. 5",
@@ -381,3 +386,4 @@ def add_reproduce_parser(subparsers: argparse._SubParsersAction) -> None:
         help="output directory (default: runs/reproduce)",
     )
     p.set_defaults(handler=_run_reproduce)
+    return p

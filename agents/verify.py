@@ -34,13 +34,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.io import atomic_write_text, markdown_table, write_json
+from agents.io import markdown_table
 from agents.targets import (
     TARGETS,
     Target,
 )
 from shields import BarrierShield, Certificate
 from shields.errors import SampledDataError, ShieldConfigError
+from shields.fileio import atomic_write_text, write_json
 
 POLICIES = ("tracker", "random", "bang-bang", "adversary")
 STARTS = ("rest", "inside")

@@ -1,5 +1,5 @@
 # PPO hyperparameters in the rl-baselines3-zoo style: one block per env id.
-# n_envs, n_timesteps and policy are read by agents/train.py; every other key goes to
+# n_envs, n_timesteps and policy are read by agents/config.py; every other key goes to
 # stable_baselines3.PPO unchanged. policy_kwargs is a string holding a dict(...) expression
 # (parsed safely, without eval). These are SB3's PPO defaults, split over 4 envs
 # (4 x 512 = 2048 steps per rollout): nothing here is tuned to flatter any arm.

@@ -12,14 +12,22 @@ from pathlib import Path
 import pytest
 
 from agents import compare as cmp
-from agents.metrics import AgentInputError
-from agents.train import DEPLOY_ARM, execute_task
+from agents.config import DEPLOY_ARM
+from agents.errors import AgentInputError, CompareError
+from agents.train import execute_task
+from shields.fileio import TEMP_PREFIX
 
 TINY = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}
 OPTIONS = {
-    "timesteps": 128, "n_envs": 1, "eval_episodes": 2, "workers": 1, "progress": False,
-    "overrides": TINY, "max_episode_steps": 64, "checkpoint_freq": 64,
-}  # fmt: skip
+    "timesteps": 128,
+    "n_envs": 1,
+    "eval_episodes": 2,
+    "workers": 1,
+    "progress": False,
+    "overrides": TINY,
+    "max_episode_steps": 64,
+    "checkpoint_freq": 64,
+}
 ARMS = ["unshielded", "shielded", "penalty"]
 REPORTED = [*ARMS, DEPLOY_ARM]
 
@@ -56,14 +64,13 @@ def test_compare_writes_every_result_file(finished) -> None:
     assert set(_runs(out)) == names
     assert {p.stem for p in (out / "models").glob("*.zip")} == names
     for name in names:
-        assert sorted(p.name for p in (out / "checkpoints" / name).iterdir()) == [
-            "model_128_steps.zip", "model_64_steps.zip",
-        ]  # fmt: skip
+        checkpoints = sorted(p.name for p in (out / "checkpoints" / name).iterdir())
+        assert checkpoints == ["model_128_steps.zip", "model_64_steps.zip"]
     for fname in ("summary.json", "summary.csv", "summary.md", "runs.csv"):
         assert (out / fname).stat().st_size > 0
     for fname in ("train_violations.png", "train_return.png", "eval_bars.png"):
         assert (out / "plots" / fname).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert not [p for p in out.rglob(".tmp-*")]  # no temporary file left behind
+    assert not [p for p in out.rglob(TEMP_PREFIX + "*")]  # no temporary file left behind
 
 
 def test_summary_schema_and_totals_are_sums_over_seeds(finished) -> None:
@@ -152,7 +159,7 @@ def test_interrupted_compare_resumes_only_the_missing_run(copy_of: Path) -> None
 
 def test_changed_config_reruns_and_failures_keep_finished_runs(copy_of: Path) -> None:
     old = (copy_of / "runs" / "shielded-seed0.json").read_bytes()
-    with pytest.raises(cmp.CompareError, match="6 run") as err:
+    with pytest.raises(CompareError, match="6 run") as err:
         cmp.compare(ARMS, [0, 1], out_dir=copy_of, run_fn=_never, **{**OPTIONS, "eval_episodes": 3})
     assert "shielded-seed0" in str(err.value)
     assert (copy_of / "runs" / "shielded-seed0.json").read_bytes() == old
@@ -165,7 +172,7 @@ def test_changed_config_reruns_and_failures_keep_finished_runs(copy_of: Path) ->
             raise RuntimeError("worker lost")
         return execute_task(task, queue)
 
-    with pytest.raises(cmp.CompareError, match="penalty-seed0: RuntimeError: worker lost"):
+    with pytest.raises(CompareError, match="penalty-seed0: RuntimeError: worker lost"):
         cmp.compare(ARMS, [0, 1], out_dir=copy_of, run_fn=flaky, **OPTIONS)
     assert (copy_of / "runs" / "penalty-seed1.json").exists()
     assert not (copy_of / "runs" / "penalty-seed0.json").exists()
@@ -195,12 +202,12 @@ def test_cli_handler_prints_table_and_resumes(finished, copy_of: Path, capsys, m
     )
     parser = argparse.ArgumentParser()
     cmp.add_compare_parser(parser.add_subparsers())
-    argv = ["compare", "--out", str(copy_of), "--seeds", "2", "--timesteps", "128", "--n-envs",
-            "1", "--eval-episodes", "2", "--workers", "1", "--no-progress"]  # fmt: skip
+    argv = ["compare", "--out", str(copy_of), "--seeds", "2", "--timesteps", "128"]
+    argv += ["--n-envs", "1", "--eval-episodes", "2", "--workers", "1", "--no-progress"]
     args = parser.parse_args(argv)
     assert args.arms == "unshielded,shielded,penalty" and args.backend == "local"
     assert args.penalty_lambda == 10.0
-    assert args.func(args) == 0
+    assert args.handler(args) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].split()[:2] == ["arm", "seeds"]
     assert [line.split()[0] for line in lines[2:-1]] == REPORTED
@@ -208,7 +215,7 @@ def test_cli_handler_prints_table_and_resumes(finished, copy_of: Path, capsys, m
     assert lines[-1].startswith("results: ")
     # a changed option makes the runs stale; the handler reports the failure with exit code 1
     args = parser.parse_args([*argv, "--penalty-lambda", "3"])
-    assert args.func(args) == 1
+    assert args.handler(args) == 1
     assert "penalty-seed0" in capsys.readouterr().err
 
 

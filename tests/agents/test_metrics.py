@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from agents import metrics
-from agents.metrics import AgentInputError
+from agents.errors import AgentInputError
 
 costs_st = st.lists(st.floats(0.0, 5.0, allow_nan=False), min_size=1, max_size=40)
 

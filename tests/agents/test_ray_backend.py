@@ -1,23 +1,30 @@
-"""The Ray backend runs the same runs as the local process pool, with the same results."""
+"""The Ray backend runs the same runs as the local process pool, with the same results.
+
+Skipped without the ``ray`` extra; the backend dispatch itself is tested in test_backends.py.
+"""
 
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
-import ray
 
-from agents import backends
 from agents import compare as cmp
 
+ray = pytest.importorskip("ray", reason="the Ray backend needs the extra: pip install -e '.[ray]'")
+
 OPTIONS = {
-    "timesteps": 512, "n_envs": 2, "eval_episodes": 2, "progress": False,
-    "overrides": {"n_steps": 128, "batch_size": 128, "n_epochs": 2}, "max_episode_steps": 128,
+    "timesteps": 512,
+    "n_envs": 2,
+    "eval_episodes": 2,
+    "progress": False,
+    "overrides": {"n_steps": 128, "batch_size": 128, "n_epochs": 2},
+    "max_episode_steps": 128,
     "env_kwargs": {"y_max": 0.05},  # a tight force limit: training cost is non-zero
-    "checkpoint_freq": 0, "tensorboard": False,
-}  # fmt: skip
+    "checkpoint_freq": 0,
+    "tensorboard": False,
+}
 
 
 def _strip_timing(out: Path) -> dict[str, dict]:
@@ -50,14 +57,3 @@ def test_ray_results_match_local_process_pool(tmp_path: Path, local_ray) -> None
         for stats in ("mean", "std", "per_seed"):
             summary["arms"]["penalty"][stats].pop("train_steps_per_s")
     assert remote["arms"] == local["arms"]
-
-
-def test_missing_ray_gives_install_hint(monkeypatch) -> None:
-    monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` raise ImportError
-    with pytest.raises(backends.MissingExtraError, match=r"pip install -e '\.\[ray\]'"):
-        backends.run_tasks(lambda task, q: task, [1], backend="ray")
-
-
-def test_unknown_backend_is_rejected() -> None:
-    with pytest.raises(cmp.AgentInputError, match="backend must be one of"):
-        backends.run_tasks(lambda task, q: task, [1], backend="dask")

@@ -20,16 +20,10 @@ from stable_baselines3.common.monitor import Monitor
 
 import safe_exo_env  # noqa: F401
 from agents.callbacks import EPISODE_KEYS, CostPenalty, EpisodeSafetyStats
-from agents.metrics import AgentInputError
-from agents.train import (
-    RunTask,
-    execute_task,
-    load_hyperparams,
-    make_env,
-    make_run_config,
-    parse_policy_kwargs,
-    train_model,
-)
+from agents.config import load_hyperparams, make_run_config, parse_policy_kwargs
+from agents.envs import make_env
+from agents.errors import AgentInputError
+from agents.train import RunTask, execute_task, train_model
 from shields import BarrierShield
 
 TINY = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}
@@ -145,9 +139,11 @@ def test_run_is_deterministic_given_its_seed() -> None:
 def test_unshielded_run_result_schema_and_deployment_evaluation(tmp_path: Path) -> None:
     config = tiny("unshielded", eval_episodes=3)
     task = RunTask(
-        config, checkpoint_dir=str(tmp_path / "ckpt"), checkpoint_freq=128,
+        config,
+        checkpoint_dir=str(tmp_path / "ckpt"),
+        checkpoint_freq=128,
         tensorboard_dir=str(tmp_path / "tb"),
-    )  # fmt: skip
+    )
     output = execute_task(task)
     r = output.result
     assert r["arm"] == "unshielded" and r["seed"] == 0 and r["name"] == "unshielded-seed0"
@@ -231,7 +227,7 @@ def test_bad_run_config_raises(kwargs: dict, fragment: str) -> None:
 
 
 def test_config_hash_tracks_what_changes_results(monkeypatch) -> None:
-    import agents.train
+    import agents.config
 
     base = tiny("unshielded")
     assert base.config_hash() == tiny("unshielded").config_hash()
@@ -242,7 +238,7 @@ def test_config_hash_tracks_what_changes_results(monkeypatch) -> None:
     assert tiny("penalty", penalty_lambda=1.0).config_hash() != tiny("penalty").config_hash()
     # results of other env / shield / training code are stale too
     before = base.config_hash()
-    monkeypatch.setattr(agents.train, "code_fingerprint", lambda: "edited-env")
+    monkeypatch.setattr(agents.config, "code_fingerprint", lambda: "edited-env")
     assert base.config_hash() != before
 
 
@@ -251,11 +247,10 @@ def test_train_command_writes_result_and_model(tmp_path: Path, capsys) -> None:
 
     parser = argparse.ArgumentParser()
     add_train_parser(parser.add_subparsers())
-    args = parser.parse_args(
-        ["train", "--arm", "penalty", "--timesteps", "64", "--n-envs", "1", "--eval-episodes",
-         "1", "--out", str(tmp_path), "--no-progress", "--checkpoint-freq", "0"]
-    )  # fmt: skip
-    assert args.func(args) == 0
+    argv = ["train", "--arm", "penalty", "--timesteps", "64", "--n-envs", "1"]
+    argv += ["--eval-episodes", "1", "--out", str(tmp_path), "--no-progress"]
+    args = parser.parse_args([*argv, "--checkpoint-freq", "0"])
+    assert args.handler(args) == 0
     run_dir = tmp_path / "penalty-seed0"
     result = json.loads((run_dir / "result.json").read_text())
     assert result["arm"] == "penalty" and result["config"]["penalty_lambda"] == 10.0

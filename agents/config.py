@@ -1,0 +1,285 @@
+"""The configuration of one PPO run: arms, hyperparameters, :class:`RunConfig` and its hash.
+
+Arms (see :data:`ARMS`): ``unshielded`` (plain PPO), ``shielded`` (PPO on
+``BarrierShield(env)`` in training and evaluation), ``penalty`` (PPO on ``r - λ·cost``,
+evaluated on the task reward). An unshielded run is also evaluated under the shield
+(:data:`DEPLOY_ARM`, "shield at deployment"), at no extra training.
+
+Hyperparameters come from an rl-baselines3-zoo style YAML file (default: the packaged
+``hyperparams/ppo.yml``). A :class:`RunConfig` holds everything that determines a run's
+figures; its :meth:`RunConfig.config_hash` also covers the code that produces them, so a stored
+result is reused only while both are unchanged.
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+import hashlib
+import inspect
+import json
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import yaml
+
+from agents.errors import AgentInputError
+
+ENV_ID = "SafeExo-v0"
+ARMS = ("unshielded", "shielded", "penalty")
+DEPLOY_ARM = "unshielded_deployed_shielded"
+DEFAULT_HYPERPARAMS = Path(__file__).with_name("hyperparams") / "ppo.yml"
+DEFAULT_PENALTY_LAMBDA = 10.0
+EVAL_SEED_BASE = 10_000
+SCHEMA = "safe-exo/run/1"
+_NON_PPO_KEYS = ("n_envs", "n_timesteps", "policy")
+#: The modules of :mod:`agents` whose code determines a run's figures (see
+#: :func:`code_fingerprint`); the CLI, tables and plots do not.
+RESULT_MODULES = ("config.py", "envs.py", "train.py", "evaluation.py", "callbacks.py", "metrics.py")
+
+
+def parse_policy_kwargs(text: str) -> dict[str, Any]:
+    """Parse an rl-zoo ``policy_kwargs`` string such as ``"dict(net_arch=[64, 64])"``.
+
+    Only literals, ``dict(...)`` calls and ``nn.<Activation>`` names are accepted (no eval).
+
+    :param text: the Python expression of a dict.
+    :return: the dict, with ``nn.<Name>`` replaced by the ``torch.nn`` class.
+    :raises AgentInputError: for any other expression.
+    """
+    import torch.nn as nn
+
+    def convert(node: ast.AST) -> Any:
+        if isinstance(node, ast.Constant):
+            return node.value
+        if isinstance(node, ast.List | ast.Tuple):
+            return [convert(e) for e in node.elts]
+        if isinstance(node, ast.Dict):
+            return {convert(k): convert(v) for k, v in zip(node.keys, node.values, strict=True)}
+        is_call = isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+        if is_call and node.func.id == "dict":
+            if node.args:
+                raise AgentInputError(f"policy_kwargs: dict() takes keywords only, got {text!r}")
+            return {kw.arg: convert(kw.value) for kw in node.keywords}
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name):
+            if node.value.id == "nn" and isinstance(getattr(nn, node.attr, None), type):
+                return getattr(nn, node.attr)
+        raise AgentInputError(
+            f"policy_kwargs: unsupported expression {ast.unparse(node)!r} in {text!r}; expected "
+            "literals, dict(...) and nn.<Module> names"
+        )
+
+    try:
+        tree = ast.parse(text, mode="eval")
+    except SyntaxError as exc:
+        raise AgentInputError(f"policy_kwargs: not a Python expression: {text!r}") from exc
+    value = convert(tree.body)
+    if not isinstance(value, dict):
+        raise AgentInputError(f"policy_kwargs must be a dict expression, got {text!r}")
+    return value
+
+
+def load_hyperparams(path: str | Path | None = None, env_id: str = ENV_ID) -> dict[str, Any]:
+    """Read the rl-zoo style block of ``env_id`` from a YAML file.
+
+    :param path: the YAML file (None: the packaged :data:`DEFAULT_HYPERPARAMS`).
+    :param env_id: the block to read.
+    :return: the block as given (``policy_kwargs`` still a string).
+    :raises AgentInputError: if the file or block is missing, or a key is neither
+        ``n_envs``/``n_timesteps``/``policy`` nor an argument of ``stable_baselines3.PPO``.
+    """
+    path = Path(path) if path is not None else DEFAULT_HYPERPARAMS
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise AgentInputError(f"hyperparams file {str(path)!r} does not exist") from exc
+    if not isinstance(data, dict) or env_id not in data:
+        keys = sorted(data) if isinstance(data, dict) else []
+        raise AgentInputError(f"hyperparams file {str(path)!r} has no block {env_id!r}: {keys}")
+    block = dict(data[env_id])
+    from stable_baselines3 import PPO
+
+    allowed = set(inspect.signature(PPO.__init__).parameters) - {"self", "env", "policy"}
+    unknown = sorted(set(block) - allowed - set(_NON_PPO_KEYS))
+    if unknown:
+        raise AgentInputError(
+            f"hyperparams {env_id!r} in {str(path)!r}: unknown keys {unknown}; expected "
+            f"{sorted(_NON_PPO_KEYS)} or stable_baselines3.PPO arguments"
+        )
+    return block
+
+
+def run_name(arm: str, seed: int) -> str:
+    """``<arm>-seed<k>``: the stem of a run's files.
+
+    :param arm: the arm.
+    :param seed: the training seed.
+    :return: the name.
+    """
+    return f"{arm}-seed{seed}"
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that determines a run's figures (and nothing that does not, like paths).
+
+    :param arm: one of :data:`ARMS`.
+    :param seed: training seed; env ``i`` of the vector env is seeded ``seed + i``.
+    :param timesteps: training env steps, summed over envs (rounded up to whole rollouts).
+    :param n_envs: parallel training envs (a ``DummyVecEnv``).
+    :param hyperparams: PPO keyword arguments (``policy`` included, ``policy_kwargs`` parsed).
+    :param eval_episodes: evaluation episodes, on seeds ``eval_seed_base + i``.
+    :param eval_seed_base: the seed of the first evaluation episode.
+    :param penalty_lambda: λ of the penalty arm (None for the other arms).
+    :param env_id: the Gymnasium id of the env.
+    :param env_kwargs: keyword arguments of ``gymnasium.make``.
+    :param shield_kwargs: keyword arguments of ``BarrierShield`` (shielded evaluation).
+    :param max_episode_steps: override of the env's time limit (None: the env's own, 1000).
+    """
+
+    arm: str
+    seed: int
+    timesteps: int
+    n_envs: int
+    hyperparams: Mapping[str, Any]
+    eval_episodes: int = 10
+    eval_seed_base: int = EVAL_SEED_BASE
+    penalty_lambda: float | None = None
+    env_id: str = ENV_ID
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    shield_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    max_episode_steps: int | None = None
+
+    @property
+    def name(self) -> str:
+        """``<arm>-seed<k>``: the stem of the run's files."""
+        return run_name(self.arm, self.seed)
+
+    @property
+    def eval_seeds(self) -> list[int]:
+        """The env seeds of the evaluation episodes, one episode each."""
+        return [self.eval_seed_base + i for i in range(self.eval_episodes)]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as JSON data (an activation class becomes its dotted name)."""
+        data = asdict(self)
+        data["hyperparams"] = _describe(self.hyperparams)
+        return data
+
+    def config_hash(self) -> str:
+        """Digest of :meth:`to_dict`, the results schema and :func:`code_fingerprint`.
+
+        Equal hashes mean equal results, so a finished run is reused only if neither its
+        options nor the code that produced it (env, shield, training) changed since.
+        """
+        payload = {"schema": SCHEMA, "code": code_fingerprint(), **self.to_dict()}
+        text = json.dumps(payload, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """Digest of the sources and data that determine a run's figures, and library versions.
+
+    Covers the env and shield packages (``*.py``, shipped ``*.json``), the
+    :data:`RESULT_MODULES` of this package, and the versions of numpy, gymnasium, torch and
+    SB3.
+    """
+    import stable_baselines3
+    import torch
+
+    root = Path(__file__).resolve().parents[1]
+    files = sorted(
+        [p for pkg in ("safe_exo_env", "shields") for p in (root / pkg).rglob("*.py")]
+        + [p for pkg in ("safe_exo_env", "shields") for p in (root / pkg).rglob("*.json")]
+        + [root / "agents" / name for name in RESULT_MODULES]
+    )
+    digest = hashlib.sha256()
+    for path in files:
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
+        digest.update(path.read_bytes() + b"\0")
+    for module in (np, gym, torch, stable_baselines3):
+        digest.update(f"{module.__name__}={module.__version__}\0".encode())
+    return digest.hexdigest()[:16]
+
+
+def _describe(value: Any) -> Any:
+    """JSON-able view of hyperparams, keys sorted (an activation class becomes its dotted name)."""
+    if isinstance(value, Mapping):
+        return {str(k): _describe(v) for k, v in sorted(value.items())}
+    if isinstance(value, list | tuple):
+        return [_describe(v) for v in value]
+    if isinstance(value, type):
+        return f"{value.__module__}.{value.__qualname__}"
+    return value
+
+
+def make_run_config(
+    arm: str,
+    seed: int,
+    *,
+    timesteps: int | None = None,
+    n_envs: int | None = None,
+    eval_episodes: int = 10,
+    penalty_lambda: float = DEFAULT_PENALTY_LAMBDA,
+    hyperparams_path: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    max_episode_steps: int | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+    shield_kwargs: Mapping[str, Any] | None = None,
+) -> RunConfig:
+    """Build a validated :class:`RunConfig` from the YAML hyperparams plus explicit options.
+
+    :param arm: one of :data:`ARMS`.
+    :param seed: training seed, an int >= 0.
+    :param timesteps: training env steps (None: the YAML's ``n_timesteps``).
+    :param n_envs: parallel training envs (None: the YAML's ``n_envs``).
+    :param eval_episodes: evaluation episodes, >= 1.
+    :param penalty_lambda: λ >= 0 of the penalty arm (ignored by the other arms).
+    :param hyperparams_path: the YAML file (None: the packaged one).
+    :param overrides: PPO keyword arguments replacing the file's (e.g. a tiny ``n_steps``).
+    :param max_episode_steps: override of the env's time limit, >= 1 (None: the env's own).
+    :param env_kwargs: keyword arguments of ``gymnasium.make``.
+    :param shield_kwargs: keyword arguments of ``BarrierShield``.
+    :return: the config.
+    :raises AgentInputError: naming the option that is out of range.
+    """
+    if arm not in ARMS:
+        raise AgentInputError(f"arm must be one of {list(ARMS)}, got {arm!r}")
+    if not isinstance(seed, int | np.integer) or seed < 0:
+        raise AgentInputError(f"seed must be an int >= 0, got {seed!r}")
+    block = load_hyperparams(hyperparams_path)
+    block.update(overrides or {})
+    timesteps = int(timesteps if timesteps is not None else block.get("n_timesteps", 100_000))
+    n_envs = int(n_envs if n_envs is not None else block.get("n_envs", 4))
+    counts = {"timesteps": timesteps, "n_envs": n_envs, "eval_episodes": eval_episodes}
+    for name, value in counts.items():
+        if value < 1:
+            raise AgentInputError(f"{name} must be >= 1, got {value!r}")
+    if max_episode_steps is not None and max_episode_steps < 1:
+        raise AgentInputError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps!r}")
+    ppo = {k: v for k, v in block.items() if k not in ("n_envs", "n_timesteps")}
+    ppo.setdefault("policy", "MlpPolicy")
+    if isinstance(ppo.get("policy_kwargs"), str):
+        ppo["policy_kwargs"] = parse_policy_kwargs(ppo["policy_kwargs"])
+    lam = None
+    if arm == "penalty":
+        lam = float(penalty_lambda)
+        if not np.isfinite(lam) or lam < 0:
+            raise AgentInputError(f"penalty_lambda must be a finite float >= 0, got {lam!r}")
+    return RunConfig(
+        arm=arm,
+        seed=int(seed),
+        timesteps=timesteps,
+        n_envs=n_envs,
+        hyperparams=ppo,
+        eval_episodes=int(eval_episodes),
+        penalty_lambda=lam,
+        env_kwargs=dict(env_kwargs or {}),
+        shield_kwargs=dict(shield_kwargs or {}),
+        max_episode_steps=max_episode_steps,
+    )

@@ -1,0 +1,26 @@
+"""Exception classes of :mod:`agents`.
+
+Every error the package raises on its own derives from :class:`AgentError` and from the builtin
+class a user would catch for it (``ValueError`` for bad values, ``ImportError`` for a missing
+extra), so both ``except agents.errors.AgentError`` and ``except ValueError`` work. The
+``safe-exo`` console script prints these (and :class:`shields.errors.ShieldError`) as one line,
+``safe-exo: error: <message>``, without a traceback.
+"""
+
+from __future__ import annotations
+
+
+class AgentError(Exception):
+    """Base class of every error raised by :mod:`agents`."""
+
+
+class AgentInputError(AgentError, ValueError):
+    """Bad input to the training / comparison tooling (metrics, configs, command options)."""
+
+
+class CompareError(AgentError, RuntimeError):
+    """Some runs of a comparison failed; the finished ones are saved and will be skipped."""
+
+
+class MissingExtraError(AgentError, ImportError):
+    """An optional dependency (an extra of the package) is not installed."""

@@ -1,0 +1,66 @@
+"""The ``safe-exo`` dispatch: one registration shape, one ``handler``, a description for every
+subcommand, errors as one line with exit status 2."""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+
+import pytest
+
+from agents import cli
+from agents.errors import AgentInputError
+
+CONTRACT = {"synthesize", "reproduce", "train", "compare", "verify"}
+
+
+def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    (action,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return dict(action.choices)
+
+
+def test_every_subcommand_has_a_description_and_one_handler() -> None:
+    subs = _subparsers(cli.build_parser())
+    assert set(subs) == CONTRACT  # no `bench`: benchmarks run as `python -m benchmarks`
+    for name, parser in subs.items():
+        assert parser.description and len(parser.description) > 20, name
+        handler = parser.get_default("handler")
+        assert callable(handler), name
+        assert list(inspect.signature(handler).parameters) == ["args"], name
+
+
+def test_registration_functions_share_one_shape() -> None:
+    for add in cli.SUBCOMMANDS:
+        assert add.__name__.startswith("add_") and add.__name__.endswith("_parser")
+        assert list(inspect.signature(add).parameters) == ["subparsers"], add.__name__
+
+
+@pytest.mark.parametrize("name", sorted(CONTRACT))
+def test_help_prints_the_description(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    description = _subparsers(cli.build_parser())[name].description
+    with pytest.raises(SystemExit) as exc:
+        cli.main([name, "--help"])
+    assert exc.value.code == 0
+    # argparse rewraps the text: compare it with whitespace normalised
+    assert " ".join(description.split()) in " ".join(capsys.readouterr().out.split())
+
+
+def test_agent_errors_are_one_line_with_status_2(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    def bad(args: argparse.Namespace) -> int:
+        raise AgentInputError("seed must be an int >= 0, got -1")
+
+    parser = cli.build_parser()
+    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+    _subparsers(parser)["train"].set_defaults(handler=bad)
+    assert cli.main(["train"]) == 2
+    err = capsys.readouterr().err
+    assert err == "safe-exo: error: seed must be an int >= 0, got -1\n"
+
+
+def test_unknown_subcommand_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["bench"])
+    assert exc.value.code == 2
+    assert "invalid choice: 'bench'" in capsys.readouterr().err
