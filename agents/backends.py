@@ -55,6 +55,13 @@ def run_local(
 
     With ``workers == 1`` the runs execute in this process, one after another (``queue`` is
     None then). Spawned children start clean: no inherited torch threads or RNG state.
+
+    :param fn: a top-level function (picklable), called once per task.
+    :param tasks: the tasks.
+    :param workers: parallel processes, >= 1.
+    :param progress: called with ``(run name, timesteps)`` for each report on the queue.
+    :return: an iterator of ``(index, output)`` as runs end; a failed run's output is its
+        exception.
     """
     if workers < 1:
         raise AgentInputError(f"workers must be >= 1, got {workers!r}")
@@ -113,6 +120,13 @@ def run_ray(
     connects to ``address`` (e.g. ``"auto"`` or ``"ray://head:10001"``) or, without one,
     starts a local instance with ``num_cpus`` CPUs, and shuts down what it started. Workers
     must be able to import this package (on a cluster: install it on every node).
+
+    :param fn: a top-level function, called once per task.
+    :param tasks: the tasks.
+    :param address: the Ray cluster address (None: the running or a new local instance).
+    :param num_cpus: CPUs of a new local instance (None: Ray's default).
+    :return: an iterator of ``(index, output)`` as runs end; a failed run's output is its
+        exception.
     """
     ray = import_ray()
     started = False
@@ -148,10 +162,18 @@ def run_tasks(
     address: str | None = None,
     progress: ProgressHook | None = None,
 ) -> Iterator[tuple[int, Any]]:
-    """Dispatch to :func:`run_local` or :func:`run_ray`; yields ``(index, output)`` as runs end.
+    """Dispatch to :func:`run_local` or :func:`run_ray`.
 
+    :param fn: a top-level function, called once per task as ``fn(task, queue)``.
+    :param tasks: the tasks.
+    :param backend: one of :data:`BACKENDS`.
+    :param workers: parallel runs (local processes, or the CPUs of a new local Ray instance).
+    :param address: the Ray cluster address (backend ``ray``).
     :param progress: called with ``(run name, timesteps)`` after each rollout (local
         multi-process backend only; the others report per finished run).
+    :return: an iterator of ``(index, output)`` as runs end.
+    :raises MissingExtraError: for backend ``ray`` without Ray installed.
+    :raises AgentInputError: for an unknown backend.
     """
     if backend == "local":
         return run_local(fn, tasks, workers=workers, progress=progress)

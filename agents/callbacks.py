@@ -40,6 +40,11 @@ class CostPenalty(gym.Wrapper):
         self.penalty_lambda = float(penalty_lambda)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Step the env; the reward becomes ``r - λ·cost``.
+
+        :param action: the action, passed on unchanged.
+        :return: the env's step with the penalised reward.
+        """
         obs, reward, terminated, truncated, info = self.env.step(action)
         raw = metrics.task_reward(float(reward), info)
         info["task_reward"] = raw
@@ -52,6 +57,8 @@ class EpisodeSafetyStats(gym.Wrapper):
 
     The totals are put in the info of the episode's last step under :data:`EPISODE_KEYS`, for
     ``Monitor(info_keywords=EPISODE_KEYS)`` to copy into ``info["episode"]``.
+
+    :param env: the env to wrap (below any cost penalty, so costs are the env's own).
     """
 
     def __init__(self, env: gym.Env) -> None:
@@ -65,10 +72,20 @@ class EpisodeSafetyStats(gym.Wrapper):
         self._task_return = 0.0
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        """Start a new episode with zero totals.
+
+        :param kwargs: passed to the env's ``reset`` (``seed``, ``options``).
+        :return: the env's reset.
+        """
         self._reset_totals()
         return self.env.reset(**kwargs)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Step the env and add to the totals; the last step's info carries them.
+
+        :param action: the action, passed on unchanged.
+        :return: the env's step.
+        """
         obs, reward, terminated, truncated, info = self.env.step(action)
         cost = metrics.step_cost(info)
         self._cost += cost
@@ -90,6 +107,9 @@ class SafetyLoggerCallback(BaseCallback):
     every rollout and keeps :attr:`history`, one entry per rollout with the timesteps so far,
     the cumulative training cost, violating steps and interventions, and the mean task return
     of the last ``return_window`` finished episodes (None before the first one).
+
+    :param return_window: the finished episodes averaged in the mean return.
+    :param verbose: SB3's verbosity level.
     """
 
     def __init__(self, return_window: int = 20, verbose: int = 0) -> None:
@@ -204,6 +224,10 @@ class AtomicCheckpointCallback(BaseCallback):
 
     Files are ``<save_dir>/model_<timesteps>_steps.zip``; SB3's own CheckpointCallback writes
     in place, which an interrupted run could leave truncated.
+
+    :param save_freq: timesteps between saves, > 0.
+    :param save_dir: the directory of the archives.
+    :param verbose: SB3's verbosity level.
     """
 
     def __init__(self, save_freq: int, save_dir: str | Path, verbose: int = 0) -> None:
@@ -226,7 +250,11 @@ class AtomicCheckpointCallback(BaseCallback):
 
 
 class QueueProgressCallback(BaseCallback):
-    """Report ``(name, timesteps)`` on a queue after every rollout, for a parent's progress bar."""
+    """Report ``(name, timesteps)`` on a queue after every rollout, for a parent's progress bar.
+
+    :param queue: a ``multiprocessing`` queue (a manager's, shared with the parent).
+    :param name: the run's name.
+    """
 
     def __init__(self, queue: Any, name: str) -> None:
         super().__init__(0)

@@ -20,13 +20,23 @@ if TYPE_CHECKING:
 
 # -- Fig. 5 --------------------------------------------------------------------------------------
 def ellipse_boundary(Q: np.ndarray, num: int = 361) -> np.ndarray:
-    """Boundary of ``Ω_p = {x : xᵀ Q⁻¹ x ≤ 1}`` (15): ``L [cos θ, sin θ]`` with ``Q = L Lᵀ``."""
+    """Boundary of ``Ω_p = {x : xᵀ Q⁻¹ x ≤ 1}`` (15): ``L [cos θ, sin θ]`` with ``Q = L Lᵀ``.
+
+    :param Q: a 2 × 2 positive definite shape matrix.
+    :param num: the number of points.
+    :return: the points, shape ``(num, 2)``.
+    """
     th = np.linspace(0.0, 2.0 * np.pi, num)
     return (np.linalg.cholesky(Q) @ np.vstack([np.cos(th), np.sin(th)])).T
 
 
 def hull_boundary(cert: Certificate, num: int = 721) -> np.ndarray:
-    """Boundary of ``Ω_c`` (21): ``d(θ)/‖d(θ)‖_c``, directions scaled to the ellipsoids' extent."""
+    """Boundary of ``Ω_c`` (21): ``d(θ)/‖d(θ)‖_c``, directions scaled to the ellipsoids' extent.
+
+    :param cert: a certificate of a second-order plant.
+    :param num: the number of points.
+    :return: the points, shape ``(num, 2)``.
+    """
     th = np.linspace(0.0, 2.0 * np.pi, num)
     extent = np.sqrt(np.max([np.diag(Qj) for Qj in cert.Q], axis=0))
     d = np.vstack([np.cos(th), np.sin(th)]).T * extent
@@ -34,7 +44,12 @@ def hull_boundary(cert: Certificate, num: int = 721) -> np.ndarray:
 
 
 def backup_intervals(active: np.ndarray, t: np.ndarray) -> list[tuple[float, float]]:
-    """Maximal ``[t_a, t_b)`` with the backup held over every step ``a ≤ k < b``."""
+    """Maximal ``[t_a, t_b)`` with the backup held over every step ``a ≤ k < b``.
+
+    :param active: the backup flag of each step, shape ``(K,)``.
+    :param t: the sample times, shape ``(K + 1,)``.
+    :return: the intervals, in time order.
+    """
     edges = np.diff(np.concatenate([[0], active.astype(int), [0]]))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     return [(float(t[a]), float(t[b])) for a, b in zip(starts, stops, strict=True)]
@@ -127,7 +142,17 @@ def plot_fig5(
     requested: tuple[float, float],
     kh: float,
 ) -> Any:
-    """Fig. 5 as one four-panel figure: phase plots (a), (b) and barriers (c), (d)."""
+    """Fig. 5 as one four-panel figure: phase plots (a), (b) and barriers (c), (d).
+
+    :param cert: the certificate both experiments ran with.
+    :param trace_a: the trace of experiment (a).
+    :param trace_b: the trace of experiment (b), shielded.
+    :param free_b: experiment (b) without the shield (None: not drawn).
+    :param margin: the shield's sampled-data margin (thresholds used, period ``h``).
+    :param requested: the thresholds ``(B̄, B_)`` asked for.
+    :param kh: the true human stiffness, for the title.
+    :return: the matplotlib ``Figure``.
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

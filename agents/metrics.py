@@ -41,7 +41,12 @@ def _costs(costs: Sequence[float] | np.ndarray) -> np.ndarray:
 
 
 def step_cost(info: Mapping[str, Any]) -> float:
-    """The cost of one step: ``info["cost"]`` (0 when the env reports none)."""
+    """The cost of one step: ``info["cost"]`` (0 when the env reports none).
+
+    :param info: the step's info dict.
+    :return: the cost, a finite float >= 0.
+    :raises AgentInputError: for a negative or non-finite cost.
+    """
     cost = float(info.get("cost", 0.0))
     if not math.isfinite(cost) or cost < 0.0:
         raise AgentInputError(f"info['cost'] must be a finite float >= 0, got {cost!r}")
@@ -49,13 +54,22 @@ def step_cost(info: Mapping[str, Any]) -> float:
 
 
 def step_overridden(info: Mapping[str, Any]) -> bool:
-    """Whether the shield overrode the proposed action in this step (False when unshielded)."""
+    """Whether the shield overrode the proposed action in this step (False when unshielded).
+
+    :param info: the step's info dict.
+    :return: ``info["shield"]["overridden"]``, False without a shield.
+    """
     shield = info.get("shield")
     return bool(shield.get("overridden", False)) if shield else False
 
 
 def task_reward(reward: float, info: Mapping[str, Any]) -> float:
-    """The env's own reward, undoing a cost penalty or a shield's intervention penalty."""
+    """The env's own reward, undoing a cost penalty or a shield's intervention penalty.
+
+    :param reward: the reward the step returned.
+    :param info: the step's info dict (``task_reward`` or ``shield.raw_reward`` if present).
+    :return: the task reward.
+    """
     if "task_reward" in info:
         return float(info["task_reward"])
     shield = info.get("shield")
@@ -65,17 +79,29 @@ def task_reward(reward: float, info: Mapping[str, Any]) -> float:
 
 
 def episode_cost(costs: Sequence[float] | np.ndarray) -> float:
-    """Sum of the per-step costs of one episode."""
+    """Sum of the per-step costs of one episode.
+
+    :param costs: the per-step costs, finite and >= 0.
+    :return: their sum.
+    """
     return float(np.sum(_costs(costs)))
 
 
 def violating_steps(costs: Sequence[float] | np.ndarray) -> int:
-    """Number of steps whose cost is > 0."""
+    """Number of steps whose cost is > 0.
+
+    :param costs: the per-step costs, finite and >= 0.
+    :return: the number of violating steps.
+    """
     return int(np.count_nonzero(_costs(costs) > 0.0))
 
 
 def failure_rate(episode_violating_steps: Sequence[float] | np.ndarray) -> float:
-    """Fraction of episodes with at least one violating step (input: per-episode counts)."""
+    """Fraction of episodes with at least one violating step.
+
+    :param episode_violating_steps: the violating steps of each episode (at least one).
+    :return: the fraction in [0, 1].
+    """
     arr = _as_1d(episode_violating_steps, "episode_violating_steps")
     if arr.size == 0:
         raise AgentInputError("failure_rate needs at least one episode, got none")
@@ -83,7 +109,12 @@ def failure_rate(episode_violating_steps: Sequence[float] | np.ndarray) -> float
 
 
 def cost_rate(total_cost: float, steps: int) -> float:
-    """Cost per :data:`COST_RATE_STEPS` (1000) env steps."""
+    """Cost per :data:`COST_RATE_STEPS` (1000) env steps.
+
+    :param total_cost: the summed cost, finite and >= 0.
+    :param steps: the env steps it was summed over, > 0.
+    :return: the cost rate.
+    """
     if steps <= 0:
         raise AgentInputError(f"cost_rate needs steps > 0, got steps={steps!r}")
     if not math.isfinite(total_cost) or total_cost < 0:
@@ -92,12 +123,20 @@ def cost_rate(total_cost: float, steps: int) -> float:
 
 
 def episode_return(rewards: Sequence[float] | np.ndarray) -> float:
-    """Undiscounted sum of the rewards of one episode."""
+    """Undiscounted sum of the rewards of one episode.
+
+    :param rewards: the per-step rewards, finite.
+    :return: their sum.
+    """
     return float(np.sum(_as_1d(rewards, "rewards")))
 
 
 def tracking_rmse(tracking_errors: Sequence[float] | np.ndarray) -> float:
-    """Root mean square of the tracking errors ``y - ref``: ``sqrt(mean(e**2))``."""
+    """Root mean square of the tracking errors ``y - ref``: ``sqrt(mean(e**2))``.
+
+    :param tracking_errors: the per-step errors, finite (at least one).
+    :return: the RMSE.
+    """
     arr = _as_1d(tracking_errors, "tracking_errors")
     if arr.size == 0:
         raise AgentInputError("tracking_rmse needs at least one step, got none")
@@ -105,7 +144,11 @@ def tracking_rmse(tracking_errors: Sequence[float] | np.ndarray) -> float:
 
 
 def intervention_rate(overridden: Sequence[bool] | np.ndarray) -> float:
-    """Fraction of steps in which the shield overrode the action (0 for no steps)."""
+    """Fraction of steps in which the shield overrode the action (0 for no steps).
+
+    :param overridden: the per-step override flags.
+    :return: the fraction in [0, 1].
+    """
     arr = np.asarray(overridden, dtype=bool)
     if arr.ndim != 1:
         raise AgentInputError(f"overridden must be a 1-D sequence, got shape {arr.shape}")
@@ -113,7 +156,11 @@ def intervention_rate(overridden: Sequence[bool] | np.ndarray) -> float:
 
 
 def mean_std(values: Sequence[float] | np.ndarray) -> tuple[float, float]:
-    """Mean and sample standard deviation (ddof=1; 0 for a single value) across runs."""
+    """Mean and sample standard deviation (ddof=1; 0 for a single value) across runs.
+
+    :param values: the values, finite (at least one).
+    :return: ``(mean, std)``.
+    """
     arr = _as_1d(values, "values")
     if arr.size == 0:
         raise AgentInputError("mean_std needs at least one value, got none")
@@ -123,7 +170,16 @@ def mean_std(values: Sequence[float] | np.ndarray) -> tuple[float, float]:
 
 @dataclass(frozen=True)
 class EpisodeMetrics:
-    """The figures of one evaluation episode."""
+    """The figures of one evaluation episode.
+
+    :param length: its steps.
+    :param cost: its summed cost.
+    :param violating_steps: its steps with cost > 0.
+    :param task_return: its undiscounted task return.
+    :param tracking_rmse: the RMSE of its tracking errors.
+    :param interventions: its steps in which the shield overrode the action.
+    :param intervention_rate: ``interventions / length``.
+    """
 
     length: int
     cost: float
@@ -140,7 +196,14 @@ def episode_metrics(
     tracking_errors: Sequence[float] | np.ndarray,
     overridden: Sequence[bool] | np.ndarray,
 ) -> EpisodeMetrics:
-    """Summarise one episode from its per-step costs, task rewards, errors and override flags."""
+    """Summarise one episode from its per-step sequences (all of one length).
+
+    :param costs: the per-step costs.
+    :param rewards: the per-step task rewards.
+    :param tracking_errors: the per-step tracking errors.
+    :param overridden: the per-step override flags.
+    :return: the episode's figures.
+    """
     lengths = {len(costs), len(rewards), len(tracking_errors), len(overridden)}
     if len(lengths) != 1:
         raise AgentInputError(
@@ -165,6 +228,10 @@ def aggregate_episodes(episodes: Sequence[EpisodeMetrics]) -> dict[str, Any]:
 
     The intervention rate pools all steps (interventions / steps), so long and short episodes
     weigh by their length, as in training.
+
+    :param episodes: the episodes' figures (at least one).
+    :return: ``episodes``, ``steps``, totals, means, ``failure_rate``, ``intervention_rate``
+        and ``per_episode``.
     """
     if not episodes:
         raise AgentInputError("aggregate_episodes needs at least one episode, got none")

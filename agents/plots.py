@@ -42,7 +42,14 @@ def plot_history(
     ylabel: str,
     path: str | Path,
 ) -> Path:
-    """Plot ``train.history[*][key]`` vs timesteps, per arm and seed; skips None points."""
+    """Plot ``train.history[*][key]`` vs timesteps, per arm and seed; skips None points.
+
+    :param runs_by_arm: the runs' results, grouped by arm.
+    :param key: the history entry to plot.
+    :param ylabel: the y axis label.
+    :param path: the PNG file.
+    :return: ``path`` as a :class:`~pathlib.Path`.
+    """
     fig = _new_figure()
     ax = fig.add_subplot()
     colours = _colours(list(runs_by_arm))
@@ -63,7 +70,12 @@ def plot_history(
 
 
 def plot_eval_bars(arms: Mapping[str, Mapping[str, Any]], path: str | Path) -> Path:
-    """Bar chart of the evaluation figures in a summary's ``arms`` (mean ± std over seeds)."""
+    """Bar chart of the evaluation figures in a summary's ``arms`` (mean ± std over seeds).
+
+    :param arms: the ``arms`` entry of a comparison summary.
+    :param path: the PNG file.
+    :return: ``path`` as a :class:`~pathlib.Path`.
+    """
     names = list(arms)
     colours = _colours(names)
     fig = _new_figure(10.0, 3.6)
@@ -83,7 +95,13 @@ def write_plots(
     runs_by_arm: Mapping[str, Sequence[Mapping[str, Any]]],
     summary_arms: Mapping[str, Mapping[str, Any]],
 ) -> list[Path]:
-    """Write the three comparison figures into ``out_dir/plots``; return their paths."""
+    """Write the three comparison figures into ``out_dir/plots``.
+
+    :param out_dir: the comparison's output directory.
+    :param runs_by_arm: the runs' results, grouped by training arm.
+    :param summary_arms: the ``arms`` entry of the comparison summary.
+    :return: the paths of the figures.
+    """
     plots = Path(out_dir) / "plots"
     return [
         plot_history(

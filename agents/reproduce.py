@@ -74,7 +74,11 @@ class SineTracker:
 
 
 def zero_policy(obs: np.ndarray) -> np.ndarray:
-    """The zero nominal input of experiment (a)."""
+    """The zero nominal input of experiment (a).
+
+    :param obs: the observation (unused).
+    :return: the action ``[0]``.
+    """
     return np.zeros(1, dtype=np.float32)
 
 
@@ -146,6 +150,12 @@ def run_experiment(
 ) -> tuple[Trace, Any]:
     """Roll ``policy`` out on ``SafeExo-v0`` from ``x0``, behind a shield unless ``cert`` is None.
 
+    :param cert: the shield's certificate (None: no shield).
+    :param x0: the true initial state.
+    :param seconds: the duration; the episode must last at least as long.
+    :param policy: the nominal policy, observation -> action.
+    :param kh: the true human stiffness.
+    :param shield_kwargs: keyword arguments of ``BarrierShield``.
     :return: the trace and the shield (or the bare env when ``cert`` is None).
     """
     import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
@@ -191,7 +201,12 @@ def run_experiment(
 
 
 def summarize(trace: Trace, cert: Certificate) -> dict[str, Any]:
-    """Per-experiment figures: the gap ``min_t (B̂ − B)`` (≥ 0 by (35)), peaks and backup time."""
+    """Per-experiment figures: the gap ``min_t (B̂ − B)`` (≥ 0 by (35)), peaks and backup time.
+
+    :param trace: the experiment's trace.
+    :param cert: the certificate whose norm defines ``B``.
+    :return: the figures of ``reproduce.json``.
+    """
     norm = cert.norm(trace.x)
     return {
         "seconds": float(trace.t[-1]),
@@ -212,6 +227,9 @@ def paper_figures(cert: Certificate) -> dict[str, Any]:
 
     The optimum of (34) is flat along a curve of ``â``, so our ``â`` may differ; the paper's is
     checked at our ``Q_j``: ``λ_max(A0(â_p) Q_j + Q_j A0(â_p)ᵀ + 2 (α − slack) Q_j) ≤ 0``.
+
+    :param cert: our certificate for the paper's problem.
+    :return: ``ours``, ``paper`` and ``paper_a_hat_check``.
     """
     a_paper = np.array(PAPER_A_HAT)
     A0p = canonical_form(a_paper, np.zeros_like(a_paper))[0]
@@ -282,6 +300,7 @@ def _save_traces(path: Path, traces: dict[str, Trace]) -> Path:
 def reproduce(out: Path) -> dict[str, Any]:
     """Run the synthesis and both experiments, write the figure and JSON to ``out``.
 
+    :param out: the output directory (created if missing).
     :return: the contents of ``reproduce.json``.
     """
     from shields import paper_problem, synthesize
