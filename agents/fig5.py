@@ -3,7 +3,7 @@
 (a), (b): phase plots with the ellipsoids ``Ω_pj``, their hull ``Ω_c``, the constraint lines of
 ``X`` and the output bound, the true state ``x`` and the vertex estimates ``x̂_i``; (c), (d): the
 barrier ``B = ‖x‖_c − 1`` and its estimate ``B̂`` (35) over time, with the thresholds and the
-backup intervals. The traces come from :mod:`agents.reproduce`.
+backup intervals. The traces come from :mod:`agents.experiments`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 from shields.certificate import Certificate
 
 if TYPE_CHECKING:
-    from agents.reproduce import Trace
+    from agents.experiments import Trace
 
 
 # -- Fig. 5 --------------------------------------------------------------------------------------
