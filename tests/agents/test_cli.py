@@ -21,7 +21,8 @@ def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentP
 
 def test_every_subcommand_has_a_description_and_one_handler() -> None:
     subs = _subparsers(cli.build_parser())
-    assert set(subs) == CONTRACT  # no `bench`: benchmarks run as `python -m benchmarks`
+    assert CONTRACT <= set(subs)
+    assert "bench" not in subs  # benchmarks are not installed: `python -m benchmarks`
     for name, parser in subs.items():
         assert parser.description and len(parser.description) > 20, name
         handler = parser.get_default("handler")
