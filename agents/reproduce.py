@@ -32,8 +32,9 @@ from agents.experiments import (
 )
 from agents.fig5 import plot_fig5
 from agents.io import save_figure
-from shields.certificate import Certificate, decay_lmi, decay_rate
+from shields.certificate import Certificate
 from shields.fileio import atomic_write_bytes, write_json
+from shields.lmi import decay_lmi, decay_rate
 from shields.plant import canonical_form
 from shields.problem import PAPER_A_HAT, PAPER_ALPHA, PAPER_ALPHA0
 

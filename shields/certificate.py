@@ -12,9 +12,6 @@ exact.
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +25,8 @@ from shields.errors import (
     CertificateMismatchError,
     PlantSpecError,
 )
+from shields.fileio import read_json, write_json
+from shields.lmi import decay_lmi, max_eig, spec_norm
 from shields.plant import SafetySpec, UncertainPlant, canonical_form
 
 SCHEMA = "safe-exo/certificate"
@@ -40,50 +39,6 @@ CHECK_TOL = 1e-7
 MAX_CONDITION = 1e12
 
 _KEYS = ("plant", "spec", "k", "alpha0", "alpha", "a_hat", "A0", "Q", "rho", "directions", "u_max")
-
-
-def _max_eig(M: np.ndarray) -> float:
-    return float(np.linalg.eigvalsh((M + M.T) / 2.0).max())
-
-
-def _spec_norm(M: np.ndarray) -> float:
-    return float(np.linalg.norm(M, 2))
-
-
-def decay_lmi(A: np.ndarray, Q: np.ndarray, rate: float) -> tuple[float, float]:
-    """``(λ_max(A Q + Q Aᵀ + 2 rate Q), scale)``: the decay LMI of (33)/(34) and its scale.
-
-    :param A: the system matrix ``(n, n)`` (a closed-loop vertex, or ``A0``).
-    :param Q: the ellipsoid matrix ``(n, n)``.
-    :param rate: the decay rate (``α0`` or ``α``).
-    """
-    M = A @ Q + Q @ A.T + 2.0 * rate * Q
-    scale = 2.0 * _spec_norm(A) * _spec_norm(Q) + 2.0 * abs(rate) * _spec_norm(Q)
-    return _max_eig(M), max(scale, np.finfo(float).tiny)
-
-
-def decay_rate(A: np.ndarray, Q: list[np.ndarray] | np.ndarray) -> float:
-    """Largest ``α`` with ``A Q_j + Q_j Aᵀ + 2 α Q_j ⪯ 0`` for every ``j`` (exact, no solver).
-
-    For one ``Q`` it is the smallest generalized eigenvalue of ``(-(A Q + Q Aᵀ), 2 Q)``.
-
-    :param A: the system matrix ``(n, n)``.
-    :param Q: one ellipsoid matrix ``(n, n)`` or a list of them.
-    """
-    from scipy.linalg import eigh
-
-    Qs = [Q] if np.ndim(Q) == 2 else list(Q)
-    return float(min(eigh(-(A @ Qj + Qj @ A.T), 2.0 * Qj, eigvals_only=True).min() for Qj in Qs))
-
-
-def _file_mode(path: Path) -> int:
-    """Permissions for a new file at ``path``: keep an existing file's, else ``0o666 & ~umask``."""
-    try:
-        return os.stat(path).st_mode & 0o777
-    except FileNotFoundError:
-        umask = os.umask(0o022)
-        os.umask(umask)
-        return 0o666 & ~umask
 
 
 @dataclass(frozen=True, eq=False)
@@ -241,8 +196,8 @@ class Certificate:
             block = np.block([[np.array([[rho]]), x[None, :]], [x[:, None], Qj]])
             yield (
                 f"(32) [[ρ_{j}, x_{j}ᵀ], [x_{j}, Q_{j}]] ⪰ 0",
-                _max_eig(-block),
-                max(rho, _spec_norm(Qj), float(np.linalg.norm(x))),
+                max_eig(-block),
+                max(rho, spec_norm(Qj), float(np.linalg.norm(x))),
             )
             for i, A in enumerate(Ac):
                 value, scale = decay_lmi(A, Qj, self.alpha0)
@@ -386,7 +341,7 @@ class Certificate:
         return cert
 
     def save(self, path: str | Path) -> Path:
-        """Write the certificate as JSON, atomically (temp file in the same dir, then replace).
+        """Write the certificate as JSON, atomically (see :mod:`shields.fileio`).
 
         A crash mid-write leaves any previous file at ``path`` intact.
 
@@ -395,20 +350,7 @@ class Certificate:
         """
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            os.chmod(tmp, _file_mode(path))
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                json.dump(self.to_dict(), fh, indent=1, allow_nan=False)
-                fh.write("\n")
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-        return path
+        return write_json(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | Path, *, tol: float = CHECK_TOL) -> Certificate:
@@ -416,23 +358,18 @@ class Certificate:
 
         :param path: the certificate file.
         :param tol: relative tolerance of the LMI checks (see :meth:`check`).
-
         :raises CertificateFileError: missing, unreadable, corrupt, truncated or unknown schema.
         :raises CertificateError: bad shapes, not positive definite, or an LMI fails.
         """
         path = Path(path)
         try:
-            text = path.read_text(encoding="utf-8")
+            data = read_json(path)
         except FileNotFoundError as exc:
             raise CertificateFileError(f"certificate file {path} does not exist") from exc
-        except (OSError, UnicodeDecodeError) as exc:
+        except UnicodeDecodeError as exc:
             raise CertificateFileError(f"cannot read certificate file {path}: {exc}") from exc
-
-        def _reject(token: str) -> float:
-            raise ValueError(f"non-finite number {token}")
-
-        try:
-            data = json.loads(text, parse_constant=_reject)
+        except OSError as exc:
+            raise CertificateFileError(f"cannot read certificate file {path}: {exc}") from exc
         except ValueError as exc:
             raise CertificateFileError(
                 f"certificate file {path} is not valid JSON (corrupt or truncated?): {exc}"

@@ -164,3 +164,21 @@ def write_json(path: PathLike, obj: Any) -> Path:
     :return: ``path`` as a :class:`~pathlib.Path`.
     """
     return atomic_write_text(path, dumps_json(obj))
+
+
+def _reject_constant(token: str) -> float:
+    raise ValueError(f"non-finite number {token} (strict JSON has no NaN or Infinity)")
+
+
+def read_json(path: PathLike) -> Any:
+    """Parse a strict JSON file, the inverse of :func:`write_json`.
+
+    :param path: the file to read.
+    :return: the parsed value.
+    :raises FileNotFoundError: when the file does not exist.
+    :raises OSError: when it cannot be read.
+    :raises ValueError: when it is not valid UTF-8 strict JSON (``NaN`` and ``Infinity``,
+        which Python's ``json`` would accept, are refused).
+    """
+    text = Path(path).read_text(encoding="utf-8")
+    return json.loads(text, parse_constant=_reject_constant)

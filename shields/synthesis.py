@@ -23,8 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from shields.certificate import CHECK_TOL, Certificate, decay_rate
+from shields.certificate import CHECK_TOL, Certificate
 from shields.errors import CertificateError, InfeasibleSynthesisError, PlantSpecError
+from shields.lmi import decay_rate
 from shields.plant import SafetySpec, UncertainPlant, canonical_form
 from shields.problem import SynthesisProblem
 

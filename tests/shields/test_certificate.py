@@ -162,7 +162,7 @@ def test_check_names_failing_lmi_and_eigenvalue(cert: Certificate) -> None:
 
 
 # -- atomic save -----------------------------------------------------------------------------------
-@pytest.mark.parametrize("target", ["dump", "replace"])
+@pytest.mark.parametrize("target", ["fsync", "replace"])
 def test_crash_mid_save_keeps_old_file(
     cert: Certificate, saved: Path, monkeypatch: pytest.MonkeyPatch, target: str
 ) -> None:
@@ -172,17 +172,7 @@ def test_crash_mid_save_keeps_old_file(
     def boom(*args: Any, **kwargs: Any) -> None:
         raise OSError("disk full")
 
-    if target == "dump":
-        real_dump = json.dump
-
-        def half_then_boom(obj: Any, fh: Any, **kwargs: Any) -> None:
-            fh.write(json.dumps(obj)[:50])
-            boom()
-
-        monkeypatch.setattr(json, "dump", half_then_boom)
-        assert real_dump is not json.dump
-    else:
-        monkeypatch.setattr(os, "replace", boom)
+    monkeypatch.setattr(os, target, boom)  # the data is written, not yet made durable/visible
     with pytest.raises(OSError, match="disk full"):
         other.save(saved)
     monkeypatch.undo()
