@@ -91,15 +91,21 @@ def admissible_actions(
 
 
 def as_proposals(actions: Any, num_envs: int) -> np.ndarray:
-    """The proposals as ``num_envs`` floats; all NaN unless ``actions`` holds exactly one real
-    number per env (complex values, objects, strings or a wrong size are not proposals).
+    """The proposals as ``num_envs`` floats, or all NaN (so: unsafe, the backup is applied).
 
-    :param actions: what the policy returned: an array, a list, a scalar, a tensor.
+    A proposal is one real number per env, of shape ``(num_envs,)`` or ``(num_envs, 1)``
+    (for one env also a plain number): integers and floats of any precision, numpy scalars,
+    lists, tuples and arrays. Anything else is not one: booleans, complex numbers, strings,
+    ``Fraction`` or other objects, another shape (e.g. a ``(1, N)`` row for ``N`` envs) or a
+    wrong size. Both wrappers read actions through this one rule.
+
+    :param actions: what the policy returned.
     :param num_envs: the number of envs (1 for a single env).
     """
     try:
         arr = np.asarray(actions)
-        if arr.size == num_envs and arr.dtype.kind in "fiu":
+        shape_ok = arr.shape in ((num_envs,), (num_envs, 1)) or (num_envs == 1 and arr.ndim == 0)
+        if shape_ok and arr.dtype.kind in "fiu":
             return arr.astype(float).reshape(num_envs)
     except (TypeError, ValueError):
         pass

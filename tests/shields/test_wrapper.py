@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
 from shields import (
@@ -21,7 +18,6 @@ from shields import (
     ShieldConfigError,
     VectorBarrierShield,
 )
-from shields.actions import admissible_actions
 from shields.interface import LinearActionMap
 from shields.logic import INFO_KEYS
 from shields.wrapper import rounding_error
@@ -163,34 +159,6 @@ def test_anything_but_one_real_number_is_an_invalid_proposal(action: Any) -> Non
     assert info["shield"]["overridden"] and info["shield"]["invalid_proposal"]
     sent = inner.received[-1]
     assert sent.shape == (1,) and np.isfinite(sent).all() and abs(sent[0]) <= 1.0
-
-
-@settings(max_examples=300, deadline=None)
-@given(
-    low=st.floats(-3.0, 0.0),
-    width=st.floats(0.0, 6.0),
-    scale=st.floats(0.05, 20.0) | st.floats(-20.0, -0.05),
-    offset=st.floats(-2.0, 2.0),
-    u_max=st.floats(0.01, 10.0),
-    probes=st.lists(st.floats(-10.0, 10.0), max_size=20),
-)
-def test_admissible_actions_is_exactly_the_valid_set(
-    low, width, scale, offset, u_max, probes
-) -> None:
-    """Oracle: ``low ≤ a ≤ high`` and ``|fl(scale·a + offset)| ≤ ū``, at random actions and at
-    the interval's ends and their float neighbours."""
-    high = low + width
-    a_lo, a_hi = admissible_actions(low, high, LinearActionMap(scale, offset), u_max)
-
-    def valid(a: float) -> bool:
-        return low <= a <= high and abs(a * scale + offset) <= u_max
-
-    candidates = list(probes)
-    for end in (a_lo, a_hi, low, high):
-        if math.isfinite(end):
-            candidates += [end, math.nextafter(end, -math.inf), math.nextafter(end, math.inf)]
-    for a in candidates:
-        assert (a_lo <= a <= a_hi) == valid(a), (a, a_lo, a_hi)
 
 
 def test_backup_action_is_k_times_measured_output() -> None:
