@@ -189,30 +189,37 @@ class EstimatorModel:
         return self.cert.A0.shape[0]
 
     @property
+    def eps0_max(self) -> float:
+        """``max(1, ε̄0)``: the largest initial-error bound an episode may use (the hold-error
+        bound ``Ÿ`` holds on that level set)."""
+        return max(1.0, self.eps0_bound)
+
+    @property
     def foh_bound_limit(self) -> float:
         """``d_∞ ≥ d_k`` for every ``k``."""
         return float(self.foh_table[-1])
 
 
-def offset_table(model: EstimatorModel) -> np.ndarray:
-    """``c_k = ε̄0 e^{−αkh} + d_k − 1``, the part of ``B̂`` (35) that depends only on ``k``.
+def offset_tables(model: EstimatorModel) -> tuple[np.ndarray, np.ndarray]:
+    """The parts of ``B̂`` (35) that depend only on the step ``k``: ``B̂ = max_i ‖x̂_i‖_c +
+    ε̄0·e_k + c_k`` with ``e_k = e^{−αkh}`` and ``c_k = d_k − 1``.
 
-    Tabulated for ``k < K``, until ``ε̄0 e^{−αkh}`` falls below :data:`_OFFSET_FLOOR` (or for
-    :data:`_OFFSET_MAX` steps), then one more entry, the tail ``ε̄0 e^{−αKh} + d_∞ − 1``, which
-    bounds every later ``c_k`` from above: indexed with ``min(k, K)`` the bound stays sound.
+    Both are tabulated for ``k < K``, until ``ε̄0_max e^{−αkh}`` falls below
+    :data:`_OFFSET_FLOOR` (``ε̄0_max = max(1, ε̄0)``, the largest initial-error bound an episode
+    may use, see :meth:`BatchEstimator.reset`) or for :data:`_OFFSET_MAX` steps, then one more
+    entry each, ``e_K`` and ``d_∞ − 1``, which bound every later value from above (both
+    sequences fall or stay): indexed with ``min(k, K)`` the bound stays sound.
 
     :param model: the estimator's precomputed model.
-    :return: ``[c_0, ..., c_{K−1}, tail]``.
+    :return: ``([e_0, ..., e_{K−1}, e_K], [c_0, ..., c_{K−1}, d_∞ − 1])``.
     """
-    foh = model.foh_table
-    eps0, decay = model.eps0_bound, model.decay
-    steps = len(foh) - 1
-    if eps0 > _OFFSET_FLOOR:
-        steps = max(steps, math.ceil(math.log(_OFFSET_FLOOR / eps0) / math.log(decay)))
-    k = np.arange(min(steps, _OFFSET_MAX))
-    table = eps0 * decay**k + foh[np.minimum(k, len(foh) - 1)] - 1.0
-    tail = eps0 * decay ** len(k) + float(foh[-1]) - 1.0
-    return np.append(table, tail)
+    foh, decay = model.foh_table, model.decay
+    steps = max(len(foh) - 1, math.ceil(math.log(_OFFSET_FLOOR / model.eps0_max) / math.log(decay)))
+    k = np.arange(min(steps, _OFFSET_MAX) + 1)
+    decays = decay**k
+    holds = foh[np.minimum(k, len(foh) - 1)] - 1.0
+    holds[-1] = float(foh[-1]) - 1.0
+    return decays, holds
 
 
 class BatchEstimator:
@@ -237,21 +244,34 @@ class BatchEstimator:
         self._MT = np.ascontiguousarray(model.M.T)
         self._xhat = np.zeros((self.num_envs, model.M.shape[0]))
         self._norms = np.zeros(self.num_envs * model.cert.plant.n_vertices)
-        self._offsets = offset_table(model)
+        self._decays, self._holds = offset_tables(model)
+        self.eps0 = np.full(self.num_envs, model.eps0_bound)
 
     @property
     def theta(self) -> np.ndarray:
         """The filter states ``θ``, shape ``(N, 2n)`` (a view)."""
         return self._inp[:, : self._n2]
 
-    def reset(self, mask: np.ndarray | None = None) -> None:
-        """Zero the filters (θ(0) = 0, so ε0 = x(0)) of the envs in ``mask`` (all if None)."""
-        if mask is None:
-            self.theta[:] = 0.0
-            self.steps[:] = 0
-        else:
-            self.theta[mask] = 0.0
-            self.steps[mask] = 0
+    def reset(self, mask: np.ndarray | None = None, eps0: np.ndarray | float | None = None) -> None:
+        """Zero the filters (θ(0) = 0, so ε0 = x(0)) of the envs in ``mask`` (all if None).
+
+        :param mask: boolean ``(N,)``, the envs that start a new episode.
+        :param eps0: their episode's bound ``ε̄0 ≥ ‖x(0)‖_c`` (a number or ``(N,)``), at most
+            ``max(1, model.eps0_bound)``; default the model's ``eps0_bound``.
+        :raises ShieldConfigError: for a bound that is negative, not finite or too large.
+        """
+        sel = slice(None) if mask is None else mask
+        if eps0 is None:
+            eps0 = self.model.eps0_bound
+        eps0 = np.broadcast_to(np.asarray(eps0, dtype=float), self.eps0.shape)
+        if not np.all((eps0[sel] >= 0.0) & (eps0[sel] <= self.model.eps0_max)):
+            raise ShieldConfigError(
+                f"eps0 must lie in [0, {self.model.eps0_max}] (the tables cover that), got "
+                f"{eps0[sel]}"
+            )
+        self.theta[sel] = 0.0
+        self.steps[sel] = 0
+        self.eps0[sel] = eps0[sel]
 
     def update(self, y_prev: np.ndarray, y_next: np.ndarray, u: np.ndarray) -> None:
         """Advance the filters one period with the applied ``u`` and the samples of ``y``.
@@ -277,8 +297,9 @@ class BatchEstimator:
         m = self.model
         xhat = self.vertex_estimates().reshape(-1, m.n)
         norms = m.cert.composite.into(xhat, self._norms).reshape(self.num_envs, -1)
-        # Past the table its last entry (the tail) bounds every later offset.
-        return norms.max(axis=1) + self._offsets.take(self.steps, mode="clip")
+        # Past the tables their last entries (the tails) bound every later value.
+        k = np.minimum(self.steps, len(self._decays) - 1)
+        return norms.max(axis=1) + self.eps0 * self._decays[k] + self._holds[k]
 
 
 __all__ = [
@@ -286,5 +307,5 @@ __all__ = [
     "EstimatorModel",
     "estimate_matrix",
     "foh_filter_matrices",
-    "offset_table",
+    "offset_tables",
 ]

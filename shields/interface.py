@@ -84,6 +84,9 @@ class ControlInterface:
         ``Ω_c`` does not lie inside them. None: the env declares no limits.
     :param reset_state_key: the ``reset(options=...)`` key, if any, that sets the initial state
         ``x(0)`` in those coordinates; a shield reads it to refuse starts outside ``Ω_c``.
+    :param starts_at_rest: every episode the env starts by itself begins at ``x(0) = 0``. With
+        the estimator's filters started at zero its initial error is ``x(0)``, so a shield may
+        then use ``ε̄0 = 0`` instead of "anywhere in ``Ω_c``" (``ε̄0 = 1``).
     """
 
     plant: UncertainPlant
@@ -94,6 +97,7 @@ class ControlInterface:
     certificate_path: Path | None = None
     limits: np.ndarray | None = None
     reset_state_key: str | None = None
+    starts_at_rest: bool = False
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.dt) or self.dt <= 0.0:
@@ -247,4 +251,5 @@ def resolve_interface(
         certificate_path=getattr(base, "certificate_path", None),
         limits=getattr(base, "limits", None),
         reset_state_key=getattr(base, "reset_state_key", None),
+        starts_at_rest=bool(getattr(base, "starts_at_rest", False)),
     )

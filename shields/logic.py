@@ -171,11 +171,18 @@ class ShieldCore:
         self._margin = _frozen(np.full(n, self.margin.rise))
 
     # -- the three steps of a period ---------------------------------------------------------
-    def reset(self, y0: np.ndarray, mask: np.ndarray | None = None) -> None:
+    def reset(
+        self,
+        y0: np.ndarray,
+        mask: np.ndarray | None = None,
+        eps0: np.ndarray | float | None = None,
+    ) -> None:
         """Start the envs in ``mask`` (all if None) afresh with first measurement ``y0``.
 
         :param y0: the first measured outputs, shape ``(num_envs,)`` (or broadcastable).
         :param mask: boolean ``(num_envs,)``, the envs that start a new episode.
+        :param eps0: their bound ``ε̄0 ≥ ‖x(0)‖_c`` for this episode (default ``eps0_bound``),
+            e.g. the norm of a start state the user set; see :meth:`BatchEstimator.reset`.
         :raises InvalidStateError: when a first measurement (of an env in ``mask``) is not
             finite; nothing is changed then.
         """
@@ -183,7 +190,7 @@ class ShieldCore:
         y0 = np.broadcast_to(np.asarray(y0, dtype=float), self.y.shape)
         if not np.all(np.isfinite(y0[sel])):
             raise InvalidStateError(f"the first measured output y0 is not finite: {y0[sel]}")
-        self.estimator.reset(mask)
+        self.estimator.reset(mask, eps0)
         self.y[sel] = y0[sel]
         fresh = self._all if mask is None else mask
         self.backup = self.backup | fresh
@@ -309,7 +316,8 @@ class SingleShieldCore:
         self._theta = np.zeros(self._n2)
         self._xhat_shape = (self._M.shape[0] // self.model.n, self.model.n)
         self._norms = np.zeros(self._xhat_shape[0])
-        self._offsets = est._offsets.tolist()
+        self._decays, self._holds = est._decays.tolist(), est._holds.tolist()
+        self._eps0 = self.model.eps0_bound
         self.steps = 0
         self.y = 0.0
         self.b_hat = 0.0
@@ -321,13 +329,18 @@ class SingleShieldCore:
         """The filter state ``θ``, ``(2n,)`` (a copy)."""
         return self._inp[: self._n2].copy()
 
-    def reset(self, y0: float) -> None:
+    def reset(self, y0: float, eps0: float | None = None) -> None:
         """Start afresh with first measurement ``y0`` (see :meth:`ShieldCore.reset`).
 
         :param y0: the first measured output.
+        :param eps0: this episode's bound ``ε̄0 ≥ ‖x(0)‖_c`` (default ``eps0_bound``).
         """
         if not math.isfinite(y0):
             raise InvalidStateError(f"the first measured output y0 is not finite: {y0}")
+        eps0 = self.model.eps0_bound if eps0 is None else float(eps0)
+        if not 0.0 <= eps0 <= self.model.eps0_max:
+            raise ShieldConfigError(f"eps0 must lie in [0, {self.model.eps0_max}], got {eps0!r}")
+        self._eps0 = eps0
         self._inp[:] = 0.0
         self.y, self.steps, self.backup = float(y0), 0, True
         self.interventions = self.backup_steps = 0
@@ -377,8 +390,8 @@ class SingleShieldCore:
     def _barrier_bound(self) -> float:
         xhat = (self._M @ self._inp[: self._n2]).reshape(self._xhat_shape)
         norms = self.certificate.composite.into(xhat, self._norms)
-        offsets = self._offsets
-        return max(norms.tolist()) + offsets[min(self.steps, len(offsets) - 1)]
+        k = min(self.steps, len(self._decays) - 1)
+        return max(norms.tolist()) + self._eps0 * self._decays[k] + self._holds[k]
 
     def _switch(self) -> None:
         m = self.margin

@@ -9,6 +9,7 @@ It never reads ``info["privileged"]``.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, SupportsFloat
@@ -87,7 +88,9 @@ class ShieldSettings:
 
     :param b_upper: ``B̄``: switch to backup at ``B̂ ≥ B̄`` (tightened by the margin).
     :param b_lower: ``B_``: hand back at ``B̂ ≤ B_`` (tightened alike).
-    :param eps0_bound: ``ε̄0``, a bound on ``‖x(0)‖_c``; 1 means "starts inside Ω_c".
+    :param eps0_bound: ``ε̄0``, a bound on ``‖x(0)‖_c`` for the episodes the env starts by
+        itself; None takes it from the env's interface: 0 when it declares that it starts at
+        rest, else 1 ("anywhere in Ω_c").
     :param intervention_penalty: reward subtracted per overridden step.
     :param always_backup: apply the backup every step (the paper's experiment (a)).
     :param output_error: ``ε_y``, a bound on the error of the measured output; None takes
@@ -96,7 +99,7 @@ class ShieldSettings:
 
     b_upper: float = -0.01
     b_lower: float = -0.02
-    eps0_bound: float = 1.0
+    eps0_bound: float | None = None
     intervention_penalty: float = 0.0
     always_backup: bool = False
     output_error: float | None = None
@@ -129,8 +132,12 @@ class _Shield:
     ) -> None:
         """Resolve interface and certificate, then build the core (the data path runs
         interface → certificate → estimator and margin → core)."""
-        self.settings = settings
         self.interface = resolve_interface(env, **interface)
+        if settings.eps0_bound is None:
+            settings = dataclasses.replace(
+                settings, eps0_bound=0.0 if self.interface.starts_at_rest else 1.0
+            )
+        self.settings = settings
         self.certificate = resolve_certificate(certificate, self.interface)
         output_error = settings.output_error
         if output_error is None:
@@ -159,32 +166,28 @@ class _Shield:
         """The sampled-data rise margin ``m`` of one period (see :mod:`shields.margin`)."""
         return self.core.margin.rise
 
-    def _check_start(self, options: dict[str, Any] | None) -> None:
-        """Refuse, before the env resets, an initial state the shield cannot certify.
+    def _start_bound(self, options: dict[str, Any] | None) -> np.ndarray | None:
+        """The episode's ``ε̄0`` when the reset sets the initial state, else None (the default);
+        refuses, before the env resets, a start the shield cannot certify.
 
         With the filters started at zero the estimator's initial error is ``x(0)`` itself, so
-        ``B̂ ≥ B`` (35) needs ``‖x(0)‖_c ≤ ε̄0``; and only a start inside ``Ω_c`` is certified.
-        The state is the user's own reset option (declared by the env's interface), not
-        something the shield measures.
+        ``B̂ ≥ B`` (35) needs ``ε̄0 ≥ ‖x(0)‖_c``: a start the user sets (through the reset option
+        the env's interface declares) is known, so its norm is used, and only a start inside
+        ``Ω_c`` is certified. The state is the user's own input, not something the shield
+        measures.
         """
         key = self.interface.reset_state_key
         if key is None or not options or options.get(key) is None:
-            return
+            return None
         norms = np.atleast_1d(self.certificate.norm(np.asarray(options[key], dtype=float)))
         worst = float(norms.max())
-        eps0 = self.settings.eps0_bound
         if worst > 1.0:
             raise InvalidStateError(
                 f"reset option {key!r} = {np.asarray(options[key]).tolist()} starts outside the "
                 f"certified set: ‖x0‖_c = {worst:.6g} > 1, which no shield can certify; start "
                 "inside Ω_c (‖x0‖_c ≤ 1)"
             )
-        if worst > eps0:
-            raise InvalidStateError(
-                f"reset option {key!r} = {np.asarray(options[key]).tolist()} has ‖x0‖_c = "
-                f"{worst:.6g}, above the shield's initial-error bound eps0_bound={eps0!r}, so "
-                "B̂ would not bound B; construct the shield with eps0_bound >= ‖x0‖_c"
-            )
+        return np.maximum(norms, self.settings.eps0_bound)
 
 
 class BarrierShield(_Shield, gym.Wrapper, RecordConstructorArgs):
@@ -217,7 +220,11 @@ class BarrierShield(_Shield, gym.Wrapper, RecordConstructorArgs):
     :param certificate: a :class:`Certificate` or a path to one; None uses the env's.
     :param b_upper: ``B̄``: switch to backup at ``B̂ ≥ B̄`` (tightened by the margin).
     :param b_lower: ``B_``: hand back at ``B̂ ≤ B_`` (tightened alike).
-    :param eps0_bound: ``ε̄0``, a bound on ``‖x(0)‖_c``; 1 means "starts inside Ω_c".
+    :param eps0_bound: ``ε̄0``, a bound on ``‖x(0)‖_c`` for the episodes the env starts by
+        itself; None takes it from the env's interface (0 for an env that declares it starts
+        at rest, else 1: "anywhere in Ω_c"). A reset that sets the state through the reset
+        option the interface declares uses ``max(ε̄0, ‖x0‖_c)`` for that episode, and a state
+        outside ``Ω_c`` is refused.
     :param intervention_penalty: reward subtracted per overridden step (default 0).
     :param always_backup: apply the backup every step (the paper's experiment (a)).
     :param output_error: ``ε_y``, a bound on the error of the measured output (sensor noise);
@@ -237,7 +244,7 @@ class BarrierShield(_Shield, gym.Wrapper, RecordConstructorArgs):
         *,
         b_upper: float = -0.01,
         b_lower: float = -0.02,
-        eps0_bound: float = 1.0,
+        eps0_bound: float | None = None,
         intervention_penalty: float = 0.0,
         always_backup: bool = False,
         output_error: float | None = None,
@@ -289,9 +296,9 @@ class BarrierShield(_Shield, gym.Wrapper, RecordConstructorArgs):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
-        self._check_start(options)
+        eps0 = self._start_bound(options)
         obs, info = self.env.reset(seed=seed, options=options)
-        self.core.reset(float(self._omap.to_y(obs)))
+        self.core.reset(float(self._omap.to_y(obs)), None if eps0 is None else float(eps0[0]))
         info["shield"] = self.core.reset_report()
         return obs, info
 
@@ -332,7 +339,7 @@ class VectorBarrierShield(_Shield, VectorWrapper):
     :param certificate: a :class:`Certificate` or a path to one; None uses the env's.
     :param b_upper: ``B̄``.
     :param b_lower: ``B_``.
-    :param eps0_bound: ``ε̄0``, a bound on ``‖x(0)‖_c``.
+    :param eps0_bound: ``ε̄0`` (None: from the env's interface, as :class:`BarrierShield`).
     :param intervention_penalty: reward subtracted per overridden step.
     :param always_backup: apply the backup every step.
     :param output_error: ``ε_y`` (None: the rounding of the observation's float type).
@@ -351,7 +358,7 @@ class VectorBarrierShield(_Shield, VectorWrapper):
         *,
         b_upper: float = -0.01,
         b_lower: float = -0.02,
-        eps0_bound: float = 1.0,
+        eps0_bound: float | None = None,
         intervention_penalty: float = 0.0,
         always_backup: bool = False,
         output_error: float | None = None,
@@ -392,9 +399,9 @@ class VectorBarrierShield(_Shield, VectorWrapper):
         # Read before the call: Gymnasium's vector envs pop the mask from the options.
         mask = None if options is None else options.get("reset_mask")
         mask = None if mask is None else np.array(mask, dtype=bool)
-        self._check_start(options)
+        eps0 = self._start_bound(options)
         obs, info = self.env.reset(seed=seed, options=options)
-        self.core.reset(self._omap.to_y(obs), mask)
+        self.core.reset(self._omap.to_y(obs), mask, eps0)
         if mask is None:
             self._pending_reset[:] = False
         else:

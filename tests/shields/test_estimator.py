@@ -15,7 +15,7 @@ from shields.estimator import (
     EstimatorModel,
     estimate_matrix,
     foh_filter_matrices,
-    offset_table,
+    offset_tables,
 )
 from shields.plant import canonical_form
 
@@ -239,20 +239,35 @@ def test_bad_estimator_options(paper_certificate: Certificate, kwargs, match) ->
 
 @pytest.mark.parametrize("eps0", [0.0, 0.5, 1.0, 3.0])
 @pytest.mark.parametrize("dt", [0.005, 0.05])
-def test_offset_table_is_the_time_varying_part_and_its_tail_bounds_the_rest(
+def test_offset_tables_are_the_time_varying_part_and_their_tails_bound_the_rest(
     paper_certificate: Certificate, eps0: float, dt: float
 ) -> None:
-    """``c_k = ε̄0 e^{−αkh} + d_k − 1`` of (35), recomputed from the model's own pieces."""
+    """``ε̄0 e^{−αkh} + d_k − 1`` of (35), recomputed from the model's own pieces."""
     model = EstimatorModel.build(paper_certificate, dt, eps0_bound=eps0)
-    offsets = offset_table(model)
-    table, tail = offsets[:-1], offsets[-1]
+    decays, holds = offset_tables(model)
+    K = len(decays) - 1
     foh = model.foh_table
-    k = np.arange(len(table) + 5000)
-    exact = eps0 * model.decay**k + foh[np.minimum(k, len(foh) - 1)] - 1.0
-    np.testing.assert_allclose(table, exact[: len(table)], rtol=0, atol=1e-15)
-    assert np.all(exact[len(table) :] <= tail)
-    assert tail - exact[-1] <= 2e-16 + eps0 * model.decay ** len(table)
-    # The estimator indexes that table by its step counter, clipped to the tail.
+    k = np.arange(K + 5000)
+    exact_decay = np.exp(-paper_certificate.alpha * dt * k)
+    exact_hold = foh[np.minimum(k, len(foh) - 1)] - 1.0
+    np.testing.assert_allclose(decays[:K], exact_decay[:K], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(holds[:K], exact_hold[:K], rtol=0, atol=1e-15)
+    assert np.all(exact_decay[K:] <= decays[-1] * (1 + 1e-12))
+    assert np.all(exact_hold[K:] <= holds[-1])
+    assert max(1.0, eps0) * decays[-1] <= 1e-16 or K >= 250_000
+    # The estimator indexes the tables by its step counter, clipped to the tails.
     est = BatchEstimator(model, 1)
-    est.steps[:] = len(table) + 10**6
-    assert est.barrier_bound()[0] == pytest.approx(tail, abs=0.0)
+    est.steps[:] = K + 10**6
+    assert est.barrier_bound()[0] == pytest.approx(eps0 * decays[-1] + holds[-1], abs=0.0)
+
+
+def test_each_episode_may_bring_its_own_initial_error_bound(paper_certificate: Certificate) -> None:
+    """A start the user set has a known ``‖x(0)‖_c``: that env's ``ε̄0`` is that norm."""
+    model = EstimatorModel.build(paper_certificate, 0.02, eps0_bound=0.0)
+    est = BatchEstimator(model, 3)
+    est.reset(np.array([True, True, True]), np.array([0.0, 0.4, 1.0]))
+    np.testing.assert_allclose(est.barrier_bound(), [0.0, 0.4, 1.0] + model.foh_table[0] - 1.0)
+    est.reset(np.array([False, True, False]))  # back to the model's own bound
+    assert est.eps0.tolist() == [0.0, 0.0, 1.0]
+    with pytest.raises(ShieldConfigError, match="eps0 must lie in"):
+        est.reset(None, 1.5)

@@ -431,10 +431,28 @@ def test_a_start_outside_the_certified_set_is_refused_before_the_env_resets(vect
         env.reset(seed=0, options={"state": bad})
 
 
-def test_a_start_above_the_initial_error_bound_is_refused() -> None:
+@pytest.mark.parametrize("declared", [0.0, 0.5, 1.0])
+def test_a_start_set_by_the_user_brings_its_own_initial_error_bound(declared: float) -> None:
+    """``B̂ ≥ B`` from the first sample on, against the true state, whatever ε̄0 was declared."""
     env = BarrierShield(
-        gym.make("SafeExo-v0"), interface=_declared(reset_state_key="state"), eps0_bound=0.5
+        gym.make("SafeExo-v0", reference="paper"),
+        interface=_declared(reset_state_key="state", starts_at_rest=True),
+        eps0_bound=declared,
     )
-    with pytest.raises(InvalidStateError, match=r"eps0_bound=0\.5"):
-        env.reset(seed=0, options={"state": np.array([0.0, 6.0])})
-    env.reset(seed=0, options={"state": np.array([0.0, 1.0])})
+    x0 = np.array([0.2, 6.0])
+    obs, info = env.reset(seed=0, options={"state": x0})
+    norm0 = float(env.certificate.norm(x0))
+    assert info["shield"]["B_hat"] == pytest.approx(max(declared, norm0) - 1.0, abs=1e-12)
+    for _ in range(300):  # the unsafe tracker asks for |y| > 1: the shield must hold
+        obs, _, _, _, info = env.step(tracker(obs))
+        B = float(env.certificate.norm(info["privileged"]["x"])) - 1.0
+        assert info["shield"]["B_hat"] >= B - 1e-9 and info["cost"] == 0.0
+
+
+def test_an_env_that_starts_at_rest_gets_a_zero_initial_error_bound() -> None:
+    env = BarrierShield(gym.make("SafeExo-v0"), interface=_declared(starts_at_rest=True))
+    assert env.core.model.eps0_bound == 0.0
+    _, info = env.reset(seed=0)
+    assert info["shield"]["B_hat"] == pytest.approx(-1.0, abs=1e-12)
+    assert not info["shield"]["active"]  # B̂(0) = −1: control is the learner's from the start
+    assert BarrierShield(gym.make("SafeExo-v0"), interface=_declared()).core.model.eps0_bound == 1.0
