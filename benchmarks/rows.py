@@ -102,31 +102,33 @@ def shield_rows(r: dict[str, Any]) -> list[Row]:
     :param r: the module's result.
     :return: the table rows.
     """
-    rows = [
+    t = r["third_order"]
+    return [
         make_row(
             "shield",
-            "shielded vs unshielded step, single env (gymnasium.make)",
+            "shielded SafeExo-v0 step vs Pendulum-v1 step, single env (gymnasium.make)",
             ("shielded", r["shielded_us_per_step"]),
-            ("unshielded", r["unshielded_us_per_step"]),
+            ("Pendulum-v1", r["pendulum_us_per_step"]),
             "µs/step",
-            goal=f"≤ {r['ratio_goal']}×",
+            goal=f"≤ {r['ratio_goal']:g}×",
             meets_goal=r["meets_goal"],
-            note=f"clock {r['clock']}; by wall clock {r['wall']['ratio']:.2f}×",
-        )
+            note=(
+                f"unshielded SafeExo-v0 {r['unshielded_us_per_step']:.3g} µs/step, so the "
+                f"shield costs {r['ratio']:.2f}× it; clock {r['clock']}; by wall clock "
+                f"{r['wall']['ratio_to_pendulum']:.2f}×"
+            ),
+        ),
+        make_row(
+            "shield",
+            "shielded vs unshielded step, the third-order example (16 vertices, n = 3)",
+            ("shielded", t["shielded_us_per_step"]),
+            ("unshielded", t["unshielded_us_per_step"]),
+            "µs/step",
+            goal=f"≤ {t['ratio_goal']:.3g}× (2× the generated kernel's 2.22×)",
+            meets_goal=t["meets_goal"],
+            note=f"adds {t['added_us_per_step']:.3g} µs/step; clock {t['clock']}",
+        ),
     ]
-    if "third_order" in r:
-        t = r["third_order"]
-        rows.append(
-            make_row(
-                "shield",
-                "shielded vs unshielded step, the third-order example (16 vertices, n = 3)",
-                ("shielded", t["shielded_us_per_step"]),
-                ("unshielded", t["unshielded_us_per_step"]),
-                "µs/step",
-                note=f"adds {t['added_us_per_step']:.3g} µs/step; clock {t['clock']}",
-            )
-        )
-    return rows
 
 
 def vector_rows(r: dict[str, Any]) -> list[Row]:

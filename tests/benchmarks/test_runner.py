@@ -67,16 +67,19 @@ def test_quick_shield_run_writes_json_and_markdown(tmp_path: Path) -> None:
         assert _positive(un) and _positive(sh)
         assert figures["ratio"] == pytest.approx(sh / un, rel=1e-12)
         assert figures["added_us_per_step"] == pytest.approx(sh - un, rel=1e-12)
+        pend = figures["pendulum_us_per_step"]
+        assert _positive(pend)
+        assert figures["ratio_to_pendulum"] == pytest.approx(sh / pend, rel=1e-12)
     # Medians of the per-block samples, each arm measured in every repeat.
-    for arm in ("unshielded", "shielded"):
+    for arm in ("pendulum", "unshielded", "shielded"):
         samples = res["samples_us"]["cpu"][arm]
         assert len(samples) == TINY.repeats and all(_positive(x) for x in samples)
         assert res[f"{arm}_us_per_step"] == pytest.approx(float(np.median(samples)))
-    assert res["meets_goal"] == (res["ratio"] <= res["ratio_goal"])
+    assert res["meets_goal"] == (res["ratio_to_pendulum"] <= res["ratio_goal"])
 
     row, reuse_row = report["table"]
     assert row["suite"] == reuse_row["suite"] == "shield"
-    assert row["a"] == res["shielded_us_per_step"] and row["b"] == res["unshielded_us_per_step"]
+    assert row["a"] == res["shielded_us_per_step"] and row["b"] == res["pendulum_us_per_step"]
     assert row["ratio"] == pytest.approx(row["a"] / row["b"], rel=1e-12)
     reuse = res["third_order"]  # the "shield your own env" example, measured alike
     assert (reuse_row["a"], reuse_row["b"]) == (
@@ -84,6 +87,7 @@ def test_quick_shield_run_writes_json_and_markdown(tmp_path: Path) -> None:
         reuse["unshielded_us_per_step"],
     )
     assert len(reuse["samples_us"]["cpu"]["shielded"]) == TINY.repeats
+    assert reuse["meets_goal"] == (reuse["ratio"] <= reuse["ratio_goal"])
 
     assert "| benchmark | measurement | A | B | A / B | goal | note |" in md
     assert f"{row['ratio']:.3g}×" in md
@@ -103,9 +107,11 @@ def test_vector_rows_have_one_entry_per_size_with_consistent_ratios(tmp_path: Pa
         assert c["added_us_per_env_step"] == pytest.approx(sh - env, rel=1e-12)
         assert row["ratio"] == pytest.approx(sh / env, rel=1e-12)
     goal = report["suites"]["vector"]["result"]["goal"]
-    at_64 = next(c for c in cases if c["num_envs"] == 64)
-    assert goal["added_us_per_env_step"] == at_64["added_us_per_env_step"]
-    assert [r["goal"] is not None for r in report["table"]] == [n == 64 for n in (1, 8, 64, 512)]
+    at_goal = next(c for c in cases if c["num_envs"] == bench_shield.VECTOR_GOAL_N)
+    assert goal["added_us_per_env_step"] == at_goal["added_us_per_env_step"]
+    assert [r["goal"] is not None for r in report["table"]] == [
+        n == bench_shield.VECTOR_GOAL_N for n in bench_shield.VECTOR_SIZES
+    ]
 
 
 def test_a_failing_suite_is_recorded_and_the_next_still_runs(
