@@ -214,11 +214,13 @@ class ShieldCore:
         if not backup.any():
             return Decision(proposed, valid, backup, proposed, u_proposed, self._none)
         # The backup is sent in the env's action type and applied as sent.
-        cert = self.certificate
-        force = np.clip(cert.k * self.y, -cert.u_max, cert.u_max)
-        action = np.clip(amap.to_action(force), *self.action_bounds).astype(self.action_dtype)
-        applied = np.where(backup, action.astype(float), proposed)
-        u = np.where(backup, amap.to_u(applied), u_proposed)
+        # np.minimum/np.maximum: np.clip's Python wrapper costs more than the clipping here.
+        cert, (low, high) = self.certificate, self.action_bounds
+        force = np.minimum(np.maximum(cert.k * self.y, -cert.u_max), cert.u_max)
+        action = np.minimum(np.maximum(amap.to_action(force), low), high)
+        action = action.astype(self.action_dtype).astype(float)
+        applied = np.where(backup, action, proposed)
+        u = np.where(backup, amap.to_u(action), u_proposed)
         overridden = backup & ~(valid & (u == u_proposed))  # NaN == NaN is False
         return Decision(proposed, valid, backup, applied, u, overridden)
 
