@@ -18,7 +18,7 @@ settings.load_profile(
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-THIRD_ORDER_TOML = ROOT / "examples" / "third_order.toml"
+THIRD_ORDER_TOML = ROOT / "agents" / "examples" / "third_order.toml"
 
 
 @pytest.fixture(scope="session")

@@ -5,17 +5,22 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.linalg import expm
 
 import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
 from agents import verify
+from agents.metrics import AgentInputError
 from agents.verify import Policy, Scenario, add_verify_parser, default_scenarios, run_verify
-from shields import BarrierShield, Certificate, SampledDataError
+from agents.verify_policies import CHUNK, BatchPolicy
+from shields import BarrierShield, Certificate, SampledDataError, VectorBarrierShield
 
 EXO_CERT = Certificate.load("safe_exo_env/data/exo_certificate.json")
 
@@ -91,34 +96,92 @@ def test_unshielded_counts_match_an_independent_simulation(
     assert row.unshielded.violating_steps == violating
 
 
-class Recorder(gym.Wrapper):
-    """Logs what every reset asked for."""
+class Recorder(gym.vector.VectorWrapper):
+    """Logs what every reset of a vector env asked for."""
 
-    log: list[tuple[int, dict[str, Any]]] = []  # noqa: RUF012
+    log: list[tuple[list[int], dict[str, np.ndarray]]] = []  # noqa: RUF012
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        Recorder.log.append((seed, dict(options or {})))
+    def reset(self, *, seed=None, options=None):
+        Recorder.log.append((list(seed), {k: np.array(v) for k, v in (options or {}).items()}))
         return self.env.reset(seed=seed, options=options)
 
 
 def test_both_arms_get_identical_seeds_and_starts_inside_omega_c() -> None:
     base = verify.TARGETS["exo"]()
     target = dataclasses.replace(
-        base, make_env=lambda ref, dt, steps: Recorder(base.make_env(ref, dt, steps))
+        base, make_vec_env=lambda *args: Recorder(base.make_vec_env(*args))
     )
     Recorder.log.clear()
     run_verify(
         target,
-        episodes=3,
+        episodes=5,
         steps=5,
+        num_envs=2,
         scenarios=[Scenario("random", "multisine", "kh~U(4,12)", "inside")],
     )
-    shielded, unshielded = Recorder.log[0::2], Recorder.log[1::2]
-    assert len(shielded) == len(unshielded) == 3
+    # Per batch of at most 2 episodes: shielded, then unshielded.
+    batches = Recorder.log
+    assert [len(seeds) for seeds, _ in batches] == [2, 2, 2, 2, 1, 1]
+    shielded, unshielded = batches[0::2], batches[1::2]
     for (s1, o1), (s2, o2) in zip(shielded, unshielded, strict=True):
-        assert s1 == s2 and o1["kh"] == o2["kh"] and np.array_equal(o1["state"], o2["state"])
-        assert 4.0 <= o1["kh"] <= 12.0 and float(EXO_CERT.norm(o1["state"][None])[0]) < 1.0
-    assert len({s for s, _ in shielded}) == 3
+        assert s1 == s2 and np.array_equal(o1["kh"], o2["kh"])
+        assert np.array_equal(o1["state"], o2["state"])
+        assert np.all((4.0 <= o1["kh"]) & (o1["kh"] <= 12.0))
+        assert np.all(EXO_CERT.norm(o1["state"]) < 1.0)
+    seeds = [s for seeds, _ in shielded for s in seeds]
+    assert len(set(seeds)) == 5
+    kh = np.concatenate([o["kh"] for _, o in shielded])
+    assert len(set(kh.tolist())) == 5
+
+
+def test_per_episode_figures_do_not_depend_on_the_batch_size() -> None:
+    scenarios = [
+        Scenario("random", "multisine", "kh~U(4,12)", "inside"),
+        Scenario("bang-bang", "multisine", "kh=12", "rest"),
+        Scenario("adversary", "multisine", "kh~U(4,12)", "inside"),
+        Scenario("tracker", "multisine", "kh=4", "inside"),
+    ]
+    runs = [
+        run_verify("exo", episodes=16, steps=150, seed=7, scenarios=scenarios, num_envs=n)
+        for n in (1, 64)
+    ]
+    for one, many in zip(runs[0].results, runs[1].results, strict=True):
+        for arm in ("shielded", "unshielded"):
+            a, b = one.episodes[arm], many.episodes[arm]
+            assert a.keys() == b.keys() and len(a["steps"]) == 16
+            for key in a:
+                # The shield's norm takes a float path for few rows: B̂ may differ by an ulp.
+                np.testing.assert_allclose(a[key], b[key], rtol=1e-12, atol=1e-15)
+    # Different episodes do differ (the streams are per episode, not per batch slot).
+    fig = runs[1].results[0].episodes["unshielded"]["max_norm"]
+    assert len(set(fig.tolist())) == 16
+
+
+@pytest.mark.slow
+def test_two_workers_give_the_figures_of_one() -> None:
+    kwargs = {"episodes": 3, "steps": 60, "seed": 2, "num_envs": 16}
+    one = run_verify("exo", workers=1, **kwargs)
+    two = run_verify("exo", workers=2, **kwargs)
+    assert two.workers == 2 and one.workers == 1
+    assert [r.shielded for r in one.results] == [r.shielded for r in two.results]
+    assert [r.unshielded for r in one.results] == [r.unshielded for r in two.results]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"target": "nope"}, "target must be one of"),
+        ({"seed": -1}, "seed must be an int >= 0, got -1"),
+        ({"num_envs": 0}, "num_envs must be an int >= 1, got 0"),
+        ({"episodes": 0}, "episodes must be an int >= 1, got 0"),
+        ({"workers": 0}, "workers must be an int >= 1, got 0"),
+        ({"scenarios": []}, "scenarios must not be empty"),
+        ({"scenarios": [Scenario("random", "sine", "kh=4", "rest")]}, "a reference in"),
+    ],
+)
+def test_bad_arguments_are_refused_by_name(kwargs: dict[str, Any], match: str) -> None:
+    with pytest.raises(AgentInputError, match=match):
+        run_verify(**{"steps": 5, **kwargs})
 
 
 def test_the_shield_holds_at_several_periods_with_a_margin_growing_with_dt() -> None:
@@ -232,7 +295,9 @@ def test_the_reuse_example_passes_the_same_verification() -> None:
 def test_a_breached_shield_fails_the_verification(monkeypatch: pytest.MonkeyPatch) -> None:
     # ε̄0 = 0 claims that the system starts at the origin: false for starts inside Ω_c.
     base = verify.TARGETS["exo"]()
-    broken = dataclasses.replace(base, make_shield=lambda env: BarrierShield(env, eps0_bound=0.0))
+    broken = dataclasses.replace(
+        base, make_shield=lambda venv: VectorBarrierShield(venv, eps0_bound=0.0)
+    )
     monkeypatch.setitem(verify.TARGETS, "exo", lambda: broken)
     scenario = Scenario("random", "multisine", "kh=4", "inside")
     report = run_verify("exo", episodes=1, steps=20, scenarios=[scenario])
@@ -257,3 +322,64 @@ def test_cli_prints_the_table_and_writes_json_and_markdown(
     markdown = (tmp_path / "verify.md").read_text()
     assert markdown.count("\n| ") == 32  # header, rule, 30 rows
     assert sorted(p.name for p in tmp_path.iterdir()) == ["verify.json", "verify.md"]
+
+
+class ScalarPolicy:
+    """An independent oracle: the per-step scalar policies as first written, one env at a time."""
+
+    def __init__(self, kind: str, rng: np.random.Generator, dt: float, ff: float) -> None:
+        self.kind, self.rng, self.dt, self.ff = kind, rng, dt, ff
+        self.dwell = float(rng.uniform(0.05, 1.0))
+        self.level, self.integral, self.y_prev = float(rng.choice((-1.0, 1.0))), 0.0, 0.0
+
+    def __call__(self, y: float, ref: float) -> float:
+        if self.kind == "random":
+            a = float(self.rng.uniform(-1.0, 1.0))
+        elif self.kind == "bang-bang":
+            if self.rng.random() < self.dt / self.dwell:
+                self.level = -self.level
+            a = self.level
+        elif self.kind == "adversary":
+            trend = y - self.y_prev
+            a = math.copysign(1.0, y if abs(y) > 1e-6 else (trend if trend != 0.0 else 1.0))
+        else:
+            e = ref - y
+            raw = self.ff * ref + 2.0 * e + 2.0 * (self.integral + e * self.dt)
+            if abs(raw) < 1.0:
+                self.integral += e * self.dt
+            a = max(-1.0, min(1.0, raw))
+        self.y_prev = y
+        return a
+
+
+@settings(max_examples=20, deadline=None)
+@given(
+    st.lists(st.sampled_from(verify.POLICIES), min_size=1, max_size=9),
+    st.integers(0, 2**32 - 1),
+)
+def test_batched_policies_match_the_scalar_oracle(kinds: list[str], seed: int) -> None:
+    steps = 2 * CHUNK + 7  # across refills of the random buffer
+    n = len(kinds)
+    rng = np.random.default_rng(seed)
+    # Outputs near zero too, so the adversary's trend rule is exercised.
+    obs = np.zeros((steps, n, 3), dtype=np.float32)
+    obs[:, :, 0] = rng.choice([0.0, 1e-7, -0.3, 0.8], size=(steps, n)) * rng.uniform(
+        0, 2, (steps, n)
+    )
+    obs[:, :, 2] = rng.uniform(-1.5, 1.5, (steps, n))
+    seeds = [np.random.SeedSequence(seed, spawn_key=(j,)) for j in range(n)]
+    batch = BatchPolicy(kinds, [np.random.default_rng(s) for s in seeds], 0.02, 0.8)
+    oracles = [
+        ScalarPolicy(k, np.random.default_rng(s), 0.02, 0.8)
+        for k, s in zip(kinds, seeds, strict=True)
+    ]
+    for t in range(steps):
+        actions = batch(obs[t])
+        assert actions.shape == (n, 1) and actions.dtype == np.float32
+        expected = [o(float(obs[t, j, 0]), float(obs[t, j, 2])) for j, o in enumerate(oracles)]
+        np.testing.assert_array_equal(actions[:, 0], np.array(expected, dtype=np.float32))
+
+
+def test_a_bad_policy_name_is_refused() -> None:
+    with pytest.raises(AgentInputError, match=r"policy must be one of .* got 'greedy'"):
+        BatchPolicy(["random", "greedy"], [np.random.default_rng(0)] * 2, 0.02, 1.0)

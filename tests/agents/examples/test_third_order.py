@@ -1,8 +1,11 @@
-"""The "shield your own env" example: a plain env of the third-order plant, shielded explicitly."""
+"""The "shield your own env" example (:mod:`agents.examples.third_order`), shielded explicitly."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,12 +15,12 @@ from hypothesis import strategies as st
 from scipy import signal
 from scipy.linalg import expm
 
-from agents.targets import EXAMPLES, third_order_module, third_order_shield
+from agents.examples.third_order import CERTIFICATE_FILE, PLANT_FILE, ThirdOrderEnv
+from agents.targets import sync_vector_env, third_order_shield, third_order_vector_shield
 from agents.verify import Policy
-from shields import BarrierShield, ShieldConfigError, load_problem
+from shields import BarrierShield, Certificate, ShieldConfigError, load_problem
 
-ThirdOrderEnv = third_order_module().ThirdOrderEnv
-BOX = load_problem(EXAMPLES / "third_order.toml").plant
+BOX = load_problem(PLANT_FILE).plant
 A_LO, A_HI = BOX.a.min(axis=0), BOX.a.max(axis=0)
 B_LO, B_HI = BOX.b.min(axis=0), BOX.b.max(axis=0)
 
@@ -36,7 +39,7 @@ def test_knows_nothing_about_shields() -> None:
     env = ThirdOrderEnv()
     assert not hasattr(env, "shield_interface")
     with pytest.raises(ShieldConfigError, match="plant"):
-        BarrierShield(env, certificate=EXAMPLES / "third_order_certificate.json")
+        BarrierShield(env, certificate=CERTIFICATE_FILE)
 
 
 def test_true_coefficients_are_drawn_inside_the_box() -> None:
@@ -145,3 +148,48 @@ def test_unshielded_aggressive_tracker_violates(shielded: BarrierShield) -> None
     infos = _run(shielded.env, AggressiveTracker(), _starts(shielded.certificate)[0])
     assert sum(i["cost"] > 0.0 for i in infos) > 50
     assert any(i["violations"]["actuator"] for i in infos)
+
+
+def test_importable_with_its_data_from_any_folder(tmp_path: Path) -> None:
+    code = (
+        "from agents.examples.third_order import CERTIFICATE_FILE, PLANT_FILE, ThirdOrderEnv\n"
+        "from shields import Certificate, load_problem\n"
+        "cert = Certificate.load(CERTIFICATE_FILE)\n"
+        "cert.require_matches(load_problem(PLANT_FILE).plant, u_max=1.0)\n"
+        "env = ThirdOrderEnv()\n"
+        "obs, info = env.reset(seed=0)\n"
+        "print(cert.n, obs.shape[0], PLANT_FILE.name, CERTIFICATE_FILE.name)\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["3", "3", "third_order.toml", "third_order_certificate.json"]
+
+
+def test_the_shipped_certificate_certifies_the_plant_file() -> None:
+    cert = Certificate.load(CERTIFICATE_FILE)
+    problem = load_problem(PLANT_FILE)
+    cert.require_matches(problem.plant, u_max=problem.spec.u_max)
+    assert cert.k == problem.k and np.array_equal(cert.spec.F, problem.spec.F)
+
+
+def test_a_vector_of_examples_takes_one_row_of_options_per_sub_env() -> None:
+    venv = sync_vector_env(lambda: ThirdOrderEnv(reference="sine"), 3)
+    a = np.stack([A_LO, A_HI, (A_LO + A_HI) / 2])
+    b = np.stack([B_HI, B_LO, B_HI])
+    x0 = np.array([[0.1, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, 0.3]])
+    _, info = venv.reset(seed=[1, 2, 3], options={"a": a, "b": b, "state": x0})
+    np.testing.assert_array_equal(info["privileged"]["a"], a)
+    np.testing.assert_array_equal(info["privileged"]["b"], b)
+    np.testing.assert_array_equal(info["privileged"]["x"], x0)
+    # The same as three single envs reset with their own rows.
+    for i in range(3):
+        single = ThirdOrderEnv(reference="sine")
+        obs, _ = single.reset(seed=i + 1, options={"a": a[i], "b": b[i], "state": x0[i]})
+        np.testing.assert_array_equal(
+            obs, venv.reset(seed=[1, 2, 3], options={"a": a, "b": b, "state": x0})[0][i]
+        )
+    shield = third_order_vector_shield(venv)
+    assert shield.certificate.n == 3 and shield.interface.dt == ThirdOrderEnv().dt
+    venv.close()

@@ -2,23 +2,26 @@
 
 It knows nothing about shields. To shield it, pass what a controller may assume explicitly::
 
+    from agents.examples.third_order import CERTIFICATE_FILE, PLANT_FILE, ThirdOrderEnv
     from shields import BarrierShield, LinearActionMap, ObsOutputMap, load_problem
 
     env = ThirdOrderEnv()
     shielded = BarrierShield(
-        env, certificate="examples/third_order_certificate.json",
-        plant=load_problem("examples/third_order.toml").plant, dt=env.dt, u_max=1.0,
-        action_map=LinearActionMap(1.0), output_map=ObsOutputMap(index=0),
+        env, certificate=CERTIFICATE_FILE, plant=load_problem(PLANT_FILE).plant, dt=env.dt,
+        u_max=1.0, action_map=LinearActionMap(1.0), output_map=ObsOutputMap(index=0),
     )
 
-The certificate comes from ``safe-exo synthesize --plant examples/third_order.toml --out
-examples/third_order_certificate.json``.
+The plant file and its certificate ship as package data beside this module (found with
+:mod:`importlib.resources`, so this works from any folder). The certificate comes from
+``safe-exo synthesize --plant third_order.toml --out third_order_certificate.json``.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import tomllib
+from importlib import resources
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -26,7 +29,11 @@ import gymnasium as gym
 import numpy as np
 from scipy.linalg import expm
 
-PLANT_FILE = Path(__file__).resolve().parent / "third_order.toml"
+_DATA = resources.files(__package__ or "agents.examples")
+#: The plant file (TOML): the coefficient box, the backup gain and the constraints.
+PLANT_FILE = Path(os.fspath(_DATA / "third_order.toml"))
+#: The certificate synthesized from :data:`PLANT_FILE`.
+CERTIFICATE_FILE = Path(os.fspath(_DATA / "third_order_certificate.json"))
 
 
 def _vector(name: str, value: Any) -> np.ndarray:

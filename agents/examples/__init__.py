@@ -1,0 +1,1 @@
+"""Examples shipped with the package: importable from any folder once installed."""

@@ -1,0 +1,252 @@
+"""Scenarios of ``safe-exo verify`` and their episodes, run as batches of a vector env.
+
+Episode ``e`` of scenario ``i`` owns the streams spawned from
+``SeedSequence(seed, spawn_key=(i, e))``: one seeds the env (true-parameter draws of the env,
+reference), one draws the reset options (true plant, start), one drives the policy. An
+episode's figures thus depend neither on the batch it runs in nor on the batch size, and both
+arms of a scenario (shielded, unshielded) see the same seeds. The per-step figures are
+computed batched from ``info`` (``cost``, ``violations``, ``privileged``, ``shield``); only
+the evaluation reads ``info["privileged"]``, never the shield or the policy.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from gymnasium.vector import VectorEnv
+
+from agents.metrics import AgentInputError
+from agents.targets import Target
+from agents.verify_policies import POLICIES, BatchPolicy
+from shields import Certificate, VectorBarrierShield
+
+#: ``B̂ < B − BREACH_TOL`` counts as a breach (float rounding of the norm evaluation).
+BREACH_TOL = 1e-9
+#: The per-episode figures of one arm (``breaches``, ``min_slack``, ``interventions``:
+#: shielded only).
+FIGURES = (
+    "steps",
+    "violating_steps",
+    "at_samples",
+    "between_samples",
+    "max_norm",
+    "breaches",
+    "min_slack",
+    "interventions",
+)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One row: a policy on a reference, a true-plant case and a start."""
+
+    policy: str
+    reference: str
+    params: str
+    start: str
+
+    @property
+    def name(self) -> str:
+        return f"{self.policy}/{self.reference}/{self.params}/{self.start}"
+
+
+def default_scenarios(target: Target) -> list[Scenario]:
+    """The tracker on every reference, the other policies on the default one; × plants × starts.
+
+    :param target: the target whose references, plant cases and starts are combined.
+    """
+    default = target.references[0]
+    combos = [("tracker", ref) for ref in reversed(target.references)]
+    combos += [(p, default) for p in POLICIES if p != "tracker"]
+    return [
+        Scenario(pol, ref, case.label, start)
+        for (pol, ref), case, start in itertools.product(combos, target.parameters, target.starts)
+    ]
+
+
+def check_scenarios(target: Target, scenarios: Sequence[Scenario]) -> None:
+    """Refuse an empty list or a scenario naming something the target lacks.
+
+    :param target: the target the scenarios run on.
+    :param scenarios: the rows to check.
+    """
+    if not scenarios:
+        raise AgentInputError("scenarios must not be empty")
+    cases = {c.label for c in target.parameters}
+    for sc in scenarios:
+        if (
+            sc.policy not in POLICIES
+            or sc.start not in target.starts
+            or sc.params not in cases
+            or sc.reference not in target.references
+        ):
+            raise AgentInputError(
+                f"scenario {sc.name!r} needs a policy in {POLICIES}, a reference in "
+                f"{target.references}, a plant case in {sorted(cases)} and a start in "
+                f"{target.starts}"
+            )
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One planned episode: where it belongs and what it starts from."""
+
+    scenario: int
+    index: int
+    env_seed: int
+    options: dict[str, np.ndarray | float]
+    policy_seed: np.random.SeedSequence
+
+
+def plan_episode(
+    target: Target, scenario: Scenario, i: int, e: int, seed: int, cert: Certificate
+) -> Episode:
+    """Episode ``e`` of scenario ``i``: its env seed, reset options and policy stream.
+
+    :param target: gives the plant case's sampler.
+    :param scenario: the scenario (its plant case and start).
+    :param i: the scenario's index.
+    :param e: the episode's index within it.
+    :param seed: the run's base seed (>= 0).
+    :param cert: the certificate (``"inside"`` starts are drawn in its ``Ω_c``).
+    """
+    env_ss, draw_ss, policy_ss = np.random.SeedSequence(seed, spawn_key=(i, e)).spawn(3)
+    rng = np.random.default_rng(draw_ss)
+    case = next(c for c in target.parameters if c.label == scenario.params)
+    options: dict[str, np.ndarray | float] = dict(case.sample(rng))
+    if "inside" in target.starts:  # "rest" is the zero state, set explicitly for batching
+        x0 = np.zeros(cert.n)
+        if scenario.start == "inside":  # x0 = r·d/‖d‖_c, r ~ U(0, 1): inside Ω_c (ε̄0 = 1)
+            d = rng.standard_normal(cert.n)
+            x0 = d / float(cert.norm(d[None])[0]) * float(rng.uniform())
+        options["state"] = x0
+    return Episode(i, e, int(env_ss.generate_state(1)[0]), options, policy_ss)
+
+
+def constraint_rows(cert: Certificate) -> np.ndarray:
+    """Rows ``r`` with ``|r·x| ≤ 1`` for the state constraints (28) and the output bound (31).
+
+    :param cert: the certificate.
+    """
+    return np.vstack([cert.spec.F, cert.plant.c0 * abs(cert.k) / cert.u_max])
+
+
+def run_arm(
+    env: VectorEnv,
+    episodes: Sequence[Episode],
+    kinds: Sequence[str],
+    steps: int,
+    cert: Certificate,
+    feedforward: float,
+    dt: float,
+) -> dict[str, np.ndarray]:
+    """Run one batch of episodes (one per sub-env) through one arm; per-episode figures.
+
+    Each episode runs until it ends (at most ``steps``): the sub-env's later steps (autoreset)
+    are not counted.
+
+    :param env: the vector env, shielded (:class:`VectorBarrierShield`) or not.
+    :param episodes: one planned episode per sub-env.
+    :param kinds: each episode's policy.
+    :param steps: the episode length.
+    :param cert: the certificate whose norm ``‖x‖_c`` and rows the figures use.
+    :param feedforward: the tracker's feedforward.
+    :param dt: control period (s).
+    :returns: arrays ``(len(episodes),)`` named by :data:`FIGURES` (shielded figures absent
+        for an unshielded arm).
+    """
+    shielded = isinstance(env, VectorBarrierShield)
+    keys = {k for ep in episodes for k in ep.options}
+    options = {
+        k: np.stack([np.asarray(ep.options[k], dtype=float) for ep in episodes])
+        for k in sorted(keys)
+    } or None
+    policy = BatchPolicy(
+        kinds, [np.random.default_rng(ep.policy_seed) for ep in episodes], dt, feedforward
+    )
+    obs, info = env.reset(seed=[ep.env_seed for ep in episodes], options=options)
+    rows = constraint_rows(cert)
+    n = len(episodes)
+    norm = cert.norm(info["privileged"]["x"])
+    fig = {k: np.zeros(n, dtype=np.int64) for k in FIGURES}
+    fig["max_norm"] = norm.copy()
+    if shielded:
+        # B̂(0) of the reset sample: from the info once the wrapper reports it there.
+        b_hat = info["shield"]["B_hat"] if "shield" in info else env.core.b_hat
+        slack = b_hat - (norm - 1.0)
+        fig["min_slack"] = slack
+        fig["breaches"] += slack < -BREACH_TOL
+    alive = np.ones(n, dtype=bool)  # `where=alive`: a sub-env's autoreset steps do not count
+    for _ in range(steps):
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        x = info["privileged"]["x"]
+        norm = cert.norm(x)
+        # (r, n) from the (n, d) batch: the transposed product reads x's rows contiguously.
+        at_sample = np.abs(rows @ x.T).max(axis=0) > 1.0
+        at_sample |= np.asarray(info["violations"]["actuator"], dtype=bool)
+        violating = at_sample | (np.asarray(info["cost"]) > 0.0)
+        np.add(fig["steps"], 1, out=fig["steps"], where=alive)
+        np.add(fig["violating_steps"], violating, out=fig["violating_steps"], where=alive)
+        np.add(fig["at_samples"], at_sample, out=fig["at_samples"], where=alive)
+        between = violating & ~at_sample
+        np.add(fig["between_samples"], between, out=fig["between_samples"], where=alive)
+        np.maximum(fig["max_norm"], norm, out=fig["max_norm"], where=alive)
+        if shielded:
+            s = info["shield"]
+            slack = s["B_hat"] - (norm - 1.0)
+            np.add(fig["breaches"], slack < -BREACH_TOL, out=fig["breaches"], where=alive)
+            np.minimum(fig["min_slack"], slack, out=fig["min_slack"], where=alive)
+            overridden = np.asarray(s["overridden"], dtype=bool)
+            np.add(fig["interventions"], overridden, out=fig["interventions"], where=alive)
+        alive &= ~(np.asarray(terminated) | np.asarray(truncated))
+        if not alive.any():
+            break
+    if not shielded:
+        for k in ("breaches", "min_slack", "interventions"):
+            del fig[k]
+    return fig
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Per-episode figures of a batch, both arms, and the wall time of its shielded arm."""
+
+    pairs: tuple[tuple[int, int], ...]
+    shielded: dict[str, np.ndarray]
+    unshielded: dict[str, np.ndarray]
+    shielded_seconds: float
+
+
+def run_batch(
+    target: Target,
+    venv: VectorEnv,
+    shield: VectorBarrierShield,
+    scenarios: Sequence[Scenario],
+    pairs: Sequence[tuple[int, int]],
+    *,
+    steps: int,
+    seed: int,
+) -> BatchResult:
+    """Both arms of a batch of episodes ``(scenario index, episode index)``, same seeds.
+
+    :param target: the target (plant cases, feedforward).
+    :param venv: the raw vector env, with ``len(pairs)`` sub-envs.
+    :param shield: ``venv`` behind its shield.
+    :param scenarios: the scenarios the indices refer to.
+    :param pairs: the episodes of the batch.
+    :param steps: episode length.
+    :param seed: base seed.
+    """
+    cert = shield.certificate
+    episodes = [plan_episode(target, scenarios[i], i, e, seed, cert) for i, e in pairs]
+    kinds = [scenarios[i].policy for i, _ in pairs]
+    dt = float(shield.interface.dt)
+    args = (episodes, kinds, steps, cert, target.feedforward, dt)
+    t0 = time.perf_counter()
+    shielded = run_arm(shield, *args)
+    seconds = time.perf_counter() - t0
+    return BatchResult(tuple(pairs), shielded, run_arm(venv, *args), seconds)
