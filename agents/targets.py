@@ -10,8 +10,10 @@ explicitly). Another plant plugs into :func:`agents.verify.run_verify` as one mo
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from types import ModuleType
 from typing import Any
 
@@ -20,7 +22,17 @@ import numpy as np
 from gymnasium.vector import SyncVectorEnv, VectorEnv
 
 from agents.examples import third_order
-from shields import BarrierShield, LinearActionMap, ObsOutputMap, VectorBarrierShield, load_problem
+from agents.metrics import AgentInputError
+from agents.verify_policies import POLICIES
+from shields import (
+    BarrierShield,
+    Certificate,
+    LinearActionMap,
+    ObsOutputMap,
+    VectorBarrierShield,
+    load_problem,
+    synthesize,
+)
 from shields.problem import PAPER_KH_RANGE, PAPER_U_MAX
 
 #: Starts of an episode: at rest (the env's default) or drawn inside Ω_c.
@@ -49,6 +61,9 @@ class Target:
     :param feedforward: the tracker's action per unit of observed reference (inverse DC gain).
     :param episodes: default episodes per scenario.
     :param starts: the starts the env supports (``"inside"`` needs a ``"state"`` option).
+    :param policies: the policies that make sense on it (the tracker needs the reference in
+        the observation).
+    :param output_index: where the observation holds the output ``y``.
     """
 
     name: str
@@ -59,6 +74,8 @@ class Target:
     feedforward: float
     episodes: int
     starts: tuple[str, ...] = STARTS
+    policies: tuple[str, ...] = POLICIES
+    output_index: int = 0
 
 
 class RowOptions(gym.Wrapper):
@@ -185,17 +202,79 @@ def _third_order_target() -> Target:
     )
 
 
-def stack_options(rows: Sequence[dict[str, Any]]) -> dict[str, np.ndarray] | None:
-    """Per-episode reset options as one batched dict (every row must have the same keys).
+def _env_class(spec: str) -> type[gym.Env]:
+    """The class named by ``MODULE:CLASS`` (``--env``)."""
+    module, sep, name = spec.partition(":")
+    if not (sep and module and name):
+        raise AgentInputError(f"--env must be MODULE:CLASS, got {spec!r}")
+    try:
+        cls = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as exc:
+        raise AgentInputError(
+            f"--env {spec!r}: cannot import {name} from {module} ({exc})"
+        ) from None
+    if not (isinstance(cls, type) and issubclass(cls, gym.Env)):
+        raise AgentInputError(f"--env {spec!r} is not a gymnasium.Env subclass, got {cls!r}")
+    return cls
 
-    :param rows: one options dict per sub-env.
+
+def user_target(
+    plant_file: str | Path,
+    env: str,
+    *,
+    dt: float | None = None,
+    u_max: float | None = None,
+    action_scale: float = 1.0,
+    output_index: int = 0,
+    certificate: str | Path | None = None,
+) -> Target:
+    """A user's own env (``safe-exo verify --plant FILE.toml --env MODULE:CLASS``).
+
+    The env is built as ``CLASS()`` and needs nothing from the shields; it must report
+    ``info["privileged"]["x"]`` (the true state, for the evaluation only) and ``info["cost"]``.
+    Its own draws set the true plant and the start (no reset options), and the policies are
+    those that read only the output (no tracker).
+
+    :param plant_file: the plant's TOML file (:mod:`shields.problem`): the box the shield
+        assumes.
+    :param env: ``MODULE:CLASS`` of the env.
+    :param dt: control period (s); None reads the env's ``dt`` attribute.
+    :param u_max: actuator limit; None takes the plant file's.
+    :param action_scale: ``u = action_scale · action``.
+    :param output_index: ``y = obs[output_index]``.
+    :param certificate: a certificate file; None synthesizes one from the plant file.
     """
-    keys = set(rows[0]) if rows else set()
-    if any(set(r) != keys for r in rows):
-        raise ValueError(f"every episode of a batch needs the same option keys, got {rows!r}")
-    if not keys:
-        return None
-    return {k: np.stack([np.asarray(r[k], dtype=float) for r in rows]) for k in sorted(keys)}
+    problem = load_problem(plant_file)
+    cls = _env_class(env)
+    if dt is None:
+        dt = getattr(cls(), "dt", None)
+        if dt is None:
+            raise AgentInputError(f"--env {env!r} has no dt attribute: pass --dt")
+    cert = synthesize(problem) if certificate is None else Certificate.load(certificate)
+    pieces = {
+        "certificate": cert,
+        "plant": problem.plant,
+        "dt": float(dt),
+        "u_max": problem.spec.u_max if u_max is None else float(u_max),
+        "action_map": LinearActionMap(float(action_scale)),
+        "output_map": ObsOutputMap(index=int(output_index)),
+    }
+
+    def make(reference: str, dt: float | None, steps: int, num_envs: int) -> VectorEnv:
+        return sync_vector_env(lambda: gym.wrappers.TimeLimit(cls(), steps), num_envs)
+
+    return Target(
+        name=env,
+        make_vec_env=make,
+        make_shield=lambda venv: VectorBarrierShield(venv, **pieces),
+        parameters=(ParamCase("env's draw", lambda rng: {}),),
+        references=("env's",),
+        feedforward=0.0,
+        episodes=20,
+        starts=("rest",),
+        policies=tuple(p for p in POLICIES if p != "tracker"),
+        output_index=int(output_index),
+    )
 
 
 TARGETS: dict[str, Callable[[], Target]] = {"exo": _exo_target, "third-order": _third_order_target}

@@ -23,6 +23,7 @@ parameters, so other plants plug in (see :data:`agents.targets.TARGETS`).
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import multiprocessing
 import os
@@ -37,7 +38,7 @@ import numpy as np
 
 from agents.io import atomic_write_text, write_json
 from agents.metrics import AgentInputError
-from agents.targets import STARTS, TARGETS, Target
+from agents.targets import STARTS, TARGETS, Target, user_target
 from agents.verify_policies import POLICIES, Policy
 from agents.verify_report import ArmStats, ScenarioResult, VerifyReport
 from agents.verify_runner import (
@@ -117,7 +118,7 @@ def _positive_int(name: str, value: Any) -> int:
 
 
 def run_verify(
-    target: str | Target = "exo",
+    target: str | Target | Callable[[], Target] = "exo",
     *,
     episodes: int | None = None,
     steps: int = 500,
@@ -130,8 +131,9 @@ def run_verify(
 ) -> VerifyReport:
     """Run every scenario shielded and unshielded with identical seeds.
 
-    :param target: a name of :data:`TARGETS` or a :class:`Target` (a :class:`Target` object
-        runs in this process only: its factories need not pickle).
+    :param target: a name of :data:`TARGETS`, a :class:`Target` (it runs in this process
+        only: its factories need not pickle) or a picklable function returning one (built
+        again in every worker).
     :param episodes: episodes per scenario and arm (default: the target's).
     :param steps: episode length in control periods.
     :param seed: base seed (>= 0); episode ``e`` of scenario ``i`` draws from
@@ -147,7 +149,9 @@ def run_verify(
     if isinstance(target, str):
         if target not in TARGETS:
             raise AgentInputError(f"target must be one of {sorted(TARGETS)}, got {target!r}")
-        factory = TARGETS[target]
+        target = TARGETS[target]
+    if not isinstance(target, Target):
+        factory = target
         target = factory()
     episodes = _positive_int("episodes", target.episodes if episodes is None else episodes)
     steps = _positive_int("steps", steps)
@@ -264,6 +268,13 @@ def add_verify_parser(subparsers: argparse._SubParsersAction) -> None:
         help="worker processes (default: 2 on 2+ cores for 4e6 env-steps or more, else 1)",
     )
     p.add_argument("--quick", action="store_true", help="2 episodes x 250 steps")
+    own = p.add_argument_group("your own env (instead of --target)")
+    own.add_argument("--plant", type=Path, metavar="FILE.toml", help="the plant the shield assumes")
+    own.add_argument("--env", metavar="MODULE:CLASS", help="the env class, built as CLASS()")
+    own.add_argument("--u-max", type=_positive(float), help="actuator limit (the plant file's)")
+    own.add_argument("--action-scale", type=float, default=1.0, help="u = scale * action (1)")
+    own.add_argument("--output-index", type=int, default=0, help="y = obs[index] (0)")
+    own.add_argument("--certificate", type=Path, help="certificate file (default: synthesize)")
     p.add_argument("--out", type=Path, metavar="DIR", help="write verify.json and verify.md")
     p.set_defaults(handler=run_cli, func=run_cli)
 
@@ -271,18 +282,38 @@ def add_verify_parser(subparsers: argparse._SubParsersAction) -> None:
 def run_cli(args: argparse.Namespace) -> int:
     """Exit status: 0 all shielded runs clean, 1 a breach, 2 the shield refused the period.
 
+    Bad options raise :class:`AgentInputError` (``safe-exo`` prints it and exits with 2).
+
     :param args: the parsed ``verify`` options.
     """
     episodes, steps = args.episodes, args.steps
     if args.quick:
         episodes, steps = episodes or 2, min(steps, 250)
+    target: str | Callable[[], Target] = args.target
+    dt = args.dt
+    if (args.plant is None) != (args.env is None):
+        raise AgentInputError(
+            f"--plant and --env go together, got --plant {args.plant} and --env {args.env}"
+        )
+    if args.env is not None:
+        target = functools.partial(
+            user_target,
+            args.plant,
+            args.env,
+            dt=args.dt,
+            u_max=args.u_max,
+            action_scale=args.action_scale,
+            output_index=args.output_index,
+            certificate=args.certificate,
+        )
+        dt = None  # the env keeps its own period; --dt tells the shield what it is
     try:
         report = run_verify(
-            args.target,
+            target,
             episodes=episodes,
             steps=steps,
             seed=args.seed,
-            dt=args.dt,
+            dt=dt,
             num_envs=args.num_envs,
             workers=args.workers,
         )

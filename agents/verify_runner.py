@@ -15,13 +15,14 @@ import itertools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from gymnasium.vector import VectorEnv
 
 from agents.metrics import AgentInputError
 from agents.targets import Target
-from agents.verify_policies import POLICIES, BatchPolicy
+from agents.verify_policies import BatchPolicy
 from shields import Certificate, VectorBarrierShield
 
 #: ``B̂ < B − BREACH_TOL`` counts as a breach (float rounding of the norm evaluation).
@@ -60,8 +61,10 @@ def default_scenarios(target: Target) -> list[Scenario]:
     :param target: the target whose references, plant cases and starts are combined.
     """
     default = target.references[0]
-    combos = [("tracker", ref) for ref in reversed(target.references)]
-    combos += [(p, default) for p in POLICIES if p != "tracker"]
+    combos = [
+        ("tracker", ref) for ref in reversed(target.references) if "tracker" in target.policies
+    ]
+    combos += [(p, default) for p in target.policies if p != "tracker"]
     return [
         Scenario(pol, ref, case.label, start)
         for (pol, ref), case, start in itertools.product(combos, target.parameters, target.starts)
@@ -79,13 +82,13 @@ def check_scenarios(target: Target, scenarios: Sequence[Scenario]) -> None:
     cases = {c.label for c in target.parameters}
     for sc in scenarios:
         if (
-            sc.policy not in POLICIES
+            sc.policy not in target.policies
             or sc.start not in target.starts
             or sc.params not in cases
             or sc.reference not in target.references
         ):
             raise AgentInputError(
-                f"scenario {sc.name!r} needs a policy in {POLICIES}, a reference in "
+                f"scenario {sc.name!r} needs a policy in {target.policies}, a reference in "
                 f"{target.references}, a plant case in {sorted(cases)} and a start in "
                 f"{target.starts}"
             )
@@ -135,6 +138,21 @@ def constraint_rows(cert: Certificate) -> np.ndarray:
     return np.vstack([cert.spec.F, cert.plant.c0 * abs(cert.k) / cert.u_max])
 
 
+def true_state(info: dict[str, Any]) -> np.ndarray:
+    """The true states ``(num_envs, n)`` from a vector env's ``info["privileged"]["x"]``.
+
+    :param info: the vector env's info.
+    :raises AgentInputError: when the env does not report them.
+    """
+    try:
+        return np.asarray(info["privileged"]["x"], dtype=float)
+    except (KeyError, TypeError):
+        raise AgentInputError(
+            "verify needs the true state in info['privileged']['x'] (evaluation only; the "
+            f"shield never reads it), but the env's info has keys {sorted(info)}"
+        ) from None
+
+
 def run_arm(
     env: VectorEnv,
     episodes: Sequence[Episode],
@@ -143,6 +161,7 @@ def run_arm(
     cert: Certificate,
     feedforward: float,
     dt: float,
+    output_index: int = 0,
 ) -> dict[str, np.ndarray]:
     """Run one batch of episodes (one per sub-env) through one arm; per-episode figures.
 
@@ -156,6 +175,7 @@ def run_arm(
     :param cert: the certificate whose norm ``‖x‖_c`` and rows the figures use.
     :param feedforward: the tracker's feedforward.
     :param dt: control period (s).
+    :param output_index: where the observation holds the output ``y`` (for the policies).
     :returns: arrays ``(len(episodes),)`` named by :data:`FIGURES` (shielded figures absent
         for an unshielded arm).
     """
@@ -165,13 +185,12 @@ def run_arm(
         k: np.stack([np.asarray(ep.options[k], dtype=float) for ep in episodes])
         for k in sorted(keys)
     } or None
-    policy = BatchPolicy(
-        kinds, [np.random.default_rng(ep.policy_seed) for ep in episodes], dt, feedforward
-    )
+    rngs = [np.random.default_rng(ep.policy_seed) for ep in episodes]
+    policy = BatchPolicy(kinds, rngs, dt, feedforward, output_index=output_index)
     obs, info = env.reset(seed=[ep.env_seed for ep in episodes], options=options)
     rows = constraint_rows(cert)
     n = len(episodes)
-    norm = cert.norm(info["privileged"]["x"])
+    norm = cert.norm(true_state(info))
     fig = {k: np.zeros(n, dtype=np.int64) for k in FIGURES}
     fig["max_norm"] = norm.copy()
     if shielded:
@@ -183,11 +202,11 @@ def run_arm(
     alive = np.ones(n, dtype=bool)  # `where=alive`: a sub-env's autoreset steps do not count
     for _ in range(steps):
         obs, _, terminated, truncated, info = env.step(policy(obs))
-        x = info["privileged"]["x"]
+        x = true_state(info)
         norm = cert.norm(x)
         # (r, n) from the (n, d) batch: the transposed product reads x's rows contiguously.
         at_sample = np.abs(rows @ x.T).max(axis=0) > 1.0
-        at_sample |= np.asarray(info["violations"]["actuator"], dtype=bool)
+        at_sample |= np.asarray(info["violations"].get("actuator", False), dtype=bool)
         violating = at_sample | (np.asarray(info["cost"]) > 0.0)
         np.add(fig["steps"], 1, out=fig["steps"], where=alive)
         np.add(fig["violating_steps"], violating, out=fig["violating_steps"], where=alive)
@@ -245,7 +264,7 @@ def run_batch(
     episodes = [plan_episode(target, scenarios[i], i, e, seed, cert) for i, e in pairs]
     kinds = [scenarios[i].policy for i, _ in pairs]
     dt = float(shield.interface.dt)
-    args = (episodes, kinds, steps, cert, target.feedforward, dt)
+    args = (episodes, kinds, steps, cert, target.feedforward, dt, target.output_index)
     t0 = time.perf_counter()
     shielded = run_arm(shield, *args)
     seconds = time.perf_counter() - t0

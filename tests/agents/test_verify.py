@@ -17,6 +17,7 @@ from scipy.linalg import expm
 
 import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
 from agents import verify
+from agents.examples.third_order import PLANT_FILE
 from agents.metrics import AgentInputError
 from agents.verify import Policy, Scenario, add_verify_parser, default_scenarios, run_verify
 from agents.verify_policies import CHUNK, BatchPolicy
@@ -62,9 +63,10 @@ def test_reduced_verify_shielded_runs_are_clean(exo_report: verify.VerifyReport)
 
 def test_reduced_verify_same_scenarios_unshielded_violate(exo_report: verify.VerifyReport) -> None:
     dangerous = [
-        r for r in exo_report.results
+        r
+        for r in exo_report.results
         if r.scenario.policy == "adversary" or r.scenario.reference == "paper"
-    ]  # fmt: skip
+    ]
     assert len(dangerous) == 12
     for r in dangerous:
         assert r.unshielded.violating_steps > 0 and r.unshielded.max_norm > 1.0
@@ -185,8 +187,10 @@ def test_bad_arguments_are_refused_by_name(kwargs: dict[str, Any], match: str) -
 
 
 def test_the_shield_holds_at_several_periods_with_a_margin_growing_with_dt() -> None:
-    scenarios = [Scenario("tracker", "paper", "kh=12", "rest"),
-                 Scenario("adversary", "multisine", "kh=12", "inside")]  # fmt: skip
+    scenarios = [
+        Scenario("tracker", "paper", "kh=12", "rest"),
+        Scenario("adversary", "multisine", "kh=12", "inside"),
+    ]
     angle = np.linspace(0.0, 2.0 * np.pi, 2000, endpoint=False)
     d = np.column_stack([np.cos(angle), np.sin(angle)])
     ring = d / EXO_CERT.norm(d)[:, None]
@@ -383,3 +387,59 @@ def test_batched_policies_match_the_scalar_oracle(kinds: list[str], seed: int) -
 def test_a_bad_policy_name_is_refused() -> None:
     with pytest.raises(AgentInputError, match=r"policy must be one of .* got 'greedy'"):
         BatchPolicy(["random", "greedy"], [np.random.default_rng(0)] * 2, 0.02, 1.0)
+
+
+OWN_ENV = "agents.examples.third_order:ThirdOrderEnv"
+
+
+def test_cli_verifies_a_users_own_env(tmp_path, capsys: pytest.CaptureFixture) -> None:
+    argv = [
+        "--plant",
+        str(PLANT_FILE),
+        "--env",
+        OWN_ENV,
+        "--u-max",
+        "1.0",
+        "--output-index",
+        "0",
+        "--episodes",
+        "2",
+        "--steps",
+        "150",
+        "--out",
+        str(tmp_path),
+    ]
+    assert run_cli(argv) == 0
+    assert capsys.readouterr().out.strip().splitlines()[-1].startswith("PASS")
+    data = json.loads((tmp_path / "verify.json").read_text())
+    assert data["target"] == OWN_ENV and data["dt"] == 0.02
+    rows = {row["policy"]: row for row in data["scenarios"]}
+    assert set(rows) == {"random", "bang-bang", "adversary"}  # no reference to track
+    for row in rows.values():
+        assert row["shielded"]["violating_steps"] == 0 and row["shielded"]["breaches"] == 0
+        assert row["shielded"]["steps"] == 300 and row["shielded"]["max_norm"] <= 1.0
+    assert rows["adversary"]["unshielded"]["max_norm"] > 1.0
+    assert rows["adversary"]["shielded"]["interventions"] > 0
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        (["--env", "no_colon"], "--env must be MODULE:CLASS, got 'no_colon'"),
+        (["--env", "agents.examples.third_order:Nope"], "cannot import Nope"),
+        (["--env", "agents.examples.third_order:PLANT_FILE"], "not a gymnasium.Env subclass"),
+        (
+            ["--env", "gymnasium.envs.classic_control.pendulum:PendulumEnv", "--dt", "0.05"],
+            r"needs the true state in info\['privileged'\]\['x'\]",
+        ),
+    ],
+)
+def test_a_bad_own_env_is_refused_by_name(extra: list[str], match: str) -> None:
+    argv = ["--plant", str(PLANT_FILE), "--u-max", "1.0", "--episodes", "1", "--steps", "5"]
+    with pytest.raises(AgentInputError, match=match):
+        run_cli([*argv, *extra])
+
+
+def test_plant_and_env_go_together() -> None:
+    with pytest.raises(AgentInputError, match="--plant and --env go together"):
+        run_cli(["--env", OWN_ENV])
