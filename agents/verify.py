@@ -97,16 +97,16 @@ def _run_batches(
     """One worker's share: its batches in turn, one env (and shield) per reference and size."""
     if not isinstance(target, Target):
         target = target()
-    envs: dict[tuple[str, int], Any] = {}
+    key, venv, shield = None, None, None
     results = []
-    for ref, pairs in batches:
-        key = (ref, len(pairs))
-        if key not in envs:
-            venv = target.make_vec_env(ref, dt, steps, len(pairs))
-            envs[key] = (venv, target.make_shield(venv))
-        venv, shield = envs[key]
+    for ref, pairs in batches:  # grouped by reference: only the current env is kept
+        if key != (ref, len(pairs)):
+            if venv is not None:
+                venv.close()
+            key, venv = (ref, len(pairs)), target.make_vec_env(ref, dt, steps, len(pairs))
+            shield = target.make_shield(venv)
         results.append(run_batch(target, venv, shield, scenarios, pairs, steps=steps, seed=seed))
-    for venv, _ in envs.values():
+    if venv is not None:
         venv.close()
     return results
 

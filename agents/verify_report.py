@@ -178,10 +178,12 @@ class VerifyReport:
 
     def throughput(self) -> str:
         """One line: wall time and shielded env-steps per second."""
+        both = self.shielded_steps + sum(r.unshielded.steps for r in self.results)
         return (
             f"wall time {self.wall_seconds:.1f} s; shielded arm {self.shielded_steps} env-steps "
             f"at {self.shielded_steps_per_second:.3g} env-steps/s ({self.workers} worker(s), "
-            f"batches of up to {self.num_envs} envs)"
+            f"batches of up to {self.num_envs} envs); both arms {both / self.wall_seconds:.3g} "
+            "env-steps/s of wall time, set-up included"
         )
 
     def verdict(self) -> str:
