@@ -48,6 +48,7 @@ from agents.verify_runner import (
     check_scenarios,
     default_scenarios,
     run_batch,
+    select_scenarios,
 )
 from shields.errors import SampledDataError
 
@@ -127,6 +128,7 @@ def run_verify(
     scenarios: Sequence[Scenario] | None = None,
     num_envs: int = NUM_ENVS,
     workers: int | None = 1,
+    select: str | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> VerifyReport:
     """Run every scenario shielded and unshielded with identical seeds.
@@ -136,12 +138,13 @@ def run_verify(
         again in every worker).
     :param episodes: episodes per scenario and arm (default: the target's).
     :param steps: episode length in control periods.
-    :param seed: base seed (>= 0); episode ``e`` of scenario ``i`` draws from
-        ``SeedSequence(seed, spawn_key=(i, e))`` (see :mod:`agents.verify_runner`).
+    :param seed: base seed (>= 0); episode ``e`` of a scenario draws from
+        ``SeedSequence(seed, spawn_key=(crc32(name), e))`` (see :mod:`agents.verify_runner`).
     :param dt: control period (s); None keeps the env's default.
     :param scenarios: rows to run (default :func:`default_scenarios`).
     :param num_envs: sub-envs per batch (the per-episode figures do not depend on it).
     :param workers: worker processes; None picks ``min(2, cores)`` for large runs, else 1.
+    :param select: a shell pattern on the scenario names (``"adversary/*"``); None runs all.
     :param progress: called with a line after each worker's share is done.
     :raises SampledDataError: when the shield has no sound margin at ``dt``.
     """
@@ -159,6 +162,8 @@ def run_verify(
     if not (isinstance(seed, int | np.integer) and seed >= 0):
         raise AgentInputError(f"seed must be an int >= 0, got {seed!r}")
     scenarios = default_scenarios(target) if scenarios is None else list(scenarios)
+    if select is not None:
+        scenarios = select_scenarios(scenarios, select)
     check_scenarios(target, scenarios)
     t0 = time.perf_counter()
     # A one-env shield first: it refuses an unsound period before any worker starts, and its
@@ -267,6 +272,12 @@ def add_verify_parser(subparsers: argparse._SubParsersAction) -> None:
         type=_positive(int),
         help="worker processes (default: 2 on 2+ cores for 4e6 env-steps or more, else 1)",
     )
+    p.add_argument(
+        "--scenario",
+        metavar="PATTERN",
+        help="run only the scenarios whose name "
+        "policy/reference/plant/start matches, e.g. 'adversary/*'",
+    )
     p.add_argument("--quick", action="store_true", help="2 episodes x 250 steps")
     own = p.add_argument_group("your own env (instead of --target)")
     own.add_argument("--plant", type=Path, metavar="FILE.toml", help="the plant the shield assumes")
@@ -316,6 +327,7 @@ def run_cli(args: argparse.Namespace) -> int:
             dt=dt,
             num_envs=args.num_envs,
             workers=args.workers,
+            select=args.scenario,
         )
     except SampledDataError as exc:
         print(

@@ -1,18 +1,21 @@
 """Scenarios of ``safe-exo verify`` and their episodes, run as batches of a vector env.
 
-Episode ``e`` of scenario ``i`` owns the streams spawned from
-``SeedSequence(seed, spawn_key=(i, e))``: one seeds the env (true-parameter draws of the env,
-reference), one draws the reset options (true plant, start), one drives the policy. An
-episode's figures thus depend neither on the batch it runs in nor on the batch size, and both
-arms of a scenario (shielded, unshielded) see the same seeds. The per-step figures are
+Episode ``e`` of a scenario owns the streams spawned from
+``SeedSequence(seed, spawn_key=(crc32(name), e))`` (:func:`scenario_key` of the scenario's
+name): one seeds the env (true-parameter draws of the env, reference), one draws the reset
+options (true plant, start), one drives the policy. An episode's figures thus depend neither
+on the batch it runs in, nor on the batch size, nor on which other scenarios run, and both arms
+of a scenario (shielded, unshielded) see the same seeds. The per-step figures are
 computed batched from ``info`` (``cost``, ``violations``, ``privileged``, ``shield``); only
 the evaluation reads ``info["privileged"]``, never the shield or the policy.
 """
 
 from __future__ import annotations
 
+import fnmatch
 import itertools
 import time
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -105,19 +108,42 @@ class Episode:
     policy_seed: np.random.SeedSequence
 
 
+def scenario_key(scenario: Scenario) -> int:
+    """The first spawn key of a scenario's episodes: CRC-32 of its name (stable across runs).
+
+    :param scenario: the scenario.
+    """
+    return zlib.crc32(scenario.name.encode("utf-8"))
+
+
+def select_scenarios(scenarios: Sequence[Scenario], pattern: str) -> list[Scenario]:
+    """The scenarios whose name ``policy/reference/plant/start`` matches a shell pattern.
+
+    :param scenarios: the candidates.
+    :param pattern: e.g. ``"adversary/*"`` or ``"*/kh=12/inside"``.
+    :raises AgentInputError: when none matches.
+    """
+    chosen = [s for s in scenarios if fnmatch.fnmatchcase(s.name, pattern)]
+    if not chosen:
+        names = ", ".join(s.name for s in scenarios)
+        raise AgentInputError(f"--scenario {pattern!r} matches none of: {names}")
+    return chosen
+
+
 def plan_episode(
     target: Target, scenario: Scenario, i: int, e: int, seed: int, cert: Certificate
 ) -> Episode:
     """Episode ``e`` of scenario ``i``: its env seed, reset options and policy stream.
 
     :param target: gives the plant case's sampler.
-    :param scenario: the scenario (its plant case and start).
-    :param i: the scenario's index.
+    :param scenario: the scenario (its plant case and start; its name keys the streams).
+    :param i: the scenario's index in the run (bookkeeping only).
     :param e: the episode's index within it.
     :param seed: the run's base seed (>= 0).
     :param cert: the certificate (``"inside"`` starts are drawn in its ``Ω_c``).
     """
-    env_ss, draw_ss, policy_ss = np.random.SeedSequence(seed, spawn_key=(i, e)).spawn(3)
+    root = np.random.SeedSequence(seed, spawn_key=(scenario_key(scenario), e))
+    env_ss, draw_ss, policy_ss = root.spawn(3)
     rng = np.random.default_rng(draw_ss)
     case = next(c for c in target.parameters if c.label == scenario.params)
     options: dict[str, np.ndarray | float] = dict(case.sample(rng))

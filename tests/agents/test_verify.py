@@ -136,7 +136,14 @@ def test_both_arms_get_identical_seeds_and_starts_inside_omega_c() -> None:
     assert len(set(kh.tolist())) == 5
 
 
-def test_per_episode_figures_do_not_depend_on_the_batch_size() -> None:
+def _same_episodes(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None:
+    assert a.keys() == b.keys()
+    for key in a:
+        # The shield's norm takes a float path for few rows: B̂ may differ by an ulp.
+        np.testing.assert_allclose(a[key], b[key], rtol=1e-12, atol=1e-15)
+
+
+def test_per_episode_figures_do_not_depend_on_the_batch_size_or_the_other_scenarios() -> None:
     scenarios = [
         Scenario("random", "multisine", "kh~U(4,12)", "inside"),
         Scenario("bang-bang", "multisine", "kh=12", "rest"),
@@ -149,11 +156,15 @@ def test_per_episode_figures_do_not_depend_on_the_batch_size() -> None:
     ]
     for one, many in zip(runs[0].results, runs[1].results, strict=True):
         for arm in ("shielded", "unshielded"):
-            a, b = one.episodes[arm], many.episodes[arm]
-            assert a.keys() == b.keys() and len(a["steps"]) == 16
-            for key in a:
-                # The shield's norm takes a float path for few rows: B̂ may differ by an ulp.
-                np.testing.assert_allclose(a[key], b[key], rtol=1e-12, atol=1e-15)
+            assert len(one.episodes[arm]["steps"]) == 16
+            _same_episodes(one.episodes[arm], many.episodes[arm])
+    # One scenario alone (selected by name) runs the same episodes as among the others.
+    alone = run_verify(
+        "exo", episodes=16, steps=150, seed=7, scenarios=scenarios, select="adversary/*", num_envs=5
+    )
+    assert [r.scenario for r in alone.results] == [scenarios[2]]
+    for arm in ("shielded", "unshielded"):
+        _same_episodes(alone.results[0].episodes[arm], runs[1].results[2].episodes[arm])
     # Different episodes do differ (the streams are per episode, not per batch slot).
     fig = runs[1].results[0].episodes["unshielded"]["max_norm"]
     assert len(set(fig.tolist())) == 16
@@ -178,6 +189,7 @@ def test_two_workers_give_the_figures_of_one() -> None:
         ({"episodes": 0}, "episodes must be an int >= 1, got 0"),
         ({"workers": 0}, "workers must be an int >= 1, got 0"),
         ({"scenarios": []}, "scenarios must not be empty"),
+        ({"select": "greedy/*"}, "--scenario 'greedy/\\*' matches none of: tracker/paper"),
         ({"scenarios": [Scenario("random", "sine", "kh=4", "rest")]}, "a reference in"),
     ],
 )
