@@ -213,18 +213,21 @@ def run_verify(
 
 def _collect(scenarios: Sequence[Scenario], batches: Sequence[BatchResult]) -> list[ScenarioResult]:
     """Per-scenario results from the batches' per-episode figures, episodes in order."""
+    pairs = np.concatenate([np.asarray(b.pairs, dtype=np.int64).reshape(-1, 2) for b in batches])
+    order = np.lexsort((pairs[:, 1], pairs[:, 0]))  # by scenario, then episode
+    bounds = np.searchsorted(pairs[order, 0], np.arange(len(scenarios) + 1))
+    arms = {
+        arm: {
+            k: np.concatenate([getattr(b, arm)[k] for b in batches])[order]
+            for k in getattr(batches[0], arm)
+        }
+        for arm in ("shielded", "unshielded")
+    }
     results = []
     for i, sc in enumerate(scenarios):
         res = ScenarioResult(sc)
-        for arm in ("shielded", "unshielded"):
-            parts = [
-                (e, {k: v[j] for k, v in getattr(b, arm).items()})
-                for b in batches
-                for j, (si, e) in enumerate(b.pairs)
-                if si == i
-            ]
-            parts.sort(key=lambda p: p[0])
-            fig = {k: np.array([p[1][k] for p in parts]) for k in parts[0][1]}
+        for arm, figs in arms.items():
+            fig = {k: v[bounds[i] : bounds[i + 1]] for k, v in figs.items()}
             res.episodes[arm] = fig
             setattr(res, arm, ArmStats.from_episodes(fig))
         results.append(res)
