@@ -208,6 +208,7 @@ def run_verify(
         num_envs=num_envs,
         workers=workers,
         shielded_seconds=sum(r.shielded_seconds for s in done for r in s),
+        shielded_cpu_seconds=sum(r.shielded_cpu_seconds for s in done for r in s),
     )
 
 

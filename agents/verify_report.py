@@ -104,7 +104,8 @@ class VerifyReport:
 
     ``shielded_seconds`` is the wall time of the shielded arms alone (summed over workers),
     so ``shielded_steps_per_second`` is the throughput of one worker's shielded batches times
-    the number of workers.
+    the number of workers; ``shielded_cpu_seconds`` is their CPU time (on a shared machine
+    the wall time also counts the other processes' turns).
     """
 
     target: str
@@ -118,6 +119,7 @@ class VerifyReport:
     num_envs: int = 1
     workers: int = 1
     shielded_seconds: float = 0.0
+    shielded_cpu_seconds: float = 0.0
 
     @property
     def shielded_steps(self) -> int:
@@ -127,6 +129,11 @@ class VerifyReport:
     def shielded_steps_per_second(self) -> float:
         """Shielded env-steps per second of the run's workers together."""
         return self.shielded_steps * self.workers / max(self.shielded_seconds, 1e-12)
+
+    @property
+    def shielded_steps_per_cpu_second(self) -> float:
+        """Shielded env-steps per CPU-second of one worker."""
+        return self.shielded_steps / max(self.shielded_cpu_seconds, 1e-12)
 
     @property
     def failures(self) -> list[str]:
@@ -163,6 +170,7 @@ class VerifyReport:
             "num_envs": self.num_envs,
             "workers": self.workers,
             "shielded_steps_per_second": self.shielded_steps_per_second,
+            "shielded_steps_per_cpu_second": self.shielded_steps_per_cpu_second,
             "scenarios": scenarios,
         }
 
@@ -182,8 +190,9 @@ class VerifyReport:
         return (
             f"wall time {self.wall_seconds:.1f} s; shielded arm {self.shielded_steps} env-steps "
             f"at {self.shielded_steps_per_second:.3g} env-steps/s ({self.workers} worker(s), "
-            f"batches of up to {self.num_envs} envs); both arms {both / self.wall_seconds:.3g} "
-            "env-steps/s of wall time, set-up included"
+            f"batches of up to {self.num_envs} envs), {self.shielded_steps_per_cpu_second:.3g} "
+            f"per CPU-second; both arms {both / self.wall_seconds:.3g} env-steps/s of wall "
+            "time, set-up included"
         )
 
     def verdict(self) -> str:

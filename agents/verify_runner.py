@@ -258,12 +258,14 @@ def run_arm(
 
 @dataclass(frozen=True)
 class BatchResult:
-    """Per-episode figures of a batch, both arms, and the wall time of its shielded arm."""
+    """Per-episode figures of a batch, both arms, and the wall and CPU time of its shielded
+    arm (the CPU time of this process: robust to other processes on a shared machine)."""
 
     pairs: tuple[tuple[int, int], ...]
     shielded: dict[str, np.ndarray]
     unshielded: dict[str, np.ndarray]
     shielded_seconds: float
+    shielded_cpu_seconds: float
 
 
 def run_batch(
@@ -291,7 +293,7 @@ def run_batch(
     kinds = [scenarios[i].policy for i, _ in pairs]
     dt = float(shield.interface.dt)
     args = (episodes, kinds, steps, cert, target.feedforward, dt, target.output_index)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     shielded = run_arm(shield, *args)
-    seconds = time.perf_counter() - t0
-    return BatchResult(tuple(pairs), shielded, run_arm(venv, *args), seconds)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return BatchResult(tuple(pairs), shielded, run_arm(venv, *args), wall, cpu)
