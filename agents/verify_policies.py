@@ -76,16 +76,16 @@ class BatchPolicy:
         self._noisy = _index(noisy)
         self._noisy_rngs = [rng for rng, z in zip(rngs, noisy, strict=True) if z]
         self._noise = np.zeros(n)
-        self._buffer = np.zeros((len(self._noisy_rngs), CHUNK))
+        self._buffer = np.zeros((CHUNK, len(self._noisy_rngs)))  # a step's draws: one row
         self._t = 0
 
     def _draw(self) -> None:
         """This step's uniform draw of every random sub-env (refilled every :data:`CHUNK`)."""
         j = self._t % CHUNK
         if j == 0 and self._noisy_rngs:
-            self._buffer = np.stack([rng.random(CHUNK) for rng in self._noisy_rngs])
+            self._buffer = np.stack([rng.random(CHUNK) for rng in self._noisy_rngs], axis=1)
         if self._noisy_rngs:
-            self._noise[self._noisy] = self._buffer[:, j]
+            self._noise[self._noisy] = self._buffer[j]
         self._t += 1
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
