@@ -406,6 +406,8 @@ class VectorBarrierShield(_Shield, VectorWrapper):
             self._pending_reset[:] = False
         else:
             self._pending_reset[mask] = False
+        info = dict(info)
+        info["shield"] = self.core.reset_report()
         return obs, info
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
