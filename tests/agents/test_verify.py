@@ -99,7 +99,9 @@ def test_unshielded_counts_match_an_independent_simulation(
 
 
 class Recorder(gym.vector.VectorWrapper):
-    """Logs what every reset of a vector env asked for."""
+    """Logs what every reset of a vector env asked for (and changes nothing)."""
+
+    shield_transparent = True
 
     log: list[tuple[list[int], dict[str, np.ndarray]]] = []  # noqa: RUF012
 
@@ -259,7 +261,9 @@ def test_paper_experiment_b_through_the_env() -> None:
 
 
 class DropPrivileged(gym.Wrapper):
-    """An env whose info has no privileged key at all."""
+    """An env whose info has no privileged key at all (actions and observations unchanged)."""
+
+    shield_transparent = True
 
     def reset(self, **kwargs: Any):
         obs, info = self.env.reset(**kwargs)
