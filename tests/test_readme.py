@@ -34,9 +34,9 @@ def _safe_exo() -> str:
 
 
 def test_readme_examples_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    (tmp_path / "examples").symlink_to(ROOT / "examples")
+    (tmp_path / "agents").mkdir()  # the README's paths, relative to a checkout
+    (tmp_path / "agents" / "examples").symlink_to(ROOT / "agents" / "examples")
     monkeypatch.chdir(tmp_path)
-    monkeypatch.syspath_prepend(str(tmp_path))
     ran = {"python": 0, "bash": 0}
     for lang, code in blocks():
         if lang == "python":
