@@ -65,6 +65,7 @@ class ThirdOrderEnv(gym.Env):
     :param reference: ``"multisine"`` (random, peak 0.5-1.25 of the output limit) or ``"sine"``
         (``1.2 y_max sin(0.05·2π t)``, the paper's reference scaled to this plant).
     :param max_episode_steps: truncation horizon.
+    :param plant_file: the TOML plant file whose coefficient box the true plant is drawn from.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
