@@ -61,7 +61,8 @@ class ThirdOrderEnv(gym.Env):
     ``info["cost"]`` counts the violated constraints; ``info["privileged"] = {"x", "a", "b"}``
     is for evaluation only.
 
-    :param dt: control period (s). :param substeps: constraint sub-samples per step.
+    :param dt: control period (s).
+    :param substeps: constraint sub-samples per step.
     :param reference: ``"multisine"`` (random, peak 0.5-1.25 of the output limit) or ``"sine"``
         (``1.2 y_max sin(0.05·2π t)``, the paper's reference scaled to this plant).
     :param max_episode_steps: truncation horizon.
