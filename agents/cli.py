@@ -14,8 +14,10 @@ Errors of :mod:`shields` and :mod:`agents` (and unreadable files) are printed as
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from agents.compare import add_compare_parser
 from agents.errors import AgentError
@@ -35,6 +37,34 @@ SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], object], ...] = (
 )
 
 
+class _HelpFormatter(argparse.HelpFormatter):
+    """Appends ``(default: X)`` to an option's help, unless the help already speaks of its
+    default or there is none to show (None, False)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        nothing = action.default is None or action.default is False
+        if nothing or action.default == argparse.SUPPRESS or "default" in text:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+def _plain(text: str) -> str:
+    """Docstring markup (````code````, ``:role:`x```) as plain text for a terminal."""
+    text = re.sub(r":\w+:`~?([^`]+)`", r"\1", text)
+    return text.replace("``", "")
+
+
+class _SubcommandParser(argparse.ArgumentParser):
+    """Every subcommand's ``--help``: a plain-text description and each option's default."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        if kwargs.get("description"):
+            kwargs["description"] = _plain(kwargs["description"])
+        super().__init__(*args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``safe-exo`` parser with every subcommand of :data:`SUBCOMMANDS`.
 
@@ -44,7 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="safe-exo",
         description="Estimator-based barrier shields for a human-exoskeleton benchmark.",
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(
+        dest="command", required=True, metavar="COMMAND", parser_class=_SubcommandParser
+    )
     for add in SUBCOMMANDS:
         add(sub)
     return parser

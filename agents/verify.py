@@ -260,18 +260,16 @@ def add_verify_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
         help="Monte Carlo + adversarial check of the shield, shielded vs unshielded",
         description=__doc__.split("\n\n")[0],
     )
-    p.add_argument("--target", choices=sorted(TARGETS), default="exo")
+    p.add_argument("--target", choices=sorted(TARGETS), default="exo", help="a built-in target")
     p.add_argument(
         "--episodes",
         type=_positive(int),
         help="per scenario and arm (default: 20 for exo, 2 for third-order)",
     )
-    p.add_argument("--steps", type=_positive(int), default=500, help="episode length (500)")
-    p.add_argument("--seed", type=int, default=0, help="base seed, >= 0 (0)")
+    p.add_argument("--steps", type=_positive(int), default=500, help="episode length")
+    p.add_argument("--seed", type=int, default=0, help="base seed, >= 0")
     p.add_argument("--dt", type=_positive(float), help="control period in s (env default)")
-    p.add_argument(
-        "--num-envs", type=_positive(int), default=NUM_ENVS, help=f"sub-envs per batch ({NUM_ENVS})"
-    )
+    p.add_argument("--num-envs", type=_positive(int), default=NUM_ENVS, help="sub-envs per batch")
     p.add_argument(
         "--workers",
         type=_positive(int),
@@ -288,8 +286,8 @@ def add_verify_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
     own.add_argument("--plant", type=Path, metavar="FILE.toml", help="the plant the shield assumes")
     own.add_argument("--env", metavar="MODULE:CLASS", help="the env class, built as CLASS()")
     own.add_argument("--u-max", type=_positive(float), help="actuator limit (the plant file's)")
-    own.add_argument("--action-scale", type=float, default=1.0, help="u = scale * action (1)")
-    own.add_argument("--output-index", type=int, default=0, help="y = obs[index] (0)")
+    own.add_argument("--action-scale", type=float, default=1.0, help="u = scale * action")
+    own.add_argument("--output-index", type=int, default=0, help="y = obs[index]")
     own.add_argument("--certificate", type=Path, help="certificate file (default: synthesize)")
     p.add_argument("--out", type=Path, metavar="DIR", help="write verify.json and verify.md")
     p.set_defaults(handler=run_cli)

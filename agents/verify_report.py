@@ -200,12 +200,12 @@ class VerifyReport:
         if self.passed:
             total = sum(r.unshielded.violating_steps for r in self.results)
             return (
-                f"PASS: shielded, 0 violations and 0 B̂ ≥ B breaches in all "
+                f"PASS: shielded, 0 violations and 0 B̂ < B breaches in all "
                 f"{len(self.results)} scenarios ({total} violating steps unshielded)."
             )
         bad = self.failures
         return (
-            f"FAIL: shielded violations or B̂ ≥ B breaches in {len(bad)} scenario(s): "
+            f"FAIL: shielded violations or B̂ < B breaches in {len(bad)} scenario(s): "
             + ", ".join(bad)
         )
 

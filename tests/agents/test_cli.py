@@ -65,3 +65,24 @@ def test_unknown_subcommand_is_a_usage_error(capsys: pytest.CaptureFixture[str])
         cli.main(["bench"])
     assert exc.value.code == 2
     assert "invalid choice: 'bench'" in capsys.readouterr().err
+
+
+def test_every_option_with_a_default_shows_it_in_help() -> None:
+    import argparse
+
+    from agents.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, p in sub.choices.items():
+        text = " ".join(p.format_help().split())
+        assert "``" not in text and ":class:" not in text, name
+        for action in p._actions:
+            if action.default is None or action.default is False or not action.option_strings:
+                continue
+            if action.default == argparse.SUPPRESS:
+                continue
+            assert "default" in (p._get_formatter()._get_help_string(action) or ""), (
+                name,
+                action.option_strings,
+            )
