@@ -129,7 +129,8 @@ def _common_rate(Ac: np.ndarray, hi: float, iters: int = 25) -> float:
 
 def _explain_ellipsoid(p: SynthesisProblem, j: int, status: str) -> str:
     Ac = p.plant.closed_loop(p.k)
-    head = f"ellipsoid SDP (33) for direction x_{j} = {p.directions[j].tolist()}: solver {status}"
+    x = p.directions[j].tolist()
+    head = f"ellipsoid SDP (33) for direction x_{j + 1} = {x} (numbered from 1): solver {status}"
     if not _decay_feasible(Ac, p.alpha0):
         abscissa = min(-float(np.linalg.eigvals(A).real.max()) for A in Ac)
         best = _common_rate(Ac, abscissa)

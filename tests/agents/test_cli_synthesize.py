@@ -1,7 +1,11 @@
-"""``safe-exo synthesize``: JSON and text output, ``--out``, ``--plant`` TOML files, errors."""
+"""``safe-exo synthesize``: JSON and text output, ``--out``, ``--plant`` TOML files, errors.
+
+The plant format itself (keys, types, defaults) is tested in tests/shields/test_problem.py.
+"""
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -64,7 +68,10 @@ def test_paper_preset_json(capsys: pytest.CaptureFixture[str]) -> None:
 def test_paper_preset_text(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["synthesize", "--preset", "paper"]) == 0
     out = capsys.readouterr().out
-    assert "ρ_0 = 1.04" in out and "ρ_1 = " in out and "Q_1 |" in out
+    # numbered from 1, as in the paper and in `safe-exo reproduce`
+    assert "x_1 = [1, 0]   ρ_1 = 1.04" in out and "x_2 = [1, 12]   ρ_2 = 1.04" in out
+    assert "Q_1 |" in out and "Q_2 |" in out
+    assert "ρ_0" not in out and "x_0" not in out and "Q_0" not in out
     assert "(paper: [13.6, 18.68])" in out and "α = 0.68" in out and "(paper: 0.68)" in out
 
 
@@ -108,6 +115,9 @@ def test_plant_toml_box(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> N
         (BOX_TOML.replace("[6.0, 7.0]", "[7.0, 6.0]"), "a_bounds[0] has lower bound 7.0"),
         (BOX_TOML.replace("alpha0 = 0.3", "alpha0 = 5.0"), "cannot decay at rate alpha0 = 5"),
         (BOX_TOML.replace("u_max = 1.0", "u_max = -1.0"), "u_max must be finite and > 0"),
+        (BOX_TOML.replace("F = ", "f = "), "unknown key 'f' in [constraints]; did you mean 'F'?"),
+        (BOX_TOML.replace("k = -0.5", 'k = "abc"'), '[backup] k must be a number, got "abc"'),
+        (BOX_TOML.replace("k = -0.5\n", ""), "[backup] needs a key 'k'"),
     ],
 )
 def test_bad_plant_file_exits_2(
@@ -121,7 +131,100 @@ def test_bad_plant_file_exits_2(
     assert captured.err.startswith("safe-exo: error: ") and needle in captured.err
     assert "Traceback" not in captured.err
     if needle != "cannot decay at rate alpha0 = 5":
-        assert str(toml) in captured.err
+        assert captured.err.count(str(toml)) == 1
+    assert captured.err.count("\n") == 1  # one line
+
+
+def test_defaults_are_announced_on_stderr(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    toml = tmp_path / "exo.toml"
+    toml.write_text(PAPER_TOML.split("[synthesis]")[0])
+    data = run_json(capsys, "--plant", str(toml))  # stdout stays one JSON document
+    # no directions given: the output axis and the rest state y = 1, ẏ = 0, i.e. x2 = ẏ + 12 y
+    assert data["directions"] == [[1.0, 0.0], [1.0, 12.0]] and data["alpha0"] == 0.5
+    assert main(["synthesize", "--plant", str(toml)]) == 0
+    err = capsys.readouterr().err
+    assert "[synthesis] alpha0 not given: using the default α0 = 0.5" in err
+    assert (
+        "[synthesis] directions not given: using the suggested directions = [[1, 0], [1, 12]]"
+        in err
+    )
+
+
+def test_third_order_plant_without_directions_synthesizes(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    toml = tmp_path / "box.toml"
+    toml.write_text(BOX_TOML.split("[synthesis]")[0] + "[synthesis]\nalpha0 = 0.3\n")
+    data = run_json(capsys, "--plant", str(toml))
+    assert data["directions"] == [[1.0, 0.0, 0.0], [1.0, 6.5, 11.5]]  # rest at mid a1, a2
+    assert data["alpha"] > 0 and len(data["rho"]) == 2
+
+
+def _spy_synthesis(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    import shields.synthesis
+
+    calls: list[int] = []
+    real = shields.synthesis.synthesize
+
+    def spy(*a: object, **kw: object) -> Certificate:
+        calls.append(1)
+        return real(*a, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(shields.synthesis, "synthesize", spy)
+    return calls
+
+
+@pytest.mark.parametrize("json_flag", [[], ["--json"]])
+def test_out_at_a_directory_is_refused_before_any_work(
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    tmp_path: Path,
+    json_flag: list[str],
+) -> None:
+    calls = _spy_synthesis(monkeypatch)
+    assert main(["synthesize", "--preset", "paper", "--out", str(tmp_path), *json_flag]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and calls == []
+    assert captured.err == (
+        f"safe-exo: error: --out {tmp_path} is a directory; give a file name, e.g. "
+        f"--out {tmp_path / 'cert.json'}\n"
+    )
+
+
+def test_out_under_a_file_is_refused_before_any_work(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    calls = _spy_synthesis(monkeypatch)
+    blocker = tmp_path / "notes.txt"
+    blocker.write_text("x")
+    out = blocker / "sub" / "cert.json"
+    assert main(["synthesize", "--preset", "paper", "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and calls == []
+    assert f"--out {out} cannot be written: {blocker} is a file, not a folder" in captured.err
+    assert blocker.read_text() == "x"
+
+
+def test_out_replaces_an_existing_file_and_says_so(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    out = tmp_path / "cert.json"
+    out.write_text("old")
+    assert main(["synthesize", "--preset", "paper", "--out", str(out)]) == 0
+    assert f"wrote certificate to {out} (replaced the previous file)" in capsys.readouterr().out
+    assert Certificate.load(out).alpha == pytest.approx(0.68, abs=0.005)
+
+
+def test_every_option_help_shows_its_default() -> None:
+    from agents.synthesize import add_synthesize_parser
+
+    parser = add_synthesize_parser(argparse.ArgumentParser().add_subparsers())
+    options = [a for a in parser._actions if a.option_strings and a.dest != "help"]
+    assert {a.dest for a in options} == {"preset", "plant", "json", "out"}
+    for action in options:
+        assert action.help and "(default: " in action.help, action.dest
 
 
 def test_missing_plant_file(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
