@@ -17,6 +17,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
+from agents.check_plant import add_check_plant_parser
 from agents.compare import add_compare_parser
 from agents.errors import AgentError
 from agents.reproduce import add_reproduce_parser
@@ -28,6 +29,7 @@ from shields.errors import ShieldError
 #: The subcommands, in the order ``--help`` lists them.
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], object], ...] = (
     add_synthesize_parser,
+    add_check_plant_parser,
     add_reproduce_parser,
     add_train_parser,
     add_compare_parser,
