@@ -77,7 +77,12 @@ def add_synthesize_parser(subparsers: argparse._SubParsersAction) -> argparse.Ar
     p = subparsers.add_parser(
         "synthesize",
         help="solve the LMIs (33)-(34) for a plant and print/save the certificate",
-        description="Synthesize the ellipsoids (33) and the estimator (34) of a certificate.",
+        description=(
+            "Synthesize the ellipsoids (33) and the estimator (34) of a certificate, for the "
+            "paper's exoskeleton or a plant file (docs/plant-file.md; `safe-exo check-plant` "
+            "explains one). Ellipsoids are numbered from 1. A plant file without directions "
+            "or alpha0 gets the documented defaults, announced on stderr."
+        ),
     )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument(

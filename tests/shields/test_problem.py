@@ -236,7 +236,14 @@ def test_the_issue_cases_are_refused() -> None:
 
 # -- wrong types and shapes ----------------------------------------------------------------------
 SCALARS = [("backup", "k"), ("constraints", "u_max"), ("synthesis", "alpha0")]
-LISTS = [("constraints", "F"), ("synthesis", "directions"), ("plant", "vertices")]
+LISTS = [
+    ("constraints", "F"),
+    ("synthesis", "directions"),
+    ("plant", "vertices"),
+    ("plant", "a"),
+    ("plant", "b"),
+    ("plant] vertices[0", "a"),  # labelled "[plant] vertices[0] a"
+]
 wrong = st.sampled_from(["abc", True, {"x": 1}, ["a", "b"], [[True]]])
 
 
@@ -246,8 +253,11 @@ def test_a_wrong_type_names_the_key_table_expected_type_and_what_was_found(
     where: tuple[str, str], value: Any
 ) -> None:
     table, key = where
-    data = copy.deepcopy(EXO)
-    data[table][key] = value
+    data = copy.deepcopy(BOX if (table, key) in {("plant", "a"), ("plant", "b")} else EXO)
+    if table.startswith("plant] vertices"):
+        data["plant"]["vertices"][0][key] = value
+    else:
+        data[table][key] = value
     msg = _error(data)
     assert f"[{table}] {key}" in msg and "must be" in msg
     found = {str: "(str)", bool: "(bool)", dict: "(table)"}
