@@ -315,7 +315,7 @@ def add_check_plant_parser(subparsers: argparse._SubParsersAction) -> argparse.A
             "Read a plant file strictly and print the plant in physical terms: the transfer "
             "function with each coefficient's interval, the vertices, the observable canonical "
             "coordinates, each constraint row of F as a limit on y, ẏ, ..., the input bound, "
-            "the output limit ū/|k| of (31) and the directions. See docs/plant-file.md."
+            "the output limit ū/|k| of (31) and the directions. The plant file guide is under docs."
         ),
     )
     p.add_argument("plant", type=Path, metavar="FILE.toml", help="the plant file (required)")

@@ -79,9 +79,10 @@ def add_synthesize_parser(subparsers: argparse._SubParsersAction) -> argparse.Ar
         help="solve the LMIs (33)-(34) for a plant and print/save the certificate",
         description=(
             "Synthesize the ellipsoids (33) and the estimator (34) of a certificate, for the "
-            "paper's exoskeleton or a plant file (docs/plant-file.md; `safe-exo check-plant` "
-            "explains one). Ellipsoids are numbered from 1. A plant file without directions "
-            "or alpha0 gets the documented defaults, announced on stderr."
+            "paper's exoskeleton or for a plant file (its format, and how to choose k, alpha0 "
+            "and the directions, are in the plant file guide under docs). Ellipsoids are numbered "
+            "from 1. A plant file without directions or alpha0 gets the documented defaults, "
+            "announced on stderr."
         ),
     )
     src = p.add_mutually_exclusive_group(required=True)
