@@ -198,7 +198,7 @@ def describe(pf: PlantFile) -> dict[str, Any]:
         directions.append(
             {
                 "x": x.tolist(),
-                "at_rest_input": [_interval(yv[:, d], scale) for d in range(n)],
+                "y_derivatives_at_zero_input": [_interval(yv[:, d], scale) for d in range(n)],
                 "text": ", ".join(
                     f"{derivative_name('y', d)} = {_coef_text(_interval(yv[:, d], scale))}"
                     for d in range(n)
@@ -232,7 +232,7 @@ def describe(pf: PlantFile) -> dict[str, Any]:
 
 def _transfer_text(n: int) -> str:
     def poly(c: str, lead: bool) -> str:
-        parts = ["s^" + str(n)] if lead else []
+        parts = [("s" if n == 1 else f"s^{n}")] if lead else []
         for i in range(1, n + 1):
             power = n - i
             s = "" if power == 0 else (" s" if power == 1 else f" s^{power}")

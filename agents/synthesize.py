@@ -143,7 +143,8 @@ def _notes(defaults: tuple[str, ...], prob: Any) -> list[str]:
         rows = ", ".join(_fmt(d) for d in prob.directions)
         notes.append(
             f"[synthesis] directions not given: using the suggested directions = [{rows}] "
-            "(the output axis and the plant at rest at y = 1; see docs/plant-file.md)"
+            "(the output axis, and the plant at rest at y = 1 where that differs; see "
+            "docs/plant-file.md)"
         )
     return notes
 

@@ -106,7 +106,7 @@ def test_exoskeleton_in_physical_terms(capsys: pytest.CaptureFixture[str], tmp_p
     assert info["output_limit"] == pytest.approx(1.0)  # ū/|k| = 1.2/1.2, (31)
     assert info["closed_loop"]["decays_at_alpha0"] is True
     # the paper's directions: y = 1 moving at ẏ = -12, and y = 1 at rest
-    assert [d["at_rest_input"] for d in info["directions"]] == [
+    assert [d["y_derivatives_at_zero_input"] for d in info["directions"]] == [
         [[1, 1], [-12, -12]],
         [[1, 1], [0, 0]],
     ]
