@@ -82,12 +82,13 @@ def _print_text(cert: Any, seconds: float, reference: dict[str, Any] | None) -> 
 def _run_synthesize(args: argparse.Namespace) -> int:
     import time
 
+    from safe_exo_env import exo
     from shields import problem as problems
     from shields.synthesis import synthesize
 
     if args.preset == "paper":
-        prob = problems.paper_problem()
-        reference = {"a_hat": list(problems.PAPER_A_HAT), "alpha": problems.PAPER_ALPHA}
+        prob = exo.paper_problem()
+        reference = {"a_hat": list(exo.PAPER_A_HAT), "alpha": exo.PAPER_ALPHA}
     else:
         prob = problems.load_problem(args.plant)
         reference = None

@@ -1,9 +1,9 @@
 """``safe-exo reproduce``: the paper's Section V (synthesis figures and Fig. 5) from this project.
 
 Everything is drawn from the project's own pieces: the certificate of :func:`shields.synthesize`
-for :func:`shields.paper_problem`, the ``SafeExo-v0`` env (its exact sampled-data dynamics, the
-paper's reference) and :class:`shields.BarrierShield` with its own estimator. There is no
-separate simulation: the true state ``x`` is read from ``info["privileged"]`` (evaluation
+for :func:`safe_exo_env.exo.paper_problem`, the ``SafeExo-v0`` env (its exact sampled-data
+dynamics, the paper's reference) and :class:`shields.BarrierShield` with its own estimator. There
+is no separate simulation: the true state ``x`` is read from ``info["privileged"]`` (evaluation
 only; the shield never reads it), ``B̂`` (35) from ``info["shield"]["B_hat"]`` and the vertex
 estimates ``x̂_i`` (13) from the shield's own estimator model, fed what the shield saw (its
 ``B̂`` is checked against the shield's to rounding).
@@ -30,9 +30,9 @@ import numpy as np
 
 from agents.fig5 import plot_fig5
 from agents.io import atomic_write_bytes, save_figure, write_json
+from safe_exo_env.exo import PAPER_A_HAT, PAPER_ALPHA, PAPER_ALPHA0
 from shields.certificate import Certificate, decay_lmi, decay_rate
 from shields.plant import canonical_form
-from shields.problem import PAPER_A_HAT, PAPER_ALPHA, PAPER_ALPHA0
 
 #: Release point of experiment (a): ``RELEASE_LEVEL · d/‖d‖_c`` along ``d = RELEASE_DIRECTION``
 #: (the paper's second ellipsoid direction: ``ẏ = −12 x1 + x2 = 0``, a force held near its limit).
@@ -283,7 +283,8 @@ def reproduce(out: Path) -> dict[str, Any]:
 
     :return: the contents of ``reproduce.json``.
     """
-    from shields import paper_problem, synthesize
+    from safe_exo_env.exo import paper_problem
+    from shields import synthesize
 
     start = time.perf_counter()
     out = Path(out)

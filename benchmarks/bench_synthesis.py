@@ -12,8 +12,9 @@ import statistics
 import time
 from typing import Any
 
+from safe_exo_env.exo import paper_problem
 from shields.plant import SafetySpec, UncertainPlant
-from shields.problem import SynthesisProblem, paper_problem
+from shields.problem import SynthesisProblem
 from shields.synthesis import synthesize
 
 

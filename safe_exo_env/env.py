@@ -1,4 +1,9 @@
-"""``SafeExo-v0``: a human-exoskeleton contact-force tracking task with hidden state."""
+"""``SafeExo-v0``: a human-exoskeleton contact-force tracking task with hidden state.
+
+A thin shell over the functional core (:mod:`safe_exo_env.functional`,
+:mod:`safe_exo_env.dynamics`) that holds one env's state as Python floats; its batched twin is
+:class:`safe_exo_env.vector.SafeExoVectorEnv`.
+"""
 
 from __future__ import annotations
 
@@ -9,31 +14,16 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from safe_exo_env import core
-from safe_exo_env.errors import EnvConfigError, InvalidActionError, InvalidResetOptionError
+from safe_exo_env import dynamics
+from safe_exo_env import functional as F
+from safe_exo_env.config import ExoConfig, control_interface, parse_reset_options
+from safe_exo_env.errors import EnvConfigError, InvalidActionError
+from safe_exo_env.ops import FLOAT
 from safe_exo_env.references import ReferenceGenerator
 from shields.interface import ControlInterface
 
 #: Default reference-table horizon when neither the env nor its spec limits the episode.
 _DEFAULT_SECONDS = 20.0
-#: Squared normalised tracking error is clipped here so that the reward is bounded.
-ERROR_CLIP = 4.0
-_RESET_KEYS = frozenset({"kh", "state"})
-#: The fast no-violation test must clear the limit by more than rounding can move it.
-_SAFE = 1.0 - 1e-9
-
-
-def parse_reset_options(options: dict[str, Any] | None, cfg: core.ExoConfig) -> tuple:
-    """``(kh or None, x0 or None)`` from ``reset(options=...)``, validated."""
-    if options is None:
-        return None, None
-    if not isinstance(options, dict) or not set(options) <= _RESET_KEYS:
-        raise InvalidResetOptionError(
-            f"options must be a dict with keys among {sorted(_RESET_KEYS)}, got {options!r}"
-        )
-    kh = core.check_kh(options["kh"], cfg.kh_range) if "kh" in options else None
-    x0 = core.check_state(options["state"]) if "state" in options else None
-    return kh, x0
 
 
 class SafeExoEnv(gym.Env):
@@ -130,7 +120,8 @@ class SafeExoEnv(gym.Env):
     generator object), `preview=(0.2, 0.5, 1.0)`, `history=0`, `action_penalty=0.01`,
     `terminate_on_violation=False`, `max_episode_steps=None` (truncation inside the env, for use
     without `gymnasium.make`). Bad values raise `EnvConfigError` naming the argument.
-    `shield_interface()` returns what a shield may assume (:func:`core.control_interface`).
+    `shield_interface()` returns what a shield may assume
+    (:func:`~safe_exo_env.config.control_interface`).
 
     ```python
     >>> import gymnasium as gym, safe_exo_env
@@ -179,7 +170,7 @@ class SafeExoEnv(gym.Env):
             raise EnvConfigError(
                 f"max_episode_steps must be None or an int >= 1, got {max_episode_steps!r}"
             )
-        self.cfg = core.ExoConfig(
+        self.cfg = ExoConfig(
             me=me,
             be=be,
             kh_range=kh_range,
@@ -200,69 +191,50 @@ class SafeExoEnv(gym.Env):
         self.dt = self.cfg.dt
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = self.cfg.observation_space()
-        self._y_bound = self.cfg.obs_y_bound
         self._started = False
 
     def shield_interface(self) -> ControlInterface:
         """What a shield may assume: the uncertain plant, ``dt``, ``ū`` and the maps."""
-        return core.control_interface(self.cfg)
+        return control_interface(self.cfg)
 
     # -- reset ----------------------------------------------------------------------------------
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode: draw ``kh`` and the reference from ``self.np_random``.
+
+        :param seed: seeds ``self.np_random`` (Gymnasium's convention).
+        :param options: ``{"kh": kh, "state": x0}``, either key optional: the true stiffness
+            (inside ``kh_range``) and the true canonical initial state.
+        :return: the first observation and the reset ``info``.
+        """
         super().reset(seed=seed)
         cfg = self.cfg
         kh_opt, x0 = parse_reset_options(options, cfg)
-        rng = self.np_random
-        # Always draw kh (then override) so the reference does not depend on the options.
-        kh = float(rng.uniform(*cfg.kh_range))
-        kh = kh_opt if kh_opt is not None else (cfg.kh if cfg.kh is not None else kh)
-        self._signal = cfg.generator.sample(rng)
-        self._kh = kh
-        G = core.step_matrices(np.array([kh]), cfg)
-        n_con = 2 * (cfg.substeps + 1)
-        # Sub-sample rows (slow path) and the exact one-step map, as Python floats (hot path).
-        self._G_con = np.ascontiguousarray(G[0, :n_con])
-        self._phi = tuple(G[0, n_con:].ravel().tolist())
-        self._resid = tuple(core.interpolation_residuals(G, cfg)[0].ravel().tolist())
-        self._scales = (1.0 / cfg.y_max, 1.0 / cfg.ydot_max, cfg.be / cfg.me)
+        kh, signals = F.draw_episodes([self.np_random], cfg, kh_opt)
+        phi, clear, rows = dynamics.zoh_maps(kh, cfg)
+        # One env's maps as Python floats: the step is plain float arithmetic.
+        self._phi = tuple(phi[:, 0].tolist())
+        self._clear = tuple(clear[:, 0].tolist())
+        self._rows = rows[:, :, 0]
+        self._kh = float(kh[0])
+        self._signal = signals[0]
         horizon = self.max_episode_steps
         if horizon is None and self.spec is not None:
             horizon = self.spec.max_episode_steps
         if horizon is None:
             horizon = math.ceil(_DEFAULT_SECONDS / cfg.dt)
         # Long or unlimited episodes extend the table (doubling) when they get there.
-        horizon = min(int(horizon), core.TABLE_STEPS)
-        self._ref_rows = core.reference_rows([self._signal], cfg, 0, int(horizon) + 1)[0].tolist()
-        self._x1, self._x2 = (0.0, 0.0) if x0 is None else (float(x0[0]), float(x0[1]))
+        horizon = min(int(horizon), F.TABLE_STEPS)
+        self._ref_rows = F.reference_rows(signals, cfg, 0, horizon + 1)[0].tolist()
+        self._x1, self._x2 = (0.0, 0.0) if x0 is None else tuple(x0[0].tolist())
         self._u = 0.0
         self._k = 0
-        self._ep_cost = 0.0
-        self._ep_viol = 0
-        n_ref = 1 + len(cfg.preview_steps)
-        y = self._x1
-        buf = [0.0] * cfg.obs_dim
-        buf[0] = min(max(y / cfg.y_max, -self._y_bound), self._y_bound)
-        buf[2 : 2 + n_ref] = self._ref_rows[0]
-        self._buf = buf
+        self._ep_cost, self._ep_viol = 0.0, 0
+        row = self._ref_rows[0]
+        self._obs = F.initial_observation(self._x1, row, cfg, FLOAT)
         self._started = True
-        ref = self._ref_rows[0][0] * cfg.y_max
-        info = {
-            "cost": 0.0,
-            "violations": {"force": False, "force_rate": False, "actuator": False},
-            "episode_cost": 0.0,
-            "episode_violating_steps": 0,
-            "y": y,
-            "ref": ref,
-            "tracking_error": y - ref,
-            "privileged": {"x": np.array((self._x1, self._x2)), "kh": kh},
-        }
-        return np.array(buf, dtype=np.float32), info
-
-    def _extend_table(self) -> None:
-        n = len(self._ref_rows)
-        self._ref_rows.extend(core.reference_rows([self._signal], self.cfg, n, 2 * n)[0].tolist())
+        return self._obs.copy(), F.reset_info(self._x1, self._x2, row[0], self._kh, cfg, FLOAT)
 
     @staticmethod
     def _coerce_action(action: Any) -> float:
@@ -278,86 +250,51 @@ class SafeExoEnv(gym.Env):
             )
         return float(arr.reshape(-1)[0])
 
-    # -- step: the hot path, plain Python floats except for rare near-limit steps -------------
+    # -- step -------------------------------------------------------------------------------------
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Hold ``u = ū clip(a, -1, 1)`` over ``dt``; the functional core on Python floats.
+
+        :param action: ``a``, an array of shape ``(1,)`` (or a number).
+        :return: observation, reward, terminated, truncated, info.
+        :raises gymnasium.error.ResetNeeded: before the first :meth:`reset`.
+        :raises InvalidActionError: on a non-finite or malformed action (the state is kept).
+        """
         if not self._started:
             raise gym.error.ResetNeeded("call reset() before step()")
         if type(action) is np.ndarray and action.shape == (1,):
             a = float(action[0])
         else:
             a = self._coerce_action(action)
-        saturated = not (-1.0 <= a <= 1.0)
-        if saturated:
-            if not math.isfinite(a):
-                raise InvalidActionError(
-                    f"action must be finite, got {action!r}; the state was not changed"
-                )
-            a = 1.0 if a > 0.0 else -1.0
         cfg = self.cfg
+        F.check_finite(a, FLOAT)
+        a, saturated = F.saturate(a, FLOAT)
         u = cfg.u_max * a
         x1, x2 = self._x1, self._x2
-        p00, p01, p02, p10, p11, p12 = self._phi
-        n1 = p00 * x1 + p01 * x2 + p02 * u
-        n2 = p10 * x1 + p11 * x2 + p12 * u
-        # Rigorous bound on the sub-sample maxima (core.interpolation_residuals): when it is
-        # inside the limits the full check could not flag anything and is skipped.
-        ry0, ry1, ry2, rd0, rd1, rd2 = self._resid
-        iy, idd, c = self._scales
-        ax1, ax2, au = abs(x1), abs(x2), abs(u)
-        ya, yb = abs(x1 * iy), abs(n1 * iy)
-        da, db = abs((x2 - c * x1) * idd), abs((n2 - c * n1) * idd)
-        if (ya if ya > yb else yb) + ry0 * ax1 + ry1 * ax2 + ry2 * au < _SAFE and (
-            da if da > db else db
-        ) + rd0 * ax1 + rd1 * ax2 + rd2 * au < _SAFE:
-            v_force = v_rate = False
-        else:
-            peaks = np.abs(np.dot(self._G_con, (x1, x2, u))).reshape(2, -1).max(axis=1).tolist()
-            v_force = peaks[0] > 1.0
-            v_rate = peaks[1] > 1.0
+        n1, n2 = dynamics.transition(self._phi, x1, x2, u)
+        force, rate = dynamics.violations(self._clear, self._rows, x1, x2, u, n1, n2, cfg, FLOAT)
         self._x1, self._x2, self._u = n1, n2, u
-        k = self._k + 1
-        self._k = k
+        k = self._k = self._k + 1
         if k >= len(self._ref_rows):
-            self._extend_table()
+            n = len(self._ref_rows)
+            self._ref_rows += F.reference_rows([self._signal], cfg, n, 2 * n)[0].tolist()
         row = self._ref_rows[k]
-        buf = self._buf
-        h = cfg.history
-        y_n = n1 * iy
-        if h:
-            sy = 2 + len(row)
-            buf[sy + 1 : sy + h] = buf[sy : sy + h - 1]
-            buf[sy + h + 1 : sy + 2 * h] = buf[sy + h : sy + 2 * h - 1]
-            buf[sy] = buf[0]
-            buf[sy + h] = buf[1]
-        yb = self._y_bound
-        buf[0] = y_n if -yb <= y_n <= yb else math.copysign(yb, y_n)
-        buf[1] = a
-        buf[2 : 2 + len(row)] = row
-        ref_n = row[0]
-        e = y_n - ref_n
-        e2 = e * e
-        reward = -(e2 if e2 < ERROR_CLIP else ERROR_CLIP) - cfg.action_penalty * a * a
-        cost = float(v_force + v_rate + saturated)
-        self._ep_cost += cost
-        if cost:
-            self._ep_viol += 1
-        y_max = cfg.y_max
-        ref = ref_n * y_max
-        info = {
-            "cost": cost,
-            "violations": {"force": v_force, "force_rate": v_rate, "actuator": saturated},
-            "episode_cost": self._ep_cost,
-            "episode_violating_steps": self._ep_viol,
-            "y": n1,
-            "ref": ref,
-            "tracking_error": n1 - ref,
-            "privileged": {"x": np.array((n1, n2)), "kh": self._kh},
-        }
-        terminated = cfg.terminate_on_violation and cost > 0.0
-        truncated = self.max_episode_steps is not None and k >= self.max_episode_steps
-        return np.array(buf, dtype=np.float32), reward, terminated, truncated, info
+        F.observe(self._obs, n1, a, row, cfg, FLOAT)
+        c = F.cost(force, rate, saturated)
+        self._ep_cost, self._ep_viol = F.tally(self._ep_cost, self._ep_viol, c)
+        ep_cost, ep_viol = self._ep_cost, self._ep_viol
+        info = F.step_info(
+            c, force, rate, saturated, ep_cost, ep_viol, n1, n2, row[0], self._kh, cfg, FLOAT
+        )
+        return (
+            self._obs.copy(),
+            F.reward(n1, row[0], a, cfg, FLOAT),
+            F.terminal(c, cfg, FLOAT),
+            F.truncated(k, self.max_episode_steps),
+            info,
+        )
 
     def render(self) -> np.ndarray | None:
+        """An ``rgb_array`` frame of the exoskeleton, the limb and the force bars."""
         if self.render_mode is None:
             gym.logger.warn(
                 "render() called without a render_mode; use "
@@ -366,9 +303,8 @@ class SafeExoEnv(gym.Env):
             return None
         from safe_exo_env.render import render_frame
 
+        cfg = self.cfg
         if not self._started:
-            return render_frame(0.0, 0.0, 0.0, 1.0, self.cfg)
+            return render_frame(0.0, 0.0, 0.0, cfg.kh_range[0], cfg)
         k = min(self._k, len(self._ref_rows) - 1)
-        return render_frame(
-            self._x1, self._ref_rows[k][0] * self.cfg.y_max, self._u, self._kh, self.cfg
-        )
+        return render_frame(self._x1, self._ref_rows[k][0] * cfg.y_max, self._u, self._kh, cfg)

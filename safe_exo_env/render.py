@@ -12,7 +12,7 @@ import itertools
 
 import numpy as np
 
-from safe_exo_env.core import ExoConfig
+from safe_exo_env.config import ExoConfig
 
 HEIGHT, WIDTH = 300, 480
 _BG = (255, 255, 255)

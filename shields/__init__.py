@@ -42,7 +42,6 @@ from shields.plant import SafetySpec as SafetySpec
 from shields.plant import UncertainPlant as UncertainPlant
 from shields.problem import SynthesisProblem as SynthesisProblem
 from shields.problem import load_problem as load_problem
-from shields.problem import paper_problem as paper_problem
 from shields.synthesis import synthesize as synthesize
 from shields.wrapper import BarrierShield as BarrierShield
 from shields.wrapper import VectorBarrierShield as VectorBarrierShield

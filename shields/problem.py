@@ -1,7 +1,8 @@
 """A synthesis problem: plant polytope, safety spec, backup gain, directions and decay rate.
 
-It is what :func:`shields.synthesize` consumes. Two sources: :func:`paper_problem` (the
-exoskeleton of Section V) and :func:`load_problem` (a user's TOML file, format below).
+It is what :func:`shields.synthesize` consumes: built in code, or read by :func:`load_problem`
+from a user's TOML file (format below). The exoskeleton's preset problem lives with the
+exoskeleton, ``safe_exo_env.exo.paper_problem``.
 
 TOML plant format::
 
@@ -22,7 +23,7 @@ TOML plant format::
 
     [synthesis]
     directions = [[1.0, 0.0], [1.0, 12.0]]   # x_j of (32), one ellipsoid each
-    alpha0 = 0.5                             # decay rate of (33)
+    alpha0 = 0.5                             # decay rate of (33), default DEFAULT_ALPHA0
 """
 
 from __future__ import annotations
@@ -37,16 +38,8 @@ import numpy as np
 from shields.errors import PlantSpecError
 from shields.plant import SafetySpec, UncertainPlant
 
-#: Section V of the paper: ``me = 1``, ``be = 12``, ``kh in [4, 12]``.
-PAPER_ME = 1.0
-PAPER_BE = 12.0
-PAPER_KH_RANGE = (4.0, 12.0)
-PAPER_K = -1.2
-PAPER_U_MAX = 1.2
-PAPER_ALPHA0 = 0.5
-#: What the paper reports for (34), for comparison in ``safe-exo reproduce`` and the tests.
-PAPER_A_HAT = (13.60, 18.68)
-PAPER_ALPHA = 0.68
+#: Decay rate of (33) when a plant file gives none.
+DEFAULT_ALPHA0 = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,35 +94,6 @@ class SynthesisProblem:
         }
 
 
-def exo_plant(
-    kh_range: tuple[float, float] = PAPER_KH_RANGE, *, me: float = PAPER_ME, be: float = PAPER_BE
-) -> UncertainPlant:
-    """The human-exoskeleton plant ``kh / (me s^2 + be s + kh)`` over a stiffness interval.
-
-    One stiffness moves ``a2`` and ``b2`` together, so the polytope has two vertices.
-    """
-    lo, hi = (float(v) for v in kh_range)
-    if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0.0 or lo > hi:
-        raise PlantSpecError(f"kh_range must satisfy 0 < lo <= hi, got {kh_range!r}")
-    if not (np.isfinite(me) and me > 0.0 and np.isfinite(be) and be > 0.0):
-        raise PlantSpecError(f"me and be must be finite and > 0, got me={me!r}, be={be!r}")
-    khs = (lo,) if lo == hi else (lo, hi)
-    return UncertainPlant.from_vertices(
-        [((be / me, kh / me), (0.0, kh / me)) for kh in khs], name="exoskeleton"
-    )
-
-
-def paper_problem() -> SynthesisProblem:
-    """The synthesis problem of Section V (design.md §2)."""
-    return SynthesisProblem(
-        plant=exo_plant(),
-        spec=SafetySpec(F=[[-1.0, 1.0 / PAPER_BE]], u_max=PAPER_U_MAX),
-        k=PAPER_K,
-        directions=[[1.0, 0.0], [1.0, PAPER_BE]],
-        alpha0=PAPER_ALPHA0,
-    )
-
-
 def _section(data: dict[str, Any], name: str, path: Path) -> dict[str, Any]:
     sec = data.get(name)
     if not isinstance(sec, dict):
@@ -168,7 +132,7 @@ def problem_from_dict(data: dict[str, Any], *, source: str | Path = "<dict>") ->
             spec=spec,
             k=_key(_section(data, "backup", path), "k", "backup", path),
             directions=_key(syn, "directions", "synthesis", path),
-            alpha0=syn.get("alpha0", PAPER_ALPHA0),
+            alpha0=syn.get("alpha0", DEFAULT_ALPHA0),
         )
     except PlantSpecError as exc:
         raise PlantSpecError(f"{path}: {exc}") from exc

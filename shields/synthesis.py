@@ -62,7 +62,7 @@ def _problem(
         if missing:
             raise TypeError(
                 "synthesize() needs a SynthesisProblem, e.g. "
-                "shields.synthesize(shields.problem.paper_problem()), or all of plant, spec, k, "
+                "shields.synthesize(safe_exo_env.exo.paper_problem()), or all of plant, spec, k, "
                 f"directions, alpha0 as keywords; missing: {', '.join(missing)}"
             )
         return SynthesisProblem(**given)  # type: ignore[arg-type]

@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 from hypothesis import settings
 
-from shields import Certificate, load_problem, paper_problem, synthesize
+from safe_exo_env.exo import paper_problem
+from shields import Certificate, load_problem, synthesize
 
 # CI draws the same examples on every run, so a red build always reproduces locally with
 # HYPOTHESIS_PROFILE=ci; local runs keep exploring new ones.

@@ -23,7 +23,7 @@ from safe_exo_env import (
     SafeExoVectorEnv,
 )
 from safe_exo_env import render as exo_render
-from shields.problem import exo_plant
+from safe_exo_env.exo import exo_plant
 
 
 def rollout(env: gym.Env, seed: int, steps: int, options: dict | None = None) -> list:

@@ -18,7 +18,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 import safe_exo_env  # noqa: F401
-from safe_exo_env.core import expm_batched
+from safe_exo_env.dynamics import expm_batched
 from safe_exo_env.env import SafeExoEnv
 
 DT = 0.02

@@ -28,6 +28,7 @@ def compare_with_singles(
         assert vinfo["privileged"]["kh"][i] == info["privileged"]["kh"]
     rng = np.random.default_rng(seed)
     done = [False] * num
+    clocks = [0] * num  # steps since each sub-env's episode began
     seen = {"resets": 0, "cost": 0.0, "desync": False}
     for t in range(steps):
         actions = rng.uniform(-actions_hi, actions_hi, (num, 1)).astype(np.float32)
@@ -39,6 +40,7 @@ def compare_with_singles(
                 seen["resets"] += 1
             else:
                 obs, rew, term, trunc, info = env.step(actions[i])
+            clocks[i] = 0 if done[i] else clocks[i] + 1
             done[i] = term or trunc
             msg = f"t={t} env={i}"
             np.testing.assert_allclose(vobs[i], obs, rtol=0, atol=1e-6, err_msg=msg)
@@ -57,7 +59,7 @@ def compare_with_singles(
             )
             assert vinfo["privileged"]["kh"][i] == info["privileged"]["kh"]
             seen["cost"] += info["cost"]
-        seen["desync"] |= venv.unwrapped._k < 0
+        seen["desync"] |= len(set(clocks)) > 1
     return seen
 
 

@@ -15,11 +15,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize_scalar
 
+from safe_exo_env.exo import exo_plant
 from shields import Certificate
 from shields.errors import CertificateError, CertificateFileError, CertificateMismatchError
 from shields.norms import CompositeNorm
 from shields.plant import UncertainPlant
-from shields.problem import exo_plant
 
 SHIPPED = Path(__file__).resolve().parents[2] / "safe_exo_env" / "data" / "exo_certificate.json"
 

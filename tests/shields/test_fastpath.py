@@ -13,12 +13,12 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from safe_exo_env.exo import paper_problem
 from shields import (
     Certificate,
     InvalidStateError,
     fastpath,
     load_problem,
-    paper_problem,
     synthesize,
 )
 from shields.core import ShieldCore

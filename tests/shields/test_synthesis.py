@@ -11,10 +11,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from safe_exo_env.exo import PAPER_A_HAT, exo_plant, paper_problem
 from shields import Certificate, synthesize
 from shields.errors import InfeasibleSynthesisError, PlantSpecError, ShieldError
 from shields.plant import SafetySpec, UncertainPlant
-from shields.problem import PAPER_A_HAT, SynthesisProblem, exo_plant, paper_problem
+from shields.problem import SynthesisProblem
 
 SHIPPED = Path(__file__).resolve().parents[2] / "safe_exo_env" / "data" / "exo_certificate.json"
 

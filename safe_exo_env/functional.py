@@ -1,0 +1,262 @@
+"""The task of ``SafeExo-v0`` as pure functions: episode draws, observation, reward, cost, info.
+
+Modelled on Gymnasium's functional envs (``gymnasium.experimental.functional.FuncEnv``,
+``gymnasium/envs/phys2d/pendulum.py``): the state is passed in and out explicitly, and the
+Gymnasium classes :class:`~safe_exo_env.env.SafeExoEnv` and
+:class:`~safe_exo_env.vector.SafeExoVectorEnv` are thin shells that hold it. Every function runs
+on a batch (arrays with a leading env axis, ``ops=ARRAY``) and on one env as Python floats
+(``ops=FLOAT``); the plant's own step is in :mod:`safe_exo_env.dynamics`.
+
+One step, in both shells::
+
+    check_finite(a, ops); a, saturated = saturate(a, ops); u = u_max * a
+    n1, n2 = dynamics.transition(phi, x1, x2, u)
+    force, rate = dynamics.violations(clear, rows, x1, x2, u, n1, n2, cfg, ops)
+    observe(obs, n1, a, ref_row, cfg, ops); r = reward(n1, ref_row[0], a, cfg, ops)
+    c = cost(force, rate, saturated); terminated = terminal(c, cfg)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from safe_exo_env.config import ExoConfig
+from safe_exo_env.errors import InvalidActionError
+from safe_exo_env.ops import Ops
+from safe_exo_env.references import evaluate_grid, sample_many
+
+#: Squared normalised tracking error is clipped here so that the reward is bounded.
+ERROR_CLIP = 4.0
+#: Reference-table rows built at reset at most (20 s at 50 Hz); longer episodes extend it.
+TABLE_STEPS = 1000
+
+
+# -- episodes ------------------------------------------------------------------------------------
+def draw_episodes(
+    rngs: Sequence[np.random.Generator], cfg: ExoConfig, kh: np.ndarray | None = None
+) -> tuple[np.ndarray, list[Any]]:
+    """The true stiffness and the reference signal of a new episode per random generator.
+
+    Each generator draws ``kh`` first (always, then overridden by ``kh`` or ``cfg.kh``, so that
+    the reference does not depend on the options), then its reference signal.
+
+    :param rngs: one random generator per env.
+    :param cfg: the env's parameters.
+    :param kh: stiffnesses from ``reset(options=...)``, one per generator, or ``None``.
+    :return: ``kh (N,)`` and the ``N`` signals.
+    """
+    drawn = np.array([float(rng.uniform(*cfg.kh_range)) for rng in rngs])
+    if kh is None:
+        kh = drawn if cfg.kh is None else np.full(len(rngs), cfg.kh)
+    return np.asarray(kh, dtype=float), sample_many(cfg.generator, rngs)
+
+
+def reference_rows(
+    signals: Sequence[Any], cfg: ExoConfig, k0: int, k1: int, out: np.ndarray | None = None
+) -> np.ndarray:
+    """``rows[i, k - k0] = [ref_i(t_k), ref_i(t_k + d_1), ...] / y_max`` for ``k0 <= k < k1``.
+
+    ``t_k = k dt``; the whole episode's table is built at reset so a step only indexes it.
+    Batched over the signals (one per env), shape ``(len(signals), k1 - k0, 1 + P)``.
+
+    :param signals: one reference signal per env.
+    :param cfg: the env's parameters (``dt``, preview, ``y_max``).
+    :param k0: first step.
+    :param k1: end step (exclusive).
+    :param out: written in place when given (no temporary of that size).
+    """
+    offs = (0, *cfg.preview_steps)
+    n = k1 - k0
+    r = evaluate_grid(signals, k0, n + max(offs), cfg.dt)
+    r *= 1.0 / cfg.y_max
+    if out is None:
+        out = np.empty((len(signals), n, len(offs)))
+    for j, off in enumerate(offs):
+        out[:, :, j] = r[:, off : off + n]
+    return out
+
+
+# -- actions -------------------------------------------------------------------------------------
+def check_finite(a: Any, ops: Ops) -> None:
+    """Reject non-finite actions before they reach the state.
+
+    :param a: the actions (an array ``(N,)`` or a float).
+    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
+    :raises InvalidActionError: naming the values (and, in a batch, the sub-envs).
+    """
+    if ops.all_finite(a):
+        return
+    arr = np.asarray(a, dtype=float)
+    if arr.ndim == 0:
+        raise InvalidActionError(f"action must be finite, got {a!r}; the state was not changed")
+    bad = np.flatnonzero(~np.isfinite(arr)).tolist()
+    raise InvalidActionError(
+        f"actions must be finite, got {arr[bad].tolist()} at sub-envs {bad}; no state was changed"
+    )
+
+
+def saturate(a: Any, ops: Ops) -> tuple[Any, Any]:
+    """The applied action ``clip(a, -1, 1)`` (the actuator cannot exceed ``ū``) and whether it
+    was clipped (an ``actuator`` violation, (29)).
+
+    :param a: finite actions.
+    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
+    """
+    saturated = abs(a) > 1.0
+    if ops.any(saturated):
+        a = ops.clip(a, -1.0, 1.0)
+    return a, saturated
+
+
+# -- observation, reward, cost -------------------------------------------------------------------
+def observe(out: np.ndarray, y: Any, a: Any, ref_row: Any, cfg: ExoConfig, ops: Ops) -> None:
+    """Write the observation after a step into ``out``, which holds the one before it.
+
+    Layout ``[y/y_max, a, ref(t), ref(t + d_p)..., y/y_max j = 1..H steps ago,
+    a j = 1..H steps ago]`` (:class:`~safe_exo_env.env.SafeExoEnv`): the history shifts by one.
+
+    :param out: float32 observations, ``(N, D)`` or one env's ``(D,)``; updated in place.
+    :param y: the contact force now (unclipped).
+    :param a: the applied action of the step.
+    :param ref_row: ``ref / y_max`` now and at the preview times (:func:`reference_rows`).
+    :param cfg: the env's parameters.
+    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
+    """
+    h = cfg.history
+    if h:
+        s = 3 + len(cfg.preview_steps)
+        out[..., s + 1 : s + h] = out[..., s : s + h - 1]
+        out[..., s + h + 1 : s + 2 * h] = out[..., s + h : s + 2 * h - 1]
+        out[..., s] = out[..., 0]
+        out[..., s + h] = out[..., 1]
+    bound = cfg.obs_y_bound
+    out[..., 0] = ops.clip(y / cfg.y_max, -bound, bound)
+    out[..., 1] = a
+    out[..., 2 : 3 + len(cfg.preview_steps)] = ref_row
+
+
+def initial_observation(y: Any, ref_row: Any, cfg: ExoConfig, ops: Ops) -> np.ndarray:
+    """The observation at reset: no action applied yet (0) and an empty history (0).
+
+    :param y: the initial contact force.
+    :param ref_row: the reference row at ``t = 0``.
+    :param cfg: the env's parameters.
+    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
+    """
+    out = np.zeros((*np.shape(y), cfg.obs_dim), dtype=np.float32)
+    observe(out, y, 0.0, ref_row, cfg, ops)
+    return out
+
+
+def reward(y: Any, ref: Any, a: Any, cfg: ExoConfig, ops: Ops) -> Any:
+    """``r = -min(e², 4) - λ a²`` with ``e = y/y_max - ref/y_max`` at the end of the step.
+
+    :param y: the contact force at the end of the step.
+    :param ref: ``ref / y_max`` at the end of the step.
+    :param a: the applied (saturated) action.
+    :param cfg: the env's parameters (``y_max``, ``λ = action_penalty``).
+    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
+    """
+    e = y / cfg.y_max - ref
+    return -ops.minimum(e * e, ERROR_CLIP) - cfg.action_penalty * (a * a)
+
+
+def cost(force: Any, rate: Any, saturated: Any) -> Any:
+    """The number of constraints violated during the step: 0, 1, 2 or 3 (as a float).
+
+    :param force: ``|y| > y_max`` at some sub-sample.
+    :param rate: ``|ẏ| > ẏ_max`` at some sub-sample.
+    :param saturated: the action was clipped.
+    """
+    return (force + 0.0) + rate + saturated
+
+
+def tally(episode_cost: Any, violating_steps: Any, c: Any) -> tuple[Any, Any]:
+    """The episode's running totals after a step: cost, and steps with a cost.
+
+    :param episode_cost: the total before the step.
+    :param violating_steps: the count before the step.
+    :param c: the step's cost.
+    """
+    return episode_cost + c, violating_steps + (c > 0.0)
+
+
+def terminal(c: Any, cfg: ExoConfig, ops: Ops) -> Any:
+    """End of the episode: at the first violating step when ``terminate_on_violation``.
+
+    :param c: the step's cost.
+    :param cfg: the env's parameters.
+    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
+    """
+    return c > 0.0 if cfg.terminate_on_violation else ops.falses(c)
+
+
+def truncated(steps: Any, limit: int | None) -> Any:
+    """The time limit: ``steps >= limit`` (never when ``limit`` is ``None``).
+
+    :param steps: steps taken in the episode.
+    :param limit: the episode's step limit.
+    """
+    return steps >= limit if limit is not None else steps < 0
+
+
+# -- info ----------------------------------------------------------------------------------------
+def step_info(
+    c: Any,
+    force: Any,
+    rate: Any,
+    saturated: Any,
+    episode_cost: Any,
+    episode_violating_steps: Any,
+    x1: Any,
+    x2: Any,
+    ref: Any,
+    kh: Any,
+    cfg: ExoConfig,
+    ops: Ops,
+) -> dict[str, Any]:
+    """The ``info`` dict of a step or a reset (its keys are documented on ``SafeExoEnv``).
+
+    :param c: the step's cost.
+    :param force: force-limit violation.
+    :param rate: force-rate violation.
+    :param saturated: actuator violation.
+    :param episode_cost: running total of the cost.
+    :param episode_violating_steps: running count of steps with a cost.
+    :param x1: the true ``x1 = y`` now.
+    :param x2: the true ``x2`` now.
+    :param ref: ``ref / y_max`` now.
+    :param kh: the true stiffness.
+    :param cfg: the env's parameters.
+    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
+    """
+    ref = ref * cfg.y_max
+    return {
+        "cost": c,
+        "violations": {"force": force, "force_rate": rate, "actuator": saturated},
+        "episode_cost": episode_cost,
+        "episode_violating_steps": episode_violating_steps,
+        "y": x1,
+        "ref": ref,
+        "tracking_error": x1 - ref,
+        "privileged": {"x": ops.pair(x1, x2), "kh": kh},
+    }
+
+
+def reset_info(x1: Any, x2: Any, ref: Any, kh: Any, cfg: ExoConfig, ops: Ops) -> dict[str, Any]:
+    """The ``info`` dict at reset: no step taken, so no cost yet.
+
+    :param x1: the true initial ``x1 = y``.
+    :param x2: the true initial ``x2``.
+    :param ref: ``ref / y_max`` at ``t = 0``.
+    :param kh: the true stiffness.
+    :param cfg: the env's parameters.
+    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
+    """
+    no = ops.falses(x1)
+    return step_info(
+        ops.zeros(x1), no, no, no, ops.zeros(x1), ops.int_zeros(x1), x1, x2, ref, kh, cfg, ops
+    )
