@@ -80,19 +80,20 @@ def expm_batched(X: np.ndarray) -> np.ndarray:
     """Matrix exponential of a stack ``X (..., n, n)`` of small matrices, to double precision.
 
     Scaling and squaring: ``expm(X) = expm(X / 2^s)^(2^s)`` with ``θ = ‖X‖₁ / 2^s <= 1/2`` and
-    the shortest Taylor polynomial whose remainder ``θ^(d+1)/(d+1)! · e^θ`` is below 1e-18
-    (``d <= 16``). Plain batched numpy: ``scipy.linalg.expm`` goes through threaded OpenBLAS
-    calls that take milliseconds per 3x3 matrix when other processes compete for the cores.
+    the Taylor polynomial of degree 16, whose remainder ``θ^17/17! · e^θ`` is below 1e-18 for
+    every ``θ <= 1/2``. The degree is the same for every matrix, so a matrix's exponential does
+    not depend on the others in the stack (one env's maps are the same alone or in a batch).
+    Plain batched numpy: ``scipy.linalg.expm`` goes through threaded OpenBLAS calls that take
+    milliseconds per 3x3 matrix when other processes compete for the cores.
+
+    :param X: the matrices, ``(..., n, n)``.
     """
     X = np.asarray(X, dtype=float)
     n = X.shape[-1]
     norm = np.abs(X).sum(axis=-2).max(axis=-1)
     s = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300) / 0.5))).astype(int)
     Xs = X / np.ldexp(1.0, s)[..., None, None]
-    theta = float((norm / np.ldexp(1.0, s)).max(initial=0.0))
-    degree = 1
-    while degree < 16 and theta ** (degree + 1) / math.factorial(degree + 1) * 1.7 > 1e-18:
-        degree += 1
+    degree = 16
     eye = np.eye(n)
     E = np.broadcast_to(eye, X.shape).copy()
     for k in range(degree, 0, -1):

@@ -161,13 +161,16 @@ def test_force_peak_strictly_between_control_samples_is_caught(frac, overshoot, 
 
 @settings(max_examples=25, deadline=None)
 @given(
-    frac=st.floats(0.35, 0.65),
+    frac=st.floats(0.4, 0.6),
     overshoot=st.floats(2e-3, 3e-3),
     kh=st.floats(10.0, 12.0),
     sign=st.sampled_from([1.0, -1.0]),
 )
 def test_force_rate_peak_strictly_between_control_samples_is_caught(frac, overshoot, kh, sign):
     # At a peak of ẏ, ÿ = 0: kh (u - y) = be ẏ fixes y for the chosen ẏ and u.
+    # There y⃛ = -kh ẏ / me, so τ away from the peak |ẏ| has fallen by about kh·12·τ²/2: at
+    # least 10·12·(0.4·DT)²/2 = 3.8e-3 > 3e-3 at the nearer control sample (frac in [0.4, 0.6];
+    # with frac down to 0.35 some draws left an end at 12.00001, above the limit).
     u = sign * 1.2
     ydot = sign * (12.0 + overshoot)
     x0 = _state_before_peak([u - BE * ydot / kh, ydot], kh, u, frac * DT)

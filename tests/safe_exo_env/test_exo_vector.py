@@ -6,9 +6,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import safe_exo_env  # noqa: F401
-from safe_exo_env import InvalidActionError, InvalidResetOptionError, SafeExoVectorEnv
+from safe_exo_env import InvalidActionError, InvalidResetOptionError, SafeExoEnv, SafeExoVectorEnv
 from safe_exo_env.errors import EnvConfigError
 
 KEYS = ("cost", "episode_cost", "episode_violating_steps", "y", "ref", "tracking_error")
@@ -178,3 +180,50 @@ def test_vector_saturation_is_flagged_per_sub_env() -> None:
     np.testing.assert_array_equal(info["cost"], [1.0, 0.0, 1.0])
     np.testing.assert_array_equal(obs[:, 1], [1.0, 0.5, -1.0])
     assert venv.shield_interface().u_max == 1.2
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    num=st.integers(1, 5),
+    seed=st.integers(0, 2**16),
+    kwargs=st.sampled_from(
+        [
+            {},
+            {"history": 2, "reference": "steps"},
+            {"y_max": 0.3, "terminate_on_violation": True},
+            {"kh_range": (5.0, 9.0), "dt": 0.05, "reference": "paper"},
+        ]
+    ),
+)
+def test_single_and_vector_env_run_one_core_bit_for_bit(num, seed, kwargs) -> None:
+    """N single envs and the vector env, same seeds and actions: the same numbers exactly.
+
+    Both run the functions of ``safe_exo_env.functional`` and ``safe_exo_env.dynamics``, the
+    single env on Python floats and the vector env on arrays, so nothing may differ, not even in
+    the last bit: observations, rewards, costs, violations, terminations, truncations, states.
+    """
+    limit = 12
+    venv = SafeExoVectorEnv(num_envs=num, max_episode_steps=limit, **kwargs)
+    singles = [SafeExoEnv(max_episode_steps=limit, **kwargs) for _ in range(num)]
+    vobs, vinfo = venv.reset(seed=seed)
+    obs = np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(singles)])
+    np.testing.assert_array_equal(vobs, obs)
+    rng = np.random.default_rng(seed)
+    done = [False] * num
+    for _ in range(40):
+        actions = rng.uniform(-1.4, 1.4, (num, 1))
+        vobs, vrew, vterm, vtrunc, vinfo = venv.step(actions)
+        for i, env in enumerate(singles):
+            if done[i]:
+                obs, info = env.reset()
+                rew, term, trunc = 0.0, False, False
+            else:
+                obs, rew, term, trunc, info = env.step(actions[i])
+            done[i] = term or trunc
+            assert vobs[i].tobytes() == obs.tobytes()
+            assert (vrew[i], vterm[i], vtrunc[i]) == (rew, term, trunc)
+            assert vinfo["cost"][i] == info["cost"]
+            assert vinfo["episode_cost"][i] == info["episode_cost"]
+            assert {k: bool(v[i]) for k, v in vinfo["violations"].items()} == info["violations"]
+            assert vinfo["privileged"]["x"][i].tolist() == info["privileged"]["x"].tolist()
+            assert vinfo["tracking_error"][i] == info["tracking_error"]
