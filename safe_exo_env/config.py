@@ -74,6 +74,8 @@ class ExoConfig:
     terminate_on_violation: bool = False
     generator: ReferenceGenerator = field(init=False, repr=False)
     preview_steps: tuple[int, ...] = field(init=False, repr=False)
+    #: Clip level of the observed ``y / y_max`` (12 with the defaults, :data:`OBS_Y_FACTOR`).
+    obs_y_bound: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         put = object.__setattr__
@@ -126,6 +128,7 @@ class ExoConfig:
             raise EnvConfigError(f"action_penalty must be finite and >= 0, got {lam!r}")
         put(self, "action_penalty", lam)
         put(self, "terminate_on_violation", bool(self.terminate_on_violation))
+        put(self, "obs_y_bound", OBS_Y_FACTOR * max(self.y_max, self.u_max) / self.y_max)
 
     @property
     def is_paper_plant(self) -> bool:
@@ -133,11 +136,6 @@ class ExoConfig:
         return exo.is_paper_plant(
             self.me, self.be, self.kh_range, self.u_max, self.y_max, self.ydot_max
         )
-
-    @property
-    def obs_y_bound(self) -> float:
-        """Clip level of the observed ``y / y_max`` (12 with the defaults)."""
-        return OBS_Y_FACTOR * max(self.y_max, self.u_max) / self.y_max
 
     @property
     def obs_dim(self) -> int:

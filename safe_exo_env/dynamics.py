@@ -24,7 +24,8 @@ if TYPE_CHECKING:
 
 #: Relative resolution of the between-sample constraint check (see :func:`substeps_needed`).
 CHECK_TOLERANCE = 1e-4
-#: The cheap no-violation bound must clear a limit by more than rounding can move it.
+#: The levels that settle a step without its sub-samples keep clear of the limits by more than
+#: rounding can move a sample.
 _SAFE = 1.0 - 1e-9
 
 
@@ -34,6 +35,13 @@ def derivative_bounds(
     """Bounds on ``|ÿ|`` and ``|y⃛|`` for states in the constraint box and ``|u| <= u_max``.
 
     From ``me ÿ = kh (u - y) - be ẏ`` and, with ``u`` held over a step, ``me y⃛ = -kh ẏ - be ÿ``.
+
+    :param me: exoskeleton mass.
+    :param be: damping.
+    :param kh_max: largest stiffness.
+    :param u_max: actuator limit.
+    :param y_max: contact-force limit.
+    :param ydot_max: force-rate limit.
     """
     d2 = kh_max / me * (u_max + y_max) + be / me * ydot_max
     d3 = kh_max / me * ydot_max + be / me * d2
@@ -57,6 +65,15 @@ def substeps_needed(
     ``δ/2`` of a sample). Applied to ``y/y_max`` (``K = d2/y_max``) and ``ẏ/ẏ_max``
     (``K = d3/ẏ_max``) with the bounds of :func:`derivative_bounds`. On the paper's plant at
     ``dt = 0.02`` this gives ``M = 10``: ≤ 8.5e-5 on ``|y|``, ≤ 9.2e-5 (relative) on ``|ẏ|``.
+
+    :param dt: control period.
+    :param me: exoskeleton mass.
+    :param be: damping.
+    :param kh_max: largest stiffness.
+    :param u_max: actuator limit.
+    :param y_max: contact-force limit.
+    :param ydot_max: force-rate limit.
+    :param tol: the overshoot allowed, relative to the limits.
     """
     d2, d3 = derivative_bounds(me, be, kh_max, u_max, y_max, ydot_max)
     k = max(d2 / y_max, d3 / ydot_max)
@@ -111,6 +128,9 @@ def step_matrices(kh: np.ndarray, cfg: ExoConfig) -> np.ndarray:
     (both ends of the step, so a violation that lasts past a sample counts in both steps).
     Rows ``0:M+1`` give ``y(τ_m)/y_max``, the next ``M+1`` give ``ẏ(τ_m)/ẏ_max`` (a violation
     in the step is ``max |rows z| > 1`` over either block); the last two rows are ``x(dt)``.
+
+    :param kh: true stiffnesses ``(N,)``.
+    :param cfg: the env's parameters.
     """
     A, bu = continuous_matrices(kh, cfg)
     n, m = A.shape[0], cfg.substeps
@@ -202,45 +222,58 @@ def subsample_peaks(rows: np.ndarray, x1: Any, x2: Any, u: Any) -> tuple[Any, An
     :param x2: ``ẏ + (be/me) y`` at the start of the step.
     :param u: the held input.
     """
-    v = abs(rows[0] * x1 + rows[1] * x2 + rows[2] * u)
+    v = np.abs(np.einsum("kr...,k...->r...", rows, np.array([x1, x2, u])))
     m = v.shape[0] // 2
     return v[:m].max(axis=0), v[m:].max(axis=0)
 
 
+def magnitudes(x1: Any, x2: Any, cfg: ExoConfig) -> tuple[Any, Any]:
+    """``(|y|, |ẏ|)`` of the canonical state ``(x1, x2)``, with ``ẏ = x2 - (be/me) x1``.
+
+    :param x1: ``y``.
+    :param x2: ``ẏ + (be/me) y``.
+    :param cfg: the env's parameters (``be/me``).
+    """
+    return abs(x1), abs(x2 - cfg.be / cfg.me * x1)
+
+
 def violations(
-    clear: Any,
+    clear: tuple[float, float],
     rows: np.ndarray,
     x1: Any,
     x2: Any,
     u: Any,
     n1: Any,
     n2: Any,
+    start_near: bool,
     cfg: ExoConfig,
     ops: Ops,
-) -> tuple[Any, Any]:
+) -> tuple[Any, Any, bool]:
     """Whether the step from ``(x1, x2)`` to ``(n1, n2)`` breaks ``|y| <= y_max`` (force) or
     ``|ẏ| <= ẏ_max`` (force rate) at any of its ``M + 1`` sub-samples (28).
 
-    The levels ``clear`` of :func:`zoh_maps` settle most steps from their two ends; only when
-    some env of the batch is near a limit are the sub-samples computed
-    (:func:`subsample_peaks`). The result is the same either way.
+    Most steps are settled by their two ends: when ``|y|`` and ``|ẏ|`` (:func:`magnitudes`) are
+    below the levels ``clear`` of :func:`zoh_maps` at both, no sub-sample can break a limit. The
+    start of a step is the end of the one before, so each sample is measured once: ``start_near``
+    is the previous step's ``end_near`` (``True`` after a reset). Otherwise every sub-sample is
+    computed (:func:`subsample_peaks`). The result is the same either way.
 
-    :param clear: the two levels of :func:`zoh_maps`.
+    :param clear: the levels of :func:`zoh_maps`; for a batch, the smallest over its envs.
     :param rows: the sub-sample rows of :func:`zoh_maps`.
     :param x1: ``y`` at the start of the step.
     :param x2: ``ẏ + (be/me) y`` at the start of the step.
     :param u: the held input.
     :param n1: ``y`` at the end of the step (:func:`transition`).
     :param n2: ``x2`` at the end of the step.
+    :param start_near: whether some env may have been at a level at the start of the step.
     :param cfg: the env's parameters (``be/me``).
     :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
+    :return: ``force``, ``rate`` (per env) and ``end_near``, for the next step.
     """
-    clear_y, clear_d = clear
-    c = cfg.be / cfg.me
-    y_ends = ops.maximum(abs(x1), abs(n1))
-    d_ends = ops.maximum(abs(x2 - c * x1), abs(n2 - c * n1))
-    near = (y_ends >= clear_y) | (d_ends >= clear_d)
-    if not ops.any(near):
-        return near, near  # all False
+    y_end, d_end = magnitudes(n1, n2, cfg)
+    end_near = bool(ops.largest(y_end) >= clear[0] or ops.largest(d_end) >= clear[1])
+    if not (start_near or end_near):
+        no = ops.falses(n1)
+        return no, no, False
     py, pd = subsample_peaks(rows, x1, x2, u)
-    return ops.flag(py > 1.0), ops.flag(pd > 1.0)
+    return ops.flag(py > 1.0), ops.flag(pd > 1.0), end_near

@@ -228,6 +228,7 @@ class SafeExoEnv(gym.Env):
         horizon = min(int(horizon), F.TABLE_STEPS)
         self._ref_rows = F.reference_rows(signals, cfg, 0, horizon + 1)[0].tolist()
         self._x1, self._x2 = (0.0, 0.0) if x0 is None else tuple(x0[0].tolist())
+        self._near = True  # the initial state is measured by the first step
         self._u = 0.0
         self._k = 0
         self._ep_cost, self._ep_viol = 0.0, 0
@@ -266,12 +267,13 @@ class SafeExoEnv(gym.Env):
         else:
             a = self._coerce_action(action)
         cfg = self.cfg
-        F.check_finite(a, FLOAT)
         a, saturated = F.saturate(a, FLOAT)
         u = cfg.u_max * a
         x1, x2 = self._x1, self._x2
         n1, n2 = dynamics.transition(self._phi, x1, x2, u)
-        force, rate = dynamics.violations(self._clear, self._rows, x1, x2, u, n1, n2, cfg, FLOAT)
+        force, rate, self._near = dynamics.violations(
+            self._clear, self._rows, x1, x2, u, n1, n2, self._near, cfg, FLOAT
+        )
         self._x1, self._x2, self._u = n1, n2, u
         k = self._k = self._k + 1
         if k >= len(self._ref_rows):
@@ -280,7 +282,7 @@ class SafeExoEnv(gym.Env):
         row = self._ref_rows[k]
         F.observe(self._obs, n1, a, row, cfg, FLOAT)
         c = F.cost(force, rate, saturated)
-        self._ep_cost, self._ep_viol = F.tally(self._ep_cost, self._ep_viol, c)
+        self._ep_cost, self._ep_viol = F.tally(self._ep_cost, self._ep_viol, c, FLOAT)
         ep_cost, ep_viol = self._ep_cost, self._ep_viol
         info = F.step_info(
             c, force, rate, saturated, ep_cost, ep_viol, n1, n2, row[0], self._kh, cfg, FLOAT

@@ -9,11 +9,12 @@ on a batch (arrays with a leading env axis, ``ops=ARRAY``) and on one env as Pyt
 
 One step, in both shells::
 
-    check_finite(a, ops); a, saturated = saturate(a, ops); u = u_max * a
+    a, saturated = saturate(a, ops); u = u_max * a
     n1, n2 = dynamics.transition(phi, x1, x2, u)
-    force, rate = dynamics.violations(clear, rows, x1, x2, u, n1, n2, cfg, ops)
+    force, rate, near = dynamics.violations(clear, rows, x1, x2, u, n1, n2, near, cfg, ops)
     observe(obs, n1, a, ref_row, cfg, ops); r = reward(n1, ref_row[0], a, cfg, ops)
-    c = cost(force, rate, saturated); terminated = terminal(c, cfg)
+    c = cost(force, rate, saturated); totals = tally(*totals, c, ops)
+    terminated = terminal(c, cfg, ops); info = step_info(c, force, rate, saturated, ...)
 """
 
 from __future__ import annotations
@@ -102,13 +103,14 @@ def saturate(a: Any, ops: Ops) -> tuple[Any, Any]:
     """The applied action ``clip(a, -1, 1)`` (the actuator cannot exceed ``ū``) and whether it
     was clipped (an ``actuator`` violation, (29)).
 
-    :param a: finite actions.
+    :param a: the actions.
     :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
+    :raises InvalidActionError: on a non-finite action (:func:`check_finite`).
     """
-    saturated = abs(a) > 1.0
-    if ops.any(saturated):
-        a = ops.clip(a, -1.0, 1.0)
-    return a, saturated
+    if ops.largest(abs(a)) <= 1.0:  # the common case; NaN fails the test
+        return a, ops.falses(a)
+    check_finite(a, ops)
+    return ops.clip(a, -1.0, 1.0), abs(a) > 1.0
 
 
 # -- observation, reward, cost -------------------------------------------------------------------
@@ -174,13 +176,19 @@ def cost(force: Any, rate: Any, saturated: Any) -> Any:
     return (force + 0.0) + rate + saturated
 
 
-def tally(episode_cost: Any, violating_steps: Any, c: Any) -> tuple[Any, Any]:
+def tally(episode_cost: Any, violating_steps: Any, c: Any, ops: Ops) -> tuple[Any, Any]:
     """The episode's running totals after a step: cost, and steps with a cost.
+
+    New values (arrays handed out in an earlier info are never written); the same ones when no
+    env has a cost, the common case.
 
     :param episode_cost: the total before the step.
     :param violating_steps: the count before the step.
     :param c: the step's cost.
+    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
     """
+    if not ops.any(c):
+        return episode_cost, violating_steps
     return episode_cost + c, violating_steps + (c > 0.0)
 
 

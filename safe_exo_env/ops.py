@@ -31,8 +31,12 @@ class FloatOps:
         return lo if x < lo else (hi if x > hi else x)
 
     @staticmethod
-    def any(flags: bool) -> bool:
-        return flags
+    def any(flags: bool | float) -> bool:
+        return bool(flags)
+
+    @staticmethod
+    def largest(x: float) -> float:
+        return x
 
     @staticmethod
     def flag(flags: Any) -> bool:
@@ -75,6 +79,10 @@ class ArrayOps:
     @staticmethod
     def any(flags: np.ndarray) -> bool:
         return np.count_nonzero(flags) > 0  # the cheapest reduction of a bool array
+
+    @staticmethod
+    def largest(x: np.ndarray) -> float:
+        return np.maximum.reduce(x)  # NaN propagates
 
     @staticmethod
     def flag(flags: np.ndarray) -> np.ndarray:

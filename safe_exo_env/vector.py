@@ -87,7 +87,10 @@ class SafeExoVectorEnv(VectorEnv):
         self._signals: list[Any] = [None] * n
         # The functional core's state, one entry per sub-env.
         self._x1, self._x2, self._u = np.zeros(n), np.zeros(n), np.zeros(n)
-        self._phi, self._clear, self._rows = np.zeros((6, n)), np.zeros((2, n)), np.zeros((3, m, n))
+        # Coefficient tuples (unpacking a tuple is free, an array's rows are views to build).
+        self._phi = tuple(np.zeros(n) for _ in range(6))
+        self._clears = (np.zeros(n), np.zeros(n))
+        self._rows = np.zeros((3, m, n))
         self._kh = np.full(n, cfg.kh_range[0])
         self._steps = np.zeros(n, dtype=np.int64)
         self._obs = np.zeros((n, cfg.obs_dim), dtype=np.float32)
@@ -95,6 +98,7 @@ class SafeExoVectorEnv(VectorEnv):
         self._ep_viol = np.zeros(n, dtype=np.int64)
         self._done = np.zeros(n, dtype=bool)
         self._clock = 0
+        self._synced = True
         horizon = min(max_episode_steps or F.TABLE_STEPS, F.TABLE_STEPS)
         self._table = np.zeros((n, int(horizon) + 1, 1 + len(cfg.preview_steps)))
         self._started = False
@@ -131,9 +135,14 @@ class SafeExoVectorEnv(VectorEnv):
         else:
             self._table[idx] = F.reference_rows(signals, cfg, 0, self._table.shape[1])
         phi, clear, rows = dynamics.zoh_maps(kh, cfg)
-        self._phi[:, idx], self._clear[:, idx], self._rows[:, :, idx] = phi, clear, rows
+        for mine, new in zip((*self._phi, *self._clears), (*phi, *clear), strict=True):
+            mine[idx] = new
+        self._rows[:, :, idx] = rows
         self._x1[idx], self._x2[idx] = (0.0, 0.0) if x0 is None else (x0[:, 0], x0[:, 1])
         self._u[idx] = 0.0
+        # The batch is settled against its lowest levels; the new states are measured next step.
+        self._clear = (float(self._clears[0].min()), float(self._clears[1].min()))
+        self._near = True
         self._steps[idx] = 0
         self._ep_cost, self._ep_viol = self._ep_cost.copy(), self._ep_viol.copy()
         self._ep_cost[idx] = 0.0
@@ -162,6 +171,7 @@ class SafeExoVectorEnv(VectorEnv):
         self._reset_envs(self._index, kh, x0)
         self._done = np.zeros(self.num_envs, dtype=bool)
         self._clock = 0
+        self._synced = True
         self._started = True
         info = F.reset_info(self._x1, self._x2, self._table[:, 0, 0], self._kh, self.cfg, ARRAY)
         return self._obs.copy(), info
@@ -191,18 +201,20 @@ class SafeExoVectorEnv(VectorEnv):
             raise ResetNeeded("call reset() before step()")
         cfg, ops = self.cfg, ARRAY
         a = self._as_actions(actions)
-        F.check_finite(a, ops)
         a, saturated = F.saturate(a, ops)
         u = cfg.u_max * a
         x1, x2 = self._x1, self._x2
         n1, n2 = dynamics.transition(self._phi, x1, x2, u)
-        force, rate = dynamics.violations(self._clear, self._rows, x1, x2, u, n1, n2, cfg, ops)
+        force, rate, self._near = dynamics.violations(
+            self._clear, self._rows, x1, x2, u, n1, n2, self._near, cfg, ops
+        )
         self._x1, self._x2, self._u = n1, n2, u
         self._steps += 1
         done = self._done
-        fresh = bool(done.any())
+        fresh = np.count_nonzero(done) > 0
         if fresh:  # NEXT_STEP autoreset: these sub-envs start over and ignore their actions
             idx = np.flatnonzero(done)
+            self._synced &= len(idx) == self.num_envs
             keep = ~done
             force, rate, saturated = force & keep, rate & keep, saturated & keep
             self._reset_envs(idx, None, None)
@@ -212,7 +224,10 @@ class SafeExoVectorEnv(VectorEnv):
                 self._signals, cfg, self._table.shape[1], 2 * self._table.shape[1]
             )
             self._table = np.concatenate([self._table, ext], axis=1)
-        row = self._table[self._index, self._steps]
+        if self._synced:  # every episode at the same step: a view, not a gather
+            row = self._table[:, int(self._steps[0])]
+        else:
+            row = self._table[self._index, self._steps]
         ref = row[:, 0]
         F.observe(self._obs, n1, a, row, cfg, ops)
         r = F.reward(n1, ref, a, cfg, ops)
@@ -220,7 +235,7 @@ class SafeExoVectorEnv(VectorEnv):
             self._obs[idx] = F.initial_observation(n1[idx], row[idx], cfg, ops)
             r[idx] = 0.0
         c = F.cost(force, rate, saturated)
-        self._ep_cost, self._ep_viol = F.tally(self._ep_cost, self._ep_viol, c)
+        self._ep_cost, self._ep_viol = F.tally(self._ep_cost, self._ep_viol, c, ops)
         terminated = F.terminal(c, cfg, ops)
         truncated = F.truncated(self._steps, self.max_episode_steps)
         self._done = terminated | truncated
