@@ -10,9 +10,10 @@ other processes hits every candidate alike):
   ends, the vector env autoresetting. The steady-state ratio (no episode end on either side)
   is printed beside it.
 
-All steps here violate nothing (action 0.5); a batch in which some sub-env violates a
-constraint takes a slower path (a few more batched operations), also timed ("violating": the
-action 1.0 drives y towards 1.2, past the limit, for most of each episode).
+All steps here violate nothing (action 0.5): each is settled from its two ends. A step that ends
+within about 2 % of a limit has its sub-samples computed, a slower path, also timed: "near the
+limit" (the single env held at y ≈ 0.99, every step on that path) and "violating" (the action
+1.0 drives y towards 1.2, past the limit, for most of each episode).
 
 Usage: ``python -m benchmarks.bench_env [--quick]``.
 """
@@ -31,11 +32,15 @@ import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
 _NEVER = 10**9  # a TimeLimit that never fires while timing pure steps
 
 
-def _single_stepper(env_id: str, **kwargs) -> Callable[[], None]:
+def _single_stepper(
+    env_id: str, action_value: float = 0.5, options: dict | None = None, **kwargs
+) -> Callable[[], None]:
     env = gym.make(env_id, max_episode_steps=_NEVER, **kwargs)
-    env.reset(seed=0)
-    action = np.array([0.5], dtype=np.float32)
+    env.reset(seed=0, options=options)
+    action = np.array([action_value], dtype=np.float32)
     step = env.step
+    for _ in range(300):  # past the transient
+        step(action)
     return lambda: step(action)
 
 
@@ -82,6 +87,8 @@ def run(quick: bool = False) -> dict:
         "pendulum": (_single_stepper("Pendulum-v1"), steps),
         "safeexo": (_single_stepper("SafeExo-v0"), steps),
         "safeexo_with_resets": (_single_with_resets(), steps),
+        # u = 0.99 at kh = 12: y settles at 0.99, inside the limit, within 2 % of it.
+        "safeexo_near_limit": (_single_stepper("SafeExo-v0", 0.99 / 1.2, {"kh": 12.0}), steps),
     }
     raw = gym.make("SafeExo-v0").unwrapped
     raw.reset(seed=0)
@@ -114,6 +121,7 @@ def run(quick: bool = False) -> dict:
         "safeexo_raw_us": us["safeexo_raw"],
         "safeexo_with_resets_us": single_ep,
         "safeexo_reset_us": reset_us,
+        "safeexo_near_limit_us": us["safeexo_near_limit"],
         "step_ratio_vs_pendulum": single / us["pendulum"],
         "vector": vector,
         "vector_violating_64_us_per_env_step": us["vector_violating_64"] / 64,
@@ -137,6 +145,7 @@ def main() -> None:
         f"   ratio to Pendulum {res['step_ratio_vs_pendulum']:.2f}"
     )
     print(f"  {'SafeExo-v0 unwrapped':<34}{res['safeexo_raw_us']:9.2f} µs")
+    print(f"  {'SafeExo-v0 near the limit':<34}{res['safeexo_near_limit_us']:9.2f} µs")
     print(
         f"  {'SafeExo-v0 with 1000-step episodes':<34}{res['safeexo_with_resets_us']:9.2f} µs"
         f"   (one reset: {res['safeexo_reset_us']:.0f} µs)"

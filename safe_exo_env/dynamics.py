@@ -223,8 +223,8 @@ def subsample_peaks(rows: np.ndarray, x1: Any, x2: Any, u: Any) -> tuple[Any, An
     :param u: the held input.
     """
     v = np.abs(np.einsum("kr...,k...->r...", rows, np.array([x1, x2, u])))
-    m = v.shape[0] // 2
-    return v[:m].max(axis=0), v[m:].max(axis=0)
+    m = len(v) // 2
+    return np.maximum.reduce(v[:m]), np.maximum.reduce(v[m:])
 
 
 def magnitudes(x1: Any, x2: Any, cfg: ExoConfig) -> tuple[Any, Any]:
