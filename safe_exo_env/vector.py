@@ -90,6 +90,8 @@ class SafeExoVectorEnv(VectorEnv):
         # Coefficient tuples (unpacking a tuple is free, an array's rows are views to build).
         self._phi = tuple(np.zeros(n) for _ in range(6))
         self._clears = (np.zeros(n), np.zeros(n))
+        self._clear = (0.0, 0.0)  # the lowest of each, for the whole batch
+        self._near = True
         self._rows = np.zeros((3, m, n))
         self._kh = np.full(n, cfg.kh_range[0])
         self._steps = np.zeros(n, dtype=np.int64)
@@ -121,8 +123,15 @@ class SafeExoVectorEnv(VectorEnv):
             )
         return seeds
 
-    def _reset_envs(self, idx: np.ndarray, kh_opt: np.ndarray | None, x0: np.ndarray | None):
-        """Start new episodes in sub-envs ``idx``, drawing from their own generators."""
+    def _reset_envs(
+        self, idx: np.ndarray, kh_opt: np.ndarray | None, x0: np.ndarray | None
+    ) -> None:
+        """Start new episodes in sub-envs ``idx``, drawing from their own generators.
+
+        :param idx: the sub-envs.
+        :param kh_opt: their stiffnesses from the reset options, or ``None``.
+        :param x0: their initial states ``(len(idx), 2)``, or ``None`` (at rest).
+        """
         cfg = self.cfg
         kh, signals = F.draw_episodes([self._rngs[i] for i in idx], cfg, kh_opt)
         # Arrays handed out in an earlier info are never written: copy before editing.
