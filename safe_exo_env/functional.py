@@ -163,7 +163,7 @@ def reward(y: Any, ref: Any, a: Any, cfg: ExoConfig, ops: Ops) -> Any:
     :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
     """
     e = y / cfg.y_max - ref
-    return -ops.minimum(e * e, ERROR_CLIP) - cfg.action_penalty * (a * a)
+    return -cfg.action_penalty * (a * a) - ops.minimum(e * e, ERROR_CLIP)
 
 
 def cost(force: Any, rate: Any, saturated: Any) -> Any:
