@@ -16,10 +16,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from safe_exo_env.exo import PAPER_KH
 from shields.certificate import Certificate
-
-#: The paper's human stiffness in both experiments.
-PAPER_KH = 8.0
 
 Policy = Callable[[np.ndarray], np.ndarray]
 

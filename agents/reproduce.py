@@ -1,9 +1,9 @@
 """``safe-exo reproduce``: the paper's Section V (synthesis figures and Fig. 5) from this project.
 
 Everything is drawn from the project's own pieces: the certificate of :func:`shields.synthesize`
-for :func:`shields.paper_problem`, the ``SafeExo-v0`` env (its exact sampled-data dynamics, the
-paper's reference) and :class:`shields.BarrierShield` with its own estimator, run by
-:mod:`agents.experiments`.
+for :func:`safe_exo_env.exo.paper_problem`, the ``SafeExo-v0`` env (its exact sampled-data
+dynamics, the paper's reference) and :class:`shields.BarrierShield` with its own estimator, run
+by :mod:`agents.experiments`.
 
 Experiments (Section V.B): (a) release near ``∂Ω_c`` with ``ẏ = 0``, zero nominal input, backup
 ``u = k y`` always on, 0-4 s; (b) start at the origin, a nominal tracker of the unsafe
@@ -32,11 +32,11 @@ from agents.experiments import (
 )
 from agents.fig5 import plot_fig5
 from agents.io import save_figure
+from safe_exo_env.exo import PAPER_A_HAT, PAPER_ALPHA, PAPER_ALPHA0, paper_problem
 from shields.certificate import Certificate
 from shields.fileio import atomic_write_bytes, write_json
 from shields.lmi import decay_lmi, decay_rate
 from shields.plant import canonical_form
-from shields.problem import PAPER_A_HAT, PAPER_ALPHA, PAPER_ALPHA0
 
 #: Release point of experiment (a): ``RELEASE_LEVEL · d/‖d‖_c`` along ``d = RELEASE_DIRECTION``
 #: (the paper's second ellipsoid direction: ``ẏ = −12 x1 + x2 = 0``, a force held near its limit).
@@ -130,7 +130,7 @@ def reproduce(out: Path) -> dict[str, Any]:
     :param out: the output directory (created if missing).
     :return: the contents of ``reproduce.json``.
     """
-    from shields import paper_problem, synthesize
+    from shields import synthesize
 
     start = time.perf_counter()
     out = Path(out)

@@ -156,8 +156,10 @@ def _run_synthesize(args: argparse.Namespace) -> int:
     if args.out is not None:
         check_out(args.out)
     if args.preset == "paper":
-        prob = problems.paper_problem()
-        reference = {"a_hat": list(problems.PAPER_A_HAT), "alpha": problems.PAPER_ALPHA}
+        from safe_exo_env import exo
+
+        prob = exo.paper_problem()
+        reference = {"a_hat": list(exo.PAPER_A_HAT), "alpha": exo.PAPER_ALPHA}
     else:
         plant_file = problems.read_plant_file(args.plant)
         prob = plant_file.problem

@@ -24,6 +24,7 @@ from gymnasium.vector import SyncVectorEnv, VectorEnv
 from agents.errors import AgentInputError
 from agents.examples import third_order
 from agents.verify_policies import POLICIES
+from safe_exo_env.exo import PAPER_KH_RANGE, PAPER_U_MAX
 from shields import (
     BarrierShield,
     Certificate,
@@ -33,7 +34,6 @@ from shields import (
     load_problem,
     synthesize,
 )
-from shields.problem import PAPER_KH_RANGE, PAPER_U_MAX
 
 #: Starts of an episode: at rest (the env's default) or drawn inside Ω_c.
 STARTS = ("rest", "inside")

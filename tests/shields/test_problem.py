@@ -155,7 +155,7 @@ def test_valid_files_round_trip_to_the_same_problem(data: dict[str, Any]) -> Non
 
 
 def test_exo_file_is_the_paper_problem() -> None:
-    from shields.problem import paper_problem
+    from safe_exo_env.exo import paper_problem
 
     got = problem_from_dict(EXO).to_dict()
     want = paper_problem().to_dict()
