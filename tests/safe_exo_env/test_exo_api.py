@@ -291,3 +291,18 @@ def test_rgb_array_frames_show_the_force_against_its_limit() -> None:
     venv.reset(seed=0)
     frames = venv.render()
     assert len(frames) == 2 and frames[0].shape == frame.shape
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: SafeExoEnv(),
+        lambda: SafeExoVectorEnv(num_envs=2),
+    ],
+)
+def test_stepping_before_reset_raises_reset_needed_in_both_envs(make) -> None:
+    env = make()
+    n = getattr(env, "num_envs", None)
+    action = np.zeros((n, 1) if n else (1,), dtype=np.float32)
+    with pytest.raises(gym.error.ResetNeeded, match="reset"):
+        env.step(action)
