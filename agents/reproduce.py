@@ -44,6 +44,8 @@ RELEASE_DIRECTION = (1.0, 12.0)
 RELEASE_LEVEL = 0.99
 #: The paper's thresholds of experiment (b).
 PAPER_B_UPPER = -0.01
+#: The paper's initial-error bound ``ε̄0`` ("the system starts inside Ω_c") in both experiments.
+PAPER_EPS0 = 1.0
 PAPER_B_LOWER = -0.02
 #: Slack on α when checking that the paper's ``â`` is feasible for our ``Q_j`` in (34).
 FEASIBILITY_SLACK = 1e-3
@@ -138,11 +140,17 @@ def reproduce(out: Path) -> dict[str, Any]:
     cert = synthesize(paper_problem())
     d = np.array(RELEASE_DIRECTION)
     x0_a = RELEASE_LEVEL * d / float(cert.norm(d[None, :])[0])
+    # The paper's bound "the system starts safe", ε̄0 = 1 (the env would allow 0 from rest).
+    paper_start = {"eps0_bound": PAPER_EPS0}
     trace_a, _ = run_experiment(
-        cert, x0=x0_a, seconds=4.0, policy=zero_policy, shield_kwargs={"always_backup": True}
+        cert,
+        x0=x0_a,
+        seconds=4.0,
+        policy=zero_policy,
+        shield_kwargs={"always_backup": True, **paper_start},
     )
     tracker = SineTracker(u_max=cert.u_max)
-    thresholds = {"b_upper": PAPER_B_UPPER, "b_lower": PAPER_B_LOWER}
+    thresholds = {"b_upper": PAPER_B_UPPER, "b_lower": PAPER_B_LOWER, **paper_start}
     trace_b, shield_b = run_experiment(
         cert, x0=np.zeros(cert.n), seconds=20.0, policy=tracker, shield_kwargs=thresholds
     )

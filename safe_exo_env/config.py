@@ -254,10 +254,17 @@ def parse_reset_options(
 
 
 def control_interface(cfg: ExoConfig) -> ControlInterface:
-    """What a controller may assume: the stiffness *interval*, ``dt``, ``ū`` and the maps.
+    """What a controller may assume: the stiffness *interval*, ``dt``, ``ū``, the maps, the
+    limits the env checks and how its episodes start.
+
+    The limits are ``|y| <= y_max`` and ``|ẏ| <= ẏ_max`` as rows of ``|f x| <= 1`` in the
+    canonical coordinates (``ẏ = x2 − (be/me) x1``), so a shield refuses a certificate that does
+    not keep the state inside them. Every episode the env starts by itself is at rest
+    (``x(0) = 0``); ``reset(options={"state": x0})`` sets another start.
 
     :param cfg: the env's parameters.
     """
+    rate = cfg.be / cfg.me
     return ControlInterface(
         plant=exo.exo_plant(cfg.kh_range, me=cfg.me, be=cfg.be),
         dt=cfg.dt,
@@ -265,4 +272,7 @@ def control_interface(cfg: ExoConfig) -> ControlInterface:
         action_map=LinearActionMap(cfg.u_max),
         output_map=ObsOutputMap(index=0, scale=cfg.y_max),
         certificate_path=exo.CERTIFICATE_PATH if cfg.is_paper_plant else None,
+        limits=[[1.0 / cfg.y_max, 0.0], [-rate / cfg.ydot_max, 1.0 / cfg.ydot_max]],
+        reset_state_key="state",
+        starts_at_rest=True,
     )

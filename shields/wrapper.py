@@ -208,12 +208,16 @@ class BarrierShield(_Shield, gym.Wrapper, RecordConstructorArgs):
         >>> from shields import BarrierShield
         >>> env = BarrierShield(gym.make("SafeExo-v0"))
         >>> obs, info = env.reset(seed=0)
-        >>> info["shield"]["active"]  # B̂(0) = ε̄0 − 1 = 0: the backup acts first
-        True
-        >>> _ = [env.step(np.array([0.0], np.float32)) for _ in range(300)]
+        >>> info["shield"]["B_hat"]  # SafeExo-v0 starts at rest: ε̄0 = 0, B̂(0) = −1
+        -1.0
         >>> obs, reward, terminated, truncated, info = env.step(np.array([0.1], np.float32))
         >>> info["shield"]["overridden"], info["cost"]
         (False, 0.0)
+        >>> for _ in range(300):  # always ask for the largest force: the shield steps in
+        ...     obs, reward, terminated, truncated, info = env.step(np.array([1.0], np.float32))
+        ...     assert info["cost"] == 0.0
+        >>> info["shield"]["episode_interventions"] > 0
+        True
 
     :param env: the env to shield; configured from ``env.unwrapped.shield_interface()`` when
         it has one, else from the explicit keywords below.

@@ -313,11 +313,15 @@ def test_the_reuse_example_passes_the_same_verification() -> None:
 
 
 def test_a_breached_shield_fails_the_verification(monkeypatch: pytest.MonkeyPatch) -> None:
-    # ε̄0 = 0 claims that the system starts at the origin: false for starts inside Ω_c.
+    # ε̄0 = 0 claims that the system starts at the origin: false for starts inside Ω_c, which
+    # a shield told nothing of the reset option that sets them cannot see.
     base = verify.TARGETS["exo"]()
-    broken = dataclasses.replace(
-        base, make_shield=lambda venv: VectorBarrierShield(venv, eps0_bound=0.0)
-    )
+
+    def blind(venv: Any) -> VectorBarrierShield:
+        iface = dataclasses.replace(venv.unwrapped.shield_interface(), reset_state_key=None)
+        return VectorBarrierShield(venv, eps0_bound=0.0, interface=iface)
+
+    broken = dataclasses.replace(base, make_shield=blind)
     monkeypatch.setitem(verify.TARGETS, "exo", lambda: broken)
     scenario = Scenario("random", "multisine", "kh=4", "inside")
     report = run_verify("exo", episodes=1, steps=20, scenarios=[scenario])

@@ -89,7 +89,8 @@ def test_the_same_unsafe_tracker_violates_without_the_shield() -> None:
 
 
 def test_starts_in_backup_and_hands_over_after_the_transient() -> None:
-    env = BarrierShield(gym.make("SafeExo-v0", reference="paper"))
+    """With the paper's ε̄0 = 1 ("starts anywhere in Ω_c") the backup acts first."""
+    env = BarrierShield(gym.make("SafeExo-v0", reference="paper"), eps0_bound=1.0)
     _, info = env.reset(seed=0, options={"kh": 8.0})
     assert info["shield"]["active"] and info["shield"]["B_hat"] == pytest.approx(0.0)
     r = run(env, lambda obs, rng: np.zeros(1, np.float32), 100, seed=0, options={"kh": 8.0})
@@ -163,7 +164,7 @@ def test_anything_but_one_real_number_is_an_invalid_proposal(action: Any) -> Non
 
 def test_backup_action_is_k_times_measured_output() -> None:
     inner = ActionRecorder(gym.make("SafeExo-v0"))
-    env = BarrierShield(inner)
+    env = BarrierShield(inner, eps0_bound=1.0)  # B̂(0) = 0: in backup mode at the start
     obs, _ = env.reset(seed=2, options={"state": np.array([0.6, 5.0]), "kh": 5.0})
     y = obs[0] * env.interface.output_map.scale
     _, _, _, _, info = env.step(np.array([0.9], np.float32))
@@ -173,7 +174,7 @@ def test_backup_action_is_k_times_measured_output() -> None:
 
 def test_wrapper_contract() -> None:
     base = gym.make("SafeExo-v0")
-    env = BarrierShield(base, b_upper=-0.05, b_lower=-0.1, intervention_penalty=0.5)
+    env = BarrierShield(base, b_upper=-0.05, b_lower=-0.1, intervention_penalty=0.5, eps0_bound=1.0)
     assert env.action_space == base.action_space
     assert env.spec is not None
     kwargs = env.spec.additional_wrappers[-1].kwargs
@@ -455,4 +456,6 @@ def test_an_env_that_starts_at_rest_gets_a_zero_initial_error_bound() -> None:
     _, info = env.reset(seed=0)
     assert info["shield"]["B_hat"] == pytest.approx(-1.0, abs=1e-12)
     assert not info["shield"]["active"]  # B̂(0) = −1: control is the learner's from the start
-    assert BarrierShield(gym.make("SafeExo-v0"), interface=_declared()).core.model.eps0_bound == 1.0
+    undeclared = _declared(starts_at_rest=False)
+    assert BarrierShield(gym.make("SafeExo-v0"), interface=undeclared).core.model.eps0_bound == 1.0
+    assert BarrierShield(gym.make("SafeExo-v0")).core.model.eps0_bound == 0.0  # SafeExo declares
