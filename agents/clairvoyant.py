@@ -1,0 +1,436 @@
+"""The clairvoyant optimum of a ``SafeExo-v0`` episode: the best return any safe policy can reach.
+
+An oracle for evaluation, not a controller: it reads the episode's true stiffness ``kh``
+(``info["privileged"]``), its start and its whole future reference, and solves one convex
+programme over the episode's actions (cvxpy, Clarabel):
+
+    maximise    Σ_{k=1..N} r_k,   r_k = -min(e_k², c²) - λ a_{k-1}²,   e_k = y_k / y_max - ref_k
+    subject to  x_{k+1} = Ad x_k + bd ū a_k           (exact ZOH of (4)-(5) at the true kh)
+                |a_k| <= 1                             (29)
+                |y(τ)| <= y_max, |ẏ(τ)| <= ẏ_max        (28) at the env's M + 1 sub-samples of
+                                                       every step (linear in x_k, a_k)
+                ‖x_k‖_c <= 1, k = 0..N                 (``certified``: inside Ω_c, (21))
+
+with ``c² = ERROR_CLIP`` and ``λ`` the env's ``action_penalty`` (the reward of
+:class:`safe_exo_env.env.SafeExoEnv`). The composite norm is second-order-cone representable
+(its unit ball is the convex hull of the ellipsoids, Hu & Lin 2003): ``x = Σ_j z_j``,
+``‖L_j⁻¹ z_j‖ <= t_j``, ``Σ_j t_j <= 1`` with ``Q_j = L_j L_jᵀ`` (15), (19)-(21).
+
+**The reward is not concave**: the clip makes ``-min(e², c²)`` convex beyond ``|e| = c``. The
+programme maximises instead, per step, the concave envelope of the reward over the errors that
+step can reach (``|y_k| <= min(y_max, reach_k)``, ``reach_k`` the largest ``|y_k|`` any
+``|u| <= ū`` gives from the start): ``-e²`` where the clip cannot be reached, else ``-e²``
+continued by its tangent through the clip's far corner ``(e_hi, -c²)``. This envelope is ``>=``
+the reward on every reachable error, so the optimum is an upper bound on the return of every
+policy satisfying the constraints; it equals the reward wherever the solution stays off the
+tangent pieces, and then the bound is attained (``exact``). On the default references the
+tangent pieces are never used. Every solution is replayed through the real env
+(``env.step(a)``): it must give the programme's value and cost 0, else
+:class:`ClairvoyantError`.
+
+The state constraints are imposed with a relative margin :data:`MARGIN` so that solver
+tolerance cannot turn an optimum on the boundary into a counted violation; the figure is
+thereby lower than the exact optimum by about that fraction of the constraints' multipliers.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import scipy.linalg
+import scipy.sparse
+
+from agents.errors import AgentError, AgentInputError
+
+ENV_ID = "SafeExo-v0"
+#: Constraints are tightened to ``1 - MARGIN`` (normalised) so that the replay counts no cost.
+MARGIN = 1e-6
+#: The replayed return must match the programme's value to this (absolute) tolerance.
+REPLAY_TOL = 1e-5
+#: An episode longer than this is refused (the programme grows with it).
+MAX_STEPS = 100_000
+#: Slack (of the envelope's tangent pieces) above this marks a solution as not exact.
+_SLACK_TOL = 1e-7
+
+
+class ClairvoyantError(AgentError, RuntimeError):
+    """The programme failed, or its solution replayed differently in the env."""
+
+
+@dataclass(frozen=True)
+class EpisodeData:
+    """What the oracle reads of one seeded episode (privileged: evaluation only).
+
+    :param seed: the env seed.
+    :param kh: the true stiffness.
+    :param x0: the true start, canonical coordinates ``(y, ẏ + (be/me) y)``.
+    :param ref: the normalised reference ``ref(t_k) / y_max`` at ``t_1 .. t_N`` (the samples the
+        rewards compare ``y`` with).
+    :param me: exoskeleton mass.
+    :param be: damping.
+    :param dt: control period (s).
+    :param u_max: actuator limit ``ū`` (``u = ū a``).
+    :param y_max: force limit.
+    :param ydot_max: force-rate limit.
+    :param substeps: ``M``: the env checks the constraints at ``τ_m = m dt / M``, m = 0..M.
+    :param action_penalty: ``λ`` of the reward.
+    :param error_clip: ``c²``: the reward's clip of the squared normalised error.
+    """
+
+    seed: int
+    kh: float
+    x0: np.ndarray
+    ref: np.ndarray
+    me: float
+    be: float
+    dt: float
+    u_max: float
+    y_max: float
+    ydot_max: float
+    substeps: int
+    action_penalty: float
+    error_clip: float
+
+    @property
+    def horizon(self) -> int:
+        """``N``, the number of steps of the episode."""
+        return int(self.ref.shape[0])
+
+
+@dataclass(frozen=True)
+class ClairvoyantSolution:
+    """One solved episode.
+
+    :param seed: the env seed.
+    :param certified: whether the state was kept inside ``Ω_c``.
+    :param value: the programme's optimum: an upper bound on the return of any policy
+        satisfying the same constraints, attained by ``actions`` when ``exact``.
+    :param actions: the optimal actions ``a_k`` in ``[-1, 1]``, shape ``(N,)``.
+    :param states: the predicted states ``x_0 .. x_N``, shape ``(N + 1, 2)``.
+    :param exact: the envelope equals the reward along the solution (see the module notes).
+    :param solve_seconds: the wall time of building and solving the programme.
+    :param replay_return: the return of ``actions`` replayed in the env (None: not replayed).
+    """
+
+    seed: int
+    certified: bool
+    value: float
+    actions: np.ndarray
+    states: np.ndarray
+    exact: bool
+    solve_seconds: float
+    replay_return: float | None = None
+
+
+def _make_env(env_kwargs: dict[str, Any]) -> gym.Env:
+    import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
+
+    if not isinstance(env_kwargs, dict):
+        raise AgentInputError(f"env_kwargs must be a dict, got {env_kwargs!r}")
+    return gym.make(ENV_ID, **env_kwargs)
+
+
+def _env_constants(env: gym.Env) -> dict[str, Any]:
+    """The env's own parameters (not retyped here): dynamics, limits, checks and reward."""
+    from safe_exo_env.env import ERROR_CLIP
+
+    cfg = env.unwrapped.cfg
+    return {
+        "me": float(cfg.me),
+        "be": float(cfg.be),
+        "dt": float(env.unwrapped.dt),
+        "u_max": float(cfg.u_max),
+        "y_max": float(cfg.y_max),
+        "ydot_max": float(cfg.ydot_max),
+        "substeps": int(cfg.substeps),
+        "action_penalty": float(cfg.action_penalty),
+        "error_clip": float(ERROR_CLIP),
+    }
+
+
+def read_episode(env: gym.Env, seed: int) -> EpisodeData:
+    """Reset ``env`` with ``seed`` and read the episode's kh, start and whole reference.
+
+    The reference does not depend on the actions, so it is read from ``info["ref"]`` along one
+    rollout of the action 0 (the env's public step interface, no private table); the rollout's
+    length is the episode's horizon (its time limit).
+
+    :param env: a ``SafeExo-v0`` env (from ``gymnasium.make``; it is reset).
+    :param seed: the env seed.
+    :return: the episode's data.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise AgentInputError(f"seeds must be ints >= 0, got {seed!r}")
+    _, info = env.reset(seed=int(seed))
+    priv = info["privileged"]
+    const = _env_constants(env)
+    zero = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
+    refs: list[float] = []
+    while True:
+        _, _, terminated, truncated, step_info = env.step(zero)
+        refs.append(float(step_info["ref"]))
+        if truncated:
+            break
+        if terminated:
+            raise AgentInputError(
+                f"the episode of seed {seed} terminated after {len(refs)} steps of action 0; "
+                "the oracle needs an episode that ends by its time limit"
+            )
+        if len(refs) >= MAX_STEPS:
+            raise AgentInputError(
+                f"the episode of seed {seed} has no time limit within {MAX_STEPS} steps; "
+                "give env_kwargs a max_episode_steps"
+            )
+    return EpisodeData(
+        seed=int(seed),
+        kh=float(priv["kh"]),
+        x0=np.array(priv["x"], dtype=float),
+        ref=np.array(refs) / const["y_max"],
+        **const,
+    )
+
+
+def zoh_maps(ep: EpisodeData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The exact ZOH maps of the episode's plant at its true ``kh``.
+
+    ``ẋ = A x + b u``, ``A = [[-be/me, 1], [-kh/me, 0]]``, ``b = [0, kh/me]`` (4)-(5), and
+    ``[x(τ); u] = expm([[A, b], [0, 0]] τ) [x; u]`` for ``u`` held over the step.
+
+    :param ep: the episode.
+    :return: ``Ad (2, 2)``, ``bd (2,)`` (per unit force) and the constraint rows
+        ``G (2 M, 3)`` acting on ``[x_k; u_k]``: rows ``0..M-1`` give ``y(τ_m) / y_max``,
+        rows ``M..2M-1`` give ``ẏ(τ_m) / ẏ_max``, at ``τ_m = m dt / M``, m = 1..M (m = 0 is the
+        previous step's ``m = M``; the start is checked on its own).
+    """
+    c = ep.be / ep.me
+    aug = np.zeros((3, 3))
+    aug[:2, :2] = [[-c, 1.0], [-ep.kh / ep.me, 0.0]]
+    aug[1, 2] = ep.kh / ep.me
+    m = ep.substeps
+    E = np.stack([scipy.linalg.expm(aug * (ep.dt * j / m)) for j in range(1, m + 1)])[:, :2]
+    rows_y = E[:, 0, :] / ep.y_max
+    rows_d = (E[:, 1, :] - c * E[:, 0, :]) / ep.ydot_max
+    return E[-1, :, :2], E[-1, :, 2], np.concatenate([rows_y, rows_d])
+
+
+def _reach(ep: EpisodeData, Ad: np.ndarray, bd: np.ndarray) -> np.ndarray:
+    """``reach_k >= |y_k| / y_max`` for every input sequence ``|u| <= ū``, k = 1..N."""
+    n = ep.horizon
+    free = np.empty(n)
+    gain = np.empty(n)
+    x, h = ep.x0.copy(), bd.copy()
+    for k in range(n):  # free response C Ad^{k+1} x0 and impulse response C Ad^k bd
+        x = Ad @ x
+        free[k], gain[k] = x[0], h[0]
+        h = Ad @ h
+    return (np.abs(free) + ep.u_max * np.cumsum(np.abs(gain))) / ep.y_max
+
+
+def _envelope(
+    ep: EpisodeData, Ad: np.ndarray, bd: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Steps where the clip is reachable above / below, and their tangent points ``e0 > 0``.
+
+    On ``e ∈ [lo, hi]`` with ``hi > c`` the concave envelope of ``-min(e², c²)`` is ``-e²`` up
+    to ``e0`` (:func:`tangent_point`) and then the tangent through ``(hi, -c²)``; below ``-c``,
+    the mirror image. (``hi - lo = 2 min(1, reach) <= 2``, so with the env's ``c = 2`` at most
+    one side is ever needed; both are handled.)
+    """
+    c = math.sqrt(ep.error_clip)
+    y_bound = np.minimum(1.0, _reach(ep, Ad, bd))
+    hi, lo = y_bound - ep.ref, -y_bound - ep.ref
+    up, down = np.flatnonzero(hi > c), np.flatnonzero(lo < -c)
+    return up, tangent_point(hi[up], ep.error_clip), down, tangent_point(-lo[down], ep.error_clip)
+
+
+def tangent_point(e_hi: np.ndarray, clip: float) -> np.ndarray:
+    """``e0``: where the tangent of ``-e²`` through ``(e_hi, -clip)`` touches it.
+
+    ``-e0² - 2 e0 (e_hi - e0) = -clip`` gives ``e0² - 2 e_hi e0 + clip = 0``; the smaller root
+    ``e0 = e_hi - sqrt(e_hi² - clip)`` (written without cancellation) is in ``(0, sqrt(clip))``.
+
+    :param e_hi: the largest reachable error, ``> sqrt(clip)``.
+    :param clip: the clip ``c²`` of the squared error.
+    """
+    e_hi = np.asarray(e_hi, dtype=float)
+    return clip / (e_hi + np.sqrt(e_hi * e_hi - clip))
+
+
+def _selector(n: int, idx: np.ndarray) -> scipy.sparse.csr_matrix:
+    return scipy.sparse.csr_matrix((np.ones(idx.size), (idx, np.arange(idx.size))), (n, idx.size))
+
+
+def _cholesky_inverses(certificate: Any) -> list[np.ndarray]:
+    return [np.linalg.inv(np.linalg.cholesky(np.asarray(Q, dtype=float))) for Q in certificate.Q]
+
+
+def solve_episode(
+    ep: EpisodeData, *, certified: bool, certificate: Any = None
+) -> ClairvoyantSolution:
+    """Solve the whole-episode programme of the module notes for one episode.
+
+    :param ep: the episode (:func:`read_episode`).
+    :param certified: also keep ``‖x_k‖_c <= 1`` at every sample (inside ``Ω_c``).
+    :param certificate: the :class:`shields.Certificate` of ``Ω_c`` (needed when certified).
+    :return: the solution (not yet replayed).
+    """
+    import cvxpy as cp
+
+    t0 = time.perf_counter()
+    n, um, lim = ep.horizon, ep.u_max, 1.0 - MARGIN
+    Ad, bd, G = zoh_maps(ep)
+    if (
+        abs(ep.x0[0]) / ep.y_max > lim
+        or abs(ep.x0[1] - ep.be / ep.me * ep.x0[0]) / (ep.ydot_max) > lim
+    ):
+        raise AgentInputError(f"the start x0 = {ep.x0.tolist()} violates the state constraints")
+    a = cp.Variable(n)
+    X = cp.Variable((2, n + 1))
+    u_row = cp.reshape(um * a, (1, n), order="C")
+    cons = [
+        X[:, 0] == ep.x0,
+        X[:, 1:] == Ad @ X[:, :-1] + bd.reshape(2, 1) @ u_row,
+        cp.abs(a) <= 1.0,
+        cp.abs(G @ cp.vstack([X[:, :-1], u_row])) <= lim,
+    ]
+    if certified:
+        if certificate is None:
+            raise AgentInputError("certified=True needs the certificate of Ω_c, got None")
+        inv_l = _cholesky_inverses(certificate)
+        Z = [cp.Variable((2, n + 1)) for _ in inv_l]
+        T = cp.Variable((len(inv_l), n + 1), nonneg=True)
+        cons += [X == sum(Z), cp.sum(T, axis=0) <= lim]
+        cons += [cp.SOC(T[j], Li @ Z[j], axis=0) for j, Li in enumerate(inv_l)]
+    # Per-step concave envelope of the clipped reward (module notes): f(e) = max_w ≥ 0 of
+    # -(e ∓ w)² ∓ 2 e0 w, -e² where w = 0 is optimal and the tangent line beyond e0.
+    e = X[0, 1:] / ep.y_max - ep.ref
+    up, e0_up, down, e0_down = _envelope(ep, Ad, bd)
+    slack_terms, slacks = [], []
+    if up.size:
+        w_up = cp.Variable(up.size, nonneg=True)
+        e = e - _selector(n, up) @ w_up
+        slack_terms.append(2.0 * e0_up @ w_up)
+        slacks.append(w_up)
+    if down.size:
+        w_down = cp.Variable(down.size, nonneg=True)
+        e = e + _selector(n, down) @ w_down
+        slack_terms.append(2.0 * e0_down @ w_down)
+        slacks.append(w_down)
+    objective = -cp.sum_squares(e) - ep.action_penalty * cp.sum_squares(a) - sum(slack_terms)
+    prob = cp.Problem(cp.Maximize(objective), cons)
+    try:
+        prob.solve(solver=cp.CLARABEL)
+    except cp.error.SolverError as exc:
+        raise ClairvoyantError(f"Clarabel failed on the episode of seed {ep.seed}: {exc}") from exc
+    if prob.status != cp.OPTIMAL:
+        raise ClairvoyantError(
+            f"the programme of seed {ep.seed} (certified={certified}) ended {prob.status!r}"
+        )
+    slack = max((float(np.max(w.value)) for w in slacks), default=0.0)
+    return ClairvoyantSolution(
+        seed=ep.seed,
+        certified=certified,
+        value=float(prob.value),
+        actions=np.clip(a.value, -1.0, 1.0),
+        states=np.array(X.value).T,
+        exact=slack <= _SLACK_TOL,
+        solve_seconds=time.perf_counter() - t0,
+    )
+
+
+def replay(env: gym.Env, seed: int, actions: np.ndarray) -> tuple[float, float]:
+    """``(return, total cost)`` of an open-loop action sequence on the seeded episode.
+
+    :param env: the env (it is reset with ``seed``).
+    :param seed: the env seed.
+    :param actions: the actions ``a_k``, shape ``(N,)``; the episode must end with the last.
+    """
+    env.reset(seed=int(seed))
+    total, cost = 0.0, 0.0
+    dtype = env.action_space.dtype
+    for k, ak in enumerate(actions):
+        _, r, terminated, truncated, info = env.step(np.array([ak], dtype=dtype))
+        total += float(r)
+        cost += float(info["cost"])
+        if (terminated or truncated) and k != len(actions) - 1:
+            raise ClairvoyantError(f"the replay of seed {seed} ended early, at step {k + 1}")
+    return total, cost
+
+
+def _check_replay(sol: ClairvoyantSolution, ret: float, cost: float) -> None:
+    tol = REPLAY_TOL * max(1.0, abs(sol.value))
+    if cost != 0.0 or ret > sol.value + tol or (sol.exact and ret < sol.value - tol):
+        raise ClairvoyantError(
+            f"the optimum of seed {sol.seed} (certified={sol.certified}) replays to return "
+            f"{ret:.9g} at cost {cost:g}, against the programme's {sol.value:.9g}"
+        )
+
+
+def solve_episodes(
+    env_kwargs: dict[str, Any], seeds: Sequence[int], *, certified: bool
+) -> list[ClairvoyantSolution]:
+    """:func:`clairvoyant_returns` with the whole solutions (actions, states, timings).
+
+    :param env_kwargs: keyword arguments of ``gymnasium.make("SafeExo-v0", ...)``.
+    :param seeds: the env seeds, one episode each.
+    :param certified: keep the state inside ``Ω_c`` at every sample.
+    :return: one replayed solution per seed.
+    """
+    seeds = list(seeds)
+    if not seeds:
+        raise AgentInputError("seeds must hold at least one env seed, got []")
+    env = _make_env(env_kwargs)
+    try:
+        certificate = None
+        if certified:
+            from shields import Certificate
+
+            path = env.unwrapped.shield_interface().certificate_path
+            if path is None:
+                raise AgentInputError(
+                    f"certified=True needs the env's certificate, but env_kwargs={env_kwargs!r} "
+                    "give an env whose interface ships none"
+                )
+            certificate = Certificate.load(path)
+        out = []
+        for seed in seeds:
+            sol = solve_episode(
+                read_episode(env, seed), certified=certified, certificate=certificate
+            )
+            ret, cost = replay(env, seed, sol.actions)
+            _check_replay(sol, ret, cost)
+            if not sol.exact:
+                warnings.warn(
+                    f"seed {seed}: the optimum uses the envelope of the reward's clip; its value "
+                    f"{sol.value:.6g} is an upper bound (the actions reach {ret:.6g})",
+                    stacklevel=2,
+                )
+            out.append(
+                ClairvoyantSolution(**{**sol.__dict__, "replay_return": ret})  # frozen copy
+            )
+        return out
+    finally:
+        env.close()
+
+
+def clairvoyant_returns(
+    env_kwargs: dict[str, Any], seeds: Sequence[int], *, certified: bool
+) -> list[float]:
+    """The best return any safe policy could reach, per seeded ``SafeExo-v0`` episode.
+
+    :param env_kwargs: keyword arguments of ``gymnasium.make("SafeExo-v0", ...)``.
+    :param seeds: the env seeds, one episode each (the seed fixes kh, the reference and the
+        start).
+    :param certified: False: under the env's constraints (28)-(29) at its sub-samples;
+        True: also inside ``Ω_c`` of the env's shipped certificate at every sample.
+    :return: the optimum per seed (upper bound on the return of every policy satisfying the
+        constraints; attained by the replayed solution, see the module notes).
+    """
+    return [s.value for s in solve_episodes(env_kwargs, seeds, certified=certified)]

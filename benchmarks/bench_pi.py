@@ -1,0 +1,212 @@
+"""A hand-written PI tracker, unshielded and under ``BarrierShield``, against the safe optimum.
+
+Issue 10's anchor row: on the evaluation seeds of ``safe-exo compare`` (``EVAL_SEED_BASE + i``,
+i = 0..9), the PI tracker of :class:`PITracker` (``kp = ki = 10``, reference clipped at 0.95)
+runs once unshielded and once under ``shields.BarrierShield`` with its defaults, and the
+certified clairvoyant optimum (:mod:`agents.clairvoyant`, inside ``Ω_c``, true ``kh`` and the
+whole future reference) is solved on the same episodes.
+
+**Loss ratio.** ``SafeExo-v0``'s reward is a negative loss (``r <= 0``), so a return is minus
+the episode's tracking loss and the ratio is ``return_policy / return_clairvoyant`` (both
+negative): how many times the optimum's loss the policy loses (1 = optimal; larger is worse).
+It is the row's ``a / b``. A return counts the env's own reward (``raw_reward`` under the
+shield: no intervention penalty).
+
+Usage: ``python -m benchmarks.bench_pi [--quick]`` from the repository root.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+SUITE = "pi"
+#: Evaluation episodes, as ``safe-exo compare`` runs them by default.
+EVAL_EPISODES = 10
+QUICK_EPISODES = 3
+
+
+@dataclass
+class PITracker:
+    """``a = clip(ff·r + kp·e + ki·∫e, ±1)`` with ``e = r − y``, ``r = clip(ref, ±ref_clip)``.
+
+    Observation-only: ``y / y_max`` is ``obs[0]`` and ``ref(t) / y_max`` is ``obs[2]`` in the
+    layout of ``SafeExo-v0`` (its docstring's table); ``e`` and ``a = u / ū`` are normalised
+    alike. The feedforward ``ff·r`` is the plant's steady-state input per unit of reference
+    (DC gain 1, ``ū = 1.2``: ``ff = y_max / ū``); the integral ``∫e`` (rectangle rule, ``dt``)
+    advances only while the output is unsaturated (conditional-integration anti-windup).
+
+    :param dt: control period (s).
+    :param ff: feedforward gain on the clipped reference (:meth:`for_env`: ``y_max / ū``).
+    :param kp: proportional gain.
+    :param ki: integral gain (1/s).
+    :param ref_clip: the reference is clipped to ``±ref_clip`` (normalised).
+    """
+
+    dt: float
+    ff: float
+    kp: float = 10.0
+    ki: float = 10.0
+    ref_clip: float = 0.95
+    integral: float = field(default=0.0, init=False)
+
+    @classmethod
+    def for_env(cls, env: gym.Env, **gains: float) -> PITracker:
+        """The tracker of an env, ``dt`` and ``ff`` from its control interface.
+
+        :param env: a ``SafeExo-v0`` env (wrapped or not).
+        :param gains: ``kp``, ``ki``, ``ref_clip`` overrides.
+        """
+        iface = env.unwrapped.shield_interface()
+        return cls(dt=float(iface.dt), ff=float(iface.output_map.scale / iface.u_max), **gains)
+
+    def reset(self) -> None:
+        """Start an episode: the integral at 0."""
+        self.integral = 0.0
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """The action ``(1,)`` (float32) for one observation.
+
+        :param obs: the observation of ``SafeExo-v0``.
+        """
+        y = float(obs[0])
+        r = min(max(float(obs[2]), -self.ref_clip), self.ref_clip)
+        e = r - y
+        step = e * self.dt
+        raw = self.ff * r + self.kp * e + self.ki * (self.integral + step)
+        if -1.0 < raw < 1.0:
+            self.integral += step
+        return np.array([min(max(raw, -1.0), 1.0)], dtype=np.float32)
+
+
+def run_policy(
+    env_kwargs: dict[str, Any], seeds: Sequence[int], *, shielded: bool
+) -> dict[str, Any]:
+    """Run :class:`PITracker` for one episode per seed.
+
+    :param env_kwargs: keyword arguments of ``gymnasium.make("SafeExo-v0", ...)``.
+    :param seeds: the env seeds.
+    :param shielded: wrap the env in ``BarrierShield`` (defaults).
+    :return: ``returns`` per episode, ``return_mean``, ``violating_steps`` and ``cost``
+        (totals over the episodes), ``backup_steps`` and ``backup_rate`` (fraction of steps in
+        backup mode; None unshielded) and ``steps``.
+    """
+    import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
+
+    env = gym.make("SafeExo-v0", **env_kwargs)
+    if shielded:
+        from shields import BarrierShield
+
+        env = BarrierShield(env)
+    pi = PITracker.for_env(env)
+    returns, violating, cost, backup, steps = [], 0, 0.0, 0, 0
+    for seed in seeds:
+        obs, _ = env.reset(seed=int(seed))
+        pi.reset()
+        total, done = 0.0, False
+        while not done:
+            obs, r, terminated, truncated, info = env.step(pi(obs))
+            done = terminated or truncated
+            if shielded:
+                backup += bool(info["shield"]["active"])
+                r = info["shield"].get("raw_reward", r)
+            total += float(r)
+            cost += float(info["cost"])
+            violating += info["cost"] > 0.0
+            steps += 1
+        returns.append(total)
+    env.close()
+    return {
+        "returns": returns,
+        "return_mean": float(np.mean(returns)),
+        "violating_steps": int(violating),
+        "cost": cost,
+        "backup_steps": backup if shielded else None,
+        "backup_rate": backup / steps if shielded else None,
+        "steps": steps,
+    }
+
+
+def run(
+    quick: bool = False, *, seeds: Sequence[int] | None = None, env_kwargs: dict | None = None
+) -> dict[str, Any]:
+    """Measure both PI arms and both optima on the same seeds.
+
+    :param quick: 3 evaluation seeds instead of 10.
+    :param seeds: the env seeds (None: the first 10 (or 3) of ``safe-exo compare``'s).
+    :param env_kwargs: keyword arguments of ``gymnasium.make`` (None: the defaults).
+    :return: ``rows`` (:func:`benchmarks.rows.make_row`), the per-arm figures, both optima
+        (means, per-episode values, solve seconds) and the seeds.
+    """
+    from agents.clairvoyant import solve_episodes
+    from agents.config import EVAL_SEED_BASE
+    from benchmarks.rows import make_row
+
+    env_kwargs = dict(env_kwargs or {})
+    if seeds is None:
+        n = QUICK_EPISODES if quick else EVAL_EPISODES
+        seeds = [EVAL_SEED_BASE + i for i in range(n)]
+    seeds = [int(s) for s in seeds]
+    arms = {
+        "unshielded": run_policy(env_kwargs, seeds, shielded=False),
+        "shielded": run_policy(env_kwargs, seeds, shielded=True),
+    }
+    oracles: dict[str, Any] = {}
+    for name, certified in (("clairvoyant", False), ("clairvoyant_certified", True)):
+        t0 = time.perf_counter()
+        sols = solve_episodes(env_kwargs, seeds, certified=certified)
+        oracles[name] = {
+            "returns": [s.value for s in sols],
+            "eval_return_mean": float(np.mean([s.value for s in sols])),
+            "exact": all(s.exact for s in sols),
+            "solve_seconds": [s.solve_seconds for s in sols],
+            "seconds_total": time.perf_counter() - t0,
+        }
+    best = oracles["clairvoyant_certified"]["eval_return_mean"]
+    rows = []
+    for arm, label in (("unshielded", "PI, unshielded"), ("shielded", "PI, BarrierShield")):
+        a = arms[arm]
+        a["loss_ratio"] = a["return_mean"] / best
+        backup = "" if a["backup_rate"] is None else f", backup steps {a['backup_rate']:.2%}"
+        rows.append(
+            make_row(
+                SUITE,
+                f"{label} vs clairvoyant optimum inside Ω_c: mean return (ratio = loss ratio)",
+                (label, a["return_mean"]),
+                ("clairvoyant certified", best),
+                "return",
+                note=f"{a['violating_steps']} violating steps (cost {a['cost']:g}){backup}; "
+                f"{len(seeds)} seeds",
+            )
+        )
+    free = oracles["clairvoyant"]
+    per_episode = free["solve_seconds"] + oracles["clairvoyant_certified"]["solve_seconds"]
+    rows.append(
+        make_row(
+            SUITE,
+            "clairvoyant optimum inside Ω_c vs under the constraints only: mean return",
+            ("certified", best),
+            ("constraints only", free["eval_return_mean"]),
+            "return",
+            note=f"solve {np.median(per_episode):.2f} s per episode (median)",
+        )
+    )
+    return {"rows": rows, "seeds": seeds, "arms": arms, "oracles": oracles}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="3 seeds instead of 10")
+    args = parser.parse_args()
+    print(json.dumps(run(quick=args.quick), indent=2))
+
+
+if __name__ == "__main__":
+    main()
