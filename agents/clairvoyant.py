@@ -23,10 +23,10 @@ step can reach (``|y_k| <= min(y_max, reach_k)``, ``reach_k`` the largest ``|y_k
 continued by its tangent through the clip's far corner ``(e_hi, -c²)``. This envelope is ``>=``
 the reward on every reachable error, so the optimum is an upper bound on the return of every
 policy satisfying the constraints; it equals the reward wherever the solution stays off the
-tangent pieces, and then the bound is attained (``exact``). On the default references the
-tangent pieces are never used. Every solution is replayed through the real env
-(``env.step(a)``): it must give the programme's value and cost 0, else
-:class:`ClairvoyantError`.
+tangent pieces, and then the bound is attained (``exact``); it is so in every episode
+measured (the evaluation seeds; the paper's and the steps reference). Every solution is
+replayed through the real env (``env.step(a)``): it must give the programme's value and cost
+0, else :class:`ClairvoyantError`.
 
 The state constraints are imposed with a relative margin :data:`MARGIN` so that solver
 tolerance cannot turn an optimum on the boundary into a counted violation; the figure is
@@ -35,6 +35,7 @@ thereby lower than the exact optimum by about that fraction of the constraints' 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import warnings
@@ -68,20 +69,14 @@ class ClairvoyantError(AgentError, RuntimeError):
 class EpisodeData:
     """What the oracle reads of one seeded episode (privileged: evaluation only).
 
-    :param seed: the env seed.
-    :param kh: the true stiffness.
+    :param seed: the env seed. :param kh: the true stiffness.
     :param x0: the true start, canonical coordinates ``(y, ẏ + (be/me) y)``.
-    :param ref: the normalised reference ``ref(t_k) / y_max`` at ``t_1 .. t_N`` (the samples the
-        rewards compare ``y`` with).
-    :param me: exoskeleton mass.
-    :param be: damping.
-    :param dt: control period (s).
-    :param u_max: actuator limit ``ū`` (``u = ū a``).
-    :param y_max: force limit.
+    :param ref: ``ref(t_k) / y_max`` at ``t_1 .. t_N`` (the samples the rewards compare with).
+    :param me: exoskeleton mass. :param be: damping. :param dt: control period (s).
+    :param u_max: actuator limit ``ū`` (``u = ū a``). :param y_max: force limit.
     :param ydot_max: force-rate limit.
     :param substeps: ``M``: the env checks the constraints at ``τ_m = m dt / M``, m = 0..M.
-    :param action_penalty: ``λ`` of the reward.
-    :param error_clip: ``c²``: the reward's clip of the squared normalised error.
+    :param action_penalty: ``λ`` of the reward. :param error_clip: ``c²``, the error's clip.
     """
 
     seed: int
@@ -264,11 +259,8 @@ def tangent_point(e_hi: np.ndarray, clip: float) -> np.ndarray:
 
 
 def _selector(n: int, idx: np.ndarray) -> scipy.sparse.csr_matrix:
+    """The ``(n, len(idx))`` 0/1 matrix putting entry ``i`` at row ``idx[i]``."""
     return scipy.sparse.csr_matrix((np.ones(idx.size), (idx, np.arange(idx.size))), (n, idx.size))
-
-
-def _cholesky_inverses(certificate: Any) -> list[np.ndarray]:
-    return [np.linalg.inv(np.linalg.cholesky(np.asarray(Q, dtype=float))) for Q in certificate.Q]
 
 
 def solve_episode(
@@ -303,7 +295,8 @@ def solve_episode(
     if certified:
         if certificate is None:
             raise AgentInputError("certified=True needs the certificate of Ω_c, got None")
-        inv_l = _cholesky_inverses(certificate)
+        # ‖Q_j^{-1/2} z‖ = ‖L_j⁻¹ z‖ for Q_j = L_j L_jᵀ (15)
+        inv_l = [np.linalg.inv(np.linalg.cholesky(np.asarray(Q, float))) for Q in certificate.Q]
         Z = [cp.Variable((2, n + 1)) for _ in inv_l]
         T = cp.Variable((len(inv_l), n + 1), nonneg=True)
         cons += [X == sum(Z), cp.sum(T, axis=0) <= lim]
@@ -333,6 +326,8 @@ def solve_episode(
         raise ClairvoyantError(
             f"the programme of seed {ep.seed} (certified={certified}) ended {prob.status!r}"
         )
+    if not np.all(np.isfinite(a.value)):  # never hand a NaN to the plant
+        raise ClairvoyantError(f"the programme of seed {ep.seed} returned non-finite actions")
     slack = max((float(np.max(w.value)) for w in slacks), default=0.0)
     return ClairvoyantSolution(
         seed=ep.seed,
@@ -412,9 +407,7 @@ def solve_episodes(
                     f"{sol.value:.6g} is an upper bound (the actions reach {ret:.6g})",
                     stacklevel=2,
                 )
-            out.append(
-                ClairvoyantSolution(**{**sol.__dict__, "replay_return": ret})  # frozen copy
-            )
+            out.append(dataclasses.replace(sol, replay_return=ret))
         return out
     finally:
         env.close()
