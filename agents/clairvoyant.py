@@ -48,7 +48,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse
 
-from agents.errors import AgentError, AgentInputError
+from agents.errors import AgentInputError, ClairvoyantError
 
 ENV_ID = "SafeExo-v0"
 #: Constraints are tightened to ``1 - MARGIN`` (normalised) so that the replay counts no cost.
@@ -59,10 +59,6 @@ REPLAY_TOL = 1e-5
 MAX_STEPS = 100_000
 #: Slack (of the envelope's tangent pieces) above this marks a solution as not exact.
 _SLACK_TOL = 1e-7
-
-
-class ClairvoyantError(AgentError, RuntimeError):
-    """The programme failed, or its solution replayed differently in the env."""
 
 
 @dataclass(frozen=True)
@@ -134,7 +130,7 @@ def _make_env(env_kwargs: dict[str, Any]) -> gym.Env:
 
 def _env_constants(env: gym.Env) -> dict[str, Any]:
     """The env's own parameters (not retyped here): dynamics, limits, checks and reward."""
-    from safe_exo_env.env import ERROR_CLIP
+    from safe_exo_env.functional import ERROR_CLIP
 
     cfg = env.unwrapped.cfg
     return {

@@ -24,3 +24,7 @@ class CompareError(AgentError, RuntimeError):
 
 class MissingExtraError(AgentError, ImportError):
     """An optional dependency (an extra of the package) is not installed."""
+
+
+class ClairvoyantError(AgentError, RuntimeError):
+    """The clairvoyant programme failed, or its solution replayed differently in the env."""

@@ -81,6 +81,12 @@ SUITES: dict[str, Suite] = {
             rows.synthesis_rows,
         ),
         Suite(
+            "pi",
+            _B + "bench_pi",
+            "run",
+            "hand-written PI, unshielded and shielded, vs the clairvoyant optimum",
+        ),
+        Suite(
             "training",
             _B + "bench_training",
             "run",
