@@ -108,6 +108,9 @@ class ShieldCore:
     :param action_bounds: ``(low, high)`` of the action box (default ``(−u_max, u_max)``).
     :param action_dtype: the env's action type; the backup is rounded to it before it is
         applied, so that the force the estimator sees is the one the env applies.
+    :param band_rate: ``r < 0``: in backup mode let valid proposals pass clipped into the band
+        that keeps the boundary rate ``σ ≤ r`` (:func:`shields.margin.backup_band`); None: the
+        paper's backup ``u = k·y_k``.
     """
 
     def __init__(
@@ -126,6 +129,7 @@ class ShieldCore:
         action_map: LinearActionMap | None = None,
         action_bounds: tuple[float, float] | None = None,
         action_dtype: Any = np.float64,
+        band_rate: float | None = None,
     ) -> None:
         if not np.isfinite(u_max) or u_max <= 0.0:
             raise ShieldConfigError(f"u_max must be finite and > 0, got {u_max!r}")
@@ -147,6 +151,7 @@ class ShieldCore:
             foh_limit=self.model.foh_bound_limit,
             output_error=output_error,
             growth=growth,
+            band_rate=band_rate,
         )
         self.estimator = BatchEstimator(self.model, num_envs)
         self.num_envs = self.estimator.num_envs
@@ -203,6 +208,9 @@ class ShieldCore:
     def decide(self, proposed: np.ndarray) -> Decision:
         """Pass each proposal, or replace it by the backup ``u = k·y_k`` (within ``ū``).
 
+        With a backup band ``δ̄ > 0`` (:func:`shields.margin.backup_band`) a valid proposal in
+        backup mode is clipped into ``[k·y_k − δ̄, k·y_k + δ̄]`` instead of replaced.
+
         :param proposed: the proposed actions as floats, shape ``(num_envs,)``; NaN marks a
             proposal that was not a number (see :func:`shields.actions.as_proposals`).
         """
@@ -217,8 +225,15 @@ class ShieldCore:
         # np.minimum/np.maximum: np.clip's Python wrapper costs more than the clipping here.
         cert, (low, high) = self.certificate, self.action_bounds
         force = np.minimum(np.maximum(cert.k * self.y, -cert.u_max), cert.u_max)
+        band = self.margin.band
+        if band > 0.0:  # a valid proposal, clipped into the band around k·y_k (and ū)
+            lo = np.maximum(force - band, -cert.u_max)
+            hi = np.minimum(force + band, cert.u_max)
+            force = np.where(valid, np.minimum(np.maximum(u_proposed, lo), hi), force)
         action = np.minimum(np.maximum(amap.to_action(force), low), high)
         action = action.astype(self.action_dtype).astype(float)
+        if band > 0.0:  # a proposal inside the band passes as it was sent
+            action = np.where(valid & (force == u_proposed), proposed, action)
         applied = np.where(backup, action, proposed)
         u = np.where(backup, amap.to_u(action), u_proposed)
         overridden = backup & ~(valid & (u == u_proposed))  # NaN == NaN is False
@@ -364,6 +379,12 @@ class SingleShieldCore:
             return Decision(proposed, valid, False, proposed, u_proposed, False)
         cert = self.certificate
         force = min(max(cert.k * self.y, -cert.u_max), cert.u_max)
+        band = self.margin.band
+        if band > 0.0 and valid:
+            lo, hi = max(force - band, -cert.u_max), min(force + band, cert.u_max)
+            force = min(max(u_proposed, lo), hi)
+            if force == u_proposed:
+                return Decision(proposed, valid, True, proposed, u_proposed, False)
         low, high = core.action_bounds
         applied = float(self.action_dtype.type(min(max(amap.to_action(force), low), high)))
         u = amap.to_u(applied)

@@ -22,6 +22,14 @@ the error of the measured ``y_k``), so on the boundary
 ``Ṅ ≤ σ = max_{i,j,v} { vᵀ A_ci Q_j v + |k| (Ẏ h + ε_y) · vᵀ b_i }``. When ``σ < 0`` no
 trajectory can leave ``Ω_c`` under the held backup; otherwise the period is refused.
 
+**Backup band.** The same bound holds for any held ``u = k y_k + δ`` with ``|δ| ≤ δ̄``: the
+mismatch is then at most ``D = |k| (Ẏ h + ε_y) + δ̄``, and ``σ(D)`` (the relaxation with ``D``
+in place of the hold error) is convex and non-decreasing in ``D`` (a maximum of functions
+affine in ``D`` with non-negative slopes ``vᵀ b``). :func:`backup_band` finds by bisection the
+largest ``δ̄`` with ``σ(D) ≤ r`` for a stated rate ``r < 0``: in backup mode a proposal may then
+pass, clipped into ``[k y_k − δ̄, k y_k + δ̄]``, and ``Ω_c`` stays invariant (``δ̄ = 0`` is the
+paper's backup).
+
 **Thresholds.** With ``B̂ ≥ B`` (see :mod:`shields.estimator`), switching to backup when
 ``B̂ ≥ B̄_eff = min(B̄, −m)`` keeps every nominal step inside ``Ω_c``; the return threshold
 keeps the user's hysteresis width: ``B_eff = B̄_eff − (B̄ − B_)``. A period is refused when
@@ -112,6 +120,8 @@ class SampledDataMargin:
     :param estimator_floor: ``d_∞ − 1``, the lowest value ``B̂`` can take.
     :param b_upper: ``B̄_eff``, the switch-to-backup threshold actually used.
     :param b_lower: ``B_eff``, the return-to-nominal threshold actually used.
+    :param band: ``δ̄ ≥ 0``, the backup band (0: the paper's backup).
+    :param band_rate: the boundary rate ``σ(D)`` the band keeps (``backup_rate`` without one).
     """
 
     h: float
@@ -120,6 +130,8 @@ class SampledDataMargin:
     estimator_floor: float
     b_upper: float
     b_lower: float
+    band: float = 0.0
+    band_rate: float | None = None
 
 
 def sampled_data_margin(
@@ -131,6 +143,7 @@ def sampled_data_margin(
     foh_limit: float = 0.0,
     output_error: float = 0.0,
     growth: GrowthBounds | None = None,
+    band_rate: float | None = None,
 ) -> SampledDataMargin:
     """Thresholds for period ``h`` that are no looser than the sampled-data bounds allow.
 
@@ -141,6 +154,8 @@ def sampled_data_margin(
     :param foh_limit: ``d_∞`` of the estimator (its first-order-hold error bound).
     :param output_error: ``ε_y``, a bound on the error of the measured output.
     :param growth: precomputed :class:`GrowthBounds` (computed here if omitted).
+    :param band_rate: ``r < 0``: also compute the backup band :func:`backup_band` keeping
+        ``σ ≤ r``; None: no band.
     :raises SampledDataError: when no sound margin exists at this period.
     """
     if not (-1.0 < b_lower < b_upper <= 0.0):
@@ -159,10 +174,7 @@ def sampled_data_margin(
             "Use a shorter control period."
         )
     hold_error = abs(cert.k) * (cert.output_derivative_bound(1) * h + output_error)
-    sigma = max(
-        _boundary_rate(cert, A, b, 1.0, hold_error)
-        for A, b in zip(cert.plant.closed_loop(cert.k), cert.plant.b, strict=True)
-    )
+    sigma = backup_boundary_rate(cert, hold_error)
     if sigma >= 0.0:
         raise SampledDataError(
             f"period h={h} s is too long for the held backup u = k·y_k: the sample-and-hold "
@@ -178,6 +190,7 @@ def sampled_data_margin(
             f"{lower:.4f} is below the estimator's floor {floor:.4f} (first-order-hold error "
             f"bound {foh_limit:.4f}). Use a shorter control period or a narrower hysteresis."
         )
+    band = 0.0 if band_rate is None else backup_band(cert, hold_error, rate=band_rate)
     return SampledDataMargin(
         h=float(h),
         rise=float(rise),
@@ -185,4 +198,50 @@ def sampled_data_margin(
         estimator_floor=float(floor),
         b_upper=float(upper),
         b_lower=float(lower),
+        band=float(band),
+        band_rate=None if band_rate is None else float(band_rate),
     )
+
+
+def backup_boundary_rate(cert: Certificate, deviation: float) -> float:
+    """``σ(D)``: the largest growth rate of ``‖x‖_c`` on ``∂Ω_c`` under a held backup whose
+    force is within ``D`` of ``k·y(t)`` (Shor relaxation, an upper bound; offline).
+
+    :param cert: the certificate enforced.
+    :param deviation: ``D ≥ 0``, the bound on ``|u − k y(t)|``.
+    """
+    return max(
+        _boundary_rate(cert, A, b, 1.0, deviation)
+        for A, b in zip(cert.plant.closed_loop(cert.k), cert.plant.b, strict=True)
+    )
+
+
+def backup_band(cert: Certificate, hold_error: float, *, rate: float, rtol: float = 1e-3) -> float:
+    """The largest ``δ̄ ≥ 0`` (to ``rtol``, from below) with ``σ(hold_error + δ̄) ≤ rate``.
+
+    ``σ`` is non-decreasing in the deviation (module docstring), so bisection over ``δ̄`` is
+    exact up to its tolerance, and the value returned is always on the feasible side.
+
+    :param cert: the certificate enforced.
+    :param hold_error: ``|k| (Ẏ h + ε_y)``, the held backup's own mismatch.
+    :param rate: ``r < 0``, the boundary rate the band must keep.
+    :param rtol: relative width of the final bracket.
+    :return: ``δ̄`` (0 when even the plain backup does not reach ``σ ≤ r``).
+    :raises ShieldConfigError: for a rate that is not negative.
+    """
+    if not np.isfinite(rate) or rate >= 0.0:
+        raise ShieldConfigError(f"band rate must be finite and < 0 (1/s), got {rate!r}")
+    if backup_boundary_rate(cert, hold_error) > rate:
+        return 0.0
+    lo, hi = 0.0, cert.u_max
+    while backup_boundary_rate(cert, hold_error + hi) <= rate:  # find a bracket
+        lo, hi = hi, 2.0 * hi
+        if hi > 1e3 * cert.u_max:
+            return lo
+    while hi - lo > rtol * max(hi, 1e-12):
+        mid = 0.5 * (lo + hi)
+        if backup_boundary_rate(cert, hold_error + mid) <= rate:
+            lo = mid
+        else:
+            hi = mid
+    return lo

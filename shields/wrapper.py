@@ -95,6 +95,10 @@ class ShieldSettings:
     :param always_backup: apply the backup every step (the paper's experiment (a)).
     :param output_error: ``ε_y``, a bound on the error of the measured output; None takes
         the rounding of the observation's float type (see :func:`rounding_error`).
+    :param backup_band_rate: ``r < 0``: in backup mode a valid proposal passes clipped into
+        ``[k·y_k − δ̄, k·y_k + δ̄]``, ``δ̄`` the largest band that keeps the boundary rate
+        ``σ ≤ r`` (:mod:`shields.margin`; about 1 s of SDPs at construction); None: the paper's
+        backup ``u = k·y_k``.
     """
 
     b_upper: float = -0.01
@@ -103,6 +107,7 @@ class ShieldSettings:
     intervention_penalty: float = 0.0
     always_backup: bool = False
     output_error: float | None = None
+    backup_band_rate: float | None = None
 
     def __post_init__(self) -> None:
         penalty = self.intervention_penalty
@@ -157,6 +162,7 @@ class _Shield:
             action_map=self.interface.action_map,
             action_bounds=action_bounds(action_space),
             action_dtype=action_space.dtype,
+            band_rate=settings.backup_band_rate,
         )
         self.intervention_penalty = settings.intervention_penalty
         self._omap = self.interface.output_map
@@ -233,6 +239,8 @@ class BarrierShield(_Shield, gym.Wrapper, RecordConstructorArgs):
     :param always_backup: apply the backup every step (the paper's experiment (a)).
     :param output_error: ``ε_y``, a bound on the error of the measured output (sensor noise);
         None takes the rounding of the observation's float type (see :func:`rounding_error`).
+    :param backup_band_rate: ``r < 0``: a backup band keeping the boundary rate ``σ ≤ r`` (see
+        :class:`ShieldSettings`); None: the paper's backup.
     :param interface: a :class:`ControlInterface` replacing the env's.
     :param plant: the uncertain plant (overrides the interface's).
     :param dt: control period (s).
@@ -252,6 +260,7 @@ class BarrierShield(_Shield, gym.Wrapper, RecordConstructorArgs):
         intervention_penalty: float = 0.0,
         always_backup: bool = False,
         output_error: float | None = None,
+        backup_band_rate: float | None = None,
         interface: ControlInterface | None = None,
         plant: UncertainPlant | None = None,
         dt: float | None = None,
@@ -268,6 +277,7 @@ class BarrierShield(_Shield, gym.Wrapper, RecordConstructorArgs):
             intervention_penalty=intervention_penalty,
             always_backup=always_backup,
             output_error=output_error,
+            backup_band_rate=backup_band_rate,
             interface=interface,
             plant=plant,
             dt=dt,
@@ -283,7 +293,13 @@ class BarrierShield(_Shield, gym.Wrapper, RecordConstructorArgs):
             1,
             certificate,
             ShieldSettings(
-                b_upper, b_lower, eps0_bound, intervention_penalty, always_backup, output_error
+                b_upper,
+                b_lower,
+                eps0_bound,
+                intervention_penalty,
+                always_backup,
+                output_error,
+                backup_band_rate,
             ),
             dict(
                 interface=interface,
@@ -347,6 +363,7 @@ class VectorBarrierShield(_Shield, VectorWrapper):
     :param intervention_penalty: reward subtracted per overridden step.
     :param always_backup: apply the backup every step.
     :param output_error: ``ε_y`` (None: the rounding of the observation's float type).
+    :param backup_band_rate: ``r < 0``: a backup band (see :class:`ShieldSettings`).
     :param interface: a :class:`ControlInterface` replacing the env's.
     :param plant: the uncertain plant.
     :param dt: control period (s).
@@ -366,6 +383,7 @@ class VectorBarrierShield(_Shield, VectorWrapper):
         intervention_penalty: float = 0.0,
         always_backup: bool = False,
         output_error: float | None = None,
+        backup_band_rate: float | None = None,
         interface: ControlInterface | None = None,
         plant: UncertainPlant | None = None,
         dt: float | None = None,
@@ -381,7 +399,13 @@ class VectorBarrierShield(_Shield, VectorWrapper):
             env.num_envs,
             certificate,
             ShieldSettings(
-                b_upper, b_lower, eps0_bound, intervention_penalty, always_backup, output_error
+                b_upper,
+                b_lower,
+                eps0_bound,
+                intervention_penalty,
+                always_backup,
+                output_error,
+                backup_band_rate,
             ),
             dict(
                 interface=interface,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import pickle
 
@@ -254,3 +255,34 @@ def test_the_twin_refuses_non_finite_measurements(
     assert (core.b_hat, core.backup, core.theta.tolist()) == before
     with pytest.raises(InvalidStateError, match="not finite"):
         core.reset(bad)
+
+
+def _banded(core: ShieldCore, band: float) -> ShieldCore:
+    # The band as the margin would have computed it (skips the SDPs of backup_band).
+    core.margin = dataclasses.replace(core.margin, band=band)
+    return core
+
+
+def test_in_backup_mode_a_banded_proposal_is_clipped_into_the_band(
+    paper_certificate: Certificate, growth: GrowthBounds
+) -> None:
+    core = _banded(_core(paper_certificate, growth, 4, always_backup=True), 0.3)
+    core.reset(np.array([0.5, 0.5, 0.5, 0.5]))
+    k_y = paper_certificate.k * 0.5  # −0.6
+    d = core.decide(np.array([-0.5, 0.2, -1.1, np.nan]))
+    np.testing.assert_allclose(d.u, [-0.5, k_y + 0.3, k_y - 0.3, k_y])
+    assert d.overridden.tolist() == [False, True, True, True]
+    assert d.applied[0] == -0.5  # passes as sent
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=FIXTURE_OK)
+@given(seed=st.integers(0, 2**31 - 1), band=st.sampled_from([0.2, 0.7, 1.5]))
+def test_the_twin_equals_the_batch_with_a_band(
+    paper_certificate: Certificate, growth: GrowthBounds, seed: int, band: float
+) -> None:
+    ys, props = _signals(seed, 200, 1)
+    batch = _drive(_banded(_core(paper_certificate, growth, 1), band), ys, props)
+    twin = SingleShieldCore(_banded(_core(paper_certificate, growth, 1), band))
+    for b, s in zip(batch, _drive_single(twin, ys, props), strict=True):
+        for key in INFO_KEYS:
+            np.testing.assert_allclose(b[key][0], s[key], rtol=1e-12, atol=1e-14, err_msg=key)

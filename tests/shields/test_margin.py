@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -124,3 +126,29 @@ def test_a_floor_above_the_return_threshold_is_refused(
 def test_bad_thresholds(paper_certificate: Certificate, growth, kwargs, match) -> None:
     with pytest.raises(ShieldConfigError, match=match):
         sampled_data_margin(paper_certificate, 0.02, growth=growth, **kwargs)
+
+
+@pytest.mark.parametrize("rate", [-0.1, -0.3])
+def test_backup_band_is_the_largest_that_keeps_the_rate(paper_certificate, rate: float) -> None:
+    from shields.margin import backup_band, backup_boundary_rate
+
+    cert = paper_certificate
+    hold = abs(cert.k) * cert.output_derivative_bound(1) * 0.02
+    band = backup_band(cert, hold, rate=rate, rtol=1e-3)
+    assert band > 0.0
+    assert backup_boundary_rate(cert, hold + band) <= rate
+    assert backup_boundary_rate(cert, hold + band * (1.0 + 3e-3)) > rate
+    # σ is non-decreasing in the deviation: what bisection relies on
+    rates = [backup_boundary_rate(cert, hold + d) for d in np.linspace(0.0, 2.0, 9)]
+    assert all(b >= a - 1e-9 for a, b in itertools.pairwise(rates))
+
+
+def test_backup_band_needs_a_negative_rate_and_may_be_empty(paper_certificate) -> None:
+    from shields.errors import ShieldConfigError
+    from shields.margin import backup_band, backup_boundary_rate
+
+    cert = paper_certificate
+    with pytest.raises(ShieldConfigError, match="band rate must be finite and < 0"):
+        backup_band(cert, 0.1, rate=0.0)
+    plain = backup_boundary_rate(cert, 0.1)
+    assert backup_band(cert, 0.1, rate=plain - 0.05) == 0.0  # stricter than the plain backup

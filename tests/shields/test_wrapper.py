@@ -459,3 +459,15 @@ def test_an_env_that_starts_at_rest_gets_a_zero_initial_error_bound() -> None:
     undeclared = _declared(starts_at_rest=False)
     assert BarrierShield(gym.make("SafeExo-v0"), interface=undeclared).core.model.eps0_bound == 1.0
     assert BarrierShield(gym.make("SafeExo-v0")).core.model.eps0_bound == 0.0  # SafeExo declares
+
+
+@pytest.mark.parametrize("kh", [4.0, 12.0])
+def test_the_backup_band_keeps_the_guarantee(kh: float) -> None:
+    """Adversarial and unsafe proposals pass clipped into the band: still no violation, B̂ ≥ B."""
+    env = BarrierShield(gym.make("SafeExo-v0", reference="paper"), backup_band_rate=-0.2)
+    assert env.core.margin.band > 0.5  # about 1.1 on the exoskeleton
+    for name in ("outward", "tracker"):
+        r = run(env, POLICIES[name], 1000, seed=3, options={"kh": kh, "state": [0.5, 3.0]})
+        assert r["cost"].sum() == 0.0, name
+        assert np.all(r["B_hat"] >= r["B"] - 1e-9), name
+        assert r["B"].max() < 0.0
