@@ -28,6 +28,16 @@ import gymnasium as gym
 import numpy as np
 
 SUITE = "pi"
+#: The shield options measured side by side: name -> (label, BarrierShield keywords or None).
+SHIELD_OPTIONS: dict[str, tuple[str, dict[str, Any] | None]] = {
+    "unshielded": ("PI, unshielded", None),
+    "shielded_paper_eps0": ("PI, BarrierShield(eps0_bound=1): the paper's ε̄0", {"eps0_bound": 1.0}),
+    "shielded": ("PI, BarrierShield (defaults: ε̄0 = 0, SafeExo-v0 starts at rest)", {}),
+    "shielded_band": (
+        "PI, BarrierShield(backup_band_rate=-0.2)",
+        {"backup_band_rate": -0.2},
+    ),
+}
 #: Evaluation episodes, as ``safe-exo compare`` runs them by default.
 EVAL_EPISODES = 10
 QUICK_EPISODES = 3
@@ -87,13 +97,18 @@ class PITracker:
 
 
 def run_policy(
-    env_kwargs: dict[str, Any], seeds: Sequence[int], *, shielded: bool
+    env_kwargs: dict[str, Any],
+    seeds: Sequence[int],
+    *,
+    shielded: bool,
+    shield_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run :class:`PITracker` for one episode per seed.
 
     :param env_kwargs: keyword arguments of ``gymnasium.make("SafeExo-v0", ...)``.
     :param seeds: the env seeds.
-    :param shielded: wrap the env in ``BarrierShield`` (defaults).
+    :param shielded: wrap the env in ``BarrierShield``.
+    :param shield_kwargs: the shield's keyword arguments (None: its defaults).
     :return: ``returns`` per episode, ``return_mean``, ``violating_steps`` and ``cost``
         (totals over the episodes), ``backup_steps`` and ``backup_rate`` (fraction of steps in
         backup mode; None unshielded) and ``steps``.
@@ -104,7 +119,7 @@ def run_policy(
     if shielded:
         from shields import BarrierShield
 
-        env = BarrierShield(env)
+        env = BarrierShield(env, **(shield_kwargs or {}))
     pi = PITracker.for_env(env)
     returns, violating, cost, backup, steps = [], 0, 0.0, 0, 0
     for seed in seeds:
@@ -155,8 +170,8 @@ def run(
         seeds = [EVAL_SEED_BASE + i for i in range(n)]
     seeds = [int(s) for s in seeds]
     arms = {
-        "unshielded": run_policy(env_kwargs, seeds, shielded=False),
-        "shielded": run_policy(env_kwargs, seeds, shielded=True),
+        name: run_policy(env_kwargs, seeds, shielded=kw is not None, shield_kwargs=kw)
+        for name, (_, kw) in SHIELD_OPTIONS.items()
     }
     oracles: dict[str, Any] = {}
     for name, certified in (("clairvoyant", False), ("clairvoyant_certified", True)):
@@ -171,7 +186,7 @@ def run(
         }
     best = oracles["clairvoyant_certified"]["eval_return_mean"]
     rows = []
-    for arm, label in (("unshielded", "PI, unshielded"), ("shielded", "PI, BarrierShield")):
+    for arm, (label, _) in SHIELD_OPTIONS.items():
         a = arms[arm]
         a["loss_ratio"] = a["return_mean"] / best
         backup = "" if a["backup_rate"] is None else f", backup steps {a['backup_rate']:.2%}"

@@ -43,18 +43,23 @@ def test_rows_compare_both_arms_with_the_certified_optimum() -> None:
     arms, oracles = result["arms"], result["oracles"]
     best = oracles["clairvoyant_certified"]["eval_return_mean"]
     assert best <= oracles["clairvoyant"]["eval_return_mean"] + 1e-6
-    shielded = arms["shielded"]
-    assert shielded["violating_steps"] == 0 and shielded["cost"] == 0.0
-    assert 0.0 <= shielded["backup_rate"] <= 1.0 and arms["unshielded"]["backup_rate"] is None
-    # the shielded PI is a safe policy inside Ω_c: it cannot beat the optimum
-    assert shielded["return_mean"] <= best + 1e-6
-    assert shielded["loss_ratio"] >= 1.0 - 1e-6
+    assert arms["unshielded"]["backup_rate"] is None
+    for name, (_, kw) in bench_pi.SHIELD_OPTIONS.items():
+        if kw is None:
+            continue
+        shielded = arms[name]
+        assert shielded["violating_steps"] == 0 and shielded["cost"] == 0.0, name
+        assert 0.0 <= shielded["backup_rate"] <= 1.0
+        # a shielded PI is a safe policy inside Ω_c: it cannot beat the optimum
+        assert shielded["return_mean"] <= best + 1e-6, name
+        assert shielded["loss_ratio"] >= 1.0 - 1e-6, name
     table = rows.generic_rows("pi", result)
-    assert [r["a_label"] for r in table] == ["PI, unshielded", "PI, BarrierShield", "certified"]
-    for row, arm in zip(table[:2], ("unshielded", "shielded"), strict=True):
+    labels = [label for label, _ in bench_pi.SHIELD_OPTIONS.values()]
+    assert [r["a_label"] for r in table] == [*labels, "certified"]
+    for row, arm in zip(table, bench_pi.SHIELD_OPTIONS, strict=False):
         assert row["b"] == best and row["a"] == arms[arm]["return_mean"]
         assert row["ratio"] == pytest.approx(arms[arm]["loss_ratio"])
-    assert table[2]["ratio"] >= 1.0 - 1e-9  # the certified optimum loses at least as much
+    assert table[-1]["ratio"] >= 1.0 - 1e-9  # the certified optimum loses at least as much
 
 
 def test_the_runner_runs_it_as_a_suite(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -63,4 +68,5 @@ def test_the_runner_runs_it_as_a_suite(monkeypatch: pytest.MonkeyPatch) -> None:
     entry = runner.run_suite(suite, quick=True)
     assert entry["status"] == "ok", entry.get("traceback")
     assert entry["result"]["seeds"] == [10_000]
-    assert len(entry["rows"]) == 3 and all(r["suite"] == "pi" for r in entry["rows"])
+    n_rows = len(bench_pi.SHIELD_OPTIONS) + 1
+    assert len(entry["rows"]) == n_rows and all(r["suite"] == "pi" for r in entry["rows"])
