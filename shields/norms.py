@@ -5,49 +5,49 @@
     ‖x‖_c² = min_{γ ∈ simplex} xᵀ Q(γ)⁻¹ x,    Q(γ) = Σ_j γ_j Q_j,
 
 whose unit ball is the convex hull of the ellipsoids ``{x : xᵀ Q_j⁻¹ x ≤ 1}`` (Hu & Lin 2003)
-and whose dual norm is the support function ``h(v) = max_j sqrt(vᵀ Q_j v)``.
-``f(γ) = xᵀ Q(γ)⁻¹ x`` is convex and smooth on the closed simplex, with ``∂f/∂γ_j = -zᵀ Q_j z``
-for ``z = Q(γ)⁻¹ x``. Weak duality gives, for every ``γ``, the certificate
+and whose dual norm is the support function ``h(v) = max_j sqrt(vᵀ Q_j v)``. Evaluation uses
+no solver:
 
-    f(γ) / (1 + η) ≤ ‖x‖_c² ≤ f(γ),    η = max_j zᵀ Q_j z / f(γ) - 1 ≥ 0,
+* one ellipsoid left: ``|L⁻¹ x|²`` with the Cholesky factor ``L`` (the vertex stage of
+  :mod:`shields.simplex`);
+* two: the exact edge solution of :mod:`shields.edge` (closed form in the plane, bracketed
+  Newton otherwise);
+* three or more: the active-set search of :mod:`shields.simplex`, stopped by its duality-gap
+  certificate, so every value returned is ``f(γ)`` at a feasible ``γ`` (never below the norm
+  beyond round-off).
 
-and ``η = 0`` exactly at the optimum (the KKT conditions). Every value returned is
-``f(γ)`` at a feasible ``γ``, so even an unconverged iteration could only over-estimate the
-norm (the safe side for a barrier). Evaluation uses no solver:
-
-* one ellipsoid left: a precomputed Cholesky factor;
-* two: simultaneous diagonalisation ``Q_a = L Lᵀ``, ``L⁻¹ Q_b L⁻ᵀ = V Λ Vᵀ``, ``w = Vᵀ L⁻¹ x``
-  turns ``f`` into ``Σ_i w_i² / (λ_i + γ (1 - λ_i))``; for ``n = 2`` its minimiser is closed
-  form, otherwise a bracketed Newton iteration on ``f'`` finds it to machine precision;
-* three or more: the best point on the simplex edges (each edge solved exactly as above) and,
-  when it fails the KKT test, an active-set projected Newton method over the simplex from
-  there, vectorised over rows and stopped by the duality-gap certificate above.
-
+All three are lane arithmetic (:mod:`shields.lanes`): fewer than :attr:`CompositeNorm.scalar_rows`
+rows are evaluated one by one in Python floats, more as numpy columns, by the same functions.
 Ellipsoids contained in another one (``Q_j ⪯ Q_k``) never change the hull; they are dropped
 at construction (their weight is reported as 0). Accuracy is to a few ulps times the condition
 number of the ``Q_j`` as long as ``xᵀ Q_j⁻¹ x`` is a normal float (``|x|`` roughly within
-1e-150 .. 1e150 of the ellipsoids' scale); :mod:`benchmarks.bench_norms` measures speed.
+1e-150 .. 1e150 of the ellipsoids' scale); ``benchmarks/bench_norms.py`` measures speed.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import solve_triangular
 
+from shields import edge
+from shields.edge import closed_form_applies, edge_parameters, edge_value, edge_weight
 from shields.errors import CertificateError, InvalidStateError
+from shields.lanes import columns, matvec
+from shields.simplex import Simplex
 
 _SYM_RTOL = 1e-9  # asymmetry tolerated (relative to the largest entry) before symmetrising
 _COND_MAX = 1e12  # beyond this condition number 1e-9 accuracy cannot be promised
-_GAP_TOL = 1e-13  # relative duality gap η at which the simplex search stops
-_MAX_ITER = 200  # simplex active-set iterations (typically fewer than 10 are used)
-_NEWTON_ITER = 80  # bracketed Newton on f'(γ); bisection alone would need about 53
-_SCALAR_ROWS = 12  # below this many rows plain Python floats beat numpy's per-call overhead
-_EPS = float(np.finfo(float).eps)
+# Rows below which Python floats beat numpy columns (numpy costs about 1 µs per operation
+# whatever the batch; measured by benchmarks/bench_norms.py).
+_SCALAR_ROWS = {"single": 12, "pair": 12, "general": 48}
+# Kept until fastpath.py is removed (it imports them; nothing else does):
+_EPS = edge._EPS
+_NEWTON_ITER = edge._NEWTON_ITER
 
 
 def _matrix(Q: ArrayLike, name: str) -> np.ndarray:
@@ -112,6 +112,7 @@ def _lmax(Linv: np.ndarray, Qj: np.ndarray) -> float:
     return float(np.linalg.eigvalsh(Linv @ Qj @ Linv.T)[-1])
 
 
+# Kept until fastpath.py is removed: the closed form now lives in shields.edge only.
 class PairForm(NamedTuple):
     """The two-ellipsoid closed form in the plane, rescaled so that it costs a few products.
 
@@ -172,9 +173,9 @@ class CompositeNorm:
 
     :param Q: the matrices ``Q_j``, each ``(n, n)``, symmetric (to 1e-9 relative, then
         symmetrised) and positive definite.
-    :param method: ``"auto"`` uses the fast paths described in the module docstring;
-        ``"general"`` forces the active-set simplex method on all ``N`` ellipsoids (a
-        cross-check and a benchmark baseline).
+    :param method: ``"auto"`` drops contained ellipsoids and uses the fast paths described in
+        the module docstring; ``"general"`` runs the simplex search on all ``N`` ellipsoids
+        without its exact edge stage (a cross-check and a benchmark baseline).
     :raises CertificateError: naming the offending ``Q[j]`` and why.
     """
 
@@ -207,117 +208,58 @@ class CompositeNorm:
         self.n = n
         self.n_ellipsoids = len(mats)
         Linv = [solve_triangular(np.linalg.cholesky(Qj), np.eye(n), lower=True) for Qj in mats]
-        self._keep = self._undominated(mats, Linv) if method == "auto" else list(range(len(mats)))
-        keep = self._keep
+        keep = _undominated(mats, Linv) if method == "auto" else list(range(len(mats)))
+        self._mode = "general"
+        if method == "auto" and len(keep) == 2:
+            a, b = keep
+            lam, V = np.linalg.eigh(Linv[a] @ mats[b] @ Linv[a].T)
+            if lam[-1] <= 1.0 or lam[0] >= 1.0:  # containment hidden by round-off
+                keep = [a] if lam[-1] <= 1.0 else [b]
+            else:
+                self._mode = "pair"  # w = T x diagonalises both; γ is the weight of Q_a
+                self._T, self._lam = V.T @ Linv[a], lam
+                self._closed = closed_form_applies(lam)
+                self._edge = edge_parameters(lam, self._closed).tolist()
+                self._Tl = self._T.tolist()
+        if method == "auto" and len(keep) == 1:
+            self._mode = "single"
+        self._keep = keep
+        self._Qs = np.stack([mats[j] for j in keep])
         self._Lt = np.stack([np.linalg.cholesky(mats[j]).T for j in keep])  # h(v)² = |Lᵀv|²
-        self._scalar: tuple[float, ...] | None = None
-        if len(keep) == 1 and method == "auto":
-            self._mode = "single"
-            self._T = Linv[keep[0]]
-        elif len(keep) == 2 and method == "auto":
-            self._setup_pair(mats, Linv)
-        else:
-            self._mode = "general"
-            self._Qs = np.stack([mats[j] for j in keep])
-            self._Linv = np.stack([Linv[j] for j in keep])
-            self._pairs = None
-            if method == "auto":  # every edge of the simplex, diagonalised for the warm start
-                pairs = [(a, b) for a in range(len(keep)) for b in range(a + 1, len(keep))]
-                eig = [
-                    np.linalg.eigh(self._Linv[a] @ self._Qs[b] @ self._Linv[a].T) for a, b in pairs
-                ]
-                self._pairs = (
-                    np.array(pairs),
-                    np.stack(
-                        [V.T @ self._Linv[a] for (a, _), (_, V) in zip(pairs, eig, strict=True)]
-                    ),
-                    np.stack([lam for lam, _ in eig]),
-                )
-
-    @staticmethod
-    def _undominated(mats: list[np.ndarray], Linv: list[np.ndarray]) -> list[int]:
-        """Indices of the ellipsoids not inside another one (ties keep the lowest index)."""
-        N = len(mats)
-        inside = [[j != k and _lmax(Linv[k], mats[j]) <= 1.0 for k in range(N)] for j in range(N)]
-        return [
-            j
-            for j in range(N)
-            if not any(inside[j][k] and (not inside[k][j] or k < j) for k in range(N))
-        ]
-
-    def _setup_pair(self, mats: list[np.ndarray], Linv: list[np.ndarray]) -> None:
-        a, b = self._keep
-        lam, V = np.linalg.eigh(Linv[a] @ mats[b] @ Linv[a].T)
-        if lam[-1] <= 1.0 or lam[0] >= 1.0:  # containment hidden by round-off in _undominated
-            self._keep = [a] if lam[-1] <= 1.0 else [b]
-            self._mode = "single"
-            self._T = Linv[self._keep[0]]
-            self._Lt = self._Lt[[0] if lam[-1] <= 1.0 else [1]]
-            return
-        self._mode = "pair"
-        self._T = V.T @ Linv[a]  # w = T x diagonalises both: Q(γ)⁻¹ = Tᵀ diag(1/d(γ)) T
-        self._lam = lam
-        self._c = 1.0 - lam  # d_i(γ) = λ_i + γ c_i, γ the weight of Q_a
-        if self.n == 2:
-            self._plane = PairForm.of(lam)
-            self._plane_map = np.ascontiguousarray((self._plane.D @ self._T).T)
-            (t00, t10), (t01, t11) = self._plane_map.tolist()
-            self._scalar = (t00, t01, t10, t11)
+        if self._mode != "pair":
+            self._simplex = Simplex([mats[j] for j in keep], edges=method == "auto")
+        #: Batches of fewer rows are evaluated row by row in Python floats.
+        self.scalar_rows = _SCALAR_ROWS[self._mode]
 
     # ----------------------------------------------------------------------------- core
-    def _solve(
-        self, X: np.ndarray, full: bool = True
-    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-        """``(‖x‖_c², γ* over the kept ellipsoids, z = Q(γ*)⁻¹ x)`` for rows ``X (m, n)``.
-
-        With ``full=False`` only the first item is computed (the others are ``None``) unless
-        the method yields them anyway.
-        """
-        if self._mode == "single":
-            W = X @ self._T.T
-            f = np.einsum("mi,mi->m", W, W)
-            return (f, np.ones((X.shape[0], 1)), W @ self._T) if full else (f, None, None)
-        if self._mode == "pair" and self.n == 2 and not full:
-            return self._plane.squared(X @ self._plane_map), None, None
+    def _solve(self, x: list[Any]) -> tuple[Any, list[Any]]:
+        """``(‖x‖_c², γ* over the kept ellipsoids)`` for lanes ``x`` (one row of floats, or
+        one ``(m,)`` column per coordinate)."""
         if self._mode == "pair":
-            W = X @ self._T.T
-            gam = _edge_gamma(W, self._lam)
-            Wd = W / (self._lam + gam[:, None] * self._c)
-            f = np.einsum("mi,mi->m", W, Wd)
-            if not full:
-                return f, None, None
-            return f, np.stack([gam, 1.0 - gam], axis=1), Wd @ self._T
-        scale = np.max(np.abs(X), axis=1, keepdims=True)
-        scale[scale == 0.0] = 1.0
-        Xs = X / scale
-        f, gam, z = _simplex_min(Xs, self._Qs, self._Linv, self._edge_start(Xs))
-        return f * scale[:, 0] ** 2, gam, z * scale
+            w = matvec(self._Tl, x)
+            g = edge_weight(w, self._edge, self._closed)
+            return edge_value(w, self._edge, g)[0], [g, 1.0 - g]
+        S = self._simplex
+        f, *gam, open_, j0, k = S.vertex(x)
+        if S.edges:
+            f, *gam, open_ = _refine(S.edge, open_, x, (f, *gam, open_), j0, k)
+        f, *gam = _refine(S.faces, open_, x, (f, *gam), *gam)
+        return f, gam
 
-    def _edge_start(self, X: np.ndarray) -> np.ndarray | None:
-        """The best point on the simplex edges (vertices included), exact per edge.
+    def _squared_rows(self, X: np.ndarray) -> np.ndarray:
+        """``‖x‖_c²`` of each row of the finite ``X (m, n)``."""
+        if X.shape[0] < self.scalar_rows:
+            return np.array([self._solve(row)[0] for row in X.tolist()], dtype=float)
+        if X.shape[0] == 0:
+            return np.empty(0)
+        return np.asarray(self._solve(columns(X))[0], dtype=float)
 
-        Most optima have at most two active ellipsoids (generically at most ``n``), so this
-        often already passes the KKT test and the simplex search stops at once.
-        """
-        if self._pairs is None:
-            return None
-        idx, T, lam = self._pairs
-        m, P = X.shape[0], len(idx)
-        W = np.einsum("pab,mb->mpa", T, X).reshape(m * P, self.n)
-        lam_rows = np.broadcast_to(lam, (m, P, self.n)).reshape(m * P, self.n)
-        g = _edge_gamma(W, lam_rows)
-        f = np.einsum("ki,ki->k", W, W / (lam_rows + g[:, None] * (1.0 - lam_rows)))
-        best = f.reshape(m, P).argmin(axis=1)
-        g = g.reshape(m, P)[np.arange(m), best]
-        start = np.zeros((m, self._Qs.shape[0]))
-        start[np.arange(m), idx[best, 0]] = g
-        start[np.arange(m), idx[best, 1]] += 1.0 - g
-        return start
-
-    def _full_weights(self, gam: np.ndarray) -> np.ndarray:
-        out = np.zeros((gam.shape[0], self.n_ellipsoids))
-        out[:, self._keep] = gam
-        return out
+    def _weights_rows(self, X: np.ndarray) -> np.ndarray:
+        """``γ*`` over the kept ellipsoids, ``(m, len(keep))``."""
+        if X.shape[0] == 0:
+            return np.empty((0, len(self._keep)))
+        gam = self._solve(columns(X))[1]
+        return np.stack([np.broadcast_to(np.asarray(g, dtype=float), X.shape[:1]) for g in gam], 1)
 
     # ----------------------------------------------------------------------------- API
     def _rows(self, X: ArrayLike, name: str = "X") -> tuple[np.ndarray, tuple[int, ...]]:
@@ -327,42 +269,39 @@ class CompositeNorm:
     def __call__(self, X: ArrayLike) -> np.ndarray:
         """Composite norm (21) of each row: ``(..., n) -> (...)`` (a float for one vector)."""
         Xm, batch = self._rows(X)
-        out = np.empty(Xm.shape[0])
-        if self._scalar is not None and Xm.shape[0] < _SCALAR_ROWS:
-            self.into(Xm, out)
-        else:
-            np.sqrt(self._solve(Xm, full=False)[0], out=out)
-        return out.reshape(batch)[()]
+        return np.sqrt(self._squared_rows(Xm)).reshape(batch)[()]
 
     def squared(self, X: ArrayLike) -> np.ndarray:
         """``‖x‖_c²``, the composite Lyapunov function ``V_c`` (19): ``(..., n) -> (...)``."""
         Xm, batch = self._rows(X)
-        return self._solve(Xm, full=False)[0].reshape(batch)[()]
+        return self._squared_rows(Xm).reshape(batch)[()]
 
     def weights(self, X: ArrayLike) -> np.ndarray:
         """An optimal ``γ*`` of (19) for each row, ``(..., N)`` (any vertex is optimal at x = 0)."""
         Xm, batch = self._rows(X)
-        return self._full_weights(self._solve(Xm)[1]).reshape(*batch, self.n_ellipsoids)
+        out = np.zeros((Xm.shape[0], self.n_ellipsoids))
+        out[:, self._keep] = self._weights_rows(Xm)
+        return out.reshape(*batch, self.n_ellipsoids)
 
     def gradient(self, X: ArrayLike) -> np.ndarray:
         """``∇‖x‖_c = Q(γ*)⁻¹ x / ‖x‖_c``, ``(..., n)``; at ``x = 0`` it returns the
         subgradient 0."""
         Xm, batch = self._rows(X)
-        f, _, z = self._solve(Xm)
-        r = np.sqrt(f)
+        Qg = np.einsum("mj,jab->mab", self._weights_rows(Xm), self._Qs)
+        z = np.linalg.solve(Qg, Xm[:, :, None])[:, :, 0]
+        r = np.sqrt(np.einsum("ma,ma->m", Xm, z))
         return (z / np.where(r > 0.0, r, 1.0)[:, None]).reshape(*batch, self.n)
 
     def diagonal_form(self) -> tuple[np.ndarray, np.ndarray | None] | None:
         """``(T, λ)`` such that, with ``w = T x``, ``‖x‖_c² = min_γ Σ w_i² / (λ_i + γ(1 − λ_i))``.
 
-        ``λ`` is None when one ellipsoid is left (then ``‖x‖_c² = |w|²``); the whole result is
-        None for three or more ellipsoids, which have no such form. Lets a caller fold ``T``
-        into its own linear maps (see :mod:`shields.fastpath`). For two ellipsoids ``λ`` is
-        ascending with ``λ_1 < 1 < λ_n`` (neither ellipsoid contains the other) and ``γ`` is the
-        weight of the first kept ellipsoid.
+        Kept until fastpath.py is removed (its only user). ``λ`` is None when one ellipsoid is
+        left (then ``‖x‖_c² = |w|²``); the whole result is None for three or more ellipsoids.
+        For two ellipsoids ``λ`` is ascending with ``λ_1 < 1 < λ_n`` and ``γ`` is the weight of
+        the first kept ellipsoid.
         """
         if self._mode == "single":
-            return self._T.copy(), None
+            return self._simplex.R.arr[0].copy(), None
         if self._mode == "pair":
             return self._T.copy(), self._lam.copy()
         return None
@@ -376,8 +315,7 @@ class CompositeNorm:
     def into(self, X: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Hot path: norms of the rows of ``X (m, n)`` (float64) written into ``out (m,)``.
 
-        Only shapes are checked up front; a non-finite result (from a non-finite ``X``) raises
-        :class:`InvalidStateError` after the fact.
+        Only shapes and finiteness are checked; no other validation or copy is made.
         """
         m = X.shape[0]
         if X.shape != (m, self.n) or out.shape != (m,):
@@ -385,166 +323,48 @@ class CompositeNorm:
                 f"into needs X of shape (m, {self.n}) and out of shape (m,), got X {X.shape} "
                 f"and out {out.shape}"
             )
-        sc = self._scalar
-        if sc is not None and m < _SCALAR_ROWS:
-            t00, t01, t10, t11 = sc
-            plane = self._plane.scalar
-            for i, (x0, x1) in enumerate(X.tolist()):
-                f = plane(t00 * x0 + t01 * x1, t10 * x0 + t11 * x1)
-                if not f < math.inf:  # also catches NaN
-                    raise InvalidStateError(f"X must be finite, got row {i}: {[x0, x1]}")
-                out[i] = math.sqrt(f)
+        if m < self.scalar_rows:
+            solve, isfinite, sqrt = self._solve, math.isfinite, math.sqrt
+            for i, row in enumerate(X.tolist()):
+                for v in row:
+                    if not isfinite(v):
+                        raise InvalidStateError(f"X must be finite, got row {i}: {row}")
+                out[i] = sqrt(solve(row)[0])
             return out
-        np.sqrt(self._solve(X, full=False)[0], out=out)
-        if not np.all(np.isfinite(out)):
+        if not np.isfinite(X).all():
             raise InvalidStateError("X must be finite; into got a NaN/inf row")
+        np.sqrt(self._solve(columns(X))[0], out=out)
         return out
 
     def __repr__(self) -> str:
         return f"CompositeNorm(n={self.n}, n_ellipsoids={self.n_ellipsoids}, mode={self._mode!r})"
 
 
-def _edge_gamma(W: np.ndarray, lam: np.ndarray) -> np.ndarray:
-    """Minimiser on [0, 1] of the convex ``f(γ) = Σ_i w_i² / d_i(γ)``, ``d_i = λ_i + γ(1 - λ_i)``.
-
-    :param W: the diagonalised states ``(m, n)``.
-    :param lam: the generalised eigenvalues, ``(n,)`` or one row per state ``(m, n)``.
-    """
-    if W.shape[1] == 2 and np.all((lam[..., 0] < 1.0) & (lam[..., 1] > 1.0)):
-        return _edge_gamma_2(W, lam)
-    return _edge_gamma_newton(W, np.broadcast_to(lam, W.shape))
-
-
-def _edge_gamma_2(W: np.ndarray, lam: np.ndarray) -> np.ndarray:
-    """Closed form for n = 2 with ``λ_1 < 1 < λ_2``.
-
-    ``f'(γ) = 0`` reads ``s_1 / d_1 = s_2 / d_2`` with ``s_i = |w_i| sqrt|1 - λ_i|``, a linear
-    equation ``s_1 d_2(γ) - s_2 d_1(γ) = 0`` whose left side falls with γ, so clipping its
-    root to ``[0, 1]`` picks the optimal endpoint when the root lies outside.
-    """
-    l1, l2 = lam[..., 0], lam[..., 1]
-    s1 = np.abs(W[:, 0]) * np.sqrt(1.0 - l1)
-    s2 = np.abs(W[:, 1]) * np.sqrt(l2 - 1.0)
-    num = s1 * l2 - s2 * l1
-    den = s1 * (l2 - 1.0) + s2 * (1.0 - l1)
-    # den = 0 only at x = 0, where num = 0 too and any γ is optimal
-    return np.clip(num / np.maximum(den, np.finfo(float).tiny), 0.0, 1.0)
+def _undominated(mats: list[np.ndarray], Linv: list[np.ndarray]) -> list[int]:
+    """Indices of the ellipsoids not inside another one (ties keep the lowest index)."""
+    N = len(mats)
+    inside = [[j != k and _lmax(Linv[k], mats[j]) <= 1.0 for k in range(N)] for j in range(N)]
+    return [
+        j
+        for j in range(N)
+        if not any(inside[j][k] and (not inside[k][j] or k < j) for k in range(N))
+    ]
 
 
-def _edge_gamma_newton(W: np.ndarray, lam: np.ndarray) -> np.ndarray:
-    """Any n: bracketed Newton on the increasing ``f'``, bisecting when a step leaves [lo, hi]."""
-    c = 1.0 - lam
-    W2 = W * W
-    fp0 = -np.einsum("mi,mi->m", W2, c / lam**2)
-    fp1 = -np.einsum("mi,mi->m", W2, c)
-    gam = np.where(fp0 >= 0.0, 0.0, 1.0)  # f' rises; f'(0) ≥ 0 -> 0, f'(1) ≤ 0 -> 1
-    idx = np.flatnonzero((fp0 < 0.0) & (fp1 > 0.0))
-    W2, lam, c = W2[idx], lam[idx], c[idx]
-    lo, hi = np.zeros(idx.size), np.ones(idx.size)
-    g = fp0[idx] / (fp0[idx] - fp1[idx])
-    for _ in range(_NEWTON_ITER):
-        if idx.size == 0:
-            break
-        D = lam + g[:, None] * c
-        A = W2 * c / (D * D)
-        fp = -A.sum(axis=1)
-        fpp = 2.0 * np.einsum("mi,mi->m", A, c / D)
-        lo = np.where(fp < 0.0, g, lo)
-        hi = np.where(fp > 0.0, g, hi)
-        gn = g - fp / fpp
-        out = ~((gn >= lo) & (gn <= hi))
-        gn[out] = 0.5 * (lo[out] + hi[out])
-        done = (np.abs(gn - g) <= 4.0 * _EPS) | (hi - lo <= 4.0 * _EPS)
-        gam[idx[done]] = gn[done]
-        keep = ~done
-        idx, W2, lam, c, g, lo, hi = (v[keep] for v in (idx, W2, lam, c, gn, lo, hi))
-    gam[idx] = g
-    return gam
-
-
-def _simplex_min(
-    X: np.ndarray, Qs: np.ndarray, Linv: np.ndarray, start: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Minimise ``f(γ) = xᵀ Q(γ)⁻¹ x`` over the simplex for each row of ``X`` (19)-(20).
-
-    Active-set projected Newton: start at ``start`` (default: the best vertex), whose support
-    is the first active set; on the current face take the Newton
-    step (pseudo-inverse of the projected Hessian ``H = 2 Wᵀ Q(γ)⁻¹ W``, ``W = [Q_j z]``, whose
-    null directions leave ``f`` unchanged), with a ratio test that drops a weight hitting 0 and
-    Armijo backtracking; free a vertex ``j`` once its violation ``zᵀ Q_j z - f`` exceeds the
-    spread of ``zᵀ Q_k z`` over the face. Stop when the duality gap ``η ≤ _GAP_TOL``.
-
-    :return: ``(f*, γ* (m, N), z* (m, n))``.
-    """
-    m, n = X.shape
-    N = Qs.shape[0]
-    if start is None:
-        Y = np.einsum("jab,mb->mja", Linv, X)
-        start = np.zeros((m, N))
-        start[np.arange(m), np.einsum("mja,mja->mj", Y, Y).argmin(axis=1)] = 1.0
-    gamma = start
-    active = gamma > 0.0
-    f_out, z_out = np.empty(m), np.empty((m, n))
-    todo = np.arange(m)
-    eye = np.eye(N)
-    for _ in range(_MAX_ITER):
-        g, a, x = gamma[todo], active[todo], X[todo]
-        Qg = np.einsum("kj,jab->kab", g, Qs)
-        z = np.linalg.solve(Qg, x[:, :, None])[:, :, 0]
-        f = np.einsum("ka,ka->k", x, z)
-        Qz = np.einsum("jab,kb->kja", Qs, z)
-        q = np.einsum("kja,ka->kj", Qz, z)  # zᵀ Q_j z = -∂f/∂γ_j
-        f_out[todo], z_out[todo] = f, z
-        left = q.max(axis=1) > f * (1.0 + _GAP_TOL)
-        if not left.any():
-            break
-        if not left.all():
-            todo, g, a, x, f, Qg, Qz, q = (v[left] for v in (todo, g, a, x, f, Qg, Qz, q))
-        k = np.arange(todo.size)
-        spread = np.where(a, q, -np.inf).max(axis=1) - np.where(a, q, np.inf).min(axis=1)
-        q_out = np.where(a, -np.inf, q)
-        j_in = q_out.argmax(axis=1)
-        add = q_out[k, j_in] - f > spread
-        a[k[add], j_in[add]] = True
-
-        af = a.astype(float)
-        P = af[:, :, None] * eye - af[:, :, None] * af[:, None, :] / af.sum(axis=1)[:, None, None]
-        PW = P @ Qz
-        w, U = np.linalg.eigh(2.0 * PW @ np.linalg.solve(Qg, PW.transpose(0, 2, 1)))
-        w_inv = np.where(w > 1e-13 * w[:, -1:], 1.0 / np.where(w > 0.0, w, 1.0), 0.0)
-        d = np.einsum("kjl,kl,kil,ki->kj", U, w_inv, U, np.einsum("kjl,kl->kj", P, q))
-        d = np.einsum("kjl,kl->kj", P, d)  # keep it on the face despite eigenvector round-off
-        ratio = np.where(d < 0.0, g / np.where(d < 0.0, -d, 1.0), np.inf)
-        j_blk = ratio.argmin(axis=1)
-        t_max = ratio[k, j_blk]
-        # A zero weight that the Newton step would push negative: if it was just freed, step
-        # towards its vertex instead (a descent direction, as its violation is positive);
-        # otherwise bind it again and retry next iteration.
-        stuck = t_max <= 0.0
-        fw = stuck & add & (j_blk == j_in)
-        rebind = stuck & ~fw
-        a[k[rebind], j_blk[rebind]] = False
-        d[fw] = eye[j_in[fw]] - g[fw]
-        d[rebind] = 0.0
-        t_max[fw] = 1.0
-        t = np.minimum(1.0, t_max)
-        t[rebind] = 0.0
-        slope = -np.einsum("kj,kj->k", q, d)
-        # Inside Newton's quadratic region the full step is taken: there the predicted decrease
-        # is below the round-off of f and a value test would reject good steps.
-        ok = (-slope <= 1e-8 * f) & ~fw
-        for _ in range(60):
-            if ok.all():
-                break
-            Qt = np.einsum("kj,jab->kab", g + t[:, None] * d, Qs)
-            ft = np.einsum("ka,ka->k", x, np.linalg.solve(Qt, x[:, :, None])[:, :, 0])
-            ok |= ft <= f + 1e-4 * t * slope + 8.0 * _EPS * f
-            t = np.where(ok, t, 0.5 * t)
-        t[~ok] = 0.0
-        hit = (t == t_max) & (t > 0.0) & ~fw
-        g = np.maximum(g + t[:, None] * d, 0.0)
-        g[k[hit], j_blk[hit]] = 0.0
-        a[k[hit], j_blk[hit]] = False
-        gamma[todo] = g / g.sum(axis=1, keepdims=True)
-        active[todo] = a
-    return f_out, gamma, z_out
+def _refine(stage: Any, open_: Any, x: list[Any], state: tuple[Any, ...], *args: Any) -> tuple:
+    """Run ``stage(x_open, *args_open)`` on the rows marked ``open_`` and merge its lanes into
+    ``state`` (the previous stage's lanes, of the same length)."""
+    if open_.__class__ is bool:
+        return stage(x, *args) if open_ else state
+    idx = np.flatnonzero(open_)
+    if idx.size == 0:
+        return state
+    sub = stage([xi[idx] for xi in x], *(a[idx] if isinstance(a, np.ndarray) else a for a in args))
+    m = open_.shape[0]
+    merged = []
+    for old, new in zip(state, sub, strict=True):
+        full = np.empty(m, dtype=np.result_type(old, new))
+        full[...] = old
+        full[idx] = new
+        merged.append(full)
+    return tuple(merged)

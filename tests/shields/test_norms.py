@@ -16,7 +16,7 @@ from scipy.optimize import minimize_scalar
 
 from benchmarks.oracle import sdp_oracle
 from shields.errors import CertificateError, InvalidStateError
-from shields.norms import _SCALAR_ROWS, CompositeNorm, quadratic_norm
+from shields.norms import CompositeNorm, quadratic_norm
 
 PROPS = settings(max_examples=40, deadline=None)
 
@@ -195,7 +195,8 @@ def test_fast_paths_match_the_general_method(Q: list, data: st.DataObject) -> No
     fast, slow = CompositeNorm(Q), CompositeNorm(Q, method="general")
     np.testing.assert_allclose(fast(X), slow(X), rtol=1e-12, atol=1e-300)
     out = np.empty(len(X))
-    for m in (1, 2, _SCALAR_ROWS - 1, _SCALAR_ROWS, 30):  # both sides of the switch in `into`
+    r = fast.scalar_rows
+    for m in (1, 2, r - 1, r, 30):  # both sides of the switch in `into`
         np.testing.assert_allclose(fast.into(X[:m], out[:m]), slow(X[:m]), rtol=1e-12)
 
 

@@ -1,0 +1,126 @@
+"""The composite norm (19)-(21) on one edge of the simplex: two ellipsoids, solved exactly.
+
+For ``Q_a = L Lᵀ`` and ``L⁻¹ Q_b L⁻ᵀ = V diag(λ) Vᵀ``, the coordinates ``w = Vᵀ L⁻¹ x``
+diagonalise both, so along the edge ``Q(γ) = γ Q_a + (1 - γ) Q_b``
+
+    f(γ) = xᵀ Q(γ)⁻¹ x = Σ_i w_i² / d_i(γ),    d_i(γ) = λ_i + γ c_i,    c_i = 1 - λ_i,
+
+a convex function of the weight ``γ ∈ [0, 1]`` of ``Q_a``. Its minimiser is found
+
+* for ``n = 2`` with ``λ_1 < 1 < λ_2`` in closed form: ``f'(γ) = 0`` reads
+  ``s_1 / d_1 = s_2 / d_2`` with ``s_i = |w_i| √|c_i|``, a linear equation whose root, clipped
+  to ``[0, 1]``, is optimal (its left side falls with ``γ``);
+* otherwise by Newton's method on the increasing ``f'``, bracketed: a step leaving the current
+  bracket ``[lo, hi]`` is replaced by bisection, so it converges for every start.
+
+Everything is lane arithmetic (:mod:`shields.lanes`): one row in floats or many in numpy.
+An edge is given by its *parameters* ``(λ, c, k)``, three lists of ``n`` lanes or floats with
+``k_i = √|c_i|`` for the closed form and ``k_i = [c_i > 0]`` for Newton;
+:func:`edge_parameters` computes them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from shields.lanes import Lane, clip01, dot, everywhere, negate, positive, sqrt, where
+
+_NEWTON_ITER = 80  # bracketed Newton on f'(γ); bisection alone would need about 53
+_EPS = float(np.finfo(float).eps)
+
+
+def closed_form_applies(lam: np.ndarray) -> bool:
+    """Whether the closed form holds for ascending ``λ``: ``n = 2`` and ``λ_1 < 1 < λ_2``."""
+    return lam.shape[-1] == 2 and bool(np.all((lam[..., 0] < 1.0) & (lam[..., 1] > 1.0)))
+
+
+def edge_parameters(lam: np.ndarray, closed: bool) -> np.ndarray:
+    """The rows ``(λ, c, k)`` of an edge, shape ``(..., 3, n)``, for ascending ``λ (..., n)``.
+
+    :param lam: the generalised eigenvalues of ``Q_b`` relative to ``Q_a``.
+    :param closed: parameters for the closed form (see :func:`closed_form_applies`), else for
+        Newton.
+    """
+    c = 1.0 - lam
+    k = np.sqrt(np.abs(c)) if closed else np.where(c > 0.0, 1.0, 0.0)
+    return np.stack([lam, c, k], axis=-2)
+
+
+def edge_weight(w: Sequence[Lane], par: Sequence[Sequence[Lane]], closed: bool) -> Lane:
+    """The optimal weight ``γ ∈ [0, 1]`` of ``Q_a`` on the edge (20).
+
+    :param w: the diagonalised state, ``n`` lanes.
+    :param par: the edge parameters ``(λ, c, k)`` of :func:`edge_parameters`.
+    :param closed: use the closed form (the parameters must have been made for it).
+    """
+    lam, c, k = par
+    if closed:
+        s1 = abs(w[0]) * k[0]
+        s2 = abs(w[1]) * k[1]
+        # The denominator vanishes only at w = 0, where the numerator does too and any γ is
+        # optimal.
+        return clip01((s1 * lam[1] - s2 * lam[0]) / positive(s2 * c[0] - s1 * c[1]))
+    return _newton(w, lam, c, k)
+
+
+def _newton(w: Sequence[Lane], lam: Sequence[Lane], c: Sequence[Lane], k: Sequence[Lane]) -> Lane:
+    # f'(γ) = N(γ) - P(γ) with P = Σ_{c_i > 0} t_i, N = -Σ_{c_i < 0} t_i, t_i = w_i² c_i / d_i².
+    # Newton runs on ψ = N^(-1/2) - P^(-1/2), which has the same root, falls strictly, and is
+    # linear for one coordinate on each side (then one step is exact, as in the closed form).
+    P0 = N0 = P1 = N1 = 0.0
+    terms = []
+    for wi, li, ci, pi in zip(w, lam, c, k, strict=True):
+        a = wi * wi * ci
+        t0 = a / (li * li)  # t_i(0); t_i(1) = a
+        P0, N0 = P0 + pi * t0, N0 + (pi - 1.0) * t0
+        P1, N1 = P1 + pi * a, N1 + (pi - 1.0) * a
+        terms.append((li, ci, a, pi))
+    # f' rises: f'(0) ≥ 0 puts the optimum at 0, f'(1) ≤ 0 at 1, otherwise it is interior.
+    end = where(N0 >= P0, 0.0, 1.0)
+    inside = (N0 < P0) & (N1 > P1)
+    lo, hi = 0.0 * P0, 0.0 * P0 + 1.0
+    # start at the secant root of ψ through γ = 0 and 1
+    s0 = 1.0 / sqrt(positive(N0)) - 1.0 / sqrt(positive(P0))
+    s1 = 1.0 / sqrt(positive(N1)) - 1.0 / sqrt(positive(P1))
+    g = clip01(s0 / where(inside, s0 - s1, 1.0))
+    settled = negate(inside)
+    for _ in range(_NEWTON_ITER):
+        if everywhere(settled):
+            break
+        P = N = dP = dN = 0.0
+        for li, ci, ai, pi in terms:
+            d = li + g * ci  # > 0: a convex combination of 1 and λ_i > 0
+            t = ai / (d * d)
+            dt = t * ci / d  # -t'/2
+            P = P + pi * t
+            dP = dP + pi * dt
+            N = N + (pi - 1.0) * t
+            dN = dN + (pi - 1.0) * dt
+        lo = where(N < P, g, lo)
+        hi = where(N > P, g, hi)
+        P, N = positive(P), positive(N)
+        rP, rN = 1.0 / sqrt(P), 1.0 / sqrt(N)
+        slope = rN * dN / N - rP * dP / P  # ψ' < 0
+        gn = g - (rN - rP) / where(slope < 0.0, slope, -1.0)
+        gn = where((gn >= lo) & (gn <= hi), gn, 0.5 * (lo + hi))
+        done = (abs(gn - g) <= 4.0 * _EPS) | (hi - lo <= 4.0 * _EPS)
+        g = where(settled, g, gn)
+        settled = settled | done
+    return where(inside, g, end)
+
+
+def edge_value(
+    w: Sequence[Lane], par: Sequence[Sequence[Lane]], g: Lane
+) -> tuple[Lane, list[Lane]]:
+    """``(f(γ), v)`` with ``v_i = w_i / d_i(γ)``: the value (20) at ``γ`` and ``z`` in the
+    edge's coordinates (``z = Q(γ)⁻¹ x = Tᵀ v`` for ``w = T x``).
+
+    :param w: the diagonalised state, ``n`` lanes.
+    :param par: the edge parameters ``(λ, c, k)``.
+    :param g: the weight ``γ`` of ``Q_a``.
+    """
+    lam, c, _ = par
+    v = [w[i] / (lam[i] + g * c[i]) for i in range(len(w))]
+    return dot(w, v), v

@@ -1,0 +1,168 @@
+"""Lane arithmetic: one code path for one row in Python floats and for many rows in numpy.
+
+A *lane* holds one scalar quantity for every row of a batch: a Python ``float`` for a single
+row, or a float64 array of shape ``(m,)`` for ``m`` rows. Vectors and matrices are (nested)
+lists of lanes. The norm algorithms (:mod:`shields.edge`, :mod:`shields.simplex`) are written
+once with ``+ - * /``, comparisons, ``&``, ``|`` and the few helpers below, so the same
+function evaluates one row in plain floats (where numpy's per-call overhead of about a
+microsecond would dominate) and a batch in numpy. IEEE arithmetic is correctly rounded in
+both, and every reduction here is a left-to-right sum, so the two agree bit for bit.
+
+Rules that keep floats and arrays alike: never use ``~`` (it is ``-2`` on a ``bool``), use
+:func:`where` instead of ``if`` on a lane, and divide only by lanes that cannot be 0 (Python
+raises ``ZeroDivisionError`` where numpy would return ``inf``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+Lane = Any  # float | np.ndarray of shape (m,), or bool / int lanes of the same shapes
+TINY = float(np.finfo(float).tiny)
+
+
+def where(cond: Lane, a: Lane, b: Lane) -> Lane:
+    """``a`` where ``cond`` holds, else ``b`` (``np.where`` for array lanes)."""
+    if cond.__class__ is bool:
+        return a if cond else b
+    return np.where(cond, a, b)
+
+
+def sqrt(a: Lane) -> Lane:
+    """Square root of a non-negative lane."""
+    return math.sqrt(a) if a.__class__ is float else np.sqrt(a)
+
+
+def positive(a: Lane) -> Lane:
+    """``a`` where it is positive, else the smallest normal float (a safe divisor)."""
+    return where(a > TINY, a, TINY)
+
+
+def clip01(a: Lane) -> Lane:
+    """``a`` clipped to ``[0, 1]``."""
+    if a.__class__ is float:
+        return 0.0 if a < 0.0 else (1.0 if a > 1.0 else a)
+    return np.clip(a, 0.0, 1.0)
+
+
+def negate(cond: Lane) -> Lane:
+    """Logical not of a bool lane."""
+    return not cond if cond.__class__ is bool else ~cond
+
+
+def anywhere(cond: Lane) -> bool:
+    """Whether ``cond`` holds for any row."""
+    return cond if cond.__class__ is bool else bool(cond.any())
+
+
+def everywhere(cond: Lane) -> bool:
+    """Whether ``cond`` holds for every row."""
+    return cond if cond.__class__ is bool else bool(cond.all())
+
+
+def dot(a: Sequence[Lane], b: Sequence[Lane]) -> Lane:
+    """``Σ a_i b_i``, summed left to right (the short cases spelled out for speed)."""
+    n = len(a)
+    if n == 2:
+        return a[0] * b[0] + a[1] * b[1]
+    if n == 3:
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    s = a[0] * b[0]
+    for i in range(1, n):
+        s = s + a[i] * b[i]
+    return s
+
+
+def pairs(v: Sequence[Lane]) -> list[Lane]:
+    """The products ``v_i v_k`` for ``k ≤ i``, row by row: with :func:`packed`,
+    ``vᵀ M v = dot(packed(M), pairs(v))`` costs one short dot per matrix."""
+    if len(v) == 3:
+        a, b, c = v
+        return [a * a, b * a, b * b, c * a, c * b, c * c]
+    if len(v) == 2:
+        a, b = v
+        return [a * a, b * a, b * b]
+    return [v[i] * v[k] for i in range(len(v)) for k in range(i + 1)]
+
+
+def packed(M: np.ndarray) -> np.ndarray:
+    """The lower triangle of the symmetric ``M (..., n, n)`` as the coefficients of
+    :func:`pairs`, off-diagonal entries doubled: shape ``(..., n (n + 1) / 2)``."""
+    n = M.shape[-1]
+    rows, cols = np.tril_indices(n)
+    return np.where(rows == cols, 1.0, 2.0) * M[..., rows, cols]
+
+
+def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
+    """``M v`` for a matrix of floats or lanes."""
+    return [dot(row, v) for row in M]
+
+
+def cholesky(A: Sequence[Sequence[Lane]]) -> list[list[Lane]]:
+    """Lower-triangular ``L`` with ``L Lᵀ = A`` for a symmetric positive definite ``A`` (only
+    its lower triangle is read). A pivot lost to round-off is replaced by a tiny positive one,
+    so the factor stays finite."""
+    n = len(A)
+    L: list[list[Lane]] = [[0.0] * (i + 1) for i in range(n)]
+    for i in range(n):
+        for k in range(i + 1):
+            s = A[i][k]
+            for p in range(k):
+                s = s - L[i][p] * L[k][p]
+            L[i][k] = sqrt(positive(s)) if i == k else s / L[k][k]
+    return L
+
+
+def forward(L: Sequence[Sequence[Lane]], b: Sequence[Lane]) -> list[Lane]:
+    """``L⁻¹ b`` for the lower-triangular factor of :func:`cholesky`."""
+    y: list[Lane] = []
+    for i in range(len(b)):
+        s = b[i]
+        for k in range(i):
+            s = s - L[i][k] * y[k]
+        y.append(s / L[i][i])
+    return y
+
+
+def backward(L: Sequence[Sequence[Lane]], y: Sequence[Lane]) -> list[Lane]:
+    """``L⁻ᵀ y`` for the lower-triangular factor of :func:`cholesky`."""
+    n = len(y)
+    z: list[Lane] = [0.0] * n
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s = s - L[k][i] * z[k]
+        z[i] = s / L[i][i]
+    return z
+
+
+class Table:
+    """Constant arrays indexed by an integer lane: ``pick(j)`` is ``arr[j]`` as nested lists.
+
+    For an ``int`` index it returns precomputed nested lists of Python floats; for an int
+    array of ``m`` rows, nested lists of ``(m,)`` lanes.
+
+    :param arr: the table, shape ``(K, ...)``.
+    """
+
+    def __init__(self, arr: np.ndarray) -> None:
+        self.arr = np.ascontiguousarray(arr, dtype=float)
+        self.rows = self.arr.tolist()
+
+    def pick(self, j: Lane) -> Any:
+        if j.__class__ is int:
+            return self.rows[j]
+        return _nest(np.ascontiguousarray(np.moveaxis(self.arr[j], 0, -1)))
+
+
+def _nest(a: np.ndarray) -> Any:
+    return list(a) if a.ndim == 2 else [_nest(s) for s in a]
+
+
+def columns(X: np.ndarray) -> list[np.ndarray]:
+    """The lanes of the rows ``X (m, n)``: one ``(m,)`` array per coordinate."""
+    return list(np.ascontiguousarray(X.T))

@@ -1,0 +1,264 @@
+"""The composite norm (19)-(21) of three or more ellipsoids: an active-set search on the simplex.
+
+``f(γ) = xᵀ Q(γ)⁻¹ x`` is convex on the simplex with ``∂f/∂γ_j = -q_j``, ``q_j = zᵀ Q_j z``,
+``z = Q(γ)⁻¹ x``, and ``Σ_j γ_j q_j = f``. Weak duality gives, for every ``γ``,
+
+    f(γ) / (1 + η) ≤ ‖x‖_c² ≤ f(γ),    η = max_j q_j / f(γ) - 1 ≥ 0,
+
+with ``η = 0`` exactly at the optimum (the KKT conditions). The search stops once
+``η ≤ _GAP_TOL`` and returns ``f(γ)`` at a feasible ``γ``: never below the norm beyond
+round-off. Its faces, smallest first:
+
+1. the best vertex ``j0`` (the smallest ``xᵀ Q_j⁻¹ x``), optimal when it passes the KKT test;
+2. the edge from ``j0`` to the most violated vertex ``k``, solved exactly by :mod:`shields.edge`
+   (skipped by ``method="general"``);
+3. from there, projected Newton steps on the face of the positive weights plus the most
+   violated vertex (the Hessian ``H_jk = 2 (Q_j z)ᵀ Q(γ)⁻¹ (Q_k z)``, the constraint
+   ``Σ_face d = 0`` by a Lagrange multiplier), a ratio test that drops a weight reaching 0, and
+   Armijo backtracking.
+
+Most optima have one or two active ellipsoids (generically at most ``n``), so stages 1-2
+usually end the search. All stages are lane arithmetic (:mod:`shields.lanes`); the driver
+passes each stage only the rows the previous one left open.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from scipy.linalg import solve_triangular
+
+from shields.edge import _EPS, closed_form_applies, edge_parameters, edge_value, edge_weight
+from shields.lanes import (
+    Lane,
+    Table,
+    backward,
+    cholesky,
+    dot,
+    everywhere,
+    forward,
+    matvec,
+    negate,
+    packed,
+    pairs,
+    positive,
+    where,
+)
+
+_GAP_TOL = 1e-13  # relative duality gap η at which the search stops
+_MAX_ITER = 200  # Newton iterations on the faces (typically fewer than 10 are used)
+_ARMIJO = 60  # step halvings before a step is given up
+
+
+class Simplex:
+    """Everything the search needs about ``Q_1, ..., Q_N``, computed once.
+
+    :param Qs: the matrices, each ``(n, n)`` symmetric positive definite.
+    :param edges: prepare and use the exact edge stage (``False`` for ``method="general"``).
+    """
+
+    def __init__(self, Qs: Sequence[np.ndarray], edges: bool = True) -> None:
+        N, n = len(Qs), Qs[0].shape[0]
+        self.N, self.n, self.edges = N, n, edges
+        self.Q = [np.asarray(Qj, dtype=float).tolist() for Qj in Qs]
+        R = np.stack([solve_triangular(np.linalg.cholesky(Qj), np.eye(n), lower=True) for Qj in Qs])
+        self.R = Table(R)  # R_j = L_j⁻¹: xᵀ Q_j⁻¹ x = |R_j x|²
+        self.R_rows = [[row[: i + 1] for i, row in enumerate(Rj)] for Rj in R.tolist()]
+        # q_k at vertex j, in the coordinates y = R_j x: zᵀ Q_k z = yᵀ R_j Q_k R_jᵀ y
+        M = np.einsum("jab,kbc,jdc->jkad", R, np.stack(Qs), R)
+        self.vertex_q = Table(packed(M))
+        if edges and N > 1:
+            # The ordered edge e = j N + k, with γ the weight of Q_j: T = Vᵀ R_j and, for the
+            # KKT test, G_l = T Q_l Tᵀ (then q_l = vᵀ G_l v, v = T⁻ᵀ z).
+            lam = np.empty((N * N, n))
+            T = np.empty((N * N, n, n))
+            for j in range(N):
+                for k in range(N):
+                    w, V = np.linalg.eigh(0.5 * (M[j, k] + M[j, k].T))
+                    lam[j * N + k], T[j * N + k] = w, V.T @ R[j]
+            off = [j * N + k for j in range(N) for k in range(N) if j != k]
+            self.closed = closed_form_applies(lam[off])
+            self.edge_T = Table(T)
+            self.edge_par = Table(edge_parameters(lam, self.closed))
+            self.edge_q = Table(packed(np.einsum("eab,lbc,edc->elad", T, np.stack(Qs), T)))
+
+    # ------------------------------------------------------------------------- stages
+    def vertex(self, x: Sequence[Lane]) -> tuple[Any, ...]:
+        """Stage 1: ``(f, γ_0, ..., γ_{N-1}, open, j0, k)`` at the best vertex ``j0``;
+        ``open`` marks rows failing the KKT test, ``k`` their most violated vertex."""
+        N = self.N
+        f, j0 = None, 0
+        for j, Rj in enumerate(self.R_rows):
+            y = [dot(r, x) for r in Rj]
+            fj = dot(y, y)
+            if f is None:
+                f = fj
+                continue
+            better = fj < f
+            f = where(better, fj, f)
+            j0 = where(better, j, j0)
+        gam = [where(j0 == j, 1.0, 0.0) for j in range(N)]
+        if N == 1:
+            return (f, *gam, False, 0, 0)
+        yy = pairs(matvec(self.R.pick(j0), x))
+        qmax, k = _argmax([dot(Mk, yy) for Mk in self.vertex_q.pick(j0)])
+        return (f, *gam, qmax > f * (1.0 + _GAP_TOL), j0, k)
+
+    def edge(self, x: Sequence[Lane], j0: Lane, k: Lane) -> tuple[Any, ...]:
+        """Stage 2: ``(f, γ_0, ..., γ_{N-1}, open)`` at the optimum of the edge ``j0``-``k``."""
+        e = j0 * self.N + k
+        par = self.edge_par.pick(e)
+        w = matvec(self.edge_T.pick(e), x)
+        g = edge_weight(w, par, self.closed)
+        f, v = edge_value(w, par, g)
+        vv = pairs(v)
+        qmax, _ = _argmax([dot(G, vv) for G in self.edge_q.pick(e)])
+        gam = [where(j0 == j, g, 0.0) + where(k == j, 1.0 - g, 0.0) for j in range(self.N)]
+        return (f, *gam, qmax > f * (1.0 + _GAP_TOL))
+
+    def faces(self, x: Sequence[Lane], *gam: Lane) -> tuple[Any, ...]:
+        """Stage 3: ``(f, γ_0, ..., γ_{N-1})``, projected Newton from ``γ`` until ``η ≤ _GAP_TOL``.
+
+        The state is scaled by its largest entry so that the tolerances meet numbers of
+        order one; the value is scaled back.
+        """
+        s = abs(x[0])
+        for xi in x[1:]:
+            s = where(abs(xi) > s, abs(xi), s)
+        s = where(s > 0.0, s, 1.0)
+        x = [xi / s for xi in x]
+        gam = list(gam)
+        settled = s < 0.0  # all False, as a lane
+        f_out, g_out = 0.0 * s, list(gam)
+        for _ in range(_MAX_ITER):
+            L = cholesky(self.assemble(gam))
+            y = forward(L, x)
+            f = dot(y, y)
+            z = backward(L, y)
+            u = [matvec(Qj, z) for Qj in self.Q]  # Q_j z
+            q = [dot(z, uj) for uj in u]
+            f_out = where(settled, f_out, f)
+            g_out = [where(settled, a, b) for a, b in zip(g_out, gam, strict=True)]
+            qmax, _ = _argmax(q)
+            settled = settled | (qmax <= f * (1.0 + _GAP_TOL))
+            if everywhere(settled):
+                break
+            gam = self._newton_step(x, gam, L, u, q, f)
+        return (f_out * s * s, *g_out)
+
+    # ------------------------------------------------------------------------- helpers
+    def assemble(self, gam: Sequence[Lane]) -> list[list[Lane]]:
+        """The lower triangle of ``Q(γ) = Σ_j γ_j Q_j``."""
+        Q, N = self.Q, self.N
+        return [
+            [dot([Q[j][a][b] for j in range(N)], gam) for b in range(a + 1)] for a in range(self.n)
+        ]
+
+    def value(self, x: Sequence[Lane], gam: Sequence[Lane]) -> tuple[Lane, list[Lane]]:
+        """``(f(γ), z = Q(γ)⁻¹ x)``."""
+        L = cholesky(self.assemble(gam))
+        y = forward(L, x)
+        return dot(y, y), backward(L, y)
+
+    def _newton_step(
+        self,
+        x: Sequence[Lane],
+        gam: list[Lane],
+        L: list[list[Lane]],
+        u: list[list[Lane]],
+        q: list[Lane],
+        f: Lane,
+    ) -> list[Lane]:
+        N = self.N
+        active = [gj > 0.0 for gj in gam]
+        hi, lo = _extremes(q, active)
+        spread = hi - lo
+        # Free the most violated vertex once its violation beats the face's own spread.
+        best, j_in = q[0] - q[0] - 1.0, 0  # q ≥ 0, so -1 is below every candidate
+        for j in range(N):
+            better = negate(active[j]) & (q[j] > best)
+            best = where(better, q[j], best)
+            j_in = where(better, j, j_in)
+        add = best - f > spread
+        m = [where(active[j] | (add & (j_in == j)), 1.0, 0.0) for j in range(N)]
+        # Newton on the face: min -qᵀd + ½ dᵀHd subject to Σ_face d = 0, d = 0 off the face.
+        v = [forward(L, uj) for uj in u]
+        H = [[2.0 * dot(v[j], v[k]) for k in range(j + 1)] for j in range(N)]
+        scale = H[0][0]
+        for j in range(1, N):
+            scale = scale + H[j][j]
+        scale = positive(scale)
+        A = [
+            [
+                m[j] * H[j][k] * m[k] if k < j else m[j] * H[j][j] + (1.0 - m[j] + 1e-14) * scale
+                for k in range(j + 1)
+            ]
+            for j in range(N)
+        ]
+        C = cholesky(A)
+        y1 = backward(C, forward(C, [m[j] * q[j] for j in range(N)]))
+        y2 = backward(C, forward(C, m))
+        nu = dot(m, y1) / positive(dot(m, y2))
+        d = [y1[j] - nu * y2[j] for j in range(N)]
+        drift = dot(m, d) / dot(m, m)  # keep Σ d = 0 despite round-off
+        d = [d[j] - m[j] * drift for j in range(N)]
+        # Ratio test: the largest step keeping γ ≥ 0, and the weight that blocks it.
+        ratio = [where(d[j] < 0.0, gam[j] / positive(-d[j]), np.inf) for j in range(N)]
+        t_max, j_blk = _argmin(ratio)
+        # A freed vertex that Newton would push negative: step towards that vertex instead (a
+        # descent direction, as its violation is positive). Any other blocked step (a weight
+        # lost to underflow) drops the blocking weight.
+        stuck = t_max <= 0.0
+        fw = stuck & add
+        d = [where(fw, where(j_in == j, 1.0, 0.0) - gam[j], d[j]) for j in range(N)]
+        t_max = where(fw, 1.0, t_max)
+        t = where(t_max < 1.0, t_max, 1.0)
+        slope = -dot(q, d)
+        # Inside Newton's quadratic region the full step is taken: there the predicted decrease
+        # is below the round-off of f and a value test would reject good steps.
+        ok = (-slope <= 1e-8 * f) & negate(fw)
+        for _ in range(_ARMIJO):
+            if everywhere(ok):
+                break
+            ft, _z = self.value(x, [gam[j] + t * d[j] for j in range(N)])
+            ok = ok | (ft <= f + 1e-4 * t * slope + 8.0 * _EPS * f)
+            t = where(ok, t, 0.5 * t)
+        t = where(ok, t, 0.0)
+        hit = ((t == t_max) & (t > 0.0) & negate(fw)) | (stuck & negate(add))
+        new = [gam[j] + t * d[j] for j in range(N)]
+        new = [where((new[j] > 0.0) & negate(hit & (j_blk == j)), new[j], 0.0) for j in range(N)]
+        total = new[0]
+        for j in range(1, N):
+            total = total + new[j]
+        return [gj / total for gj in new]
+
+
+def _argmax(a: Sequence[Lane]) -> tuple[Lane, Lane]:
+    """``(max, first index of the max)`` of a list of lanes."""
+    best, idx = a[0], 0
+    for j in range(1, len(a)):
+        better = a[j] > best
+        best = where(better, a[j], best)
+        idx = where(better, j, idx)
+    return best, idx
+
+
+def _argmin(a: Sequence[Lane]) -> tuple[Lane, Lane]:
+    """``(min, first index of the min)`` of a list of lanes."""
+    best, idx = a[0], 0
+    for j in range(1, len(a)):
+        better = a[j] < best
+        best = where(better, a[j], best)
+        idx = where(better, j, idx)
+    return best, idx
+
+
+def _extremes(q: Sequence[Lane], mask: Sequence[Lane]) -> tuple[Lane, Lane]:
+    """``(max, min)`` of ``q`` over the rows' masked entries (each row has at least one)."""
+    hi, lo = -np.inf, np.inf
+    for qj, mj in zip(q, mask, strict=True):
+        hi = where(mj & (qj > hi), qj, hi)
+        lo = where(mj & (qj < lo), qj, lo)
+    return hi, lo
