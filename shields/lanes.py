@@ -39,7 +39,9 @@ def sqrt(a: Lane) -> Lane:
 
 def positive(a: Lane) -> Lane:
     """``a`` where it is positive, else the smallest normal float (a safe divisor)."""
-    return where(a > TINY, a, TINY)
+    if a.__class__ is float:
+        return a if a > TINY else TINY
+    return np.where(a > TINY, a, TINY)
 
 
 def clip01(a: Lane) -> Lane:
@@ -99,6 +101,9 @@ def packed(M: np.ndarray) -> np.ndarray:
 
 def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
     """``M v`` for a matrix of floats or lanes."""
+    if len(v) == 2:
+        a, b = v
+        return [r[0] * a + r[1] * b for r in M]
     return [dot(row, v) for row in M]
 
 

@@ -246,13 +246,20 @@ class CompositeNorm:
         f, *gam = _refine(S.faces, open_, x, (f, *gam), *gam)
         return f, gam
 
+    def _squared(self, x: list[Any]) -> Any:
+        """``‖x‖_c²`` for lanes ``x`` (the value of :meth:`_solve` alone)."""
+        if self._mode == "pair":
+            w = matvec(self._Tl, x)
+            return edge_value(w, self._edge, edge_weight(w, self._edge, self._closed))[0]
+        return self._solve(x)[0]
+
     def _squared_rows(self, X: np.ndarray) -> np.ndarray:
         """``‖x‖_c²`` of each row of the finite ``X (m, n)``."""
         if X.shape[0] < self.scalar_rows:
-            return np.array([self._solve(row)[0] for row in X.tolist()], dtype=float)
+            return np.array([self._squared(row) for row in X.tolist()], dtype=float)
         if X.shape[0] == 0:
             return np.empty(0)
-        return np.asarray(self._solve(columns(X))[0], dtype=float)
+        return np.asarray(self._squared(columns(X)), dtype=float)
 
     def _weights_rows(self, X: np.ndarray) -> np.ndarray:
         """``γ*`` over the kept ellipsoids, ``(m, len(keep))``."""
@@ -324,16 +331,16 @@ class CompositeNorm:
                 f"and out {out.shape}"
             )
         if m < self.scalar_rows:
-            solve, isfinite, sqrt = self._solve, math.isfinite, math.sqrt
+            squared, sqrt = self._squared, math.sqrt
             for i, row in enumerate(X.tolist()):
                 for v in row:
-                    if not isfinite(v):
+                    if v - v != 0.0:  # NaN or inf
                         raise InvalidStateError(f"X must be finite, got row {i}: {row}")
-                out[i] = sqrt(solve(row)[0])
+                out[i] = sqrt(squared(row))
             return out
         if not np.isfinite(X).all():
             raise InvalidStateError("X must be finite; into got a NaN/inf row")
-        np.sqrt(self._solve(columns(X))[0], out=out)
+        np.sqrt(self._squared(columns(X)), out=out)
         return out
 
     def __repr__(self) -> str:

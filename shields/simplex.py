@@ -34,6 +34,7 @@ from shields.edge import _EPS, closed_form_applies, edge_parameters, edge_value,
 from shields.lanes import (
     Lane,
     Table,
+    anywhere,
     backward,
     cholesky,
     dot,
@@ -63,6 +64,8 @@ class Simplex:
         N, n = len(Qs), Qs[0].shape[0]
         self.N, self.n, self.edges = N, n, edges
         self.Q = [np.asarray(Qj, dtype=float).tolist() for Qj in Qs]
+        rows, cols = np.tril_indices(n)
+        self.Q_lower = np.stack(Qs)[:, rows, cols].T.tolist()  # entry (a, b) of every Q_j
         R = np.stack([solve_triangular(np.linalg.cholesky(Qj), np.eye(n), lower=True) for Qj in Qs])
         self.R = Table(R)  # R_j = L_j⁻¹: xᵀ Q_j⁻¹ x = |R_j x|²
         self.R_rows = [[row[: i + 1] for i, row in enumerate(Rj)] for Rj in R.tolist()]
@@ -146,15 +149,36 @@ class Simplex:
             if everywhere(settled):
                 break
             gam = self._newton_step(x, gam, L, u, q, f)
+            if self.edges:
+                gam = self._exact_edge(x, gam)
         return (f_out * s * s, *g_out)
+
+    def _exact_edge(self, x: Sequence[Lane], gam: list[Lane]) -> list[Lane]:
+        """Where a Newton step left exactly two positive weights, jump to the optimum of
+        their edge (solved exactly instead of by further Newton steps)."""
+        N = self.N
+        count, a, b = 0, 0, 0
+        for j in range(N - 1, -1, -1):
+            pos = gam[j] > 0.0
+            count = count + where(pos, 1, 0)
+            b = where(pos & (count == 1), j, b)
+            a = where(pos, j, a)
+        two = count == 2
+        if not anywhere(two):
+            return gam
+        e = a * N + b
+        par = self.edge_par.pick(e)
+        g = edge_weight(matvec(self.edge_T.pick(e), x), par, self.closed)
+        return [
+            where(two, where(a == j, g, 0.0) + where(b == j, 1.0 - g, 0.0), gam[j])
+            for j in range(N)
+        ]
 
     # ------------------------------------------------------------------------- helpers
     def assemble(self, gam: Sequence[Lane]) -> list[list[Lane]]:
-        """The lower triangle of ``Q(γ) = Σ_j γ_j Q_j``."""
-        Q, N = self.Q, self.N
-        return [
-            [dot([Q[j][a][b] for j in range(N)], gam) for b in range(a + 1)] for a in range(self.n)
-        ]
+        """The lower triangle of ``Q(γ) = Σ_j γ_j Q_j``, row by row."""
+        flat = [dot(cf, gam) for cf in self.Q_lower]
+        return [flat[i * (i + 1) // 2 : (i + 1) * (i + 2) // 2] for i in range(self.n)]
 
     def value(self, x: Sequence[Lane], gam: Sequence[Lane]) -> tuple[Lane, list[Lane]]:
         """``(f(γ), z = Q(γ)⁻¹ x)``."""
