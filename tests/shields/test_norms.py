@@ -14,9 +14,9 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.optimize import minimize_scalar
 
-from benchmarks.oracle import sdp_oracle
 from shields.errors import CertificateError, InvalidStateError
 from shields.norms import CompositeNorm, quadratic_norm
+from tests.oracles import sdp_oracle
 
 PROPS = settings(max_examples=40, deadline=None)
 
@@ -27,9 +27,11 @@ def random_spd(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 @st.composite
-def ellipsoids(draw: st.DrawFn, min_n: int = 2, min_N: int = 1, max_N: int = 4) -> list:
+def ellipsoids(
+    draw: st.DrawFn, min_n: int = 2, min_N: int = 1, max_N: int = 4, max_n: int = 4
+) -> list:
     """1-4 SPD matrices of size 2-4 with condition number below about 100."""
-    n = draw(st.integers(min_n, 4))
+    n = draw(st.integers(min_n, max_n))
     N = draw(st.integers(min_N, max_N))
     A = draw(arrays(np.float64, (N, n, n), elements=st.floats(-1.0, 1.0)))
     c = draw(arrays(np.float64, (N,), elements=st.floats(0.05, 1.0)))
@@ -46,7 +48,7 @@ def vectors(n: int, lo: float = -10.0, hi: float = 10.0) -> st.SearchStrategy:
 
 
 def sdp_norm(Q: list[np.ndarray], x: np.ndarray) -> float:
-    """‖x‖_c from the SDP oracle of :mod:`benchmarks.oracle`."""
+    """‖x‖_c from the SDP oracle of :mod:`tests.oracles`."""
     return sdp_oracle(Q)(np.asarray(x, dtype=float))
 
 
@@ -92,6 +94,60 @@ def test_face_optimum_agrees_with_sdp_and_closed_form(n: int, N: int, support: i
     assert abs(sdp_norm(Q, x) - 1.0) <= 1e-9
     assert abs(norm(x) - 1.0) <= 1e-12
     np.testing.assert_allclose(norm.weights(x), theta, atol=1e-8)
+
+
+@settings(max_examples=25, deadline=None)
+@given(Q=ellipsoids(max_n=3, min_N=3, max_N=4), data=st.data())
+def test_three_or_four_ellipsoids_agree_with_sdp_oracle(Q: list, data: st.DataObject) -> None:
+    n = Q[0].shape[0]
+    X = data.draw(arrays(np.float64, (3, n), elements=st.floats(-1.0, 1.0)))
+    assume(np.all(np.abs(X).max(axis=1) > 1e-3))
+    oracle = sdp_oracle(Q)
+    for method in ("auto", "general"):
+        got = CompositeNorm(Q, method=method)(X)
+        for x, g in zip(X, got, strict=True):
+            ref = oracle(x)
+            assert abs(g - ref) <= 1e-9 * ref
+
+
+# ------------------------------------------------------------------------ one path, any batch
+@settings(max_examples=30, deadline=None)
+@given(Q=ellipsoids(max_n=3, max_N=4), method=st.sampled_from(["auto", "general"]), data=st.data())
+def test_rows_one_at_a_time_equal_the_batch(Q: list, method: str, data: st.DataObject) -> None:
+    """The float path (few rows) and the numpy-column path (many rows) are the same lane
+    functions, so they agree bit for bit; ``general`` sends most rows through the face
+    search, in columns when many are left and in floats when few are."""
+    norm = CompositeNorm(Q, method=method)
+    m = 3 * norm.scalar_rows + 1
+    X = data.draw(arrays(np.float64, (m, norm.n), elements=reals()))
+    batch = norm.squared(X)
+    assert len(X) >= norm.scalar_rows  # the column path
+    np.testing.assert_array_equal([norm.squared(x) for x in X], batch)
+    out = np.empty(m)
+    np.testing.assert_array_equal(norm.into(X, out), np.sqrt(batch))
+    for i in range(0, m, 7):  # a batch of one through into, in floats
+        np.testing.assert_array_equal(norm.into(X[i : i + 1], out[:1]), np.sqrt(batch[i]))
+    np.testing.assert_array_equal(norm.weights(X[:1]), norm.weights(X)[:1])
+
+
+@PROPS
+@given(Q=ellipsoids(max_N=4), data=st.data())
+def test_value_is_certified_by_weak_duality(Q: list, data: st.DataObject) -> None:
+    """The value is ``f(γ)`` at the returned feasible ``γ`` (an upper bound of ‖x‖_c²) and
+    within the duality gap 1e-12 of the lower bound ``2 vᵀx - max_j vᵀ Q_j v`` at
+    ``v = Q(γ)⁻¹ x``, both computed here with ``numpy.linalg``."""
+    X = data.draw(arrays(np.float64, (8, Q[0].shape[0]), elements=reals(-1.0, 1.0)))
+    norm = CompositeNorm(Q)
+    f, gam = norm.squared(X), norm.weights(X)
+    assert np.all(gam >= 0.0)
+    np.testing.assert_allclose(gam.sum(axis=1), 1.0, rtol=1e-14)
+    for x, fx, g in zip(X, f, gam, strict=True):
+        v = np.linalg.solve(sum(gj * Qj for gj, Qj in zip(g, Q, strict=True)), x)
+        upper = x @ v
+        lower = 2.0 * v @ x - max(v @ Qj @ v for Qj in Q)
+        assert abs(fx - upper) <= 1e-12 * upper + 1e-300
+        assert lower <= fx * (1 + 1e-12) + 1e-300
+        assert fx - lower <= 1e-11 * fx + 1e-300
 
 
 # ------------------------------------------------------------------------ closed-form optima
@@ -191,12 +247,12 @@ def test_dual_pairing_and_gradient(Q: list, data: st.DataObject) -> None:
 @PROPS
 @given(Q=ellipsoids(min_N=2), data=st.data())
 def test_fast_paths_match_the_general_method(Q: list, data: st.DataObject) -> None:
-    X = data.draw(arrays(np.float64, (30, Q[0].shape[0]), elements=reals()))
     fast, slow = CompositeNorm(Q), CompositeNorm(Q, method="general")
+    r = fast.scalar_rows
+    X = data.draw(arrays(np.float64, (r + 1, Q[0].shape[0]), elements=reals()))
     np.testing.assert_allclose(fast(X), slow(X), rtol=1e-12, atol=1e-300)
     out = np.empty(len(X))
-    r = fast.scalar_rows
-    for m in (1, 2, r - 1, r, 30):  # both sides of the switch in `into`
+    for m in (1, 2, r - 1, r, r + 1):  # both sides of the switch in `into`
         np.testing.assert_allclose(fast.into(X[:m], out[:m]), slow(X[:m]), rtol=1e-12)
 
 

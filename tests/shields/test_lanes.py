@@ -1,0 +1,111 @@
+"""Tests of shields.lanes: the same arithmetic on Python floats and on numpy columns.
+
+References: ``numpy.linalg`` for the small dense linear algebra, and each function applied to
+floats row by row against the same function applied to columns (bit for bit).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from shields import lanes
+
+PROPS = settings(max_examples=40, deadline=None)
+
+
+@st.composite
+def spd_and_vectors(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray]:
+    """An SPD matrix (n = 1..5, condition below about 1e3) and 6 vectors."""
+    n = draw(st.integers(1, 5))
+    A = draw(arrays(np.float64, (n, n), elements=st.floats(-1.0, 1.0)))
+    c = draw(st.floats(0.01, 1.0))
+    B = draw(arrays(np.float64, (6, n), elements=st.floats(-10.0, 10.0)))
+    return A @ A.T + c * np.eye(n), B
+
+
+def _lower(M: np.ndarray) -> list[list[float]]:
+    return [M[i, : i + 1].tolist() for i in range(M.shape[0])]
+
+
+@PROPS
+@given(case=spd_and_vectors())
+def test_cholesky_and_triangular_solves_match_numpy(case: tuple[np.ndarray, np.ndarray]) -> None:
+    M, B = case
+    L = lanes.cholesky(_lower(M))
+    ref = np.linalg.cholesky(M)
+    for i, row in enumerate(L):
+        np.testing.assert_allclose(row, ref[i, : i + 1], rtol=1e-12, atol=1e-14)
+    for b in B:
+        y = lanes.forward(L, b.tolist())
+        np.testing.assert_allclose(y, np.linalg.solve(ref, b), rtol=1e-9, atol=1e-9)
+        z = lanes.backward(L, y)
+        np.testing.assert_allclose(z, np.linalg.solve(M, b), rtol=1e-8, atol=1e-8)
+
+
+@PROPS
+@given(case=spd_and_vectors())
+def test_floats_and_columns_agree_bit_for_bit(case: tuple[np.ndarray, np.ndarray]) -> None:
+    M, B = case
+    n, Ml = M.shape[0], M.tolist()
+
+    def pipeline(x: list) -> list:
+        # A matrix whose entries are lanes: M scaled by 1 + x_0² (positive definite)
+        s = 1.0 + x[0] * x[0]
+        L = lanes.cholesky([[Ml[i][k] * s for k in range(i + 1)] for i in range(n)])
+        z = lanes.backward(L, lanes.forward(L, x))
+        q = lanes.dot(lanes.packed(M).tolist(), lanes.pairs(z))
+        return [
+            *z,
+            q,
+            lanes.sqrt(lanes.positive(q)),
+            lanes.clip01(z[0]),
+            lanes.where(q > 1, q, 0.5),
+        ]
+
+    columns = pipeline(lanes.columns(B))
+    for i, x in enumerate(B.tolist()):
+        one = pipeline(x)
+        assert all(isinstance(v, float) for v in one)
+        assert one == [float(c[i]) for c in columns]
+
+
+@PROPS
+@given(case=spd_and_vectors())
+def test_packed_pairs_give_the_quadratic_form(case: tuple[np.ndarray, np.ndarray]) -> None:
+    M, B = case
+    coef = lanes.packed(M).tolist()
+    for v in B:
+        q = lanes.dot(coef, lanes.pairs(v.tolist()))
+        assert q == pytest.approx(v @ M @ v, rel=1e-12, abs=1e-12 * np.abs(M).max() * v @ v)
+        assert lanes.matvec(M.tolist(), v.tolist()) == pytest.approx(M @ v, rel=1e-12, abs=1e-12)
+
+
+def test_helpers_on_floats_and_arrays() -> None:
+    a = np.array([-1.0, 0.0, 0.5, 2.0])
+    assert lanes.where(True, 1.0, 2.0) == 1.0 and lanes.where(False, 1, 2) == 2
+    np.testing.assert_array_equal(lanes.where(a > 0, a, -a), np.abs(a))
+    assert [lanes.clip01(v) for v in a.tolist()] == lanes.clip01(a).tolist() == [0.0, 0.0, 0.5, 1]
+    assert lanes.positive(0.0) == lanes.TINY and lanes.positive(3.0) == 3.0
+    np.testing.assert_array_equal(lanes.positive(a), [lanes.TINY, lanes.TINY, 0.5, 2.0])
+    assert lanes.negate(True) is False and lanes.negate(np.array([True, False])).tolist() == [
+        False,
+        True,
+    ]
+    assert lanes.anywhere(a > 1.5) and not lanes.anywhere(a > 5.0) and lanes.anywhere(True)
+    assert lanes.everywhere(a > -2.0) and not lanes.everywhere(a > 0.0)
+    assert not lanes.everywhere(False)
+    assert isinstance(lanes.sqrt(4.0), float) and lanes.sqrt(4.0) == 2.0
+    np.testing.assert_array_equal(lanes.sqrt(np.array([4.0, 9.0])), [2.0, 3.0])
+
+
+def test_table_picks_by_int_and_by_array() -> None:
+    arr = np.arange(24.0).reshape(4, 3, 2)
+    table = lanes.Table(arr)
+    assert table.pick(2) == arr[2].tolist()
+    picked = table.pick(np.array([3, 0, 3]))
+    for r, j in enumerate([3, 0, 3]):
+        assert [[float(v[r]) for v in row] for row in picked] == arr[j].tolist()
