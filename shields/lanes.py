@@ -26,48 +26,75 @@ TINY = float(np.finfo(float).tiny)
 
 
 def where(cond: Lane, a: Lane, b: Lane) -> Lane:
-    """``a`` where ``cond`` holds, else ``b`` (``np.where`` for array lanes)."""
+    """``a`` where ``cond`` holds, else ``b`` (``np.where`` for array lanes).
+
+    :param cond: a bool lane.
+    :param a: the value where ``cond`` holds.
+    :param b: the value elsewhere.
+    """
     if cond.__class__ is bool:
         return a if cond else b
     return np.where(cond, a, b)
 
 
 def sqrt(a: Lane) -> Lane:
-    """Square root of a non-negative lane."""
+    """Square root of a non-negative lane.
+
+    :param a: the lane.
+    """
     return math.sqrt(a) if a.__class__ is float else np.sqrt(a)
 
 
 def positive(a: Lane) -> Lane:
-    """``a`` where it is positive, else the smallest normal float (a safe divisor)."""
+    """``a`` where it is positive, else the smallest normal float (a safe divisor).
+
+    :param a: the lane.
+    """
     if a.__class__ is float:
         return a if a > TINY else TINY
     return np.where(a > TINY, a, TINY)
 
 
 def clip01(a: Lane) -> Lane:
-    """``a`` clipped to ``[0, 1]``."""
+    """``a`` clipped to ``[0, 1]``.
+
+    :param a: the lane.
+    """
     if a.__class__ is float:
         return 0.0 if a < 0.0 else (1.0 if a > 1.0 else a)
     return np.clip(a, 0.0, 1.0)
 
 
 def negate(cond: Lane) -> Lane:
-    """Logical not of a bool lane."""
+    """Logical not of a bool lane.
+
+    :param cond: the bool lane.
+    """
     return not cond if cond.__class__ is bool else ~cond
 
 
 def anywhere(cond: Lane) -> bool:
-    """Whether ``cond`` holds for any row."""
+    """Whether ``cond`` holds for any row.
+
+    :param cond: the bool lane.
+    """
     return cond if cond.__class__ is bool else bool(cond.any())
 
 
 def everywhere(cond: Lane) -> bool:
-    """Whether ``cond`` holds for every row."""
+    """Whether ``cond`` holds for every row.
+
+    :param cond: the bool lane.
+    """
     return cond if cond.__class__ is bool else bool(cond.all())
 
 
 def dot(a: Sequence[Lane], b: Sequence[Lane]) -> Lane:
-    """``Σ a_i b_i``, summed left to right (the short cases spelled out for speed)."""
+    """``Σ a_i b_i``, summed left to right (the short cases spelled out for speed).
+
+    :param a: a list of lanes or floats.
+    :param b: a list of lanes or floats of the same length.
+    """
     n = len(a)
     if n == 2:
         return a[0] * b[0] + a[1] * b[1]
@@ -81,7 +108,10 @@ def dot(a: Sequence[Lane], b: Sequence[Lane]) -> Lane:
 
 def pairs(v: Sequence[Lane]) -> list[Lane]:
     """The products ``v_i v_k`` for ``k ≤ i``, row by row: with :func:`packed`,
-    ``vᵀ M v = dot(packed(M), pairs(v))`` costs one short dot per matrix."""
+    ``vᵀ M v = dot(packed(M), pairs(v))`` costs one short dot per matrix.
+
+    :param v: a vector of lanes.
+    """
     if len(v) == 3:
         a, b, c = v
         return [a * a, b * a, b * b, c * a, c * b, c * c]
@@ -93,14 +123,21 @@ def pairs(v: Sequence[Lane]) -> list[Lane]:
 
 def packed(M: np.ndarray) -> np.ndarray:
     """The lower triangle of the symmetric ``M (..., n, n)`` as the coefficients of
-    :func:`pairs`, off-diagonal entries doubled: shape ``(..., n (n + 1) / 2)``."""
+    :func:`pairs`, off-diagonal entries doubled: shape ``(..., n (n + 1) / 2)``.
+
+    :param M: symmetric matrices, shape ``(..., n, n)``.
+    """
     n = M.shape[-1]
     rows, cols = np.tril_indices(n)
     return np.where(rows == cols, 1.0, 2.0) * M[..., rows, cols]
 
 
 def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
-    """``M v`` for a matrix of floats or lanes."""
+    """``M v`` for a matrix of floats or lanes.
+
+    :param M: the matrix, a list of rows.
+    :param v: the vector of lanes.
+    """
     if len(v) == 2:
         a, b = v
         return [r[0] * a + r[1] * b for r in M]
@@ -110,7 +147,10 @@ def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
 def cholesky(A: Sequence[Sequence[Lane]]) -> list[list[Lane]]:
     """Lower-triangular ``L`` with ``L Lᵀ = A`` for a symmetric positive definite ``A`` (only
     its lower triangle is read). A pivot lost to round-off is replaced by a tiny positive one,
-    so the factor stays finite."""
+    so the factor stays finite.
+
+    :param A: the matrix as rows of its lower triangle (``A[i][k]`` for ``k ≤ i``).
+    """
     n = len(A)
     L: list[list[Lane]] = [[0.0] * (i + 1) for i in range(n)]
     for i in range(n):
@@ -123,7 +163,11 @@ def cholesky(A: Sequence[Sequence[Lane]]) -> list[list[Lane]]:
 
 
 def forward(L: Sequence[Sequence[Lane]], b: Sequence[Lane]) -> list[Lane]:
-    """``L⁻¹ b`` for the lower-triangular factor of :func:`cholesky`."""
+    """``L⁻¹ b`` for the lower-triangular factor of :func:`cholesky`.
+
+    :param L: the factor.
+    :param b: the right-hand side, ``n`` lanes.
+    """
     y: list[Lane] = []
     for i in range(len(b)):
         s = b[i]
@@ -134,7 +178,11 @@ def forward(L: Sequence[Sequence[Lane]], b: Sequence[Lane]) -> list[Lane]:
 
 
 def backward(L: Sequence[Sequence[Lane]], y: Sequence[Lane]) -> list[Lane]:
-    """``L⁻ᵀ y`` for the lower-triangular factor of :func:`cholesky`."""
+    """``L⁻ᵀ y`` for the lower-triangular factor of :func:`cholesky`.
+
+    :param L: the factor.
+    :param y: the right-hand side, ``n`` lanes.
+    """
     n = len(y)
     z: list[Lane] = [0.0] * n
     for i in range(n - 1, -1, -1):
@@ -159,6 +207,10 @@ class Table:
         self.rows = self.arr.tolist()
 
     def pick(self, j: Lane) -> Any:
+        """``arr[j]`` as nested lists of floats (``int`` index) or of lanes (int array).
+
+        :param j: the index lane.
+        """
         if j.__class__ is int:
             return self.rows[j]
         return _nest(np.ascontiguousarray(np.moveaxis(self.arr[j], 0, -1)))
@@ -169,5 +221,8 @@ def _nest(a: np.ndarray) -> Any:
 
 
 def columns(X: np.ndarray) -> list[np.ndarray]:
-    """The lanes of the rows ``X (m, n)``: one ``(m,)`` array per coordinate."""
+    """The lanes of the rows ``X (m, n)``: one contiguous ``(m,)`` array per coordinate.
+
+    :param X: the rows.
+    """
     return list(np.ascontiguousarray(X.T))

@@ -366,7 +366,16 @@ def _refine(stage: Any, open_: Any, x: list[Any], state: tuple[Any, ...], *args:
     idx = np.flatnonzero(open_)
     if idx.size == 0:
         return state
-    sub = stage([xi[idx] for xi in x], *(a[idx] if isinstance(a, np.ndarray) else a for a in args))
+    sub_args = [a[idx] if isinstance(a, np.ndarray) else a for a in args]
+    sub_x = [xi[idx] for xi in x]
+    k = idx.size
+    if k < _SCALAR_ROWS["general"]:  # few rows left: each in floats costs less than columns
+        xs = np.stack(sub_x, axis=1).tolist()
+        cols = [a.tolist() if isinstance(a, np.ndarray) else [a] * k for a in sub_args]
+        per_row = [stage(xs[i], *(col[i] for col in cols)) for i in range(k)]
+        sub = tuple(np.array([r[p] for r in per_row]) for p in range(len(per_row[0])))
+    else:
+        sub = stage(sub_x, *sub_args)
     m = open_.shape[0]
     merged = []
     for old, new in zip(state, sub, strict=True):

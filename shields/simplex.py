@@ -90,7 +90,10 @@ class Simplex:
     # ------------------------------------------------------------------------- stages
     def vertex(self, x: Sequence[Lane]) -> tuple[Any, ...]:
         """Stage 1: ``(f, γ_0, ..., γ_{N-1}, open, j0, k)`` at the best vertex ``j0``;
-        ``open`` marks rows failing the KKT test, ``k`` their most violated vertex."""
+        ``open`` marks rows failing the KKT test, ``k`` their most violated vertex.
+
+        :param x: the states, ``n`` lanes.
+        """
         N = self.N
         f, j0 = None, 0
         for j, Rj in enumerate(self.R_rows):
@@ -110,7 +113,12 @@ class Simplex:
         return (f, *gam, qmax > f * (1.0 + _GAP_TOL), j0, k)
 
     def edge(self, x: Sequence[Lane], j0: Lane, k: Lane) -> tuple[Any, ...]:
-        """Stage 2: ``(f, γ_0, ..., γ_{N-1}, open)`` at the optimum of the edge ``j0``-``k``."""
+        """Stage 2: ``(f, γ_0, ..., γ_{N-1}, open)`` at the optimum of the edge ``j0``-``k``.
+
+        :param x: the states, ``n`` lanes.
+        :param j0: the best vertex (an index lane).
+        :param k: the most violated vertex there (an index lane).
+        """
         e = j0 * self.N + k
         par = self.edge_par.pick(e)
         w = matvec(self.edge_T.pick(e), x)
@@ -126,6 +134,9 @@ class Simplex:
 
         The state is scaled by its largest entry so that the tolerances meet numbers of
         order one; the value is scaled back.
+
+        :param x: the states, ``n`` lanes.
+        :param gam: the starting weights, ``N`` lanes.
         """
         s = abs(x[0])
         for xi in x[1:]:
@@ -176,12 +187,19 @@ class Simplex:
 
     # ------------------------------------------------------------------------- helpers
     def assemble(self, gam: Sequence[Lane]) -> list[list[Lane]]:
-        """The lower triangle of ``Q(γ) = Σ_j γ_j Q_j``, row by row."""
+        """The lower triangle of ``Q(γ) = Σ_j γ_j Q_j``, row by row.
+
+        :param gam: the weights, ``N`` lanes.
+        """
         flat = [dot(cf, gam) for cf in self.Q_lower]
         return [flat[i * (i + 1) // 2 : (i + 1) * (i + 2) // 2] for i in range(self.n)]
 
     def value(self, x: Sequence[Lane], gam: Sequence[Lane]) -> tuple[Lane, list[Lane]]:
-        """``(f(γ), z = Q(γ)⁻¹ x)``."""
+        """``(f(γ), z = Q(γ)⁻¹ x)``.
+
+        :param x: the states, ``n`` lanes.
+        :param gam: the weights, ``N`` lanes.
+        """
         L = cholesky(self.assemble(gam))
         y = forward(L, x)
         return dot(y, y), backward(L, y)
