@@ -45,6 +45,14 @@ _COND_MAX = 1e12  # beyond this condition number 1e-9 accuracy cannot be promise
 # Rows below which Python floats beat numpy columns (numpy costs about 1 µs per operation
 # whatever the batch; measured by benchmarks/bench_norms.py).
 _SCALAR_ROWS = {"single": 12, "pair": 12, "general": 48}
+
+
+def _quiet() -> np.errstate:
+    """Column lanes of rows that a stage does not select may overflow harmlessly (their results
+    are discarded by ``where``); keep numpy from warning about them."""
+    return np.errstate(over="ignore", invalid="ignore", divide="ignore")
+
+
 # Kept until fastpath.py is removed (it imports them; nothing else does):
 _EPS = edge._EPS
 _NEWTON_ITER = edge._NEWTON_ITER
@@ -259,13 +267,15 @@ class CompositeNorm:
             return np.array([self._squared(row) for row in X.tolist()], dtype=float)
         if X.shape[0] == 0:
             return np.empty(0)
-        return np.asarray(self._squared(columns(X)), dtype=float)
+        with _quiet():
+            return np.asarray(self._squared(columns(X)), dtype=float)
 
     def _weights_rows(self, X: np.ndarray) -> np.ndarray:
         """``γ*`` over the kept ellipsoids, ``(m, len(keep))``."""
         if X.shape[0] == 0:
             return np.empty((0, len(self._keep)))
-        gam = self._solve(columns(X))[1]
+        with _quiet():
+            gam = self._solve(columns(X))[1]
         return np.stack([np.broadcast_to(np.asarray(g, dtype=float), X.shape[:1]) for g in gam], 1)
 
     # ----------------------------------------------------------------------------- API
@@ -340,7 +350,8 @@ class CompositeNorm:
             return out
         if not np.isfinite(X).all():
             raise InvalidStateError("X must be finite; into got a NaN/inf row")
-        np.sqrt(self._squared(columns(X)), out=out)
+        with _quiet():
+            np.sqrt(self._squared(columns(X)), out=out)
         return out
 
     def __repr__(self) -> str:

@@ -45,12 +45,14 @@ from shields.lanes import (
     packed,
     pairs,
     positive,
+    sqrt,
     where,
 )
 
 _GAP_TOL = 1e-13  # relative duality gap η at which the search stops
 _MAX_ITER = 200  # Newton iterations on the faces (typically fewer than 10 are used)
 _ARMIJO = 60  # step halvings before a step is given up
+_FACE_ITER = 12  # Newton steps towards a dual point (quadratic convergence: about 4 are used)
 
 
 class Simplex:
@@ -86,6 +88,14 @@ class Simplex:
             self.edge_T = Table(T)
             self.edge_par = Table(edge_parameters(lam, self.closed))
             self.edge_q = Table(packed(np.einsum("eab,lbc,edc->elad", T, np.stack(Qs), T)))
+        # Faces of exactly n = 3 ellipsoids (an edge plus a vertex, t = (j N + k) N + l) are
+        # solved through their dual point; other sizes go to the Newton steps alone.
+        self.triangles = edges and n == 3 and N >= 3
+        if self.triangles:
+            S = np.stack(Qs)
+            idx = np.array([(j, k, l) for j in range(N) for k in range(N) for l in range(N)])
+            self.face_Q = Table(S[idx])
+            self.Q_packed = packed(S).tolist()
 
     # ------------------------------------------------------------------------- stages
     def vertex(self, x: Sequence[Lane]) -> tuple[Any, ...]:
@@ -146,7 +156,7 @@ class Simplex:
         gam = list(gam)
         settled = s < 0.0  # all False, as a lane
         f_out, g_out = 0.0 * s, list(gam)
-        for _ in range(_MAX_ITER):
+        for it in range(_MAX_ITER):
             L = cholesky(self.assemble(gam))
             y = forward(L, x)
             f = dot(y, y)
@@ -159,10 +169,77 @@ class Simplex:
             settled = settled | (qmax <= f * (1.0 + _GAP_TOL))
             if everywhere(settled):
                 break
+            if self.triangles and it == 0:
+                f3, g3, ok = self._triangle(x, gam, z, f, q)
+                ok = ok & negate(settled)
+                f_out = where(ok, f3, f_out)
+                g_out = [where(ok, a, b) for a, b in zip(g3, g_out, strict=True)]
+                settled = settled | ok
+                if everywhere(settled):
+                    break
             gam = self._newton_step(x, gam, L, u, q, f)
             if self.edges:
                 gam = self._exact_edge(x, gam)
         return (f_out * s * s, *g_out)
+
+    def _triangle(
+        self, x: Sequence[Lane], gam: list[Lane], z: list[Lane], f: Lane, q: list[Lane]
+    ) -> tuple[Lane, list[Lane], Lane]:
+        """``(f(γ'), γ', ok)`` for the face of the edge's two weights and the most violated
+        vertex, when that face holds the optimum (``ok``: γ' ≥ 0 passes the KKT test).
+
+        On such a face ``S`` of ``n`` ellipsoids, ``u = z / √f`` is a point where the ``n``
+        ellipsoid boundaries ``uᵀ Q_j u = 1`` meet, and ``x = Σ_S β_j Q_j u`` with
+        ``β = √f γ``. Newton's method on those quadratic equations, from the edge optimum
+        (which satisfies two of them), converges in a few steps; then ``β`` follows from one
+        linear solve, and ``f(γ')`` is evaluated afresh at the feasible ``γ'``.
+        """
+        N = self.N
+        count, a, b = 0, 0, 0
+        for j in range(N - 1, -1, -1):
+            pos = gam[j] > 0.0
+            count = count + where(pos, 1, 0)
+            b = where(pos & (count == 1), j, b)
+            a = where(pos, j, a)
+        best, c = q[0] - q[0] - 1.0, 0
+        for j in range(N):
+            better = (gam[j] <= 0.0) & (q[j] > best)
+            best = where(better, q[j], best)
+            c = where(better, j, c)
+        QS = self.face_Q.pick((a * N + b) * N + c)
+        r = 1.0 / sqrt(positive(f))
+        u = [zi * r for zi in z]
+        for _ in range(_FACE_ITER):
+            W = [matvec(Qj, u) for Qj in QS]  # the rows of the Jacobian / 2
+            F = [dot(u, wj) - 1.0 for wj in W]
+            C = cholesky([[dot(W[i], W[k]) for k in range(i + 1)] for i in range(3)])
+            y = backward(C, forward(C, [-0.5 * Fj for Fj in F]))
+            u = [u[i] + (W[0][i] * y[0] + W[1][i] * y[1] + W[2][i] * y[2]) for i in range(3)]
+            if everywhere((abs(F[0]) + abs(F[1]) + abs(F[2])) <= 1e-15):
+                break
+        W = [matvec(Qj, u) for Qj in QS]
+        C = cholesky([[dot(W[i], W[k]) for k in range(i + 1)] for i in range(3)])
+        beta = backward(C, forward(C, [dot(wj, x) for wj in W]))  # Wᵀ β = x
+        total = beta[0] + beta[1] + beta[2]
+        ok = (count == 2) & (beta[0] > 0.0) & (beta[1] > 0.0) & (beta[2] > 0.0)
+        total = positive(total)
+        g3 = [
+            where(a == j, beta[0], 0.0) + where(b == j, beta[1], 0.0) + where(c == j, beta[2], 0.0)
+            for j in range(N)
+        ]
+        g3 = [gj / total for gj in g3]
+        f3, z3 = self.value(x, g3)
+        zz = pairs(z3)
+        qmax, _ = _argmax([dot(Qp, zz) for Qp in self.Q_packed])
+        ok = ok & (qmax <= f3 * (1.0 + _GAP_TOL))
+        if everywhere(ok):
+            return f3, g3, ok
+        # A weight of the face came out negative: the optimum may lie on the opposite edge.
+        _, drop = _argmin(beta)
+        fe, *ge, open_e = self.edge(x, where(drop == 0, b, a), where(drop == 2, b, c))
+        f3 = where(ok, f3, fe)
+        g3 = [where(ok, g, h) for g, h in zip(g3, ge, strict=True)]
+        return f3, g3, ok | ((count == 2) & negate(open_e))
 
     def _exact_edge(self, x: Sequence[Lane], gam: list[Lane]) -> list[Lane]:
         """Where a Newton step left exactly two positive weights, jump to the optimum of
