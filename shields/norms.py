@@ -251,6 +251,8 @@ class CompositeNorm:
         f, *gam, open_, j0, k = S.vertex(x)
         if S.edges:
             f, *gam, open_ = _refine(S.edge, open_, x, (f, *gam, open_), j0, k)
+        if S.triangles:
+            f, *gam, open_ = _refine(S.triangle, open_, x, (f, *gam, open_), *gam)
         f, *gam = _refine(S.faces, open_, x, (f, *gam), *gam)
         return f, gam
 

@@ -52,7 +52,7 @@ from shields.lanes import (
 _GAP_TOL = 1e-13  # relative duality gap η at which the search stops
 _MAX_ITER = 200  # Newton iterations on the faces (typically fewer than 10 are used)
 _ARMIJO = 60  # step halvings before a step is given up
-_FACE_ITER = 12  # Newton steps towards a dual point (quadratic convergence: about 4 are used)
+_FACE_ITER = 8  # Newton steps towards a dual point (quadratic convergence: about 4 are used)
 
 
 class Simplex:
@@ -156,7 +156,7 @@ class Simplex:
         gam = list(gam)
         settled = s < 0.0  # all False, as a lane
         f_out, g_out = 0.0 * s, list(gam)
-        for it in range(_MAX_ITER):
+        for _ in range(_MAX_ITER):
             L = cholesky(self.assemble(gam))
             y = forward(L, x)
             f = dot(y, y)
@@ -169,31 +169,35 @@ class Simplex:
             settled = settled | (qmax <= f * (1.0 + _GAP_TOL))
             if everywhere(settled):
                 break
-            if self.triangles and it == 0:
-                f3, g3, ok = self._triangle(x, gam, z, f, q)
-                ok = ok & negate(settled)
-                f_out = where(ok, f3, f_out)
-                g_out = [where(ok, a, b) for a, b in zip(g3, g_out, strict=True)]
-                settled = settled | ok
-                if everywhere(settled):
-                    break
             gam = self._newton_step(x, gam, L, u, q, f)
             if self.edges:
                 gam = self._exact_edge(x, gam)
         return (f_out * s * s, *g_out)
 
-    def _triangle(
-        self, x: Sequence[Lane], gam: list[Lane], z: list[Lane], f: Lane, q: list[Lane]
-    ) -> tuple[Lane, list[Lane], Lane]:
-        """``(f(γ'), γ', ok)`` for the face of the edge's two weights and the most violated
-        vertex, when that face holds the optimum (``ok``: γ' ≥ 0 passes the KKT test).
+    def triangle(self, x: Sequence[Lane], *gam: Lane) -> tuple[Any, ...]:
+        """Stage 3 for ``n = 3``: ``(f, γ_0, ..., γ_{N-1}, open)`` on the face of the edge
+        optimum ``γ`` and its most violated vertex, or on the opposite edge of that face;
+        ``open`` marks rows where neither passes the KKT test (left to :meth:`faces`).
 
         On such a face ``S`` of ``n`` ellipsoids, ``u = z / √f`` is a point where the ``n``
         ellipsoid boundaries ``uᵀ Q_j u = 1`` meet, and ``x = Σ_S β_j Q_j u`` with
         ``β = √f γ``. Newton's method on those quadratic equations, from the edge optimum
         (which satisfies two of them), converges in a few steps; then ``β`` follows from one
         linear solve, and ``f(γ')`` is evaluated afresh at the feasible ``γ'``.
+
+        :param x: the states, ``n`` lanes.
+        :param gam: the edge optimum, ``N`` lanes.
         """
+        f, z = self.value(x, gam)
+        zz = pairs(z)
+        q = [dot(Qp, zz) for Qp in self.Q_packed]
+        f3, g3, ok = self._triangle(x, list(gam), z, f, q)
+        return (f3, *g3, negate(ok))
+
+    def _triangle(
+        self, x: Sequence[Lane], gam: list[Lane], z: list[Lane], f: Lane, q: list[Lane]
+    ) -> tuple[Lane, list[Lane], Lane]:
+        """``(f(γ'), γ', ok)`` of :meth:`triangle` from ``f``, ``z`` and ``q`` at ``γ``."""
         N = self.N
         count, a, b = 0, 0, 0
         for j in range(N - 1, -1, -1):
@@ -209,14 +213,17 @@ class Simplex:
         QS = self.face_Q.pick((a * N + b) * N + c)
         r = 1.0 / sqrt(positive(f))
         u = [zi * r for zi in z]
+        done = count != 2
         for _ in range(_FACE_ITER):
             W = [matvec(Qj, u) for Qj in QS]  # the rows of the Jacobian / 2
             F = [dot(u, wj) - 1.0 for wj in W]
-            C = cholesky([[dot(W[i], W[k]) for k in range(i + 1)] for i in range(3)])
-            y = backward(C, forward(C, [-0.5 * Fj for Fj in F]))
-            u = [u[i] + (W[0][i] * y[0] + W[1][i] * y[1] + W[2][i] * y[2]) for i in range(3)]
-            if everywhere((abs(F[0]) + abs(F[1]) + abs(F[2])) <= 1e-15):
+            done = done | ((abs(F[0]) + abs(F[1]) + abs(F[2])) <= 1e-15)
+            if everywhere(done):
                 break
+            C = cholesky([[dot(W[i], W[k]) for k in range(i + 1)] for i in range(3)])
+            y = backward(C, forward(C, [-0.5 * Fj for Fj in F]))  # W δ = -F / 2, δ = Wᵀ y
+            du = [W[0][i] * y[0] + W[1][i] * y[1] + W[2][i] * y[2] for i in range(3)]
+            u = [where(done, u[i], u[i] + du[i]) for i in range(3)]
         W = [matvec(Qj, u) for Qj in QS]
         C = cholesky([[dot(W[i], W[k]) for k in range(i + 1)] for i in range(3)])
         beta = backward(C, forward(C, [dot(wj, x) for wj in W]))  # Wᵀ β = x
