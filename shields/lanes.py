@@ -96,10 +96,12 @@ def dot(a: Sequence[Lane], b: Sequence[Lane]) -> Lane:
     :param b: a list of lanes or floats of the same length.
     """
     n = len(a)
-    if n == 2:
-        return a[0] * b[0] + a[1] * b[1]
     if n == 3:
         return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    if n == 2:
+        return a[0] * b[0] + a[1] * b[1]
+    if n == 1:
+        return a[0] * b[0]
     s = a[0] * b[0]
     for i in range(1, n):
         s = s + a[i] * b[i]
@@ -138,6 +140,9 @@ def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
     :param M: the matrix, a list of rows.
     :param v: the vector of lanes.
     """
+    if len(v) == 3:  # the short cases spelled out for speed, summed as dot does
+        a, b, c = v
+        return [r[0] * a + r[1] * b + r[2] * c for r in M]
     if len(v) == 2:
         a, b = v
         return [r[0] * a + r[1] * b for r in M]

@@ -32,6 +32,7 @@ from scipy.linalg import solve_triangular
 
 from shields.edge import _EPS, closed_form_applies, edge_parameters, edge_value, edge_weight
 from shields.lanes import (
+    TINY,
     Lane,
     Table,
     anywhere,
@@ -220,13 +221,12 @@ class Simplex:
             done = done | ((abs(F[0]) + abs(F[1]) + abs(F[2])) <= 1e-15)
             if everywhere(done):
                 break
-            C = cholesky([[dot(W[i], W[k]) for k in range(i + 1)] for i in range(3)])
-            y = backward(C, forward(C, [-0.5 * Fj for Fj in F]))  # W δ = -F / 2, δ = Wᵀ y
-            du = [W[0][i] * y[0] + W[1][i] * y[1] + W[2][i] * y[2] for i in range(3)]
+            C, det = _adjugate(W)  # W⁻¹ = [C_0 C_1 C_2] / det
+            du = [-0.5 * (C[0][i] * F[0] + C[1][i] * F[1] + C[2][i] * F[2]) / det for i in range(3)]
             u = [where(done, u[i], u[i] + du[i]) for i in range(3)]
         W = [matvec(Qj, u) for Qj in QS]
-        C = cholesky([[dot(W[i], W[k]) for k in range(i + 1)] for i in range(3)])
-        beta = backward(C, forward(C, [dot(wj, x) for wj in W]))  # Wᵀ β = x
+        C, det = _adjugate(W)
+        beta = [dot(Cj, x) / det for Cj in C]  # Wᵀ β = x
         total = beta[0] + beta[1] + beta[2]
         ok = (count == 2) & (beta[0] > 0.0) & (beta[1] > 0.0) & (beta[2] > 0.0)
         total = positive(total)
@@ -359,6 +359,19 @@ class Simplex:
         for j in range(1, N):
             total = total + new[j]
         return [gj / total for gj in new]
+
+
+def _adjugate(W: Sequence[Sequence[Lane]]) -> tuple[list[list[Lane]], Lane]:
+    """``(C, det)`` for a 3 x 3 matrix with rows ``W_j``: ``C_j`` are the cross products of the
+    other two rows (the columns of ``det · W⁻¹``), ``det`` guarded away from 0."""
+    w0, w1, w2 = W
+    C = [_cross(w1, w2), _cross(w2, w0), _cross(w0, w1)]
+    det = dot(w0, C[0])
+    return C, where(abs(det) > TINY, det, TINY)
+
+
+def _cross(a: Sequence[Lane], b: Sequence[Lane]) -> list[Lane]:
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 
 
 def _argmax(a: Sequence[Lane]) -> tuple[Lane, Lane]:
