@@ -10,8 +10,9 @@ a convex function of the weight ``γ ∈ [0, 1]`` of ``Q_a``. Its minimiser is f
 * for ``n = 2`` with ``λ_1 < 1 < λ_2`` in closed form: ``f'(γ) = 0`` reads
   ``s_1 / d_1 = s_2 / d_2`` with ``s_i = |w_i| √|c_i|``, a linear equation whose root, clipped
   to ``[0, 1]``, is optimal (its left side falls with ``γ``);
-* otherwise by Newton's method on the increasing ``f'``, bracketed: a step leaving the current
-  bracket ``[lo, hi]`` is replaced by bisection, so it converges for every start.
+* otherwise by Newton's method on a function with the same root as ``f'`` (see
+  :func:`_newton`), bracketed: a step leaving the current bracket ``[lo, hi]`` is replaced by
+  bisection, so it converges for every start.
 
 Everything is lane arithmetic (:mod:`shields.lanes`): one row in floats or many in numpy.
 An edge is given by its *parameters* ``(λ, c, k)``, three lists of ``n`` lanes or floats with
@@ -104,8 +105,10 @@ def _newton(w: Sequence[Lane], lam: Sequence[Lane], c: Sequence[Lane], k: Sequen
         rP, rN = 1.0 / sqrt(P), 1.0 / sqrt(N)
         slope = rN * dN / N - rP * dP / P  # ψ' < 0
         gn = g - (rN - rP) / where(slope < 0.0, slope, -1.0)
-        gn = where((gn >= lo) & (gn <= hi), gn, 0.5 * (lo + hi))
-        done = (abs(gn - g) <= 4.0 * _EPS) | (hi - lo <= 4.0 * _EPS)
+        newton = (gn >= lo) & (gn <= hi)
+        gn = where(newton, gn, 0.5 * (lo + hi))
+        # Quadratic convergence: after a Newton step of at most 1e-9 the error is round-off.
+        done = (newton & (abs(gn - g) <= 1e-9)) | (hi - lo <= 4.0 * _EPS)
         g = where(settled, g, gn)
         settled = settled | done
     return where(inside, g, end)

@@ -214,17 +214,19 @@ class Simplex:
         QS = self.face_Q.pick((a * N + b) * N + c)
         r = 1.0 / sqrt(positive(f))
         u = [zi * r for zi in z]
+        # Quadratic convergence: a step taken from |F| ≤ 1e-8 lands within round-off.
         done = count != 2
         for _ in range(_FACE_ITER):
             W = [matvec(Qj, u) for Qj in QS]  # the rows of the Jacobian / 2
-            F = [dot(u, wj) - 1.0 for wj in W]
-            done = done | ((abs(F[0]) + abs(F[1]) + abs(F[2])) <= 1e-15)
             if everywhere(done):
                 break
+            F = [dot(u, wj) - 1.0 for wj in W]
             C, det = _adjugate(W)  # W⁻¹ = [C_0 C_1 C_2] / det
             du = [-0.5 * (C[0][i] * F[0] + C[1][i] * F[1] + C[2][i] * F[2]) / det for i in range(3)]
             u = [where(done, u[i], u[i] + du[i]) for i in range(3)]
-        W = [matvec(Qj, u) for Qj in QS]
+            done = done | ((abs(F[0]) + abs(F[1]) + abs(F[2])) <= 1e-8)
+        else:
+            W = [matvec(Qj, u) for Qj in QS]
         C, det = _adjugate(W)
         beta = [dot(Cj, x) / det for Cj in C]  # Wᵀ β = x
         total = beta[0] + beta[1] + beta[2]
