@@ -62,7 +62,7 @@ def clip01(a: Lane) -> Lane:
     """
     if a.__class__ is float:
         return 0.0 if a < 0.0 else (1.0 if a > 1.0 else a)
-    return np.clip(a, 0.0, 1.0)
+    return np.minimum(np.maximum(a, 0.0), 1.0)  # np.clip costs several times more
 
 
 def negate(cond: Lane) -> Lane:

@@ -257,7 +257,15 @@ class CompositeNorm:
         return f, gam
 
     def _squared(self, x: list[Any]) -> Any:
-        """``‖x‖_c²`` for lanes ``x`` (the value of :meth:`_solve` alone)."""
+        """``‖x‖_c²`` for one row ``x`` of floats (the value of :meth:`_solve` alone)."""
+        if self._mode == "pair":
+            w = matvec(self._Tl, x)
+            return edge_value(w, self._edge, edge_weight(w, self._edge, self._closed))[0]
+        return self._solve(x)[0]
+
+    def _squared_columns(self, X: np.ndarray) -> np.ndarray:
+        """``‖x‖_c²`` for the rows ``X (m, n)``, evaluated as numpy columns."""
+        x = columns(X)
         if self._mode == "pair":
             w = matvec(self._Tl, x)
             return edge_value(w, self._edge, edge_weight(w, self._edge, self._closed))[0]
@@ -270,7 +278,7 @@ class CompositeNorm:
         if X.shape[0] == 0:
             return np.empty(0)
         with _quiet():
-            return np.asarray(self._squared(columns(X)), dtype=float)
+            return self._squared_columns(X)
 
     def _weights_rows(self, X: np.ndarray) -> np.ndarray:
         """``γ*`` over the kept ellipsoids, ``(m, len(keep))``."""
@@ -353,7 +361,7 @@ class CompositeNorm:
         if not np.isfinite(X).all():
             raise InvalidStateError("X must be finite; into got a NaN/inf row")
         with _quiet():
-            np.sqrt(self._squared(columns(X)), out=out)
+            np.sqrt(self._squared_columns(X), out=out)
         return out
 
     def __repr__(self) -> str:
