@@ -198,6 +198,53 @@ def backward(L: Sequence[Sequence[Lane]], y: Sequence[Lane]) -> list[Lane]:
     return z
 
 
+def adjugate3(W: Sequence[Sequence[Lane]]) -> tuple[list[list[Lane]], Lane]:
+    """``(C, det)`` for a 3 x 3 matrix with rows ``W_j``: ``C_j`` are the cross products of the
+    other two rows (the columns of ``det · W⁻¹``), ``det`` guarded away from 0.
+
+    :param W: the three rows, each three lanes.
+    """
+    w0, w1, w2 = W
+    C = [cross3(w1, w2), cross3(w2, w0), cross3(w0, w1)]
+    det = dot(w0, C[0])
+    return C, where(abs(det) > TINY, det, TINY)
+
+
+def cross3(a: Sequence[Lane], b: Sequence[Lane]) -> list[Lane]:
+    """The cross product ``a × b`` of two 3-vectors of lanes.
+
+    :param a: the first vector.
+    :param b: the second vector.
+    """
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def argmax(a: Sequence[Lane]) -> tuple[Lane, Lane]:
+    """``(max, first index of the max)`` of a list of lanes.
+
+    :param a: the lanes.
+    """
+    best, idx = a[0], 0
+    for j in range(1, len(a)):
+        better = a[j] > best
+        best = where(better, a[j], best)
+        idx = where(better, j, idx)
+    return best, idx
+
+
+def argmin(a: Sequence[Lane]) -> tuple[Lane, Lane]:
+    """``(min, first index of the min)`` of a list of lanes.
+
+    :param a: the lanes.
+    """
+    best, idx = a[0], 0
+    for j in range(1, len(a)):
+        better = a[j] < best
+        best = where(better, a[j], best)
+        idx = where(better, j, idx)
+    return best, idx
+
+
 class Table:
     """Constant arrays indexed by an integer lane: ``pick(j)`` is ``arr[j]`` as nested lists.
 

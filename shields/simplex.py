@@ -11,15 +11,19 @@ round-off. Its faces, smallest first:
 
 1. the best vertex ``j0`` (the smallest ``xᵀ Q_j⁻¹ x``), optimal when it passes the KKT test;
 2. the edge from ``j0`` to the most violated vertex ``k``, solved exactly by :mod:`shields.edge`
-   (skipped by ``method="general"``);
-3. from there, projected Newton steps on the face of the positive weights plus the most
+   (this and stage 3 are skipped by ``method="general"``);
+3. for ``n = 3``, the face of that edge and its most violated vertex, solved through its dual
+   point (the meeting point of three ellipsoid boundaries), or else the opposite edge of that
+   face;
+4. from there, projected Newton steps on the face of the positive weights plus the most
    violated vertex (the Hessian ``H_jk = 2 (Q_j z)ᵀ Q(γ)⁻¹ (Q_k z)``, the constraint
-   ``Σ_face d = 0`` by a Lagrange multiplier), a ratio test that drops a weight reaching 0, and
-   Armijo backtracking.
+   ``Σ_face d = 0`` by a Lagrange multiplier), a ratio test that drops a weight reaching 0,
+   Armijo backtracking, and a jump to the exact optimum whenever two weights are left.
 
-Most optima have one or two active ellipsoids (generically at most ``n``), so stages 1-2
+Most optima have one or two active ellipsoids (generically at most ``n``), so stages 1-3
 usually end the search. All stages are lane arithmetic (:mod:`shields.lanes`); the driver
-passes each stage only the rows the previous one left open.
+(:class:`shields.norms.CompositeNorm`) passes each stage only the rows the previous one left
+open, as Python floats when they are few.
 """
 
 from __future__ import annotations
@@ -32,10 +36,12 @@ from scipy.linalg import solve_triangular
 
 from shields.edge import _EPS, closed_form_applies, edge_parameters, edge_value, edge_weight
 from shields.lanes import (
-    TINY,
     Lane,
     Table,
+    adjugate3,
     anywhere,
+    argmax,
+    argmin,
     backward,
     cholesky,
     dot,
@@ -120,7 +126,7 @@ class Simplex:
         if N == 1:
             return (f, *gam, False, 0, 0)
         yy = pairs(matvec(self.R.pick(j0), x))
-        qmax, k = _argmax([dot(Mk, yy) for Mk in self.vertex_q.pick(j0)])
+        qmax, k = argmax([dot(Mk, yy) for Mk in self.vertex_q.pick(j0)])
         return (f, *gam, qmax > f * (1.0 + _GAP_TOL), j0, k)
 
     def edge(self, x: Sequence[Lane], j0: Lane, k: Lane) -> tuple[Any, ...]:
@@ -136,12 +142,12 @@ class Simplex:
         g = edge_weight(w, par, self.closed)
         f, v = edge_value(w, par, g)
         vv = pairs(v)
-        qmax, _ = _argmax([dot(G, vv) for G in self.edge_q.pick(e)])
+        qmax, _ = argmax([dot(G, vv) for G in self.edge_q.pick(e)])
         gam = [where(j0 == j, g, 0.0) + where(k == j, 1.0 - g, 0.0) for j in range(self.N)]
         return (f, *gam, qmax > f * (1.0 + _GAP_TOL))
 
     def faces(self, x: Sequence[Lane], *gam: Lane) -> tuple[Any, ...]:
-        """Stage 3: ``(f, γ_0, ..., γ_{N-1})``, projected Newton from ``γ`` until ``η ≤ _GAP_TOL``.
+        """Stage 4: ``(f, γ_0, ..., γ_{N-1})``, projected Newton from ``γ`` until ``η ≤ _GAP_TOL``.
 
         The state is scaled by its largest entry so that the tolerances meet numbers of
         order one; the value is scaled back.
@@ -166,7 +172,7 @@ class Simplex:
             q = [dot(z, uj) for uj in u]
             f_out = where(settled, f_out, f)
             g_out = [where(settled, a, b) for a, b in zip(g_out, gam, strict=True)]
-            qmax, _ = _argmax(q)
+            qmax, _ = argmax(q)
             settled = settled | (qmax <= f * (1.0 + _GAP_TOL))
             if everywhere(settled):
                 break
@@ -221,13 +227,13 @@ class Simplex:
             if everywhere(done):
                 break
             F = [dot(u, wj) - 1.0 for wj in W]
-            C, det = _adjugate(W)  # W⁻¹ = [C_0 C_1 C_2] / det
+            C, det = adjugate3(W)  # W⁻¹ = [C_0 C_1 C_2] / det
             du = [-0.5 * (C[0][i] * F[0] + C[1][i] * F[1] + C[2][i] * F[2]) / det for i in range(3)]
             u = [where(done, u[i], u[i] + du[i]) for i in range(3)]
             done = done | ((abs(F[0]) + abs(F[1]) + abs(F[2])) <= 1e-8)
         else:
             W = [matvec(Qj, u) for Qj in QS]
-        C, det = _adjugate(W)
+        C, det = adjugate3(W)
         beta = [dot(Cj, x) / det for Cj in C]  # Wᵀ β = x
         total = beta[0] + beta[1] + beta[2]
         ok = (count == 2) & (beta[0] > 0.0) & (beta[1] > 0.0) & (beta[2] > 0.0)
@@ -239,12 +245,12 @@ class Simplex:
         g3 = [gj / total for gj in g3]
         f3, z3 = self.value(x, g3)
         zz = pairs(z3)
-        qmax, _ = _argmax([dot(Qp, zz) for Qp in self.Q_packed])
+        qmax, _ = argmax([dot(Qp, zz) for Qp in self.Q_packed])
         ok = ok & (qmax <= f3 * (1.0 + _GAP_TOL))
         if everywhere(ok):
             return f3, g3, ok
         # A weight of the face came out negative: the optimum may lie on the opposite edge.
-        _, drop = _argmin(beta)
+        _, drop = argmin(beta)
         fe, *ge, open_e = self.edge(x, where(drop == 0, b, a), where(drop == 2, b, c))
         f3 = where(ok, f3, fe)
         g3 = [where(ok, g, h) for g, h in zip(g3, ge, strict=True)]
@@ -334,7 +340,7 @@ class Simplex:
         d = [d[j] - m[j] * drift for j in range(N)]
         # Ratio test: the largest step keeping γ ≥ 0, and the weight that blocks it.
         ratio = [where(d[j] < 0.0, gam[j] / positive(-d[j]), np.inf) for j in range(N)]
-        t_max, j_blk = _argmin(ratio)
+        t_max, j_blk = argmin(ratio)
         # A freed vertex that Newton would push negative: step towards that vertex instead (a
         # descent direction, as its violation is positive). Any other blocked step (a weight
         # lost to underflow) drops the blocking weight.
@@ -361,39 +367,6 @@ class Simplex:
         for j in range(1, N):
             total = total + new[j]
         return [gj / total for gj in new]
-
-
-def _adjugate(W: Sequence[Sequence[Lane]]) -> tuple[list[list[Lane]], Lane]:
-    """``(C, det)`` for a 3 x 3 matrix with rows ``W_j``: ``C_j`` are the cross products of the
-    other two rows (the columns of ``det · W⁻¹``), ``det`` guarded away from 0."""
-    w0, w1, w2 = W
-    C = [_cross(w1, w2), _cross(w2, w0), _cross(w0, w1)]
-    det = dot(w0, C[0])
-    return C, where(abs(det) > TINY, det, TINY)
-
-
-def _cross(a: Sequence[Lane], b: Sequence[Lane]) -> list[Lane]:
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-
-
-def _argmax(a: Sequence[Lane]) -> tuple[Lane, Lane]:
-    """``(max, first index of the max)`` of a list of lanes."""
-    best, idx = a[0], 0
-    for j in range(1, len(a)):
-        better = a[j] > best
-        best = where(better, a[j], best)
-        idx = where(better, j, idx)
-    return best, idx
-
-
-def _argmin(a: Sequence[Lane]) -> tuple[Lane, Lane]:
-    """``(min, first index of the min)`` of a list of lanes."""
-    best, idx = a[0], 0
-    for j in range(1, len(a)):
-        better = a[j] < best
-        best = where(better, a[j], best)
-        idx = where(better, j, idx)
-    return best, idx
 
 
 def _extremes(q: Sequence[Lane], mask: Sequence[Lane]) -> tuple[Lane, Lane]:

@@ -109,3 +109,25 @@ def test_table_picks_by_int_and_by_array() -> None:
     picked = table.pick(np.array([3, 0, 3]))
     for r, j in enumerate([3, 0, 3]):
         assert [[float(v[r]) for v in row] for row in picked] == arr[j].tolist()
+
+
+@PROPS
+@given(W=arrays(np.float64, (3, 3), elements=st.floats(-10.0, 10.0)))
+def test_adjugate_gives_the_inverse(W: np.ndarray) -> None:
+    det = np.linalg.det(W)
+    C, d = lanes.adjugate3(W.tolist())
+    if abs(det) > 1e-6 * max(1.0, np.abs(W).max()) ** 3:
+        assert d == pytest.approx(det, rel=1e-9)
+        np.testing.assert_allclose(np.array(C).T / d, np.linalg.inv(W), rtol=1e-6, atol=1e-9)
+    assert d != 0.0  # guarded, so that dividing by it never raises
+
+
+@PROPS
+@given(a=arrays(np.float64, (5,), elements=st.floats(-3.0, 3.0)))
+def test_argmax_and_argmin_take_the_first_extreme(a: np.ndarray) -> None:
+    assert lanes.argmax(a.tolist()) == (a.max(), int(np.argmax(a)))
+    assert lanes.argmin(a.tolist()) == (a.min(), int(np.argmin(a)))
+    cols = [np.array([v, -v]) for v in a.tolist()]
+    best, idx = lanes.argmax(cols)
+    np.testing.assert_array_equal(best, [a.max(), (-a).max()])
+    np.testing.assert_array_equal(idx, [np.argmax(a), np.argmax(-a)])
