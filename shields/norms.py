@@ -38,7 +38,7 @@ from shields import edge
 from shields.edge import closed_form_applies, edge_parameters, edge_value, edge_weight
 from shields.errors import CertificateError, InvalidStateError
 from shields.lanes import columns, matvec
-from shields.simplex import Simplex
+from shields.simplex import TRIANGLE_ROUNDS, Simplex
 
 _SYM_RTOL = 1e-9  # asymmetry tolerated (relative to the largest entry) before symmetrising
 _COND_MAX = 1e12  # beyond this condition number 1e-9 accuracy cannot be promised
@@ -251,7 +251,7 @@ class CompositeNorm:
         f, *gam, open_, j0, k = S.vertex(x)
         if S.edges:
             f, *gam, open_ = _refine(S.edge, open_, x, (f, *gam, open_), j0, k)
-        if S.triangles:
+        for _ in range(TRIANGLE_ROUNDS if S.triangles else 0):
             f, *gam, open_ = _refine(S.triangle, open_, x, (f, *gam, open_), *gam)
         f, *gam = _refine(S.faces, open_, x, (f, *gam), *gam)
         return f, gam

@@ -59,7 +59,7 @@ from shields.lanes import (
 _GAP_TOL = 1e-13  # relative duality gap η at which the search stops
 _MAX_ITER = 200  # Newton iterations on the faces (typically fewer than 10 are used)
 _ARMIJO = 60  # step halvings before a step is given up
-_TRIANGLE_ROUNDS = 3  # faces of three tried in turn before the Newton steps take over
+TRIANGLE_ROUNDS = 3  # faces of three tried in turn before the Newton steps take over
 _FACE_ITER = 8  # Newton steps towards a dual point (quadratic convergence: about 4 are used)
 
 
@@ -183,10 +183,11 @@ class Simplex:
         return (f_out * s * s, *g_out)
 
     def triangle(self, x: Sequence[Lane], *gam: Lane) -> tuple[Any, ...]:
-        """Stage 3 for ``n = 3``: ``(f, γ_0, ..., γ_{N-1}, open)`` on the face of the edge
-        optimum ``γ`` and its most violated vertex, or on the opposite edge of that face, and
-        so on for a few rounds (an active-set method whose faces are solved exactly); ``open``
-        marks rows still failing the KKT test (left to :meth:`faces`).
+        """Stage 3 for ``n = 3``, one round: ``(f, γ_0, ..., γ_{N-1}, open)`` on the face of the
+        edge optimum ``γ`` and its most violated vertex, or else on the opposite edge of that
+        face (the start of the next round); ``open`` marks rows where neither passes the KKT
+        test. The driver runs :data:`TRIANGLE_ROUNDS` rounds on the rows left open (an
+        active-set method whose faces are solved exactly), then :meth:`faces`.
 
         On such a face ``S`` of ``n`` ellipsoids, ``u = z / √f`` is a point where the ``n``
         ellipsoid boundaries ``uᵀ Q_j u = 1`` meet, and ``x = Σ_S β_j Q_j u`` with
@@ -198,20 +199,10 @@ class Simplex:
         :param gam: the edge optimum, ``N`` lanes.
         """
         gam = list(gam)
-        for r in range(_TRIANGLE_ROUNDS):
-            f, z = self.value(x, gam)
-            zz = pairs(z)
-            f3, g3, ok3 = self._triangle(x, gam, z, f, [dot(Qp, zz) for Qp in self.Q_packed])
-            if r == 0:
-                f_out, g_out, ok = f3, g3, ok3
-            else:  # keep what earlier rounds certified
-                f_out = where(ok, f_out, f3)
-                g_out = [where(ok, a, b) for a, b in zip(g_out, g3, strict=True)]
-                ok = ok | ok3
-            if everywhere(ok):
-                break
-            gam = g_out  # the opposite edge: its most violated vertex makes the next face
-        return (f_out, *g_out, negate(ok))
+        f, z = self.value(x, gam)
+        zz = pairs(z)
+        f3, g3, ok = self._triangle(x, gam, z, f, [dot(Qp, zz) for Qp in self.Q_packed])
+        return (f3, *g3, negate(ok))
 
     def _triangle(
         self, x: Sequence[Lane], gam: list[Lane], z: list[Lane], f: Lane, q: list[Lane]
