@@ -102,6 +102,8 @@ def dot(a: Sequence[Lane], b: Sequence[Lane]) -> Lane:
         return a[0] * b[0] + a[1] * b[1]
     if n == 1:
         return a[0] * b[0]
+    if n == 6:  # a packed symmetric 3 x 3 form
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
     s = a[0] * b[0]
     for i in range(1, n):
         s = s + a[i] * b[i]

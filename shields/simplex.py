@@ -78,7 +78,7 @@ class Simplex:
         self.Q_lower = np.stack(Qs)[:, rows, cols].T.tolist()  # entry (a, b) of every Q_j
         R = np.stack([solve_triangular(np.linalg.cholesky(Qj), np.eye(n), lower=True) for Qj in Qs])
         self.R = Table(R)  # R_j = L_j⁻¹: xᵀ Q_j⁻¹ x = |R_j x|²
-        self.R_rows = [[row[: i + 1] for i, row in enumerate(Rj)] for Rj in R.tolist()]
+        self.Qinv_packed = packed(np.einsum("jba,jbc->jac", R, R)).tolist()  # Q_j⁻¹ = RᵀR
         # q_k at vertex j, in the coordinates y = R_j x: zᵀ Q_k z = yᵀ R_j Q_k R_jᵀ y
         M = np.einsum("jab,kbc,jdc->jkad", R, np.stack(Qs), R)
         self.vertex_q = Table(packed(M))
@@ -113,16 +113,8 @@ class Simplex:
         :param x: the states, ``n`` lanes.
         """
         N = self.N
-        f, j0 = None, 0
-        for j, Rj in enumerate(self.R_rows):
-            y = [dot(r, x) for r in Rj]
-            fj = dot(y, y)
-            if f is None:
-                f = fj
-                continue
-            better = fj < f
-            f = where(better, fj, f)
-            j0 = where(better, j, j0)
+        xx = pairs(x)
+        f, j0 = argmin([dot(P, xx) for P in self.Qinv_packed])  # xᵀ Q_j⁻¹ x
         gam = [where(j0 == j, 1.0, 0.0) for j in range(N)]
         if N == 1:
             return (f, *gam, False, 0, 0)
