@@ -125,5 +125,8 @@ def edge_value(
     :param g: the weight ``γ`` of ``Q_a``.
     """
     lam, c, _ = par
-    v = [w[i] / (lam[i] + g * c[i]) for i in range(len(w))]
+    if len(w) == 2:  # spelled out for speed: the hot case of a planar certificate
+        v = [w[0] / (lam[0] + g * c[0]), w[1] / (lam[1] + g * c[1])]
+    else:
+        v = [w[i] / (lam[i] + g * c[i]) for i in range(len(w))]
     return dot(w, v), v

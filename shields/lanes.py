@@ -147,6 +147,9 @@ def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
         return [r[0] * a + r[1] * b + r[2] * c for r in M]
     if len(v) == 2:
         a, b = v
+        if len(M) == 2:
+            r, s = M
+            return [r[0] * a + r[1] * b, s[0] * a + s[1] * b]
         return [r[0] * a + r[1] * b for r in M]
     return [dot(row, v) for row in M]
 
