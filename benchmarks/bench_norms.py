@@ -6,8 +6,9 @@ measured in one run on the same points: the SDP oracle ``min t s.t. [[t, xᵀ], 
 as the baseline of the simplex search without its exact edge stage, ``method="general"``.
 
 Cases: the two ellipsoids of the shipped exoskeleton certificate (n = 2, N = 2, loaded from
-``safe_exo_env/data``), and three and four elongated ellipsoids in n = 3 (drawn from a seeded
-generator so that none contains another). Batch 1 is timed point by point over all oracle
+``safe_exo_env/data``), the hand-picked n = 3, N = 3 case of earlier versions, and three and
+four elongated ellipsoids in n = 3 (drawn from a seeded generator so that none contains
+another). Batch 1 is timed point by point over all oracle
 points (the mean and the slowest are reported: the cost depends on how many ellipsoids are
 active at the optimum), larger batches on random rows.
 """
@@ -25,6 +26,14 @@ import numpy as np
 from shields import Certificate
 from shields.norms import CompositeNorm
 from tests.oracles import sdp_oracle
+
+#: The hand-picked general case of the benchmark before issue 12 (its README row: 191 µs at
+#: batch 1), kept so that the figures can be compared across versions.
+HAND_PICKED_Q = (
+    np.array([[1.0, 0.2, 0.0], [0.2, 0.5, 0.1], [0.0, 0.1, 2.0]]),
+    np.array([[0.3, 0.0, 0.1], [0.0, 2.0, -0.4], [0.1, -0.4, 0.8]]),
+    np.array([[1.5, -0.6, 0.2], [-0.6, 1.0, 0.0], [0.2, 0.0, 0.4]]),
+)
 
 
 def exo_ellipsoids() -> tuple[np.ndarray, ...]:
@@ -115,6 +124,7 @@ def run(quick: bool = False) -> dict:
     budget = 0.15 if quick else 1.0
     n_points = 10 if quick else 40
     rows = _case_rows("exo n=2 N=2", exo_ellipsoids(), (1, 2, 512, 10_000), n_points, budget)
+    rows += _case_rows("hand n=3 N=3", HAND_PICKED_Q, (1, 512), n_points, budget)
     for N in (3, 4):
         Q = elongated_ellipsoids(3, N, seed=N)
         rows += _case_rows(f"n=3 N={N}", Q, (1, 512), n_points, budget)
