@@ -243,7 +243,8 @@ class BatchEstimator:
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
         self._MT = np.ascontiguousarray(model.M.T)
         self._xhat = np.zeros((self.num_envs, model.M.shape[0]))
-        self._norms = np.zeros(self.num_envs * model.cert.plant.n_vertices)
+        self._n_vertices = model.cert.plant.n_vertices
+        self._norms = np.zeros(self.num_envs * self._n_vertices)
         self._decays, self._holds = offset_tables(model)
         self.eps0 = np.full(self.num_envs, model.eps0_bound)
 
@@ -296,10 +297,16 @@ class BatchEstimator:
         """``B̂`` of (35) for every env, shape ``(N,)``, sound in sampled data."""
         m = self.model
         xhat = self.vertex_estimates().reshape(-1, m.n)
-        norms = m.cert.composite.into(xhat, self._norms).reshape(self.num_envs, -1)
+        norms = m.cert.composite.into(xhat, self._norms)
+        # max over the vertices as a running maximum of strided slices: a reduction along the
+        # short vertex axis costs some 20 times more at N = 512.
+        nv = self._n_vertices
+        worst = norms[0::nv].copy()
+        for i in range(1, nv):
+            np.maximum(worst, norms[i::nv], out=worst)
         # Past the tables their last entries (the tails) bound every later value.
         k = np.minimum(self.steps, len(self._decays) - 1)
-        return norms.max(axis=1) + self.eps0 * self._decays[k] + self._holds[k]
+        return worst + self.eps0 * self._decays[k] + self._holds[k]
 
 
 __all__ = [
