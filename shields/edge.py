@@ -26,7 +26,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from shields.lanes import Lane, clip01, dot, everywhere, negate, positive, sqrt, where
+from shields.lanes import TINY, Lane, clip01, dot, everywhere, negate, positive, sqrt, where
 
 _NEWTON_ITER = 80  # bracketed Newton on f'(γ); bisection alone would need about 53
 _EPS = float(np.finfo(float).eps)
@@ -60,9 +60,9 @@ def edge_weight(w: Sequence[Lane], par: Sequence[Sequence[Lane]], closed: bool) 
     if closed:
         s1 = abs(w[0]) * k[0]
         s2 = abs(w[1]) * k[1]
-        # The denominator vanishes only at w = 0, where the numerator does too and any γ is
-        # optimal.
-        return clip01((s1 * lam[1] - s2 * lam[0]) / positive(s2 * c[0] - s1 * c[1]))
+        # The denominator s2 |c1| + s1 |c2| is ≥ 0 and vanishes only at w = 0, where the
+        # numerator does too and any γ is optimal; adding TINY changes no other value.
+        return clip01((s1 * lam[1] - s2 * lam[0]) / (s2 * c[0] - s1 * c[1] + TINY))
     return _newton(w, lam, c, k)
 
 

@@ -26,6 +26,7 @@ number of the ``Q_j`` as long as ``xᵀ Q_j⁻¹ x`` is a normal float (``|x|`` 
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Sequence
 from typing import Any, Literal, NamedTuple
@@ -238,6 +239,8 @@ class CompositeNorm:
             self._simplex = Simplex([mats[j] for j in keep], edges=method == "auto")
         #: Batches of fewer rows are evaluated row by row in Python floats.
         self.scalar_rows = _SCALAR_ROWS[self._mode]
+        # only the search's unselected column lanes can overflow
+        self._quiet = _quiet if self._mode == "general" else contextlib.nullcontext
 
     # ----------------------------------------------------------------------------- core
     def _solve(self, x: list[Any]) -> tuple[Any, list[Any]]:
@@ -277,14 +280,14 @@ class CompositeNorm:
             return np.array([self._squared(row) for row in X.tolist()], dtype=float)
         if X.shape[0] == 0:
             return np.empty(0)
-        with _quiet():
+        with self._quiet():
             return self._squared_columns(X)
 
     def _weights_rows(self, X: np.ndarray) -> np.ndarray:
         """``γ*`` over the kept ellipsoids, ``(m, len(keep))``."""
         if X.shape[0] == 0:
             return np.empty((0, len(self._keep)))
-        with _quiet():
+        with self._quiet():
             gam = self._solve(columns(X))[1]
         return np.stack([np.broadcast_to(np.asarray(g, dtype=float), X.shape[:1]) for g in gam], 1)
 
@@ -360,7 +363,7 @@ class CompositeNorm:
             return out
         if not np.isfinite(X).all():
             raise InvalidStateError("X must be finite; into got a NaN/inf row")
-        with _quiet():
+        with self._quiet():
             np.sqrt(self._squared_columns(X), out=out)
         return out
 
