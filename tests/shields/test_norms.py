@@ -257,6 +257,8 @@ def test_fast_paths_match_the_general_method(Q: list, data: st.DataObject) -> No
 
 
 # ------------------------------------------------------------------------ special cases
+# diagonal_form is kept until fastpath.py is removed; these two tests go with it (the weights
+# check of the second one is also covered by test_constructed_optimum_is_exact).
 @PROPS
 @given(Q=ellipsoids(max_N=2), data=st.data())
 def test_diagonal_form_reproduces_the_norm(Q: list, data: st.DataObject) -> None:
