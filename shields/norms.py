@@ -29,13 +29,12 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Sequence
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import solve_triangular
 
-from shields import edge
 from shields.edge import closed_form_applies, edge_parameters, edge_value, edge_weight
 from shields.errors import CertificateError, InvalidStateError
 from shields.lanes import columns, matvec
@@ -52,11 +51,6 @@ def _quiet() -> np.errstate:
     """Column lanes of rows that a stage does not select may overflow harmlessly (their results
     are discarded by ``where``); keep numpy from warning about them."""
     return np.errstate(over="ignore", invalid="ignore", divide="ignore")
-
-
-# Kept until fastpath.py is removed (it imports them; nothing else does):
-_EPS = edge._EPS
-_NEWTON_ITER = edge._NEWTON_ITER
 
 
 def _matrix(Q: ArrayLike, name: str) -> np.ndarray:
@@ -119,62 +113,6 @@ def quadratic_norm(X: ArrayLike, Q: ArrayLike) -> np.ndarray:
 def _lmax(Linv: np.ndarray, Qj: np.ndarray) -> float:
     """Largest eigenvalue of ``L⁻¹ Q_j L⁻ᵀ``: ``≤ 1`` iff ``Q_j ⪯ L Lᵀ``."""
     return float(np.linalg.eigvalsh(Linv @ Qj @ Linv.T)[-1])
-
-
-# Kept until fastpath.py is removed: the closed form now lives in shields.edge only.
-class PairForm(NamedTuple):
-    """The two-ellipsoid closed form in the plane, rescaled so that it costs a few products.
-
-    With ``w = T x`` (:meth:`CompositeNorm.diagonal_form`), ``λ_1 < 1 < λ_2``,
-    ``e_1 = 1 − λ_1``, ``e_2 = λ_2 − 1``, ``s_i = |w_i| √e_i`` and ``κ = e_2 λ_1 + e_1 λ_2``, the
-    minimiser of ``Σ w_i² / d_i(γ)`` is ``γ = 0`` when ``s_1 λ_2 ≤ s_2 λ_1``, ``γ = 1`` when
-    ``s_1 ≥ s_2``, and otherwise satisfies ``d_i ∝ s_i``, where
-    ``‖x‖_c² = (e_2 s_1 + e_1 s_2)² / (e_1 e_2 κ)``. In the coordinates ``p = D w`` with
-    ``D = diag(e_2 √e_1, e_1 √e_2) / √(e_1 e_2 κ)`` and ``A = |p_1|``, ``B = |p_2|``:
-
-    * ``A·r0 ≤ B`` (``γ = 0``): ``‖x‖_c² = g0 · (A², B²)``;
-    * else ``A·r1 ≥ B`` (``γ = 1``): ``‖x‖_c² = g1 · (A², B²)``;
-    * else: ``‖x‖_c² = (A + B)²``.
-    """
-
-    D: np.ndarray
-    r0: float
-    r1: float
-    g0: tuple[float, float]
-    g1: tuple[float, float]
-
-    @classmethod
-    def of(cls, lam: Sequence[float]) -> PairForm:
-        l1, l2 = float(lam[0]), float(lam[1])
-        e1, e2 = 1.0 - l1, l2 - 1.0
-        c = e1 * e2 * (e2 * l1 + e1 * l2)
-        a1, a2 = c / (e2 * e2 * e1), c / (e1 * e1 * e2)  # w_1² = a1 p_1², w_2² = a2 p_2²
-        D = np.diag([e2 * math.sqrt(e1), e1 * math.sqrt(e2)]) / math.sqrt(c)
-        return cls(D, l2 * e1 / (l1 * e2), e1 / e2, (a1 / l1, a2 / l2), (a1, a2))
-
-    def scalar(self, p1: float, p2: float) -> float:
-        """``‖x‖_c²`` for one ``p = D T x``, in plain floats (for few rows, where numpy's
-        per-call overhead would dominate)."""
-        _, r0, r1, (a0, b0), (a1, b1) = self
-        A = p1 if p1 >= 0.0 else -p1
-        B = p2 if p2 >= 0.0 else -p2
-        if A * r0 <= B:
-            return A * A * a0 + B * B * b0
-        if A * r1 >= B:
-            return A * A * a1 + B * B * b1
-        return (A + B) * (A + B)
-
-    def squared(self, P: np.ndarray) -> np.ndarray:
-        """``‖x‖_c²`` for rows ``P = (D T X)ᵀ`` of shape ``(m, 2)``."""
-        AB = np.abs(P)
-        A, B = AB[:, 0], AB[:, 1]
-        S = AB * AB
-        s = A + B
-        return np.where(
-            A * self.r0 <= B,
-            S @ np.array(self.g0),
-            np.where(A * self.r1 >= B, S @ np.array(self.g1), s * s),
-        )
 
 
 class CompositeNorm:
@@ -321,20 +259,6 @@ class CompositeNorm:
         z = np.linalg.solve(Qg, Xm[:, :, None])[:, :, 0]
         r = np.sqrt(np.einsum("ma,ma->m", Xm, z))
         return (z / np.where(r > 0.0, r, 1.0)[:, None]).reshape(*batch, self.n)
-
-    def diagonal_form(self) -> tuple[np.ndarray, np.ndarray | None] | None:
-        """``(T, λ)`` such that, with ``w = T x``, ``‖x‖_c² = min_γ Σ w_i² / (λ_i + γ(1 − λ_i))``.
-
-        Kept until fastpath.py is removed (its only user). ``λ`` is None when one ellipsoid is
-        left (then ``‖x‖_c² = |w|²``); the whole result is None for three or more ellipsoids.
-        For two ellipsoids ``λ`` is ascending with ``λ_1 < 1 < λ_n`` and ``γ`` is the weight of
-        the first kept ellipsoid.
-        """
-        if self._mode == "single":
-            return self._simplex.R.arr[0].copy(), None
-        if self._mode == "pair":
-            return self._T.copy(), self._lam.copy()
-        return None
 
     def dual(self, V: ArrayLike) -> np.ndarray:
         """Dual norm, the support function of the unit ball: ``max_j sqrt(vᵀ Q_j v)``."""

@@ -12,7 +12,6 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
-from scipy.optimize import minimize_scalar
 
 from shields.errors import CertificateError, InvalidStateError
 from shields.norms import CompositeNorm, quadratic_norm
@@ -257,33 +256,10 @@ def test_fast_paths_match_the_general_method(Q: list, data: st.DataObject) -> No
 
 
 # ------------------------------------------------------------------------ special cases
-# diagonal_form is kept until fastpath.py is removed; these two tests go with it (the weights
-# check of the second one is also covered by test_constructed_optimum_is_exact).
-@PROPS
-@given(Q=ellipsoids(max_N=2), data=st.data())
-def test_diagonal_form_reproduces_the_norm(Q: list, data: st.DataObject) -> None:
-    x = data.draw(vectors(Q[0].shape[0]))
-    norm = CompositeNorm(Q)
-    T, lam = norm.diagonal_form()
-    w2 = (T @ x) ** 2
-    if lam is None:
-        expected = w2.sum()
-    else:
-        assert np.all(np.diff(lam) >= 0.0) and lam[0] < 1.0 < lam[-1]
-
-        def f(g: float) -> float:
-            return float(np.sum(w2 / (lam + g * (1.0 - lam))))
-
-        best = minimize_scalar(f, bounds=(0.0, 1.0), method="bounded", options={"xatol": 1e-12})
-        expected = min(best.fun, f(0.0), f(1.0))
-    assert abs(norm.squared(x) - expected) <= 1e-12 * expected + 1e-300
-
-
-def test_diagonal_form_is_none_for_three_ellipsoids() -> None:
+def test_three_symmetric_ellipsoids_share_the_weight() -> None:
     norm = CompositeNorm(
         [np.diag([4.0, 0.3, 0.3]), np.diag([0.3, 4.0, 0.3]), np.diag([0.3, 0.3, 4.0])]
     )
-    assert norm.diagonal_form() is None
     assert norm.weights([1.0, 1.0, 1.0]) == pytest.approx([1 / 3, 1 / 3, 1 / 3], abs=1e-12)
 
 
