@@ -17,6 +17,7 @@ from safe_exo_env import exo
 from safe_exo_env.dynamics import substeps_needed
 from safe_exo_env.errors import EnvConfigError, InvalidResetOptionError
 from safe_exo_env.references import ReferenceGenerator, make_reference
+from safe_exo_env.schedules import KhSchedule, as_schedule
 from shields.interface import ControlInterface, LinearActionMap, ObsOutputMap
 
 #: Observed ``y`` is clipped at this multiple of ``max(y_max, u_max)`` (from rest ``|y| <= ū``:
@@ -56,6 +57,9 @@ class ExoConfig:
     :param history: number of past ``y`` and ``u`` samples in the observation.
     :param action_penalty: weight ``λ`` of ``a²`` in the reward.
     :param terminate_on_violation: end the episode at the first step with ``cost > 0``.
+    :param kh_schedule: a time-varying true stiffness inside ``kh_range``
+        (:class:`~safe_exo_env.schedules.KhSchedule` or a dict of its fields), outside the
+        paper's assumption of constant parameters; ``None``: constant within an episode.
     """
 
     me: float = exo.PAPER_ME
@@ -72,6 +76,7 @@ class ExoConfig:
     history: int = 0
     action_penalty: float = 0.01
     terminate_on_violation: bool = False
+    kh_schedule: KhSchedule | None = None
     generator: ReferenceGenerator = field(init=False, repr=False)
     preview_steps: tuple[int, ...] = field(init=False, repr=False)
     #: Clip level of the observed ``y / y_max`` (12 with the defaults, :data:`OBS_Y_FACTOR`).
@@ -128,6 +133,12 @@ class ExoConfig:
             raise EnvConfigError(f"action_penalty must be finite and >= 0, got {lam!r}")
         put(self, "action_penalty", lam)
         put(self, "terminate_on_violation", bool(self.terminate_on_violation))
+        put(self, "kh_schedule", as_schedule(self.kh_schedule))
+        if self.kh_schedule is not None and self.kh is not None:
+            raise EnvConfigError(
+                f"kh = {self.kh!r} fixes a constant stiffness and kh_schedule = "
+                f"{self.kh_schedule!r} makes it vary: give one of them"
+            )
         put(self, "obs_y_bound", OBS_Y_FACTOR * max(self.y_max, self.u_max) / self.y_max)
 
     @property

@@ -14,12 +14,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from safe_exo_env import dynamics
+from safe_exo_env import dynamics, schedules
 from safe_exo_env import functional as F
 from safe_exo_env.config import ExoConfig, control_interface, parse_reset_options
 from safe_exo_env.errors import EnvConfigError, InvalidActionError
 from safe_exo_env.ops import FLOAT
 from safe_exo_env.references import ReferenceGenerator
+from safe_exo_env.schedules import KhSchedule
 from shields.interface import ControlInterface
 
 #: Default reference-table horizon when neither the env nor its spec limits the episode.
@@ -158,6 +159,7 @@ class SafeExoEnv(gym.Env):
         action_penalty: float = 0.01,
         terminate_on_violation: bool = False,
         max_episode_steps: int | None = None,
+        kh_schedule: KhSchedule | dict[str, Any] | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise EnvConfigError(
@@ -185,7 +187,10 @@ class SafeExoEnv(gym.Env):
             history=history,
             action_penalty=action_penalty,
             terminate_on_violation=terminate_on_violation,
+            kh_schedule=kh_schedule,
         )
+        # A schedule's levels get their maps once; constant stiffness builds them per episode.
+        self._maps = None if self.cfg.kh_schedule is None else schedules.level_maps(self.cfg)
         self.render_mode = render_mode
         self.max_episode_steps = max_episode_steps
         self.dt = self.cfg.dt
@@ -211,8 +216,9 @@ class SafeExoEnv(gym.Env):
         super().reset(seed=seed)
         cfg = self.cfg
         kh_opt, x0 = parse_reset_options(options, cfg)
-        kh, signals = F.draw_episodes([self.np_random], cfg, kh_opt)
-        phi, clear, rows = dynamics.zoh_maps(kh, cfg)
+        kh, signals, self._key = F.draw_episodes([self.np_random], cfg, kh_opt)
+        kh, self._level, phi, clear, rows = schedules.episode_maps(kh, cfg, self._maps)
+        self._target = self._level
         # One env's maps as Python floats: the step is plain float arithmetic.
         self._phi = tuple(phi[:, 0].tolist())
         self._clear = tuple(clear[:, 0].tolist())
@@ -267,6 +273,8 @@ class SafeExoEnv(gym.Env):
         else:
             a = self._coerce_action(action)
         cfg = self.cfg
+        if self._maps is not None:
+            self._advance_kh()
         a, saturated = F.saturate(a, FLOAT)
         u = cfg.u_max * a
         x1, x2 = self._x1, self._x2
@@ -294,6 +302,23 @@ class SafeExoEnv(gym.Env):
             F.truncated(k, self.max_episode_steps),
             info,
         )
+
+    def _advance_kh(self) -> None:
+        """The scheduled stiffness of the coming step (:func:`schedules.advance` on a batch
+        of one); its maps are selected only when it changes."""
+        maps = self._maps
+        level, self._target = schedules.advance(
+            self.cfg.kh_schedule,  # type: ignore[arg-type]
+            self._key,
+            np.array([self._k]),
+            self._level,
+            self._target,
+            len(maps.levels),  # type: ignore[union-attr]
+        )
+        if level[0] != self._level[0]:
+            kh, phi, rows = maps.at(int(level[0]))  # type: ignore[union-attr]
+            self._phi, self._rows, self._kh = tuple(phi.tolist()), rows, float(kh)
+        self._level = level
 
     def render(self) -> np.ndarray | None:
         """An ``rgb_array`` frame of the exoskeleton, the limb and the force bars."""

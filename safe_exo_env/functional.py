@@ -38,21 +38,28 @@ TABLE_STEPS = 1000
 # -- episodes ------------------------------------------------------------------------------------
 def draw_episodes(
     rngs: Sequence[np.random.Generator], cfg: ExoConfig, kh: np.ndarray | None = None
-) -> tuple[np.ndarray, list[Any]]:
-    """The true stiffness and the reference signal of a new episode per random generator.
+) -> tuple[np.ndarray, list[Any], np.ndarray]:
+    """The true stiffness, the reference signal and the schedule key of a new episode per
+    random generator.
 
     Each generator draws ``kh`` first (always, then overridden by ``kh`` or ``cfg.kh``, so that
-    the reference does not depend on the options), then its reference signal.
+    the reference does not depend on the options), then its reference signal, then, with a
+    ``kh_schedule`` only, the key of the episode's schedule (:mod:`safe_exo_env.schedules`).
 
     :param rngs: one random generator per env.
     :param cfg: the env's parameters.
     :param kh: stiffnesses from ``reset(options=...)``, one per generator, or ``None``.
-    :return: ``kh (N,)`` and the ``N`` signals.
+    :return: ``kh (N,)`` (the start of a schedule), the ``N`` signals and the keys
+        ``uint64 (N,)`` (zeros without a schedule).
     """
     drawn = np.array([float(rng.uniform(*cfg.kh_range)) for rng in rngs])
     if kh is None:
         kh = drawn if cfg.kh is None else np.full(len(rngs), cfg.kh)
-    return np.asarray(kh, dtype=float), sample_many(cfg.generator, rngs)
+    signals = sample_many(cfg.generator, rngs)
+    keys = np.zeros(len(rngs), dtype=np.uint64)
+    if cfg.kh_schedule is not None:
+        keys = np.array([rng.integers(0, 2**63) for rng in rngs], dtype=np.uint64)
+    return np.asarray(kh, dtype=float), signals, keys
 
 
 def reference_rows(

@@ -22,7 +22,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from safe_exo_env import dynamics
+from safe_exo_env import dynamics, schedules
 from safe_exo_env import functional as F
 from safe_exo_env.config import ExoConfig, control_interface, parse_reset_options
 from safe_exo_env.errors import EnvConfigError, InvalidActionError, InvalidResetOptionError
@@ -94,6 +94,11 @@ class SafeExoVectorEnv(VectorEnv):
         self._near = True
         self._rows = np.zeros((3, m, n))
         self._kh = np.full(n, cfg.kh_range[0])
+        # A schedule's levels, their maps (built once) and each sub-env's place in it.
+        self._maps = None if cfg.kh_schedule is None else schedules.level_maps(cfg)
+        self._level = np.zeros(n, dtype=np.int64)
+        self._target = np.zeros(n, dtype=np.int64)
+        self._key = np.zeros(n, dtype=np.uint64)
         self._steps = np.zeros(n, dtype=np.int64)
         self._obs = np.zeros((n, cfg.obs_dim), dtype=np.float32)
         self._ep_cost = np.zeros(n)
@@ -133,7 +138,10 @@ class SafeExoVectorEnv(VectorEnv):
         :param x0: their initial states ``(len(idx), 2)``, or ``None`` (at rest).
         """
         cfg = self.cfg
-        kh, signals = F.draw_episodes([self._rngs[i] for i in idx], cfg, kh_opt)
+        kh, signals, keys = F.draw_episodes([self._rngs[i] for i in idx], cfg, kh_opt)
+        kh, level, phi, clear, rows = schedules.episode_maps(kh, cfg, self._maps)
+        if level is not None:
+            self._level[idx], self._target[idx], self._key[idx] = level, level, keys
         # Arrays handed out in an earlier info are never written: copy before editing.
         self._kh = self._kh.copy()
         self._kh[idx] = kh
@@ -143,7 +151,6 @@ class SafeExoVectorEnv(VectorEnv):
             F.reference_rows(signals, cfg, 0, self._table.shape[1], out=self._table)
         else:
             self._table[idx] = F.reference_rows(signals, cfg, 0, self._table.shape[1])
-        phi, clear, rows = dynamics.zoh_maps(kh, cfg)
         for mine, new in zip((*self._phi, *self._clears), (*phi, *clear), strict=True):
             mine[idx] = new
         self._rows[:, :, idx] = rows
@@ -210,6 +217,8 @@ class SafeExoVectorEnv(VectorEnv):
             raise ResetNeeded("call reset() before step()")
         cfg, ops = self.cfg, ARRAY
         a = self._as_actions(actions)
+        if self._maps is not None:
+            self._advance_kh()
         a, saturated = F.saturate(a, ops)
         u = cfg.u_max * a
         x1, x2 = self._x1, self._x2
@@ -252,6 +261,23 @@ class SafeExoVectorEnv(VectorEnv):
             c, force, rate, saturated, self._ep_cost, self._ep_viol, n1, n2, ref, self._kh, cfg, ops
         )
         return self._obs.copy(), r, terminated, truncated, info
+
+    def _advance_kh(self) -> None:
+        """Every sub-env's scheduled stiffness for the coming step (:func:`schedules.advance`);
+        the maps are gathered only when some level changes."""
+        maps = self._maps
+        level, self._target = schedules.advance(
+            self.cfg.kh_schedule,  # type: ignore[arg-type]
+            self._key,
+            self._steps,
+            self._level,
+            self._target,
+            len(maps.levels),  # type: ignore[union-attr]
+        )
+        if np.count_nonzero(level != self._level):
+            kh, phi, rows = maps.at(level)  # type: ignore[union-attr]
+            self._phi, self._rows, self._kh = tuple(phi), rows, kh  # new arrays
+        self._level = level
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One ``rgb_array`` frame per sub-env (see :meth:`SafeExoEnv.render`)."""
