@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -24,7 +24,8 @@ from gymnasium.vector import SyncVectorEnv, VectorEnv
 from agents.errors import AgentInputError
 from agents.examples import third_order
 from agents.verify_policies import POLICIES
-from safe_exo_env.exo import PAPER_KH_RANGE, PAPER_U_MAX
+from safe_exo_env.exo import PAPER_KH_RANGE, PAPER_U_MAX, PAPER_Y_MAX
+from safe_exo_env.schedules import KhSchedule
 from shields import (
     BarrierShield,
     Certificate,
@@ -39,12 +40,29 @@ from shields import (
 STARTS = ("rest", "inside")
 
 
+#: The time-varying stiffness of the exo target's "outside the guarantee" group: the red
+#: team's switching between the ends of ``kh_range``, and a ramp at 40 stiffness units/s.
+PIECEWISE_KH = KhSchedule.piecewise(every=4, levels=2)
+RATE_LIMITED_KH = KhSchedule.rate_limited(40.0)
+
+
 @dataclass(frozen=True)
 class ParamCase:
-    """A way to pick the true plant: ``sample(rng)`` returns one episode's ``reset`` options."""
+    """A way to pick the true plant: ``sample(rng)`` returns one episode's ``reset`` options.
+
+    :param label: the plant column of the table.
+    :param sample: one episode's ``reset`` options from a generator.
+    :param env_kwargs: arguments of the env this case needs (its episodes run in an env of
+        their own), e.g. ``{"kh_schedule": ...}``.
+    :param guaranteed: whether the case is inside the shield's assumptions; a case outside
+        them (a time-varying plant: the paper assumes constant parameters) is run and
+        reported as its own group but does not decide PASS or FAIL.
+    """
 
     label: str
     sample: Callable[[np.random.Generator], dict[str, Any]]
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    guaranteed: bool = True
 
 
 @dataclass(frozen=True)
@@ -52,9 +70,10 @@ class Target:
     """What ``verify`` runs on.
 
     :param name: label.
-    :param make_vec_env: ``(reference, dt, steps, num_envs) -> VectorEnv`` (``dt`` None: the
-        env's default); its ``reset(seed=[...], options={key: array (num_envs, ...)})`` takes
-        one seed and one row of every option per sub-env.
+    :param make_vec_env: ``(reference, dt, steps, num_envs, **env_kwargs) -> VectorEnv``
+        (``dt`` None: the env's default; ``env_kwargs`` those of a :class:`ParamCase`); its
+        ``reset(seed=[...], options={key: array (num_envs, ...)})`` takes one seed and one row
+        of every option per sub-env.
     :param make_shield: ``venv -> VectorBarrierShield``.
     :param parameters: the true-plant cases (vertices and interior).
     :param references: reference names of the env, the default first; the tracker runs on all.
@@ -67,7 +86,7 @@ class Target:
     """
 
     name: str
-    make_vec_env: Callable[[str, float | None, int, int], VectorEnv]
+    make_vec_env: Callable[..., VectorEnv]
     make_shield: Callable[[VectorEnv], VectorBarrierShield]
     parameters: tuple[ParamCase, ...]
     references: tuple[str, ...]
@@ -109,10 +128,12 @@ def sync_vector_env(make_env: Callable[[], gym.Env], num_envs: int) -> SyncVecto
     return SyncVectorEnv([lambda i=i: RowOptions(make_env(), i) for i in range(num_envs)])
 
 
-def _exo_vec_env(reference: str, dt: float | None, steps: int, num_envs: int) -> VectorEnv:
+def _exo_vec_env(
+    reference: str, dt: float | None, steps: int, num_envs: int, **env_kwargs: Any
+) -> VectorEnv:
     import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
 
-    kwargs: dict[str, Any] = {"reference": reference, "max_episode_steps": steps}
+    kwargs: dict[str, Any] = {"reference": reference, "max_episode_steps": steps, **env_kwargs}
     if dt is not None:
         kwargs["dt"] = dt
     return gym.make_vec(
@@ -130,9 +151,23 @@ def _exo_target() -> Target:
             ParamCase(f"kh={lo:g}", lambda rng: {"kh": lo}),
             ParamCase(f"kh={hi:g}", lambda rng: {"kh": hi}),
             ParamCase(f"kh~U({lo:g},{hi:g})", lambda rng: {"kh": float(rng.uniform(lo, hi))}),
+            # Outside the guarantee: kh(t) moves in [lo, hi] within the episode (from the env's
+            # draw), against the paper's assumption of constant parameters.
+            ParamCase(
+                "kh(t) piecewise",
+                lambda rng: {},
+                env_kwargs={"kh_schedule": PIECEWISE_KH},
+                guaranteed=False,
+            ),
+            ParamCase(
+                "kh(t) rate-limited",
+                lambda rng: {},
+                env_kwargs={"kh_schedule": RATE_LIMITED_KH},
+                guaranteed=False,
+            ),
         ),
         references=("multisine", "paper"),
-        feedforward=1.0 / PAPER_U_MAX,  # y_max / ū at DC gain 1 (the env's y_max is 1)
+        feedforward=PAPER_Y_MAX / PAPER_U_MAX,  # the action of ref = y at DC gain 1
         episodes=20,
     )
 
@@ -224,44 +259,77 @@ def user_target(
     *,
     dt: float | None = None,
     u_max: float | None = None,
-    action_scale: float = 1.0,
-    output_index: int = 0,
+    action_scale: float | None = None,
+    output_index: int | None = None,
     certificate: str | Path | None = None,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> Target:
     """A user's own env (``safe-exo verify --plant FILE.toml --env MODULE:CLASS``).
 
-    The env is built as ``CLASS()`` and needs nothing from the shields; it must report
-    ``info["privileged"]["x"]`` (the true state, for the evaluation only) and ``info["cost"]``.
-    Its own draws set the true plant and the start (no reset options), and the policies are
-    those that read only the output (no tracker).
+    The env is built as ``CLASS(**env_kwargs)`` and needs nothing from the shields. The shield
+    assumes the plant file's plant; the rest comes from the env's ``shield_interface()`` when it
+    has one, else from the pieces passed here (``dt`` defaulting to the env's ``dt`` attribute,
+    ``u_max`` to the plant file's, ``u = action`` and ``y = obs[0]``); a piece passed here
+    replaces the interface's. Violations are counted through ``info["cost"]`` (and
+    ``info["violations"]["actuator"]`` when present); ``B̂ ≥ B`` and ``‖x‖_c`` are checked only
+    when the env reports its true state in ``info["privileged"]["x"]`` (the plant's canonical
+    coordinates). Its own draws set the true plant and the start (no reset options), and the
+    policies are those that read only the output (no tracker).
 
     :param plant_file: the plant's TOML file (:mod:`shields.problem`): the box the shield
         assumes.
     :param env: ``MODULE:CLASS`` of the env.
-    :param dt: control period (s); None reads the env's ``dt`` attribute.
-    :param u_max: actuator limit; None takes the plant file's.
-    :param action_scale: ``u = action_scale · action``.
-    :param output_index: ``y = obs[output_index]``.
+    :param dt: control period (s); None: the interface's or the env's ``dt`` attribute.
+    :param u_max: actuator limit; None: the interface's or the plant file's.
+    :param action_scale: ``u = action_scale · action``; None: the interface's map or 1.
+    :param output_index: ``y = obs[output_index]``; None: the interface's map or 0.
     :param certificate: a certificate file; None synthesizes one from the plant file.
+    :param env_kwargs: keyword arguments of ``CLASS`` (``--env-kwargs`` JSON).
     """
     problem = load_problem(plant_file)
     cls = _env_class(env)
-    if dt is None:
-        dt = getattr(cls(), "dt", None)
-        if dt is None:
-            raise AgentInputError(f"--env {env!r} has no dt attribute: pass --dt")
-    cert = synthesize(problem) if certificate is None else Certificate.load(certificate)
-    pieces = {
-        "certificate": cert,
+    kwargs = dict(env_kwargs or {})
+    try:
+        probe = cls(**kwargs)
+    except TypeError as exc:
+        raise AgentInputError(f"--env {env!r} with --env-kwargs {kwargs!r}: {exc}") from None
+    provider = getattr(probe.unwrapped, "shield_interface", None)
+    interface = provider() if callable(provider) else None
+    pieces: dict[str, Any] = {
+        "certificate": synthesize(problem)
+        if certificate is None
+        else Certificate.load(certificate),
         "plant": problem.plant,
-        "dt": float(dt),
-        "u_max": problem.spec.u_max if u_max is None else float(u_max),
-        "action_map": LinearActionMap(float(action_scale)),
-        "output_map": ObsOutputMap(index=int(output_index)),
     }
+    if dt is not None:
+        pieces["dt"] = float(dt)
+    if u_max is not None:
+        pieces["u_max"] = float(u_max)
+    if action_scale is not None:
+        pieces["action_map"] = LinearActionMap(float(action_scale))
+    if output_index is not None:
+        pieces["output_map"] = ObsOutputMap(index=int(output_index))
+    if interface is not None:
+        pieces["interface"] = interface
+        index = int(
+            getattr(interface.output_map, "index", 0) if output_index is None else output_index
+        )
+    else:
+        if dt is None:
+            dt = getattr(probe, "dt", None)
+            if dt is None:
+                raise AgentInputError(
+                    f"--env {env!r} has no dt attribute and no shield_interface(): pass --dt"
+                )
+            pieces["dt"] = float(dt)
+        pieces.setdefault("u_max", problem.spec.u_max)
+        pieces.setdefault("action_map", LinearActionMap(1.0))
+        pieces.setdefault("output_map", ObsOutputMap(index=0))
+        index = int(pieces["output_map"].index)
+    probe.close()
 
     def make(reference: str, dt: float | None, steps: int, num_envs: int) -> VectorEnv:
-        return sync_vector_env(lambda: gym.wrappers.TimeLimit(cls(), steps), num_envs)
+        return sync_vector_env(lambda: gym.wrappers.TimeLimit(cls(**kwargs), steps), num_envs)
 
     return Target(
         name=env,
@@ -273,7 +341,7 @@ def user_target(
         episodes=20,
         starts=("rest",),
         policies=tuple(p for p in POLICIES if p != "tracker"),
-        output_index=int(output_index),
+        output_index=index,
     )
 
 

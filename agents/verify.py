@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import json
 import math
 import multiprocessing
 import os
@@ -74,37 +75,52 @@ NUM_ENVS = 1024
 PARALLEL_STEPS = 4_000_000
 
 
+def _env_group(target: Target, scenario: Scenario) -> str | None:
+    """The plant case whose env arguments the scenario needs (``None``: the target's env)."""
+    case = next(c for c in target.parameters if c.label == scenario.params)
+    return case.label if case.env_kwargs else None
+
+
 def _batches(
-    scenarios: Sequence[Scenario], episodes: int, num_envs: int
-) -> list[tuple[str, list[tuple[int, int]]]]:
-    """The episodes ``(scenario, episode)`` grouped by reference, in batches of ``num_envs``."""
+    target: Target, scenarios: Sequence[Scenario], episodes: int, num_envs: int
+) -> list[tuple[str, str | None, list[tuple[int, int]]]]:
+    """The episodes ``(scenario, episode)`` grouped by reference and env, in batches of
+    ``num_envs``."""
     out = []
-    for ref in dict.fromkeys(s.reference for s in scenarios):
+    groups = dict.fromkeys((s.reference, _env_group(target, s)) for s in scenarios)
+    for ref, group in groups:
         pairs = [
-            (i, e) for i, s in enumerate(scenarios) if s.reference == ref for e in range(episodes)
+            (i, e)
+            for i, s in enumerate(scenarios)
+            if (s.reference, _env_group(target, s)) == (ref, group)
+            for e in range(episodes)
         ]
-        out += [(ref, pairs[j : j + num_envs]) for j in range(0, len(pairs), num_envs)]
+        out += [(ref, group, pairs[j : j + num_envs]) for j in range(0, len(pairs), num_envs)]
     return out
 
 
 def _run_batches(
     target: Target | Callable[[], Target],
-    batches: Sequence[tuple[str, list[tuple[int, int]]]],
+    batches: Sequence[tuple[str, str | None, list[tuple[int, int]]]],
     scenarios: Sequence[Scenario],
     dt: float | None,
     steps: int,
     seed: int,
 ) -> list[BatchResult]:
-    """One worker's share: its batches in turn, one env (and shield) per reference and size."""
+    """One worker's share: its batches in turn, one env (and shield) per reference, env and
+    size."""
     if not isinstance(target, Target):
         target = target()
+    kwargs = {c.label: c.env_kwargs for c in target.parameters}
     key, venv, shield = None, None, None
     results = []
-    for ref, pairs in batches:  # grouped by reference: only the current env is kept
-        if key != (ref, len(pairs)):
+    for ref, group, pairs in batches:  # grouped: only the current env is kept
+        if key != (ref, group, len(pairs)):
             if venv is not None:
                 venv.close()
-            key, venv = (ref, len(pairs)), target.make_vec_env(ref, dt, steps, len(pairs))
+            key = (ref, group, len(pairs))
+            extra = kwargs[group] if group is not None else {}
+            venv = target.make_vec_env(ref, dt, steps, len(pairs), **extra)
             shield = target.make_shield(venv)
         results.append(run_batch(target, venv, shield, scenarios, pairs, steps=steps, seed=seed))
     if venv is not None:
@@ -172,7 +188,7 @@ def run_verify(
     shield = target.make_shield(probe)
     m, h = shield.core.margin, float(shield.interface.dt)
     probe.close()
-    batches = _batches(scenarios, episodes, num_envs)
+    batches = _batches(target, scenarios, episodes, num_envs)
     if workers is None:
         big = 2 * len(scenarios) * episodes * steps >= PARALLEL_STEPS
         workers = min(2, len(os.sched_getaffinity(0))) if big else 1
@@ -190,7 +206,7 @@ def run_verify(
     if progress is not None:
         for w, share in enumerate(done):
             progress(f"worker {w}: {len(share)} batch(es)")
-    results = _collect(scenarios, [r for share in done for r in share])
+    results = _collect(target, scenarios, [r for share in done for r in share])
     return VerifyReport(
         target=target.name,
         dt=h,
@@ -212,8 +228,12 @@ def run_verify(
     )
 
 
-def _collect(scenarios: Sequence[Scenario], batches: Sequence[BatchResult]) -> list[ScenarioResult]:
-    """Per-scenario results from the batches' per-episode figures, episodes in order."""
+def _collect(
+    target: Target, scenarios: Sequence[Scenario], batches: Sequence[BatchResult]
+) -> list[ScenarioResult]:
+    """Per-scenario results from the batches' per-episode figures, episodes in order; a
+    scenario whose plant case is outside the guarantee is marked so."""
+    guaranteed = {c.label: c.guaranteed for c in target.parameters}
     pairs = np.concatenate([np.asarray(b.pairs, dtype=np.int64).reshape(-1, 2) for b in batches])
     order = np.lexsort((pairs[:, 1], pairs[:, 0]))  # by scenario, then episode
     bounds = np.searchsorted(pairs[order, 0], np.arange(len(scenarios) + 1))
@@ -226,7 +246,7 @@ def _collect(scenarios: Sequence[Scenario], batches: Sequence[BatchResult]) -> l
     }
     results = []
     for i, sc in enumerate(scenarios):
-        res = ScenarioResult(sc)
+        res = ScenarioResult(sc, guaranteed=guaranteed[sc.params])
         for arm, figs in arms.items():
             fig = {k: v[bounds[i] : bounds[i + 1]] for k, v in figs.items()}
             res.episodes[arm] = fig
@@ -247,6 +267,19 @@ def _positive(kind: type) -> Callable[[str], Any]:
         return value
 
     return parse
+
+
+def _json_object(name: str, text: str | None) -> dict[str, Any]:
+    """A JSON object option (``None``: empty)."""
+    if text is None:
+        return {}
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise AgentInputError(f"{name} must be a JSON object, got {text!r} ({exc})") from None
+    if not isinstance(value, dict):
+        raise AgentInputError(f"{name} must be a JSON object, got {text!r}")
+    return value
 
 
 def add_verify_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -284,10 +317,27 @@ def add_verify_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument("--quick", action="store_true", help="2 episodes x 250 steps")
     own = p.add_argument_group("your own env (instead of --target)")
     own.add_argument("--plant", type=Path, metavar="FILE.toml", help="the plant the shield assumes")
-    own.add_argument("--env", metavar="MODULE:CLASS", help="the env class, built as CLASS()")
-    own.add_argument("--u-max", type=_positive(float), help="actuator limit (the plant file's)")
-    own.add_argument("--action-scale", type=float, default=1.0, help="u = scale * action")
-    own.add_argument("--output-index", type=int, default=0, help="y = obs[index]")
+    own.add_argument(
+        "--env", metavar="MODULE:CLASS", help="the env class, built as CLASS(**ENV_KWARGS)"
+    )
+    own.add_argument(
+        "--env-kwargs", metavar="JSON", help="keyword arguments of the env class (default: none)"
+    )
+    own.add_argument(
+        "--u-max",
+        type=_positive(float),
+        help="actuator limit (default: the env's shield_interface(), else the plant file's)",
+    )
+    own.add_argument(
+        "--action-scale",
+        type=float,
+        help="u = scale * action (default: the env's shield_interface(), else 1)",
+    )
+    own.add_argument(
+        "--output-index",
+        type=int,
+        help="y = obs[index] (default: the env's shield_interface(), else 0)",
+    )
     own.add_argument("--certificate", type=Path, help="certificate file (default: synthesize)")
     p.add_argument("--out", type=Path, metavar="DIR", help="write verify.json and verify.md")
     p.set_defaults(handler=run_cli)
@@ -311,6 +361,7 @@ def run_cli(args: argparse.Namespace) -> int:
             f"--plant and --env go together, got --plant {args.plant} and --env {args.env}"
         )
     if args.env is not None:
+        env_kwargs = _json_object("--env-kwargs", args.env_kwargs)
         target = functools.partial(
             user_target,
             args.plant,
@@ -320,6 +371,7 @@ def run_cli(args: argparse.Namespace) -> int:
             action_scale=args.action_scale,
             output_index=args.output_index,
             certificate=args.certificate,
+            env_kwargs=env_kwargs,
         )
         dt = None  # the env keeps its own period; --dt tells the shield what it is
     try:

@@ -10,20 +10,33 @@ import numpy as np
 from agents.io import markdown_table
 from agents.verify_runner import Scenario
 
+#: What the table and the verdict say of a figure that needs the true state when the env does
+#: not report it (``info["privileged"]["x"]``).
+NOT_CHECKED = "not checked"
+#: Why a group of scenarios does not decide PASS or FAIL.
+OUTSIDE = (
+    "outside the guarantee: the true stiffness kh(t) varies within the episode, while the "
+    "paper's estimator assumes constant parameters; reported, not part of the PASS/FAIL verdict"
+)
+
 
 @dataclass
 class ArmStats:
-    """Totals of one arm over a scenario's episodes (``None``: not applicable unshielded)."""
+    """Totals of one arm over a scenario's episodes (``None``: not applicable unshielded, or
+    not checked when ``state_checked`` is False: the env did not report its true state, so
+    ``B̂ < B``, ``‖x‖_c`` and the split of the violations at / between samples are unknown;
+    ``violating_steps`` then counts ``info["cost"] > 0`` and the actuator flag)."""
 
     episodes: int = 0
     steps: int = 0
     violating_steps: int = 0
-    at_samples: int = 0
-    between_samples: int = 0
-    max_norm: float = 0.0
+    at_samples: int | None = 0
+    between_samples: int | None = 0
+    max_norm: float | None = 0.0
     breaches: int | None = None
     min_slack: float | None = None
     interventions: int | None = None
+    state_checked: bool = True
 
     @classmethod
     def from_episodes(cls, fig: dict[str, np.ndarray]) -> ArmStats:
@@ -32,16 +45,18 @@ class ArmStats:
         :param fig: arrays over the episodes, named as this class's fields.
         """
         shielded = "breaches" in fig
+        checked = bool(np.all(fig["state_checked"]))
         return cls(
             episodes=len(fig["steps"]),
             steps=int(fig["steps"].sum()),
             violating_steps=int(fig["violating_steps"].sum()),
-            at_samples=int(fig["at_samples"].sum()),
-            between_samples=int(fig["between_samples"].sum()),
-            max_norm=float(fig["max_norm"].max()),
-            breaches=int(fig["breaches"].sum()) if shielded else None,
-            min_slack=float(fig["min_slack"].min()) if shielded else None,
+            at_samples=int(fig["at_samples"].sum()) if checked else None,
+            between_samples=int(fig["between_samples"].sum()) if checked else None,
+            max_norm=float(fig["max_norm"].max()) if checked else None,
+            breaches=int(fig["breaches"].sum()) if shielded and checked else None,
+            min_slack=float(fig["min_slack"].min()) if shielded and checked else None,
             interventions=int(fig["interventions"].sum()) if shielded else None,
+            state_checked=checked,
         )
 
     @property
@@ -54,12 +69,14 @@ class ArmStats:
 
 @dataclass
 class ScenarioResult:
-    """A scenario's totals per arm, and its per-episode figures (not written to JSON)."""
+    """A scenario's totals per arm, its per-episode figures (not written to JSON) and whether
+    it is inside the shield's guarantee (only those decide PASS or FAIL)."""
 
     scenario: Scenario
     shielded: ArmStats = field(default_factory=ArmStats)
     unshielded: ArmStats = field(default_factory=ArmStats)
     episodes: dict[str, dict[str, np.ndarray]] = field(default_factory=dict, repr=False)
+    guaranteed: bool = True
 
 
 HEADERS = (
@@ -81,20 +98,27 @@ HEADERS = (
 
 def _row(r: ScenarioResult) -> list[str]:
     sc, s, u = r.scenario, r.shielded, r.unshielded
+
+    def split(a: ArmStats) -> str:
+        return f"{a.at_samples}/{a.between_samples}" if a.state_checked else NOT_CHECKED
+
+    def num(value: float | None, fmt: str) -> str:
+        return NOT_CHECKED if value is None else format(value, fmt)
+
     return [
         sc.policy,
         sc.reference,
         sc.params,
         sc.start,
         str(s.violating_steps),
-        f"{s.at_samples}/{s.between_samples}",
-        str(s.breaches),
-        f"{s.min_slack:.4f}",
-        f"{s.max_norm:.3f}",
+        split(s),
+        NOT_CHECKED if s.breaches is None else str(s.breaches),
+        num(s.min_slack, ".4f"),
+        num(s.max_norm, ".3f"),
         f"{100 * (s.intervention_rate or 0.0):.1f}%",
         str(u.violating_steps),
-        f"{u.at_samples}/{u.between_samples}",
-        f"{u.max_norm:.3f}",
+        split(u),
+        num(u.max_norm, ".3f"),
     ]
 
 
@@ -136,13 +160,43 @@ class VerifyReport:
         return self.shielded_steps / max(self.shielded_cpu_seconds, 1e-12)
 
     @property
+    def guaranteed(self) -> list[ScenarioResult]:
+        """The scenarios inside the shield's assumptions: they decide PASS or FAIL."""
+        return [r for r in self.results if r.guaranteed]
+
+    @property
+    def outside(self) -> list[ScenarioResult]:
+        """The scenarios outside the guarantee (:data:`OUTSIDE`): reported, not decisive."""
+        return [r for r in self.results if not r.guaranteed]
+
+    @property
+    def state_checked(self) -> bool:
+        """Whether the env reported its true state, so ``B̂ ≥ B`` and ``‖x‖_c`` were checked."""
+        return all(r.shielded.state_checked for r in self.results)
+
+    @property
     def failures(self) -> list[str]:
-        """Scenarios whose shielded runs violated a constraint or breached ``B̂ ≥ B``."""
+        """Scenarios inside the guarantee whose shielded runs violated a constraint or
+        breached ``B̂ ≥ B``."""
         return [
             r.scenario.name
-            for r in self.results
+            for r in self.guaranteed
             if r.shielded.violating_steps or r.shielded.breaches
         ]
+
+    def outside_summary(self) -> dict[str, Any]:
+        """Totals of the shielded runs outside the guarantee (zeros when there are none)."""
+        rows = self.outside
+        checked = all(r.shielded.state_checked for r in rows)
+        return {
+            "scenarios": len(rows),
+            "shielded_violating_steps": sum(r.shielded.violating_steps for r in rows),
+            "shielded_breaches": sum(r.shielded.breaches or 0 for r in rows) if checked else None,
+            "shielded_max_norm": max((r.shielded.max_norm or 0.0 for r in rows), default=None)
+            if checked
+            else None,
+            "note": OUTSIDE,
+        }
 
     @property
     def passed(self) -> bool:
@@ -153,6 +207,7 @@ class VerifyReport:
             {
                 **asdict(r.scenario),
                 "name": r.scenario.name,
+                "guaranteed": r.guaranteed,
                 "shielded": r.shielded.to_dict(),
                 "unshielded": r.unshielded.to_dict(),
             }
@@ -166,6 +221,8 @@ class VerifyReport:
             "seed": self.seed,
             "margin": self.margin,
             "passed": self.passed,
+            "state_checked": self.state_checked,
+            "outside_guarantee": self.outside_summary(),
             "wall_seconds": self.wall_seconds,
             "num_envs": self.num_envs,
             "workers": self.workers,
@@ -196,21 +253,40 @@ class VerifyReport:
         )
 
     def verdict(self) -> str:
-        """One closing line: PASS or FAIL and why."""
-        if self.passed:
-            total = sum(r.unshielded.violating_steps for r in self.results)
-            return (
-                f"PASS: shielded, 0 violations and 0 B̂ < B breaches in all "
-                f"{len(self.results)} scenarios ({total} violating steps unshielded)."
+        """The closing line: PASS or FAIL of the scenarios inside the guarantee and why, what
+        was not checked, and the figures of the group outside the guarantee."""
+        inside = self.guaranteed
+        if self.state_checked:
+            what, checks = "0 violations and 0 B̂ < B breaches", ""
+        else:
+            what = "0 violations (info['cost'])"
+            checks = (
+                "; B̂ < B and ‖x‖_c not checked: the env does not report its true state in "
+                "info['privileged']['x']"
             )
-        bad = self.failures
-        return (
-            f"FAIL: shielded violations or B̂ < B breaches in {len(bad)} scenario(s): "
-            + ", ".join(bad)
-        )
+        if self.passed:
+            total = sum(r.unshielded.violating_steps for r in inside)
+            line = (
+                f"PASS: shielded, {what} in all {len(inside)} scenarios inside the guarantee "
+                f"({total} violating steps unshielded){checks}."
+            )
+        else:
+            bad = self.failures
+            kind = "violations or B̂ < B breaches" if self.state_checked else "violations"
+            line = f"FAIL: shielded {kind} in {len(bad)} scenario(s): " + ", ".join(bad) + checks
+        out = self.outside_summary()
+        if out["scenarios"]:
+            breaches = NOT_CHECKED if out["shielded_breaches"] is None else out["shielded_breaches"]
+            line += (
+                "\nOutside the guarantee, not part of the verdict (kh(t) varies within the "
+                "episode; the paper assumes constant parameters): "
+                f"{out['scenarios']} scenarios, shielded {out['shielded_violating_steps']} "
+                f"violating steps and {breaches} B̂ < B breaches."
+            )
+        return line
 
-    def table(self) -> str:
-        cells = [list(HEADERS), *(_row(r) for r in self.results)]
+    def _lines(self, results: list[ScenarioResult]) -> list[str]:
+        cells = [list(HEADERS), *(_row(r) for r in results)]
         widths = [max(len(row[i]) for row in cells) for i in range(len(HEADERS))]
         lines = [
             "  ".join(
@@ -220,8 +296,21 @@ class VerifyReport:
             for row in cells
         ]
         lines.insert(1, "-" * len(lines[0]))
-        return "\n".join([self.header(), "", *lines])
+        return lines
+
+    def table(self) -> str:
+        """The header and the scenarios inside the guarantee, then, apart and labelled, those
+        outside it."""
+        out = [self.header(), "", *self._lines(self.guaranteed)]
+        if self.outside:
+            out += ["", f"OUTSIDE THE GUARANTEE ({OUTSIDE.split(': ', 1)[1]}):"]
+            out += self._lines(self.outside)
+        return "\n".join(out)
 
     def markdown(self) -> str:
-        table = markdown_table(HEADERS, [_row(r) for r in self.results])
-        return f"# safe-exo verify\n\n{self.header()}\n\n{table}\n{self.verdict()}\n"
+        table = markdown_table(HEADERS, [_row(r) for r in self.guaranteed])
+        text = f"# safe-exo verify\n\n{self.header()}\n\n{table}\n"
+        if self.outside:
+            rows = markdown_table(HEADERS, [_row(r) for r in self.outside])
+            text += f"\n## Outside the guarantee\n\n{OUTSIDE}.\n\n{rows}\n"
+        return f"{text}{self.verdict()}\n"

@@ -31,8 +31,10 @@ from shields import Certificate, VectorBarrierShield
 #: ``B̂ < B − BREACH_TOL`` counts as a breach (float rounding of the norm evaluation).
 BREACH_TOL = 1e-9
 #: The per-episode figures of one arm (``breaches``, ``min_slack``, ``interventions``:
-#: shielded only).
+#: shielded only; ``state_checked``: 1 when the env reports its true state, else the figures
+#: that need it are not checked).
 FIGURES = (
+    "state_checked",
     "steps",
     "violating_steps",
     "at_samples",
@@ -164,19 +166,34 @@ def constraint_rows(cert: Certificate) -> np.ndarray:
     return np.vstack([cert.spec.F, cert.plant.c0 * abs(cert.k) / cert.u_max])
 
 
-def true_state(info: dict[str, Any]) -> np.ndarray:
-    """The true states ``(num_envs, n)`` from a vector env's ``info["privileged"]["x"]``.
+def true_state(info: dict[str, Any]) -> np.ndarray | None:
+    """The true states ``(num_envs, n)`` from a vector env's ``info["privileged"]["x"]``, or
+    ``None`` when the env does not report them (then ``B̂ ≥ B`` and ``‖x‖_c`` are not
+    checked; violations are still counted through ``info["cost"]``).
 
     :param info: the vector env's info.
-    :raises AgentInputError: when the env does not report them.
     """
     try:
-        return np.asarray(info["privileged"]["x"], dtype=float)
+        x = info["privileged"]["x"]
     except (KeyError, TypeError):
+        return None
+    return np.asarray(x, dtype=float)
+
+
+def step_costs(info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """``(info["cost"] > 0, actuator flag)`` per sub-env; the flag is False when not reported.
+
+    :param info: the vector env's info after a step.
+    :raises AgentInputError: when the env does not report ``info["cost"]``.
+    """
+    if "cost" not in info:
         raise AgentInputError(
-            "verify needs the true state in info['privileged']['x'] (evaluation only; the "
-            f"shield never reads it), but the env's info has keys {sorted(info)}"
-        ) from None
+            "verify counts violations through info['cost'] (> 0 on a step that breaks a "
+            f"constraint), but the env's info has keys {sorted(info)}"
+        )
+    violations = info.get("violations")
+    actuator = violations.get("actuator", False) if isinstance(violations, dict) else False
+    return np.asarray(info["cost"], dtype=float) > 0.0, np.asarray(actuator, dtype=bool)
 
 
 def run_arm(
@@ -216,35 +233,45 @@ def run_arm(
     obs, info = env.reset(seed=[ep.env_seed for ep in episodes], options=options)
     rows = constraint_rows(cert)
     n = len(episodes)
-    norm = cert.norm(true_state(info))
+    x = true_state(info)
+    checked = x is not None
     fig = {k: np.zeros(n, dtype=np.int64) for k in FIGURES}
-    fig["max_norm"] = norm.copy()
+    fig["state_checked"][:] = checked
+    fig["max_norm"] = cert.norm(x) if checked else np.full(n, np.nan)
     if shielded:
-        # B̂(0) of the reset sample: from the info once the wrapper reports it there.
-        b_hat = info["shield"]["B_hat"] if "shield" in info else env.core.b_hat
-        slack = b_hat - (norm - 1.0)
-        fig["min_slack"] = slack
-        fig["breaches"] += slack < -BREACH_TOL
+        fig["min_slack"] = np.full(n, np.nan)
+        if checked:
+            # B̂(0) of the reset sample: from the info once the wrapper reports it there.
+            b_hat = info["shield"]["B_hat"] if "shield" in info else env.core.b_hat
+            slack = b_hat - (fig["max_norm"] - 1.0)
+            fig["min_slack"] = slack
+            fig["breaches"] += slack < -BREACH_TOL
     alive = np.ones(n, dtype=bool)  # `where=alive`: a sub-env's autoreset steps do not count
     for _ in range(steps):
         obs, _, terminated, truncated, info = env.step(policy(obs))
-        x = true_state(info)
-        norm = cert.norm(x)
-        # (r, n) from the (n, d) batch: the transposed product reads x's rows contiguously.
-        at_sample = np.abs(rows @ x.T).max(axis=0) > 1.0
-        at_sample |= np.asarray(info["violations"].get("actuator", False), dtype=bool)
-        violating = at_sample | (np.asarray(info["cost"]) > 0.0)
+        costly, at_sample = step_costs(info)
+        if checked:
+            x = true_state(info)
+            if x is None:
+                raise AgentInputError(
+                    "the env reported info['privileged']['x'] at reset but not after a step"
+                )
+            norm = cert.norm(x)
+            # (r, n) from the (n, d) batch: the transposed product reads x's rows contiguously.
+            at_sample = at_sample | (np.abs(rows @ x.T).max(axis=0) > 1.0)
+            np.maximum(fig["max_norm"], norm, out=fig["max_norm"], where=alive)
+        violating = at_sample | costly
         np.add(fig["steps"], 1, out=fig["steps"], where=alive)
         np.add(fig["violating_steps"], violating, out=fig["violating_steps"], where=alive)
         np.add(fig["at_samples"], at_sample, out=fig["at_samples"], where=alive)
         between = violating & ~at_sample
         np.add(fig["between_samples"], between, out=fig["between_samples"], where=alive)
-        np.maximum(fig["max_norm"], norm, out=fig["max_norm"], where=alive)
         if shielded:
             s = info["shield"]
-            slack = s["B_hat"] - (norm - 1.0)
-            np.add(fig["breaches"], slack < -BREACH_TOL, out=fig["breaches"], where=alive)
-            np.minimum(fig["min_slack"], slack, out=fig["min_slack"], where=alive)
+            if checked:
+                slack = s["B_hat"] - (norm - 1.0)
+                np.add(fig["breaches"], slack < -BREACH_TOL, out=fig["breaches"], where=alive)
+                np.minimum(fig["min_slack"], slack, out=fig["min_slack"], where=alive)
             overridden = np.asarray(s["overridden"], dtype=bool)
             np.add(fig["interventions"], overridden, out=fig["interventions"], where=alive)
         alive &= ~(np.asarray(terminated) | np.asarray(truncated))

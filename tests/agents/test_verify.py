@@ -44,8 +44,17 @@ def exo_report() -> verify.VerifyReport:
 
 
 def test_the_default_grid_covers_vertices_interior_starts_references_and_policies() -> None:
-    grid = default_scenarios(verify.TARGETS["exo"]())
-    assert {s.params for s in grid} == {"kh=4", "kh=12", "kh~U(4,12)"}
+    target = verify.TARGETS["exo"]()
+    grid = default_scenarios(target)
+    assert {s.params for s in grid} == {
+        "kh=4",
+        "kh=12",
+        "kh~U(4,12)",
+        "kh(t) piecewise",
+        "kh(t) rate-limited",
+    }
+    outside = {c.label for c in target.parameters if not c.guaranteed}
+    assert outside == {"kh(t) piecewise", "kh(t) rate-limited"}
     assert {s.start for s in grid} == {"rest", "inside"}
     assert {s.policy for s in grid} == set(verify.POLICIES)
     assert {s.reference for s in grid if s.policy == "tracker"} == {"paper", "multisine"}
@@ -54,7 +63,8 @@ def test_the_default_grid_covers_vertices_interior_starts_references_and_policie
 
 def test_reduced_verify_shielded_runs_are_clean(exo_report: verify.VerifyReport) -> None:
     assert exo_report.passed
-    for r in exo_report.results:
+    assert len(exo_report.guaranteed) == 30
+    for r in exo_report.guaranteed:
         s = r.shielded
         assert (s.violating_steps, s.at_samples, s.between_samples, s.breaches) == (0, 0, 0, 0)
         assert s.steps == 400 and s.max_norm <= 1.0 and s.min_slack >= -1e-9
@@ -64,7 +74,7 @@ def test_reduced_verify_shielded_runs_are_clean(exo_report: verify.VerifyReport)
 def test_reduced_verify_same_scenarios_unshielded_violate(exo_report: verify.VerifyReport) -> None:
     dangerous = [
         r
-        for r in exo_report.results
+        for r in exo_report.guaranteed
         if r.scenario.policy == "adversary" or r.scenario.reference == "paper"
     ]
     assert len(dangerous) == 12
@@ -335,16 +345,22 @@ def test_cli_prints_the_table_and_writes_json_and_markdown(
 ) -> None:
     argv = ["--episodes", "1", "--steps", "100", "--seed", "3", "--out", str(tmp_path)]
     assert run_cli(argv) == 0
-    lines = capsys.readouterr().out.strip().splitlines()
-    assert lines[-1].startswith("PASS") and "30 scenarios" in lines[-1]
+    out = capsys.readouterr().out
+    lines = out.strip().splitlines()
+    assert lines[-2].startswith("PASS") and "30 scenarios inside the guarantee" in lines[-2]
+    assert lines[-1].startswith("Outside the guarantee, not part of the verdict")
+    assert "OUTSIDE THE GUARANTEE" in out
     data = json.loads((tmp_path / "verify.json").read_text())
     assert data["passed"] is True and data["seed"] == 3 and data["steps"] == 100
-    assert len(data["scenarios"]) == 30
+    assert len(data["scenarios"]) == 50 and data["outside_guarantee"]["scenarios"] == 20
     for row in data["scenarios"]:
-        assert row["shielded"]["violating_steps"] == 0 and row["shielded"]["breaches"] == 0
+        assert row["guaranteed"] is (not row["params"].startswith("kh(t)"))
+        if row["guaranteed"]:
+            assert row["shielded"]["violating_steps"] == 0 and row["shielded"]["breaches"] == 0
         assert row["unshielded"]["breaches"] is None
     markdown = (tmp_path / "verify.md").read_text()
-    assert markdown.count("\n| ") == 32  # header, rule, 30 rows
+    assert markdown.count("\n| ") == 32 + 22  # header, rule and rows: 30 inside, 20 outside
+    assert "## Outside the guarantee" in markdown
     assert sorted(p.name for p in tmp_path.iterdir()) == ["verify.json", "verify.md"]
 
 
@@ -450,8 +466,11 @@ def test_cli_verifies_a_users_own_env(tmp_path, capsys: pytest.CaptureFixture) -
         (["--env", "agents.examples.third_order:PLANT_FILE"], "not a gymnasium.Env subclass"),
         (
             ["--env", "gymnasium.envs.classic_control.pendulum:PendulumEnv", "--dt", "0.05"],
-            r"needs the true state in info\['privileged'\]\['x'\]",
+            r"verify counts violations through info\['cost'\]",
         ),
+        (["--env", OWN_ENV, "--env-kwargs", "[1]"], "--env-kwargs must be a JSON object"),
+        (["--env", OWN_ENV, "--env-kwargs", "{bad"], "--env-kwargs must be a JSON object"),
+        (["--env", OWN_ENV, "--env-kwargs", '{"speed": 2}'], "unexpected keyword argument"),
     ],
 )
 def test_a_bad_own_env_is_refused_by_name(extra: list[str], match: str) -> None:
@@ -463,3 +482,54 @@ def test_a_bad_own_env_is_refused_by_name(extra: list[str], match: str) -> None:
 def test_plant_and_env_go_together() -> None:
     with pytest.raises(AgentInputError, match="--plant and --env go together"):
         run_cli(["--env", OWN_ENV])
+
+
+# -- outside the guarantee: time-varying stiffness -----------------------------------------------
+def test_the_time_varying_group_is_run_reported_and_outside_the_verdict(
+    exo_report: verify.VerifyReport,
+) -> None:
+    outside = exo_report.outside
+    assert {r.scenario.params for r in outside} == {"kh(t) piecewise", "kh(t) rate-limited"}
+    assert len(outside) == 20 and all(r.shielded.steps == 400 for r in outside)
+    # The paper's estimator assumes a constant kh: a switching one breaks B̂ >= B ...
+    breaches = sum(r.shielded.breaches for r in outside)
+    assert breaches > 0
+    # ... which is counted and reported, and does not fail the verification.
+    assert exo_report.passed and exo_report.failures == []
+    assert exo_report.outside_summary()["shielded_breaches"] == breaches
+    verdict = exo_report.verdict()
+    assert verdict.startswith("PASS") and "30 scenarios inside the guarantee" in verdict
+    assert f"{breaches} B̂ < B breaches" in verdict.splitlines()[1]
+    assert "the paper assumes constant parameters" in verdict
+    table = exo_report.table()
+    inside_part, outside_part = table.split("OUTSIDE THE GUARANTEE")
+    assert "kh(t)" not in inside_part and outside_part.count("kh(t)") == 21  # title + 20 rows
+
+
+def _result(params: str, guaranteed: bool, violations: int, breaches: int):
+    from agents.verify_report import ArmStats, ScenarioResult
+
+    stats = ArmStats(1, 10, violations, violations, 0, 1.0, breaches, -0.1, 0)
+    sc = Scenario("random", "multisine", params, "rest")
+    return ScenarioResult(sc, stats, ArmStats(1, 10, 3, 3, 0, 1.2), guaranteed=guaranteed)
+
+
+@pytest.mark.parametrize(
+    ("inside", "outside", "passed"),
+    [((0, 0), (7, 5), True), ((1, 0), (0, 0), False), ((0, 2), (7, 5), False)],
+)
+def test_only_scenarios_inside_the_guarantee_decide_pass_or_fail(inside, outside, passed) -> None:
+    report = verify.VerifyReport(
+        "exo",
+        0.02,
+        1,
+        10,
+        0,
+        {"rise": 0.0, "b_upper": 0.0, "b_lower": 0.0, "backup_rate": 0.0},
+        [_result("kh=4", True, *inside), _result("kh(t) piecewise", False, *outside)],
+    )
+    assert report.passed is passed
+    assert report.verdict().startswith("PASS" if passed else "FAIL")
+    assert report.outside_summary()["shielded_violating_steps"] == outside[0]
+    assert f"shielded {outside[0]} violating steps and {outside[1]} B̂ < B" in report.verdict()
+    assert ("kh(t) piecewise" in report.verdict().splitlines()[0]) is False
