@@ -533,3 +533,143 @@ def test_only_scenarios_inside_the_guarantee_decide_pass_or_fail(inside, outside
     assert report.outside_summary()["shielded_violating_steps"] == outside[0]
     assert f"shielded {outside[0]} violating steps and {outside[1]} B̂ < B" in report.verdict()
     assert ("kh(t) piecewise" in report.verdict().splitlines()[0]) is False
+
+
+# -- a user's own env, written the way a user would ---------------------------------------------
+USER_ENV = '''
+"""A user's plain Gymnasium env of the third-order plant: nothing from the shields."""
+import gymnasium as gym
+import numpy as np
+from scipy.linalg import expm
+
+
+class UserEnv(gym.Env):
+    dt = 0.02
+
+    def __init__(self, report_state=False, y_limit=2.0):
+        self.report_state, self.y_limit = report_state, y_limit
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+
+    def obs(self, u):
+        return np.array([self.x[0], u], np.float32)
+
+    def info(self, cost):
+        info = {"cost": cost}
+        if self.report_state:
+            info["privileged"] = {"x": self.x.copy()}
+        return info
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        a = self.np_random.uniform([6.0, 11.0, 5.0], [7.0, 12.0, 6.0])
+        M = np.zeros((4, 4))
+        M[:3, 0], M[0, 1], M[1, 2], M[2, 3] = -a, 1.0, 1.0, self.np_random.uniform(10.0, 14.0)
+        self.E = [expm(M * self.dt * m / 10)[:3] for m in range(1, 11)]
+        self.x = np.zeros(3)
+        return self.obs(0.0), self.info(0.0)
+
+    def step(self, action):
+        act = float(np.asarray(action).reshape(-1)[0])
+        u = max(-1.0, min(1.0, act))
+        xs = [E @ np.append(self.x, u) for E in self.E]
+        # |ydot| <= 36 (the TOML's F row), |y| <= y_limit, |u| <= 1.
+        bad = any(abs(x[1] / 36 - x[0] / 6) > 1 or abs(x[0]) > self.y_limit for x in xs)
+        self.x = xs[-1]
+        cost = float(bad or abs(act) > 1.0)
+        return self.obs(u), 0.0, False, False, self.info(cost)
+
+
+class InterfaceEnv(UserEnv):
+    """Declares what a shield may assume; observes [u, y] (y at index 1)."""
+
+    def obs(self, u):
+        return np.array([u, self.x[0]], np.float32)
+
+    def shield_interface(self):
+        from agents.examples.third_order import PLANT_FILE
+        from shields import ControlInterface, LinearActionMap, ObsOutputMap, load_problem
+
+        return ControlInterface(
+            plant=load_problem(PLANT_FILE).plant,
+            dt=self.dt,
+            u_max=1.0,
+            action_map=LinearActionMap(1.0),
+            output_map=ObsOutputMap(index=1),
+        )
+'''
+
+
+@pytest.fixture
+def user_module(tmp_path, monkeypatch: pytest.MonkeyPatch) -> str:
+    (tmp_path / "my_user_env.py").write_text(USER_ENV)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    return "my_user_env"
+
+
+def verify_user_env(tmp_path, cls: str, *extra: str) -> tuple[int, dict, list[str]]:
+    from agents.examples.third_order import CERTIFICATE_FILE
+
+    out = tmp_path / "out"
+    argv = ["--plant", str(PLANT_FILE), "--env", cls, "--certificate", str(CERTIFICATE_FILE)]
+    argv += ["--episodes", "2", "--steps", "150", "--out", str(out), *extra]
+    code = run_cli(argv)
+    data = json.loads((out / "verify.json").read_text())
+    return code, data, (out / "verify.md").read_text().strip().splitlines()
+
+
+def test_verify_a_plain_users_env_without_its_true_state(
+    tmp_path, user_module: str, capsys: pytest.CaptureFixture
+) -> None:
+    code, data, md = verify_user_env(tmp_path, f"{user_module}:UserEnv")
+    verdict = capsys.readouterr().out.strip().splitlines()[-1]
+    assert code == 0 and verdict.startswith("PASS") and verdict == md[-1]
+    assert "B̂ < B and ‖x‖_c not checked" in verdict and "0 B̂ < B breaches" not in verdict
+    assert data["state_checked"] is False and data["dt"] == 0.02
+    rows = {row["policy"]: row for row in data["scenarios"]}
+    assert set(rows) == {"random", "bang-bang", "adversary"}
+    for row in rows.values():
+        s = row["shielded"]
+        assert s["violating_steps"] == 0 and s["steps"] == 300
+        assert (s["breaches"], s["max_norm"], s["min_slack"]) == (None, None, None)
+    assert rows["adversary"]["shielded"]["interventions"] > 0
+    assert any("not checked" in line for line in md if line.startswith("| adversary"))
+
+
+def test_verify_a_users_env_that_reports_its_true_state(tmp_path, user_module: str) -> None:
+    code, data, md = verify_user_env(
+        tmp_path, f"{user_module}:UserEnv", "--env-kwargs", '{"report_state": true}'
+    )
+    assert code == 0 and data["state_checked"] is True
+    assert md[-1].startswith("PASS") and "0 B̂ < B breaches" in md[-1]
+    for row in data["scenarios"]:
+        s = row["shielded"]
+        assert s["violating_steps"] == 0 and s["breaches"] == 0 and s["max_norm"] <= 1.0
+    adversary = next(r for r in data["scenarios"] if r["policy"] == "adversary")
+    assert adversary["unshielded"]["max_norm"] > 1.0
+
+
+def test_verify_a_users_env_configured_from_its_shield_interface(
+    tmp_path, user_module: str
+) -> None:
+    # The output is at index 1 of the observation: only the env's interface says so.
+    code, data, _ = verify_user_env(
+        tmp_path, f"{user_module}:InterfaceEnv", "--env-kwargs", '{"report_state": true}'
+    )
+    assert code == 0
+    for row in data["scenarios"]:
+        assert row["shielded"]["violating_steps"] == 0 and row["shielded"]["breaches"] == 0
+    assert sum(r["shielded"]["interventions"] for r in data["scenarios"]) > 0
+
+
+def test_a_shielded_violation_without_the_true_state_fails(tmp_path, user_module: str) -> None:
+    # The env checks |y| <= 0.05, a limit the certificate (|y| <= 2) does not cover.
+    code, data, md = verify_user_env(
+        tmp_path, f"{user_module}:UserEnv", "--env-kwargs", '{"y_limit": 0.05}'
+    )
+    assert code == 1 and data["passed"] is False and md[-1].startswith("FAIL")
+    assert "not checked" in md[-1]
+    # Counted through info["cost"]: the policies push |y| past 0.05 in either arm.
+    for row in data["scenarios"]:
+        assert row["shielded"]["violating_steps"] > 0 and row["unshielded"]["violating_steps"] > 0
+        assert row["shielded"]["breaches"] is None
