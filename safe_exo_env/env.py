@@ -100,6 +100,24 @@ class SafeExoEnv(gym.Env):
     At rest, `x = 0`, unless `reset(options={"state": x0})` gives the true canonical state.
     `kh` is uniform in `kh_range` unless fixed by the `kh` argument or `options={"kh": kh}`.
 
+    ## Time-varying stiffness (outside the guarantee)
+
+    The paper's estimator, hence the shield's guarantee, assumes that the parameters are
+    constant. A human's stiffness changes within a movement (co-contraction): with
+    `kh_schedule` the true `kh` moves inside `kh_range` during the episode
+    (:mod:`safe_exo_env.schedules`), so that this case can be measured. `kh` is held over each
+    control period and takes evenly spaced levels of `kh_range` (the exact ZOH maps of every
+    level are built when the env is made):
+
+    * `KhSchedule.piecewise(every=M, levels=L)` (or `{"kind": "piecewise", "every": M}`): every
+      `M` steps a level drawn uniformly among `L` (default 2: the ends of `kh_range`);
+    * `KhSchedule.rate_limited(rate)` (or `{"kind": "rate-limited", "rate": rate}`): ramps
+      between random targets, `|kh(t_{k+1}) - kh(t_k)| / dt <= rate` (levels `<= rate dt` apart).
+
+    The episode starts at the level nearest to the drawn `kh` (or `options={"kh": kh}`); the
+    draws come from the env's generator, so the vector env gives the same schedules.
+    `info["privileged"]["kh"]` is the stiffness over the last step (at reset: the first).
+
     ## Episode End
 
     No termination by default (`terminate_on_violation=True` ends the episode at the first step
@@ -115,14 +133,28 @@ class SafeExoEnv(gym.Env):
 
     ## Arguments
 
-    `render_mode` (`None` or `"rgb_array"`), `me=1`, `be=12`, `kh_range=(4, 12)`, `kh=None`
-    (fixed true stiffness), `u_max=1.2`, `y_max=1`, `ydot_max=12`, `dt=0.02`,
-    `substeps=None` (`M`, automatic), `reference="multisine"` (or `"paper"`, `"steps"`, a
-    generator object), `preview=(0.2, 0.5, 1.0)`, `history=0`, `action_penalty=0.01`,
-    `terminate_on_violation=False`, `max_episode_steps=None` (truncation inside the env, for use
-    without `gymnasium.make`). Bad values raise `EnvConfigError` naming the argument.
-    `shield_interface()` returns what a shield may assume
-    (:func:`~safe_exo_env.config.control_interface`).
+    Bad values raise `EnvConfigError` naming the argument. `shield_interface()` returns what a
+    shield may assume (:func:`~safe_exo_env.config.control_interface`).
+
+    :param render_mode: `None` or `"rgb_array"`.
+    :param me: exoskeleton mass (1).
+    :param be: damping (12).
+    :param kh_range: the interval of the human stiffness (`(4, 12)`).
+    :param kh: a fixed true stiffness inside `kh_range`; `None` (default) draws one per episode.
+    :param u_max: actuator limit `ū` (1.2).
+    :param y_max: contact-force limit (1).
+    :param ydot_max: force-rate limit (12).
+    :param dt: control period in seconds (0.02).
+    :param substeps: constraint sub-samples `M` per step; `None` (default): automatic.
+    :param reference: `"multisine"` (default), `"paper"`, `"steps"` or a generator object.
+    :param preview: future times (s) at which the reference is observed (`(0.2, 0.5, 1.0)`).
+    :param history: number of past `y` and `u` samples in the observation (0).
+    :param action_penalty: weight `λ` of `a²` in the reward (0.01).
+    :param terminate_on_violation: end the episode at the first step with `cost > 0` (False).
+    :param max_episode_steps: truncation inside the env, for use without `gymnasium.make`
+        (`None`: none).
+    :param kh_schedule: a time-varying true stiffness (a `KhSchedule` or a dict of its fields;
+        outside the guarantee, see above); `None` (default): constant within an episode.
 
     ```python
     >>> import gymnasium as gym, safe_exo_env
@@ -135,7 +167,9 @@ class SafeExoEnv(gym.Env):
 
     ## Version History
 
-    * v0: Initial version.
+    * v0: Initial version. Later additions that leave the default behaviour unchanged: the
+      `kh_schedule` argument (time-varying stiffness) and `info["privileged"]["kh"]` reporting
+      the stiffness of the last step.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}

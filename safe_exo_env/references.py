@@ -139,7 +139,12 @@ class ReferenceGenerator(Protocol):
     @property
     def bound(self) -> float: ...
 
-    def sample(self, rng: np.random.Generator) -> SineSignal | StepSignal: ...
+    def sample(self, rng: np.random.Generator) -> SineSignal | StepSignal:
+        """One episode's signal.
+
+        :param rng: the env's random generator.
+        """
+        ...
 
 
 @dataclass(frozen=True)
@@ -160,6 +165,10 @@ class PaperReference:
         return float(self.amplitude)
 
     def sample(self, rng: np.random.Generator) -> SineSignal:
+        """The paper's sine (no draw).
+
+        :param rng: unused (the signal is deterministic).
+        """
         return SineSignal(
             amplitudes=np.array([self.amplitude]),
             frequencies=np.array([self.frequency]),
@@ -201,10 +210,17 @@ class MultiSineReference:
         return float(self.peak_range[1])
 
     def sample(self, rng: np.random.Generator) -> SineSignal:
+        """One episode's multi-sine (:meth:`sample_many` of one generator).
+
+        :param rng: the env's random generator.
+        """
         return self.sample_many([rng])[0]
 
     def sample_many(self, rngs: Sequence[np.random.Generator]) -> list[SineSignal]:
-        """One draw per generator (as :meth:`sample` would), normalised as one batch."""
+        """One draw per generator (as :meth:`sample` would), normalised as one batch.
+
+        :param rngs: the generators, one per env.
+        """
         k = self.n_components
         # One call per generator: frequencies, phases, weights (k each), then the peak.
         U = np.stack([rng.random(3 * k + 1) for rng in rngs])
@@ -248,6 +264,10 @@ class StepsReference:
         return float(self.peak_range[1])
 
     def sample(self, rng: np.random.Generator) -> StepSignal:
+        """One episode's smoothed steps.
+
+        :param rng: the env's random generator.
+        """
         n = math.ceil(self.window / self.dwell_range[0]) + 1
         times = np.cumsum(rng.uniform(*self.dwell_range, size=n))
         levels = np.concatenate([[0.0], rng.uniform(-1.0, 1.0, size=n)])
@@ -262,7 +282,13 @@ class StepsReference:
 
 def evaluate_grid(signals: Sequence[object], k0: int, count: int, h: float) -> np.ndarray:
     """Values at ``t_j = (k0 + j) h``, ``(len(signals), count)``; multi-sines of one shape
-    are evaluated as one batch."""
+    are evaluated as one batch.
+
+    :param signals: one signal per env.
+    :param k0: the first sample index.
+    :param count: the number of samples.
+    :param h: the sample period (s).
+    """
     first = signals[0]
     if isinstance(first, SineSignal) and all(
         type(s) is SineSignal
@@ -287,7 +313,11 @@ def evaluate_grid(signals: Sequence[object], k0: int, count: int, h: float) -> n
 
 
 def sample_many(generator: ReferenceGenerator, rngs: Sequence[np.random.Generator]) -> list:
-    """One signal per random generator, batched when the generator knows how."""
+    """One signal per random generator, batched when the generator knows how.
+
+    :param generator: the reference generator.
+    :param rngs: the generators, one per env.
+    """
     batch = getattr(generator, "sample_many", None)
     if batch is not None:
         return list(batch(rngs))
@@ -303,7 +333,10 @@ REFERENCES: dict[str, ReferenceGenerator] = {
 
 
 def make_reference(reference: str | ReferenceGenerator) -> ReferenceGenerator:
-    """Resolve a name from :data:`REFERENCES` or pass a generator object through."""
+    """Resolve a name from :data:`REFERENCES` or pass a generator object through.
+
+    :param reference: a name of :data:`REFERENCES` or a generator object.
+    """
     if isinstance(reference, str):
         try:
             return REFERENCES[reference]

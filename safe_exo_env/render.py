@@ -49,7 +49,9 @@ def _polyline(img: np.ndarray, pts: np.ndarray, color: tuple, width: int = 2) ->
 def render_frame(y: float, ref: float, u: float, kh: float, cfg: ExoConfig) -> np.ndarray:
     """One ``(HEIGHT, WIDTH, 3)`` uint8 frame.
 
-    :param y: contact force. :param ref: reference force. :param u: actuator force.
+    :param y: contact force.
+    :param ref: reference force.
+    :param u: actuator force.
     :param kh: true stiffness (only sets the drawn limb compression ``y/kh``).
     :param cfg: env parameters (limits).
     """
