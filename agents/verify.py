@@ -18,6 +18,16 @@ breaches of ``B̂ ≥ B = ‖x‖_c − 1`` (shielded only); the smallest slack 
 true ``‖x‖_c``; and the intervention rate. Evaluation reads ``info["privileged"]``; the shield
 never does. A target is a vector-env factory, a shield factory and samplers of the true
 parameters, so other plants plug in (see :data:`agents.targets.TARGETS`).
+
+Outside the guarantee: the exo target also runs a time-varying true stiffness (``kh(t)
+piecewise``, ``kh(t) rate-limited``: :mod:`safe_exo_env.schedules`), against the paper's
+assumption of constant parameters. Those scenarios are a separate, labelled group whose
+figures (violations, ``B̂ < B`` breaches) are reported but do not decide PASS or FAIL.
+
+A user's own env (``--plant FILE.toml --env MODULE:CLASS``, :func:`agents.targets.user_target`)
+needs only ``info["cost"]``: without ``info["privileged"]["x"]`` the violations are counted
+through it (and the actuator flag if present), while ``B̂ < B`` and ``‖x‖_c`` are reported as
+"not checked" and the verdict says so.
 """
 
 from __future__ import annotations

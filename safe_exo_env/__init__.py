@@ -21,6 +21,7 @@ from safe_exo_env.errors import (
     SafeExoError,
 )
 from safe_exo_env.references import REFERENCES
+from safe_exo_env.schedules import KhSchedule
 from safe_exo_env.vector import SafeExoVectorEnv
 
 ENV_ID = "SafeExo-v0"
@@ -42,6 +43,7 @@ __all__ = [
     "EnvConfigError",
     "InvalidActionError",
     "InvalidResetOptionError",
+    "KhSchedule",
     "SafeExoEnv",
     "SafeExoError",
     "SafeExoVectorEnv",
