@@ -33,7 +33,10 @@ _EPS = float(np.finfo(float).eps)
 
 
 def closed_form_applies(lam: np.ndarray) -> bool:
-    """Whether the closed form holds for ascending ``λ``: ``n = 2`` and ``λ_1 < 1 < λ_2``."""
+    """Whether the closed form holds for ascending ``λ``: ``n = 2`` and ``λ_1 < 1 < λ_2``.
+
+    :param lam: the generalised eigenvalues of the edge, ascending.
+    """
     return lam.shape[-1] == 2 and bool(np.all((lam[..., 0] < 1.0) & (lam[..., 1] > 1.0)))
 
 

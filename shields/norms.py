@@ -240,12 +240,18 @@ class CompositeNorm:
         return np.sqrt(self._squared_rows(Xm)).reshape(batch)[()]
 
     def squared(self, X: ArrayLike) -> np.ndarray:
-        """``‖x‖_c²``, the composite Lyapunov function ``V_c`` (19): ``(..., n) -> (...)``."""
+        """``‖x‖_c²``, the composite Lyapunov function ``V_c`` (19): ``(..., n) -> (...)``.
+
+        :param X: states ``(..., n)``.
+        """
         Xm, batch = self._rows(X)
         return self._squared_rows(Xm).reshape(batch)[()]
 
     def weights(self, X: ArrayLike) -> np.ndarray:
-        """An optimal ``γ*`` of (19) for each row, ``(..., N)`` (any vertex is optimal at x = 0)."""
+        """An optimal ``γ*`` of (19) for each row, ``(..., N)`` (any vertex is optimal at x = 0).
+
+        :param X: states ``(..., n)``.
+        """
         Xm, batch = self._rows(X)
         out = np.zeros((Xm.shape[0], self.n_ellipsoids))
         out[:, self._keep] = self._weights_rows(Xm)
@@ -253,7 +259,10 @@ class CompositeNorm:
 
     def gradient(self, X: ArrayLike) -> np.ndarray:
         """``∇‖x‖_c = Q(γ*)⁻¹ x / ‖x‖_c``, ``(..., n)``; at ``x = 0`` it returns the
-        subgradient 0."""
+        subgradient 0.
+
+        :param X: states ``(..., n)``.
+        """
         Xm, batch = self._rows(X)
         Qg = np.einsum("mj,jab->mab", self._weights_rows(Xm), self._Qs)
         z = np.linalg.solve(Qg, Xm[:, :, None])[:, :, 0]
@@ -261,7 +270,10 @@ class CompositeNorm:
         return (z / np.where(r > 0.0, r, 1.0)[:, None]).reshape(*batch, self.n)
 
     def dual(self, V: ArrayLike) -> np.ndarray:
-        """Dual norm, the support function of the unit ball: ``max_j sqrt(vᵀ Q_j v)``."""
+        """Dual norm, the support function of the unit ball: ``max_j sqrt(vᵀ Q_j v)``.
+
+        :param V: directions ``(..., n)``.
+        """
         Vm, batch = self._rows(V, "V")
         U = np.einsum("jab,mb->mja", self._Lt, Vm)
         return np.sqrt(np.einsum("mja,mja->mj", U, U).max(axis=1)).reshape(batch)[()]
@@ -270,6 +282,9 @@ class CompositeNorm:
         """Hot path: norms of the rows of ``X (m, n)`` (float64) written into ``out (m,)``.
 
         Only shapes and finiteness are checked; no other validation or copy is made.
+
+        :param X: states, ``(m, n)`` float64.
+        :param out: the result, ``(m,)`` float64.
         """
         m = X.shape[0]
         if X.shape != (m, self.n) or out.shape != (m,):
