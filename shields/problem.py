@@ -85,7 +85,7 @@ class SynthesisProblem:
             )
         if not np.all(np.isfinite(d)):
             raise PlantSpecError(f"directions must be finite, got {d.tolist()}")
-        if np.any(np.linalg.norm(d, axis=1) == 0.0):
+        if np.any(np.all(d == 0.0, axis=1)):  # (a norm would underflow for tiny entries)
             raise PlantSpecError(f"directions must be non-zero vectors, got {d.tolist()}")
         d.setflags(write=False)
         object.__setattr__(self, "directions", d)
