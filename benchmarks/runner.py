@@ -81,6 +81,12 @@ SUITES: dict[str, Suite] = {
             rows.synthesis_rows,
         ),
         Suite(
+            "verify",
+            _B + "bench_verify",
+            "run",
+            "safe-exo verify's Monte Carlo throughput through the batched path",
+        ),
+        Suite(
             "pi",
             _B + "bench_pi",
             "run",
