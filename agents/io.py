@@ -117,3 +117,27 @@ def save_model(model: Any, path: str | os.PathLike[str]) -> Path:
     :return: ``path`` as a :class:`~pathlib.Path`.
     """
     return atomic_write_bytes(path, model_bytes(model))
+
+
+def check_out_dir(path: str | os.PathLike[str], option: str = "--out") -> Path:
+    """Refuse an output folder that cannot be used, before any work starts.
+
+    :param path: the folder the command will write into (created later if missing).
+    :param option: the command-line option that named it, for the message.
+    :return: ``path`` as a :class:`Path`.
+    :raises AgentInputError: ``path`` is an existing file, lies under a file, or its nearest
+        existing folder is not writable.
+    """
+    from agents.errors import AgentInputError
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise AgentInputError(f"{option} {path} is a file; give a folder to write into")
+    parent = path
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise AgentInputError(f"{option} {path} cannot be created: {parent} is a file")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise AgentInputError(f"{option} {path} cannot be written: {parent} is not writable")
+    return path

@@ -31,7 +31,7 @@ from agents.experiments import (
     zero_policy,
 )
 from agents.fig5 import plot_fig5
-from agents.io import save_figure
+from agents.io import check_out_dir, save_figure
 from safe_exo_env.exo import PAPER_A_HAT, PAPER_ALPHA, PAPER_ALPHA0, paper_problem
 from shields.certificate import Certificate
 from shields.fileio import atomic_write_bytes, write_json
@@ -216,7 +216,7 @@ def reproduce(out: Path) -> dict[str, Any]:
 
 
 def _run_reproduce(args: argparse.Namespace) -> int:
-    reproduce(args.out)
+    reproduce(check_out_dir(args.out))
     return 0
 
 

@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from agents.errors import AgentInputError
+from agents.io import check_out_dir
 from agents.targets import STARTS, TARGETS, Target, user_target
 from agents.verify_policies import POLICIES, Policy
 from agents.verify_report import ArmStats, ScenarioResult, VerifyReport
@@ -361,6 +362,8 @@ def run_cli(args: argparse.Namespace) -> int:
 
     :param args: the parsed ``verify`` options.
     """
+    if args.out is not None:
+        check_out_dir(args.out)
     episodes, steps = args.episodes, args.steps
     if args.quick:
         episodes, steps = episodes or 2, min(steps, 250)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import inspect
+from pathlib import Path
 
 import pytest
 
@@ -86,3 +87,19 @@ def test_every_option_with_a_default_shows_it_in_help() -> None:
                 name,
                 action.option_strings,
             )
+
+
+@pytest.mark.parametrize("command", ["reproduce", "verify"])
+def test_an_out_folder_that_cannot_be_used_is_refused_before_any_work(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    from agents.cli import main
+
+    afile = tmp_path / "a-file"
+    afile.write_text("keep me")
+    for out in (afile, afile / "below"):
+        argv = [command, "--out", str(out)] + (["--quick"] if command == "verify" else [])
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("error:") == 1 and str(afile) in err
+    assert afile.read_text() == "keep me" and sorted(tmp_path.iterdir()) == [afile]
