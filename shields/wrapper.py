@@ -9,8 +9,6 @@ It never reads ``info["privileged"]``.
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, SupportsFloat
 
@@ -19,184 +17,15 @@ import numpy as np
 from gymnasium.utils import RecordConstructorArgs
 from gymnasium.vector import VectorEnv, VectorWrapper
 
-from shields.actions import action_bounds, as_proposals
+from shields.actions import as_proposals
 from shields.certificate import Certificate
-from shields.errors import CertificateMismatchError, InvalidStateError, ShieldConfigError
-from shields.interface import ControlInterface, LinearActionMap, ObsOutputMap, resolve_interface
-from shields.logic import ShieldCore, SingleShieldCore
+from shields.configure import ShieldBase, ShieldSettings
+from shields.interface import ControlInterface, LinearActionMap, ObsOutputMap
+from shields.logic import SingleShieldCore
 from shields.plant import UncertainPlant
 
 
-def resolve_certificate(
-    certificate: Certificate | str | Path | None, iface: ControlInterface
-) -> Certificate:
-    """Load/validate the certificate and refuse one that does not certify the env's plant.
-
-    :param certificate: a certificate, a path to one, or None for the one the env ships.
-    :param iface: the env's control interface.
-    :raises ShieldConfigError: when none is given and the env ships none.
-    :raises CertificateMismatchError: when it does not cover the env's plant or input bound.
-    """
-    if certificate is None:
-        if iface.certificate_path is None:
-            raise ShieldConfigError(
-                "no certificate given and the env ships none: synthesize one "
-                "(`safe-exo synthesize --plant FILE.toml --out cert.json`) and pass it"
-            )
-        certificate = iface.certificate_path
-    if not isinstance(certificate, Certificate):
-        certificate = Certificate.load(certificate)
-    certificate.require_matches(iface.plant, u_max=iface.u_max)
-    if iface.limits is not None:
-        reach = certificate.composite.dual(iface.limits)  # max |f x| over Ω_c, per row
-        for f, r in zip(iface.limits, np.atleast_1d(reach), strict=True):
-            if r > 1.0 + 1e-9:
-                raise CertificateMismatchError(
-                    f"the certificate does not cover the env's limit |f x| <= 1 with f = "
-                    f"{f.tolist()}: its certified set reaches |f x| = {r:.4g}. Synthesize a "
-                    "certificate for the env's limits (put the row in [constraints] F)"
-                )
-    return certificate
-
-
-def _eps(space: gym.Space) -> float:
-    dtype = np.dtype(getattr(space, "dtype", None) or np.float64)
-    return float(np.finfo(dtype if dtype.kind == "f" else np.float64).eps)
-
-
-def rounding_error(
-    cert: Certificate, observation_space: gym.Space, action_space: gym.Space, eps0_bound: float
-) -> float:
-    """``ε_y`` for an output read from a float observation and a backup sent as a float action.
-
-    Two roundings of ``|y| ≤ y_bound`` (``y_bound`` is the largest ``|y|`` on
-    ``max(1, ε̄0)·Ω_c``, the support function of ``c0``), plus the rounding of the backup
-    action, ``|Δu| ≤ eps·ū``, which acts like an output error of ``eps·ū/|k|`` in ``u = k y``.
-
-    :param cert: the certificate enforced.
-    :param observation_space: the env's (single) observation space.
-    :param action_space: the env's (single) action space.
-    :param eps0_bound: ``ε̄0``, the bound on ``‖x(0)‖_c``.
-    """
-    y_bound = max(1.0, eps0_bound) * float(cert.composite.dual(cert.plant.c0))
-    return 2.0 * _eps(observation_space) * y_bound + _eps(action_space) * cert.u_max / abs(cert.k)
-
-
-@dataclass(frozen=True)
-class ShieldSettings:
-    """The options shared by :class:`BarrierShield` and :class:`VectorBarrierShield`.
-
-    :param b_upper: ``B̄``: switch to backup at ``B̂ ≥ B̄`` (tightened by the margin).
-    :param b_lower: ``B_``: hand back at ``B̂ ≤ B_`` (tightened alike).
-    :param eps0_bound: ``ε̄0``, a bound on ``‖x(0)‖_c`` for the episodes the env starts by
-        itself; None takes it from the env's interface: 0 when it declares that it starts at
-        rest, else 1 ("anywhere in Ω_c").
-    :param intervention_penalty: reward subtracted per overridden step.
-    :param always_backup: apply the backup every step (the paper's experiment (a)).
-    :param output_error: ``ε_y``, a bound on the error of the measured output; None takes
-        the rounding of the observation's float type (see :func:`rounding_error`).
-    :param backup_band_rate: ``r < 0``: in backup mode a valid proposal passes clipped into
-        ``[k·y_k − δ̄, k·y_k + δ̄]``, ``δ̄`` the largest band that keeps the boundary rate
-        ``σ ≤ r`` (:mod:`shields.margin`; about 1 s of SDPs at construction); None: the paper's
-        backup ``u = k·y_k``.
-    """
-
-    b_upper: float = -0.01
-    b_lower: float = -0.02
-    eps0_bound: float | None = None
-    intervention_penalty: float = 0.0
-    always_backup: bool = False
-    output_error: float | None = None
-    backup_band_rate: float | None = None
-
-    def __post_init__(self) -> None:
-        penalty = self.intervention_penalty
-        if not np.isfinite(penalty) or penalty < 0.0:
-            raise ShieldConfigError(
-                f"intervention_penalty must be finite and >= 0, got {penalty!r}"
-            )
-
-
-class _Shield:
-    """What both wrappers share: configuration from the env, and the attributes it sets."""
-
-    interface: ControlInterface
-    certificate: Certificate
-    core: ShieldCore | SingleShieldCore
-    settings: ShieldSettings
-
-    def _configure(
-        self,
-        env: Any,
-        action_space: gym.Space,
-        observation_space: gym.Space,
-        num_envs: int,
-        certificate: Certificate | str | Path | None,
-        settings: ShieldSettings,
-        interface: dict[str, Any],
-    ) -> None:
-        """Resolve interface and certificate, then build the core (the data path runs
-        interface → certificate → estimator and margin → core)."""
-        self.interface = resolve_interface(env, **interface)
-        if settings.eps0_bound is None:
-            settings = dataclasses.replace(
-                settings, eps0_bound=0.0 if self.interface.starts_at_rest else 1.0
-            )
-        self.settings = settings
-        self.certificate = resolve_certificate(certificate, self.interface)
-        output_error = settings.output_error
-        if output_error is None:
-            output_error = rounding_error(
-                self.certificate, observation_space, action_space, settings.eps0_bound
-            )
-        self.core = ShieldCore(
-            self.certificate,
-            self.interface.dt,
-            u_max=self.interface.u_max,
-            num_envs=num_envs,
-            b_upper=settings.b_upper,
-            b_lower=settings.b_lower,
-            eps0_bound=settings.eps0_bound,
-            always_backup=settings.always_backup,
-            output_error=output_error,
-            action_map=self.interface.action_map,
-            action_bounds=action_bounds(action_space),
-            action_dtype=action_space.dtype,
-            band_rate=settings.backup_band_rate,
-        )
-        self.intervention_penalty = settings.intervention_penalty
-        self._omap = self.interface.output_map
-
-    @property
-    def margin(self) -> float:
-        """The sampled-data rise margin ``m`` of one period (see :mod:`shields.margin`)."""
-        return self.core.margin.rise
-
-    def _start_bound(self, options: dict[str, Any] | None) -> np.ndarray | None:
-        """The episode's ``ε̄0`` when the reset sets the initial state, else None (the default);
-        refuses, before the env resets, a start the shield cannot certify.
-
-        With the filters started at zero the estimator's initial error is ``x(0)`` itself, so
-        ``B̂ ≥ B`` (35) needs ``ε̄0 ≥ ‖x(0)‖_c``: a start the user sets (through the reset option
-        the env's interface declares) is known, so its norm is used, and only a start inside
-        ``Ω_c`` is certified. The state is the user's own input, not something the shield
-        measures.
-        """
-        key = self.interface.reset_state_key
-        if key is None or not options or options.get(key) is None:
-            return None
-        norms = np.atleast_1d(self.certificate.norm(np.asarray(options[key], dtype=float)))
-        worst = float(norms.max())
-        if worst > 1.0:
-            raise InvalidStateError(
-                f"reset option {key!r} = {np.asarray(options[key]).tolist()} starts outside the "
-                f"certified set: ‖x0‖_c = {worst:.6g} > 1, which no shield can certify; start "
-                "inside Ω_c (‖x0‖_c ≤ 1)"
-            )
-        return np.maximum(norms, self.settings.eps0_bound)
-
-
-class BarrierShield(_Shield, gym.Wrapper, RecordConstructorArgs):
+class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
     """Estimator-based barrier shield for one env (He, Thomas & Sentis 2020, Fig. 2-3).
 
     Every step, the proposed action passes unless the barrier estimate ``B̂`` (35) calls for
@@ -238,7 +67,8 @@ class BarrierShield(_Shield, gym.Wrapper, RecordConstructorArgs):
     :param intervention_penalty: reward subtracted per overridden step (default 0).
     :param always_backup: apply the backup every step (the paper's experiment (a)).
     :param output_error: ``ε_y``, a bound on the error of the measured output (sensor noise);
-        None takes the rounding of the observation's float type (see :func:`rounding_error`).
+        None takes the rounding of the observation's float type
+        (:func:`shields.configure.rounding_error`).
     :param backup_band_rate: ``r < 0``: a backup band keeping the boundary rate ``σ ≤ r`` (see
         :class:`ShieldSettings`); None: the paper's backup.
     :param interface: a :class:`ControlInterface` replacing the env's.
@@ -335,7 +165,7 @@ class BarrierShield(_Shield, gym.Wrapper, RecordConstructorArgs):
         return obs, reward, terminated, truncated, info
 
 
-class VectorBarrierShield(_Shield, VectorWrapper):
+class VectorBarrierShield(ShieldBase, VectorWrapper):
     """:class:`BarrierShield` for a :class:`gymnasium.vector.VectorEnv`: one batched core.
 
     Same options as :class:`BarrierShield`; ``info["shield"]`` holds the same keys

@@ -18,9 +18,9 @@ from shields import (
     ShieldConfigError,
     VectorBarrierShield,
 )
+from shields.configure import rounding_error
 from shields.interface import LinearActionMap
 from shields.logic import INFO_KEYS
-from shields.wrapper import rounding_error
 
 
 class ActionRecorder(gym.Wrapper):
