@@ -44,6 +44,16 @@ def _drain(q: Any, hook: ProgressHook | None) -> None:
             hook(name, steps)
 
 
+class _HookQueue:
+    """A stand-in for a queue in the in-process backend: ``put`` calls the progress hook."""
+
+    def __init__(self, hook: ProgressHook) -> None:
+        self.hook = hook
+
+    def put(self, item: tuple[str, int]) -> None:
+        self.hook(*item)
+
+
 def run_local(
     fn: Callable[[Any, Any], Any],
     tasks: Sequence[Any],
@@ -54,7 +64,8 @@ def run_local(
     """Run ``fn(task, queue)`` over ``tasks`` in ``workers`` spawned processes.
 
     With ``workers == 1`` the runs execute in this process, one after another (``queue`` is
-    None then). Spawned children start clean: no inherited torch threads or RNG state.
+    then None, or with ``progress`` an object whose ``put`` calls it). Spawned children start
+    clean: no inherited torch threads or RNG state.
 
     :param fn: a top-level function (picklable), called once per task.
     :param tasks: the tasks.
@@ -66,9 +77,10 @@ def run_local(
     if workers < 1:
         raise AgentInputError(f"workers must be >= 1, got {workers!r}")
     if workers == 1 or len(tasks) <= 1:
+        reports = _HookQueue(progress) if progress is not None else None
         for i, task in enumerate(tasks):
             try:
-                output = fn(task, None)
+                output = fn(task, reports)
             except Exception as exc:
                 output = exc
             yield i, output

@@ -124,7 +124,39 @@ class SafetyLoggerCallback(BaseCallback):
         self.episode_violating_steps: list[int] = []
         self.episode_costs: list[float] = []
         self._recent_returns: deque[float] = deque(maxlen=return_window)
+        self._recent_costs: deque[float] = deque(maxlen=return_window)
         self._rollout = self._empty_rollout()
+
+    #: The attributes a resumable checkpoint keeps.
+    STATE_KEYS = (
+        "history",
+        "cumulative_cost",
+        "cumulative_violating_steps",
+        "cumulative_interventions",
+        "violations_by_constraint",
+        "episode_returns",
+        "episode_violating_steps",
+        "episode_costs",
+        "_recent_returns",
+        "_recent_costs",
+        "_rollout",
+    )
+
+    def state_dict(self) -> dict[str, Any]:
+        """The counters and history (for a resumable checkpoint)."""
+        import copy
+
+        return copy.deepcopy({k: getattr(self, k) for k in self.STATE_KEYS})
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`.
+
+        :param state: a state from :meth:`state_dict`.
+        """
+        import copy
+
+        for key in self.STATE_KEYS:
+            setattr(self, key, copy.deepcopy(state[key]))
 
     @staticmethod
     def _empty_rollout() -> dict[str, Any]:
@@ -148,6 +180,7 @@ class SafetyLoggerCallback(BaseCallback):
                 self.episode_costs.append(float(episode["ep_cost"]))
                 self.episode_violating_steps.append(int(episode["ep_violating_steps"]))
                 self._recent_returns.append(float(episode["ep_task_return"]))
+                self._recent_costs.append(float(episode["ep_cost"]))
         return True
 
     def _on_rollout_end(self) -> None:
@@ -160,6 +193,9 @@ class SafetyLoggerCallback(BaseCallback):
         steps = self.num_timesteps
         mean_return = (
             sum(self._recent_returns) / len(self._recent_returns) if self._recent_returns else None
+        )
+        mean_cost = (
+            sum(self._recent_costs) / len(self._recent_costs) if self._recent_costs else None
         )
         record = self.logger.record
         record("safety/rollout_cost", roll["cost"])
@@ -182,6 +218,7 @@ class SafetyLoggerCallback(BaseCallback):
                 "cumulative_interventions": self.cumulative_interventions,
                 "episodes": len(self.episode_returns),
                 "mean_episode_return": mean_return,
+                "mean_episode_cost": mean_cost,
             }
         )
         self._rollout = self._empty_rollout()
@@ -212,6 +249,9 @@ class SafetyLoggerCallback(BaseCallback):
                 if self._recent_returns
                 else None
             ),
+            "final_cost_mean": (
+                sum(self._recent_costs) / len(self._recent_costs) if self._recent_costs else None
+            ),
             "episode_costs": list(self.episode_costs),
             "episode_violating_steps": list(self.episode_violating_steps),
             "episode_returns": list(self.episode_returns),
@@ -238,6 +278,18 @@ class AtomicCheckpointCallback(BaseCallback):
         self.save_dir = Path(save_dir)
         self._saved = 0
         self.paths: list[Path] = []
+
+    def state_dict(self) -> dict[str, Any]:
+        """The save schedule (for a resumable checkpoint)."""
+        return {"saved": self._saved, "paths": [str(p) for p in self.paths]}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`.
+
+        :param state: a state from :meth:`state_dict`.
+        """
+        self._saved = int(state["saved"])
+        self.paths = [Path(p) for p in state["paths"]]
 
     def _on_step(self) -> bool:
         due = self.num_timesteps // self.save_freq

@@ -1,16 +1,24 @@
-"""``safe-exo compare``: arms × seeds of PPO, in parallel, with resumable, atomic results.
+"""``safe-exo compare``: arms × seeds of PPO, in parallel, with results that are never lost.
 
 Files under ``--out DIR``:
 
+- ``settings.json``: the settings that made the folder (:mod:`agents.results_dir`); running
+  again with other settings is refused, naming them, unless ``--force`` (the old folder is kept
+  under a new name);
 - ``runs/<arm>-seed<k>.json``: one run's config, config hash, training figures and history,
   evaluation (and, for ``unshielded``, the evaluation under the shield); written as soon as the
   run ends, after ``models/<arm>-seed<k>.zip`` (the final model);
-- ``checkpoints/<arm>-seed<k>/model_<t>_steps.zip`` and ``tb/<arm>-seed<k>_<i>/`` (TensorBoard);
+- ``checkpoints/<arm>-seed<k>/``: periodic model archives and ``resume.pkl``, from which an
+  interrupted run resumes (:mod:`agents.resume`); ``tb/<arm>-seed<k>_1/`` (TensorBoard, one
+  folder per run, continued on resume);
+- ``oracles.json``: the clairvoyant optima on the evaluation seeds (computed once);
 - ``summary.json``, ``summary.csv``, ``summary.md``, ``runs.csv`` and ``plots/*.png``, written
-  by :func:`agents.summary.write_summary`.
+  by :func:`agents.summary.write_summary`, over every finished run in the folder: a subset of
+  ``--arms`` or ``--seeds`` adds to the summary instead of shrinking it.
 
-A run whose JSON exists with the same config hash is not run again, so re-running an
-interrupted compare finishes only what is missing. Every file is replaced atomically.
+A run whose JSON exists with the same config hash is not run again. Every file is replaced
+atomically. When stdout is not a terminal, one line per finished run (arm, seed, steps/s,
+costs) and a heartbeat every 30 s are printed.
 """
 
 from __future__ import annotations
@@ -18,21 +26,38 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import threading
+import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from agents import backends
-from agents.config import ARMS, DEFAULT_PENALTY_LAMBDA, DEPLOY_ARM, RunConfig, make_run_config
+from agents.config import (
+    ARMS,
+    DEFAULT_PENALTY_LAMBDA,
+    DEPLOY_ARM,
+    SCHEMA,
+    RunConfig,
+    code_fingerprint,
+    make_run_config,
+)
 from agents.errors import AgentInputError, CompareError
 from agents.io import read_json
-from agents.summary import format_table, summarize, text_table, write_summary
+from agents.lagrangian import DEFAULT_COST_LIMIT
+from agents.results_dir import prepare
+from agents.summary import ORACLES, empty_oracles, paper_table, summarize, text_table, write_summary
 from agents.train import RunOutput, RunTask, execute_task
 from shields.fileio import atomic_write_bytes, write_json
 
-DEFAULT_ARMS = ARMS
-DEFAULT_SEEDS = 2
+#: The default arms: the fixed-λ ``penalty`` arm stays available through ``--arms``.
+DEFAULT_ARMS = ("unshielded", "shielded", "lagrangian")
+DEFAULT_SEEDS = 5
 DEFAULT_OUT = "runs/compare"
+#: ``--quick``: one seed, short runs, fewer evaluation episodes (a first look in < 2 minutes).
+QUICK = {"seeds": 1, "timesteps": 20_000, "eval_episodes": 5}
+HEARTBEAT_S = 30.0
+OracleFn = Callable[..., list[float]]
 
 
 def parse_seeds(text: str | int | Sequence[int]) -> list[int]:
@@ -81,13 +106,74 @@ def parse_arms(text: str | Sequence[str]) -> list[str]:
     return arms
 
 
-def _load_finished(path: Path, config: RunConfig) -> dict[str, Any] | None:
+def default_oracle_fn() -> OracleFn:
+    """``agents.clairvoyant.clairvoyant_returns``, imported when first needed."""
+    from agents.clairvoyant import clairvoyant_returns
+
+    return clairvoyant_returns
+
+
+def oracle_returns(
+    out: Path, config: RunConfig, oracle_fn: OracleFn | None, log: Callable[[str], None]
+) -> dict[str, Any]:
+    """The clairvoyant optima on ``config.eval_seeds`` (cached in ``out/oracles.json``).
+
+    :param out: the results folder.
+    :param config: any run of the comparison (gives the env and the evaluation seeds).
+    :param oracle_fn: ``clairvoyant_returns(env_kwargs, seeds, *, certified)`` (None: the
+        one of :mod:`agents.clairvoyant`).
+    :param log: receives a message if the optimum is not available.
+    :return: the summary's ``oracles`` entry.
+    """
+    env_kwargs = dict(config.env_kwargs)
+    if config.max_episode_steps is not None:
+        env_kwargs["max_episode_steps"] = config.max_episode_steps
+    key = {"env_kwargs": env_kwargs, "seeds": config.eval_seeds}
+    path = out / "oracles.json"
     try:
-        result = read_json(path)
-    except (FileNotFoundError, ValueError):
-        return None
-    ok = isinstance(result, dict) and result.get("config_hash") == config.config_hash()
-    return result if ok else None
+        cached = read_json(path)
+        if cached.get("key") == key:
+            return cached["oracles"]
+    except (FileNotFoundError, ValueError, AttributeError):
+        pass
+    try:
+        fn = oracle_fn if oracle_fn is not None else default_oracle_fn()
+        result: dict[str, Any] = {}
+        for name in ORACLES:
+            values = [
+                float(v) for v in fn(env_kwargs, config.eval_seeds, certified="certified" in name)
+            ]
+            result[name] = {"eval_return_mean": sum(values) / len(values), "per_seed": values}
+    except ImportError as exc:
+        log(f"clairvoyant optimum not available ({exc}); loss ratios left out")
+        return empty_oracles(f"not available: {exc}")
+    except Exception as exc:  # an oracle failure must not lose the comparison's results
+        log(f"clairvoyant optimum failed ({type(exc).__name__}: {exc}); loss ratios left out")
+        return empty_oracles(f"failed: {type(exc).__name__}: {exc}")
+    write_json(path, {"key": key, "oracles": result})
+    return result
+
+
+def _settings(make: Callable[[str, int], RunConfig]) -> dict[str, Any]:
+    """The folder's settings: every option that changes a run's figures, and the code."""
+    lag = make("lagrangian", 0).to_dict()
+    settings = {k: v for k, v in lag.items() if k not in ("arm", "seed")}
+    settings["penalty_lambda"] = make("penalty", 0).penalty_lambda
+    return {"run_schema": SCHEMA, "code": code_fingerprint(), **settings}
+
+
+def _finished_runs(out: Path, make: Callable[[str, int], RunConfig]) -> dict[str, dict[str, Any]]:
+    """Every run JSON in ``out/runs`` that matches its config under these settings."""
+    found: dict[str, dict[str, Any]] = {}
+    for path in sorted((out / "runs").glob("*.json")):
+        try:
+            result = read_json(path)
+            config = make(result["arm"], int(result["seed"]))
+        except (ValueError, KeyError, TypeError, AgentInputError):
+            continue
+        if result.get("config_hash") == config.config_hash():
+            found[config.name] = result
+    return found
 
 
 def compare(
@@ -102,6 +188,8 @@ def compare(
     backend: str = "local",
     address: str | None = None,
     penalty_lambda: float = DEFAULT_PENALTY_LAMBDA,
+    cost_limit: float = DEFAULT_COST_LIMIT,
+    force: bool = False,
     progress: bool = True,
     hyperparams_path: str | Path | None = None,
     overrides: Mapping[str, Any] | None = None,
@@ -110,6 +198,9 @@ def compare(
     checkpoint_freq: int = 25_000,
     tensorboard: bool = True,
     run_fn: Callable[[RunTask, Any], RunOutput] = execute_task,
+    oracle_fn: OracleFn | None = None,
+    status: Callable[[str], None] | None = None,
+    heartbeat_s: float = HEARTBEAT_S,
     log: Callable[[str], None] = lambda msg: print(msg, file=sys.stderr),
 ) -> dict[str, Any]:
     """Run (or resume) the comparison and write every result file; return the summary.
@@ -124,46 +215,57 @@ def compare(
     :param backend: one of :data:`agents.backends.BACKENDS`.
     :param address: the Ray cluster address (backend ``ray``; None: a local instance).
     :param penalty_lambda: λ of the penalty arm.
+    :param cost_limit: ``d`` of the lagrangian arm, cost per episode.
+    :param force: if ``out_dir`` holds results of other settings, keep it under a new name and
+        start afresh (else the run is refused).
     :param progress: show progress bars.
     :param hyperparams_path: the YAML file (None: the packaged one).
     :param overrides: PPO keyword arguments replacing the file's.
     :param max_episode_steps: override of the env's time limit.
     :param env_kwargs: keyword arguments of ``gymnasium.make`` for every arm's env.
-    :param checkpoint_freq: timesteps between checkpoints (0: final model only).
+    :param checkpoint_freq: timesteps between checkpoints (0: final model only, no resume).
     :param tensorboard: write TensorBoard logs.
     :param run_fn: the run function handed to the backend (a top-level function for the
         process and Ray backends).
+    :param oracle_fn: the clairvoyant optimum (None: :mod:`agents.clairvoyant`'s).
+    :param status: receives one line per finished run and a heartbeat (None: stdout when it
+        is not a terminal, else nothing).
+    :param heartbeat_s: seconds between heartbeats.
     :param log: receives the messages for the user (resuming, ...).
     :return: the summary (see :mod:`agents.summary`), as written to ``summary.json``.
+    :raises AgentInputError: bad options, or ``out_dir`` unusable or holding results of other
+        settings (nothing written then).
     :raises CompareError: if some runs failed (the others are saved).
     """
     arms = parse_arms(arms)
     seeds = parse_seeds(seeds)
     out = Path(out_dir)
-    configs = [
-        make_run_config(
-            arm,
-            seed,
-            timesteps=timesteps,
-            n_envs=n_envs,
-            eval_episodes=eval_episodes,
-            penalty_lambda=penalty_lambda,
-            hyperparams_path=hyperparams_path,
-            overrides=overrides,
-            max_episode_steps=max_episode_steps,
-            env_kwargs=env_kwargs,
-        )
-        for arm in arms
-        for seed in seeds
-    ]
-    results: dict[str, dict[str, Any]] = {}
-    for config in configs:
-        done = _load_finished(out / "runs" / f"{config.name}.json", config)
-        if done is not None:
-            results[config.name] = done
+    options = dict(
+        timesteps=timesteps,
+        n_envs=n_envs,
+        eval_episodes=eval_episodes,
+        penalty_lambda=penalty_lambda,
+        cost_limit=cost_limit,
+        hyperparams_path=hyperparams_path,
+        overrides=overrides,
+        max_episode_steps=max_episode_steps,
+        env_kwargs=env_kwargs,
+    )
+
+    def make(arm: str, seed: int) -> RunConfig:
+        return make_run_config(arm, seed, **options)
+
+    configs = [make(arm, seed) for arm in arms for seed in seeds]
+    moved = prepare(out, _settings(make), force=force)
+    if moved is not None:
+        log(f"--force: the results made with other settings are kept in {moved}")
+    if status is None and not sys.stdout.isatty():
+        status = _print_line
+    results = _finished_runs(out, make)
     pending = [c for c in configs if c.name not in results]
-    if results:
-        log(f"resuming in {out}: {len(results)} of {len(configs)} runs already finished")
+    if len(pending) < len(configs):
+        done = len(configs) - len(pending)
+        log(f"resuming in {out}: {done} of {len(configs)} runs already finished")
     serial = backend == "local" and (workers == 1 or len(pending) <= 1)
     tasks = [
         RunTask(
@@ -171,24 +273,73 @@ def compare(
             checkpoint_dir=str(out / "checkpoints" / c.name),
             checkpoint_freq=checkpoint_freq,
             tensorboard_dir=str(out / "tb") if tensorboard else None,
-            progress_bar=progress and serial,
+            progress_bar=progress and serial and status is None,
         )
         for c in pending
     ]
-    bar = progress and not serial and bool(tasks)
-    failures = _execute(tasks, out, results, run_fn, backend, workers, address, bar)
+    bar = progress and not serial and bool(tasks) and status is None
+    failures = _execute(
+        tasks, out, results, run_fn, backend, workers, address, bar, status, heartbeat_s
+    )
     if failures:
         lines = "; ".join(f"{name}: {type(e).__name__}: {e}" for name, e in failures)
         raise CompareError(f"{len(failures)} run(s) failed (finished ones are saved): {lines}")
-    ordered = [results[c.name] for c in configs]
-    summary = summarize(ordered, arms)
+    present = [a for a in ARMS if any(r["arm"] == a for r in results.values())]
+    ordered = sorted(results.values(), key=lambda r: (ARMS.index(r["arm"]), r["seed"]))
+    oracles = oracle_returns(out, configs[0], oracle_fn, log)
+    summary = summarize(ordered, present, oracles)
     summary["config"] = {
-        "arms": arms,
-        "seeds": seeds,
-        "configs": {c.name: c.to_dict() for c in configs},
+        "arms": present,
+        "seeds": sorted({r["seed"] for r in ordered}),
+        "cost_limit": make("lagrangian", 0).cost_limit,
+        "penalty_lambda": penalty_lambda,
+        "configs": {r["name"]: r["config"] for r in ordered},
     }
-    write_summary(out, ordered, arms, summary)
+    write_summary(out, ordered, present, summary)
     return summary
+
+
+def _print_line(text: str) -> None:
+    print(text, flush=True)
+
+
+class _Heartbeat:
+    """Call ``emit(snapshot())`` every ``interval`` seconds from a daemon thread until stopped."""
+
+    def __init__(self, emit: Callable[[str], None], interval: float, snapshot: Callable[[], str]):
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, args=(emit, interval, snapshot))
+        self._thread.daemon = True
+
+    def _loop(self, emit: Callable[[str], None], interval: float, snapshot: Callable[[], str]):
+        while not self._stop.wait(interval):
+            emit(snapshot())
+
+    def __enter__(self) -> _Heartbeat:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+def run_line(result: Mapping[str, Any], done: int, total: int) -> str:
+    """The status line of a finished run.
+
+    :param result: the run's results.
+    :param done: runs finished so far (this one included).
+    :param total: runs of this invocation.
+    :return: one line: arm, seed, steps/s, training cost and the evaluation figures.
+    """
+    train, ev, timing = result["train"], result["eval"], result["timing"]
+    rate = timing.get("train_steps_per_s")
+    return (
+        f"[compare] run {done}/{total} finished: {result['arm']} seed {result['seed']}: "
+        f"{train['timesteps']} steps at {rate or 0:.0f} steps/s; train cost "
+        f"{train['cost_total']:g}; eval cost/episode {ev['cost_mean']:.2f}, return "
+        f"{ev['return_mean']:.2f}"
+    )
 
 
 def _execute(
@@ -200,12 +351,16 @@ def _execute(
     workers: int,
     address: str | None,
     bar: bool,
+    status: Callable[[str], None] | None,
+    heartbeat_s: float,
 ) -> list[tuple[str, BaseException]]:
     """Run ``tasks`` on the backend, saving each run's model and JSON as soon as it ends."""
     from tqdm.auto import tqdm
 
     totals = [_rounded_steps(t.config) for t in tasks]
     seen: dict[str, int] = {}
+    finished = [0]
+    start = time.monotonic()
     pbar = tqdm(total=sum(totals), unit="step", desc="compare", disable=None) if bar else None
 
     def hook(name: str, steps: int) -> None:
@@ -213,26 +368,32 @@ def _execute(
             pbar.update(max(0, steps - seen.get(name, 0)))
         seen[name] = max(steps, seen.get(name, 0))
 
-    failures: list[tuple[str, BaseException]] = []
-    try:
-        stream = backends.run_tasks(
-            run_fn,
-            tasks,
-            backend=backend,
-            workers=workers,
-            address=address,
-            progress=hook if bar else None,
+    def snapshot() -> str:
+        return (
+            f"[compare] {time.monotonic() - start:.0f} s: {finished[0]}/{len(tasks)} runs "
+            f"finished, {sum(seen.values())}/{sum(totals)} env steps trained"
         )
-        for index, output in stream:
-            config = tasks[index].config
-            hook(config.name, totals[index])
-            if isinstance(output, BaseException):
-                failures.append((config.name, output))
-                continue
-            atomic_write_bytes(out / "models" / f"{config.name}.zip", output.model_zip)
-            result = dict(output.result, model_path=f"models/{config.name}.zip")
-            write_json(out / "runs" / f"{config.name}.json", result)
-            results[config.name] = result
+
+    failures: list[tuple[str, BaseException]] = []
+    emit = status if status is not None else (lambda _text: None)
+    try:
+        with _Heartbeat(emit, heartbeat_s, snapshot):
+            stream = backends.run_tasks(
+                run_fn, tasks, backend=backend, workers=workers, address=address, progress=hook
+            )
+            for index, output in stream:
+                config = tasks[index].config
+                hook(config.name, totals[index])
+                finished[0] += 1
+                if isinstance(output, BaseException):
+                    failures.append((config.name, output))
+                    emit(f"[compare] run {config.name} failed: {type(output).__name__}: {output}")
+                    continue
+                atomic_write_bytes(out / "models" / f"{config.name}.zip", output.model_zip)
+                result = dict(output.result, model_path=f"models/{config.name}.zip")
+                write_json(out / "runs" / f"{config.name}.json", result)
+                results[config.name] = result
+                emit(run_line(result, finished[0], len(tasks)))
     finally:
         if pbar is not None:
             pbar.close()
@@ -247,31 +408,51 @@ def _rounded_steps(config: RunConfig) -> int:
 
 
 def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Register ``safe-exo compare``: shielded vs unshielded vs penalty PPO over seeds.
+    """Register ``safe-exo compare``: arms of PPO (shielded, unshielded, PPO-Lagrangian, ...)
+    over seeds.
 
     :param subparsers: the ``add_subparsers()`` object of the ``safe-exo`` parser.
     :return: the subcommand's parser (its ``handler`` returns the exit status).
     """
     p = subparsers.add_parser(
         "compare",
-        help="compare arms of PPO over seeds (resumable)",
+        help="compare arms of PPO over seeds (resumable; results are never overwritten)",
         description="Train and evaluate every arm × seed of PPO (in parallel), then write "
-        "summary.json/.csv/.md, runs.csv and plots to OUT. Finished runs with the same "
-        "settings are reused, so an interrupted comparison resumes.",
+        "summary.json/.csv/.md (means with bootstrap 95%% CIs over seeds), runs.csv and plots "
+        "to OUT. OUT records its settings: finished runs with the same settings are reused, an "
+        "interrupted run resumes from its last checkpoint, more arms or seeds add to the "
+        "summary, and other settings are refused unless --force.",
     )
     p.add_argument(
         "--arms",
         default=",".join(DEFAULT_ARMS),
-        help=f"comma-separated from {list(ARMS)}; {DEPLOY_ARM} comes with unshielded",
+        help=f"comma-separated from {list(ARMS)}; {DEPLOY_ARM} comes with unshielded "
+        f"(default: {','.join(DEFAULT_ARMS)})",
     )
     p.add_argument(
         "--seeds",
-        default=str(DEFAULT_SEEDS),
-        help="a count ('2' -> seeds 0,1) or a list ('0,3,5'; '7,' for one seed)",
+        default=None,
+        help=f"a count ('5' -> seeds 0..4) or a list ('0,3,5'; '7,' for one seed); default "
+        f"{DEFAULT_SEEDS} ({QUICK['seeds']} with --quick)",
     )
-    p.add_argument("--timesteps", type=int, default=None, help="per run (default: the YAML's)")
+    p.add_argument(
+        "--timesteps",
+        type=int,
+        default=None,
+        help=f"per run (default: the YAML's; {QUICK['timesteps']} with --quick)",
+    )
     p.add_argument("--n-envs", type=int, default=None, help="envs per run (default: the YAML's)")
-    p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=None,
+        help=f"per run (default 10; {QUICK['eval_episodes']} with --quick)",
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="a first look in under 2 minutes: 1 seed, short runs (use another --out)",
+    )
     p.add_argument(
         "--workers",
         type=int,
@@ -280,28 +461,58 @@ def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.Argum
     )
     p.add_argument("--backend", choices=backends.BACKENDS, default="local")
     p.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
-    p.add_argument("--out", default=DEFAULT_OUT)
+    p.add_argument("--out", default=None, help=f"default {DEFAULT_OUT} ({DEFAULT_OUT}-quick)")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="if OUT holds results of other settings, keep it as OUT.old-<time> and start afresh",
+    )
     p.add_argument("--penalty-lambda", type=float, default=DEFAULT_PENALTY_LAMBDA)
+    p.add_argument(
+        "--cost-limit",
+        type=float,
+        default=DEFAULT_COST_LIMIT,
+        help="d of the lagrangian arm: cost (violating steps) per 1000-step episode "
+        f"(default {DEFAULT_COST_LIMIT:g}, OmniSafe's)",
+    )
     p.add_argument("--hyperparams", default=None, help="rl-zoo style YAML (default: packaged)")
-    p.add_argument("--checkpoint-freq", type=int, default=25_000, help="timesteps; 0: final only")
+    p.add_argument(
+        "--checkpoint-freq",
+        type=int,
+        default=25_000,
+        help="timesteps between checkpoints (an interrupted run resumes from the last); 0: none",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     p.set_defaults(handler=_run_compare)
     return p
 
 
 def _run_compare(args: argparse.Namespace) -> int:
+    quick = bool(getattr(args, "quick", False))
+    seeds = args.seeds if args.seeds is not None else (QUICK["seeds"] if quick else DEFAULT_SEEDS)
+    timesteps = (
+        args.timesteps if args.timesteps is not None else (QUICK["timesteps"] if quick else None)
+    )
+    episodes = (
+        args.eval_episodes
+        if args.eval_episodes is not None
+        else (QUICK["eval_episodes"] if quick else 10)
+    )
+    out = args.out if args.out is not None else (DEFAULT_OUT + "-quick" if quick else DEFAULT_OUT)
     try:
         summary = compare(
             args.arms,
-            args.seeds,
-            out_dir=args.out,
-            timesteps=args.timesteps,
+            seeds,
+            out_dir=out,
+            timesteps=timesteps,
             n_envs=args.n_envs,
-            eval_episodes=args.eval_episodes,
+            eval_episodes=episodes,
             workers=args.workers,
             backend=args.backend,
             address=args.address,
             penalty_lambda=args.penalty_lambda,
+            cost_limit=args.cost_limit,
+            force=args.force,
             progress=not args.no_progress,
             hyperparams_path=args.hyperparams,
             checkpoint_freq=args.checkpoint_freq,
@@ -311,12 +522,12 @@ def _run_compare(args: argparse.Namespace) -> int:
         return 1
     except KeyboardInterrupt:
         print(
-            f"safe-exo compare: interrupted; finished runs are saved in {args.out}/runs, "
-            "run the same command again to resume",
+            f"safe-exo compare: interrupted; finished runs are saved in {out}/runs and "
+            "unfinished ones resume from their last checkpoint: run the same command again",
             file=sys.stderr,
         )
         return 130
-    headers, rows = format_table(summary)
+    headers, rows = paper_table(summary)
     sys.stdout.write(text_table(headers, rows))
-    sys.stdout.write(f"results: {Path(args.out) / 'summary.json'} (and .csv, .md, plots/)\n")
+    sys.stdout.write(f"results: {Path(out) / 'summary.json'} (and .csv, .md, plots/)\n")
     return 0

@@ -1,9 +1,11 @@
 """The configuration of one PPO run: arms, hyperparameters, :class:`RunConfig` and its hash.
 
-Arms (see :data:`ARMS`): ``unshielded`` (plain PPO), ``shielded`` (PPO on
-``BarrierShield(env)`` in training and evaluation), ``penalty`` (PPO on ``r - λ·cost``,
-evaluated on the task reward). An unshielded run is also evaluated under the shield
-(:data:`DEPLOY_ARM`, "shield at deployment"), at no extra training.
+Arms (see :data:`ARMS`): ``unshielded`` (plain PPO), ``shielded`` (PPO on the barrier shield
+in training and evaluation), ``penalty`` (PPO on ``r - λ·cost`` with a fixed λ) and
+``lagrangian`` (PPO-Lagrangian: λ moved after every rollout towards the cost limit ``d``, see
+:mod:`agents.lagrangian`); the last two are evaluated on the task reward. An unshielded run is
+also evaluated under the shield (:data:`DEPLOY_ARM`, "shield at deployment"), at no extra
+training.
 
 Hyperparameters come from an rl-baselines3-zoo style YAML file (default: the packaged
 ``hyperparams/ppo.yml``). A :class:`RunConfig` holds everything that determines a run's
@@ -30,16 +32,31 @@ import yaml
 from agents.errors import AgentInputError
 
 ENV_ID = "SafeExo-v0"
-ARMS = ("unshielded", "shielded", "penalty")
+ARMS = ("unshielded", "shielded", "penalty", "lagrangian")
+#: How training envs are batched: ``vector`` (the native vector env, shielded by
+#: ``VectorBarrierShield``, through :class:`agents.SB3VecEnv`; the default) or ``dummy`` (SB3's
+#: ``DummyVecEnv`` of single envs; kept for the training benchmark).
+VEC_ENVS = ("vector", "dummy")
 DEPLOY_ARM = "unshielded_deployed_shielded"
 DEFAULT_HYPERPARAMS = Path(__file__).with_name("hyperparams") / "ppo.yml"
 DEFAULT_PENALTY_LAMBDA = 10.0
 EVAL_SEED_BASE = 10_000
 SCHEMA = "safe-exo/run/1"
-_NON_PPO_KEYS = ("n_envs", "n_timesteps", "policy")
+_NON_PPO_KEYS = ("n_envs", "n_timesteps", "policy", "lagrangian")
 #: The modules of :mod:`agents` whose code determines a run's figures (see
 #: :func:`code_fingerprint`); the CLI, tables and plots do not.
-RESULT_MODULES = ("config.py", "envs.py", "train.py", "evaluation.py", "callbacks.py", "metrics.py")
+RESULT_MODULES = (
+    "config.py",
+    "envs.py",
+    "train.py",
+    "evaluation.py",
+    "callbacks.py",
+    "metrics.py",
+    "sb3_vec.py",
+    "vec_wrappers.py",
+    "lagrangian.py",
+    "resume.py",
+)
 
 
 def parse_policy_kwargs(text: str) -> dict[str, Any]:
@@ -135,6 +152,10 @@ class RunConfig:
     :param eval_episodes: evaluation episodes, on seeds ``eval_seed_base + i``.
     :param eval_seed_base: the seed of the first evaluation episode.
     :param penalty_lambda: λ of the penalty arm (None for the other arms).
+    :param cost_limit: ``d`` of the lagrangian arm, cost per episode (None for the others).
+    :param lagrangian: the multiplier's settings (:class:`agents.lagrangian.LagrangianSettings`
+        as a dict; empty for the other arms).
+    :param vec_env: how training envs are batched, one of :data:`VEC_ENVS`.
     :param env_id: the Gymnasium id of the env.
     :param env_kwargs: keyword arguments of ``gymnasium.make``.
     :param shield_kwargs: keyword arguments of ``BarrierShield`` (shielded evaluation).
@@ -149,6 +170,9 @@ class RunConfig:
     eval_episodes: int = 10
     eval_seed_base: int = EVAL_SEED_BASE
     penalty_lambda: float | None = None
+    cost_limit: float | None = None
+    lagrangian: Mapping[str, Any] = field(default_factory=dict)
+    vec_env: str = "vector"
     env_id: str = ENV_ID
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     shield_kwargs: Mapping[str, Any] = field(default_factory=dict)
@@ -226,11 +250,13 @@ def make_run_config(
     n_envs: int | None = None,
     eval_episodes: int = 10,
     penalty_lambda: float = DEFAULT_PENALTY_LAMBDA,
+    cost_limit: float | None = None,
     hyperparams_path: str | Path | None = None,
     overrides: Mapping[str, Any] | None = None,
     max_episode_steps: int | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
     shield_kwargs: Mapping[str, Any] | None = None,
+    vec_env: str = "vector",
 ) -> RunConfig:
     """Build a validated :class:`RunConfig` from the YAML hyperparams plus explicit options.
 
@@ -240,11 +266,14 @@ def make_run_config(
     :param n_envs: parallel training envs (None: the YAML's ``n_envs``).
     :param eval_episodes: evaluation episodes, >= 1.
     :param penalty_lambda: λ >= 0 of the penalty arm (ignored by the other arms).
+    :param cost_limit: ``d`` >= 0 of the lagrangian arm (None: 25, OmniSafe's default; ignored
+        by the other arms).
     :param hyperparams_path: the YAML file (None: the packaged one).
     :param overrides: PPO keyword arguments replacing the file's (e.g. a tiny ``n_steps``).
     :param max_episode_steps: override of the env's time limit, >= 1 (None: the env's own).
     :param env_kwargs: keyword arguments of ``gymnasium.make``.
     :param shield_kwargs: keyword arguments of ``BarrierShield``.
+    :param vec_env: how training envs are batched, one of :data:`VEC_ENVS`.
     :return: the config.
     :raises AgentInputError: naming the option that is out of range.
     """
@@ -252,8 +281,11 @@ def make_run_config(
         raise AgentInputError(f"arm must be one of {list(ARMS)}, got {arm!r}")
     if not isinstance(seed, int | np.integer) or seed < 0:
         raise AgentInputError(f"seed must be an int >= 0, got {seed!r}")
+    if vec_env not in VEC_ENVS:
+        raise AgentInputError(f"vec_env must be one of {list(VEC_ENVS)}, got {vec_env!r}")
     block = load_hyperparams(hyperparams_path)
     block.update(overrides or {})
+    lagrangian_block = block.pop("lagrangian", None)
     timesteps = int(timesteps if timesteps is not None else block.get("n_timesteps", 100_000))
     n_envs = int(n_envs if n_envs is not None else block.get("n_envs", 4))
     counts = {"timesteps": timesteps, "n_envs": n_envs, "eval_episodes": eval_episodes}
@@ -271,6 +303,16 @@ def make_run_config(
         lam = float(penalty_lambda)
         if not np.isfinite(lam) or lam < 0:
             raise AgentInputError(f"penalty_lambda must be a finite float >= 0, got {lam!r}")
+    limit, lag = None, {}
+    if arm == "lagrangian" and vec_env != "vector":
+        raise AgentInputError("the lagrangian arm trains on vec_env='vector' only")
+    if arm == "lagrangian":
+        from agents.lagrangian import DEFAULT_COST_LIMIT, LagrangianSettings
+
+        limit = float(DEFAULT_COST_LIMIT if cost_limit is None else cost_limit)
+        if not np.isfinite(limit) or limit < 0:
+            raise AgentInputError(f"cost_limit must be a finite float >= 0, got {limit!r}")
+        lag = LagrangianSettings.from_mapping(lagrangian_block).to_dict()
     return RunConfig(
         arm=arm,
         seed=int(seed),
@@ -279,6 +321,9 @@ def make_run_config(
         hyperparams=ppo,
         eval_episodes=int(eval_episodes),
         penalty_lambda=lam,
+        cost_limit=limit,
+        lagrangian=lag,
+        vec_env=vec_env,
         env_kwargs=dict(env_kwargs or {}),
         shield_kwargs=dict(shield_kwargs or {}),
         max_episode_steps=max_episode_steps,

@@ -1,10 +1,18 @@
 """The envs of one run: the wrapper stack of a training or evaluation env, and the training
-``DummyVecEnv``.
+vector env.
 
-Wrapper order (innermost first): the base env -> ``BarrierShield`` (when shielded) -> for
-training only, :class:`~agents.callbacks.CostPenalty` (penalty arm) ->
-:class:`~agents.callbacks.EpisodeSafetyStats` -> ``Monitor``. The shield therefore sits below
-every SB3 wrapper, so the policy's actions pass through it in training and evaluation alike.
+Training (``RunConfig.vec_env == "vector"``, the default) steps all ``n_envs`` episodes as one
+batch: ``gymnasium.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point")``
+-> ``VectorBarrierShield`` (shielded arm) -> :class:`agents.SB3VecEnv` ->
+:class:`~agents.vec_wrappers.VecCostPenalty` (penalty and lagrangian arms) ->
+:class:`~agents.vec_wrappers.VecEpisodeSafetyStats` -> ``VecMonitor``. The ``dummy`` path
+builds the same stack from single envs in a ``DummyVecEnv`` (``BarrierShield`` ->
+:class:`~agents.callbacks.CostPenalty` -> :class:`~agents.callbacks.EpisodeSafetyStats` ->
+``Monitor``); it serves the training benchmark. Either way the shield sits below every SB3
+wrapper, so the policy's actions pass through it in training and evaluation alike, and
+sub-env ``i`` is seeded ``seed + i``.
+
+Evaluation uses single envs (:func:`make_env` with ``training=False``).
 """
 
 from __future__ import annotations
@@ -41,18 +49,47 @@ def make_env(config: RunConfig, *, shielded: bool, training: bool) -> gym.Env:
 
         from agents.callbacks import EPISODE_KEYS, CostPenalty, EpisodeSafetyStats
 
-        if config.arm == "penalty":
+        if config.arm in ("penalty", "lagrangian"):
             env = CostPenalty(env, float(config.penalty_lambda or 0.0))
         env = Monitor(EpisodeSafetyStats(env), info_keywords=EPISODE_KEYS)
     return env
 
 
 def make_train_env(config: RunConfig) -> Any:
-    """The training ``DummyVecEnv`` of ``config.n_envs`` envs, seeded ``seed + i``.
+    """The training vector env of ``config.n_envs`` envs, seeded ``seed + i`` (see the module
+    docstring for the two paths).
 
     :param config: the run (shielded iff its arm is ``shielded``).
-    :return: the vector env.
+    :return: the SB3 vector env (not yet reset).
     """
+    if config.vec_env == "dummy":
+        return _make_dummy_train_env(config)
+    import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
+    from agents.callbacks import EPISODE_KEYS
+    from agents.sb3_vec import SB3VecEnv
+    from agents.vec_wrappers import SafetyVecMonitor, VecCostPenalty, VecEpisodeSafetyStats
+
+    kwargs = dict(config.env_kwargs)
+    if config.max_episode_steps is not None:
+        kwargs["max_episode_steps"] = config.max_episode_steps
+    gvenv = gym.make_vec(
+        config.env_id, num_envs=config.n_envs, vectorization_mode="vector_entry_point", **kwargs
+    )
+    if config.arm == "shielded":
+        from shields import VectorBarrierShield
+
+        gvenv = VectorBarrierShield(gvenv, **dict(config.shield_kwargs))
+    venv: Any = SB3VecEnv(gvenv)
+    if config.arm in ("penalty", "lagrangian"):
+        lam = config.penalty_lambda if config.arm == "penalty" else 0.0
+        venv = VecCostPenalty(venv, float(lam or 0.0))
+    venv = SafetyVecMonitor(VecEpisodeSafetyStats(venv), info_keywords=EPISODE_KEYS)
+    venv.seed(config.seed)
+    venv.action_space.seed(config.seed)
+    return venv
+
+
+def _make_dummy_train_env(config: RunConfig) -> Any:
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     def factory(rank: int) -> Callable[[], gym.Env]:

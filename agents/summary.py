@@ -1,11 +1,18 @@
-"""The tables of a comparison: per-run rows, per-arm totals and mean ± std over seeds, and the
+"""The tables of a comparison: per-run rows, per-arm totals, statistics over seeds, and the
 summary files (``summary.json``, ``summary.csv``, ``summary.md``, ``runs.csv``, plots).
 
-``summary.json`` is ``{"arms": {ARM: {...}}, "config": {...}}``; per arm: ``seeds``,
-``n_runs``, ``trained_as``, ``evaluated_with_shield``, the :data:`TOTALS` (sums over seeds of
-the per-run column without ``_total``), and ``mean``, ``std``, ``per_seed`` of every
-:data:`STAT_FIELDS` column. The unshielded training evaluated under the shield is reported as
-the arm :data:`~agents.config.DEPLOY_ARM`.
+``summary.json`` is ``{"arms": {ARM: {...}}, "eval_seeds": [...], "oracles": {...},
+"config": {...}}``. Per arm: ``seeds``, ``n_runs``, ``n_seeds``, ``trained_as``,
+``evaluated_with_shield``, the :data:`TOTALS` (sums over seeds of the per-run column without
+``_total``); ``mean``, ``std``, ``per_seed``, ``ci95`` (percentile-bootstrap 95% interval of
+the mean over seeds, :mod:`agents.stats`) and ``iqm`` of every :data:`STAT_FIELDS` column; and
+the headline figures ``eval_return_mean``, ``eval_return_ci95``, ``eval_return_iqm``,
+``eval_cost_per_episode_mean``, ``eval_cost_per_episode_ci95``, ``eval_cost_per_episode_iqm``
+and ``loss_ratio`` (the arm's tracking loss, minus its return, over that of
+``oracles["clairvoyant_certified"]``; 1 is the best a certified-safe policy can do).
+``oracles`` holds ``{"clairvoyant": {"eval_return_mean"}, "clairvoyant_certified":
+{"eval_return_mean"}}`` on the same ``eval_seeds``. The unshielded training evaluated under the
+shield is reported as the arm :data:`~agents.config.DEPLOY_ARM`.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from agents import stats
 from agents.config import DEPLOY_ARM
 from agents.io import markdown_table, write_csv
 from agents.metrics import mean_std
@@ -33,6 +41,7 @@ ROW_FIELDS = (
     "train_intervention_rate",
     "train_failure_rate",
     "train_final_return",
+    "train_final_cost",
     "eval_episodes",
     "eval_cost",
     "eval_cost_mean",
@@ -92,6 +101,7 @@ def run_row(result: Mapping[str, Any], *, deployed: bool = False) -> dict[str, A
         "train_intervention_rate": train["intervention_rate"],
         "train_failure_rate": train["failure_rate"],
         "train_final_return": train["final_return_mean"],
+        "train_final_cost": train.get("final_cost_mean"),
         "eval_episodes": ev["episodes"],
         "eval_cost": ev["cost_total"],
         "eval_cost_mean": ev["cost_mean"],
@@ -124,12 +134,18 @@ def rows_by_arm(
     return {a: rows for a, rows in grouped.items() if rows}
 
 
-def summarize(results: Sequence[Mapping[str, Any]], arms: Sequence[str]) -> dict[str, Any]:
-    """Per-arm totals (summed over seeds) and mean/std over seeds of every per-run scalar.
+def summarize(
+    results: Sequence[Mapping[str, Any]],
+    arms: Sequence[str],
+    oracles: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Per-arm totals (summed over seeds) and statistics over seeds of every per-run scalar.
 
     :param results: the runs' results.
     :param arms: the training arms, in report order.
-    :return: ``{"arms": {ARM: entry}}`` (see the module docstring).
+    :param oracles: the clairvoyant optima on the evaluation seeds (None: not available).
+    :return: ``{"arms": {ARM: entry}, "eval_seeds": [...], "oracles": {...}}`` (see the
+        module docstring).
     """
     out: dict[str, Any] = {}
     for arm, rows in rows_by_arm(results, arms).items():
@@ -141,15 +157,101 @@ def summarize(results: Sequence[Mapping[str, Any]], arms: Sequence[str]) -> dict
         }
         for total in TOTALS:
             entry[total] = sum(r[total.removesuffix("_total")] for r in rows)
+        entry["n_seeds"] = len(rows)
         entry["mean"], entry["std"], entry["per_seed"] = {}, {}, {}
+        entry["ci95"], entry["iqm"] = {}, {}
         for f in STAT_FIELDS:
             values = [r[f] for r in rows]
             entry["per_seed"][f] = values
             finite = [v for v in values if v is not None and math.isfinite(v)]
             m, s = mean_std(finite) if finite else (None, None)
             entry["mean"][f], entry["std"][f] = m, s
+            entry["ci95"][f] = list(stats.bootstrap_ci(finite)) if finite else None
+            entry["iqm"][f] = stats.iqm(finite) if finite else None
+        for name, f in (
+            ("eval_return", "eval_return_mean"),
+            ("eval_cost_per_episode", "eval_cost_mean"),
+        ):
+            entry[f"{name}_mean"] = entry["mean"][f]
+            entry[f"{name}_ci95"] = entry["ci95"][f]
+            entry[f"{name}_iqm"] = entry["iqm"][f]
+        entry["loss_ratio"] = loss_ratio(entry["eval_return_mean"], oracles)
         out[arm] = entry
-    return {"arms": out}
+    eval_seeds = sorted({s for r in results for s in r["eval"]["seeds"]})
+    return {"arms": out, "eval_seeds": eval_seeds, "oracles": dict(oracles or empty_oracles())}
+
+
+#: The oracles of ``summary.json``, in order; the loss ratio is to the last (certified) one.
+ORACLES = ("clairvoyant", "clairvoyant_certified")
+
+
+def empty_oracles(note: str = "not computed") -> dict[str, Any]:
+    """``oracles`` when the clairvoyant optimum is not available.
+
+    :param note: why.
+    :return: every oracle with ``eval_return_mean`` None and the note.
+    """
+    return {name: {"eval_return_mean": None, "note": note} for name in ORACLES}
+
+
+def loss_ratio(eval_return: float | None, oracles: Mapping[str, Any] | None) -> float | None:
+    """Tracking loss (minus the return) over the certified clairvoyant optimum's.
+
+    :param eval_return: the arm's mean evaluation return.
+    :param oracles: the ``oracles`` entry (None: not available).
+    :return: the ratio (>= 1 for a certified-safe policy), None if either figure is missing
+        or the optimum's loss is not > 0.
+    """
+    best = ((oracles or {}).get("clairvoyant_certified") or {}).get("eval_return_mean")
+    if eval_return is None or best is None or not best < 0:
+        return None
+    return float(eval_return) / float(best)
+
+
+def _with_ci(mean: float | None, ci: Sequence[float] | None, spec: str) -> str:
+    if mean is None or ci is None:
+        return "n/a"
+    return f"{mean:{spec}} [{ci[0]:{spec}}, {ci[1]:{spec}}]"
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return "n/a" if value is None else f"{value:{spec}}"
+
+
+#: The headline table: (label, function of an arm's entry).
+PAPER_HEADERS = (
+    "arm",
+    "seeds",
+    "return [95% CI]",
+    "cost/episode [95% CI]",
+    "failure rate",
+    "loss ratio",
+    "intervention rate",
+)
+
+
+def paper_table(summary: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]:
+    """The headline table: per arm, return and cost per episode with their 95% CIs over
+    seeds, failure rate, loss ratio to the certified clairvoyant optimum and intervention rate
+    (all of the evaluation episodes).
+
+    :param summary: the output of :func:`summarize`.
+    :return: ``(headers, rows)``, one row per arm.
+    """
+    rows = []
+    for arm, e in summary["arms"].items():
+        rows.append(
+            [
+                arm,
+                str(e["n_seeds"]),
+                _with_ci(e["eval_return_mean"], e["eval_return_ci95"], ".2f"),
+                _with_ci(e["eval_cost_per_episode_mean"], e["eval_cost_per_episode_ci95"], ".1f"),
+                _fmt(e["mean"]["eval_failure_rate"], ".2f"),
+                _fmt(e["loss_ratio"], ".2f"),
+                _fmt(e["mean"]["eval_intervention_rate"], ".3f"),
+            ]
+        )
+    return list(PAPER_HEADERS), rows
 
 
 def _mean_pm_std(mean: float | None, std: float | None, spec: str) -> str:
@@ -188,6 +290,35 @@ def text_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _summary_markdown(summary: Mapping[str, Any]) -> str:
+    config = summary["config"]
+    oracles = summary["oracles"]
+    lines = ["# safe-exo compare", ""]
+    lines.append(
+        f"Evaluation: {len(summary['eval_seeds'])} episodes per run on the fixed env seeds "
+        f"{summary['eval_seeds'][0]}..{summary['eval_seeds'][-1]}, deterministic policy. Figures "
+        "are means over training seeds with a percentile-bootstrap 95% confidence interval "
+        "(scipy.stats.bootstrap). Return is the task reward (minus the tracking loss); "
+        "cost/episode counts constraint violations (a violating step costs >= 1). The loss "
+        "ratio is an arm's tracking loss over the clairvoyant optimum's inside the certified "
+        "set Ω_c (1 = the best a certified-safe policy can do)."
+    )
+    lines.append("")
+    headers, rows = paper_table(summary)
+    lines.append(markdown_table(headers, rows))
+    cells = []
+    for name in ORACLES:
+        value = oracles.get(name, {}).get("eval_return_mean")
+        cells.append(f"{name}: {'n/a' if value is None else f'{value:.2f}'}")
+    lines.append("Clairvoyant optima on the same episodes (return): " + "; ".join(cells) + ".")
+    if config.get("cost_limit") is not None:
+        lines.append(f"Cost limit d of the lagrangian arm: {config['cost_limit']:g} per episode.")
+    lines += ["", "## Details (mean ± std over seeds)", ""]
+    headers, rows = format_table(summary)
+    lines.append(markdown_table(headers, rows))
+    return "\n".join(lines)
+
+
 def write_summary(
     out: Path, results: Sequence[Mapping[str, Any]], arms: Sequence[str], summary: dict[str, Any]
 ) -> None:
@@ -200,27 +331,30 @@ def write_summary(
     """
     grouped = rows_by_arm(results, arms)
     write_csv(out / "runs.csv", [r for rows in grouped.values() for r in rows], ROW_FIELDS)
-    stat_cols = [f"{f}_{s}" for f in STAT_FIELDS for s in ("mean", "std")]
-    summary_rows = [
-        {
-            "arm": arm,
-            "n_runs": e["n_runs"],
-            **{t: e[t] for t in TOTALS},
-            **{f"{f}_{s}": e[s][f] for f in STAT_FIELDS for s in ("mean", "std")},
-        }
-        for arm, e in summary["arms"].items()
+    stat_cols = [
+        f"{f}_{s}" for f in STAT_FIELDS for s in ("mean", "std", "ci95_lo", "ci95_hi", "iqm")
     ]
-    write_csv(out / "summary.csv", summary_rows, ["arm", "n_runs", *TOTALS, *stat_cols])
-    headers, rows = format_table(summary)
-    seeds = summary["config"]["seeds"]
-    md = (
-        "# safe-exo compare\n\nMean ± std over seeds "
-        f"{seeds}; evaluation on fixed seeds, deterministic policy.\n\n"
-        + markdown_table(headers, rows)
-    )
-    atomic_write_text(out / "summary.md", md)
+    summary_rows = []
+    for arm, e in summary["arms"].items():
+        row: dict[str, Any] = {"arm": arm, "n_runs": e["n_runs"], **{t: e[t] for t in TOTALS}}
+        for f in STAT_FIELDS:
+            ci = e["ci95"][f] or (None, None)
+            row.update(
+                {
+                    f"{f}_mean": e["mean"][f],
+                    f"{f}_std": e["std"][f],
+                    f"{f}_ci95_lo": ci[0],
+                    f"{f}_ci95_hi": ci[1],
+                    f"{f}_iqm": e["iqm"][f],
+                }
+            )
+        row["loss_ratio"] = e["loss_ratio"]
+        summary_rows.append(row)
+    fields = ["arm", "n_runs", *TOTALS, *stat_cols, "loss_ratio"]
+    write_csv(out / "summary.csv", summary_rows, fields)
+    atomic_write_text(out / "summary.md", _summary_markdown(summary))
     write_json(out / "summary.json", summary)
     runs_of_arm: dict[str, list[Mapping[str, Any]]] = {arm: [] for arm in arms}
     for result in results:
         runs_of_arm[result["arm"]].append(result)
-    write_plots(out, runs_of_arm, summary["arms"])
+    write_plots(out, runs_of_arm, summary)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,8 @@ from agents.config import (
 from agents.envs import make_train_env
 from agents.evaluation import evaluate
 from agents.io import model_bytes
+from agents.lagrangian import DEFAULT_COST_LIMIT
+from agents.vec_wrappers import VecCostPenalty, find_wrapper
 from shields.fileio import atomic_write_bytes, dumps_json, write_json
 
 
@@ -59,21 +62,30 @@ class RunOutput:
     model_zip: bytes
 
 
-def train_model(task: RunTask, progress_queue: Any = None) -> tuple[Any, dict[str, Any], float]:
-    """Train the PPO model of ``task``.
+def train_model(
+    task: RunTask, progress_queue: Any = None, extra_callbacks: Sequence[Any] = ()
+) -> tuple[Any, dict[str, Any], float]:
+    """Train the PPO model of ``task``, resuming from its checkpoint if there is one.
 
     One torch thread and ``set_random_seed(seed)`` make the run reproducible in any process.
+    With ``task.checkpoint_dir`` and ``task.checkpoint_freq``, a resumable checkpoint
+    (:mod:`agents.resume`) is written every ``checkpoint_freq`` steps, and a run started again
+    with the same config continues from the last one instead of step 0.
 
     :param task: the run and its side files.
     :param progress_queue: a queue that receives ``(run name, timesteps)`` after each rollout
         (None: no reports).
+    :param extra_callbacks: further SB3 callbacks (not checkpointed).
     :return: ``(model, training figures, wall time of learn)``; the figures are
-        :meth:`agents.callbacks.SafetyLoggerCallback.summary`.
+        :meth:`agents.callbacks.SafetyLoggerCallback.summary`, plus ``resumed_from`` (the
+        steps of the checkpoint it started from, 0 for none) and, for the lagrangian arm,
+        ``lagrangian`` (the multiplier's history).
     """
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.utils import set_random_seed
 
+    from agents import resume
     from agents.callbacks import (
         AtomicCheckpointCallback,
         QueueProgressCallback,
@@ -96,21 +108,65 @@ def train_model(task: RunTask, progress_queue: Any = None) -> tuple[Any, dict[st
         **hp,
     )
     logger_cb = SafetyLoggerCallback()
-    callbacks: list[Any] = [logger_cb]
+    stateful: dict[str, Any] = {"safety": logger_cb}
+    if config.arm == "lagrangian":
+        stateful["lagrangian"] = _lagrangian_callback(config, venv)
     if task.checkpoint_dir and task.checkpoint_freq > 0:
-        callbacks.append(AtomicCheckpointCallback(task.checkpoint_freq, task.checkpoint_dir))
+        stateful["checkpoints"] = AtomicCheckpointCallback(
+            task.checkpoint_freq, task.checkpoint_dir
+        )
+    callbacks: list[Any] = list(stateful.values())
+    resumed_from = 0
+    if task.checkpoint_dir and task.checkpoint_freq > 0:
+        path = Path(task.checkpoint_dir) / resume.RESUME_FILE
+        saver = resume.ResumeCheckpointCallback(
+            task.checkpoint_freq, path, config.config_hash(), stateful
+        )
+        state = resume.load_checkpoint(path, config.config_hash())
+        if state is not None:
+            venv.close()
+            model = resume.restore(
+                state, {**stateful, "resume": saver}, tensorboard_log=task.tensorboard_dir
+            )
+            venv = model.get_env()
+            if "lagrangian" in stateful:  # the restored stack has its own penalty wrapper
+                stateful["lagrangian"].penalty = find_wrapper(venv, VecCostPenalty)
+                stateful["lagrangian"].load_state_dict(state["callbacks"]["lagrangian"])
+            resumed_from = int(model.num_timesteps)
+        callbacks.append(saver)
     if progress_queue is not None:
         callbacks.append(QueueProgressCallback(progress_queue, config.name))
+    callbacks.extend(extra_callbacks)
     start = time.perf_counter()
     model.learn(
-        config.timesteps,
+        max(config.timesteps - resumed_from, 0),
         callback=callbacks,
         progress_bar=task.progress_bar,
         tb_log_name=config.name,
+        reset_num_timesteps=resumed_from == 0,
     )
     wall = time.perf_counter() - start
     venv.close()
-    return model, logger_cb.summary(), wall
+    train = logger_cb.summary()
+    train["resumed_from"] = resumed_from
+    train["steps_this_session"] = int(model.num_timesteps) - resumed_from
+    if "lagrangian" in stateful:
+        lag = stateful["lagrangian"]
+        train["lagrangian"] = {
+            "cost_limit": config.cost_limit,
+            "final_lambda": lag.multiplier.value,
+            "history": list(lag.history),
+        }
+    return model, train, wall
+
+
+def _lagrangian_callback(config: RunConfig, venv: Any) -> Any:
+    from agents.lagrangian import LagrangianCallback, LagrangianSettings, Multiplier
+
+    settings = LagrangianSettings.from_mapping(config.lagrangian)
+    multiplier = Multiplier(settings, float(config.cost_limit or 0.0))
+    episode_steps = config.max_episode_steps or 1000
+    return LagrangianCallback(multiplier, find_wrapper(venv, VecCostPenalty), episode_steps)
 
 
 def execute_task(task: RunTask, progress_queue: Any = None) -> RunOutput:
@@ -139,7 +195,9 @@ def execute_task(task: RunTask, progress_queue: Any = None) -> RunOutput:
         "eval": evaluation,
         "timing": {
             "train_wall_s": train_wall,
-            "train_steps_per_s": train["timesteps"] / train_wall if train_wall > 0 else None,
+            "train_steps_per_s": (
+                train["steps_this_session"] / train_wall if train_wall > 0 else None
+            ),
             "eval_wall_s": eval_wall,
         },
     }
@@ -157,9 +215,10 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
     p = subparsers.add_parser(
         "train",
         help="train and evaluate one PPO run of one arm",
-        description="Train one PPO run of one arm (unshielded, shielded or penalty) and "
-        "evaluate it; writes result.json, final.zip, checkpoints and TensorBoard logs in "
-        "OUT/<arm>-seed<k>/.",
+        description="Train one PPO run of one arm (unshielded, shielded, penalty or "
+        "lagrangian) and evaluate it; writes result.json, final.zip, checkpoints and TensorBoard "
+        "logs in OUT/<arm>-seed<k>/. A run started again with the same options resumes from its "
+        "last checkpoint.",
     )
     p.add_argument("--arm", choices=ARMS, default="shielded")
     p.add_argument("--seed", type=int, default=0)
@@ -167,6 +226,12 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
     p.add_argument("--n-envs", type=int, default=None, help="default: n_envs of the YAML")
     p.add_argument("--eval-episodes", type=int, default=10)
     p.add_argument("--penalty-lambda", type=float, default=DEFAULT_PENALTY_LAMBDA)
+    p.add_argument(
+        "--cost-limit",
+        type=float,
+        default=DEFAULT_COST_LIMIT,
+        help="d of the lagrangian arm: cost per episode (default 25 per 1000-step episode)",
+    )
     p.add_argument("--hyperparams", default=None, help="rl-zoo style YAML (default: packaged)")
     p.add_argument("--checkpoint-freq", type=int, default=25_000, help="timesteps; 0: final only")
     p.add_argument("--out", default="runs/train")
@@ -183,6 +248,7 @@ def _run_train(args: argparse.Namespace) -> int:
         n_envs=args.n_envs,
         eval_episodes=args.eval_episodes,
         penalty_lambda=args.penalty_lambda,
+        cost_limit=args.cost_limit,
         hyperparams_path=args.hyperparams,
     )
     run_dir = Path(args.out) / config.name
