@@ -1,4 +1,9 @@
-"""``safe-exo compare``: result files and schema, totals over seeds, resume, failures, CLI."""
+"""``safe-exo compare``: result files and schema, totals and statistics over seeds, the
+results folder that is never lost (settings, --force, arms that add up), resume, failures,
+status lines, CLI.
+
+The clairvoyant optimum (``agents.clairvoyant``) is replaced by a stand-in returning fixed
+numbers, so the loss ratios are checked against hand-computed values."""
 
 from __future__ import annotations
 
@@ -7,6 +12,7 @@ import csv
 import functools
 import json
 import shutil
+import time
 from pathlib import Path
 
 import pytest
@@ -16,6 +22,14 @@ from agents.config import DEPLOY_ARM
 from agents.errors import AgentInputError, CompareError
 from agents.train import execute_task
 from shields.fileio import TEMP_PREFIX
+
+ORACLE = {False: -2.5, True: -4.0}  # the stand-in's return per episode (certified: True)
+
+
+def stand_in_oracle(env_kwargs, seeds, *, certified):
+    assert env_kwargs.get("max_episode_steps") == 64
+    return [ORACLE[certified]] * len(seeds)
+
 
 TINY = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}
 OPTIONS = {
@@ -27,6 +41,7 @@ OPTIONS = {
     "overrides": TINY,
     "max_episode_steps": 64,
     "checkpoint_freq": 64,
+    "oracle_fn": stand_in_oracle,
 }
 ARMS = ["unshielded", "shielded", "penalty"]
 REPORTED = [*ARMS, DEPLOY_ARM]
@@ -65,10 +80,16 @@ def test_compare_writes_every_result_file(finished) -> None:
     assert {p.stem for p in (out / "models").glob("*.zip")} == names
     for name in names:
         checkpoints = sorted(p.name for p in (out / "checkpoints" / name).iterdir())
-        assert checkpoints == ["model_128_steps.zip", "model_64_steps.zip"]
-    for fname in ("summary.json", "summary.csv", "summary.md", "runs.csv"):
+        assert checkpoints == ["model_128_steps.zip", "model_64_steps.zip", "resume.pkl"]
+    for fname in ("summary.json", "summary.csv", "summary.md", "runs.csv", "settings.json"):
         assert (out / fname).stat().st_size > 0
-    for fname in ("train_violations.png", "train_return.png", "eval_bars.png"):
+    plots = (
+        "learning_curves.png",
+        "final_performance.png",
+        "train_violations.png",
+        "eval_bars.png",
+    )
+    for fname in plots:
         assert (out / "plots" / fname).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not [p for p in out.rglob(TEMP_PREFIX + "*")]  # no temporary file left behind
 
@@ -84,7 +105,7 @@ def test_summary_schema_and_totals_are_sums_over_seeds(finished) -> None:
         source = "unshielded" if arm == DEPLOY_ARM else arm
         ev_key = "eval_deployed_shielded" if arm == DEPLOY_ARM else "eval"
         mine = [runs[f"{source}-seed{s}"] for s in (0, 1)]
-        assert entry["seeds"] == [0, 1] and entry["n_runs"] == 2
+        assert entry["seeds"] == [0, 1] and entry["n_runs"] == entry["n_seeds"] == 2
         assert entry["trained_as"] == source
         assert entry["evaluated_with_shield"] == (arm in ("shielded", DEPLOY_ARM))
         assert entry["train_cost_total"] == pytest.approx(
@@ -104,6 +125,20 @@ def test_summary_schema_and_totals_are_sums_over_seeds(finished) -> None:
         )
         for key in ("train_cost_total", "eval_cost_total", "eval_violating_steps_total"):
             assert isinstance(entry[key], (int, float))
+        # the headline figures: mean, a 95% interval around it, the IQM (of two seeds: the mean)
+        assert entry["eval_return_mean"] == pytest.approx(sum(returns) / 2)
+        lo, hi = entry["eval_return_ci95"]
+        assert min(returns) <= lo <= entry["eval_return_mean"] <= hi <= max(returns)
+        assert entry["eval_return_iqm"] == pytest.approx(sum(returns) / 2)
+        costs = [r[ev_key]["cost_mean"] for r in mine]
+        assert entry["eval_cost_per_episode_mean"] == pytest.approx(sum(costs) / 2)
+        lo, hi = entry["eval_cost_per_episode_ci95"]
+        assert min(costs) <= lo <= hi <= max(costs)
+        # tracking loss over the certified optimum's (stand-in: -4.0 per episode)
+        assert entry["loss_ratio"] == pytest.approx(entry["eval_return_mean"] / -4.0)
+    assert summary["eval_seeds"] == [10_000, 10_001]
+    assert summary["oracles"]["clairvoyant"]["eval_return_mean"] == -2.5
+    assert summary["oracles"]["clairvoyant_certified"]["eval_return_mean"] == -4.0
     # the deployment entry is the unshielded training, evaluated under the shield
     assert arms[DEPLOY_ARM]["train_cost_total"] == arms["unshielded"]["train_cost_total"]
     assert arms["unshielded"]["mean"]["eval_intervention_rate"] == 0.0
@@ -127,10 +162,19 @@ def test_csv_and_markdown_match_the_runs(finished) -> None:
     assert (
         float(srows["penalty"]["eval_cost_total"]) == summary["arms"]["penalty"]["eval_cost_total"]
     )
-    md = (out / "summary.md").read_text().splitlines()
-    table = [line for line in md if line.startswith("| ")]
+    md = (out / "summary.md").read_text()
+    headline = md.split("## Details")[0].splitlines()
+    table = [line for line in headline if line.startswith("| ")]
     assert len(table) == 2 + len(REPORTED)
-    assert [line.split(" | ")[0].lstrip("| ") for line in table[2:]] == REPORTED
+    assert table[0].startswith("| arm | seeds | return [95% CI] | cost/episode [95% CI]")
+    cells = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in table[2:]}
+    assert list(cells) == REPORTED
+    for arm in REPORTED:
+        e = summary["arms"][arm]
+        lo, hi = e["eval_return_ci95"]
+        assert cells[arm][2] == f"{e['eval_return_mean']:.2f} [{lo:.2f}, {hi:.2f}]"
+        assert cells[arm][5] == f"{e['loss_ratio']:.2f}"
+    assert "clairvoyant_certified: -4.00" in md
 
 
 def test_rerun_redoes_nothing(finished, copy_of: Path) -> None:
@@ -157,13 +201,73 @@ def test_interrupted_compare_resumes_only_the_missing_run(copy_of: Path) -> None
     assert (copy_of / "runs" / "penalty-seed1.json").exists()
 
 
-def test_changed_config_reruns_and_failures_keep_finished_runs(copy_of: Path) -> None:
-    old = (copy_of / "runs" / "shielded-seed0.json").read_bytes()
-    with pytest.raises(CompareError, match="6 run") as err:
-        cmp.compare(ARMS, [0, 1], out_dir=copy_of, run_fn=_never, **{**OPTIONS, "eval_episodes": 3})
-    assert "shielded-seed0" in str(err.value)
-    assert (copy_of / "runs" / "shielded-seed0.json").read_bytes() == old
-    # one run fails, the other still runs and is saved
+def test_other_settings_are_refused_and_leave_every_file_unchanged(copy_of: Path) -> None:
+    before = {p: p.read_bytes() for p in copy_of.rglob("*") if p.is_file()}
+    for changed, name in (
+        ({"timesteps": 256}, "timesteps"),
+        ({"eval_episodes": 3}, "eval_episodes"),
+    ):
+        with pytest.raises(AgentInputError, match=f"other settings: {name}: ") as err:
+            cmp.compare(ARMS, [0, 1], out_dir=copy_of, run_fn=_never, **{**OPTIONS, **changed})
+        assert "--force" in str(err.value)
+    with pytest.raises(AgentInputError, match=r"hyperparams\.n_epochs: 1 -> 2"):
+        cmp.compare(
+            ARMS,
+            [0, 1],
+            out_dir=copy_of,
+            run_fn=_never,
+            **{**OPTIONS, "overrides": {**TINY, "n_epochs": 2}},
+        )
+    after = {p: p.read_bytes() for p in copy_of.rglob("*") if p.is_file()}
+    assert after == before
+
+
+def test_force_keeps_the_old_folder_under_a_new_name(copy_of: Path) -> None:
+    old_summary = (copy_of / "summary.json").read_bytes()
+    summary = cmp.compare(
+        ["penalty"], [0], out_dir=copy_of, force=True, **{**OPTIONS, "eval_episodes": 1}
+    )
+    kept = [p for p in copy_of.parent.iterdir() if p.name.startswith("copy.old-")]
+    assert len(kept) == 1 and (kept[0] / "summary.json").read_bytes() == old_summary
+    assert list(summary["arms"]) == ["penalty"] and summary["arms"]["penalty"]["n_seeds"] == 1
+
+
+def test_a_subset_of_arms_adds_to_the_summary(finished, copy_of: Path) -> None:
+    summary = cmp.compare(["penalty"], [0, 1], out_dir=copy_of, run_fn=_never, **OPTIONS)
+    assert list(summary["arms"]) == REPORTED
+    assert summary["arms"] == finished[1]["arms"]
+    # a new seed of one arm runs only that run and joins the others
+    calls: list[str] = []
+
+    def counting(task, queue):
+        calls.append(task.config.name)
+        return execute_task(task, queue)
+
+    summary = cmp.compare(["shielded"], [2], out_dir=copy_of, run_fn=counting, **OPTIONS)
+    assert calls == ["shielded-seed2"]
+    assert summary["arms"]["shielded"]["seeds"] == [0, 1, 2]
+    assert summary["arms"]["unshielded"]["seeds"] == [0, 1]
+
+
+def test_out_that_is_a_file_or_not_writable_is_one_clear_error(tmp_path: Path, monkeypatch) -> None:
+    afile = tmp_path / "results"
+    afile.write_text("not a folder")
+    with pytest.raises(AgentInputError, match="exists and is a file"):
+        cmp.compare(ARMS, [0], out_dir=afile, run_fn=_never, **OPTIONS)
+    with pytest.raises(AgentInputError, match="is a file, not a folder"):
+        cmp.compare(ARMS, [0], out_dir=afile / "sub", run_fn=_never, **OPTIONS)
+    # a folder we may not write (tests may run as root, for whom chmod does not lock: ask the
+    # permission check itself to say no)
+    import agents.results_dir
+
+    monkeypatch.setattr(agents.results_dir.os, "access", lambda path, mode: False)
+    with pytest.raises(AgentInputError, match="is not writable"):
+        cmp.compare(ARMS, [0], out_dir=tmp_path / "new" / "out", run_fn=_never, **OPTIONS)
+    assert not (tmp_path / "new").exists()
+    assert afile.read_text() == "not a folder"
+
+
+def test_failures_keep_finished_runs(copy_of: Path) -> None:
     for name in ("penalty-seed0", "penalty-seed1"):
         (copy_of / "runs" / f"{name}.json").unlink()
 
@@ -172,10 +276,37 @@ def test_changed_config_reruns_and_failures_keep_finished_runs(copy_of: Path) ->
             raise RuntimeError("worker lost")
         return execute_task(task, queue)
 
+    lines: list[str] = []
     with pytest.raises(CompareError, match="penalty-seed0: RuntimeError: worker lost"):
-        cmp.compare(ARMS, [0, 1], out_dir=copy_of, run_fn=flaky, **OPTIONS)
+        cmp.compare(ARMS, [0, 1], out_dir=copy_of, run_fn=flaky, status=lines.append, **OPTIONS)
     assert (copy_of / "runs" / "penalty-seed1.json").exists()
     assert not (copy_of / "runs" / "penalty-seed0.json").exists()
+    assert any("penalty-seed0 failed: RuntimeError" in line for line in lines)
+
+
+def test_status_lines_per_finished_run_and_heartbeat(tmp_path: Path) -> None:
+    lines: list[str] = []
+
+    def slow(task, queue):
+        time.sleep(0.3)
+        return execute_task(task, queue)
+
+    cmp.compare(
+        ["unshielded"],
+        [0, 1],
+        out_dir=tmp_path,
+        run_fn=slow,
+        status=lines.append,
+        heartbeat_s=0.1,
+        **OPTIONS,
+    )
+    finished = [line for line in lines if "finished:" in line]
+    assert [line.split("finished: ")[1].split(":")[0] for line in finished] == [
+        "unshielded seed 0",
+        "unshielded seed 1",
+    ]
+    assert all("steps/s" in line and "train cost" in line for line in finished)
+    assert any("runs finished" in line and "env steps trained" in line for line in lines)
 
 
 def test_penalty_totals_with_violations(tmp_path: Path) -> None:
@@ -198,25 +329,29 @@ def test_cli_handler_prints_table_and_resumes(finished, copy_of: Path, capsys, m
     # the CLI has no option for the tiny PPO settings: bind them, and forbid any training
     real = cmp.compare
     monkeypatch.setattr(
-        cmp, "compare", functools.partial(real, overrides=TINY, max_episode_steps=64, run_fn=_never)
+        cmp,
+        "compare",
+        functools.partial(
+            real, overrides=TINY, max_episode_steps=64, run_fn=_never, oracle_fn=stand_in_oracle
+        ),
     )
     parser = argparse.ArgumentParser()
     cmp.add_compare_parser(parser.add_subparsers())
     argv = ["compare", "--out", str(copy_of), "--seeds", "2", "--timesteps", "128"]
     argv += ["--n-envs", "1", "--eval-episodes", "2", "--workers", "1", "--no-progress"]
-    args = parser.parse_args(argv)
-    assert args.arms == "unshielded,shielded,penalty" and args.backend == "local"
-    assert args.penalty_lambda == 10.0
+    args = parser.parse_args([*argv, "--arms", "penalty"])
+    defaults = parser.parse_args(["compare"])
+    assert defaults.arms == "unshielded,shielded,lagrangian" and defaults.backend == "local"
+    assert defaults.penalty_lambda == 10.0 and defaults.cost_limit == 25.0
     assert args.handler(args) == 0
-    lines = capsys.readouterr().out.splitlines()
+    lines = [line for line in capsys.readouterr().out.splitlines() if not line.startswith("[")]
     assert lines[0].split()[:2] == ["arm", "seeds"]
-    assert [line.split()[0] for line in lines[2:-1]] == REPORTED
-    assert all("±" in line for line in lines[2:-1])
+    assert [line.split()[0] for line in lines[2:-1]] == REPORTED  # the folder's every arm
     assert lines[-1].startswith("results: ")
-    # a changed option makes the runs stale; the handler reports the failure with exit code 1
+    # other settings are refused before any work, naming them: exit status 2 from safe-exo
     args = parser.parse_args([*argv, "--penalty-lambda", "3"])
-    assert args.handler(args) == 1
-    assert "penalty-seed0" in capsys.readouterr().err
+    with pytest.raises(AgentInputError, match=r"penalty_lambda: 10\.0 -> 3\.0"):
+        args.handler(args)
 
 
 def test_parse_seeds_and_arms() -> None:

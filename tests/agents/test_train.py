@@ -161,8 +161,9 @@ def test_unshielded_run_result_schema_and_deployment_evaluation(tmp_path: Path) 
     json.dumps(r, allow_nan=False)  # the result is plain JSON
     # checkpoints every 128 steps (taken while collecting, as SB3's own) load as PPO models;
     # the final model is the one after the last update, so it acts differently
-    names = sorted(p.name for p in (tmp_path / "ckpt").iterdir())
+    names = sorted(p.name for p in (tmp_path / "ckpt").glob("model_*.zip"))
     assert names == ["model_128_steps.zip", "model_256_steps.zip"]
+    assert (tmp_path / "ckpt" / "resume.pkl").stat().st_size > 0  # taken at step 128
     final = tmp_path / "final.zip"
     final.write_bytes(output.model_zip)
     obs = np.full((1, 6), 0.3, dtype=np.float32)
@@ -195,10 +196,11 @@ def test_hyperparams_file_and_policy_kwargs_parsing(tmp_path: Path) -> None:
     import torch.nn as nn
 
     block = load_hyperparams()
-    assert block["n_envs"] == 4 and block["n_timesteps"] == 100_000
+    assert block["n_envs"] == 16 and block["n_timesteps"] == 300_000
     assert block["policy"] == "MlpPolicy" and isinstance(block["policy_kwargs"], str)
     config = make_run_config("unshielded", 0)
-    assert config.timesteps == 100_000 and config.n_envs == 4
+    assert config.timesteps == 300_000 and config.n_envs == 16
+    assert "lagrangian" not in config.hyperparams  # not a PPO argument
     assert config.hyperparams["policy_kwargs"] == {"net_arch": {"pi": [64, 64], "vf": [64, 64]}}
     parsed = parse_policy_kwargs("dict(net_arch=[32, 32], activation_fn=nn.Tanh, ortho_init=False)")
     assert parsed == {"net_arch": [32, 32], "activation_fn": nn.Tanh, "ortho_init": False}
@@ -254,6 +256,7 @@ def test_train_command_writes_result_and_model(tmp_path: Path, capsys) -> None:
     run_dir = tmp_path / "penalty-seed0"
     result = json.loads((run_dir / "result.json").read_text())
     assert result["arm"] == "penalty" and result["config"]["penalty_lambda"] == 10.0
-    assert result["train"]["timesteps"] == 512  # one whole rollout of the YAML's n_steps
+    # one whole rollout of the YAML's n_steps on one env
+    assert result["train"]["timesteps"] == load_hyperparams()["n_steps"]
     assert (run_dir / "final.zip").stat().st_size > 0
     assert "results:" in capsys.readouterr().out

@@ -1,0 +1,146 @@
+"""``agents.SB3VecEnv``: a Gymnasium vector env behaves as SB3's ``DummyVecEnv`` of single envs.
+
+The oracle is SB3's own ``DummyVecEnv`` over N single ``SafeExo-v0`` envs (shielded by
+``BarrierShield`` where the vector env is shielded by ``VectorBarrierShield``), seeded alike and
+fed the same actions; every step, episode boundaries included, must agree.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import safe_exo_env  # noqa: F401
+from agents import SB3VecEnv
+from agents.errors import AgentInputError
+from agents.sb3_vec import split_infos
+from shields import BarrierShield, VectorBarrierShield
+
+N = 3
+
+
+def _single(shielded: bool, **kwargs):
+    def build():
+        env = gym.make("SafeExo-v0", **kwargs)
+        return BarrierShield(env) if shielded else env
+
+    return build
+
+
+def _assert_same_step(ours, theirs, t: int, same_step: bool = False) -> None:
+    obs, rew, done, infos = ours
+    obs_d, rew_d, done_d, infos_d = theirs
+    np.testing.assert_allclose(obs, obs_d, rtol=0, atol=1e-12, err_msg=f"obs at step {t}")
+    np.testing.assert_allclose(rew, rew_d, rtol=1e-6, atol=1e-9, err_msg=f"reward at step {t}")
+    np.testing.assert_array_equal(done, done_d, err_msg=f"dones at step {t}")
+    for i, (a, b) in enumerate(zip(infos, infos_d, strict=True)):
+        assert a["TimeLimit.truncated"] == b["TimeLimit.truncated"], (t, i)
+        assert a["cost"] == pytest.approx(b["cost"]), (t, i)
+        assert a["violations"] == b["violations"], (t, i)
+        assert ("terminal_observation" in a) == ("terminal_observation" in b), (t, i)
+        if "terminal_observation" in b:
+            np.testing.assert_allclose(a["terminal_observation"], b["terminal_observation"])
+        if "shield" in b:
+            assert set(a["shield"]) == set(b["shield"])
+            for key, value in b["shield"].items():
+                if same_step and key == "B_hat" and done_d[i]:
+                    continue  # in SAME_STEP mode the vector shield reports the new episode's
+                assert a["shield"][key] == pytest.approx(value, rel=1e-9, nan_ok=True), (t, key)
+
+
+def _run_side_by_side(ours: SB3VecEnv, theirs: DummyVecEnv, steps: int, seed: int) -> int:
+    same_step = ours.autoreset_mode is AutoresetMode.SAME_STEP
+    ours.seed(seed)
+    theirs.seed(seed)
+    np.testing.assert_array_equal(ours.reset(), theirs.reset())
+    rng = np.random.default_rng(seed)
+    boundaries = 0
+    for t in range(steps):
+        actions = rng.uniform(-1.0, 1.0, (N, 1)).astype(np.float32)
+        ours.step_async(actions)
+        theirs.step_async(actions)
+        a, b = ours.step_wait(), theirs.step_wait()
+        _assert_same_step(a, b, t, same_step)
+        if b[2].any():
+            boundaries += 1
+            for i in np.flatnonzero(b[2]):
+                assert set(ours.reset_infos[i]) >= {"cost", "y", "ref"}
+                assert ours.reset_infos[i]["cost"] == theirs.reset_infos[i]["cost"] == 0.0
+    return boundaries
+
+
+@pytest.mark.parametrize("shielded", [False, True])
+def test_native_next_step_vector_env_matches_single_envs_across_episode_ends(shielded) -> None:
+    venv = gym.make_vec(
+        "SafeExo-v0", num_envs=N, vectorization_mode="vector_entry_point", max_episode_steps=7
+    )
+    assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    ours = SB3VecEnv(VectorBarrierShield(venv) if shielded else venv)
+    theirs = DummyVecEnv([_single(shielded, max_episode_steps=7) for _ in range(N)])
+    assert _run_side_by_side(ours, theirs, steps=23, seed=4) == 3
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.DISABLED])
+@pytest.mark.parametrize("shielded", [False, True])
+def test_same_step_and_disabled_modes_reset_a_subset_within_the_step(mode, shielded) -> None:
+    # a violation ends an episode, so sub-envs finish at different steps
+    kwargs = {"max_episode_steps": 40, "terminate_on_violation": True}
+    if not shielded:
+        kwargs["y_max"] = 0.05
+    venv = SyncVectorEnv([_single(False, **kwargs) for _ in range(N)], autoreset_mode=mode)
+    ours = SB3VecEnv(VectorBarrierShield(venv) if shielded else venv)
+    theirs = DummyVecEnv([_single(shielded, **kwargs) for _ in range(N)])
+    assert _run_side_by_side(ours, theirs, steps=90, seed=1) >= 2
+
+
+def test_next_step_mode_refuses_a_subset_that_finishes_alone() -> None:
+    venv = gym.make_vec(
+        "SafeExo-v0",
+        num_envs=N,
+        vectorization_mode="vector_entry_point",
+        y_max=0.05,
+        terminate_on_violation=True,
+    )
+    ours = SB3VecEnv(venv)
+    ours.seed(0)
+    ours.reset()
+    rng = np.random.default_rng(0)
+    with pytest.raises(AgentInputError, match="SAME_STEP or DISABLED"):
+        for _ in range(200):
+            ours.step(rng.uniform(-1, 1, (N, 1)).astype(np.float32))
+
+
+def test_seeding_is_per_env_and_used_once() -> None:
+    ours = SB3VecEnv(
+        gym.make_vec("SafeExo-v0", num_envs=N, vectorization_mode="vector_entry_point")
+    )
+    ours.seed(11)
+    first = ours.reset()
+    for i in range(N):
+        single, _ = gym.make("SafeExo-v0").reset(seed=11 + i)
+        np.testing.assert_array_equal(first[i], single)
+    again = ours.reset()  # no new seed: the generators go on, episodes differ
+    assert not np.array_equal(first, again)
+    assert ours.get_attr("render_mode") == [None] * N
+    assert ours.env_is_wrapped(VectorBarrierShield) == [False] * N
+    with pytest.raises(AgentInputError, match=r"gymnasium\.vector\.VectorEnv"):
+        SB3VecEnv(gym.make("SafeExo-v0"))
+
+
+def test_split_infos_follows_gymnasium_masks() -> None:
+    info = {
+        "cost": np.array([0.0, 2.0]),
+        "_cost": np.array([True, True]),
+        "final_x": np.array([None, 5], dtype=object),
+        "_final_x": np.array([False, True]),
+        "shield": {"B_hat": np.array([-0.5, -0.1]), "active": np.array([False, True])},
+    }
+    parts = split_infos(info, 2)
+    assert parts == [
+        {"cost": 0.0, "shield": {"B_hat": -0.5, "active": False}},
+        {"cost": 2.0, "final_x": 5, "shield": {"B_hat": -0.1, "active": True}},
+    ]
+    assert type(parts[1]["cost"]) is float and type(parts[1]["shield"]["active"]) is bool
