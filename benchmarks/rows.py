@@ -194,16 +194,17 @@ def synthesis_rows(r: dict[str, Any]) -> list[Row]:
 
 
 def training_rows(r: dict[str, Any]) -> list[Row]:
-    """Rows of PPO training throughput (:mod:`benchmarks.bench_training`).
+    """Rows of PPO training throughput (:mod:`benchmarks.bench_training`): shielded vs
+    unshielded on the training path (the goal), and the two training paths side by side.
 
     :param r: the module's result.
     :return: the table rows.
     """
     sh, un = r["shielded_steps_per_s"], r["unshielded_steps_per_s"]
-    return [
+    rows = [
         make_row(
             "training",
-            "PPO training throughput, shielded vs unshielded",
+            "PPO training throughput, shielded vs unshielded (SB3VecEnv path)",
             ("shielded", sh),
             ("unshielded", un),
             "steps/s",
@@ -211,6 +212,19 @@ def training_rows(r: dict[str, Any]) -> list[Row]:
             meets_goal=r["meets_goal"],
         )
     ]
+    by_path = r.get("steps_per_s")
+    if isinstance(by_path, dict) and {"vector", "dummy"} <= set(by_path):
+        for arm in ("shielded", "unshielded"):
+            rows.append(
+                make_row(
+                    "training",
+                    f"PPO training throughput, {arm}: SB3VecEnv vs DummyVecEnv of single envs",
+                    ("SB3VecEnv", by_path["vector"][arm]),
+                    ("DummyVecEnv", by_path["dummy"][arm]),
+                    "steps/s",
+                )
+            )
+    return rows
 
 
 def generic_rows(suite: str, result: dict[str, Any]) -> list[Row]:

@@ -365,3 +365,24 @@ def test_parse_seeds_and_arms() -> None:
     assert cmp.parse_arms("shielded, penalty") == ["shielded", "penalty"]
     with pytest.raises(AgentInputError, match="--arms must be distinct names"):
         cmp.parse_arms("shielded,oops")
+
+
+def test_quick_and_default_options_of_the_cli(monkeypatch, tmp_path: Path) -> None:
+    seen: list[dict] = []
+
+    def capture(arms, seeds, **kwargs):
+        seen.append({"arms": arms, "seeds": seeds, **kwargs})
+        raise CompareError("stop here")
+
+    monkeypatch.setattr(cmp, "compare", capture)
+    parser = argparse.ArgumentParser()
+    cmp.add_compare_parser(parser.add_subparsers())
+    for argv in (["compare"], ["compare", "--quick"], ["compare", "--quick", "--seeds", "3"]):
+        assert parser.parse_args(argv).handler(parser.parse_args(argv)) == 1
+    default, quick, quick3 = seen[-3:]
+    assert default["seeds"] == 5 and default["timesteps"] is None
+    assert default["eval_episodes"] == 10 and default["out_dir"] == "runs/compare"
+    assert default["arms"] == "unshielded,shielded,lagrangian" and default["cost_limit"] == 25.0
+    assert (quick["seeds"], quick["timesteps"], quick["eval_episodes"]) == (1, 20_000, 5)
+    assert quick["out_dir"] == "runs/compare-quick"
+    assert quick3["seeds"] == "3"
