@@ -24,10 +24,7 @@ costs) and a heartbeat every 30 s are printed.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
-import threading
-import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -43,12 +40,13 @@ from agents.config import (
     make_run_config,
 )
 from agents.errors import AgentInputError, CompareError
+from agents.execution import HEARTBEAT_S, execute, print_line
 from agents.io import read_json
 from agents.lagrangian import DEFAULT_COST_LIMIT
+from agents.oracles import OracleFn, oracle_returns
 from agents.results_dir import prepare
-from agents.summary import ORACLES, empty_oracles, paper_table, summarize, text_table, write_summary
+from agents.summary import paper_table, summarize, text_table, write_summary
 from agents.train import RunOutput, RunTask, execute_task
-from shields.fileio import atomic_write_bytes, write_json
 
 #: The default arms: the fixed-λ ``penalty`` arm stays available through ``--arms``.
 DEFAULT_ARMS = ("unshielded", "shielded", "lagrangian")
@@ -56,8 +54,6 @@ DEFAULT_SEEDS = 5
 DEFAULT_OUT = "runs/compare"
 #: ``--quick``: one seed, short runs, fewer evaluation episodes (a first look in < 2 minutes).
 QUICK = {"seeds": 1, "timesteps": 20_000, "eval_episodes": 5}
-HEARTBEAT_S = 30.0
-OracleFn = Callable[..., list[float]]
 
 
 def parse_seeds(text: str | int | Sequence[int]) -> list[int]:
@@ -104,54 +100,6 @@ def parse_arms(text: str | Sequence[str]) -> list[str]:
             f"added with 'unshielded'), got {text!r}"
         )
     return arms
-
-
-def default_oracle_fn() -> OracleFn:
-    """``agents.clairvoyant.clairvoyant_returns``, imported when first needed."""
-    from agents.clairvoyant import clairvoyant_returns
-
-    return clairvoyant_returns
-
-
-def oracle_returns(
-    out: Path, config: RunConfig, oracle_fn: OracleFn | None, log: Callable[[str], None]
-) -> dict[str, Any]:
-    """The clairvoyant optima on ``config.eval_seeds`` (cached in ``out/oracles.json``).
-
-    :param out: the results folder.
-    :param config: any run of the comparison (gives the env and the evaluation seeds).
-    :param oracle_fn: ``clairvoyant_returns(env_kwargs, seeds, *, certified)`` (None: the
-        one of :mod:`agents.clairvoyant`).
-    :param log: receives a message if the optimum is not available.
-    :return: the summary's ``oracles`` entry.
-    """
-    env_kwargs = dict(config.env_kwargs)
-    if config.max_episode_steps is not None:
-        env_kwargs["max_episode_steps"] = config.max_episode_steps
-    key = {"env_kwargs": env_kwargs, "seeds": config.eval_seeds}
-    path = out / "oracles.json"
-    try:
-        cached = read_json(path)
-        if cached.get("key") == key:
-            return cached["oracles"]
-    except (FileNotFoundError, ValueError, AttributeError):
-        pass
-    try:
-        fn = oracle_fn if oracle_fn is not None else default_oracle_fn()
-        result: dict[str, Any] = {}
-        for name in ORACLES:
-            values = [
-                float(v) for v in fn(env_kwargs, config.eval_seeds, certified="certified" in name)
-            ]
-            result[name] = {"eval_return_mean": sum(values) / len(values), "per_seed": values}
-    except ImportError as exc:
-        log(f"clairvoyant optimum not available ({exc}); loss ratios left out")
-        return empty_oracles(f"not available: {exc}")
-    except Exception as exc:  # an oracle failure must not lose the comparison's results
-        log(f"clairvoyant optimum failed ({type(exc).__name__}: {exc}); loss ratios left out")
-        return empty_oracles(f"failed: {type(exc).__name__}: {exc}")
-    write_json(path, {"key": key, "oracles": result})
-    return result
 
 
 def _settings(make: Callable[[str, int], RunConfig]) -> dict[str, Any]:
@@ -260,7 +208,7 @@ def compare(
     if moved is not None:
         log(f"--force: the results made with other settings are kept in {moved}")
     if status is None and not sys.stdout.isatty():
-        status = _print_line
+        status = print_line
     results = _finished_runs(out, make)
     pending = [c for c in configs if c.name not in results]
     if len(pending) < len(configs):
@@ -278,7 +226,7 @@ def compare(
         for c in pending
     ]
     bar = progress and not serial and bool(tasks) and status is None
-    failures = _execute(
+    failures = execute(
         tasks, out, results, run_fn, backend, workers, address, bar, status, heartbeat_s
     )
     if failures:
@@ -297,114 +245,6 @@ def compare(
     }
     write_summary(out, ordered, present, summary)
     return summary
-
-
-def _print_line(text: str) -> None:
-    print(text, flush=True)
-
-
-class _Heartbeat:
-    """Call ``emit(snapshot())`` every ``interval`` seconds from a daemon thread until stopped."""
-
-    def __init__(self, emit: Callable[[str], None], interval: float, snapshot: Callable[[], str]):
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._loop, args=(emit, interval, snapshot))
-        self._thread.daemon = True
-
-    def _loop(self, emit: Callable[[str], None], interval: float, snapshot: Callable[[], str]):
-        while not self._stop.wait(interval):
-            emit(snapshot())
-
-    def __enter__(self) -> _Heartbeat:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._thread.join()
-
-
-def run_line(result: Mapping[str, Any], done: int, total: int) -> str:
-    """The status line of a finished run.
-
-    :param result: the run's results.
-    :param done: runs finished so far (this one included).
-    :param total: runs of this invocation.
-    :return: one line: arm, seed, steps/s, training cost and the evaluation figures.
-    """
-    train, ev, timing = result["train"], result["eval"], result["timing"]
-    rate = timing.get("train_steps_per_s")
-    return (
-        f"[compare] run {done}/{total} finished: {result['arm']} seed {result['seed']}: "
-        f"{train['timesteps']} steps at {rate or 0:.0f} steps/s; train cost "
-        f"{train['cost_total']:g}; eval cost/episode {ev['cost_mean']:.2f}, return "
-        f"{ev['return_mean']:.2f}"
-    )
-
-
-def _execute(
-    tasks: list[RunTask],
-    out: Path,
-    results: dict[str, dict[str, Any]],
-    run_fn: Callable[[RunTask, Any], RunOutput],
-    backend: str,
-    workers: int,
-    address: str | None,
-    bar: bool,
-    status: Callable[[str], None] | None,
-    heartbeat_s: float,
-) -> list[tuple[str, BaseException]]:
-    """Run ``tasks`` on the backend, saving each run's model and JSON as soon as it ends."""
-    from tqdm.auto import tqdm
-
-    totals = [_rounded_steps(t.config) for t in tasks]
-    seen: dict[str, int] = {}
-    finished = [0]
-    start = time.monotonic()
-    pbar = tqdm(total=sum(totals), unit="step", desc="compare", disable=None) if bar else None
-
-    def hook(name: str, steps: int) -> None:
-        if pbar is not None:
-            pbar.update(max(0, steps - seen.get(name, 0)))
-        seen[name] = max(steps, seen.get(name, 0))
-
-    def snapshot() -> str:
-        return (
-            f"[compare] {time.monotonic() - start:.0f} s: {finished[0]}/{len(tasks)} runs "
-            f"finished, {sum(seen.values())}/{sum(totals)} env steps trained"
-        )
-
-    failures: list[tuple[str, BaseException]] = []
-    emit = status if status is not None else (lambda _text: None)
-    try:
-        with _Heartbeat(emit, heartbeat_s, snapshot):
-            stream = backends.run_tasks(
-                run_fn, tasks, backend=backend, workers=workers, address=address, progress=hook
-            )
-            for index, output in stream:
-                config = tasks[index].config
-                hook(config.name, totals[index])
-                finished[0] += 1
-                if isinstance(output, BaseException):
-                    failures.append((config.name, output))
-                    emit(f"[compare] run {config.name} failed: {type(output).__name__}: {output}")
-                    continue
-                atomic_write_bytes(out / "models" / f"{config.name}.zip", output.model_zip)
-                result = dict(output.result, model_path=f"models/{config.name}.zip")
-                write_json(out / "runs" / f"{config.name}.json", result)
-                results[config.name] = result
-                emit(run_line(result, finished[0], len(tasks)))
-    finally:
-        if pbar is not None:
-            pbar.close()
-    return failures
-
-
-def _rounded_steps(config: RunConfig) -> int:
-    """The steps SB3 will take: ``timesteps`` rounded up to whole rollouts (SB3's n_steps
-    default is 2048)."""
-    per_rollout = int(config.hyperparams.get("n_steps", 2048)) * config.n_envs
-    return math.ceil(config.timesteps / per_rollout) * per_rollout
 
 
 def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
