@@ -53,7 +53,7 @@ DEFAULT_ARMS = ("unshielded", "shielded", "lagrangian")
 DEFAULT_SEEDS = 5
 DEFAULT_OUT = "runs/compare"
 #: ``--quick``: one seed, short runs, fewer evaluation episodes (a first look in < 2 minutes).
-QUICK = {"seeds": 1, "timesteps": 20_000, "eval_episodes": 5}
+QUICK = {"seeds": 1, "timesteps": 80_000, "eval_episodes": 5}
 
 
 def parse_seeds(text: str | int | Sequence[int]) -> list[int]:

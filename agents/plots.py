@@ -146,7 +146,8 @@ def plot_final_performance(summary: Mapping[str, Any], path: str | Path) -> Path
             y,
             xerr=[[x - xci[0]], [xci[1] - x]],
             yerr=[[y - yci[0]], [yci[1] - y]],
-            fmt="o",
+            fmt="osD^vP"[i % 6],  # distinct markers: points of equal figures stay visible
+            markersize=8 - i,
             capsize=4,
             color=_colour(arm, i),
             label=f"{arm} (n={e['n_seeds']})",

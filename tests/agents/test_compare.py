@@ -383,6 +383,6 @@ def test_quick_and_default_options_of_the_cli(monkeypatch, tmp_path: Path) -> No
     assert default["seeds"] == 5 and default["timesteps"] is None
     assert default["eval_episodes"] == 10 and default["out_dir"] == "runs/compare"
     assert default["arms"] == "unshielded,shielded,lagrangian" and default["cost_limit"] == 25.0
-    assert (quick["seeds"], quick["timesteps"], quick["eval_episodes"]) == (1, 20_000, 5)
+    assert (quick["seeds"], quick["timesteps"], quick["eval_episodes"]) == (1, 80_000, 5)
     assert quick["out_dir"] == "runs/compare-quick"
     assert quick3["seeds"] == "3"
