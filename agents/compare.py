@@ -32,6 +32,7 @@ from typing import Any
 from agents import backends
 from agents.config import (
     ARMS,
+    DEFAULT_COST_LIMIT,
     DEFAULT_PENALTY_LAMBDA,
     DEPLOY_ARM,
     SCHEMA,
@@ -42,7 +43,6 @@ from agents.config import (
 from agents.errors import AgentInputError, CompareError
 from agents.execution import HEARTBEAT_S, execute, print_line
 from agents.io import read_json
-from agents.lagrangian import DEFAULT_COST_LIMIT
 from agents.oracles import OracleFn, oracle_returns
 from agents.results_dir import prepare
 from agents.summary import paper_table, summarize, text_table, write_summary

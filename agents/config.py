@@ -40,6 +40,8 @@ VEC_ENVS = ("vector", "dummy")
 DEPLOY_ARM = "unshielded_deployed_shielded"
 DEFAULT_HYPERPARAMS = Path(__file__).with_name("hyperparams") / "ppo.yml"
 DEFAULT_PENALTY_LAMBDA = 10.0
+#: ``d`` of the lagrangian arm: OmniSafe's default, 25 (violating steps) per 1000-step episode.
+DEFAULT_COST_LIMIT = 25.0
 EVAL_SEED_BASE = 10_000
 SCHEMA = "safe-exo/run/1"
 _NON_PPO_KEYS = ("n_envs", "n_timesteps", "policy", "lagrangian")
@@ -307,7 +309,7 @@ def make_run_config(
     if arm == "lagrangian" and vec_env != "vector":
         raise AgentInputError("the lagrangian arm trains on vec_env='vector' only")
     if arm == "lagrangian":
-        from agents.lagrangian import DEFAULT_COST_LIMIT, LagrangianSettings
+        from agents.lagrangian import LagrangianSettings
 
         limit = float(DEFAULT_COST_LIMIT if cost_limit is None else cost_limit)
         if not np.isfinite(limit) or limit < 0:

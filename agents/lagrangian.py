@@ -30,10 +30,10 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 
+from agents.config import DEFAULT_COST_LIMIT
 from agents.errors import AgentInputError
 
-#: OmniSafe's default cost limit: 25 (violating steps) per 1000-step episode.
-DEFAULT_COST_LIMIT = 25.0
+__all__ = ["DEFAULT_COST_LIMIT", "LagrangianCallback", "LagrangianSettings", "Multiplier"]
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ from typing import Any
 
 from agents.config import (
     ARMS,
+    DEFAULT_COST_LIMIT,
     DEFAULT_PENALTY_LAMBDA,
     SCHEMA,
     RunConfig,
@@ -27,8 +28,6 @@ from agents.config import (
 from agents.envs import make_train_env
 from agents.evaluation import evaluate
 from agents.io import model_bytes
-from agents.lagrangian import DEFAULT_COST_LIMIT
-from agents.vec_wrappers import VecCostPenalty, find_wrapper
 from shields.fileio import atomic_write_bytes, dumps_json, write_json
 
 
@@ -91,6 +90,7 @@ def train_model(
         QueueProgressCallback,
         SafetyLoggerCallback,
     )
+    from agents.vec_wrappers import VecCostPenalty, find_wrapper
 
     config = task.config
     torch.set_num_threads(1)
@@ -162,6 +162,7 @@ def train_model(
 
 def _lagrangian_callback(config: RunConfig, venv: Any) -> Any:
     from agents.lagrangian import LagrangianCallback, LagrangianSettings, Multiplier
+    from agents.vec_wrappers import VecCostPenalty, find_wrapper
 
     settings = LagrangianSettings.from_mapping(config.lagrangian)
     multiplier = Multiplier(settings, float(config.cost_limit or 0.0))
