@@ -113,7 +113,9 @@ def plot_learning_curves(
     fig = _new_figure(11.0, 4.2)
     ax_r, ax_c = fig.subplots(1, 2)
     _curve(ax_r, runs_by_arm, "mean_episode_return")
-    ax_r.set_ylabel("return per episode (task reward, higher is better)")
+    # symlog: the first episodes' large losses would flatten the final differences of a few units
+    ax_r.set_yscale("symlog", linthresh=20.0)
+    ax_r.set_ylabel("return per episode (task reward; symlog axis)")
     ax_r.set_title("Training return (last 20 episodes; mean, 95% CI over seeds)", fontsize=9)
     _curve(ax_c, runs_by_arm, "mean_episode_cost")
     ax_c.set_ylabel("cost per episode (violating steps)")
