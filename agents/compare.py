@@ -42,11 +42,11 @@ from agents.config import (
 )
 from agents.errors import AgentInputError, CompareError
 from agents.execution import HEARTBEAT_S, execute, print_line
-from agents.io import read_json
 from agents.oracles import OracleFn, oracle_returns
 from agents.results_dir import prepare
 from agents.summary import paper_table, summarize, text_table, write_summary
 from agents.train import RunOutput, RunTask, execute_task
+from shields.fileio import read_json
 
 #: The default arms: the fixed-λ ``penalty`` arm stays available through ``--arms``.
 DEFAULT_ARMS = ("unshielded", "shielded", "lagrangian")

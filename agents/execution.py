@@ -144,6 +144,9 @@ def execute(
 
 def rounded_steps(config: RunConfig) -> int:
     """The steps SB3 will take: ``timesteps`` rounded up to whole rollouts (SB3's n_steps
-    default is 2048)."""
+    default is 2048).
+
+    :param config: the run's configuration.
+    """
     per_rollout = int(config.hyperparams.get("n_steps", 2048)) * config.n_envs
     return math.ceil(config.timesteps / per_rollout) * per_rollout

@@ -10,23 +10,12 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from shields.fileio import atomic_write_bytes, atomic_write_text
-
-
-def read_json(path: str | os.PathLike[str]) -> Any:
-    """Load a JSON file.
-
-    :param path: the file to read.
-    :return: its parsed contents.
-    """
-    with open(path, encoding="utf-8") as handle:
-        return json.load(handle)
 
 
 def csv_text(rows: Sequence[Mapping[str, Any]], fieldnames: Sequence[str]) -> str:

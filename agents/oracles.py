@@ -15,9 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from agents.config import RunConfig
-from agents.io import read_json
 from agents.summary import ORACLES, empty_oracles
-from shields.fileio import write_json
+from shields.fileio import read_json, write_json
 
 OracleFn = Callable[..., list[float]]
 

@@ -23,8 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.errors import AgentInputError
-from agents.io import read_json
-from shields.fileio import dumps_json, write_json
+from shields.fileio import dumps_json, read_json, write_json
 
 SETTINGS_FILE = "settings.json"
 SCHEMA = "safe-exo/compare-settings/1"

@@ -19,14 +19,16 @@ PACKAGES = ("shields", "safe_exo_env", "agents")
 GYM_API = {"reset", "step", "render", "close"}
 
 
-def _params(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> list[str]:
+def _params(fn: ast.FunctionDef | ast.AsyncFunctionDef, method: bool) -> list[str]:
     args = fn.args
     names = [a.arg for a in (*args.posonlyargs, *args.args, *args.kwonlyargs)]
     if args.vararg:
         names.insert(len(args.posonlyargs) + len(args.args), args.vararg.arg)
     if args.kwarg:
         names.append(args.kwarg.arg)
-    return [n for n in names if n not in ("self", "cls")]
+    if method and names and names[0] in ("self", "cls"):
+        names = names[1:]
+    return names
 
 
 def _documented(doc: str | None) -> list[str]:
@@ -38,7 +40,7 @@ def _problems(path: Path) -> list[str]:
     out: list[str] = []
 
     def check(fn: ast.FunctionDef | ast.AsyncFunctionDef, doc: str | None, where: str) -> None:
-        want = _params(fn)
+        want = _params(fn, method="." in where or "class docstring" in where)
         got = [g.lstrip("*") for g in _documented(doc)]
         if want and got != want:
             out.append(

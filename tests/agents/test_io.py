@@ -27,11 +27,6 @@ def test_csv_and_markdown(tmp_path: Path) -> None:
         aio.markdown_table(["x", "y"], [["1"]])
 
 
-def test_read_json_reads_what_write_json_wrote(tmp_path: Path) -> None:
-    path = fileio.write_json(tmp_path / "r.json", {"a": [1, 2.5, None]})
-    assert aio.read_json(path) == {"a": [1, 2.5, None]}
-
-
 def test_interrupted_figure_save_keeps_old_png(tmp_path, monkeypatch) -> None:
     path = tmp_path / "plot.png"
     fig = Figure()

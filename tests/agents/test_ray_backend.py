@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -53,7 +54,14 @@ def test_ray_results_match_local_process_pool(tmp_path: Path, local_ray) -> None
     assert min(r["train"]["cost_total"] for r in local_runs.values()) > 0
     # deterministic CPU training with one torch thread: identical figures, history included
     assert json.dumps(ray_runs, sort_keys=True) == json.dumps(local_runs, sort_keys=True)
-    for summary in (local, remote):  # wall-clock speed is the one figure allowed to differ
-        for stats in ("mean", "std", "per_seed"):
-            summary["arms"]["penalty"][stats].pop("train_steps_per_s")
-    assert remote["arms"] == local["arms"]
+    assert _without_speed(remote["arms"]) == _without_speed(local["arms"])
+
+
+def _without_speed(obj: Any) -> Any:
+    """``obj`` without its ``train_steps_per_s`` entries: wall-clock speed is the one figure
+    allowed to differ between backends."""
+    if isinstance(obj, dict):
+        return {k: _without_speed(v) for k, v in obj.items() if k != "train_steps_per_s"}
+    if isinstance(obj, list):
+        return [_without_speed(v) for v in obj]
+    return obj

@@ -228,3 +228,11 @@ def test_existing_file_keeps_its_mode(tmp_path: Path, mode: int) -> None:
     fileio.write_json(path, {"v": 2})
     assert _mode(path) == mode
     assert json.loads(path.read_text()) == {"v": 2}
+
+
+def test_read_json_reads_what_write_json_wrote_and_refuses_nan(tmp_path: Path) -> None:
+    path = fileio.write_json(tmp_path / "r.json", {"a": [1, 2.5, None]})
+    assert fileio.read_json(path) == {"a": [1, 2.5, None]}
+    (tmp_path / "nan.json").write_text('{"a": NaN}')
+    with pytest.raises(ValueError, match="non-finite number NaN"):
+        fileio.read_json(tmp_path / "nan.json")
