@@ -11,8 +11,9 @@ Per env and per period, with the mode decided at sample ``k``:
    (35) and switch with hysteresis: nominal → backup when ``B̂ ≥ B̄_eff``, backup → nominal
    when ``B̂ ≤ B_eff`` (thresholds of :mod:`shields.margin`).
 
-Every env starts in backup mode: with ``θ(0) = 0``, ``B̂(0) = ε̄0 − 1``, which is 0 for the
-default "starts inside Ω_c" bound, so control is handed over once ``e^{−αt}`` has decayed.
+An episode starts with ``θ(0) = 0``, so ``B̂(0) = ε̄0 − 1``: −1 for an env that starts at rest
+(``ε̄0 = 0``, control is the learner's from the first step), 0 for the paper's "starts inside
+``Ω_c``" (``ε̄0 = 1``: the backup acts until ``e^{−αt}`` has decayed).
 
 Why it is safe: at a nominal sample ``B ≤ B̂ < B̄_eff ≤ −m`` so ``‖x‖_c < 1 − m`` and the period
 ends inside ``Ω_c`` (the rise margin ``m``); the held backup keeps ``Ω_c`` invariant. By
