@@ -157,6 +157,23 @@ def check_wrappers(env: Any) -> None:
                 "passes both through unchanged may set shield_transparent = True"
             )
         layer = layer.env
+    base = env.unwrapped
+    if callable(getattr(base, "shield_interface", None)) or not hasattr(base, "num_envs"):
+        return
+    # A vector env of sub-envs (SyncVectorEnv, AsyncVectorEnv): the interface comes from the
+    # sub-envs, so their own wrappers matter too.
+    subs = getattr(base, "envs", None)
+    if subs is None:
+        if callable(getattr(base, "call", None)):
+            raise ShieldConfigError(
+                f"{type(base).__name__} runs its sub-envs in other processes, so the shield "
+                "cannot check the wrappers between them and their declared interface; use a "
+                "native vector env (vectorization_mode='vector_entry_point') or a "
+                "SyncVectorEnv, or pass interface= explicitly"
+            )
+        return
+    for sub in subs:
+        check_wrappers(sub)
 
 
 def declared_interface(env: Any) -> ControlInterface | None:

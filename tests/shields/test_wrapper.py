@@ -471,3 +471,13 @@ def test_the_backup_band_keeps_the_guarantee(kh: float) -> None:
         assert r["cost"].sum() == 0.0, name
         assert np.all(r["B_hat"] >= r["B"] - 1e-9), name
         assert r["B"].max() < 0.0
+
+
+def test_the_sub_envs_wrappers_of_a_sync_vector_env_are_checked_too() -> None:
+    def rescaled() -> gym.Env:
+        return gym.wrappers.RescaleAction(gym.make("SafeExo-v0"), 0.0, 1.0)
+
+    with pytest.raises(ShieldConfigError, match="RescaleAction sits between"):
+        VectorBarrierShield(gym.vector.SyncVectorEnv([rescaled, rescaled]))
+    plain = VectorBarrierShield(gym.vector.SyncVectorEnv([lambda: gym.make("SafeExo-v0")] * 2))
+    assert plain.core.num_envs == 2
