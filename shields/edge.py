@@ -78,9 +78,10 @@ def _newton(w: Sequence[Lane], lam: Sequence[Lane], c: Sequence[Lane], k: Sequen
     for wi, li, ci, pi in zip(w, lam, c, k, strict=True):
         a = wi * wi * ci
         t0 = a / (li * li)  # t_i(0); t_i(1) = a
-        P0, N0 = P0 + pi * t0, N0 + (pi - 1.0) * t0
-        P1, N1 = P1 + pi * a, N1 + (pi - 1.0) * a
-        terms.append((li, ci, a, pi))
+        ni = pi - 1.0
+        P0, N0 = P0 + pi * t0, N0 + ni * t0
+        P1, N1 = P1 + pi * a, N1 + ni * a
+        terms.append((li, ci, a, pi, ni))
     # f' rises: f'(0) ≥ 0 puts the optimum at 0, f'(1) ≤ 0 at 1, otherwise it is interior.
     end = where(N0 >= P0, 0.0, 1.0)
     inside = (N0 < P0) & (N1 > P1)
@@ -94,14 +95,14 @@ def _newton(w: Sequence[Lane], lam: Sequence[Lane], c: Sequence[Lane], k: Sequen
         if everywhere(settled):
             break
         P = N = dP = dN = 0.0
-        for li, ci, ai, pi in terms:
+        for li, ci, ai, pi, ni in terms:
             d = li + g * ci  # > 0: a convex combination of 1 and λ_i > 0
             t = ai / (d * d)
             dt = t * ci / d  # -t'/2
             P = P + pi * t
             dP = dP + pi * dt
-            N = N + (pi - 1.0) * t
-            dN = dN + (pi - 1.0) * dt
+            N = N + ni * t
+            dN = dN + ni * dt
         lo = where(N < P, g, lo)
         hi = where(N > P, g, hi)
         P, N = positive(P), positive(N)

@@ -144,6 +144,13 @@ def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
     """
     if len(v) == 3:  # the short cases spelled out for speed, summed as dot does
         a, b, c = v
+        if len(M) == 3:
+            r, s, t = M
+            return [
+                r[0] * a + r[1] * b + r[2] * c,
+                s[0] * a + s[1] * b + s[2] * c,
+                t[0] * a + t[1] * b + t[2] * c,
+            ]
         return [r[0] * a + r[1] * b + r[2] * c for r in M]
     if len(v) == 2:
         a, b = v
@@ -162,6 +169,15 @@ def cholesky(A: Sequence[Sequence[Lane]]) -> list[list[Lane]]:
     :param A: the matrix as rows of its lower triangle (``A[i][k]`` for ``k ≤ i``).
     """
     n = len(A)
+    if n == 3:  # spelled out for speed: the same operations in the same order as the loop
+        a0, (a1, a2), (a3, a4, a5) = A[0][0], A[1], A[2]
+        l0 = sqrt(positive(a0))
+        l1 = a1 / l0
+        l3 = a3 / l0
+        l2 = sqrt(positive(a2 - l1 * l1))
+        l4 = (a4 - l3 * l1) / l2
+        l5 = sqrt(positive(a5 - l3 * l3 - l4 * l4))
+        return [[l0], [l1, l2], [l3, l4, l5]]
     L: list[list[Lane]] = [[0.0] * (i + 1) for i in range(n)]
     for i in range(n):
         for k in range(i + 1):
@@ -178,6 +194,11 @@ def forward(L: Sequence[Sequence[Lane]], b: Sequence[Lane]) -> list[Lane]:
     :param L: the factor.
     :param b: the right-hand side, ``n`` lanes.
     """
+    if len(b) == 3:  # spelled out for speed, in the loop's order
+        (l0,), (l1, l2), (l3, l4, l5) = L
+        y0 = b[0] / l0
+        y1 = (b[1] - l1 * y0) / l2
+        return [y0, y1, (b[2] - l3 * y0 - l4 * y1) / l5]
     y: list[Lane] = []
     for i in range(len(b)):
         s = b[i]
@@ -194,6 +215,11 @@ def backward(L: Sequence[Sequence[Lane]], y: Sequence[Lane]) -> list[Lane]:
     :param y: the right-hand side, ``n`` lanes.
     """
     n = len(y)
+    if n == 3:  # spelled out for speed, in the loop's order
+        (l0,), (l1, l2), (l3, l4, l5) = L
+        z2 = y[2] / l5
+        z1 = (y[1] - l4 * z2) / l2
+        return [(y[0] - l1 * z1 - l3 * z2) / l0, z1, z2]
     z: list[Lane] = [0.0] * n
     for i in range(n - 1, -1, -1):
         s = y[i]
@@ -230,6 +256,11 @@ def argmax(a: Sequence[Lane]) -> tuple[Lane, Lane]:
     :param a: the lanes.
     """
     best, idx = a[0], 0
+    if best.__class__ is float:  # one row: the same comparisons, without where's calls
+        for j in range(1, len(a)):
+            if a[j] > best:
+                best, idx = a[j], j
+        return best, idx
     for j in range(1, len(a)):
         better = a[j] > best
         best = where(better, a[j], best)
@@ -243,6 +274,11 @@ def argmin(a: Sequence[Lane]) -> tuple[Lane, Lane]:
     :param a: the lanes.
     """
     best, idx = a[0], 0
+    if best.__class__ is float:  # one row: the same comparisons, without where's calls
+        for j in range(1, len(a)):
+            if a[j] < best:
+                best, idx = a[j], j
+        return best, idx
     for j in range(1, len(a)):
         better = a[j] < best
         best = where(better, a[j], best)

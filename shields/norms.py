@@ -190,10 +190,17 @@ class CompositeNorm:
             return edge_value(w, self._edge, g)[0], [g, 1.0 - g]
         S = self._simplex
         f, *gam, open_, j0, k = S.vertex(x)
+        # A row of floats settled by a stage returns at once (what _refine would give).
+        if open_ is False:
+            return f, gam
         if S.edges:
             f, *gam, open_ = _refine(S.edge, open_, x, (f, *gam, open_), j0, k)
+            if open_ is False:
+                return f, gam
         for _ in range(TRIANGLE_ROUNDS if S.triangles else 0):
             f, *gam, open_ = _refine(S.triangle, open_, x, (f, *gam, open_), *gam)
+            if open_ is False:
+                return f, gam
         f, *gam = _refine(S.faces, open_, x, (f, *gam), *gam)
         return f, gam
 

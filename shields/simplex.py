@@ -57,6 +57,7 @@ from shields.lanes import (
 )
 
 _GAP_TOL = 1e-13  # relative duality gap η at which the search stops
+_KKT = 1.0 + _GAP_TOL  # q_j ≤ f (1 + η) for every j: the stopping test
 _MAX_ITER = 200  # Newton iterations on the faces (typically fewer than 10 are used)
 _ARMIJO = 60  # step halvings before a step is given up
 TRIANGLE_ROUNDS = 3  # faces of three tried in turn before the Newton steps take over
@@ -82,6 +83,7 @@ class Simplex:
         # q_k at vertex j, in the coordinates y = R_j x: zᵀ Q_k z = yᵀ R_j Q_k R_jᵀ y
         M = np.einsum("jab,kbc,jdc->jkad", R, np.stack(Qs), R)
         self.vertex_q = Table(packed(M))
+        self.unit = Table(np.eye(N))  # γ at vertex j
         if edges and N > 1:
             # The ordered edge e = j N + k, with γ the weight of Q_j: T = Vᵀ R_j and, for the
             # KKT test, G_l = T Q_l Tᵀ (then q_l = vᵀ G_l v, v = T⁻ᵀ z).
@@ -114,13 +116,13 @@ class Simplex:
         """
         N = self.N
         xx = pairs(x)
-        f, j0 = argmin([dot(P, xx) for P in self.Qinv_packed])  # xᵀ Q_j⁻¹ x
-        gam = [where(j0 == j, 1.0, 0.0) for j in range(N)]
+        f, j0 = argmin(matvec(self.Qinv_packed, xx))  # xᵀ Q_j⁻¹ x
+        gam = self.unit.pick(j0)
         if N == 1:
             return (f, *gam, False, 0, 0)
         yy = pairs(matvec(self.R.pick(j0), x))
-        qmax, k = argmax([dot(Mk, yy) for Mk in self.vertex_q.pick(j0)])
-        return (f, *gam, qmax > f * (1.0 + _GAP_TOL), j0, k)
+        qmax, k = argmax(matvec(self.vertex_q.pick(j0), yy))
+        return (f, *gam, qmax > f * _KKT, j0, k)
 
     def edge(self, x: Sequence[Lane], j0: Lane, k: Lane) -> tuple[Any, ...]:
         """Stage 2: ``(f, γ_0, ..., γ_{N-1}, open)`` at the optimum of the edge ``j0``-``k``.
@@ -135,9 +137,9 @@ class Simplex:
         g = edge_weight(w, par, self.closed)
         f, v = edge_value(w, par, g)
         vv = pairs(v)
-        qmax, _ = argmax([dot(G, vv) for G in self.edge_q.pick(e)])
+        qmax, _ = argmax(matvec(self.edge_q.pick(e), vv))
         gam = [where(j0 == j, g, 0.0) + where(k == j, 1.0 - g, 0.0) for j in range(self.N)]
-        return (f, *gam, qmax > f * (1.0 + _GAP_TOL))
+        return (f, *gam, qmax > f * _KKT)
 
     def faces(self, x: Sequence[Lane], *gam: Lane) -> tuple[Any, ...]:
         """Stage 4: ``(f, γ_0, ..., γ_{N-1})``, projected Newton from ``γ`` until ``η ≤ _GAP_TOL``.
@@ -166,7 +168,7 @@ class Simplex:
             f_out = where(settled, f_out, f)
             g_out = [where(settled, a, b) for a, b in zip(g_out, gam, strict=True)]
             qmax, _ = argmax(q)
-            settled = settled | (qmax <= f * (1.0 + _GAP_TOL))
+            settled = settled | (qmax <= f * _KKT)
             if everywhere(settled):
                 break
             gam = self._newton_step(x, gam, L, u, q, f)
@@ -217,17 +219,22 @@ class Simplex:
         u = [zi * r for zi in z]
         # Quadratic convergence: a step taken from |F| ≤ 1e-8 lands within round-off.
         done = count != 2
+        Q0, Q1, Q2 = QS
         for _ in range(_FACE_ITER):
-            W = [matvec(Qj, u) for Qj in QS]  # the rows of the Jacobian / 2
+            W = [matvec(Q0, u), matvec(Q1, u), matvec(Q2, u)]  # the rows of the Jacobian / 2
             if everywhere(done):
                 break
-            F = [dot(u, wj) - 1.0 for wj in W]
-            C, det = adjugate3(W)  # W⁻¹ = [C_0 C_1 C_2] / det
-            du = [-0.5 * (C[0][i] * F[0] + C[1][i] * F[1] + C[2][i] * F[2]) / det for i in range(3)]
-            u = [where(done, u[i], u[i] + du[i]) for i in range(3)]
-            done = done | ((abs(F[0]) + abs(F[1]) + abs(F[2])) <= 1e-8)
+            F0, F1, F2 = dot(u, W[0]) - 1.0, dot(u, W[1]) - 1.0, dot(u, W[2]) - 1.0
+            (C0, C1, C2), det = adjugate3(W)  # W⁻¹ = [C_0 C_1 C_2] / det
+            u0, u1, u2 = u
+            u = [
+                where(done, u0, u0 + -0.5 * (C0[0] * F0 + C1[0] * F1 + C2[0] * F2) / det),
+                where(done, u1, u1 + -0.5 * (C0[1] * F0 + C1[1] * F1 + C2[1] * F2) / det),
+                where(done, u2, u2 + -0.5 * (C0[2] * F0 + C1[2] * F1 + C2[2] * F2) / det),
+            ]
+            done = done | ((abs(F0) + abs(F1) + abs(F2)) <= 1e-8)
         else:
-            W = [matvec(Qj, u) for Qj in QS]
+            W = [matvec(Q0, u), matvec(Q1, u), matvec(Q2, u)]
         C, det = adjugate3(W)
         beta = [dot(Cj, x) / det for Cj in C]  # Wᵀ β = x
         total = beta[0] + beta[1] + beta[2]
@@ -241,7 +248,7 @@ class Simplex:
         f3, z3 = self.value(x, g3)
         zz = pairs(z3)
         qmax, _ = argmax([dot(Qp, zz) for Qp in self.Q_packed])
-        ok = ok & (qmax <= f3 * (1.0 + _GAP_TOL))
+        ok = ok & (qmax <= f3 * _KKT)
         if everywhere(ok):
             return f3, g3, ok
         # A weight of the face came out negative: the optimum may lie on the opposite edge.
