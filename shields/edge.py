@@ -26,7 +26,18 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from shields.lanes import TINY, Lane, clip01, dot, everywhere, negate, positive, sqrt, where
+from shields.lanes import (
+    TINY,
+    Lane,
+    clip01,
+    dot,
+    everywhere,
+    negate,
+    positive,
+    sqrt,
+    sqrt_positive,
+    where,
+)
 
 _NEWTON_ITER = 80  # bracketed Newton on f'(γ); bisection alone would need about 53
 _EPS = float(np.finfo(float).eps)
@@ -87,8 +98,8 @@ def _newton(w: Sequence[Lane], lam: Sequence[Lane], c: Sequence[Lane], k: Sequen
     inside = (N0 < P0) & (N1 > P1)
     lo, hi = 0.0 * P0, 0.0 * P0 + 1.0
     # start at the secant root of ψ through γ = 0 and 1
-    s0 = 1.0 / sqrt(positive(N0)) - 1.0 / sqrt(positive(P0))
-    s1 = 1.0 / sqrt(positive(N1)) - 1.0 / sqrt(positive(P1))
+    s0 = 1.0 / sqrt_positive(N0) - 1.0 / sqrt_positive(P0)
+    s1 = 1.0 / sqrt_positive(N1) - 1.0 / sqrt_positive(P1)
     g = clip01(s0 / where(inside, s0 - s1, 1.0))
     settled = negate(inside)
     for _ in range(_NEWTON_ITER):

@@ -55,6 +55,16 @@ def positive(a: Lane) -> Lane:
     return np.where(a > TINY, a, TINY)
 
 
+def sqrt_positive(a: Lane) -> Lane:
+    """``sqrt(positive(a))`` in one call (a Cholesky pivot, a safe reciprocal root).
+
+    :param a: the lane.
+    """
+    if a.__class__ is float:
+        return math.sqrt(a if a > TINY else TINY)
+    return np.sqrt(np.where(a > TINY, a, TINY))
+
+
 def clip01(a: Lane) -> Lane:
     """``a`` clipped to ``[0, 1]``.
 
@@ -158,6 +168,9 @@ def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
             r, s = M
             return [r[0] * a + r[1] * b, s[0] * a + s[1] * b]
         return [r[0] * a + r[1] * b for r in M]
+    if len(v) == 6:  # a packed symmetric 3 x 3 form, summed as dot does
+        a, b, c, d, e, f = v
+        return [r[0] * a + r[1] * b + r[2] * c + r[3] * d + r[4] * e + r[5] * f for r in M]
     return [dot(row, v) for row in M]
 
 
@@ -171,12 +184,12 @@ def cholesky(A: Sequence[Sequence[Lane]]) -> list[list[Lane]]:
     n = len(A)
     if n == 3:  # spelled out for speed: the same operations in the same order as the loop
         a0, (a1, a2), (a3, a4, a5) = A[0][0], A[1], A[2]
-        l0 = sqrt(positive(a0))
+        l0 = sqrt_positive(a0)
         l1 = a1 / l0
         l3 = a3 / l0
-        l2 = sqrt(positive(a2 - l1 * l1))
+        l2 = sqrt_positive(a2 - l1 * l1)
         l4 = (a4 - l3 * l1) / l2
-        l5 = sqrt(positive(a5 - l3 * l3 - l4 * l4))
+        l5 = sqrt_positive(a5 - l3 * l3 - l4 * l4)
         return [[l0], [l1, l2], [l3, l4, l5]]
     L: list[list[Lane]] = [[0.0] * (i + 1) for i in range(n)]
     for i in range(n):
@@ -184,7 +197,7 @@ def cholesky(A: Sequence[Sequence[Lane]]) -> list[list[Lane]]:
             s = A[i][k]
             for p in range(k):
                 s = s - L[i][p] * L[k][p]
-            L[i][k] = sqrt(positive(s)) if i == k else s / L[k][k]
+            L[i][k] = sqrt_positive(s) if i == k else s / L[k][k]
     return L
 
 
@@ -235,9 +248,11 @@ def adjugate3(W: Sequence[Sequence[Lane]]) -> tuple[list[list[Lane]], Lane]:
 
     :param W: the three rows, each three lanes.
     """
-    w0, w1, w2 = W
-    C = [cross3(w1, w2), cross3(w2, w0), cross3(w0, w1)]
-    det = dot(w0, C[0])
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = W
+    # the three cross3 products spelled out for speed
+    C0 = [b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0]
+    C = [C0, [c1 * a2 - c2 * a1, c2 * a0 - c0 * a2, c0 * a1 - c1 * a0], cross3(W[0], W[1])]
+    det = a0 * C0[0] + a1 * C0[1] + a2 * C0[2]
     return C, where(abs(det) > TINY, det, TINY)
 
 

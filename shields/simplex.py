@@ -52,7 +52,7 @@ from shields.lanes import (
     packed,
     pairs,
     positive,
-    sqrt,
+    sqrt_positive,
     where,
 )
 
@@ -138,7 +138,8 @@ class Simplex:
         f, v = edge_value(w, par, g)
         vv = pairs(v)
         qmax, _ = argmax(matvec(self.edge_q.pick(e), vv))
-        gam = [where(j0 == j, g, 0.0) + where(k == j, 1.0 - g, 0.0) for j in range(self.N)]
+        h = 1.0 - g  # γ = g e_j0 + h e_k, as arithmetic on the unit vectors (no where)
+        gam = [g * a + h * b for a, b in zip(self.unit.pick(j0), self.unit.pick(k), strict=True)]
         return (f, *gam, qmax > f * _KKT)
 
     def faces(self, x: Sequence[Lane], *gam: Lane) -> tuple[Any, ...]:
@@ -194,8 +195,7 @@ class Simplex:
         """
         gam = list(gam)
         f, z = self.value(x, gam)
-        zz = pairs(z)
-        f3, g3, ok = self._triangle(x, gam, z, f, [dot(Qp, zz) for Qp in self.Q_packed])
+        f3, g3, ok = self._triangle(x, gam, z, f, matvec(self.Q_packed, pairs(z)))
         return (f3, *g3, negate(ok))
 
     def _triangle(
@@ -215,7 +215,7 @@ class Simplex:
             best = where(better, q[j], best)
             c = where(better, j, c)
         QS = self.face_Q.pick((a * N + b) * N + c)
-        r = 1.0 / sqrt(positive(f))
+        r = 1.0 / sqrt_positive(f)
         u = [zi * r for zi in z]
         # Quadratic convergence: a step taken from |F| ≤ 1e-8 lands within round-off.
         done = count != 2
@@ -224,9 +224,12 @@ class Simplex:
             W = [matvec(Q0, u), matvec(Q1, u), matvec(Q2, u)]  # the rows of the Jacobian / 2
             if everywhere(done):
                 break
-            F0, F1, F2 = dot(u, W[0]) - 1.0, dot(u, W[1]) - 1.0, dot(u, W[2]) - 1.0
-            (C0, C1, C2), det = adjugate3(W)  # W⁻¹ = [C_0 C_1 C_2] / det
             u0, u1, u2 = u
+            W0, W1, W2 = W
+            F0 = u0 * W0[0] + u1 * W0[1] + u2 * W0[2] - 1.0  # dot(u, W_j) - 1, spelled out
+            F1 = u0 * W1[0] + u1 * W1[1] + u2 * W1[2] - 1.0
+            F2 = u0 * W2[0] + u1 * W2[1] + u2 * W2[2] - 1.0
+            (C0, C1, C2), det = adjugate3(W)  # W⁻¹ = [C_0 C_1 C_2] / det
             u = [
                 where(done, u0, u0 + -0.5 * (C0[0] * F0 + C1[0] * F1 + C2[0] * F2) / det),
                 where(done, u1, u1 + -0.5 * (C0[1] * F0 + C1[1] * F1 + C2[1] * F2) / det),
@@ -246,8 +249,7 @@ class Simplex:
         ]
         g3 = [gj / total for gj in g3]
         f3, z3 = self.value(x, g3)
-        zz = pairs(z3)
-        qmax, _ = argmax([dot(Qp, zz) for Qp in self.Q_packed])
+        qmax, _ = argmax(matvec(self.Q_packed, pairs(z3)))
         ok = ok & (qmax <= f3 * _KKT)
         if everywhere(ok):
             return f3, g3, ok
@@ -285,7 +287,7 @@ class Simplex:
 
         :param gam: the weights, ``N`` lanes.
         """
-        flat = [dot(cf, gam) for cf in self.Q_lower]
+        flat = matvec(self.Q_lower, gam)
         return [flat[i * (i + 1) // 2 : (i + 1) * (i + 2) // 2] for i in range(self.n)]
 
     def value(self, x: Sequence[Lane], gam: Sequence[Lane]) -> tuple[Lane, list[Lane]]:
