@@ -131,3 +131,58 @@ def test_argmax_and_argmin_take_the_first_extreme(a: np.ndarray) -> None:
     best, idx = lanes.argmax(cols)
     np.testing.assert_array_equal(best, [a.max(), (-a).max()])
     np.testing.assert_array_equal(idx, [np.argmax(a), np.argmax(-a)])
+
+
+def _textbook(A: np.ndarray, b: np.ndarray) -> tuple[list, list, list]:
+    """Cholesky-Crout and the two triangular solves as plain loops (the summation order the
+    docstrings promise), as a reference for the spelled-out short cases."""
+    n = A.shape[0]
+    L = [[0.0] * (i + 1) for i in range(n)]
+    for i in range(n):
+        for k in range(i + 1):
+            s = float(A[i, k])
+            for p in range(k):
+                s = s - L[i][p] * L[k][p]
+            L[i][k] = float(np.sqrt(max(s, lanes.TINY))) if i == k else s / L[k][k]
+    y: list = []
+    for i in range(n):
+        s = float(b[i])
+        for k in range(i):
+            s = s - L[i][k] * y[k]
+        y.append(s / L[i][i])
+    z = [0.0] * n
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s = s - L[k][i] * z[k]
+        z[i] = s / L[i][i]
+    return L, y, z
+
+
+@PROPS
+@given(case=spd_and_vectors())
+def test_spelled_out_cases_equal_the_plain_loops(case: tuple[np.ndarray, np.ndarray]) -> None:
+    M, B = case
+    n = M.shape[0]
+    ref_L, ref_y, ref_z = _textbook(M, B[0])
+    L = lanes.cholesky(_lower(M))
+    assert L == ref_L
+    assert lanes.forward(L, B[0].tolist()) == ref_y
+    assert lanes.backward(L, ref_y) == ref_z
+    for v in B.tolist():
+        P = lanes.packed(M).tolist()
+        assert lanes.matvec([P, P[::-1]], lanes.pairs(v)) == [
+            lanes.dot(P, lanes.pairs(v)),
+            lanes.dot(P[::-1], lanes.pairs(v)),
+        ]
+        assert lanes.matvec(M.tolist(), v) == [lanes.dot(row, v) for row in M.tolist()]
+    if n == 3:
+        W = M.tolist()
+        C, det = lanes.adjugate3(W)
+        assert C == [lanes.cross3(W[1], W[2]), lanes.cross3(W[2], W[0]), lanes.cross3(W[0], W[1])]
+        assert det == lanes.dot(W[0], C[0])
+    assert lanes.sqrt_positive(-1.0) == np.sqrt(lanes.TINY)
+    assert lanes.sqrt_positive(4.0) == 2.0
+    np.testing.assert_array_equal(
+        lanes.sqrt_positive(np.array([-1.0, 4.0])), [np.sqrt(lanes.TINY), 2.0]
+    )
