@@ -124,7 +124,8 @@ def _newton(w: Sequence[Lane], lam: Sequence[Lane], c: Sequence[Lane], k: Sequen
         gn = where(newton, gn, 0.5 * (lo + hi))
         # Quadratic convergence: after a Newton step of at most 1e-9 the error is round-off.
         done = (newton & (abs(gn - g) <= 1e-9)) | (hi - lo <= 4.0 * _EPS)
-        g = where(settled, g, gn)
+        # (a row of floats runs this body only while unsettled: where's call is skipped)
+        g = gn if settled is False else where(settled, g, gn)
         settled = settled | done
     return where(inside, g, end)
 

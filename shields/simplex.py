@@ -206,7 +206,7 @@ class Simplex:
         count, a, b = 0, 0, 0
         for j in range(N - 1, -1, -1):
             pos = gam[j] > 0.0
-            count = count + where(pos, 1, 0)
+            count = count + pos  # a bool lane counts as 0 / 1
             b = where(pos & (count == 1), j, b)
             a = where(pos, j, a)
         best, c = q[0] - q[0] - 1.0, 0
@@ -230,11 +230,14 @@ class Simplex:
             F1 = u0 * W1[0] + u1 * W1[1] + u2 * W1[2] - 1.0
             F2 = u0 * W2[0] + u1 * W2[1] + u2 * W2[2] - 1.0
             (C0, C1, C2), det = adjugate3(W)  # W⁻¹ = [C_0 C_1 C_2] / det
-            u = [
-                where(done, u0, u0 + -0.5 * (C0[0] * F0 + C1[0] * F1 + C2[0] * F2) / det),
-                where(done, u1, u1 + -0.5 * (C0[1] * F0 + C1[1] * F1 + C2[1] * F2) / det),
-                where(done, u2, u2 + -0.5 * (C0[2] * F0 + C1[2] * F1 + C2[2] * F2) / det),
-            ]
+            v0 = u0 + -0.5 * (C0[0] * F0 + C1[0] * F1 + C2[0] * F2) / det
+            v1 = u1 + -0.5 * (C0[1] * F0 + C1[1] * F1 + C2[1] * F2) / det
+            v2 = u2 + -0.5 * (C0[2] * F0 + C1[2] * F1 + C2[2] * F2) / det
+            # a row of floats runs this body only while not done: where's calls are skipped
+            if done is False:
+                u = [v0, v1, v2]
+            else:
+                u = [where(done, u0, v0), where(done, u1, v1), where(done, u2, v2)]
             done = done | ((abs(F0) + abs(F1) + abs(F2)) <= 1e-8)
         else:
             W = [matvec(Q0, u), matvec(Q1, u), matvec(Q2, u)]
@@ -267,7 +270,7 @@ class Simplex:
         count, a, b = 0, 0, 0
         for j in range(N - 1, -1, -1):
             pos = gam[j] > 0.0
-            count = count + where(pos, 1, 0)
+            count = count + pos  # a bool lane counts as 0 / 1
             b = where(pos & (count == 1), j, b)
             a = where(pos, j, a)
         two = count == 2
@@ -288,6 +291,8 @@ class Simplex:
         :param gam: the weights, ``N`` lanes.
         """
         flat = matvec(self.Q_lower, gam)
+        if self.n == 3:  # spelled out for speed
+            return [flat[0:1], flat[1:3], flat[3:6]]
         return [flat[i * (i + 1) // 2 : (i + 1) * (i + 2) // 2] for i in range(self.n)]
 
     def value(self, x: Sequence[Lane], gam: Sequence[Lane]) -> tuple[Lane, list[Lane]]:
