@@ -105,6 +105,7 @@ class Simplex:
             S = np.stack(Qs)
             idx = np.array([(j, k, l) for j in range(N) for k in range(N) for l in range(N)])
             self.face_Q = Table(S[idx])
+            self.face_unit = Table(np.eye(N)[idx])  # γ = Σ_i β_i e_{t_i} on the face t
             self.Q_packed = packed(S).tolist()
 
     # ------------------------------------------------------------------------- stages
@@ -214,7 +215,8 @@ class Simplex:
             better = (gam[j] <= 0.0) & (q[j] > best)
             best = where(better, q[j], best)
             c = where(better, j, c)
-        QS = self.face_Q.pick((a * N + b) * N + c)
+        t = (a * N + b) * N + c
+        QS = self.face_Q.pick(t)
         r = 1.0 / sqrt_positive(f)
         u = [zi * r for zi in z]
         # Quadratic convergence: a step taken from |F| ≤ 1e-8 lands within round-off.
@@ -246,11 +248,9 @@ class Simplex:
         total = beta[0] + beta[1] + beta[2]
         ok = (count == 2) & (beta[0] > 0.0) & (beta[1] > 0.0) & (beta[2] > 0.0)
         total = positive(total)
-        g3 = [
-            where(a == j, beta[0], 0.0) + where(b == j, beta[1], 0.0) + where(c == j, beta[2], 0.0)
-            for j in range(N)
-        ]
-        g3 = [gj / total for gj in g3]
+        b0, b1, b2 = beta
+        E0, E1, E2 = self.face_unit.pick(t)
+        g3 = [(b0 * e0 + b1 * e1 + b2 * e2) / total for e0, e1, e2 in zip(E0, E1, E2, strict=True)]
         f3, z3 = self.value(x, g3)
         qmax, _ = argmax(matvec(self.Q_packed, pairs(z3)))
         ok = ok & (qmax <= f3 * _KKT)
