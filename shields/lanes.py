@@ -152,7 +152,8 @@ def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
     :param M: the matrix, a list of rows.
     :param v: the vector of lanes.
     """
-    if len(v) == 3:  # the short cases spelled out for speed, summed as dot does
+    n = len(v)
+    if n == 3:  # the short cases spelled out for speed, summed as dot does
         a, b, c = v
         if len(M) == 3:
             r, s, t = M
@@ -162,14 +163,21 @@ def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
                 t[0] * a + t[1] * b + t[2] * c,
             ]
         return [r[0] * a + r[1] * b + r[2] * c for r in M]
-    if len(v) == 2:
+    if n == 2:
         a, b = v
         if len(M) == 2:
             r, s = M
             return [r[0] * a + r[1] * b, s[0] * a + s[1] * b]
         return [r[0] * a + r[1] * b for r in M]
-    if len(v) == 6:  # a packed symmetric 3 x 3 form, summed as dot does
+    if n == 6:  # a packed symmetric 3 x 3 form, summed as dot does
         a, b, c, d, e, f = v
+        if len(M) == 3:
+            r, s, t = M
+            return [
+                r[0] * a + r[1] * b + r[2] * c + r[3] * d + r[4] * e + r[5] * f,
+                s[0] * a + s[1] * b + s[2] * c + s[3] * d + s[4] * e + s[5] * f,
+                t[0] * a + t[1] * b + t[2] * c + t[3] * d + t[4] * e + t[5] * f,
+            ]
         return [r[0] * a + r[1] * b + r[2] * c + r[3] * d + r[4] * e + r[5] * f for r in M]
     return [dot(row, v) for row in M]
 
