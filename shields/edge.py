@@ -141,8 +141,12 @@ def edge_value(
     :param g: the weight ``γ`` of ``Q_a``.
     """
     lam, c, _ = par
-    if len(w) == 2:  # spelled out for speed: the hot case of a planar certificate
+    n = len(w)
+    if n == 2:  # spelled out for speed: the hot case of a planar certificate
         v = [w[0] / (lam[0] + g * c[0]), w[1] / (lam[1] + g * c[1])]
-    else:
-        v = [w[i] / (lam[i] + g * c[i]) for i in range(len(w))]
+        return w[0] * v[0] + w[1] * v[1], v  # dot(w, v)
+    if n == 3:
+        v = [w[0] / (lam[0] + g * c[0]), w[1] / (lam[1] + g * c[1]), w[2] / (lam[2] + g * c[2])]
+        return w[0] * v[0] + w[1] * v[1] + w[2] * v[2], v
+    v = [w[i] / (lam[i] + g * c[i]) for i in range(n)]
     return dot(w, v), v

@@ -259,7 +259,8 @@ def adjugate3(W: Sequence[Sequence[Lane]]) -> tuple[list[list[Lane]], Lane]:
     (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = W
     # the three cross3 products spelled out for speed
     C0 = [b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0]
-    C = [C0, [c1 * a2 - c2 * a1, c2 * a0 - c0 * a2, c0 * a1 - c1 * a0], cross3(W[0], W[1])]
+    C1 = [c1 * a2 - c2 * a1, c2 * a0 - c0 * a2, c0 * a1 - c1 * a0]
+    C = [C0, C1, [a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0]]
     det = a0 * C0[0] + a1 * C0[1] + a2 * C0[2]
     return C, where(abs(det) > TINY, det, TINY)
 
