@@ -33,8 +33,7 @@ from shields.lanes import (
     dot,
     everywhere,
     negate,
-    positive,
-    sqrt,
+    positive_rsqrt,
     sqrt_positive,
     where,
 )
@@ -116,8 +115,8 @@ def _newton(w: Sequence[Lane], lam: Sequence[Lane], c: Sequence[Lane], k: Sequen
             dN = dN + ni * dt
         lo = where(N < P, g, lo)
         hi = where(N > P, g, hi)
-        P, N = positive(P), positive(N)
-        rP, rN = 1.0 / sqrt(P), 1.0 / sqrt(N)
+        P, rP = positive_rsqrt(P)
+        N, rN = positive_rsqrt(N)
         slope = rN * dN / N - rP * dP / P  # ψ' < 0
         gn = g - (rN - rP) / where(slope < 0.0, slope, -1.0)
         newton = (gn >= lo) & (gn <= hi)

@@ -65,6 +65,18 @@ def sqrt_positive(a: Lane) -> Lane:
     return np.sqrt(np.where(a > TINY, a, TINY))
 
 
+def positive_rsqrt(a: Lane) -> tuple[Lane, Lane]:
+    """``(p, 1 / sqrt(p))`` for ``p = positive(a)``, in one call.
+
+    :param a: the lane.
+    """
+    if a.__class__ is float:
+        p = a if a > TINY else TINY
+        return p, 1.0 / math.sqrt(p)
+    p = np.where(a > TINY, a, TINY)
+    return p, 1.0 / np.sqrt(p)
+
+
 def clip01(a: Lane) -> Lane:
     """``a`` clipped to ``[0, 1]``.
 

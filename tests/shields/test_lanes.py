@@ -183,6 +183,11 @@ def test_spelled_out_cases_equal_the_plain_loops(case: tuple[np.ndarray, np.ndar
         assert det == lanes.dot(W[0], C[0])
     assert lanes.sqrt_positive(-1.0) == np.sqrt(lanes.TINY)
     assert lanes.sqrt_positive(4.0) == 2.0
+    assert lanes.positive_rsqrt(-1.0) == (lanes.TINY, 1.0 / np.sqrt(lanes.TINY))
+    assert lanes.positive_rsqrt(4.0) == (4.0, 0.5)
+    p, r = lanes.positive_rsqrt(np.array([-1.0, 4.0]))
+    np.testing.assert_array_equal(p, [lanes.TINY, 4.0])
+    np.testing.assert_array_equal(r, [1.0 / np.sqrt(lanes.TINY), 0.5])
     np.testing.assert_array_equal(
         lanes.sqrt_positive(np.array([-1.0, 4.0])), [np.sqrt(lanes.TINY), 2.0]
     )
