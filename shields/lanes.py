@@ -345,6 +345,27 @@ class Table:
         return _nest(np.ascontiguousarray(np.moveaxis(self.arr[j], 0, -1)))
 
 
+class Tables:
+    """Several :class:`Table` indexed by the same integer lane, picked in one call:
+    ``pick(j)`` is the tuple of their picks.
+
+    :param arrs: the tables, each of shape ``(K, ...)`` with the same ``K``.
+    """
+
+    def __init__(self, *arrs: np.ndarray) -> None:
+        self.tables = tuple(Table(a) for a in arrs)
+        self.rows = list(zip(*(t.rows for t in self.tables), strict=True))
+
+    def pick(self, j: Lane) -> tuple[Any, ...]:
+        """The tuple of ``table.pick(j)``.
+
+        :param j: the index lane.
+        """
+        if j.__class__ is int:
+            return self.rows[j]
+        return tuple(t.pick(j) for t in self.tables)
+
+
 def _nest(a: np.ndarray) -> Any:
     return list(a) if a.ndim == 2 else [_nest(s) for s in a]
 

@@ -38,6 +38,7 @@ from shields.edge import _EPS, closed_form_applies, edge_parameters, edge_value,
 from shields.lanes import (
     Lane,
     Table,
+    Tables,
     adjugate3,
     anywhere,
     argmax,
@@ -97,7 +98,15 @@ class Simplex:
             self.closed = closed_form_applies(lam[off])
             self.edge_T = Table(T)
             self.edge_par = Table(edge_parameters(lam, self.closed))
-            self.edge_q = Table(packed(np.einsum("eab,lbc,edc->elad", T, np.stack(Qs), T)))
+            E = np.eye(N)
+            # everything the edge stage reads about edge e, fetched in one pick: T, (λ, c, k),
+            # the KKT forms G_l, and the unit vectors of its two ends
+            self.edge_all = Tables(
+                T,
+                self.edge_par.arr,
+                packed(np.einsum("eab,lbc,edc->elad", T, np.stack(Qs), T)),
+                np.stack([np.stack([E[j], E[k]]) for j in range(N) for k in range(N)]),
+            )
         # Faces of exactly n = 3 ellipsoids (an edge plus a vertex, t = (j N + k) N + l) are
         # solved through their dual point; other sizes go to the Newton steps alone.
         self.triangles = edges and n == 3 and N >= 3
@@ -133,14 +142,14 @@ class Simplex:
         :param k: the most violated vertex there (an index lane).
         """
         e = j0 * self.N + k
-        par = self.edge_par.pick(e)
-        w = matvec(self.edge_T.pick(e), x)
+        T, par, G, (e0, e1) = self.edge_all.pick(e)
+        w = matvec(T, x)
         g = edge_weight(w, par, self.closed)
         f, v = edge_value(w, par, g)
         vv = pairs(v)
-        qmax, _ = argmax(matvec(self.edge_q.pick(e), vv))
+        qmax, _ = argmax(matvec(G, vv))
         h = 1.0 - g  # γ = g e_j0 + h e_k, as arithmetic on the unit vectors (no where)
-        gam = [g * a + h * b for a, b in zip(self.unit.pick(j0), self.unit.pick(k), strict=True)]
+        gam = [g * a + h * b for a, b in zip(e0, e1, strict=True)]
         return (f, *gam, qmax > f * _KKT)
 
     def faces(self, x: Sequence[Lane], *gam: Lane) -> tuple[Any, ...]:

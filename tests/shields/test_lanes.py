@@ -191,3 +191,13 @@ def test_spelled_out_cases_equal_the_plain_loops(case: tuple[np.ndarray, np.ndar
     np.testing.assert_array_equal(
         lanes.sqrt_positive(np.array([-1.0, 4.0])), [np.sqrt(lanes.TINY), 2.0]
     )
+
+
+def test_tables_pick_like_each_table() -> None:
+    a, b = np.arange(24.0).reshape(4, 3, 2), np.arange(8.0).reshape(4, 2)
+    tables = lanes.Tables(a, b)
+    for j in range(4):
+        assert tables.pick(j) == (lanes.Table(a).pick(j), lanes.Table(b).pick(j))
+    idx = np.array([3, 0, 3])
+    for got, table in zip(tables.pick(idx), (lanes.Table(a), lanes.Table(b)), strict=True):
+        np.testing.assert_array_equal(np.array(got), np.array(table.pick(idx)))
