@@ -79,12 +79,12 @@ class Simplex:
         rows, cols = np.tril_indices(n)
         self.Q_lower = np.stack(Qs)[:, rows, cols].T.tolist()  # entry (a, b) of every Q_j
         R = np.stack([solve_triangular(np.linalg.cholesky(Qj), np.eye(n), lower=True) for Qj in Qs])
-        self.R = Table(R)  # R_j = L_j⁻¹: xᵀ Q_j⁻¹ x = |R_j x|²
+        # R_j = L_j⁻¹: xᵀ Q_j⁻¹ x = |R_j x|²
         self.Qinv_packed = packed(np.einsum("jba,jbc->jac", R, R)).tolist()  # Q_j⁻¹ = RᵀR
         # q_k at vertex j, in the coordinates y = R_j x: zᵀ Q_k z = yᵀ R_j Q_k R_jᵀ y
         M = np.einsum("jab,kbc,jdc->jkad", R, np.stack(Qs), R)
-        self.vertex_q = Table(packed(M))
-        self.unit = Table(np.eye(N))  # γ at vertex j
+        # per vertex j, in one pick: γ = e_j, R_j, and the forms of q_k in y = R_j x
+        self.vertex_all = Tables(np.eye(N), R, packed(M))
         if edges and N > 1:
             # The ordered edge e = j N + k, with γ the weight of Q_j: T = Vᵀ R_j and, for the
             # KKT test, G_l = T Q_l Tᵀ (then q_l = vᵀ G_l v, v = T⁻ᵀ z).
@@ -127,11 +127,11 @@ class Simplex:
         N = self.N
         xx = pairs(x)
         f, j0 = argmin(matvec(self.Qinv_packed, xx))  # xᵀ Q_j⁻¹ x
-        gam = self.unit.pick(j0)
+        gam, R, Mq = self.vertex_all.pick(j0)
         if N == 1:
             return (f, *gam, False, 0, 0)
-        yy = pairs(matvec(self.R.pick(j0), x))
-        qmax, k = argmax(matvec(self.vertex_q.pick(j0), yy))
+        yy = pairs(matvec(R, x))
+        qmax, k = argmax(matvec(Mq, yy))
         return (f, *gam, qmax > f * _KKT, j0, k)
 
     def edge(self, x: Sequence[Lane], j0: Lane, k: Lane) -> tuple[Any, ...]:
