@@ -120,7 +120,8 @@ def _newton(w: Sequence[Lane], lam: Sequence[Lane], c: Sequence[Lane], k: Sequen
         slope = rN * dN / N - rP * dP / P  # ψ' < 0
         gn = g - (rN - rP) / where(slope < 0.0, slope, -1.0)
         newton = (gn >= lo) & (gn <= hi)
-        gn = where(newton, gn, 0.5 * (lo + hi))
+        if newton is not True:  # (a row of floats taking the Newton step skips where's call)
+            gn = where(newton, gn, 0.5 * (lo + hi))
         # Quadratic convergence: after a Newton step of at most 1e-9 the error is round-off.
         done = (newton & (abs(gn - g) <= 1e-9)) | (hi - lo <= 4.0 * _EPS)
         # (a row of floats runs this body only while unsettled: where's call is skipped)
