@@ -231,12 +231,30 @@ class Simplex:
         # Quadratic convergence: a step taken from |F| ≤ 1e-8 lands within round-off.
         done = count != 2
         Q0, Q1, Q2 = QS
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = Q0
+        (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = Q1
+        (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = Q2
         for _ in range(_FACE_ITER):
-            W = [matvec(Q0, u), matvec(Q1, u), matvec(Q2, u)]  # the rows of the Jacobian / 2
+            u0, u1, u2 = u
+            # W_j = Q_j u, the rows of the Jacobian / 2 (matvec spelled out, in its order)
+            W0 = [
+                a00 * u0 + a01 * u1 + a02 * u2,
+                a10 * u0 + a11 * u1 + a12 * u2,
+                a20 * u0 + a21 * u1 + a22 * u2,
+            ]
+            W1 = [
+                b00 * u0 + b01 * u1 + b02 * u2,
+                b10 * u0 + b11 * u1 + b12 * u2,
+                b20 * u0 + b21 * u1 + b22 * u2,
+            ]
+            W2 = [
+                c00 * u0 + c01 * u1 + c02 * u2,
+                c10 * u0 + c11 * u1 + c12 * u2,
+                c20 * u0 + c21 * u1 + c22 * u2,
+            ]
+            W = [W0, W1, W2]
             if everywhere(done):
                 break
-            u0, u1, u2 = u
-            W0, W1, W2 = W
             F0 = u0 * W0[0] + u1 * W0[1] + u2 * W0[2] - 1.0  # dot(u, W_j) - 1, spelled out
             F1 = u0 * W1[0] + u1 * W1[1] + u2 * W1[2] - 1.0
             F2 = u0 * W2[0] + u1 * W2[1] + u2 * W2[2] - 1.0
