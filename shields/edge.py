@@ -26,7 +26,17 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from shields.lanes import TINY, Lane, clip01, dot, everywhere, negate, positive, sqrt, where
+from shields.lanes import (
+    TINY,
+    Lane,
+    clip01,
+    dot,
+    everywhere,
+    negate,
+    positive_rsqrt,
+    sqrt_positive,
+    where,
+)
 
 _NEWTON_ITER = 80  # bracketed Newton on f'(γ); bisection alone would need about 53
 _EPS = float(np.finfo(float).eps)
@@ -78,41 +88,44 @@ def _newton(w: Sequence[Lane], lam: Sequence[Lane], c: Sequence[Lane], k: Sequen
     for wi, li, ci, pi in zip(w, lam, c, k, strict=True):
         a = wi * wi * ci
         t0 = a / (li * li)  # t_i(0); t_i(1) = a
-        P0, N0 = P0 + pi * t0, N0 + (pi - 1.0) * t0
-        P1, N1 = P1 + pi * a, N1 + (pi - 1.0) * a
-        terms.append((li, ci, a, pi))
+        ni = pi - 1.0
+        P0, N0 = P0 + pi * t0, N0 + ni * t0
+        P1, N1 = P1 + pi * a, N1 + ni * a
+        terms.append((li, ci, a, pi, ni))
     # f' rises: f'(0) ≥ 0 puts the optimum at 0, f'(1) ≤ 0 at 1, otherwise it is interior.
     end = where(N0 >= P0, 0.0, 1.0)
     inside = (N0 < P0) & (N1 > P1)
     lo, hi = 0.0 * P0, 0.0 * P0 + 1.0
     # start at the secant root of ψ through γ = 0 and 1
-    s0 = 1.0 / sqrt(positive(N0)) - 1.0 / sqrt(positive(P0))
-    s1 = 1.0 / sqrt(positive(N1)) - 1.0 / sqrt(positive(P1))
+    s0 = 1.0 / sqrt_positive(N0) - 1.0 / sqrt_positive(P0)
+    s1 = 1.0 / sqrt_positive(N1) - 1.0 / sqrt_positive(P1)
     g = clip01(s0 / where(inside, s0 - s1, 1.0))
     settled = negate(inside)
     for _ in range(_NEWTON_ITER):
         if everywhere(settled):
             break
         P = N = dP = dN = 0.0
-        for li, ci, ai, pi in terms:
+        for li, ci, ai, pi, ni in terms:
             d = li + g * ci  # > 0: a convex combination of 1 and λ_i > 0
             t = ai / (d * d)
             dt = t * ci / d  # -t'/2
             P = P + pi * t
             dP = dP + pi * dt
-            N = N + (pi - 1.0) * t
-            dN = dN + (pi - 1.0) * dt
+            N = N + ni * t
+            dN = dN + ni * dt
         lo = where(N < P, g, lo)
         hi = where(N > P, g, hi)
-        P, N = positive(P), positive(N)
-        rP, rN = 1.0 / sqrt(P), 1.0 / sqrt(N)
+        P, rP = positive_rsqrt(P)
+        N, rN = positive_rsqrt(N)
         slope = rN * dN / N - rP * dP / P  # ψ' < 0
         gn = g - (rN - rP) / where(slope < 0.0, slope, -1.0)
         newton = (gn >= lo) & (gn <= hi)
-        gn = where(newton, gn, 0.5 * (lo + hi))
+        if newton is not True:  # (a row of floats taking the Newton step skips where's call)
+            gn = where(newton, gn, 0.5 * (lo + hi))
         # Quadratic convergence: after a Newton step of at most 1e-9 the error is round-off.
         done = (newton & (abs(gn - g) <= 1e-9)) | (hi - lo <= 4.0 * _EPS)
-        g = where(settled, g, gn)
+        # (a row of floats runs this body only while unsettled: where's call is skipped)
+        g = gn if settled is False else where(settled, g, gn)
         settled = settled | done
     return where(inside, g, end)
 
@@ -128,8 +141,12 @@ def edge_value(
     :param g: the weight ``γ`` of ``Q_a``.
     """
     lam, c, _ = par
-    if len(w) == 2:  # spelled out for speed: the hot case of a planar certificate
+    n = len(w)
+    if n == 2:  # spelled out for speed: the hot case of a planar certificate
         v = [w[0] / (lam[0] + g * c[0]), w[1] / (lam[1] + g * c[1])]
-    else:
-        v = [w[i] / (lam[i] + g * c[i]) for i in range(len(w))]
+        return w[0] * v[0] + w[1] * v[1], v  # dot(w, v)
+    if n == 3:
+        v = [w[0] / (lam[0] + g * c[0]), w[1] / (lam[1] + g * c[1]), w[2] / (lam[2] + g * c[2])]
+        return w[0] * v[0] + w[1] * v[1] + w[2] * v[2], v
+    v = [w[i] / (lam[i] + g * c[i]) for i in range(n)]
     return dot(w, v), v

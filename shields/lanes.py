@@ -55,6 +55,28 @@ def positive(a: Lane) -> Lane:
     return np.where(a > TINY, a, TINY)
 
 
+def sqrt_positive(a: Lane) -> Lane:
+    """``sqrt(positive(a))`` in one call (a Cholesky pivot, a safe reciprocal root).
+
+    :param a: the lane.
+    """
+    if a.__class__ is float:
+        return math.sqrt(a if a > TINY else TINY)
+    return np.sqrt(np.where(a > TINY, a, TINY))
+
+
+def positive_rsqrt(a: Lane) -> tuple[Lane, Lane]:
+    """``(p, 1 / sqrt(p))`` for ``p = positive(a)``, in one call.
+
+    :param a: the lane.
+    """
+    if a.__class__ is float:
+        p = a if a > TINY else TINY
+        return p, 1.0 / math.sqrt(p)
+    p = np.where(a > TINY, a, TINY)
+    return p, 1.0 / np.sqrt(p)
+
+
 def clip01(a: Lane) -> Lane:
     """``a`` clipped to ``[0, 1]``.
 
@@ -142,15 +164,33 @@ def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
     :param M: the matrix, a list of rows.
     :param v: the vector of lanes.
     """
-    if len(v) == 3:  # the short cases spelled out for speed, summed as dot does
+    n = len(v)
+    if n == 3:  # the short cases spelled out for speed, summed as dot does
         a, b, c = v
+        if len(M) == 3:
+            r, s, t = M
+            return [
+                r[0] * a + r[1] * b + r[2] * c,
+                s[0] * a + s[1] * b + s[2] * c,
+                t[0] * a + t[1] * b + t[2] * c,
+            ]
         return [r[0] * a + r[1] * b + r[2] * c for r in M]
-    if len(v) == 2:
+    if n == 2:
         a, b = v
         if len(M) == 2:
             r, s = M
             return [r[0] * a + r[1] * b, s[0] * a + s[1] * b]
         return [r[0] * a + r[1] * b for r in M]
+    if n == 6:  # a packed symmetric 3 x 3 form, summed as dot does
+        a, b, c, d, e, f = v
+        if len(M) == 3:
+            r, s, t = M
+            return [
+                r[0] * a + r[1] * b + r[2] * c + r[3] * d + r[4] * e + r[5] * f,
+                s[0] * a + s[1] * b + s[2] * c + s[3] * d + s[4] * e + s[5] * f,
+                t[0] * a + t[1] * b + t[2] * c + t[3] * d + t[4] * e + t[5] * f,
+            ]
+        return [r[0] * a + r[1] * b + r[2] * c + r[3] * d + r[4] * e + r[5] * f for r in M]
     return [dot(row, v) for row in M]
 
 
@@ -162,13 +202,22 @@ def cholesky(A: Sequence[Sequence[Lane]]) -> list[list[Lane]]:
     :param A: the matrix as rows of its lower triangle (``A[i][k]`` for ``k ≤ i``).
     """
     n = len(A)
+    if n == 3:  # spelled out for speed: the same operations in the same order as the loop
+        a0, (a1, a2), (a3, a4, a5) = A[0][0], A[1], A[2]
+        l0 = sqrt_positive(a0)
+        l1 = a1 / l0
+        l3 = a3 / l0
+        l2 = sqrt_positive(a2 - l1 * l1)
+        l4 = (a4 - l3 * l1) / l2
+        l5 = sqrt_positive(a5 - l3 * l3 - l4 * l4)
+        return [[l0], [l1, l2], [l3, l4, l5]]
     L: list[list[Lane]] = [[0.0] * (i + 1) for i in range(n)]
     for i in range(n):
         for k in range(i + 1):
             s = A[i][k]
             for p in range(k):
                 s = s - L[i][p] * L[k][p]
-            L[i][k] = sqrt(positive(s)) if i == k else s / L[k][k]
+            L[i][k] = sqrt_positive(s) if i == k else s / L[k][k]
     return L
 
 
@@ -178,6 +227,11 @@ def forward(L: Sequence[Sequence[Lane]], b: Sequence[Lane]) -> list[Lane]:
     :param L: the factor.
     :param b: the right-hand side, ``n`` lanes.
     """
+    if len(b) == 3:  # spelled out for speed, in the loop's order
+        (l0,), (l1, l2), (l3, l4, l5) = L
+        y0 = b[0] / l0
+        y1 = (b[1] - l1 * y0) / l2
+        return [y0, y1, (b[2] - l3 * y0 - l4 * y1) / l5]
     y: list[Lane] = []
     for i in range(len(b)):
         s = b[i]
@@ -194,6 +248,11 @@ def backward(L: Sequence[Sequence[Lane]], y: Sequence[Lane]) -> list[Lane]:
     :param y: the right-hand side, ``n`` lanes.
     """
     n = len(y)
+    if n == 3:  # spelled out for speed, in the loop's order
+        (l0,), (l1, l2), (l3, l4, l5) = L
+        z2 = y[2] / l5
+        z1 = (y[1] - l4 * z2) / l2
+        return [(y[0] - l1 * z1 - l3 * z2) / l0, z1, z2]
     z: list[Lane] = [0.0] * n
     for i in range(n - 1, -1, -1):
         s = y[i]
@@ -209,9 +268,12 @@ def adjugate3(W: Sequence[Sequence[Lane]]) -> tuple[list[list[Lane]], Lane]:
 
     :param W: the three rows, each three lanes.
     """
-    w0, w1, w2 = W
-    C = [cross3(w1, w2), cross3(w2, w0), cross3(w0, w1)]
-    det = dot(w0, C[0])
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = W
+    # the three cross3 products spelled out for speed
+    C0 = [b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0]
+    C1 = [c1 * a2 - c2 * a1, c2 * a0 - c0 * a2, c0 * a1 - c1 * a0]
+    C = [C0, C1, [a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0]]
+    det = a0 * C0[0] + a1 * C0[1] + a2 * C0[2]
     return C, where(abs(det) > TINY, det, TINY)
 
 
@@ -230,6 +292,11 @@ def argmax(a: Sequence[Lane]) -> tuple[Lane, Lane]:
     :param a: the lanes.
     """
     best, idx = a[0], 0
+    if best.__class__ is float:  # one row: the same comparisons, without where's calls
+        for j in range(1, len(a)):
+            if a[j] > best:
+                best, idx = a[j], j
+        return best, idx
     for j in range(1, len(a)):
         better = a[j] > best
         best = where(better, a[j], best)
@@ -243,6 +310,11 @@ def argmin(a: Sequence[Lane]) -> tuple[Lane, Lane]:
     :param a: the lanes.
     """
     best, idx = a[0], 0
+    if best.__class__ is float:  # one row: the same comparisons, without where's calls
+        for j in range(1, len(a)):
+            if a[j] < best:
+                best, idx = a[j], j
+        return best, idx
     for j in range(1, len(a)):
         better = a[j] < best
         best = where(better, a[j], best)
@@ -271,6 +343,27 @@ class Table:
         if j.__class__ is int:
             return self.rows[j]
         return _nest(np.ascontiguousarray(np.moveaxis(self.arr[j], 0, -1)))
+
+
+class Tables:
+    """Several :class:`Table` indexed by the same integer lane, picked in one call:
+    ``pick(j)`` is the tuple of their picks.
+
+    :param arrs: the tables, each of shape ``(K, ...)`` with the same ``K``.
+    """
+
+    def __init__(self, *arrs: np.ndarray) -> None:
+        self.tables = tuple(Table(a) for a in arrs)
+        self.rows = list(zip(*(t.rows for t in self.tables), strict=True))
+
+    def pick(self, j: Lane) -> tuple[Any, ...]:
+        """The tuple of ``table.pick(j)``.
+
+        :param j: the index lane.
+        """
+        if j.__class__ is int:
+            return self.rows[j]
+        return tuple(t.pick(j) for t in self.tables)
 
 
 def _nest(a: np.ndarray) -> Any:

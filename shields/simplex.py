@@ -38,6 +38,7 @@ from shields.edge import _EPS, closed_form_applies, edge_parameters, edge_value,
 from shields.lanes import (
     Lane,
     Table,
+    Tables,
     adjugate3,
     anywhere,
     argmax,
@@ -52,11 +53,12 @@ from shields.lanes import (
     packed,
     pairs,
     positive,
-    sqrt,
+    sqrt_positive,
     where,
 )
 
 _GAP_TOL = 1e-13  # relative duality gap η at which the search stops
+_KKT = 1.0 + _GAP_TOL  # q_j ≤ f (1 + η) for every j: the stopping test
 _MAX_ITER = 200  # Newton iterations on the faces (typically fewer than 10 are used)
 _ARMIJO = 60  # step halvings before a step is given up
 TRIANGLE_ROUNDS = 3  # faces of three tried in turn before the Newton steps take over
@@ -77,11 +79,12 @@ class Simplex:
         rows, cols = np.tril_indices(n)
         self.Q_lower = np.stack(Qs)[:, rows, cols].T.tolist()  # entry (a, b) of every Q_j
         R = np.stack([solve_triangular(np.linalg.cholesky(Qj), np.eye(n), lower=True) for Qj in Qs])
-        self.R = Table(R)  # R_j = L_j⁻¹: xᵀ Q_j⁻¹ x = |R_j x|²
+        # R_j = L_j⁻¹: xᵀ Q_j⁻¹ x = |R_j x|²
         self.Qinv_packed = packed(np.einsum("jba,jbc->jac", R, R)).tolist()  # Q_j⁻¹ = RᵀR
         # q_k at vertex j, in the coordinates y = R_j x: zᵀ Q_k z = yᵀ R_j Q_k R_jᵀ y
         M = np.einsum("jab,kbc,jdc->jkad", R, np.stack(Qs), R)
-        self.vertex_q = Table(packed(M))
+        # per vertex j, in one pick: γ = e_j, R_j, and the forms of q_k in y = R_j x
+        self.vertex_all = Tables(np.eye(N), R, packed(M))
         if edges and N > 1:
             # The ordered edge e = j N + k, with γ the weight of Q_j: T = Vᵀ R_j and, for the
             # KKT test, G_l = T Q_l Tᵀ (then q_l = vᵀ G_l v, v = T⁻ᵀ z).
@@ -95,7 +98,15 @@ class Simplex:
             self.closed = closed_form_applies(lam[off])
             self.edge_T = Table(T)
             self.edge_par = Table(edge_parameters(lam, self.closed))
-            self.edge_q = Table(packed(np.einsum("eab,lbc,edc->elad", T, np.stack(Qs), T)))
+            E = np.eye(N)
+            # everything the edge stage reads about edge e, fetched in one pick: T, (λ, c, k),
+            # the KKT forms G_l, and the unit vectors of its two ends
+            self.edge_all = Tables(
+                T,
+                self.edge_par.arr,
+                packed(np.einsum("eab,lbc,edc->elad", T, np.stack(Qs), T)),
+                np.stack([np.stack([E[j], E[k]]) for j in range(N) for k in range(N)]),
+            )
         # Faces of exactly n = 3 ellipsoids (an edge plus a vertex, t = (j N + k) N + l) are
         # solved through their dual point; other sizes go to the Newton steps alone.
         self.triangles = edges and n == 3 and N >= 3
@@ -103,6 +114,7 @@ class Simplex:
             S = np.stack(Qs)
             idx = np.array([(j, k, l) for j in range(N) for k in range(N) for l in range(N)])
             self.face_Q = Table(S[idx])
+            self.face_unit = Table(np.eye(N)[idx])  # γ = Σ_i β_i e_{t_i} on the face t
             self.Q_packed = packed(S).tolist()
 
     # ------------------------------------------------------------------------- stages
@@ -114,13 +126,13 @@ class Simplex:
         """
         N = self.N
         xx = pairs(x)
-        f, j0 = argmin([dot(P, xx) for P in self.Qinv_packed])  # xᵀ Q_j⁻¹ x
-        gam = [where(j0 == j, 1.0, 0.0) for j in range(N)]
+        f, j0 = argmin(matvec(self.Qinv_packed, xx))  # xᵀ Q_j⁻¹ x
+        gam, R, Mq = self.vertex_all.pick(j0)
         if N == 1:
             return (f, *gam, False, 0, 0)
-        yy = pairs(matvec(self.R.pick(j0), x))
-        qmax, k = argmax([dot(Mk, yy) for Mk in self.vertex_q.pick(j0)])
-        return (f, *gam, qmax > f * (1.0 + _GAP_TOL), j0, k)
+        yy = pairs(matvec(R, x))
+        qmax, k = argmax(matvec(Mq, yy))
+        return (f, *gam, qmax > f * _KKT, j0, k)
 
     def edge(self, x: Sequence[Lane], j0: Lane, k: Lane) -> tuple[Any, ...]:
         """Stage 2: ``(f, γ_0, ..., γ_{N-1}, open)`` at the optimum of the edge ``j0``-``k``.
@@ -130,14 +142,15 @@ class Simplex:
         :param k: the most violated vertex there (an index lane).
         """
         e = j0 * self.N + k
-        par = self.edge_par.pick(e)
-        w = matvec(self.edge_T.pick(e), x)
+        T, par, G, (e0, e1) = self.edge_all.pick(e)
+        w = matvec(T, x)
         g = edge_weight(w, par, self.closed)
         f, v = edge_value(w, par, g)
         vv = pairs(v)
-        qmax, _ = argmax([dot(G, vv) for G in self.edge_q.pick(e)])
-        gam = [where(j0 == j, g, 0.0) + where(k == j, 1.0 - g, 0.0) for j in range(self.N)]
-        return (f, *gam, qmax > f * (1.0 + _GAP_TOL))
+        qmax, _ = argmax(matvec(G, vv))
+        h = 1.0 - g  # γ = g e_j0 + h e_k, as arithmetic on the unit vectors (no where)
+        gam = [g * a + h * b for a, b in zip(e0, e1, strict=True)]
+        return (f, *gam, qmax > f * _KKT)
 
     def faces(self, x: Sequence[Lane], *gam: Lane) -> tuple[Any, ...]:
         """Stage 4: ``(f, γ_0, ..., γ_{N-1})``, projected Newton from ``γ`` until ``η ≤ _GAP_TOL``.
@@ -166,7 +179,7 @@ class Simplex:
             f_out = where(settled, f_out, f)
             g_out = [where(settled, a, b) for a, b in zip(g_out, gam, strict=True)]
             qmax, _ = argmax(q)
-            settled = settled | (qmax <= f * (1.0 + _GAP_TOL))
+            settled = settled | (qmax <= f * _KKT)
             if everywhere(settled):
                 break
             gam = self._newton_step(x, gam, L, u, q, f)
@@ -192,8 +205,7 @@ class Simplex:
         """
         gam = list(gam)
         f, z = self.value(x, gam)
-        zz = pairs(z)
-        f3, g3, ok = self._triangle(x, gam, z, f, [dot(Qp, zz) for Qp in self.Q_packed])
+        f3, g3, ok = self._triangle(x, gam, z, f, matvec(self.Q_packed, pairs(z)))
         return (f3, *g3, negate(ok))
 
     def _triangle(
@@ -204,7 +216,7 @@ class Simplex:
         count, a, b = 0, 0, 0
         for j in range(N - 1, -1, -1):
             pos = gam[j] > 0.0
-            count = count + where(pos, 1, 0)
+            count = count + pos  # a bool lane counts as 0 / 1
             b = where(pos & (count == 1), j, b)
             a = where(pos, j, a)
         best, c = q[0] - q[0] - 1.0, 0
@@ -212,36 +224,63 @@ class Simplex:
             better = (gam[j] <= 0.0) & (q[j] > best)
             best = where(better, q[j], best)
             c = where(better, j, c)
-        QS = self.face_Q.pick((a * N + b) * N + c)
-        r = 1.0 / sqrt(positive(f))
+        t = (a * N + b) * N + c
+        QS = self.face_Q.pick(t)
+        r = 1.0 / sqrt_positive(f)
         u = [zi * r for zi in z]
         # Quadratic convergence: a step taken from |F| ≤ 1e-8 lands within round-off.
         done = count != 2
+        Q0, Q1, Q2 = QS
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = Q0
+        (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = Q1
+        (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = Q2
         for _ in range(_FACE_ITER):
-            W = [matvec(Qj, u) for Qj in QS]  # the rows of the Jacobian / 2
+            u0, u1, u2 = u
+            # W_j = Q_j u, the rows of the Jacobian / 2 (matvec spelled out, in its order)
+            W0 = [
+                a00 * u0 + a01 * u1 + a02 * u2,
+                a10 * u0 + a11 * u1 + a12 * u2,
+                a20 * u0 + a21 * u1 + a22 * u2,
+            ]
+            W1 = [
+                b00 * u0 + b01 * u1 + b02 * u2,
+                b10 * u0 + b11 * u1 + b12 * u2,
+                b20 * u0 + b21 * u1 + b22 * u2,
+            ]
+            W2 = [
+                c00 * u0 + c01 * u1 + c02 * u2,
+                c10 * u0 + c11 * u1 + c12 * u2,
+                c20 * u0 + c21 * u1 + c22 * u2,
+            ]
+            W = [W0, W1, W2]
             if everywhere(done):
                 break
-            F = [dot(u, wj) - 1.0 for wj in W]
-            C, det = adjugate3(W)  # W⁻¹ = [C_0 C_1 C_2] / det
-            du = [-0.5 * (C[0][i] * F[0] + C[1][i] * F[1] + C[2][i] * F[2]) / det for i in range(3)]
-            u = [where(done, u[i], u[i] + du[i]) for i in range(3)]
-            done = done | ((abs(F[0]) + abs(F[1]) + abs(F[2])) <= 1e-8)
+            F0 = u0 * W0[0] + u1 * W0[1] + u2 * W0[2] - 1.0  # dot(u, W_j) - 1, spelled out
+            F1 = u0 * W1[0] + u1 * W1[1] + u2 * W1[2] - 1.0
+            F2 = u0 * W2[0] + u1 * W2[1] + u2 * W2[2] - 1.0
+            (C0, C1, C2), det = adjugate3(W)  # W⁻¹ = [C_0 C_1 C_2] / det
+            v0 = u0 + -0.5 * (C0[0] * F0 + C1[0] * F1 + C2[0] * F2) / det
+            v1 = u1 + -0.5 * (C0[1] * F0 + C1[1] * F1 + C2[1] * F2) / det
+            v2 = u2 + -0.5 * (C0[2] * F0 + C1[2] * F1 + C2[2] * F2) / det
+            # a row of floats runs this body only while not done: where's calls are skipped
+            if done is False:
+                u = [v0, v1, v2]
+            else:
+                u = [where(done, u0, v0), where(done, u1, v1), where(done, u2, v2)]
+            done = done | ((abs(F0) + abs(F1) + abs(F2)) <= 1e-8)
         else:
-            W = [matvec(Qj, u) for Qj in QS]
+            W = [matvec(Q0, u), matvec(Q1, u), matvec(Q2, u)]
         C, det = adjugate3(W)
         beta = [dot(Cj, x) / det for Cj in C]  # Wᵀ β = x
         total = beta[0] + beta[1] + beta[2]
         ok = (count == 2) & (beta[0] > 0.0) & (beta[1] > 0.0) & (beta[2] > 0.0)
         total = positive(total)
-        g3 = [
-            where(a == j, beta[0], 0.0) + where(b == j, beta[1], 0.0) + where(c == j, beta[2], 0.0)
-            for j in range(N)
-        ]
-        g3 = [gj / total for gj in g3]
+        b0, b1, b2 = beta
+        E0, E1, E2 = self.face_unit.pick(t)
+        g3 = [(b0 * e0 + b1 * e1 + b2 * e2) / total for e0, e1, e2 in zip(E0, E1, E2, strict=True)]
         f3, z3 = self.value(x, g3)
-        zz = pairs(z3)
-        qmax, _ = argmax([dot(Qp, zz) for Qp in self.Q_packed])
-        ok = ok & (qmax <= f3 * (1.0 + _GAP_TOL))
+        qmax, _ = argmax(matvec(self.Q_packed, pairs(z3)))
+        ok = ok & (qmax <= f3 * _KKT)
         if everywhere(ok):
             return f3, g3, ok
         # A weight of the face came out negative: the optimum may lie on the opposite edge.
@@ -258,7 +297,7 @@ class Simplex:
         count, a, b = 0, 0, 0
         for j in range(N - 1, -1, -1):
             pos = gam[j] > 0.0
-            count = count + where(pos, 1, 0)
+            count = count + pos  # a bool lane counts as 0 / 1
             b = where(pos & (count == 1), j, b)
             a = where(pos, j, a)
         two = count == 2
@@ -278,7 +317,9 @@ class Simplex:
 
         :param gam: the weights, ``N`` lanes.
         """
-        flat = [dot(cf, gam) for cf in self.Q_lower]
+        flat = matvec(self.Q_lower, gam)
+        if self.n == 3:  # spelled out for speed
+            return [flat[0:1], flat[1:3], flat[3:6]]
         return [flat[i * (i + 1) // 2 : (i + 1) * (i + 2) // 2] for i in range(self.n)]
 
     def value(self, x: Sequence[Lane], gam: Sequence[Lane]) -> tuple[Lane, list[Lane]]:
