@@ -161,17 +161,29 @@ def norm_rows(r: dict[str, Any]) -> list[Row]:
     :param r: the module's result.
     :return: the table rows.
     """
-    return [
-        make_row(
-            "norms",
-            f"SDP oracle vs CompositeNorm.into, {x['case']}, batch {x['batch']}",
-            ("oracle", 1e6 / x["oracle_evals_per_s"]),
-            ("CompositeNorm", x["us_per_call_into"] / x["batch"]),
-            "µs/eval",
-            note=f"max rel. error {x['max_rel_err_vs_oracle']:.1e}",
+    rows = []
+    for x in r["rows"]:
+        # The budget of the redesign: three or more ellipsoids at batch 1 (the README's case).
+        at_goal = x["case"] == GENERAL_GOAL_CASE and x["batch"] == 1
+        us = x["us_per_call_into"] / x["batch"]
+        rows.append(
+            make_row(
+                "norms",
+                f"SDP oracle vs CompositeNorm.into, {x['case']}, batch {x['batch']}",
+                ("oracle", 1e6 / x["oracle_evals_per_s"]),
+                ("CompositeNorm", us),
+                "µs/eval",
+                goal=f"CompositeNorm ≤ {GENERAL_GOAL_US:g} µs" if at_goal else None,
+                meets_goal=bool(us <= GENERAL_GOAL_US) if at_goal else None,
+                note=f"max rel. error {x['max_rel_err_vs_oracle']:.1e}",
+            )
         )
-        for x in r["rows"]
-    ]
+    return rows
+
+
+#: The general composite norm (three ellipsoids) at batch 1 within this many µs.
+GENERAL_GOAL_US = 20.0
+GENERAL_GOAL_CASE = "hand n=3 N=3 auto"
 
 
 def synthesis_rows(r: dict[str, Any]) -> list[Row]:
