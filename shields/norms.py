@@ -44,7 +44,9 @@ _SYM_RTOL = 1e-9  # asymmetry tolerated (relative to the largest entry) before s
 _COND_MAX = 1e12  # beyond this condition number 1e-9 accuracy cannot be promised
 # Rows below which Python floats beat numpy columns (numpy costs about 1 µs per operation
 # whatever the batch; measured by benchmarks/bench_norms.py).
-_SCALAR_ROWS = {"single": 12, "pair": 12, "general": 48}
+# A pair off the plane's closed form iterates Newton per row, which floats do for up to about
+# 40 rows faster than columns (16 vertices in n = 3: 70 µs in floats against 190 µs).
+_SCALAR_ROWS = {"single": 12, "pair": 12, "pair_newton": 40, "general": 48}
 
 
 def _quiet() -> np.errstate:
@@ -176,7 +178,8 @@ class CompositeNorm:
         if self._mode != "pair":
             self._simplex = Simplex([mats[j] for j in keep], edges=method == "auto")
         #: Batches of fewer rows are evaluated row by row in Python floats.
-        self.scalar_rows = _SCALAR_ROWS[self._mode]
+        newton = self._mode == "pair" and not self._closed
+        self.scalar_rows = _SCALAR_ROWS["pair_newton" if newton else self._mode]
         # only the search's unselected column lanes can overflow
         self._quiet = _quiet if self._mode == "general" else contextlib.nullcontext
 
