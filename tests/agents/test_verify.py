@@ -673,3 +673,15 @@ def test_a_shielded_violation_without_the_true_state_fails(tmp_path, user_module
     for row in data["scenarios"]:
         assert row["shielded"]["violating_steps"] > 0 and row["unshielded"]["violating_steps"] > 0
         assert row["shielded"]["breaches"] is None
+
+
+def test_a_plant_file_with_a_typod_key_is_refused_naming_it(tmp_path) -> None:
+    from shields.errors import PlantSpecError
+
+    text = PLANT_FILE.read_text().replace("F = ", "f = ", 1)
+    typo = tmp_path / "typo.toml"
+    typo.write_text(text)
+    with pytest.raises(
+        PlantSpecError, match=r"unknown key 'f' in \[constraints\]; did you mean 'F'"
+    ):
+        run_cli(["--plant", str(typo), "--env", OWN_ENV, "--episodes", "1", "--steps", "10"])

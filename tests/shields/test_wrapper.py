@@ -481,3 +481,12 @@ def test_the_sub_envs_wrappers_of_a_sync_vector_env_are_checked_too() -> None:
         VectorBarrierShield(gym.vector.SyncVectorEnv([rescaled, rescaled]))
     plain = VectorBarrierShield(gym.vector.SyncVectorEnv([lambda: gym.make("SafeExo-v0")] * 2))
     assert plain.core.num_envs == 2
+
+
+def test_the_shipped_certificate_is_refused_on_an_env_with_tighter_limits() -> None:
+    from safe_exo_env.exo import CERTIFICATE_PATH
+
+    with pytest.raises(CertificateMismatchError, match=r"\[2\.0, 0\.0\]"):
+        BarrierShield(gym.make("SafeExo-v0", y_max=0.5), certificate=CERTIFICATE_PATH)
+    with pytest.raises(InvalidStateError, match="outside the certified set"):
+        BarrierShield(gym.make("SafeExo-v0")).reset(seed=0, options={"state": [0.0, 11.0]})
