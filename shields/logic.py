@@ -86,6 +86,10 @@ class Decision(NamedTuple):
     overridden: np.ndarray
 
 
+#: Vertices from which the one-env twin takes the largest norm by bounds (see above).
+_PRUNE_VERTICES = 4
+
+
 def _frozen(arr: np.ndarray) -> np.ndarray:
     arr.setflags(write=False)
     return arr
@@ -334,6 +338,9 @@ class SingleShieldCore:
         self._theta = np.zeros(self._n2)
         self._xhat_shape = (self._M.shape[0] // self.model.n, self.model.n)
         self._norms = np.zeros(self._xhat_shape[0])
+        # With many vertices, CompositeNorm.largest (bounds first, few exact norms) pays; with
+        # two, its bounds cost more than both norms.
+        self._prune = self._xhat_shape[0] >= _PRUNE_VERTICES
         self._decays, self._holds = est._decays.tolist(), est._holds.tolist()
         self._eps0 = self.model.eps0_bound
         self.steps = 0
@@ -413,9 +420,13 @@ class SingleShieldCore:
 
     def _barrier_bound(self) -> float:
         xhat = (self._M @ self._inp[: self._n2]).reshape(self._xhat_shape)
-        norms = self.certificate.composite.into(xhat, self._norms)
+        composite = self.certificate.composite
+        if self._prune:  # only the largest vertex estimate matters (35)
+            worst = composite.largest(xhat)
+        else:
+            worst = max(composite.into(xhat, self._norms).tolist())
         k = min(self.steps, len(self._decays) - 1)
-        return max(norms.tolist()) + self._eps0 * self._decays[k] + self._holds[k]
+        return worst + self._eps0 * self._decays[k] + self._holds[k]
 
     def _switch(self) -> None:
         m = self.margin

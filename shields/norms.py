@@ -175,6 +175,7 @@ class CompositeNorm:
         self._keep = keep
         self._Qs = np.stack([mats[j] for j in keep])
         self._Lt = np.stack([np.linalg.cholesky(mats[j]).T for j in keep])  # h(v)² = |Lᵀv|²
+        self._Linv = np.stack([Linv[j] for j in keep])  # xᵀ Q_j⁻¹ x = |L_j⁻¹ x|²
         if self._mode != "pair":
             self._simplex = Simplex([mats[j] for j in keep], edges=method == "auto")
         #: Batches of fewer rows are evaluated row by row in Python floats.
@@ -287,6 +288,35 @@ class CompositeNorm:
         Vm, batch = self._rows(V, "V")
         U = np.einsum("jab,mb->mja", self._Lt, Vm)
         return np.sqrt(np.einsum("mja,mja->mj", U, U).max(axis=1)).reshape(batch)[()]
+
+    def largest(self, X: np.ndarray) -> float:
+        """``max_i ‖x_i‖_c`` over the rows of ``X (m, n)``, exact, evaluating few rows.
+
+        Each kept ellipsoid's own norm bounds the composite norm from above: ``‖x‖_c² ≤
+        xᵀ Q_j⁻¹ x``, the value of (19) at a vertex of the simplex. So the rows are taken in
+        decreasing order of ``min_j xᵀ Q_j⁻¹ x`` and the search stops at the first row whose bound
+        (widened by a few ulps of rounding) does not exceed the largest norm found: every row
+        skipped has a norm no larger. On the shield's vertex estimates, whose norms are close,
+        one or two of sixteen rows are evaluated.
+
+        :param X: states, ``(m, n)`` float64, ``m ≥ 1``.
+        :raises InvalidStateError: for a shape other than ``(m, n)`` or a non-finite ``X``.
+        """
+        if X.ndim != 2 or X.shape[1] != self.n or X.shape[0] == 0:
+            raise InvalidStateError(f"largest needs X of shape (m, {self.n}), got {X.shape}")
+        if not np.isfinite(X).all():
+            raise InvalidStateError("X must be finite; largest got a NaN/inf row")
+        Y = np.einsum("jab,mb->mja", self._Linv, X)
+        bound = np.einsum("mja,mja->mj", Y, Y).min(axis=1)
+        if self._mode == "single":
+            return math.sqrt(float(bound.max()))
+        bounds, rows, best = bound.tolist(), X.tolist(), 0.0
+        with self._quiet():
+            for i in np.argsort(-bound).tolist():
+                if bounds[i] * (1.0 + 1e-12) <= best:
+                    break
+                best = max(best, self._squared(rows[i]))
+        return math.sqrt(best)
 
     def into(self, X: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Hot path: norms of the rows of ``X (m, n)`` (float64) written into ``out (m,)``.

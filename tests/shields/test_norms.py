@@ -384,3 +384,25 @@ def test_bad_states_raise(N: int) -> None:
         X[-1, 0] = np.nan
         with pytest.raises(InvalidStateError, match="X must be finite"):
             norm.into(X, np.empty(m))
+
+
+@PROPS
+@given(Q=ellipsoids(max_N=4), data=st.data())
+def test_largest_is_the_largest_norm_of_the_rows(Q: list, data: st.DataObject) -> None:
+    """Bounds first, few exact norms: the same maximum as evaluating every row."""
+    n = Q[0].shape[0]
+    m = data.draw(st.integers(1, 20))
+    X = np.array([data.draw(vectors(n)) for _ in range(m)])
+    # rows close to one another, as the shield's vertex estimates are
+    X = X[:1] + data.draw(st.floats(0.0, 0.3)) * X
+    norm = CompositeNorm(Q)
+    expected = float(np.max(norm(X)))
+    assert norm.largest(X) == pytest.approx(expected, rel=1e-12, abs=1e-300)
+
+
+def test_largest_refuses_bad_input() -> None:
+    norm = CompositeNorm([np.eye(2), np.diag([4.0, 0.25])])
+    with pytest.raises(InvalidStateError, match="shape"):
+        norm.largest(np.zeros((0, 2)))
+    with pytest.raises(InvalidStateError, match="finite"):
+        norm.largest(np.array([[1.0, np.nan]]))
