@@ -78,6 +78,10 @@ def rounding_error(
     return 2.0 * _eps(observation_space) * y_bound + _eps(action_space) * cert.u_max / abs(cert.k)
 
 
+#: The constructor keywords that describe the env's interface (see :func:`resolve_interface`).
+INTERFACE_KEYS = ("interface", "plant", "dt", "u_max", "action_map", "output_map")
+
+
 @dataclass(frozen=True)
 class ShieldSettings:
     """The options shared by :class:`BarrierShield` and :class:`VectorBarrierShield`.
@@ -129,13 +133,18 @@ class ShieldBase:
         action_space: gym.Space,
         observation_space: gym.Space,
         num_envs: int,
-        certificate: Certificate | str | Path | None,
-        settings: ShieldSettings,
-        interface: dict[str, Any],
+        options: dict[str, Any],
     ) -> None:
         """Resolve interface and certificate, then build the core (the data path runs
-        interface → certificate → estimator and margin → core)."""
-        self.interface = resolve_interface(env, **interface)
+        interface → certificate → estimator and margin → core).
+
+        :param options: the wrapper's constructor keywords: ``certificate``, the fields of
+            :class:`ShieldSettings` and the pieces of :data:`INTERFACE_KEYS`.
+        """
+        fields = [f.name for f in dataclasses.fields(ShieldSettings)]
+        settings = ShieldSettings(**{name: options[name] for name in fields})
+        certificate = options["certificate"]
+        self.interface = resolve_interface(env, **{k: options[k] for k in INTERFACE_KEYS})
         if settings.eps0_bound is None:
             settings = dataclasses.replace(
                 settings, eps0_bound=0.0 if self.interface.starts_at_rest else 1.0

@@ -19,7 +19,7 @@ from gymnasium.vector import VectorEnv, VectorWrapper
 
 from shields.actions import as_proposals
 from shields.certificate import Certificate
-from shields.configure import ShieldBase, ShieldSettings
+from shields.configure import ShieldBase
 from shields.interface import ControlInterface, LinearActionMap, ObsOutputMap
 from shields.logic import SingleShieldCore
 from shields.plant import UncertainPlant
@@ -70,7 +70,7 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
         None takes the rounding of the observation's float type
         (:func:`shields.configure.rounding_error`).
     :param backup_band_rate: ``r < 0``: a backup band keeping the boundary rate ``σ ≤ r`` (see
-        :class:`ShieldSettings`); None: the paper's backup.
+        :class:`shields.configure.ShieldSettings`); None: the paper's backup.
     :param interface: a :class:`ControlInterface` replacing the env's.
     :param plant: the uncertain plant (overrides the interface's).
     :param dt: control period (s).
@@ -98,8 +98,7 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
         action_map: LinearActionMap | None = None,
         output_map: ObsOutputMap | None = None,
     ) -> None:
-        RecordConstructorArgs.__init__(
-            self,
+        options = dict(
             certificate=certificate,
             b_upper=b_upper,
             b_lower=b_lower,
@@ -115,30 +114,14 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
             action_map=action_map,
             output_map=output_map,
         )
+        RecordConstructorArgs.__init__(self, **options)
         gym.Wrapper.__init__(self, env)
         self._configure(
             env,
             env.action_space,
             env.observation_space,
             1,
-            certificate,
-            ShieldSettings(
-                b_upper,
-                b_lower,
-                eps0_bound,
-                intervention_penalty,
-                always_backup,
-                output_error,
-                backup_band_rate,
-            ),
-            dict(
-                interface=interface,
-                plant=plant,
-                dt=dt,
-                u_max=u_max,
-                action_map=action_map,
-                output_map=output_map,
-            ),
+            options,
         )
         self._shape = env.action_space.shape
         self.core = SingleShieldCore(self.core)
@@ -193,7 +176,7 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
     :param intervention_penalty: reward subtracted per overridden step.
     :param always_backup: apply the backup every step.
     :param output_error: ``ε_y`` (None: the rounding of the observation's float type).
-    :param backup_band_rate: ``r < 0``: a backup band (see :class:`ShieldSettings`).
+    :param backup_band_rate: ``r < 0``: a backup band (:class:`shields.configure.ShieldSettings`).
     :param interface: a :class:`ControlInterface` replacing the env's.
     :param plant: the uncertain plant.
     :param dt: control period (s).
@@ -222,29 +205,28 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
         output_map: ObsOutputMap | None = None,
     ) -> None:
         VectorWrapper.__init__(self, env)
+        options = dict(
+            certificate=certificate,
+            b_upper=b_upper,
+            b_lower=b_lower,
+            eps0_bound=eps0_bound,
+            intervention_penalty=intervention_penalty,
+            always_backup=always_backup,
+            output_error=output_error,
+            backup_band_rate=backup_band_rate,
+            interface=interface,
+            plant=plant,
+            dt=dt,
+            u_max=u_max,
+            action_map=action_map,
+            output_map=output_map,
+        )
         self._configure(
             env,
             env.single_action_space,
             env.single_observation_space,
             env.num_envs,
-            certificate,
-            ShieldSettings(
-                b_upper,
-                b_lower,
-                eps0_bound,
-                intervention_penalty,
-                always_backup,
-                output_error,
-                backup_band_rate,
-            ),
-            dict(
-                interface=interface,
-                plant=plant,
-                dt=dt,
-                u_max=u_max,
-                action_map=action_map,
-                output_map=output_map,
-            ),
+            options,
         )
         mode = env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
         self._same_step = str(getattr(mode, "value", mode)) == "SameStep"
