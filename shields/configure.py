@@ -9,6 +9,7 @@ estimator and the sampled-data margin → :class:`shields.logic.ShieldCore`. The
 from __future__ import annotations
 
 import dataclasses
+import numbers
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ from shields.actions import action_bounds
 from shields.certificate import Certificate
 from shields.errors import CertificateMismatchError, InvalidStateError, ShieldConfigError
 from shields.interface import ControlInterface, resolve_interface
+from shields.learner import append_features, check_features, observed_space, shaped_reward
 from shields.logic import ShieldCore, SingleShieldCore
 
 
@@ -92,6 +94,10 @@ class ShieldSettings:
         itself; None takes it from the env's interface: 0 when it declares that it starts at
         rest, else 1 ("anywhere in Ω_c").
     :param intervention_penalty: reward subtracted per overridden step.
+    :param correction_penalty: reward subtracted per unit of ``|a_applied − a_proposed|``
+        (action units; see :func:`shields.learner.shaped_reward`).
+    :param observe_shield: shield quantities appended to the observation, names from
+        :data:`shields.learner.SHIELD_FEATURES` (``B_hat``, ``mode``, ``filters``).
     :param always_backup: apply the backup every step (the paper's experiment (a)).
     :param output_error: ``ε_y``, a bound on the error of the measured output; None takes
         the rounding of the observation's float type (see :func:`rounding_error`).
@@ -105,16 +111,19 @@ class ShieldSettings:
     b_lower: float = -0.02
     eps0_bound: float | None = None
     intervention_penalty: float = 0.0
+    correction_penalty: float = 0.0
+    observe_shield: tuple[str, ...] = ()
     always_backup: bool = False
     output_error: float | None = None
     backup_band_rate: float | None = None
 
     def __post_init__(self) -> None:
-        penalty = self.intervention_penalty
-        if not np.isfinite(penalty) or penalty < 0.0:
-            raise ShieldConfigError(
-                f"intervention_penalty must be finite and >= 0, got {penalty!r}"
-            )
+        for name in ("intervention_penalty", "correction_penalty"):
+            penalty = getattr(self, name)
+            if not isinstance(penalty, numbers.Real) or not np.isfinite(penalty) or penalty < 0.0:
+                raise ShieldConfigError(f"{name} must be a finite number >= 0, got {penalty!r}")
+        # frozen: normalise the sequence in place once, at construction
+        object.__setattr__(self, "observe_shield", check_features(self.observe_shield))
 
 
 class ShieldBase:
@@ -156,6 +165,7 @@ class ShieldBase:
             output_error = rounding_error(
                 self.certificate, observation_space, action_space, settings.eps0_bound
             )
+        bounds = action_bounds(action_space)
         self.core = ShieldCore(
             self.certificate,
             self.interface.dt,
@@ -167,12 +177,33 @@ class ShieldBase:
             always_backup=settings.always_backup,
             output_error=output_error,
             action_map=self.interface.action_map,
-            action_bounds=action_bounds(action_space),
+            action_bounds=bounds,
             action_dtype=action_space.dtype,
             band_rate=settings.backup_band_rate,
         )
-        self.intervention_penalty = settings.intervention_penalty
         self._omap = self.interface.output_map
+        self._action_width = bounds[1] - bounds[0]
+        self._observe = settings.observe_shield
+        n_filters = self.core.theta.shape[-1]
+        self._observed_space = observed_space(observation_space, self._observe, n_filters)
+
+    def _observation(self, obs: Any) -> Any:
+        """The observation the learner sees: the env's, with the shield's features if asked."""
+        if not self._observe:
+            return obs
+        core = self.core
+        return append_features(obs, self._observe, core.b_hat, core.backup, core.theta)
+
+    def _shaped(self, reward: Any, decision: Any, counted: np.ndarray | None = None) -> Any:
+        """The learner's reward (:func:`shields.learner.shaped_reward`); envs not ``counted``
+        (a vector env's autoreset step) pay no penalty."""
+        s = self.settings
+        if not (s.intervention_penalty or s.correction_penalty):
+            return reward
+        shaped = shaped_reward(
+            reward, decision, s.intervention_penalty, s.correction_penalty, self._action_width
+        )
+        return shaped if counted is None else np.where(counted, shaped, reward)
 
     @property
     def margin(self) -> float:

@@ -180,6 +180,11 @@ class ShieldCore:
         self._none = _frozen(np.zeros(n, dtype=bool))
         self._margin = _frozen(np.full(n, self.margin.rise))
 
+    @property
+    def theta(self) -> np.ndarray:
+        """The filter states ``θ``, ``(num_envs, 2n)`` (a view)."""
+        return self.estimator.theta
+
     # -- the three steps of a period ---------------------------------------------------------
     def reset(
         self,

@@ -9,6 +9,7 @@ It never reads ``info["privileged"]``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, SupportsFloat
 
@@ -16,11 +17,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.utils import RecordConstructorArgs
 from gymnasium.vector import VectorEnv, VectorWrapper
+from gymnasium.vector.utils import batch_space
 
 from shields.actions import as_proposals
 from shields.certificate import Certificate
 from shields.configure import ShieldBase
 from shields.interface import ControlInterface, LinearActionMap, ObsOutputMap
+from shields.learner import append_features
 from shields.logic import SingleShieldCore
 from shields.plant import UncertainPlant
 
@@ -33,7 +36,9 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
     backup is applied and ``invalid_proposal`` is set). ``info["shield"]`` holds the keys of
     :data:`shields.logic.INFO_KEYS` as Python scalars (at reset: ``active``, ``overridden``,
     ``B_hat`` and ``margin``). The reward is reduced by ``intervention_penalty`` per overridden
-    step; the raw reward stays in ``info["shield"]["raw_reward"]``. The vector version is
+    step and by ``correction_penalty`` per unit of correction; the raw reward stays in
+    ``info["shield"]["raw_reward"]``. With ``observe_shield`` the observation gains the shield's
+    ``B̂``, mode or filter state (:mod:`shields.learner`). The vector version is
     :class:`VectorBarrierShield`.
 
     Example:
@@ -65,6 +70,10 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
         option the interface declares uses ``max(ε̄0, ‖x0‖_c)`` for that episode, and a state
         outside ``Ω_c`` is refused.
     :param intervention_penalty: reward subtracted per overridden step (default 0).
+    :param correction_penalty: reward subtracted per unit of ``|a_applied − a_proposed|``
+        (default 0; :func:`shields.learner.shaped_reward`).
+    :param observe_shield: shield quantities appended to the observation, from
+        ``("B_hat", "mode", "filters")`` (default none; :mod:`shields.learner`).
     :param always_backup: apply the backup every step (the paper's experiment (a)).
     :param output_error: ``ε_y``, a bound on the error of the measured output (sensor noise);
         None takes the rounding of the observation's float type
@@ -88,6 +97,8 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
         b_lower: float = -0.02,
         eps0_bound: float | None = None,
         intervention_penalty: float = 0.0,
+        correction_penalty: float = 0.0,
+        observe_shield: Sequence[str] = (),
         always_backup: bool = False,
         output_error: float | None = None,
         backup_band_rate: float | None = None,
@@ -104,6 +115,8 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
             b_lower=b_lower,
             eps0_bound=eps0_bound,
             intervention_penalty=intervention_penalty,
+            correction_penalty=correction_penalty,
+            observe_shield=observe_shield,
             always_backup=always_backup,
             output_error=output_error,
             backup_band_rate=backup_band_rate,
@@ -125,6 +138,7 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
         )
         self._shape = env.action_space.shape
         self.core = SingleShieldCore(self.core)
+        self.observation_space = self._observed_space
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -133,7 +147,7 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
         obs, info = self.env.reset(seed=seed, options=options)
         self.core.reset(float(self._omap.to_y(obs)), None if eps0 is None else float(eps0[0]))
         info["shield"] = self.core.reset_report()
-        return obs, info
+        return self._observation(obs), info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         core = self.core
@@ -143,9 +157,8 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
         obs, reward, terminated, truncated, info = self.env.step(action)
         core.observe(decision.u, float(self._omap.to_y(obs)))
         info["shield"] = core.report(decision, reward)
-        if self.intervention_penalty and decision.overridden:
-            reward = reward - self.intervention_penalty
-        return obs, reward, terminated, truncated, info
+        reward = self._shaped(reward, decision)
+        return self._observation(obs), reward, terminated, truncated, info
 
 
 class VectorBarrierShield(ShieldBase, VectorWrapper):
@@ -174,6 +187,8 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
     :param b_lower: ``B_``.
     :param eps0_bound: ``ε̄0`` (None: from the env's interface, as :class:`BarrierShield`).
     :param intervention_penalty: reward subtracted per overridden step.
+    :param correction_penalty: reward subtracted per unit of ``|a_applied − a_proposed|``.
+    :param observe_shield: shield quantities appended to the observation.
     :param always_backup: apply the backup every step.
     :param output_error: ``ε_y`` (None: the rounding of the observation's float type).
     :param backup_band_rate: ``r < 0``: a backup band (:class:`shields.configure.ShieldSettings`).
@@ -194,6 +209,8 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
         b_lower: float = -0.02,
         eps0_bound: float | None = None,
         intervention_penalty: float = 0.0,
+        correction_penalty: float = 0.0,
+        observe_shield: Sequence[str] = (),
         always_backup: bool = False,
         output_error: float | None = None,
         backup_band_rate: float | None = None,
@@ -211,6 +228,8 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
             b_lower=b_lower,
             eps0_bound=eps0_bound,
             intervention_penalty=intervention_penalty,
+            correction_penalty=correction_penalty,
+            observe_shield=observe_shield,
             always_backup=always_backup,
             output_error=output_error,
             backup_band_rate=backup_band_rate,
@@ -232,6 +251,9 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
         self._same_step = str(getattr(mode, "value", mode)) == "SameStep"
         self._pending_reset = np.zeros(self.num_envs, dtype=bool)
         self._shape = (self.num_envs, *env.single_action_space.shape)
+        if self._observe:
+            self.single_observation_space = self._observed_space
+            self.observation_space = batch_space(self._observed_space, self.num_envs)
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
@@ -248,7 +270,7 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
             self._pending_reset[mask] = False
         info = dict(info)
         info["shield"] = self.core.reset_report()
-        return obs, info
+        return self._observation(obs), info
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         core = self.core
@@ -257,21 +279,36 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
             actions = decision.applied.astype(core.action_dtype).reshape(self._shape)
         obs, reward, terminated, truncated, info = self.env.step(actions)
         y = self._omap.to_y(obs)
+        done = np.logical_or(terminated, truncated)
+        final = self._same_step and done.any()
+        if final:  # obs is already the next episode's first; the last one is in final_obs
+            y_first = y
+            y = y.copy()
+            y[done] = self._omap.to_y(np.stack(info["final_obs"][done]))
         core.observe(decision.u, y)
         resetting = self._pending_reset  # next-step autoreset: this step was a reset
         if resetting.any():
             core.reset(y, resetting)
         report = core.report(decision, reward, counted=~resetting)
-        done = np.logical_or(terminated, truncated)
-        if self._same_step:
-            if done.any():  # obs is already the next episode's first
-                core.reset(y, done)
-                report["B_hat"] = core.b_hat
-        else:
-            self._pending_reset = done
-        if self.intervention_penalty:
-            reward = report["raw_reward"] - self.intervention_penalty * report["overridden"]
         info = dict(info)
+        if final:
+            if self._observe:
+                info["final_obs"] = self._final_observations(info["final_obs"], done)
+            core.reset(y_first, done)
+            report["B_hat"] = core.b_hat
+        elif not self._same_step:
+            self._pending_reset = done
+        reward = self._shaped(reward, decision, counted=~resetting)
         info["shield"] = report
         info["_shield"] = np.ones(self.num_envs, dtype=bool)
-        return obs, reward, terminated, truncated, info
+        return self._observation(obs), reward, terminated, truncated, info
+
+    def _final_observations(self, final_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """Same-step autoreset: each finished episode's last observation, with the shield's
+        features at its end (before its estimator restarts)."""
+        core, out = self.core, final_obs.copy()
+        for i in np.flatnonzero(done):
+            out[i] = append_features(
+                final_obs[i], self._observe, core.b_hat[i], core.backup[i], core.theta[i]
+            )
+        return out
