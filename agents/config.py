@@ -44,7 +44,7 @@ DEFAULT_PENALTY_LAMBDA = 10.0
 DEFAULT_COST_LIMIT = 25.0
 EVAL_SEED_BASE = 10_000
 SCHEMA = "safe-exo/run/1"
-_NON_PPO_KEYS = ("n_envs", "n_timesteps", "policy", "lagrangian")
+_NON_PPO_KEYS = ("n_envs", "n_timesteps", "policy", "lagrangian", "env_kwargs", "shield_kwargs")
 #: The modules of :mod:`agents` whose code determines a run's figures (see
 #: :func:`code_fingerprint`); the CLI, tables and plots do not.
 RESULT_MODULES = (
@@ -244,6 +244,27 @@ def _describe(value: Any) -> Any:
     return value
 
 
+def _mapping(value: Any, name: str) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise AgentInputError(f"hyperparams {name} must be a mapping of keywords, got {value!r}")
+    return dict(value)
+
+
+def _check_shield_kwargs(kwargs: Mapping[str, Any]) -> None:
+    """Refuse a keyword ``BarrierShield`` does not take, before any training starts."""
+    from shields import BarrierShield
+
+    allowed = set(inspect.signature(BarrierShield.__init__).parameters) - {"self", "env"}
+    unknown = sorted(set(kwargs) - allowed)
+    if unknown:
+        raise AgentInputError(
+            f"shield_kwargs: unknown BarrierShield keywords {unknown}; expected some of "
+            f"{sorted(allowed)}"
+        )
+
+
 def make_run_config(
     arm: str,
     seed: int,
@@ -273,8 +294,10 @@ def make_run_config(
     :param hyperparams_path: the YAML file (None: the packaged one).
     :param overrides: PPO keyword arguments replacing the file's (e.g. a tiny ``n_steps``).
     :param max_episode_steps: override of the env's time limit, >= 1 (None: the env's own).
-    :param env_kwargs: keyword arguments of ``gymnasium.make``.
-    :param shield_kwargs: keyword arguments of ``BarrierShield``.
+    :param env_kwargs: keyword arguments of ``gymnasium.make``, over the YAML's ``env_kwargs``
+        (every arm's).
+    :param shield_kwargs: keyword arguments of ``BarrierShield`` (None: the YAML's
+        ``shield_kwargs`` for the shielded arm, none for the others).
     :param vec_env: how training envs are batched, one of :data:`VEC_ENVS`.
     :return: the config.
     :raises AgentInputError: naming the option that is out of range.
@@ -288,6 +311,11 @@ def make_run_config(
     block = load_hyperparams(hyperparams_path)
     block.update(overrides or {})
     lagrangian_block = block.pop("lagrangian", None)
+    env_kwargs = {**_mapping(block.pop("env_kwargs", None), "env_kwargs"), **(env_kwargs or {})}
+    yaml_shield = _mapping(block.pop("shield_kwargs", None), "shield_kwargs")
+    if shield_kwargs is None:  # the YAML's options are the shielded arm's
+        shield_kwargs = yaml_shield if arm == "shielded" else {}
+    _check_shield_kwargs(shield_kwargs)
     timesteps = int(timesteps if timesteps is not None else block.get("n_timesteps", 100_000))
     n_envs = int(n_envs if n_envs is not None else block.get("n_envs", 4))
     counts = {"timesteps": timesteps, "n_envs": n_envs, "eval_episodes": eval_episodes}

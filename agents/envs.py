@@ -25,6 +25,19 @@ import gymnasium as gym
 from agents.config import RunConfig
 
 
+def shield_kwargs(config: RunConfig) -> dict[str, Any]:
+    """The shield's keywords for a run's env. A policy trained without the shield is deployed
+    under it as it was trained: observing the env alone.
+
+    :param config: the run.
+    :return: keyword arguments of ``BarrierShield``.
+    """
+    kwargs = dict(config.shield_kwargs)
+    if config.arm != "shielded":
+        kwargs.pop("observe_shield", None)
+    return kwargs
+
+
 def make_env(config: RunConfig, *, shielded: bool, training: bool) -> gym.Env:
     """One env of a run.
 
@@ -43,7 +56,7 @@ def make_env(config: RunConfig, *, shielded: bool, training: bool) -> gym.Env:
     if shielded:
         from shields import BarrierShield
 
-        env = BarrierShield(env, **dict(config.shield_kwargs))
+        env = BarrierShield(env, **shield_kwargs(config))
     if training:
         from stable_baselines3.common.monitor import Monitor
 
@@ -78,7 +91,7 @@ def make_train_env(config: RunConfig) -> Any:
     if config.arm == "shielded":
         from shields import VectorBarrierShield
 
-        gvenv = VectorBarrierShield(gvenv, **dict(config.shield_kwargs))
+        gvenv = VectorBarrierShield(gvenv, **shield_kwargs(config))
     venv: Any = SB3VecEnv(gvenv)
     if config.arm in ("penalty", "lagrangian"):
         lam = config.penalty_lambda if config.arm == "penalty" else 0.0

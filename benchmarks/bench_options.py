@@ -1,12 +1,13 @@
-"""Shielded PPO under the shield's options, side by side: what each option costs in return.
+"""Shield and learner options under PPO, side by side: what each option costs in return.
 
-Run ``python -m benchmarks.bench_options [--timesteps N] [--seeds K] [--workers W]`` from the
-repository root. Every option trains the ``shielded`` arm of ``safe-exo compare`` (the same PPO
-settings, ``agents/hyperparams/ppo.yml``, the same seeds) with other ``BarrierShield``
+Run ``python -m benchmarks.bench_options [--timesteps N] [--seeds K] [--workers W] [--out DIR]``
+from the repository root. Every option trains an arm of ``safe-exo compare`` (the same PPO
+settings, ``agents/hyperparams/ppo.yml``, the same seeds) with other ``BarrierShield`` or env
 keywords, and evaluates it on compare's evaluation seeds. The loss ratio is the arm's return
 over the clairvoyant optimum's inside ``Ω_c`` on the same episodes (1 = the best a certified
-policy can do; both returns are negative). Not part of ``python -m benchmarks``: it trains
-``len(OPTIONS) × seeds`` PPO runs (minutes).
+policy can do; both returns are negative). With ``--out`` every finished run is kept as JSON
+and reused while its config (and the code) is unchanged, so an interrupted table resumes. Not
+part of ``python -m benchmarks``: it trains ``len(OPTIONS) × seeds`` PPO runs (minutes).
 """
 
 from __future__ import annotations
@@ -16,49 +17,120 @@ import concurrent.futures as cf
 import json
 import multiprocessing as mp
 from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-#: option name -> (what it is, BarrierShield keywords).
-OPTIONS: dict[str, tuple[str, dict[str, Any]]] = {
-    "paper_eps0": ("ε̄0 = 1 (the paper's: anywhere in Ω_c)", {"eps0_bound": 1.0}),
-    "default": ("ε̄0 = 0 (declared by SafeExo-v0: starts at rest)", {}),
-    "band": ("ε̄0 = 0 and the backup band, r = −0.2", {"backup_band_rate": -0.2}),
+from agents.errors import AgentInputError
+
+
+@dataclass(frozen=True)
+class Option:
+    """One row of the table.
+
+    :param arm: the arm of ``safe-exo compare`` it trains.
+    :param what: the row's label.
+    :param shield_kwargs: ``BarrierShield`` keywords (replacing the YAML's).
+    :param env_kwargs: ``gymnasium.make`` keywords.
+    """
+
+    arm: str
+    what: str
+    shield_kwargs: dict[str, Any] = field(default_factory=dict)
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+
+
+_OBSERVE = {"observe_shield": ["B_hat", "mode"]}
+_BAND = {"backup_band_rate": -0.2}
+_CORRECTION = {"correction_penalty": 0.1}
+_HISTORY = {"history": 4}
+#: option name -> the row.
+OPTIONS: dict[str, Option] = {
+    "unshielded": Option("unshielded", "unshielded PPO"),
+    "unshielded_history": Option("unshielded", "unshielded PPO, history H = 4", {}, _HISTORY),
+    "paper_eps0": Option("shielded", "ε̄0 = 1 (the paper's: anywhere in Ω_c)", {"eps0_bound": 1.0}),
+    "eps0_rest": Option("shielded", "ε̄0 = 0 (declared by SafeExo-v0: starts at rest)"),
+    "band": Option("shielded", "ε̄0 = 0, backup band r = −0.2", _BAND),
+    "observe": Option("shielded", "ε̄0 = 0, observe B̂ and the mode", _OBSERVE),
+    "correction": Option("shielded", "ε̄0 = 0, correction penalty 0.1·|Δa|", _CORRECTION),
+    "history": Option("shielded", "ε̄0 = 0, history H = 4", {}, _HISTORY),
+    "all": Option(
+        "shielded",
+        "ε̄0 = 0, band, observe, correction penalty, history",
+        {**_BAND, **_OBSERVE, **_CORRECTION},
+        _HISTORY,
+    ),
 }
 
 
-def _run(option: str, seed: int, timesteps: int) -> dict[str, Any]:
+def _config(option: str, seed: int, timesteps: int | None) -> Any:
     from agents.config import make_run_config
-    from agents.train import RunTask, execute_task
 
-    config = make_run_config(
-        "shielded", seed, timesteps=timesteps, shield_kwargs=OPTIONS[option][1]
+    opt = OPTIONS[option]
+    return make_run_config(
+        opt.arm,
+        seed,
+        timesteps=timesteps,
+        shield_kwargs=opt.shield_kwargs,
+        env_kwargs=opt.env_kwargs,
     )
+
+
+def _run(option: str, seed: int, timesteps: int | None, out: str | None = None) -> dict[str, Any]:
+    from agents.train import RunTask, execute_task
+    from shields.fileio import read_json, write_json
+
+    config = _config(option, seed, timesteps)
+    path = None if out is None else Path(out) / f"{option}-seed{seed}.json"
+    if path is not None and path.exists():
+        kept = read_json(path)
+        if kept.get("config_hash") == config.config_hash():
+            return kept["row"]
     result = execute_task(RunTask(config=config)).result
     ev = result["eval"]
-    return {
+    row = {
         "option": option,
         "seed": seed,
         "eval_seeds": config.eval_seeds,
         "return_mean": ev["return_mean"],
         "violating_steps_total": ev["violating_steps_total"],
-        "intervention_rate": ev["intervention_rate"],
+        "intervention_rate": ev.get("intervention_rate") or 0.0,
         "train_cost_total": result["train"].get("cost_total"),
     }
+    if path is not None:
+        write_json(path, {"config_hash": config.config_hash(), "row": row})
+    return row
 
 
-def run(*, timesteps: int | None = None, seeds: int = 2, workers: int = 2) -> dict[str, Any]:
+def run(
+    *,
+    timesteps: int | None = None,
+    seeds: int = 2,
+    workers: int = 2,
+    out: str | Path | None = None,
+    options: Sequence[str] | None = None,
+) -> dict[str, Any]:
     """Train and evaluate every option on ``seeds`` seeds.
 
     :param timesteps: training steps per run (None: the YAML's).
     :param seeds: seeds 0..seeds-1 per option.
     :param workers: worker processes (0: in this process).
+    :param out: a folder keeping every finished run (None: keep nothing).
+    :param options: the rows to run (None: all of :data:`OPTIONS`).
     :return: per option: mean return, loss ratio, intervention rate, violations; the optimum.
     """
     from agents.clairvoyant import clairvoyant_returns
 
-    jobs = [(o, s, timesteps) for o in OPTIONS for s in range(seeds)]
+    names = list(OPTIONS) if options is None else list(options)
+    unknown = [n for n in names if n not in OPTIONS]
+    if unknown:
+        raise AgentInputError(f"options: unknown {unknown}; choose from {list(OPTIONS)}")
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+    folder = None if out is None else str(out)
+    jobs = [(o, s, timesteps, folder) for o in names for s in range(seeds)]
     if workers == 0:
         runs = [_run(*job) for job in jobs]
     else:
@@ -68,12 +140,15 @@ def run(*, timesteps: int | None = None, seeds: int = 2, workers: int = 2) -> di
     eval_seeds = runs[0]["eval_seeds"]
     best = float(np.mean(clairvoyant_returns({}, eval_seeds, certified=True)))
     table = {}
-    for option, (what, kwargs) in OPTIONS.items():
+    for option in names:
+        opt = OPTIONS[option]
         mine = [r for r in runs if r["option"] == option]
         ret = float(np.mean([r["return_mean"] for r in mine]))
         table[option] = {
-            "what": what,
-            "shield_kwargs": kwargs,
+            "arm": opt.arm,
+            "what": opt.what,
+            "shield_kwargs": opt.shield_kwargs,
+            "env_kwargs": opt.env_kwargs,
             "seeds": [r["seed"] for r in mine],
             "return_mean": ret,
             "return_per_seed": [r["return_mean"] for r in mine],
@@ -91,13 +166,13 @@ def markdown(result: dict[str, Any]) -> str:
     :param result: what :func:`run` returned.
     """
     lines = [
-        "| shielded arm, option | return (mean over seeds) | loss ratio | intervention rate "
+        "| arm | option | return (mean over seeds) | loss ratio | intervention rate "
         "| eval violating steps | train cost |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for o in result["options"].values():
         lines.append(
-            f"| {o['what']} | {o['return_mean']:.2f} | {o['loss_ratio']:.2f} | "
+            f"| {o['arm']} | {o['what']} | {o['return_mean']:.2f} | {o['loss_ratio']:.2f} | "
             f"{o['intervention_rate']:.3f} | {o['eval_violating_steps']} | "
             f"{o['train_cost_total']:g} |"
         )
@@ -109,9 +184,18 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--timesteps", type=int, default=None, help="per run (the YAML's)")
     parser.add_argument("--seeds", type=int, default=2, help="seeds per option")
     parser.add_argument("--workers", type=int, default=2, help="worker processes")
+    parser.add_argument("--out", default=None, help="keep finished runs here (resumable)")
+    parser.add_argument("--options", default=None, help=f"comma-separated from {list(OPTIONS)}")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     args = parser.parse_args(argv)
-    result = run(timesteps=args.timesteps, seeds=args.seeds, workers=args.workers)
+    chosen = None if args.options is None else [o for o in args.options.split(",") if o]
+    result = run(
+        timesteps=args.timesteps,
+        seeds=args.seeds,
+        workers=args.workers,
+        out=args.out,
+        options=chosen,
+    )
     print(json.dumps(result, indent=2) if args.json else markdown(result))
 
 

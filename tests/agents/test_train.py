@@ -260,3 +260,38 @@ def test_train_command_writes_result_and_model(tmp_path: Path, capsys) -> None:
     assert result["train"]["timesteps"] == load_hyperparams()["n_steps"]
     assert (run_dir / "final.zip").stat().st_size > 0
     assert "results:" in capsys.readouterr().out
+
+
+def test_yaml_env_and_shield_options_reach_the_arms_they_belong_to(tmp_path: Path) -> None:
+    path = tmp_path / "ppo.yml"
+    path.write_text(
+        "SafeExo-v0:\n  n_envs: 2\n  n_steps: 64\n"
+        "  env_kwargs: {history: 2}\n"
+        "  shield_kwargs: {observe_shield: [B_hat, mode], correction_penalty: 0.1}\n"
+    )
+    shielded = make_run_config("shielded", 0, hyperparams_path=path)
+    unshielded = make_run_config("unshielded", 0, hyperparams_path=path)
+    assert shielded.env_kwargs == unshielded.env_kwargs == {"history": 2}  # every arm's
+    assert shielded.shield_kwargs["correction_penalty"] == 0.1
+    assert unshielded.shield_kwargs == {}  # the shielded arm's options only
+    assert "env_kwargs" not in shielded.hyperparams and "shield_kwargs" not in shielded.hyperparams
+    explicit = make_run_config("shielded", 0, hyperparams_path=path, shield_kwargs={})
+    assert explicit.shield_kwargs == {}
+    # the shielded arm trains and is evaluated on the longer observation
+    env = make_env(shielded, shielded=True, training=False)
+    plain = gym.make("SafeExo-v0", history=2)
+    assert env.observation_space.shape[0] == plain.observation_space.shape[0] + 2
+    # a policy trained unshielded is deployed under the shield as it was trained
+    deployed = make_run_config("unshielded", 0, shield_kwargs=shielded.shield_kwargs)
+    env = make_env(deployed, shielded=True, training=False)
+    assert env.observation_space == gym.make("SafeExo-v0").observation_space
+
+
+def test_a_typo_in_the_shield_options_is_refused_before_training(tmp_path: Path) -> None:
+    path = tmp_path / "ppo.yml"
+    path.write_text("SafeExo-v0:\n  n_steps: 64\n  shield_kwargs: {observe: [B_hat]}\n")
+    with pytest.raises(AgentInputError, match=r"unknown BarrierShield keywords \['observe'\]"):
+        make_run_config("shielded", 0, hyperparams_path=path)
+    path.write_text("SafeExo-v0:\n  n_steps: 64\n  env_kwargs: [1, 2]\n")
+    with pytest.raises(AgentInputError, match="env_kwargs must be a mapping"):
+        make_run_config("shielded", 0, hyperparams_path=path)

@@ -1,19 +1,19 @@
-"""The options table: per option, the mean over its seeds against the certified optimum."""
+"""The options table: per option, the mean over its seeds against the certified optimum; runs
+kept in a folder are reused while their config is unchanged."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
+from agents.errors import AgentInputError
 from benchmarks import bench_options
 
 
-def test_the_table_averages_each_options_seeds_against_the_optimum(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    returns = {("paper_eps0", 0): -10.0, ("paper_eps0", 1): -12.0}
-    returns |= {("default", 0): -6.0, ("default", 1): -7.0, ("band", 0): -5.5, ("band", 1): -6.5}
-
-    def fake_run(option: str, seed: int, timesteps: int | None) -> dict:
+def _fake_run(returns: dict, calls: list):
+    def fake(option: str, seed: int, timesteps: int | None, out: str | None = None) -> dict:
+        calls.append((option, seed))
         return {
             "option": option,
             "seed": seed,
@@ -24,9 +24,18 @@ def test_the_table_averages_each_options_seeds_against_the_optimum(
             "train_cost_total": 0.0,
         }
 
+    return fake
+
+
+def test_the_table_averages_each_options_seeds_against_the_optimum(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    returns = {(o, s): -6.0 - s for o in bench_options.OPTIONS for s in (0, 1)}
+    returns |= {("band", 0): -5.5, ("band", 1): -6.5}
+    calls: list = []
     import agents.clairvoyant
 
-    monkeypatch.setattr(bench_options, "_run", fake_run)
+    monkeypatch.setattr(bench_options, "_run", _fake_run(returns, calls))
     monkeypatch.setattr(
         agents.clairvoyant, "clairvoyant_returns", lambda env, seeds, certified: [-4.0, -6.0]
     )
@@ -35,5 +44,40 @@ def test_the_table_averages_each_options_seeds_against_the_optimum(
     band = result["options"]["band"]
     assert band["return_mean"] == -6.0 and band["loss_ratio"] == pytest.approx(1.2)
     assert band["intervention_rate"] == pytest.approx(0.015) and band["seeds"] == [0, 1]
+    assert band["arm"] == "shielded" and band["shield_kwargs"] == {"backup_band_rate": -0.2}
+    assert result["options"]["unshielded_history"]["env_kwargs"] == {"history": 4}
     md = bench_options.markdown(result)
     assert md.count("\n") == 1 + len(bench_options.OPTIONS) and "| 1.20 |" in md
+    assert sorted(calls) == sorted(returns)
+
+
+def test_unknown_options_are_refused_before_any_training() -> None:
+    with pytest.raises(AgentInputError, match="bnad"):
+        bench_options.run(options=["bnad"], workers=0)
+
+
+def test_every_option_is_a_valid_run_config() -> None:
+    for name in bench_options.OPTIONS:
+        config = bench_options._config(name, 0, 2048)
+        assert config.arm == bench_options.OPTIONS[name].arm
+
+
+def test_a_kept_run_is_reused_and_a_changed_one_is_not(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import agents.train
+
+    trained: list = []
+
+    class Output:
+        def __init__(self, config) -> None:
+            trained.append(config.timesteps)
+            ev = {"return_mean": -7.0, "violating_steps_total": 0, "intervention_rate": 0.1}
+            self.result = {"eval": ev, "train": {"cost_total": 0.0}}
+
+    monkeypatch.setattr(agents.train, "execute_task", lambda task: Output(task.config))
+    first = bench_options._run("band", 0, 2048, str(tmp_path))
+    again = bench_options._run("band", 0, 2048, str(tmp_path))
+    assert first == again and trained == [2048]
+    bench_options._run("band", 0, 4096, str(tmp_path))  # another config: trained anew
+    assert trained == [2048, 4096]
