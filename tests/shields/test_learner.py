@@ -118,7 +118,7 @@ def test_the_vector_shield_observes_each_env_as_a_single_shield_does(autoreset: 
             pending[:] = False
             np.testing.assert_allclose(vobs, np.stack(sobs), atol=1e-6)
             continue
-        vobs, _, term, trunc, vinfo = venv.step(actions)
+        vobs, _, _, _, vinfo = venv.step(actions)
         for i, e in enumerate(singles):
             if sobs[i] is None:  # next-step autoreset: this step was the reset
                 sobs[i], _ = e.reset()
