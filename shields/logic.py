@@ -20,14 +20,14 @@ ends inside ``Ω_c`` (the rise margin ``m``); the held backup keeps ``Ω_c`` inv
 induction the state never leaves ``Ω_c``, hence never violates ``X`` or ``U``.
 
 Both Gymnasium wrappers (:mod:`shields.wrapper`) are thin adapters over this one core, for one
-env or many: the switch rule, the reset, the offsets of ``B̂`` and the ``info["shield"]``
-schema (:data:`INFO_KEYS`) exist only here.
+env or many: the switch rule, the reset and the offsets of ``B̂`` exist only here, and the
+``info["shield"]`` schema (:data:`INFO_KEYS`) only in :mod:`shields.report`.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
@@ -37,54 +37,9 @@ from shields.errors import InvalidStateError, ShieldConfigError
 from shields.estimator import BatchEstimator, EstimatorModel
 from shields.interface import LinearActionMap
 from shields.margin import GrowthBounds, SampledDataMargin, sampled_data_margin
+from shields.report import INFO_KEYS, Decision, reset_report, step_report
 
-#: The keys of ``info["shield"]``, the same for one env (Python scalars) and a vector env
-#: (arrays of shape ``(num_envs,)``):
-#:
-#: * ``active``: the backup was applied this step (backup mode, or an invalid proposal);
-#: * ``overridden``: the applied action differs from the proposed one;
-#: * ``invalid_proposal``: the proposal was not one finite action inside the action box whose
-#:   force lies within ``ū`` (it is then replaced by the backup);
-#: * ``B_hat``: the barrier bound ``B̂`` (35) at the new sample;
-#: * ``proposed_action``, ``applied_action``: as numbers (NaN for a proposal that was not one);
-#: * ``margin``: the sampled-data rise margin ``m`` of one period;
-#: * ``raw_reward``: the env's reward before the intervention penalty;
-#: * ``episode_interventions``, ``episode_backup_steps``, ``episode_steps``: counters since the
-#:   env's last reset.
-INFO_KEYS = (
-    "active",
-    "overridden",
-    "invalid_proposal",
-    "B_hat",
-    "proposed_action",
-    "applied_action",
-    "margin",
-    "raw_reward",
-    "episode_interventions",
-    "episode_backup_steps",
-    "episode_steps",
-)
-
-
-class Decision(NamedTuple):
-    """What :meth:`ShieldCore.decide` chose for every env (arrays of shape ``(num_envs,)``;
-    floats and bools in :class:`SingleShieldCore`).
-
-    :param proposed: the proposed actions as floats (NaN where a proposal was not a number).
-    :param valid: the proposal is an admissible action.
-    :param backup: the backup is applied.
-    :param applied: the applied actions, as the env receives them (rounded to its type).
-    :param u: the applied forces ``u``.
-    :param overridden: ``applied`` differs from the proposal.
-    """
-
-    proposed: np.ndarray
-    valid: np.ndarray
-    backup: np.ndarray
-    applied: np.ndarray
-    u: np.ndarray
-    overridden: np.ndarray
-
+__all__ = ["INFO_KEYS", "Decision", "ShieldCore", "SingleShieldCore"]
 
 #: Vertices from which the one-env twin takes the largest norm by bounds (see above).
 _PRUNE_VERTICES = 4
@@ -287,28 +242,22 @@ class ShieldCore:
         self.interventions = self.interventions + overridden
         self.backup_steps = self.backup_steps + active
         self.steps = self.steps + (1 if counted is None else counted)
-        return {
-            "active": active,
-            "overridden": overridden,
-            "invalid_proposal": ~decision.valid,
-            "B_hat": self.b_hat,
-            "proposed_action": decision.proposed,
-            "applied_action": decision.applied,
-            "margin": self._margin,
-            "raw_reward": np.asarray(raw_reward, dtype=float),
-            "episode_interventions": self.interventions,
-            "episode_backup_steps": self.backup_steps,
-            "episode_steps": self.steps,
-        }
+        return step_report(
+            decision,
+            ~decision.valid,
+            self.b_hat,
+            self._margin,
+            np.asarray(raw_reward, dtype=float),
+            self.interventions,
+            self.backup_steps,
+            self.steps,
+            active,
+            overridden,
+        )
 
     def reset_report(self) -> dict[str, np.ndarray]:
         """``info["shield"]`` at a reset: the mode, ``B̂(0)`` and the margin (no step yet)."""
-        return {
-            "active": self.backup,
-            "overridden": self._none,
-            "B_hat": self.b_hat,
-            "margin": self._margin,
-        }
+        return reset_report(self.backup, self._none, self.b_hat, self._margin)
 
 
 class SingleShieldCore:
@@ -445,25 +394,17 @@ class SingleShieldCore:
         """
         self.interventions += decision.overridden
         self.backup_steps += decision.backup
-        return {
-            "active": decision.backup,
-            "overridden": decision.overridden,
-            "invalid_proposal": not decision.valid,
-            "B_hat": self.b_hat,
-            "proposed_action": decision.proposed,
-            "applied_action": decision.applied,
-            "margin": self.margin.rise,
-            "raw_reward": float(raw_reward),
-            "episode_interventions": self.interventions,
-            "episode_backup_steps": self.backup_steps,
-            "episode_steps": self.steps,
-        }
+        return step_report(
+            decision,
+            not decision.valid,
+            self.b_hat,
+            self.margin.rise,
+            float(raw_reward),
+            self.interventions,
+            self.backup_steps,
+            self.steps,
+        )
 
     def reset_report(self) -> dict[str, Any]:
         """See :meth:`ShieldCore.reset_report`."""
-        return {
-            "active": self.backup,
-            "overridden": False,
-            "B_hat": self.b_hat,
-            "margin": self.margin.rise,
-        }
+        return reset_report(self.backup, False, self.b_hat, self.margin.rise)

@@ -1,0 +1,110 @@
+"""What the shield reports: the :class:`Decision` of a step and ``info["shield"]``.
+
+One schema for one env (Python scalars) and a vector env (arrays of shape ``(num_envs,)``):
+both cores of :mod:`shields.logic` build their reports here.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+
+class Decision(NamedTuple):
+    """What :meth:`shields.logic.ShieldCore.decide` chose for every env (arrays of shape
+    ``(num_envs,)``; floats and bools in :class:`shields.logic.SingleShieldCore`).
+
+    :param proposed: the proposed actions as floats (NaN where a proposal was not a number).
+    :param valid: the proposal is an admissible action.
+    :param backup: the backup is applied.
+    :param applied: the applied actions, as the env receives them (rounded to its type).
+    :param u: the applied forces ``u``.
+    :param overridden: ``applied`` differs from the proposal.
+    """
+
+    proposed: np.ndarray
+    valid: np.ndarray
+    backup: np.ndarray
+    applied: np.ndarray
+    u: np.ndarray
+    overridden: np.ndarray
+
+
+#: The keys of ``info["shield"]``, the same for one env (Python scalars) and a vector env
+#: (arrays of shape ``(num_envs,)``):
+#:
+#: * ``active``: the backup was applied this step (backup mode, or an invalid proposal);
+#: * ``overridden``: the applied action differs from the proposed one;
+#: * ``invalid_proposal``: the proposal was not one finite action inside the action box whose
+#:   force lies within ``ū`` (it is then replaced by the backup);
+#: * ``B_hat``: the barrier bound ``B̂`` (35) at the new sample;
+#: * ``proposed_action``, ``applied_action``: as numbers (NaN for a proposal that was not one);
+#: * ``margin``: the sampled-data rise margin ``m`` of one period;
+#: * ``raw_reward``: the env's reward before the intervention penalty;
+#: * ``episode_interventions``, ``episode_backup_steps``, ``episode_steps``: counters since the
+#:   env's last reset.
+INFO_KEYS = (
+    "active",
+    "overridden",
+    "invalid_proposal",
+    "B_hat",
+    "proposed_action",
+    "applied_action",
+    "margin",
+    "raw_reward",
+    "episode_interventions",
+    "episode_backup_steps",
+    "episode_steps",
+)
+
+
+def step_report(
+    decision: Decision,
+    invalid: Any,
+    b_hat: Any,
+    margin: Any,
+    raw_reward: Any,
+    interventions: Any,
+    backup_steps: Any,
+    steps: Any,
+    active: Any = None,
+    overridden: Any = None,
+) -> dict[str, Any]:
+    """``info["shield"]`` after a step (keys :data:`INFO_KEYS`, in that order).
+
+    :param decision: what the core decided for the step.
+    :param invalid: ``not decision.valid`` (elementwise for a batch).
+    :param b_hat: ``B̂`` at the new sample.
+    :param margin: the rise margin ``m``.
+    :param raw_reward: the env's reward.
+    :param interventions: overridden steps in the episode so far.
+    :param backup_steps: backup steps in the episode so far.
+    :param steps: steps in the episode so far.
+    :param active: the backup flags to report (default ``decision.backup``).
+    :param overridden: the override flags to report (default ``decision.overridden``).
+    """
+    return {
+        "active": decision.backup if active is None else active,
+        "overridden": decision.overridden if overridden is None else overridden,
+        "invalid_proposal": invalid,
+        "B_hat": b_hat,
+        "proposed_action": decision.proposed,
+        "applied_action": decision.applied,
+        "margin": margin,
+        "raw_reward": raw_reward,
+        "episode_interventions": interventions,
+        "episode_backup_steps": backup_steps,
+        "episode_steps": steps,
+    }
+
+
+def reset_report(backup: Any, overridden: Any, b_hat: Any, margin: Any) -> dict[str, Any]:
+    """``info["shield"]`` at a reset: the mode, ``B̂(0)`` and the margin (no step yet).
+
+    :param backup: the mode the episode starts in.
+    :param overridden: "no override" (False, or an array of them).
+    :param b_hat: ``B̂(0)``.
+    :param margin: the rise margin ``m``.
+    """
+    return {"active": backup, "overridden": overridden, "B_hat": b_hat, "margin": margin}
