@@ -10,14 +10,15 @@ same true parameters, initial state, reference and policy random stream. A scena
 * a policy that sees only the observation (:mod:`agents.verify_policies`).
 
 The episodes run in batches of a vector env (``SafeExo-v0``'s native one) behind
-:class:`shields.VectorBarrierShield`, spread over worker processes
-(:mod:`agents.verify_runner`). Reported per arm (:mod:`agents.verify_report`): violating steps
-(``info["cost"] > 0``), split into those where the true state at the sample (or the requested
-input) breaks a constraint and those where only the env's between-sample check caught it;
-breaches of ``B̂ ≥ B = ‖x‖_c − 1`` (shielded only); the smallest slack ``B̂ − B``; the largest
-true ``‖x‖_c``; and the intervention rate. Evaluation reads ``info["privileged"]``; the shield
-never does. A target is a vector-env factory, a shield factory and samplers of the true
-parameters, so other plants plug in (see :data:`agents.targets.TARGETS`).
+:class:`shields.VectorBarrierShield` (:mod:`agents.verify_runner`), spread over worker processes
+(:func:`run_verify`, :mod:`agents.verify_batches`); this module is the command line. Reported
+per arm (:mod:`agents.verify_report`): violating steps (``info["cost"] > 0``), split into those
+where the true state at the sample (or the requested input) breaks a constraint and those where
+only the env's between-sample check caught it; breaches of ``B̂ ≥ B = ‖x‖_c − 1`` (shielded
+only); the smallest slack ``B̂ − B``; the largest true ``‖x‖_c``; and the intervention rate.
+Evaluation reads ``info["privileged"]``; the shield never does. A target is a vector-env
+factory, a shield factory and samplers of the true parameters, so other plants plug in (see
+:data:`agents.targets.TARGETS`).
 
 Outside the guarantee: the exo target also runs a time-varying true stiffness (``kh(t)
 piecewise``, ``kh(t) rate-limited``: :mod:`safe_exo_env.schedules`), against the paper's
@@ -36,36 +37,25 @@ import argparse
 import functools
 import json
 import math
-import multiprocessing
-import os
 import sys
-import time
-from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from agents.errors import AgentInputError
 from agents.io import check_out_dir
 from agents.targets import STARTS, TARGETS, Target, user_target
+from agents.verify_batches import NUM_ENVS, PARALLEL_STEPS, run_verify
 from agents.verify_policies import POLICIES, Policy
 from agents.verify_report import ArmStats, ScenarioResult, VerifyReport
-from agents.verify_runner import (
-    BREACH_TOL,
-    BatchResult,
-    Scenario,
-    check_scenarios,
-    default_scenarios,
-    run_batch,
-    select_scenarios,
-)
+from agents.verify_runner import BREACH_TOL, Scenario, default_scenarios
 from shields.errors import SampledDataError
 from shields.fileio import atomic_write_text, write_json
 
 __all__ = [
     "BREACH_TOL",
+    "NUM_ENVS",
+    "PARALLEL_STEPS",
     "POLICIES",
     "STARTS",
     "TARGETS",
@@ -79,191 +69,6 @@ __all__ = [
     "run_cli",
     "run_verify",
 ]
-
-#: Sub-envs per batch by default: large enough that numpy's per-call cost is amortised.
-NUM_ENVS = 1024
-#: Below this many env-steps (both arms) a second worker costs more than it saves.
-PARALLEL_STEPS = 4_000_000
-
-
-def _env_group(target: Target, scenario: Scenario) -> str | None:
-    """The plant case whose env arguments the scenario needs (``None``: the target's env)."""
-    case = next(c for c in target.parameters if c.label == scenario.params)
-    return case.label if case.env_kwargs else None
-
-
-def _batches(
-    target: Target, scenarios: Sequence[Scenario], episodes: int, num_envs: int
-) -> list[tuple[str, str | None, list[tuple[int, int]]]]:
-    """The episodes ``(scenario, episode)`` grouped by reference and env, in batches of
-    ``num_envs``."""
-    out = []
-    groups = dict.fromkeys((s.reference, _env_group(target, s)) for s in scenarios)
-    for ref, group in groups:
-        pairs = [
-            (i, e)
-            for i, s in enumerate(scenarios)
-            if (s.reference, _env_group(target, s)) == (ref, group)
-            for e in range(episodes)
-        ]
-        out += [(ref, group, pairs[j : j + num_envs]) for j in range(0, len(pairs), num_envs)]
-    return out
-
-
-def _run_batches(
-    target: Target | Callable[[], Target],
-    batches: Sequence[tuple[str, str | None, list[tuple[int, int]]]],
-    scenarios: Sequence[Scenario],
-    dt: float | None,
-    steps: int,
-    seed: int,
-) -> list[BatchResult]:
-    """One worker's share: its batches in turn, one env (and shield) per reference, env and
-    size."""
-    if not isinstance(target, Target):
-        target = target()
-    kwargs = {c.label: c.env_kwargs for c in target.parameters}
-    key, venv, shield = None, None, None
-    results = []
-    for ref, group, pairs in batches:  # grouped: only the current env is kept
-        if key != (ref, group, len(pairs)):
-            if venv is not None:
-                venv.close()
-            key = (ref, group, len(pairs))
-            extra = kwargs[group] if group is not None else {}
-            venv = target.make_vec_env(ref, dt, steps, len(pairs), **extra)
-            shield = target.make_shield(venv)
-        results.append(run_batch(target, venv, shield, scenarios, pairs, steps=steps, seed=seed))
-    if venv is not None:
-        venv.close()
-    return results
-
-
-def _positive_int(name: str, value: Any) -> int:
-    if not (isinstance(value, int | np.integer) and not isinstance(value, bool) and value >= 1):
-        raise AgentInputError(f"{name} must be an int >= 1, got {value!r}")
-    return int(value)
-
-
-def run_verify(
-    target: str | Target | Callable[[], Target] = "exo",
-    *,
-    episodes: int | None = None,
-    steps: int = 500,
-    seed: int = 0,
-    dt: float | None = None,
-    scenarios: Sequence[Scenario] | None = None,
-    num_envs: int = NUM_ENVS,
-    workers: int | None = 1,
-    select: str | None = None,
-    progress: Callable[[str], None] | None = None,
-) -> VerifyReport:
-    """Run every scenario shielded and unshielded with identical seeds.
-
-    :param target: a name of :data:`TARGETS`, a :class:`Target` (it runs in this process
-        only: its factories need not pickle) or a picklable function returning one (built
-        again in every worker).
-    :param episodes: episodes per scenario and arm (default: the target's).
-    :param steps: episode length in control periods.
-    :param seed: base seed (>= 0); episode ``e`` of a scenario draws from
-        ``SeedSequence(seed, spawn_key=(crc32(name), e))`` (see :mod:`agents.verify_runner`).
-    :param dt: control period (s); None keeps the env's default.
-    :param scenarios: rows to run (default :func:`default_scenarios`).
-    :param num_envs: sub-envs per batch (the per-episode figures do not depend on it).
-    :param workers: worker processes; None picks ``min(2, cores)`` for large runs, else 1.
-    :param select: a shell pattern on the scenario names (``"adversary/*"``); None runs all.
-    :param progress: called with a line after each worker's share is done.
-    :raises SampledDataError: when the shield has no sound margin at ``dt``.
-    """
-    factory: Callable[[], Target] | None = None
-    if isinstance(target, str):
-        if target not in TARGETS:
-            raise AgentInputError(f"target must be one of {sorted(TARGETS)}, got {target!r}")
-        target = TARGETS[target]
-    if not isinstance(target, Target):
-        factory = target
-        target = factory()
-    episodes = _positive_int("episodes", target.episodes if episodes is None else episodes)
-    steps = _positive_int("steps", steps)
-    num_envs = _positive_int("num_envs", num_envs)
-    if not (isinstance(seed, int | np.integer) and seed >= 0):
-        raise AgentInputError(f"seed must be an int >= 0, got {seed!r}")
-    scenarios = default_scenarios(target) if scenarios is None else list(scenarios)
-    if select is not None:
-        scenarios = select_scenarios(scenarios, select)
-    check_scenarios(target, scenarios)
-    t0 = time.perf_counter()
-    # A one-env shield first: it refuses an unsound period before any worker starts, and its
-    # margin and certificate are the report's.
-    probe = target.make_vec_env(scenarios[0].reference, dt, steps, 1)
-    shield = target.make_shield(probe)
-    m, h = shield.core.margin, float(shield.interface.dt)
-    probe.close()
-    batches = _batches(target, scenarios, episodes, num_envs)
-    if workers is None:
-        big = 2 * len(scenarios) * episodes * steps >= PARALLEL_STEPS
-        workers = min(2, len(os.sched_getaffinity(0))) if big else 1
-    workers = min(_positive_int("workers", workers), len(batches))
-    shares = [batches[w::workers] for w in range(workers)]
-    common = (scenarios, dt, steps, int(seed))
-    if workers == 1 or factory is None:
-        workers = 1
-        done = [_run_batches(target, batches, *common)]
-    else:
-        context = multiprocessing.get_context("spawn")  # no fork of a threaded parent
-        with ProcessPoolExecutor(workers, mp_context=context) as pool:
-            futures = [pool.submit(_run_batches, factory, share, *common) for share in shares]
-            done = [f.result() for f in futures]
-    if progress is not None:
-        for w, share in enumerate(done):
-            progress(f"worker {w}: {len(share)} batch(es)")
-    results = _collect(target, scenarios, [r for share in done for r in share])
-    return VerifyReport(
-        target=target.name,
-        dt=h,
-        episodes=episodes,
-        steps=steps,
-        seed=int(seed),
-        margin={
-            "rise": m.rise,
-            "b_upper": m.b_upper,
-            "b_lower": m.b_lower,
-            "backup_rate": m.backup_rate,
-        },
-        results=results,
-        wall_seconds=time.perf_counter() - t0,
-        num_envs=num_envs,
-        workers=workers,
-        shielded_seconds=sum(r.shielded_seconds for s in done for r in s),
-        shielded_cpu_seconds=sum(r.shielded_cpu_seconds for s in done for r in s),
-    )
-
-
-def _collect(
-    target: Target, scenarios: Sequence[Scenario], batches: Sequence[BatchResult]
-) -> list[ScenarioResult]:
-    """Per-scenario results from the batches' per-episode figures, episodes in order; a
-    scenario whose plant case is outside the guarantee is marked so."""
-    guaranteed = {c.label: c.guaranteed for c in target.parameters}
-    pairs = np.concatenate([np.asarray(b.pairs, dtype=np.int64).reshape(-1, 2) for b in batches])
-    order = np.lexsort((pairs[:, 1], pairs[:, 0]))  # by scenario, then episode
-    bounds = np.searchsorted(pairs[order, 0], np.arange(len(scenarios) + 1))
-    arms = {
-        arm: {
-            k: np.concatenate([getattr(b, arm)[k] for b in batches])[order]
-            for k in getattr(batches[0], arm)
-        }
-        for arm in ("shielded", "unshielded")
-    }
-    results = []
-    for i, sc in enumerate(scenarios):
-        res = ScenarioResult(sc, guaranteed=guaranteed[sc.params])
-        for arm, figs in arms.items():
-            fig = {k: v[bounds[i] : bounds[i + 1]] for k, v in figs.items()}
-            res.episodes[arm] = fig
-            setattr(res, arm, ArmStats.from_episodes(fig))
-        results.append(res)
-    return results
 
 
 # -- command line --------------------------------------------------------------------------------
