@@ -1,7 +1,8 @@
 """Verification targets: a vector-env factory, its shield and samplers of the true parameters.
 
 Two are built in: ``exo`` (``SafeExo-v0``'s native vector env behind
-``VectorBarrierShield(venv)``, configured from the env's own shield interface) and
+``VectorBarrierShield(venv)``, configured from the env's own shield interface, with the paper's
+backup and with the backup band at :data:`BACKUP_BAND_RATE`) and
 ``third-order`` (the README's "shield your own env" example, :mod:`agents.examples.third_order`,
 as a :class:`gymnasium.vector.SyncVectorEnv` of single envs, shielded with every piece passed
 explicitly). Another plant plugs into :func:`agents.verify.run_verify` as one more
@@ -39,6 +40,12 @@ from shields import (
 #: Starts of an episode: at rest (the env's default) or drawn inside Ω_c.
 STARTS = ("rest", "inside")
 
+#: The shield setting of the paper: in backup mode the shield applies ``u = k·y_k``.
+PAPER_BACKUP = "paper backup"
+#: ``r`` (1/s) of the backup band the exo target also verifies (``VectorBarrierShield(...,
+#: backup_band_rate=r)``): the value ``benchmarks/bench_options.py`` measures under PPO.
+BACKUP_BAND_RATE = -0.2
+
 
 #: The time-varying stiffness of the exo target's "outside the guarantee" group: the red
 #: team's switching between the ends of ``kh_range``, and a ramp at 40 stiffness units/s.
@@ -66,6 +73,27 @@ class ParamCase:
 
 
 @dataclass(frozen=True)
+class ShieldCase:
+    """A shield setting: the shield column of the table and the keywords that make it.
+
+    :param label: the shield column of the table.
+    :param settings: keywords of the target's ``make_shield`` (those of
+        :class:`shields.VectorBarrierShield`, e.g. ``{"backup_band_rate": -0.2}``); empty: the
+        target's shield as it is.
+    """
+
+    label: str
+    settings: dict[str, Any] = field(default_factory=dict)
+
+
+#: Every target's first shield setting: its shield as configured, with the paper's backup.
+PAPER_SHIELD = ShieldCase(PAPER_BACKUP)
+#: The backup band at :data:`BACKUP_BAND_RATE`: in backup mode the proposal passes clipped
+#: into ``[k·y_k − δ̄, k·y_k + δ̄]`` (:mod:`shields.margin`).
+BAND_SHIELD = ShieldCase(f"band r={BACKUP_BAND_RATE:g}", {"backup_band_rate": BACKUP_BAND_RATE})
+
+
+@dataclass(frozen=True)
 class Target:
     """What ``verify`` runs on.
 
@@ -74,7 +102,8 @@ class Target:
         (``dt`` None: the env's default; ``env_kwargs`` those of a :class:`ParamCase`); its
         ``reset(seed=[...], options={key: array (num_envs, ...)})`` takes one seed and one row
         of every option per sub-env.
-    :param make_shield: ``venv -> VectorBarrierShield``.
+    :param make_shield: ``(venv, **settings) -> VectorBarrierShield``, ``settings`` those of
+        a :class:`ShieldCase` (none for the first, usually).
     :param parameters: the true-plant cases (vertices and interior).
     :param references: reference names of the env, the default first; the tracker runs on all.
     :param feedforward: the tracker's action per unit of observed reference (inverse DC gain).
@@ -83,11 +112,13 @@ class Target:
     :param policies: the policies that make sense on it (the tracker needs the reference in
         the observation).
     :param output_index: where the observation holds the output ``y``.
+    :param shields: the shield settings, the default first; the others run on the plant cases
+        inside the guarantee (:func:`agents.verify_runner.default_scenarios`).
     """
 
     name: str
     make_vec_env: Callable[..., VectorEnv]
-    make_shield: Callable[[VectorEnv], VectorBarrierShield]
+    make_shield: Callable[..., VectorBarrierShield]
     parameters: tuple[ParamCase, ...]
     references: tuple[str, ...]
     feedforward: float
@@ -95,6 +126,7 @@ class Target:
     starts: tuple[str, ...] = STARTS
     policies: tuple[str, ...] = POLICIES
     output_index: int = 0
+    shields: tuple[ShieldCase, ...] = (PAPER_SHIELD,)
 
 
 class RowOptions(gym.Wrapper):
@@ -169,6 +201,7 @@ def _exo_target() -> Target:
         references=("multisine", "paper"),
         feedforward=PAPER_Y_MAX / PAPER_U_MAX,  # the action of ref = y at DC gain 1
         episodes=20,
+        shields=(PAPER_SHIELD, BAND_SHIELD),
     )
 
 
@@ -196,12 +229,14 @@ def third_order_shield(env: gym.Env) -> BarrierShield:
     return BarrierShield(env, **_third_order_pieces(env.unwrapped.dt))
 
 
-def third_order_vector_shield(venv: VectorEnv) -> VectorBarrierShield:
+def third_order_vector_shield(venv: VectorEnv, **settings: Any) -> VectorBarrierShield:
     """:func:`third_order_shield` for a vector env of the example.
 
     :param venv: a vector env of :class:`~agents.examples.third_order.ThirdOrderEnv`.
+    :param settings: further keywords of :class:`shields.VectorBarrierShield` (a
+        :class:`ShieldCase`'s), e.g. ``backup_band_rate``.
     """
-    return VectorBarrierShield(venv, **_third_order_pieces(venv.get_attr("dt")[0]))
+    return VectorBarrierShield(venv, **_third_order_pieces(venv.get_attr("dt")[0]), **settings)
 
 
 def _third_order_target() -> Target:
@@ -331,10 +366,13 @@ def user_target(
     def make(reference: str, dt: float | None, steps: int, num_envs: int) -> VectorEnv:
         return sync_vector_env(lambda: gym.wrappers.TimeLimit(cls(**kwargs), steps), num_envs)
 
+    def shield(venv: VectorEnv, **settings: Any) -> VectorBarrierShield:
+        return VectorBarrierShield(venv, **pieces, **settings)
+
     return Target(
         name=env,
         make_vec_env=make,
-        make_shield=lambda venv: VectorBarrierShield(venv, **pieces),
+        make_shield=shield,
         parameters=(ParamCase("env's draw", lambda rng: {}),),
         references=("env's",),
         feedforward=0.0,
