@@ -7,7 +7,12 @@ same true parameters, initial state, reference and policy random stream. A scena
 * the start: at rest, or ``x0 = r·d/‖d‖_c`` with a random direction ``d`` and ``r ~ U(0, 1)``,
   i.e. inside the certified start set Ω_c (``ε̄0 = 1``), set through ``reset(options=...)``;
 * the reference (the env's default, or the paper's ``1.2 sin(0.05·2π t)``);
-* a policy that sees only the observation (:mod:`agents.verify_policies`).
+* a policy that sees only the observation (:mod:`agents.verify_policies`);
+* the shield setting (the table's shield column, :class:`agents.targets.ShieldCase`): the
+  paper's backup ``u = k·y_k`` and, for the exo target, the backup band at
+  ``r =`` :data:`agents.targets.BACKUP_BAND_RATE`, on the same episodes. Both take ``ε̄0`` from
+  the env (``SafeExo-v0`` declares that it starts at rest: ``ε̄0 = 0``), or from ``‖x0‖_c`` of
+  a start set through the reset options.
 
 The episodes run in batches of a vector env (``SafeExo-v0``'s native one) behind
 :class:`shields.VectorBarrierShield` (:mod:`agents.verify_runner`), spread over worker processes
@@ -127,8 +132,8 @@ def add_verify_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument(
         "--scenario",
         metavar="PATTERN",
-        help="run only the scenarios whose name "
-        "policy/reference/plant/start matches, e.g. 'adversary/*'",
+        help="run only the scenarios whose name policy/reference/plant/start[/shield] "
+        "matches, e.g. 'adversary/*' or '*/band*' (the paper's backup has no /shield part)",
     )
     p.add_argument("--quick", action="store_true", help="2 episodes x 250 steps")
     own = p.add_argument_group("your own env (instead of --target)")

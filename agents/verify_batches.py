@@ -2,19 +2,21 @@
 
 :func:`run_verify` plans the episodes of all scenarios (:mod:`agents.verify_runner`) as batches
 of one vector env each, grouped so that a worker builds an env only when the reference or the
-plant case's env arguments change, hands the batches to worker processes (spawned, so a
-threaded parent is never forked), and collects the per-episode figures, episodes in order, into
+plant case's env arguments change and a shield only when the env or the shield setting does,
+hands the batches to worker processes (spawned, so a threaded parent is never forked), and
+collects the per-episode figures, episodes in order, into
 one :class:`agents.verify_report.VerifyReport`. The command line is :mod:`agents.verify`.
 """
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing
 import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -42,47 +44,63 @@ def _env_group(target: Target, scenario: Scenario) -> str | None:
     return case.label if case.env_kwargs else None
 
 
+class Batch(NamedTuple):
+    """Episodes ``(scenario index, episode index)`` run in one vector env under one shield."""
+
+    reference: str
+    group: str | None
+    shield: str
+    pairs: list[tuple[int, int]]
+
+
 def _batches(
     target: Target, scenarios: Sequence[Scenario], episodes: int, num_envs: int
-) -> list[tuple[str, str | None, list[tuple[int, int]]]]:
-    """The episodes ``(scenario, episode)`` grouped by reference and env, in batches of
-    ``num_envs``."""
+) -> list[Batch]:
+    """The episodes grouped by reference, env and shield setting, in batches of ``num_envs``;
+    the settings of one env are adjacent, so that a worker builds that env once for them."""
     out = []
-    groups = dict.fromkeys((s.reference, _env_group(target, s)) for s in scenarios)
-    for ref, group in groups:
+    envs = dict.fromkeys((s.reference, _env_group(target, s)) for s in scenarios)
+    shields = dict.fromkeys(s.shield for s in scenarios)
+    for (ref, group), shield in itertools.product(envs, shields):
         pairs = [
             (i, e)
             for i, s in enumerate(scenarios)
-            if (s.reference, _env_group(target, s)) == (ref, group)
+            if (s.reference, _env_group(target, s), s.shield) == (ref, group, shield)
             for e in range(episodes)
         ]
-        out += [(ref, group, pairs[j : j + num_envs]) for j in range(0, len(pairs), num_envs)]
+        out += [
+            Batch(ref, group, shield, pairs[j : j + num_envs])
+            for j in range(0, len(pairs), num_envs)
+        ]
     return out
 
 
 def _run_batches(
     target: Target | Callable[[], Target],
-    batches: Sequence[tuple[str, str | None, list[tuple[int, int]]]],
+    batches: Sequence[Batch],
     scenarios: Sequence[Scenario],
     dt: float | None,
     steps: int,
     seed: int,
 ) -> list[BatchResult]:
-    """One worker's share: its batches in turn, one env (and shield) per reference, env and
-    size."""
+    """One worker's share: its batches in turn, one env per reference, env and size, and one
+    shield per env and setting."""
     if not isinstance(target, Target):
         target = target()
     kwargs = {c.label: c.env_kwargs for c in target.parameters}
-    key, venv, shield = None, None, None
+    settings = {c.label: c.settings for c in target.shields}
+    key, venv, shield_key, shield = None, None, None, None
     results = []
-    for ref, group, pairs in batches:  # grouped: only the current env is kept
+    for ref, group, label, pairs in batches:  # grouped: only the current env is kept
         if key != (ref, group, len(pairs)):
             if venv is not None:
                 venv.close()
             key = (ref, group, len(pairs))
             extra = kwargs[group] if group is not None else {}
             venv = target.make_vec_env(ref, dt, steps, len(pairs), **extra)
-            shield = target.make_shield(venv)
+        if shield_key != (key, label):  # a band costs about 1 s of SDPs: built once per env
+            shield_key = (key, label)
+            shield = target.make_shield(venv, **settings[label])
         results.append(run_batch(target, venv, shield, scenarios, pairs, steps=steps, seed=seed))
     if venv is not None:
         venv.close()
@@ -116,7 +134,8 @@ def run_verify(
     :param episodes: episodes per scenario and arm (default: the target's).
     :param steps: episode length in control periods.
     :param seed: base seed (>= 0); episode ``e`` of a scenario draws from
-        ``SeedSequence(seed, spawn_key=(crc32(name), e))`` (see :mod:`agents.verify_runner`).
+        ``SeedSequence(seed, spawn_key=(crc32(episode_name), e))``, the same under every shield
+        setting (see :mod:`agents.verify_runner`).
     :param dt: control period (s); None keeps the env's default.
     :param scenarios: rows to run (default :func:`default_scenarios`).
     :param num_envs: sub-envs per batch (the per-episode figures do not depend on it).
@@ -167,7 +186,11 @@ def run_verify(
     if progress is not None:
         for w, share in enumerate(done):
             progress(f"worker {w}: {len(share)} batch(es)")
-    results = _collect(target, scenarios, [r for share in done for r in share])
+    flat = [r for share in done for r in share]
+    results = _collect(target, scenarios, flat)
+    # What each setting resolved to, in the order of the target's settings.
+    resolved = {r.shield: r.shield_summary for r in flat}
+    shields = {c.label: resolved[c.label] for c in target.shields if c.label in resolved}
     return VerifyReport(
         target=target.name,
         dt=h,
@@ -186,6 +209,7 @@ def run_verify(
         workers=workers,
         shielded_seconds=sum(r.shielded_seconds for s in done for r in s),
         shielded_cpu_seconds=sum(r.shielded_cpu_seconds for s in done for r in s),
+        shields=shields,
     )
 
 

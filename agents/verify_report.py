@@ -84,6 +84,7 @@ HEADERS = (
     "reference",
     "plant",
     "start",
+    "shield",
     "S viol",
     "S smp/btw",
     "S B̂<B",
@@ -94,6 +95,10 @@ HEADERS = (
     "U smp/btw",
     "U max‖x‖c",
 )
+
+
+#: The leading columns that name the scenario (left-aligned); the figures follow.
+LABELS = 5
 
 
 def _row(r: ScenarioResult) -> list[str]:
@@ -110,6 +115,7 @@ def _row(r: ScenarioResult) -> list[str]:
         sc.reference,
         sc.params,
         sc.start,
+        sc.shield,
         str(s.violating_steps),
         split(s),
         NOT_CHECKED if s.breaches is None else str(s.breaches),
@@ -122,6 +128,16 @@ def _row(r: ScenarioResult) -> list[str]:
     ]
 
 
+def _setting(info: dict[str, float | None]) -> str:
+    """A shield setting in words: its ``ε̄0`` and what its backup applies."""
+    rate = info.get("backup_band_rate")
+    if rate is None:
+        backup = "backup u = k·y_k"
+    else:
+        backup = f"backup clips the proposal into k·y_k ± {info['band']:.3f} (σ ≤ {rate:g}/s)"
+    return f"ε̄0 = {info['eps0_bound']:g}, {backup}"
+
+
 @dataclass
 class VerifyReport:
     """All scenario results of one ``verify`` run, with the shield's sampled-data margin.
@@ -129,7 +145,9 @@ class VerifyReport:
     ``shielded_seconds`` is the wall time of the shielded arms alone (summed over workers),
     so ``shielded_steps_per_second`` is the throughput of one worker's shielded batches times
     the number of workers; ``shielded_cpu_seconds`` is their CPU time (on a shared machine
-    the wall time also counts the other processes' turns).
+    the wall time also counts the other processes' turns). ``shields`` maps each shield setting
+    that ran (the table's shield column) to what it resolved to
+    (:func:`agents.verify_runner.shield_summary`).
     """
 
     target: str
@@ -144,6 +162,7 @@ class VerifyReport:
     workers: int = 1
     shielded_seconds: float = 0.0
     shielded_cpu_seconds: float = 0.0
+    shields: dict[str, dict[str, float | None]] = field(default_factory=dict)
 
     @property
     def shielded_steps(self) -> int:
@@ -220,6 +239,7 @@ class VerifyReport:
             "steps": self.steps,
             "seed": self.seed,
             "margin": self.margin,
+            "shields": self.shields,
             "passed": self.passed,
             "state_checked": self.state_checked,
             "outside_guarantee": self.outside_summary(),
@@ -233,13 +253,19 @@ class VerifyReport:
 
     def header(self) -> str:
         m = self.margin
-        return (
+        text = (
             f"safe-exo verify: target {self.target}, dt = {self.dt:g} s, {self.episodes} "
             f"episodes x {self.steps} steps per scenario and arm, seed {self.seed}\n"
             f"shield margin m = {m['rise']:.5f} per step; thresholds B̄_eff = "
             f"{m['b_upper']:.4f}, B_eff = {m['b_lower']:.4f}; S = shielded, U = unshielded "
             "(same seeds); smp/btw = violating steps at the samples / only between them"
         )
+        if self.shields:
+            text += (
+                "\nshield settings (the same episodes under each; a start set through reset "
+                "options uses max(ε̄0, ‖x0‖_c)): "
+            ) + "; ".join(f"{label}: {_setting(info)}" for label, info in self.shields.items())
+        return text
 
     def throughput(self) -> str:
         """One line: wall time and shielded env-steps per second."""
@@ -265,7 +291,9 @@ class VerifyReport:
                 "info['privileged']['x']"
             )
         if self.passed:
-            total = sum(r.unshielded.violating_steps for r in inside)
+            # Once per episode set: the unshielded arm is the same under every shield setting.
+            unshielded = {r.scenario.episode_name: r.unshielded.violating_steps for r in inside}
+            total = sum(unshielded.values())
             line = (
                 f"PASS: shielded, {what} in all {len(inside)} scenarios inside the guarantee "
                 f"({total} violating steps unshielded){checks}."
@@ -290,7 +318,7 @@ class VerifyReport:
         widths = [max(len(row[i]) for row in cells) for i in range(len(HEADERS))]
         lines = [
             "  ".join(
-                c.ljust(w) if i < 4 else c.rjust(w)
+                c.ljust(w) if i < LABELS else c.rjust(w)
                 for i, (c, w) in enumerate(zip(row, widths, strict=True))
             )
             for row in cells

@@ -1,30 +1,33 @@
 """Scenarios of ``safe-exo verify`` and their episodes, run as batches of a vector env.
 
 Episode ``e`` of a scenario owns the streams spawned from
-``SeedSequence(seed, spawn_key=(crc32(name), e))`` (:func:`scenario_key` of the scenario's
-name): one seeds the env (true-parameter draws of the env, reference), one draws the reset
-options (true plant, start), one drives the policy. An episode's figures thus depend neither
-on the batch it runs in, nor on the batch size, nor on which other scenarios run, and both arms
-of a scenario (shielded, unshielded) see the same seeds. The per-step figures are
+``SeedSequence(seed, spawn_key=(crc32(episode_name), e))`` (:func:`scenario_key` of the
+scenario's ``policy/reference/plant/start``): one seeds the env (true-parameter draws of the
+env, reference), one draws the reset options (true plant, start), one drives the policy. An
+episode's figures thus depend neither on the batch it runs in, nor on the batch size, nor on
+which other scenarios run; both arms of a scenario (shielded, unshielded) see the same seeds,
+and so does the same scenario under every shield setting (the setting is not in the key), so
+that the settings are compared on identical episodes. The per-step figures are
 computed batched from ``info`` (``cost``, ``violations``, ``privileged``, ``shield``); only
 the evaluation reads ``info["privileged"]``, never the shield or the policy.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import fnmatch
 import itertools
 import time
 import zlib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from gymnasium.vector import VectorEnv
 
 from agents.errors import AgentInputError
-from agents.targets import Target
+from agents.targets import PAPER_BACKUP, Target
 from agents.verify_policies import BatchPolicy
 from shields import Certificate, VectorBarrierShield
 
@@ -48,32 +51,56 @@ FIGURES = (
 
 @dataclass(frozen=True)
 class Scenario:
-    """One row: a policy on a reference, a true-plant case and a start."""
+    """One row: a policy on a reference, a true-plant case and a start, under a shield setting
+    (a :class:`agents.targets.ShieldCase` label of the target)."""
 
     policy: str
     reference: str
     params: str
     start: str
+    shield: str = PAPER_BACKUP
+
+    @property
+    def episode_name(self) -> str:
+        """``policy/reference/plant/start``: what keys the episodes' seeds."""
+        return f"{self.policy}/{self.reference}/{self.params}/{self.start}"
 
     @property
     def name(self) -> str:
-        return f"{self.policy}/{self.reference}/{self.params}/{self.start}"
+        """:attr:`episode_name`, then ``/shield`` for a setting other than the paper's backup.
+
+        The paper's backup keeps the four-part name, so a pattern naming the four parts (as
+        ``benchmarks/bench_verify.py`` does) selects that row alone, as it did before the shield
+        setting became part of a scenario.
+        """
+        base = self.episode_name
+        return base if self.shield == PAPER_BACKUP else f"{base}/{self.shield}"
 
 
 def default_scenarios(target: Target) -> list[Scenario]:
-    """The tracker on every reference, the other policies on the default one; × plants × starts.
+    """The tracker on every reference, the other policies on the default one; × plants × starts,
+    under the target's first shield setting; then the scenarios inside the guarantee again under
+    each further setting.
 
-    :param target: the target whose references, plant cases and starts are combined.
+    The group outside the guarantee runs under the first setting only: it measures the paper's
+    assumption of constant parameters, not a shield option, and decides nothing.
+
+    :param target: the target whose references, plant cases, starts and shield settings are
+        combined.
     """
     default = target.references[0]
     combos = [
         ("tracker", ref) for ref in reversed(target.references) if "tracker" in target.policies
     ]
     combos += [(p, default) for p in target.policies if p != "tracker"]
-    return [
-        Scenario(pol, ref, case.label, start)
+    first, *others = target.shields
+    rows = [
+        Scenario(pol, ref, case.label, start, first.label)
         for (pol, ref), case, start in itertools.product(combos, target.parameters, target.starts)
     ]
+    guaranteed = {c.label for c in target.parameters if c.guaranteed}
+    inside = [s for s in rows if s.params in guaranteed]
+    return rows + [dataclasses.replace(s, shield=case.label) for case in others for s in inside]
 
 
 def check_scenarios(target: Target, scenarios: Sequence[Scenario]) -> None:
@@ -85,17 +112,19 @@ def check_scenarios(target: Target, scenarios: Sequence[Scenario]) -> None:
     if not scenarios:
         raise AgentInputError("scenarios must not be empty")
     cases = {c.label for c in target.parameters}
+    shields = [c.label for c in target.shields]
     for sc in scenarios:
         if (
             sc.policy not in target.policies
             or sc.start not in target.starts
             or sc.params not in cases
             or sc.reference not in target.references
+            or sc.shield not in shields
         ):
             raise AgentInputError(
                 f"scenario {sc.name!r} needs a policy in {target.policies}, a reference in "
-                f"{target.references}, a plant case in {sorted(cases)} and a start in "
-                f"{target.starts}"
+                f"{target.references}, a plant case in {sorted(cases)}, a start in "
+                f"{target.starts} and a shield setting in {shields}, got shield {sc.shield!r}"
             )
 
 
@@ -111,18 +140,20 @@ class Episode:
 
 
 def scenario_key(scenario: Scenario) -> int:
-    """The first spawn key of a scenario's episodes: CRC-32 of its name (stable across runs).
+    """The first spawn key of a scenario's episodes: CRC-32 of its :attr:`Scenario.episode_name`
+    (stable across runs, and the same under every shield setting).
 
     :param scenario: the scenario.
     """
-    return zlib.crc32(scenario.name.encode("utf-8"))
+    return zlib.crc32(scenario.episode_name.encode("utf-8"))
 
 
 def select_scenarios(scenarios: Sequence[Scenario], pattern: str) -> list[Scenario]:
-    """The scenarios whose name ``policy/reference/plant/start`` matches a shell pattern.
+    """The scenarios whose name ``policy/reference/plant/start[/shield]`` matches a shell pattern.
 
     :param scenarios: the candidates.
-    :param pattern: e.g. ``"adversary/*"`` or ``"*/kh=12/inside"``.
+    :param pattern: e.g. ``"adversary/*"``, ``"*/kh=12/inside"`` (the paper's backup only: other
+        shield settings append their label) or ``"*/band*"``.
     :raises AgentInputError: when none matches.
     """
     chosen = [s for s in scenarios if fnmatch.fnmatchcase(s.name, pattern)]
@@ -138,7 +169,8 @@ def plan_episode(
     """Episode ``e`` of scenario ``i``: its env seed, reset options and policy stream.
 
     :param target: gives the plant case's sampler.
-    :param scenario: the scenario (its plant case and start; its name keys the streams).
+    :param scenario: the scenario (its plant case and start; its episode name keys the
+        streams).
     :param i: the scenario's index in the run (bookkeeping only).
     :param e: the episode's index within it.
     :param seed: the run's base seed (>= 0).
@@ -283,16 +315,33 @@ def run_arm(
     return fig
 
 
+def shield_summary(shield: VectorBarrierShield) -> dict[str, float | None]:
+    """What a shield setting resolved to: ``ε̄0`` (after the env's interface), the band's rate
+    ``r`` (None: the paper's backup) and its half-width ``δ̄`` (0: none).
+
+    :param shield: the shield built for the setting.
+    """
+    rate = shield.settings.backup_band_rate
+    return {
+        "eps0_bound": float(shield.settings.eps0_bound),
+        "backup_band_rate": None if rate is None else float(rate),
+        "band": float(shield.core.margin.band),
+    }
+
+
 @dataclass(frozen=True)
 class BatchResult:
-    """Per-episode figures of a batch, both arms, and the wall and CPU time of its shielded
-    arm (the CPU time of this process: robust to other processes on a shared machine)."""
+    """Per-episode figures of a batch, both arms, the wall and CPU time of its shielded arm
+    (the CPU time of this process: robust to other processes on a shared machine), and its
+    shield setting's label and :func:`shield_summary`."""
 
     pairs: tuple[tuple[int, int], ...]
     shielded: dict[str, np.ndarray]
     unshielded: dict[str, np.ndarray]
     shielded_seconds: float
     shielded_cpu_seconds: float
+    shield: str = PAPER_BACKUP
+    shield_summary: dict[str, float | None] = field(default_factory=dict)
 
 
 def run_batch(
@@ -309,12 +358,15 @@ def run_batch(
 
     :param target: the target (plant cases, feedforward).
     :param venv: the raw vector env, with ``len(pairs)`` sub-envs.
-    :param shield: ``venv`` behind its shield.
+    :param shield: ``venv`` behind its shield, built with the batch's shield setting.
     :param scenarios: the scenarios the indices refer to.
-    :param pairs: the episodes of the batch.
+    :param pairs: the episodes of the batch (all of one shield setting).
     :param steps: episode length.
     :param seed: base seed.
     """
+    labels = sorted({scenarios[i].shield for i, _ in pairs})
+    if len(labels) != 1:  # the batch has one shield, so its episodes must share one setting
+        raise AgentInputError(f"a batch runs one shield setting, got {labels}")
     cert = shield.certificate
     episodes = [plan_episode(target, scenarios[i], i, e, seed, cert) for i, e in pairs]
     kinds = [scenarios[i].policy for i, _ in pairs]
@@ -323,4 +375,6 @@ def run_batch(
     t0, c0 = time.perf_counter(), time.process_time()
     shielded = run_arm(shield, *args)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return BatchResult(tuple(pairs), shielded, run_arm(venv, *args), wall, cpu)
+    unshielded = run_arm(venv, *args)
+    summary = shield_summary(shield)
+    return BatchResult(tuple(pairs), shielded, unshielded, wall, cpu, labels[0], summary)

@@ -63,7 +63,7 @@ def test_the_default_grid_covers_vertices_interior_starts_references_and_policie
 
 def test_reduced_verify_shielded_runs_are_clean(exo_report: verify.VerifyReport) -> None:
     assert exo_report.passed
-    assert len(exo_report.guaranteed) == 30
+    assert len(exo_report.guaranteed) == 60  # 30 under the paper's backup, 30 under the band
     for r in exo_report.guaranteed:
         s = r.shielded
         assert (s.violating_steps, s.at_samples, s.between_samples, s.breaches) == (0, 0, 0, 0)
@@ -77,7 +77,7 @@ def test_reduced_verify_same_scenarios_unshielded_violate(exo_report: verify.Ver
         for r in exo_report.guaranteed
         if r.scenario.policy == "adversary" or r.scenario.reference == "paper"
     ]
-    assert len(dangerous) == 12
+    assert len(dangerous) == 24
     for r in dangerous:
         assert r.unshielded.violating_steps > 0 and r.unshielded.max_norm > 1.0
     for r in exo_report.results:
@@ -327,9 +327,9 @@ def test_a_breached_shield_fails_the_verification(monkeypatch: pytest.MonkeyPatc
     # a shield told nothing of the reset option that sets them cannot see.
     base = verify.TARGETS["exo"]()
 
-    def blind(venv: Any) -> VectorBarrierShield:
+    def blind(venv: Any, **settings: Any) -> VectorBarrierShield:
         iface = dataclasses.replace(venv.unwrapped.shield_interface(), reset_state_key=None)
-        return VectorBarrierShield(venv, eps0_bound=0.0, interface=iface)
+        return VectorBarrierShield(venv, eps0_bound=0.0, interface=iface, **settings)
 
     broken = dataclasses.replace(base, make_shield=blind)
     monkeypatch.setitem(verify.TARGETS, "exo", lambda: broken)
@@ -347,19 +347,19 @@ def test_cli_prints_the_table_and_writes_json_and_markdown(
     assert run_cli(argv) == 0
     out = capsys.readouterr().out
     lines = out.strip().splitlines()
-    assert lines[-2].startswith("PASS") and "30 scenarios inside the guarantee" in lines[-2]
+    assert lines[-2].startswith("PASS") and "60 scenarios inside the guarantee" in lines[-2]
     assert lines[-1].startswith("Outside the guarantee, not part of the verdict")
     assert "OUTSIDE THE GUARANTEE" in out
     data = json.loads((tmp_path / "verify.json").read_text())
     assert data["passed"] is True and data["seed"] == 3 and data["steps"] == 100
-    assert len(data["scenarios"]) == 50 and data["outside_guarantee"]["scenarios"] == 20
+    assert len(data["scenarios"]) == 80 and data["outside_guarantee"]["scenarios"] == 20
     for row in data["scenarios"]:
         assert row["guaranteed"] is (not row["params"].startswith("kh(t)"))
         if row["guaranteed"]:
             assert row["shielded"]["violating_steps"] == 0 and row["shielded"]["breaches"] == 0
         assert row["unshielded"]["breaches"] is None
     markdown = (tmp_path / "verify.md").read_text()
-    assert markdown.count("\n| ") == 32 + 22  # header, rule and rows: 30 inside, 20 outside
+    assert markdown.count("\n| ") == 62 + 22  # header, rule and rows: 60 inside, 20 outside
     assert "## Outside the guarantee" in markdown
     assert sorted(p.name for p in tmp_path.iterdir()) == ["verify.json", "verify.md"]
 
@@ -498,7 +498,7 @@ def test_the_time_varying_group_is_run_reported_and_outside_the_verdict(
     assert exo_report.passed and exo_report.failures == []
     assert exo_report.outside_summary()["shielded_breaches"] == breaches
     verdict = exo_report.verdict()
-    assert verdict.startswith("PASS") and "30 scenarios inside the guarantee" in verdict
+    assert verdict.startswith("PASS") and "60 scenarios inside the guarantee" in verdict
     assert f"{breaches} B̂ < B breaches" in verdict.splitlines()[1]
     assert "the paper assumes constant parameters" in verdict
     table = exo_report.table()
