@@ -4,8 +4,8 @@
 of one vector env each, grouped so that a worker builds an env only when the reference or the
 plant case's env arguments change and a shield only when the env or the shield setting does,
 hands the batches to worker processes (spawned, so a threaded parent is never forked), and
-collects the per-episode figures, episodes in order, into
-one :class:`agents.verify_report.VerifyReport`. The command line is :mod:`agents.verify`.
+collects the per-episode figures, episodes in order, into one
+:class:`agents.verify_report.VerifyReport`. The command line is :mod:`agents.verify`.
 """
 
 from __future__ import annotations
