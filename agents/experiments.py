@@ -107,7 +107,7 @@ class _EstimateRecorder:
         y = np.atleast_1d(self._omap.to_y(obs))
         self._est.update(self._y, y, self._amap.to_u(applied))
         self._y = y
-        gap = abs(float(self._est.barrier_bound()[0]) - float(shield_info["B_hat"]))
+        gap = abs(float(self._est.barrier_bound(y)[0]) - float(shield_info["B_hat"]))
         self.mismatch = max(self.mismatch, gap)
         return self._est.vertex_estimates()[0].copy()
 

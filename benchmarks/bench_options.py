@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
+import dataclasses
 import json
 import multiprocessing as mp
 from collections.abc import Sequence
@@ -34,12 +35,16 @@ class Option:
     :param what: the row's label.
     :param shield_kwargs: ``BarrierShield`` keywords (replacing the YAML's).
     :param env_kwargs: ``gymnasium.make`` keywords.
+    :param overrides: PPO keywords replacing the YAML's (hyperparameter candidates).
+    :param timesteps: training steps per run (None: the table's default).
     """
 
     arm: str
     what: str
     shield_kwargs: dict[str, Any] = field(default_factory=dict)
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    overrides: dict[str, Any] = field(default_factory=dict)
+    timesteps: int | None = None
 
 
 _OBSERVE = {"observe_shield": ["B_hat", "mode"]}
@@ -65,24 +70,36 @@ OPTIONS: dict[str, Option] = {
 }
 
 
-def _config(option: str, seed: int, timesteps: int | None) -> Any:
+def _config(
+    opt: Option, seed: int, timesteps: int | None, eval_seed_base: int | None = None
+) -> Any:
     from agents.config import make_run_config
 
-    opt = OPTIONS[option]
-    return make_run_config(
+    config = make_run_config(
         opt.arm,
         seed,
-        timesteps=timesteps,
+        timesteps=opt.timesteps or timesteps,
         shield_kwargs=opt.shield_kwargs,
         env_kwargs=opt.env_kwargs,
+        overrides=opt.overrides,
     )
+    if eval_seed_base is None:
+        return config
+    return dataclasses.replace(config, eval_seed_base=eval_seed_base)
 
 
-def _run(option: str, seed: int, timesteps: int | None, out: str | None = None) -> dict[str, Any]:
+def _run(
+    option: str,
+    seed: int,
+    timesteps: int | None,
+    out: str | None = None,
+    table: dict[str, Option] | None = None,
+    eval_seed_base: int | None = None,
+) -> dict[str, Any]:
     from agents.train import RunTask, execute_task
     from shields.fileio import read_json, write_json
 
-    config = _config(option, seed, timesteps)
+    config = _config((table or OPTIONS)[option], seed, timesteps, eval_seed_base)
     path = None if out is None else Path(out) / f"{option}-seed{seed}.json"
     if path is not None and path.exists():
         kept = read_json(path)
@@ -111,6 +128,8 @@ def run(
     workers: int = 2,
     out: str | Path | None = None,
     options: Sequence[str] | None = None,
+    table: dict[str, Option] | None = None,
+    eval_seed_base: int | None = None,
 ) -> dict[str, Any]:
     """Train and evaluate every option on ``seeds`` seeds.
 
@@ -118,19 +137,22 @@ def run(
     :param seeds: seeds 0..seeds-1 per option.
     :param workers: worker processes (0: in this process).
     :param out: a folder keeping every finished run (None: keep nothing).
-    :param options: the rows to run (None: all of :data:`OPTIONS`).
+    :param options: the rows to run (None: all of ``table``).
+    :param table: the rows to choose from (None: :data:`OPTIONS`).
+    :param eval_seed_base: the first evaluation seed (None: compare's).
     :return: per option: mean return, loss ratio, intervention rate, violations; the optimum.
     """
     from agents.clairvoyant import clairvoyant_returns
 
-    names = list(OPTIONS) if options is None else list(options)
-    unknown = [n for n in names if n not in OPTIONS]
+    rows = OPTIONS if table is None else table
+    names = list(rows) if options is None else list(options)
+    unknown = [n for n in names if n not in rows]
     if unknown:
-        raise AgentInputError(f"options: unknown {unknown}; choose from {list(OPTIONS)}")
+        raise AgentInputError(f"options: unknown {unknown}; choose from {list(rows)}")
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
     folder = None if out is None else str(out)
-    jobs = [(o, s, timesteps, folder) for o in names for s in range(seeds)]
+    jobs = [(o, s, timesteps, folder, rows, eval_seed_base) for o in names for s in range(seeds)]
     if workers == 0:
         runs = [_run(*job) for job in jobs]
     else:
@@ -141,7 +163,7 @@ def run(
     best = float(np.mean(clairvoyant_returns({}, eval_seeds, certified=True)))
     table = {}
     for option in names:
-        opt = OPTIONS[option]
+        opt = rows[option]
         mine = [r for r in runs if r["option"] == option]
         ret = float(np.mean([r["return_mean"] for r in mine]))
         table[option] = {
@@ -149,6 +171,7 @@ def run(
             "what": opt.what,
             "shield_kwargs": opt.shield_kwargs,
             "env_kwargs": opt.env_kwargs,
+            "overrides": opt.overrides,
             "seeds": [r["seed"] for r in mine],
             "return_mean": ret,
             "return_per_seed": [r["return_mean"] for r in mine],

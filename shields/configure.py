@@ -105,6 +105,10 @@ class ShieldSettings:
         ``[k·y_k − δ̄, k·y_k + δ̄]``, ``δ̄`` the largest band that keeps the boundary rate
         ``σ ≤ r`` (:mod:`shields.margin`; about 1 s of SDPs at construction); None: the paper's
         backup ``u = k·y_k``.
+    :param output_slab: narrow the hull of the vertex estimates by the measured output, a
+        sound tightening of (35) (:mod:`shields.estimator`); None: on for plants with at most
+        3 vertices (as the exoskeleton's 2), where it costs no more than twice (35); False:
+        the paper's (35).
     """
 
     b_upper: float = -0.01
@@ -116,6 +120,7 @@ class ShieldSettings:
     always_backup: bool = False
     output_error: float | None = None
     backup_band_rate: float | None = None
+    output_slab: bool | None = None
 
     def __post_init__(self) -> None:
         for name in ("intervention_penalty", "correction_penalty"):
@@ -180,6 +185,7 @@ class ShieldBase:
             action_bounds=bounds,
             action_dtype=action_space.dtype,
             band_rate=settings.backup_band_rate,
+            output_slab=settings.output_slab,
         )
         self._omap = self.interface.output_map
         self._action_width = bounds[1] - bounds[0]

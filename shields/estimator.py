@@ -30,6 +30,7 @@ therefore contributes at most ``c · g_p`` with ``c = Ÿ h³/12`` and
 A measured ``y`` that is off by at most ``ε_y`` (sensor error, or the float32 rounding of an
 observation) enters the same way: the interpolated ``y`` is then off by at most ``ε_y``
 everywhere, which adds ``ε_y h`` to ``c``.
+The measured output narrows the bound further: :mod:`shields.slab`.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from scipy.linalg import expm
 
 from shields.certificate import Certificate
 from shields.errors import ShieldConfigError
+from shields.slab import SLAB_AUTO_VERTICES, SlabModel, slab_points
 
 _OFFSET_FLOOR = 1e-17  # past the table, B̂ may exceed the exact bound by at most this much
 _OFFSET_MAX = 250_000  # cap on the table of offsets (2 MB as Python floats)
@@ -128,6 +130,8 @@ class EstimatorModel:
     :param decay: ``e^{−αh}``.
     :param foh_table: ``d_k`` for ``k = 0..P`` followed by ``d_∞`` (index it with
         ``min(k, P + 1)``).
+    :param output_error: ``ε_y``, the bound on the error of the measured output.
+    :param output_slab: narrow the hull by the measured output (module docstring).
     """
 
     cert: Certificate
@@ -138,6 +142,8 @@ class EstimatorModel:
     M: np.ndarray
     decay: float
     foh_table: np.ndarray
+    output_error: float = 0.0
+    output_slab: bool = False
 
     @classmethod
     def build(
@@ -148,6 +154,7 @@ class EstimatorModel:
         eps0_bound: float = 1.0,
         radius: float | None = None,
         output_error: float = 0.0,
+        output_slab: bool | None = None,
     ) -> EstimatorModel:
         """Precompute for period ``h``.
 
@@ -158,6 +165,9 @@ class EstimatorModel:
         :param radius: the bound holds while ``‖x‖_c ≤ radius`` (it sets ``Ÿ``); default
             ``max(1, ε̄0)``, which a shield guarantees by keeping the state in ``Ω_c``.
         :param output_error: ``ε_y``, a bound on ``|y_measured − y|`` at the samples.
+        :param output_slab: narrow the vertices' hull by the measured output; None: when the
+            plant has at most :data:`SLAB_AUTO_VERTICES` vertices, where its ``2·C(n_v, 2)``
+            candidate points cost at most twice the ``n_v`` vertex norms of (35).
         """
         if not np.isfinite(h) or h <= 0.0:
             raise ShieldConfigError(f"period h must be finite and > 0, got {h!r}")
@@ -182,6 +192,10 @@ class EstimatorModel:
             M=M.reshape(-1, M.shape[-1]),
             decay=decay,
             foh_table=_hold_error_table(cert, h, decay, source),
+            output_error=float(output_error),
+            output_slab=bool(
+                cert.plant.n_vertices <= SLAB_AUTO_VERTICES if output_slab is None else output_slab
+            ),
         )
 
     @property
@@ -247,6 +261,9 @@ class BatchEstimator:
         self._norms = np.zeros(self.num_envs * self._n_vertices)
         self._decays, self._holds = offset_tables(model)
         self.eps0 = np.full(self.num_envs, model.eps0_bound)
+        self.slab = SlabModel.build(model.cert, model.output_error) if model.output_slab else None
+        if self.slab is not None:
+            self._slab_norms = np.zeros(self.num_envs * self.slab.n_points)
 
     @property
     def theta(self) -> np.ndarray:
@@ -293,20 +310,42 @@ class BatchEstimator:
         np.matmul(self.theta, self._MT, out=self._xhat)
         return self._xhat.reshape(self.num_envs, -1, self._n)
 
-    def barrier_bound(self) -> np.ndarray:
-        """``B̂`` of (35) for every env, shape ``(N,)``, sound in sampled data."""
+    def barrier_bound(self, y: np.ndarray | None = None) -> np.ndarray:
+        """``B̂`` of (35) for every env, shape ``(N,)``, sound in sampled data.
+
+        :param y: the measured outputs at the current sample, ``(N,)``; with them (and
+            ``model.output_slab``) the hull of the vertex estimates is narrowed to the
+            estimates consistent with ``y`` (module docstring). None: (35) as it is.
+        """
         m = self.model
-        xhat = self.vertex_estimates().reshape(-1, m.n)
-        norms = m.cert.composite.into(xhat, self._norms)
+        xhat = self.vertex_estimates()
+        # Past the tables their last entries (the tails) bound every later value.
+        k = np.minimum(self.steps, len(self._decays) - 1)
+        initial, hold = self.eps0 * self._decays[k], self._holds[k]
+        if self.slab is None or y is None:
+            worst = self._vertex_max(xhat)
+        else:
+            sl = self.slab
+            s = xhat @ sl.c0
+            w = sl.rho * (initial + hold + 1.0) + sl.width_offset
+            lo, hi = y - w, y + w
+            points, valid = slab_points(xhat, s, lo, hi, sl.pairs)
+            norms = m.cert.composite.into(points.reshape(-1, m.n), self._slab_norms)
+            worst = np.where(valid, norms.reshape(valid.shape), -np.inf).max(axis=1)
+            missed = worst == -np.inf
+            if missed.any():  # the output contradicts the model: (35) as it is
+                worst = np.where(missed, self._vertex_max(xhat), worst)
+        return worst + initial + hold
+
+    def _vertex_max(self, xhat: np.ndarray) -> np.ndarray:
+        norms = self.model.cert.composite.into(xhat.reshape(-1, self._n), self._norms)
         # max over the vertices as a running maximum of strided slices: a reduction along the
         # short vertex axis costs some 20 times more at N = 512.
         nv = self._n_vertices
         worst = norms[0::nv].copy()
         for i in range(1, nv):
             np.maximum(worst, norms[i::nv], out=worst)
-        # Past the tables their last entries (the tails) bound every later value.
-        k = np.minimum(self.steps, len(self._decays) - 1)
-        return worst + self.eps0 * self._decays[k] + self._holds[k]
+        return worst
 
 
 __all__ = [

@@ -38,6 +38,7 @@ from shields.estimator import BatchEstimator, EstimatorModel
 from shields.interface import LinearActionMap
 from shields.margin import GrowthBounds, SampledDataMargin, sampled_data_margin
 from shields.report import INFO_KEYS, Decision, reset_report, step_report
+from shields.slab import largest_on_slab
 
 __all__ = ["INFO_KEYS", "Decision", "ShieldCore", "SingleShieldCore"]
 
@@ -71,6 +72,8 @@ class ShieldCore:
     :param band_rate: ``r < 0``: in backup mode let valid proposals pass clipped into the band
         that keeps the boundary rate ``σ ≤ r`` (:func:`shields.margin.backup_band`); None: the
         paper's backup ``u = k·y_k``.
+    :param output_slab: narrow the vertices' hull by the measured output
+        (:mod:`shields.estimator`); None: for plants with few vertices.
     """
 
     def __init__(
@@ -90,6 +93,7 @@ class ShieldCore:
         action_bounds: tuple[float, float] | None = None,
         action_dtype: Any = np.float64,
         band_rate: float | None = None,
+        output_slab: bool | None = None,
     ) -> None:
         if not np.isfinite(u_max) or u_max <= 0.0:
             raise ShieldConfigError(f"u_max must be finite and > 0, got {u_max!r}")
@@ -101,7 +105,11 @@ class ShieldCore:
         self.certificate = certificate
         self.dt = float(dt)
         self.model = EstimatorModel.build(
-            certificate, dt, eps0_bound=eps0_bound, output_error=output_error
+            certificate,
+            dt,
+            eps0_bound=eps0_bound,
+            output_error=output_error,
+            output_slab=output_slab,
         )
         self.margin: SampledDataMargin = sampled_data_margin(
             certificate,
@@ -164,7 +172,7 @@ class ShieldCore:
         self.y[sel] = y0[sel]
         fresh = self._all if mask is None else mask
         self.backup = self.backup | fresh
-        self.b_hat = np.where(fresh, self.estimator.barrier_bound(), self.b_hat)
+        self.b_hat = np.where(fresh, self.estimator.barrier_bound(self.y), self.b_hat)
         self.interventions = np.where(fresh, 0, self.interventions)
         self.backup_steps = np.where(fresh, 0, self.backup_steps)
         self.steps = np.where(fresh, 0, self.steps)
@@ -218,7 +226,7 @@ class ShieldCore:
             )
         self.estimator.update(self.y, y_next, u_applied)
         self.y[:] = y_next
-        self.b_hat = self.estimator.barrier_bound()
+        self.b_hat = self.estimator.barrier_bound(self.y)
         self._switch()
         return self.b_hat
 
@@ -296,6 +304,8 @@ class SingleShieldCore:
         # two, its bounds cost more than both norms.
         self._prune = self._xhat_shape[0] >= _PRUNE_VERTICES
         self._decays, self._holds = est._decays.tolist(), est._holds.tolist()
+        self._slab = est.slab
+        self._slab_norms = np.zeros(0 if est.slab is None else est.slab.n_points)
         self._eps0 = self.model.eps0_bound
         self.steps = 0
         self.y = 0.0
@@ -374,13 +384,23 @@ class SingleShieldCore:
 
     def _barrier_bound(self) -> float:
         xhat = (self._M @ self._inp[: self._n2]).reshape(self._xhat_shape)
+        k = min(self.steps, len(self._decays) - 1)
+        initial, hold = self._eps0 * self._decays[k], self._holds[k]
+        worst = None
+        if self._slab is not None:
+            radius = initial + hold + 1.0
+            worst = largest_on_slab(
+                xhat, self.y, radius, self._slab, self.certificate.composite, self._slab_norms
+            )
+        if worst is None:
+            worst = self._vertex_max(xhat)
+        return worst + initial + hold
+
+    def _vertex_max(self, xhat: np.ndarray) -> float:
         composite = self.certificate.composite
         if self._prune:  # only the largest vertex estimate matters (35)
-            worst = composite.largest(xhat)
-        else:
-            worst = max(composite.into(xhat, self._norms).tolist())
-        k = min(self.steps, len(self._decays) - 1)
-        return worst + self._eps0 * self._decays[k] + self._holds[k]
+            return composite.largest(xhat)
+        return max(composite.into(xhat, self._norms).tolist())
 
     def _switch(self) -> None:
         m = self.margin

@@ -80,6 +80,8 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
         (:func:`shields.configure.rounding_error`).
     :param backup_band_rate: ``r < 0``: a backup band keeping the boundary rate ``σ ≤ r`` (see
         :class:`shields.configure.ShieldSettings`); None: the paper's backup.
+    :param output_slab: narrow the bound by the measured output (None: for plants with at
+        most 3 vertices; False: the paper's (35); see :mod:`shields.estimator`).
     :param interface: a :class:`ControlInterface` replacing the env's.
     :param plant: the uncertain plant (overrides the interface's).
     :param dt: control period (s).
@@ -102,6 +104,7 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
         always_backup: bool = False,
         output_error: float | None = None,
         backup_band_rate: float | None = None,
+        output_slab: bool | None = None,
         interface: ControlInterface | None = None,
         plant: UncertainPlant | None = None,
         dt: float | None = None,
@@ -120,6 +123,7 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
             always_backup=always_backup,
             output_error=output_error,
             backup_band_rate=backup_band_rate,
+            output_slab=output_slab,
             interface=interface,
             plant=plant,
             dt=dt,
@@ -192,6 +196,7 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
     :param always_backup: apply the backup every step.
     :param output_error: ``ε_y`` (None: the rounding of the observation's float type).
     :param backup_band_rate: ``r < 0``: a backup band (:class:`shields.configure.ShieldSettings`).
+    :param output_slab: narrow the bound by the measured output (as :class:`BarrierShield`).
     :param interface: a :class:`ControlInterface` replacing the env's.
     :param plant: the uncertain plant.
     :param dt: control period (s).
@@ -214,6 +219,7 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
         always_backup: bool = False,
         output_error: float | None = None,
         backup_band_rate: float | None = None,
+        output_slab: bool | None = None,
         interface: ControlInterface | None = None,
         plant: UncertainPlant | None = None,
         dt: float | None = None,
@@ -233,6 +239,7 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
             always_backup=always_backup,
             output_error=output_error,
             backup_band_rate=backup_band_rate,
+            output_slab=output_slab,
             interface=interface,
             plant=plant,
             dt=dt,

@@ -12,7 +12,7 @@ from benchmarks import bench_options
 
 
 def _fake_run(returns: dict, calls: list):
-    def fake(option: str, seed: int, timesteps: int | None, out: str | None = None) -> dict:
+    def fake(option: str, seed: int, timesteps: int | None, *args: object) -> dict:
         calls.append((option, seed))
         return {
             "option": option,
@@ -58,7 +58,7 @@ def test_unknown_options_are_refused_before_any_training() -> None:
 
 def test_every_option_is_a_valid_run_config() -> None:
     for name in bench_options.OPTIONS:
-        config = bench_options._config(name, 0, 2048)
+        config = bench_options._config(bench_options.OPTIONS[name], 0, 2048)
         assert config.arm == bench_options.OPTIONS[name].arm
 
 

@@ -1,0 +1,73 @@
+"""How the PPO hyperparameters of ``agents/hyperparams/ppo.yml`` were chosen: candidates on the
+unshielded arm, on tuning episodes that no comparison reports.
+
+Run ``python -m benchmarks.tune_ppo [--seeds K] [--workers W] [--out DIR]`` from the
+repository root. Each candidate replaces some PPO keywords of the YAML (or the training
+length) and trains the ``unshielded`` arm on seeds ``0..K-1``; it is evaluated on the env seeds
+``TUNING_SEED_BASE + i``, disjoint from ``safe-exo compare``'s evaluation seeds, so the
+comparison's figures are not tuned on. Only the unshielded arm is tuned (the rule of the
+comparison: one set of hyperparameters, chosen without looking at the shielded arm), and the
+chosen set serves every arm. The table gives the return and its loss ratio to the clairvoyant
+optimum inside ``Ω_c`` on the same episodes. With ``--out`` finished runs are kept and reused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+
+from benchmarks.bench_options import Option, markdown, run
+
+#: The first env seed of the tuning episodes (compare evaluates on 10000, 10001, ...).
+TUNING_SEED_BASE = 20_000
+#: candidate name -> the unshielded arm with these PPO keywords.
+_NET = {"net_arch": {"pi": [64, 64], "vf": [64, 64]}}
+CANDIDATES: dict[str, Option] = {
+    "yaml": Option("unshielded", "the YAML as it is"),
+    "log_std_-1": Option(
+        "unshielded",
+        "initial action noise std e^-1 = 0.37 (log_std_init -1)",
+        overrides={"policy_kwargs": {**_NET, "log_std_init": -1.0}},
+    ),
+    "log_std_-2": Option(
+        "unshielded",
+        "initial action noise std e^-2 = 0.14 (log_std_init -2)",
+        overrides={"policy_kwargs": {**_NET, "log_std_init": -2.0}},
+    ),
+    "sde": Option(
+        "unshielded",
+        "gSDE exploration (use_sde, sde_sample_freq 4, log_std_init -2), rl-zoo's habit",
+        overrides={
+            "use_sde": True,
+            "sde_sample_freq": 4,
+            "policy_kwargs": {**_NET, "log_std_init": -2.0},
+        },
+    ),
+    "gamma_0.98": Option("unshielded", "gamma 0.98", overrides={"gamma": 0.98}),
+    "steps_600k": Option("unshielded", "600k steps", timesteps=600_000),
+}
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=2, help="seeds per candidate")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes")
+    parser.add_argument("--out", default=None, help="keep finished runs here (resumable)")
+    parser.add_argument("--candidates", default=None, help=f"from {list(CANDIDATES)}")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    args = parser.parse_args(argv)
+    chosen = None if args.candidates is None else [c for c in args.candidates.split(",") if c]
+    result = run(
+        seeds=args.seeds,
+        workers=args.workers,
+        out=args.out,
+        options=chosen,
+        table=CANDIDATES,
+        eval_seed_base=TUNING_SEED_BASE,
+    )
+    print(json.dumps(result, indent=2) if args.json else markdown(result))
+
+
+if __name__ == "__main__":
+    main()
