@@ -74,28 +74,41 @@ def _radius(cert: Certificate, fine: np.ndarray) -> float:
 
 
 def _run(
-    cert: Certificate, seed: int, kind: str, h: float, steps: int, noise: float = 0.0
+    cert: Certificate,
+    seed: int,
+    kind: str,
+    h: float,
+    steps: int,
+    noise: float = 0.0,
+    rest: bool = False,
 ) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(seed)
     n = cert.n
     weights = rng.random(cert.plant.n_vertices) ** 3  # near a vertex as often as inside
     a, b = _true_plant(cert, weights)
     d = rng.normal(size=n)
-    x0 = d / float(cert.norm(d)) * rng.uniform(0.0, 1.0)
+    x0 = d / float(cert.norm(d)) * (0.0 if rest else rng.uniform(0.0, 1.0))
     u = _inputs(kind, rng, steps, h, cert.u_max)
     xs, fine = simulate(a, b, x0, u, h)
     radius = _radius(cert, fine)
     model = EstimatorModel.build(
-        cert, h, eps0_bound=max(1.0, float(cert.norm(x0))), radius=radius, output_error=noise
+        cert,
+        h,
+        eps0_bound=0.0 if rest else max(1.0, float(cert.norm(x0))),
+        radius=radius,
+        output_error=noise,
+        output_slab=True,
     )
     est = BatchEstimator(model, 1)
     # What the estimator measures: the true output plus an error of at most `noise`.
     y_meas = xs[:, 0] + noise * rng.choice([-1.0, 1.0], size=len(xs)) * rng.random(len(xs))
     M_true = estimate_matrix(cert.A0, cert.a_hat, a[None], b[None])[0]
     b_hat, xhat_true = [est.barrier_bound()[0]], [M_true @ est.theta[0]]
+    b_slab = [est.barrier_bound(y_meas[:1])[0]]
     for k in range(steps):
         est.update(np.array([y_meas[k]]), np.array([y_meas[k + 1]]), np.array([u[k]]))
         b_hat.append(est.barrier_bound()[0])
+        b_slab.append(est.barrier_bound(y_meas[k + 1 : k + 2])[0])
         xhat_true.append(M_true @ est.theta[0])
     step = expm(cert.A0 * h)
     eps = [x0]
@@ -105,6 +118,7 @@ def _run(
     return {
         "B": cert.norm(xs) - 1.0,
         "B_hat": np.array(b_hat),
+        "B_hat_slab": np.array(b_slab),
         "track_err": cert.norm(xs - np.array(xhat_true) - eps),
         "foh": model.foh_table[np.minimum(np.arange(steps + 1), len(model.foh_table) - 1)],
     }
@@ -271,3 +285,47 @@ def test_each_episode_may_bring_its_own_initial_error_bound(paper_certificate: C
     assert est.eps0.tolist() == [0.0, 0.0, 1.0]
     with pytest.raises(ShieldConfigError, match="eps0 must lie in"):
         est.reset(None, 1.5)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=FIXTURE_OK)
+@given(case=CASES, noise=st.sampled_from([0.0, 1e-3, 1e-2]), rest=st.booleans())
+def test_the_output_slab_is_sound_and_never_looser(
+    paper_certificate: Certificate, case, noise: float, rest: bool
+) -> None:
+    """B ≤ B̂ narrowed by the measured output ≤ (35), against the true state, with a noisy
+    sensor, from rest (ε̄0 = 0) and from anywhere in Ω_c."""
+    seed, kind, h = case
+    r = _run(paper_certificate, seed, kind, h, steps=round(3.0 / h), noise=noise, rest=rest)
+    assert np.all(r["B_hat_slab"] >= r["B"] - 1e-12), float(np.min(r["B_hat_slab"] - r["B"]))
+    assert np.all(r["B_hat_slab"] <= r["B_hat"] + 1e-12)
+
+
+def test_the_output_slab_is_much_tighter_from_rest(paper_certificate: Certificate) -> None:
+    """The point of it: from rest, the slack B̂ − B of (35) is mostly the vertices'
+    disagreement, which the measured output removes."""
+    slack, slack_slab = [], []
+    for seed in range(6):
+        r = _run(paper_certificate, seed, "sine", 0.02, steps=300, rest=True)
+        slack.append(np.mean(r["B_hat"] - r["B"]))
+        slack_slab.append(np.mean(r["B_hat_slab"] - r["B"]))
+    assert np.mean(slack_slab) < 0.5 * np.mean(slack)
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=FIXTURE_OK)
+@given(case=CASES)
+def test_the_output_slab_on_the_third_order_box_plant(
+    third_order_certificate: Certificate, case
+) -> None:
+    """16 vertices (120 edges), n = 3: sound and never looser there too."""
+    seed, kind, h = case
+    r = _run(third_order_certificate, seed, kind, h, steps=round(2.0 / h))
+    assert np.all(r["B_hat_slab"] >= r["B"] - 1e-12)
+    assert np.all(r["B_hat_slab"] <= r["B_hat"] + 1e-12)
+
+
+def test_the_output_slab_is_on_by_default_only_for_few_vertices(
+    paper_certificate: Certificate, third_order_certificate: Certificate
+) -> None:
+    assert EstimatorModel.build(paper_certificate, 0.02).output_slab
+    assert not EstimatorModel.build(third_order_certificate, 0.02).output_slab
+    assert not EstimatorModel.build(paper_certificate, 0.02, output_slab=False).output_slab
