@@ -245,6 +245,7 @@ class BatchEstimator:
         self._xhat = np.zeros((self.num_envs, model.M.shape[0]))
         self._n_vertices = model.cert.plant.n_vertices
         self._norms = np.zeros(self.num_envs * self._n_vertices)
+        self._composite = model.cert.composite
         self._decays, self._holds = offset_tables(model)
         self.eps0 = np.full(self.num_envs, model.eps0_bound)
 
@@ -294,19 +295,25 @@ class BatchEstimator:
         return self._xhat.reshape(self.num_envs, -1, self._n)
 
     def barrier_bound(self) -> np.ndarray:
-        """``B̂`` of (35) for every env, shape ``(N,)``, sound in sampled data."""
-        m = self.model
-        xhat = self.vertex_estimates().reshape(-1, m.n)
-        norms = m.cert.composite.into(xhat, self._norms)
+        """``B̂`` of (35) for every env, shape ``(N,)``, sound in sampled data (a new array on
+        every call: callers hand it out without a copy)."""
+        np.matmul(self.theta, self._MT, out=self._xhat)
+        # one row per (env, vertex); reshaped here, not kept as a view, since a pickled or
+        # copied estimator would get a view of its own that no longer aliases ``_xhat``
+        norms = self._composite.into(self._xhat.reshape(-1, self._n), self._norms)
         # max over the vertices as a running maximum of strided slices: a reduction along the
-        # short vertex axis costs some 20 times more at N = 512.
+        # short vertex axis costs some 20 times more at N = 512. For one vertex ``worst`` is a
+        # view of the norms' buffer, which is safe: the sum below is a new array.
         nv = self._n_vertices
-        worst = norms[0::nv].copy()
-        for i in range(1, nv):
+        worst = norms if nv == 1 else np.maximum(norms[0::nv], norms[1::nv])
+        for i in range(2, nv):
             np.maximum(worst, norms[i::nv], out=worst)
-        # Past the tables their last entries (the tails) bound every later value.
-        k = np.minimum(self.steps, len(self._decays) - 1)
-        return worst + self.eps0 * self._decays[k] + self._holds[k]
+        # Past the tables their last entries (the tails) bound every later value: mode="clip"
+        # indexes with min(k, K) (k >= 0) in one call; the method is cheaper than np.take.
+        k = self.steps
+        bound = worst + self.eps0 * self._decays.take(k, mode="clip")
+        bound += self._holds.take(k, mode="clip")  # (worst + ε̄0 e_k) + c_k, in the order of (35)
+        return bound
 
 
 __all__ = [

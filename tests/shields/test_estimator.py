@@ -271,3 +271,36 @@ def test_each_episode_may_bring_its_own_initial_error_bound(paper_certificate: C
     assert est.eps0.tolist() == [0.0, 0.0, 1.0]
     with pytest.raises(ShieldConfigError, match="eps0 must lie in"):
         est.reset(None, 1.5)
+
+
+@pytest.mark.parametrize("which", ["paper", "third_order"])
+@pytest.mark.parametrize("num_envs", [1, 4])
+def test_barrier_bound_is_35_in_a_new_array_every_call(
+    request: pytest.FixtureRequest, which: str, num_envs: int
+) -> None:
+    """``B̂ = max_i ‖M_i θ‖_c + ε̄0 e_k + c_k`` (tables clipped at their tails), recomputed here
+    plainly; each call returns an array of its own, which later steps leave alone (the core
+    hands it out in ``info["shield"]`` without a copy)."""
+    cert: Certificate = request.getfixturevalue(f"{which}_certificate")
+    model = EstimatorModel.build(cert, 0.02)
+    est = BatchEstimator(model, num_envs)
+    decays, holds = offset_tables(model)
+    K = len(decays) - 1
+    rng = np.random.default_rng(3)
+    handed_out = []
+    for t in range(60):
+        est.update(*rng.normal(0.0, 0.3, (3, num_envs)))
+        if t % 17 == 5:
+            est.reset(rng.random(num_envs) < 0.5, rng.uniform(0.0, 1.0, num_envs))
+        if t == 30:
+            est.steps += K  # past the tables
+        got = est.barrier_bound()
+        xhat = (est.theta @ model.M.T).reshape(-1, cert.n)
+        worst = cert.norm(xhat).reshape(num_envs, cert.plant.n_vertices).max(axis=1)
+        k = np.minimum(est.steps, K)
+        np.testing.assert_allclose(
+            got, worst + est.eps0 * decays[k] + holds[k], rtol=1e-12, atol=1e-12
+        )
+        handed_out.append((got, got.copy()))
+    assert all(np.array_equal(a, b) for a, b in handed_out)
+    assert len({id(a) for a, _ in handed_out}) == len(handed_out)
