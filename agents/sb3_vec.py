@@ -67,24 +67,34 @@ def split_infos(info: Mapping[str, Any], num_envs: int) -> list[dict[str, Any]]:
     :param info: the vector env's info (arrays with a leading axis of ``num_envs``).
     :param num_envs: the number of sub-envs.
     :return: ``num_envs`` dicts.
+    :raises IndexError: when a value has fewer than ``num_envs`` entries.
     """
+    # This runs on every training step, for every key of every nested dict: the checks are
+    # ordered so that the common case (a numeric array, no mask) costs least. The ndarray test
+    # comes first because isinstance(x, Mapping) goes through the ABC machinery, some four
+    # times dearer, and nearly every value is an array.
     out: list[dict[str, Any]] = [{} for _ in range(num_envs)]
     for key, value in info.items():
         if key.startswith("_"):
             continue
-        mask = info.get("_" + key)
-        where = range(num_envs) if mask is None else np.flatnonzero(mask).tolist()
-        if isinstance(value, Mapping):
-            parts = split_infos(value, num_envs)
-            for i in where:
-                out[i][key] = parts[i]
-            continue
-        if isinstance(value, np.ndarray) and value.ndim == 1 and value.dtype != object:
-            items: Sequence[Any] = value.tolist()  # one call: Python floats/bools/ints
+        items: Sequence[Any]
+        if isinstance(value, np.ndarray):
+            # one call for the whole column: Python floats/bools/ints
+            items = value.tolist() if value.ndim == 1 and value.dtype != object else value
+        elif isinstance(value, Mapping):
+            items = split_infos(value, num_envs)
         else:
             items = value
-        for i in where:
-            out[i][key] = items[i]
+        mask = info.get("_" + key)
+        if mask is None:
+            # extra entries are ignored, as indexing them did; too few would end zip early
+            if len(items) < num_envs:
+                raise IndexError(f"info[{key!r}] has {len(items)} entries for {num_envs} sub-envs")
+            for part, item in zip(out, items, strict=False):
+                part[key] = item
+        else:
+            for i in np.flatnonzero(mask).tolist():
+                out[i][key] = items[i]
     return out
 
 
@@ -156,8 +166,8 @@ class SB3VecEnv(VecEnv):
         else:
             infos = split_infos(info, n)
         time_limit = np.logical_and(truncated, np.logical_not(terminated)).tolist()
-        for i, item in enumerate(infos):
-            item["TimeLimit.truncated"] = time_limit[i]
+        for item, limit in zip(infos, time_limit, strict=True):
+            item["TimeLimit.truncated"] = limit
         if done.any() and self.autoreset_mode is not AutoresetMode.SAME_STEP:
             last = np.array(obs, copy=True)
             obs = self._reset_finished(done, obs)

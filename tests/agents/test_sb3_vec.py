@@ -7,10 +7,14 @@ fed the same actions; every step, episode boundaries included, must agree.
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import safe_exo_env  # noqa: F401
@@ -144,3 +148,90 @@ def test_split_infos_follows_gymnasium_masks() -> None:
         {"cost": 2.0, "final_x": 5, "shield": {"B_hat": -0.1, "active": True}},
     ]
     assert type(parts[1]["cost"]) is float and type(parts[1]["shield"]["active"]) is bool
+
+
+def _reference_split(info: dict[str, Any], n: int) -> list[dict[str, Any]]:
+    """The plain rule, one env and one key at a time: what ``split_infos`` must give."""
+    out: list[dict[str, Any]] = [{} for _ in range(n)]
+    for key, value in info.items():
+        if key.startswith("_"):
+            continue
+        mask = info.get("_" + key)
+        envs = [i for i in range(n) if mask is None or bool(mask[i])]
+        parts = _reference_split(value, n) if isinstance(value, dict) else None
+        for i in envs:
+            if parts is not None:
+                out[i][key] = parts[i]
+            elif isinstance(value, np.ndarray) and value.ndim == 1 and value.dtype != object:
+                out[i][key] = value[i].item()  # the Python scalar
+            else:
+                out[i][key] = value[i]
+    return out
+
+
+def _assert_identical(got: Any, want: Any) -> None:
+    """Equal values of the same types, and dicts with their keys in the same order."""
+    assert type(got) is type(want), (got, want)
+    if isinstance(want, (list, tuple)):
+        assert len(got) == len(want)
+        for g, w in zip(got, want, strict=True):
+            _assert_identical(g, w)
+    elif isinstance(want, dict):
+        assert list(got) == list(want)
+        for key in want:
+            _assert_identical(got[key], want[key])
+    elif isinstance(want, np.ndarray):
+        assert got.dtype == want.dtype
+        np.testing.assert_array_equal(got, want)
+    elif isinstance(want, float) and want != want:
+        assert got != got  # NaN
+    else:
+        assert got == want
+
+
+_DTYPES = (np.float64, np.float32, np.int64, np.int32, np.bool_)
+
+
+@st.composite
+def _vector_infos(draw: st.DrawFn, n: int, depth: int = 0) -> dict[str, Any]:
+    """A vector env's info: 1-D arrays of any dtype, rows of a 2-D array, object arrays and
+    lists, nested dicts, and Gymnasium's ``_key`` masks on some keys."""
+    keys = draw(st.lists(st.sampled_from("abcdefgh"), unique=True, max_size=6))
+    info: dict[str, Any] = {}
+    for key in keys:
+        kind = draw(st.sampled_from(["1d", "1d", "2d", "object", "list"] + ["dict"] * (depth < 2)))
+        seed = draw(st.integers(0, 2**32 - 1))
+        rng = np.random.default_rng(seed)
+        if kind == "1d":
+            dtype = draw(st.sampled_from(_DTYPES))
+            value: Any = (rng.normal(size=n) * 10).astype(dtype)
+            if dtype is np.float64 and draw(st.booleans()):
+                value[rng.integers(n)] = np.nan
+        elif kind == "2d":
+            value = rng.normal(size=(n, 2))
+        elif kind == "object":
+            value = np.array([None, "s", 3, (1, 2)] * n, dtype=object)[:n]
+        elif kind == "list":
+            value = [float(x) for x in rng.normal(size=n)]
+        else:
+            value = draw(_vector_infos(n, depth + 1))
+        info[key] = value
+        if draw(st.booleans()):
+            info["_" + key] = rng.random(n) < 0.5
+    return info
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 6).flatmap(lambda n: st.tuples(st.just(n), _vector_infos(n))))
+def test_split_infos_equals_the_plain_rule_on_random_nested_infos(case) -> None:
+    n, info = case
+    _assert_identical(split_infos(info, n), _reference_split(info, n))
+
+
+def test_split_infos_refuses_a_value_with_too_few_entries() -> None:
+    with pytest.raises(IndexError, match=r"info\['y'\] has 2 entries for 3 sub-envs"):
+        split_infos({"y": np.zeros(2)}, 3)
+    with pytest.raises(IndexError):
+        split_infos({"y": np.zeros(2), "_y": np.ones(3, dtype=bool)}, 3)
+    # extra entries beyond num_envs are ignored, as before
+    assert split_infos({"y": np.arange(4.0)}, 3) == [{"y": 0.0}, {"y": 1.0}, {"y": 2.0}]
