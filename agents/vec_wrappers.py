@@ -70,10 +70,10 @@ class VecCostPenalty(PicklableVecEnvWrapper):
         :return: ``(obs, rewards, dones, infos)``.
         """
         obs, rewards, dones, infos = self.venv.step_wait()
-        costs = np.empty(len(infos))
-        for i, info in enumerate(infos):
-            info["task_reward"] = metrics.task_reward(float(rewards[i]), info)
-            costs[i] = metrics.step_cost(info)
+        # tolist: the Python floats that float(rewards[i]) gives, in one call for all envs
+        for info, reward in zip(infos, np.asarray(rewards).tolist(), strict=True):
+            info["task_reward"] = metrics.task_reward(reward, info)
+        costs = np.array([metrics.step_cost(info) for info in infos], dtype=float)
         penalised = (rewards - self.penalty_lambda * costs).astype(np.float32)
         return obs, penalised, dones, infos
 
@@ -109,19 +109,28 @@ class VecEpisodeSafetyStats(PicklableVecEnvWrapper):
         :return: ``(obs, rewards, dones, infos)``.
         """
         obs, rewards, dones, infos = self.venv.step_wait()
-        for i, info in enumerate(infos):
-            cost = metrics.step_cost(info)
-            self._cost[i] += cost
-            self._violating[i] += cost > 0.0
-            self._interventions[i] += metrics.step_overridden(info)
-            self._task_return[i] += metrics.task_reward(float(rewards[i]), info)
-            if dones[i]:
+        # The per-env rules stay those of agents.metrics; only the totals are added as arrays,
+        # element by element as before, instead of one numpy item access per env and total.
+        cost = np.array([metrics.step_cost(info) for info in infos], dtype=float)
+        overridden = [metrics.step_overridden(info) for info in infos]
+        task = [
+            metrics.task_reward(reward, info)
+            for info, reward in zip(infos, np.asarray(rewards).tolist(), strict=True)
+        ]
+        self._cost += cost
+        self._violating += cost > 0.0
+        self._interventions += np.array(overridden, dtype=np.int64)
+        self._task_return += np.array(task, dtype=float)
+        finished = np.flatnonzero(dones)
+        if finished.size:
+            for i in finished.tolist():
+                info = infos[i]
                 info["ep_cost"] = float(self._cost[i])
                 info["ep_violating_steps"] = int(self._violating[i])
                 info["ep_interventions"] = int(self._interventions[i])
                 info["ep_task_return"] = float(self._task_return[i])
-                self._cost[i] = self._task_return[i] = 0.0
-                self._violating[i] = self._interventions[i] = 0
+            for arr in (self._cost, self._violating, self._interventions, self._task_return):
+                arr[finished] = 0
         return obs, rewards, dones, infos
 
 
