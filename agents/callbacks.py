@@ -166,14 +166,23 @@ class SafetyLoggerCallback(BaseCallback):
         self._rollout = self._empty_rollout()
 
     def _on_step(self) -> bool:
+        # Every env of every training step passes here: the totals are kept in locals and
+        # stored once (the same additions in the same order), and an info without violations
+        # costs no empty dict.
         roll = self._rollout
+        by = roll["by"]
+        cost_total = roll["cost"]
+        violating = roll["violating"]
+        interventions = roll["interventions"]
         for info in self.locals["infos"]:
             cost = metrics.step_cost(info)
-            roll["cost"] += cost
-            roll["violating"] += int(cost > 0.0)
-            roll["interventions"] += int(metrics.step_overridden(info))
-            for name, hit in info.get("violations", {}).items():
-                roll["by"][name] = roll["by"].get(name, 0) + int(bool(hit))
+            cost_total += cost
+            violating += cost > 0.0
+            interventions += metrics.step_overridden(info)
+            violations = info.get("violations")
+            if violations is not None:
+                for name, hit in violations.items():
+                    by[name] = by.get(name, 0) + int(bool(hit))
             episode = info.get("episode")
             if episode is not None:
                 self.episode_returns.append(float(episode["ep_task_return"]))
@@ -181,6 +190,9 @@ class SafetyLoggerCallback(BaseCallback):
                 self.episode_violating_steps.append(int(episode["ep_violating_steps"]))
                 self._recent_returns.append(float(episode["ep_task_return"]))
                 self._recent_costs.append(float(episode["ep_cost"]))
+        roll["cost"] = cost_total
+        roll["violating"] = violating  # an int: bools add to it as 0 and 1
+        roll["interventions"] = interventions
         return True
 
     def _on_rollout_end(self) -> None:
