@@ -207,35 +207,47 @@ def synthesis_rows(r: dict[str, Any]) -> list[Row]:
 
 def training_rows(r: dict[str, Any]) -> list[Row]:
     """Rows of PPO training throughput (:mod:`benchmarks.bench_training`): shielded vs
-    unshielded on the training path (the goal), and the two training paths side by side.
+    unshielded on the training path (the goal), and the two training paths side by side. For
+    a result of paired runs (it has ``ratio_ci95``) each row's ratio is the module's median of
+    the pairs' ratios, and the note gives the pairs and the interval.
 
     :param r: the module's result.
     :return: the table rows.
     """
     sh, un = r["shielded_steps_per_s"], r["unshielded_steps_per_s"]
-    rows = [
-        make_row(
-            "training",
-            "PPO training throughput, shielded vs unshielded (SB3VecEnv path)",
-            ("shielded", sh),
-            ("unshielded", un),
-            "steps/s",
-            goal=f"≥ {r['ratio_goal']}×",
-            meets_goal=r["meets_goal"],
+    row = make_row(
+        "training",
+        "PPO training throughput, shielded vs unshielded (SB3VecEnv path)",
+        ("shielded", sh),
+        ("unshielded", un),
+        "steps/s",
+        goal=f"≥ {r['ratio_goal']}×",
+        meets_goal=r["meets_goal"],
+    )
+    if "ratio_ci95" in r:
+        # Paired runs: the verdict is the median of the pairs' ratios, which the ratio of the
+        # two median throughputs only approximates; the row shows the verdict's own figure.
+        lo, hi = r["ratio_ci95"]
+        row["ratio"] = r["ratio_shielded_over_unshielded"]
+        row["note"] = (
+            f"median of {r['rounds']} back-to-back pairs, 95% CI {lo:.3f}–{hi:.3f}×; "
+            "throughputs are medians"
         )
-    ]
+    rows = [row]
     by_path = r.get("steps_per_s")
     if isinstance(by_path, dict) and {"vector", "dummy"} <= set(by_path):
         for arm in ("shielded", "unshielded"):
-            rows.append(
-                make_row(
-                    "training",
-                    f"PPO training throughput, {arm}: SB3VecEnv vs DummyVecEnv of single envs",
-                    ("SB3VecEnv", by_path["vector"][arm]),
-                    ("DummyVecEnv", by_path["dummy"][arm]),
-                    "steps/s",
-                )
+            row = make_row(
+                "training",
+                f"PPO training throughput, {arm}: SB3VecEnv vs DummyVecEnv of single envs",
+                ("SB3VecEnv", by_path["vector"][arm]),
+                ("DummyVecEnv", by_path["dummy"][arm]),
+                "steps/s",
             )
+            if "ratio_ci95" in r:
+                row["ratio"] = r["speedup_vector_over_dummy"][arm]
+                row["note"] = "median of the rounds' ratios"
+            rows.append(row)
     return rows
 
 
