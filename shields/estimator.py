@@ -259,6 +259,7 @@ class BatchEstimator:
         self._xhat = np.zeros((self.num_envs, model.M.shape[0]))
         self._n_vertices = model.cert.plant.n_vertices
         self._norms = np.zeros(self.num_envs * self._n_vertices)
+        self._composite = model.cert.composite
         self._decays, self._holds = offset_tables(model)
         self.eps0 = np.full(self.num_envs, model.eps0_bound)
         self.slab = SlabModel.build(model.cert, model.output_error) if model.output_slab else None
@@ -311,17 +312,19 @@ class BatchEstimator:
         return self._xhat.reshape(self.num_envs, -1, self._n)
 
     def barrier_bound(self, y: np.ndarray | None = None) -> np.ndarray:
-        """``B̂`` of (35) for every env, shape ``(N,)``, sound in sampled data.
+        """``B̂`` of (35) for every env, shape ``(N,)``, sound in sampled data (a new array on
+        every call: callers hand it out without a copy).
 
         :param y: the measured outputs at the current sample, ``(N,)``; with them (and
             ``model.output_slab``) the hull of the vertex estimates is narrowed to the
-            estimates consistent with ``y`` (module docstring). None: (35) as it is.
+            estimates consistent with ``y`` (:mod:`shields.slab`). None: (35) as it is.
         """
-        m = self.model
         xhat = self.vertex_estimates()
-        # Past the tables their last entries (the tails) bound every later value.
-        k = np.minimum(self.steps, len(self._decays) - 1)
-        initial, hold = self.eps0 * self._decays[k], self._holds[k]
+        # Past the tables their last entries (the tails) bound every later value: mode="clip"
+        # indexes with min(k, K) (k >= 0) in one call; the method is cheaper than np.take.
+        k = self.steps
+        initial = self.eps0 * self._decays.take(k, mode="clip")
+        hold = self._holds.take(k, mode="clip")
         if self.slab is None or y is None:
             worst = self._vertex_max(xhat)
         else:
@@ -330,20 +333,25 @@ class BatchEstimator:
             w = sl.rho * (initial + hold + 1.0) + sl.width_offset
             lo, hi = y - w, y + w
             points, valid = slab_points(xhat, s, lo, hi, sl.pairs)
-            norms = m.cert.composite.into(points.reshape(-1, m.n), self._slab_norms)
+            norms = self._composite.into(points.reshape(-1, self._n), self._slab_norms)
             worst = np.where(valid, norms.reshape(valid.shape), -np.inf).max(axis=1)
             missed = worst == -np.inf
             if missed.any():  # the output contradicts the model: (35) as it is
                 worst = np.where(missed, self._vertex_max(xhat), worst)
-        return worst + initial + hold
+        bound = worst + initial
+        bound += hold  # (worst + ε̄0 e_k) + c_k, in the order of (35)
+        return bound
 
     def _vertex_max(self, xhat: np.ndarray) -> np.ndarray:
-        norms = self.model.cert.composite.into(xhat.reshape(-1, self._n), self._norms)
+        # one row per (env, vertex); reshaped here, not kept as a view, since a pickled or
+        # copied estimator would get a view of its own that no longer aliases ``_xhat``
+        norms = self._composite.into(xhat.reshape(-1, self._n), self._norms)
         # max over the vertices as a running maximum of strided slices: a reduction along the
-        # short vertex axis costs some 20 times more at N = 512.
+        # short vertex axis costs some 20 times more at N = 512. For one vertex ``worst`` is a
+        # view of the norms' buffer, which is safe: the sum in barrier_bound is a new array.
         nv = self._n_vertices
-        worst = norms[0::nv].copy()
-        for i in range(1, nv):
+        worst = norms if nv == 1 else np.maximum(norms[0::nv], norms[1::nv])
+        for i in range(2, nv):
             np.maximum(worst, norms[i::nv], out=worst)
         return worst
 
