@@ -46,6 +46,20 @@ CANDIDATES: dict[str, Option] = {
     ),
     "gamma_0.98": Option("unshielded", "gamma 0.98", overrides={"gamma": 0.98}),
     "steps_600k": Option("unshielded", "600k steps", timesteps=600_000),
+    "gamma_0.98_600k": Option(
+        "unshielded", "gamma 0.98, 600k steps", overrides={"gamma": 0.98}, timesteps=600_000
+    ),
+    "gamma_0.98_32envs": Option(
+        "unshielded",
+        "gamma 0.98, 32 envs x 64 steps per rollout",
+        overrides={"gamma": 0.98, "n_envs": 32, "n_steps": 64},
+    ),
+    "gamma_0.98_32envs_600k": Option(
+        "unshielded",
+        "gamma 0.98, 32 envs x 64 steps per rollout, 600k steps",
+        overrides={"gamma": 0.98, "n_envs": 32, "n_steps": 64},
+        timesteps=600_000,
+    ),
 }
 
 

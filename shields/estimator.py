@@ -334,7 +334,8 @@ class BatchEstimator:
             lo, hi = y - w, y + w
             points, valid = slab_points(xhat, s, lo, hi, sl.pairs)
             norms = self._composite.into(points.reshape(-1, self._n), self._slab_norms)
-            worst = np.where(valid, norms.reshape(valid.shape), -np.inf).max(axis=1)
+            norms[~valid.reshape(-1)] = -np.inf
+            worst = _row_max(norms, valid.shape[1])
             missed = worst == -np.inf
             if missed.any():  # the output contradicts the model: (35) as it is
                 worst = np.where(missed, self._vertex_max(xhat), worst)
@@ -346,14 +347,18 @@ class BatchEstimator:
         # one row per (env, vertex); reshaped here, not kept as a view, since a pickled or
         # copied estimator would get a view of its own that no longer aliases ``_xhat``
         norms = self._composite.into(xhat.reshape(-1, self._n), self._norms)
-        # max over the vertices as a running maximum of strided slices: a reduction along the
-        # short vertex axis costs some 20 times more at N = 512. For one vertex ``worst`` is a
-        # view of the norms' buffer, which is safe: the sum in barrier_bound is a new array.
-        nv = self._n_vertices
-        worst = norms if nv == 1 else np.maximum(norms[0::nv], norms[1::nv])
-        for i in range(2, nv):
-            np.maximum(worst, norms[i::nv], out=worst)
-        return worst
+        return _row_max(norms, self._n_vertices)
+
+
+def _row_max(flat: np.ndarray, width: int) -> np.ndarray:
+    """The maximum of each row of ``flat.reshape(-1, width)``, as a running maximum of strided
+    slices: a reduction along the short axis costs some 20 times more at N = 512. For
+    ``width = 1`` the result is a view of ``flat``, which is safe where the caller's next
+    operation makes a new array (as ``barrier_bound``'s sum does)."""
+    worst = flat if width == 1 else np.maximum(flat[0::width], flat[1::width])
+    for i in range(2, width):
+        np.maximum(worst, flat[i::width], out=worst)
+    return worst
 
 
 __all__ = [

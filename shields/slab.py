@@ -64,20 +64,27 @@ def slab_points(
         whether each lies on its edge's part inside the slab, ``(N, 2·n_edges)``.
     """
     i, j = pairs
+    n_edges = len(i)
     si = s[:, i]
     d = s[:, j] - si
     flat = d == 0.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_lo = (lo[:, None] - si) / d
-        t_hi = (hi[:, None] - si) / d
-    start, stop = np.minimum(t_lo, t_hi), np.maximum(t_lo, t_hi)
-    inside = (lo[:, None] <= si) & (si <= hi[:, None])
-    valid = np.where(flat, inside, (stop >= 0.0) & (start <= 1.0))
-    ta = np.where(flat, 0.0, np.minimum(np.maximum(start, 0.0), 1.0))
-    tb = np.where(flat, 1.0, np.minimum(np.maximum(stop, 0.0), 1.0))
-    t = np.concatenate([ta, tb], axis=1)
-    xi = xhat[:, np.concatenate([i, i])]
-    points = xi + t[..., None] * (xhat[:, np.concatenate([j, j])] - xi)
+    some_flat = bool(flat.any())  # rare (θ = 0 at a reset): fixed up below, off the hot path
+    if some_flat:
+        d = np.where(flat, 1.0, d)
+    t_lo = (lo[:, None] - si) / d
+    t_hi = (hi[:, None] - si) / d
+    t = np.concatenate([np.minimum(t_lo, t_hi), np.maximum(t_lo, t_hi)], axis=1)
+    valid = (t[:, n_edges:] >= 0.0) & (t[:, :n_edges] <= 1.0)
+    np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
+    if some_flat:
+        valid = np.where(flat, (lo[:, None] <= si) & (si <= hi[:, None]), valid)
+        t[:, :n_edges][flat] = 0.0
+        t[:, n_edges:][flat] = 1.0
+    ends_i, ends_j = np.concatenate([i, i]), np.concatenate([j, j])
+    xi = xhat[:, ends_i]
+    points = xhat[:, ends_j] - xi
+    points *= t[..., None]
+    points += xi
     return points, np.concatenate([valid, valid], axis=1)
 
 
