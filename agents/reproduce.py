@@ -140,8 +140,9 @@ def reproduce(out: Path) -> dict[str, Any]:
     cert = synthesize(paper_problem())
     d = np.array(RELEASE_DIRECTION)
     x0_a = RELEASE_LEVEL * d / float(cert.norm(d[None, :])[0])
-    # The paper's bound "the system starts safe", ε̄0 = 1 (the env would allow 0 from rest).
-    paper_start = {"eps0_bound": PAPER_EPS0}
+    # The paper's bound (35) as it is: "the system starts safe", ε̄0 = 1 (the env would allow
+    # 0 from rest), and no narrowing by the measured output.
+    paper_start = {"eps0_bound": PAPER_EPS0, "output_slab": False}
     trace_a, _ = run_experiment(
         cert,
         x0=x0_a,
