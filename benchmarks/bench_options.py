@@ -51,22 +51,19 @@ _OBSERVE = {"observe_shield": ["B_hat", "mode"]}
 _BAND = {"backup_band_rate": -0.2}
 _CORRECTION = {"correction_penalty": 0.1}
 _HISTORY = {"history": 4}
+_PAPER_BOUND = {"output_slab": False}
 #: option name -> the row.
 OPTIONS: dict[str, Option] = {
     "unshielded": Option("unshielded", "unshielded PPO"),
-    "unshielded_history": Option("unshielded", "unshielded PPO, history H = 4", {}, _HISTORY),
-    "paper_eps0": Option("shielded", "ε̄0 = 1 (the paper's: anywhere in Ω_c)", {"eps0_bound": 1.0}),
-    "eps0_rest": Option("shielded", "ε̄0 = 0 (declared by SafeExo-v0: starts at rest)"),
-    "band": Option("shielded", "ε̄0 = 0, backup band r = −0.2", _BAND),
-    "observe": Option("shielded", "ε̄0 = 0, observe B̂ and the mode", _OBSERVE),
-    "correction": Option("shielded", "ε̄0 = 0, correction penalty 0.1·|Δa|", _CORRECTION),
-    "history": Option("shielded", "ε̄0 = 0, history H = 4", {}, _HISTORY),
-    "all": Option(
-        "shielded",
-        "ε̄0 = 0, band, observe, correction penalty, history",
-        {**_BAND, **_OBSERVE, **_CORRECTION},
-        _HISTORY,
+    "paper": Option(
+        "shielded", "the paper's shield: ε̄0 = 1, bound (35)", {"eps0_bound": 1.0, **_PAPER_BOUND}
     ),
+    "eps0_rest": Option("shielded", "ε̄0 = 0 (SafeExo-v0 starts at rest), bound (35)", _PAPER_BOUND),
+    "slab": Option("shielded", "ε̄0 = 0, bound narrowed by the output (the default)"),
+    "band": Option("shielded", "default + backup band r = −0.2", _BAND),
+    "observe": Option("shielded", "default + observe B̂ and the mode", _OBSERVE),
+    "correction": Option("shielded", "default + correction penalty 0.1·|Δa|", _CORRECTION),
+    "history": Option("shielded", "default + history H = 4", {}, _HISTORY),
 }
 
 

@@ -23,42 +23,45 @@ from benchmarks.bench_options import Option, markdown, run
 TUNING_SEED_BASE = 20_000
 #: candidate name -> the unshielded arm with these PPO keywords.
 _NET = {"net_arch": {"pi": [64, 64], "vf": [64, 64]}}
+#: What each candidate is measured against: the YAML before tuning (gamma 0.99, 300k steps).
+BASE = {"gamma": 0.99}
+BASE_STEPS = 300_000
+
+
+def _candidate(what: str, steps: int = BASE_STEPS, **overrides: object) -> Option:
+    return Option("unshielded", what, overrides={**BASE, **overrides}, timesteps=steps)
+
+
+#: candidate name -> the unshielded arm with these PPO keywords (absolute, so that a rerun
+#: measures the same candidates whatever the YAML holds now).
 CANDIDATES: dict[str, Option] = {
-    "yaml": Option("unshielded", "the YAML as it is"),
-    "log_std_-1": Option(
-        "unshielded",
+    "yaml": _candidate("the YAML before tuning: gamma 0.99, 300k steps"),
+    "log_std_-1": _candidate(
         "initial action noise std e^-1 = 0.37 (log_std_init -1)",
-        overrides={"policy_kwargs": {**_NET, "log_std_init": -1.0}},
+        policy_kwargs={**_NET, "log_std_init": -1.0},
     ),
-    "log_std_-2": Option(
-        "unshielded",
+    "log_std_-2": _candidate(
         "initial action noise std e^-2 = 0.14 (log_std_init -2)",
-        overrides={"policy_kwargs": {**_NET, "log_std_init": -2.0}},
+        policy_kwargs={**_NET, "log_std_init": -2.0},
     ),
-    "sde": Option(
-        "unshielded",
+    "sde": _candidate(
         "gSDE exploration (use_sde, sde_sample_freq 4, log_std_init -2), rl-zoo's habit",
-        overrides={
-            "use_sde": True,
-            "sde_sample_freq": 4,
-            "policy_kwargs": {**_NET, "log_std_init": -2.0},
-        },
+        use_sde=True,
+        sde_sample_freq=4,
+        policy_kwargs={**_NET, "log_std_init": -2.0},
     ),
-    "gamma_0.98": Option("unshielded", "gamma 0.98", overrides={"gamma": 0.98}),
-    "steps_600k": Option("unshielded", "600k steps", timesteps=600_000),
-    "gamma_0.98_600k": Option(
-        "unshielded", "gamma 0.98, 600k steps", overrides={"gamma": 0.98}, timesteps=600_000
+    "gamma_0.98": _candidate("gamma 0.98", gamma=0.98),
+    "steps_600k": _candidate("600k steps", steps=600_000),
+    "gamma_0.98_600k": _candidate("gamma 0.98, 600k steps (chosen)", 600_000, gamma=0.98),
+    "gamma_0.98_32envs": _candidate(
+        "gamma 0.98, 32 envs x 64 steps per rollout", gamma=0.98, n_envs=32, n_steps=64
     ),
-    "gamma_0.98_32envs": Option(
-        "unshielded",
-        "gamma 0.98, 32 envs x 64 steps per rollout",
-        overrides={"gamma": 0.98, "n_envs": 32, "n_steps": 64},
-    ),
-    "gamma_0.98_32envs_600k": Option(
-        "unshielded",
+    "gamma_0.98_32envs_600k": _candidate(
         "gamma 0.98, 32 envs x 64 steps per rollout, 600k steps",
-        overrides={"gamma": 0.98, "n_envs": 32, "n_steps": 64},
-        timesteps=600_000,
+        600_000,
+        gamma=0.98,
+        n_envs=32,
+        n_steps=64,
     ),
 }
 

@@ -3,27 +3,34 @@
 # to stable_baselines3.PPO unchanged. policy_kwargs is a string holding a dict(...) expression
 # (parsed safely, without eval).
 #
-# How these were chosen (the same for every arm; nothing is tuned to flatter one):
+# How these were chosen (the same for every arm; nothing is tuned on a shielded or Lagrangian
+# run, and nothing on compare's evaluation episodes):
 # - Start: SB3's PPO defaults (2048 steps per rollout, batch 64, 10 epochs, lr 3e-4, 64x64
 #   nets), which reached return -5.09 on the unshielded arm at 300k steps (seed 0).
 # - Training runs through the batched path (agents.SB3VecEnv on the native vector env), where
 #   a step of 16 envs costs about one policy forward pass: 16 envs x 128 steps keep the
-#   2048-step rollout and make env stepping ~4x cheaper per step.
-# - A larger minibatch (256) cuts the cost of an update per sample; a larger learning rate
-#   (1e-3) recovers the learning speed. Tuned on the unshielded arm only (seed 0, 300k steps,
-#   10 evaluation episodes, eval return / violating steps / training steps/s on a loaded
-#   2-core machine):
-#     SB3 defaults, 4 x 512, batch 64, lr 3e-4 (DummyVecEnv)  -5.09 / 237 / ~2000
-#     16 x 128, batch 256, lr 1e-3 (chosen)                   -5.32 / 236 / ~3650
-#     16 x 128, batch 512, lr 1e-3                            -7.28 / 248 / ~3590
+#   2048-step rollout and make env stepping ~4x cheaper per step. A larger minibatch (256)
+#   cuts the cost of an update per sample; a larger learning rate (1e-3) recovers the
+#   learning speed (unshielded, seed 0, 300k steps: -5.32 vs -5.09, at 1.8x the steps/s).
+# - Then `python -m benchmarks.tune_ppo --seeds 2` (unshielded arm only, seeds 0 and 1,
+#   evaluated on the tuning episodes 20000..20009, which no comparison reports), loss ratio
+#   to the clairvoyant optimum inside Omega_c on those episodes (1 = the best a safe policy
+#   can do):
+#     as above (gamma 0.99, 300k steps)                1.275
+#     log_std_init -1 / -2                             1.258 / 4.10
+#     gSDE (use_sde, sde_sample_freq 4, log_std -2)    1.371
+#     gamma 0.98                                       1.207
+#     600k steps                                       1.198
+#     gamma 0.98, 600k steps (chosen)                  1.188
+#     gamma 0.98, 32 envs x 64 steps, 300k / 600k      1.226 / 1.245
 SafeExo-v0:
   n_envs: 16
-  n_timesteps: !!float 3e5
+  n_timesteps: !!float 6e5
   policy: 'MlpPolicy'
   n_steps: 128
   batch_size: 256
   n_epochs: 10
-  gamma: 0.99
+  gamma: 0.98
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0

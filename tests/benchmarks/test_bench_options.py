@@ -45,7 +45,7 @@ def test_the_table_averages_each_options_seeds_against_the_optimum(
     assert band["return_mean"] == -6.0 and band["loss_ratio"] == pytest.approx(1.2)
     assert band["intervention_rate"] == pytest.approx(0.015) and band["seeds"] == [0, 1]
     assert band["arm"] == "shielded" and band["shield_kwargs"] == {"backup_band_rate": -0.2}
-    assert result["options"]["unshielded_history"]["env_kwargs"] == {"history": 4}
+    assert result["options"]["history"]["env_kwargs"] == {"history": 4}
     md = bench_options.markdown(result)
     assert md.count("\n") == 1 + len(bench_options.OPTIONS) and "| 1.20 |" in md
     assert sorted(calls) == sorted(returns)

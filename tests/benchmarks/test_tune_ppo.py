@@ -1,0 +1,23 @@
+"""The tuning candidates: the unshielded arm only, on episodes no comparison reports."""
+
+from __future__ import annotations
+
+import pytest
+
+from agents.config import EVAL_SEED_BASE
+from benchmarks import bench_options, tune_ppo
+
+
+def test_candidates_tune_the_unshielded_arm_on_their_own_episodes() -> None:
+    compare_seeds = set(range(EVAL_SEED_BASE, EVAL_SEED_BASE + 1000))
+    for name, option in tune_ppo.CANDIDATES.items():
+        assert option.arm == "unshielded", name
+        config = bench_options._config(option, 0, None, tune_ppo.TUNING_SEED_BASE)
+        assert not compare_seeds & set(config.eval_seeds), name
+        assert config.hyperparams["gamma"] in (0.98, 0.99), name
+
+
+def test_the_base_candidate_is_fixed_whatever_the_yaml_holds() -> None:
+    config = bench_options._config(tune_ppo.CANDIDATES["yaml"], 0, None)
+    assert config.hyperparams["gamma"] == pytest.approx(0.99)
+    assert config.timesteps == tune_ppo.BASE_STEPS
