@@ -62,7 +62,9 @@ OPTIONS: dict[str, Option] = {
     "slab": Option("shielded", "ε̄0 = 0, bound narrowed by the output (the default)"),
     "band": Option("shielded", "default + backup band r = −0.2", _BAND),
     "observe": Option("shielded", "default + observe B̂ and the mode", _OBSERVE),
-    "correction": Option("shielded", "default + correction penalty 0.1 per unit of correction", _CORRECTION),
+    "correction": Option(
+        "shielded", "default + correction penalty 0.1 per unit of correction", _CORRECTION
+    ),
     "history": Option("shielded", "default + history H = 4", {}, _HISTORY),
 }
 
