@@ -39,6 +39,7 @@ keeps the user's hysteresis width: ``B_eff = B̄_eff − (B̄ − B_)``. A perio
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -216,11 +217,17 @@ def backup_boundary_rate(cert: Certificate, deviation: float) -> float:
     )
 
 
+#: Bands already computed, by the certificate's content and the arguments: a shield built for
+#: every evaluation episode would otherwise repeat the same ~30 SDPs each time.
+_BANDS: dict[tuple[str, float, float, float], float] = {}
+
+
 def backup_band(cert: Certificate, hold_error: float, *, rate: float, rtol: float = 1e-3) -> float:
     """The largest ``δ̄ ≥ 0`` (to ``rtol``, from below) with ``σ(hold_error + δ̄) ≤ rate``.
 
     ``σ`` is non-decreasing in the deviation (module docstring), so bisection over ``δ̄`` is
-    exact up to its tolerance, and the value returned is always on the feasible side.
+    exact up to its tolerance, and the value returned is always on the feasible side. The
+    result is remembered for the certificate's content and these arguments.
 
     :param cert: the certificate enforced.
     :param hold_error: ``|k| (Ẏ h + ε_y)``, the held backup's own mismatch.
@@ -231,6 +238,13 @@ def backup_band(cert: Certificate, hold_error: float, *, rate: float, rtol: floa
     """
     if not np.isfinite(rate) or rate >= 0.0:
         raise ShieldConfigError(f"band rate must be finite and < 0 (1/s), got {rate!r}")
+    key = (json.dumps(cert.to_dict(), sort_keys=True), float(hold_error), float(rate), rtol)
+    if key not in _BANDS:
+        _BANDS[key] = _bisect_band(cert, float(hold_error), float(rate), rtol)
+    return _BANDS[key]
+
+
+def _bisect_band(cert: Certificate, hold_error: float, rate: float, rtol: float) -> float:
     if backup_boundary_rate(cert, hold_error) > rate:
         return 0.0
     lo, hi = 0.0, cert.u_max

@@ -152,3 +152,21 @@ def test_backup_band_needs_a_negative_rate_and_may_be_empty(paper_certificate) -
         backup_band(cert, 0.1, rate=0.0)
     plain = backup_boundary_rate(cert, 0.1)
     assert backup_band(cert, 0.1, rate=plain - 0.05) == 0.0  # stricter than the plain backup
+
+
+def test_a_band_is_computed_once_per_certificate_content(
+    paper_certificate: Certificate, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The bisection's SDPs run once; an equal certificate (loaded anew) reuses the result,
+    and other arguments do not."""
+    import shields.margin as margin
+
+    monkeypatch.setattr(margin, "_BANDS", {})
+    first = margin.backup_band(paper_certificate, 0.05, rate=-0.3)
+    calls = []
+    original = margin._boundary_rate
+    monkeypatch.setattr(margin, "_boundary_rate", lambda *a: calls.append(a) or original(*a))
+    copy = Certificate.from_dict(paper_certificate.to_dict())
+    assert margin.backup_band(copy, 0.05, rate=-0.3) == first and not calls
+    other = margin.backup_band(copy, 0.05, rate=-0.35)
+    assert calls and other < first
