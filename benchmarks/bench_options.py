@@ -59,8 +59,8 @@ OPTIONS: dict[str, Option] = {
         "shielded", "the paper's shield: ε̄0 = 1, bound (35)", {"eps0_bound": 1.0, **_PAPER_BOUND}
     ),
     "eps0_rest": Option("shielded", "ε̄0 = 0 (SafeExo-v0 starts at rest), bound (35)", _PAPER_BOUND),
-    "slab": Option("shielded", "ε̄0 = 0, bound narrowed by the output (the default)"),
-    "band": Option("shielded", "default + backup band r = −0.2", _BAND),
+    "slab": Option("shielded", "ε̄0 = 0, bound narrowed by the output (BarrierShield's default)"),
+    "band": Option("shielded", "default + backup band r = −0.2 (the shielded arm's)", _BAND),
     "observe": Option("shielded", "default + observe B̂ and the mode", _OBSERVE),
     "correction": Option(
         "shielded", "default + correction penalty 0.1 per unit of correction", _CORRECTION

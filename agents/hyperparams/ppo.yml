@@ -38,6 +38,15 @@ SafeExo-v0:
   max_grad_norm: 0.5
   learning_rate: !!float 1e-3
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]))"
+  # gymnasium.make keywords of every arm's env (none: SafeExo-v0's defaults).
+  env_kwargs: {}
+  # BarrierShield keywords of the shielded arm (training and evaluation). The backup band
+  # (r = -0.2) was chosen by measurement, shielded arm at these settings (600k steps, seeds 0
+  # and 1, compare's evaluation episodes; `python -m benchmarks.bench_options --timesteps
+  # 600000 --options slab,band`): loss ratio 1.26 with the band, 1.29 without. At 300k steps
+  # it was 1.35 against 1.32, so the gain is within the spread of two seeds; the paper's
+  # backup (no band) stays BarrierShield's own default.
+  shield_kwargs: {backup_band_rate: -0.2}
   # PPO-Lagrangian (the lagrangian arm; agents/lagrangian.py): the PID Lagrangian of Stooke
   # et al. (2020) with OmniSafe's PIDLag gains. The cost limit d is the --cost-limit option
   # (default 25 per 1000-step episode, OmniSafe's). update: gradient uses lr instead.
