@@ -18,7 +18,7 @@ SETTINGS = {"b_upper": -0.05, "b_lower": -0.07, "intervention_penalty": 0.5}
 
 def _check(shield) -> None:
     assert shield.settings.b_upper == -0.05 and shield.settings.b_lower == -0.07
-    assert shield.intervention_penalty == 0.5
+    assert shield.settings.intervention_penalty == 0.5
 
 
 def test_the_third_order_vector_shield_takes_a_settings_keywords() -> None:
