@@ -15,9 +15,9 @@ a convex function of the weight ``γ ∈ [0, 1]`` of ``Q_a``. Its minimiser is f
   bisection, so it converges for every start.
 
 Everything is lane arithmetic (:mod:`shields.lanes`): one row in floats or many in numpy.
-An edge is given by its *parameters* ``(λ, c, k)``, three lists of ``n`` lanes or floats with
-``k_i = √|c_i|`` for the closed form and ``k_i = [c_i > 0]`` for Newton;
-:func:`edge_parameters` computes them.
+An edge is given by its *parameters* ``(λ, c, k, k - 1, λ²)``, five lists of ``n`` lanes or
+floats with ``k_i = √|c_i|`` for the closed form and ``k_i = [c_i > 0]`` for Newton (which
+alone reads the last two); :func:`edge_parameters` computes them.
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ from shields.lanes import (
 
 _NEWTON_ITER = 80  # bracketed Newton on f'(γ); bisection alone would need about 53
 _EPS = float(np.finfo(float).eps)
+_BRACKET = 4.0 * _EPS  # a bracket this narrow holds the root to round-off
 
 
 def closed_form_applies(lam: np.ndarray) -> bool:
@@ -51,7 +52,8 @@ def closed_form_applies(lam: np.ndarray) -> bool:
 
 
 def edge_parameters(lam: np.ndarray, closed: bool) -> np.ndarray:
-    """The rows ``(λ, c, k)`` of an edge, shape ``(..., 3, n)``, for ascending ``λ (..., n)``.
+    """The rows ``(λ, c, k, k - 1, λ²)`` of an edge, shape ``(..., 5, n)``, for ascending
+    ``λ (..., n)`` (the last two are read by Newton only, precomputed once per edge).
 
     :param lam: the generalised eigenvalues of ``Q_b`` relative to ``Q_a``.
     :param closed: parameters for the closed form (see :func:`closed_form_applies`), else for
@@ -59,39 +61,51 @@ def edge_parameters(lam: np.ndarray, closed: bool) -> np.ndarray:
     """
     c = 1.0 - lam
     k = np.sqrt(np.abs(c)) if closed else np.where(c > 0.0, 1.0, 0.0)
-    return np.stack([lam, c, k], axis=-2)
+    return np.stack([lam, c, k, k - 1.0, lam * lam], axis=-2)
 
 
 def edge_weight(w: Sequence[Lane], par: Sequence[Sequence[Lane]], closed: bool) -> Lane:
     """The optimal weight ``γ ∈ [0, 1]`` of ``Q_a`` on the edge (20).
 
     :param w: the diagonalised state, ``n`` lanes.
-    :param par: the edge parameters ``(λ, c, k)`` of :func:`edge_parameters`.
+    :param par: the edge parameters of :func:`edge_parameters`.
     :param closed: use the closed form (the parameters must have been made for it).
     """
-    lam, c, k = par
     if closed:
+        lam, c, k = par[0], par[1], par[2]
         s1 = abs(w[0]) * k[0]
         s2 = abs(w[1]) * k[1]
         # The denominator s2 |c1| + s1 |c2| is ≥ 0 and vanishes only at w = 0, where the
         # numerator does too and any γ is optimal; adding TINY changes no other value.
         return clip01((s1 * lam[1] - s2 * lam[0]) / (s2 * c[0] - s1 * c[1] + TINY))
-    return _newton(w, lam, c, k)
+    return _newton(w, par)
 
 
-def _newton(w: Sequence[Lane], lam: Sequence[Lane], c: Sequence[Lane], k: Sequence[Lane]) -> Lane:
+def _newton(w: Sequence[Lane], par: Sequence[Sequence[Lane]]) -> Lane:
     # f'(γ) = N(γ) - P(γ) with P = Σ_{c_i > 0} t_i, N = -Σ_{c_i < 0} t_i, t_i = w_i² c_i / d_i².
     # Newton runs on ψ = N^(-1/2) - P^(-1/2), which has the same root, falls strictly, and is
     # linear for one coordinate on each side (then one step is exact, as in the closed form).
-    P0 = N0 = P1 = N1 = 0.0
-    terms = []
-    for wi, li, ci, pi in zip(w, lam, c, k, strict=True):
-        a = wi * wi * ci
-        t0 = a / (li * li)  # t_i(0); t_i(1) = a
-        ni = pi - 1.0
-        P0, N0 = P0 + pi * t0, N0 + ni * t0
-        P1, N1 = P1 + pi * a, N1 + ni * a
-        terms.append((li, ci, a, pi, ni))
+    # The masks k_i and k_i - 1 pick the side of each term: P = Σ k_i t_i, N = Σ (k_i - 1) t_i.
+    lam, c, k, km1, lam2 = par
+    three = len(w) == 3
+    if three:  # spelled out for speed (a third of the time): the loops below, in their order
+        (w0, w1, w2), (l0, l1, l2), (c0, c1, c2) = w, lam, c
+        (p0, p1, p2), (n0, n1, n2), (q0, q1, q2) = k, km1, lam2
+        a0, a1, a2 = w0 * w0 * c0, w1 * w1 * c1, w2 * w2 * c2
+        t0, t1, t2 = a0 / q0, a1 / q1, a2 / q2
+        P0 = 0.0 + p0 * t0 + p1 * t1 + p2 * t2
+        N0 = 0.0 + n0 * t0 + n1 * t1 + n2 * t2
+        P1 = 0.0 + p0 * a0 + p1 * a1 + p2 * a2
+        N1 = 0.0 + n0 * a0 + n1 * a1 + n2 * a2
+    else:
+        P0 = N0 = P1 = N1 = 0.0
+        terms = []
+        for wi, li, ci, pi, ni, l2 in zip(w, lam, c, k, km1, lam2, strict=True):
+            a = wi * wi * ci
+            t0 = a / l2  # t_i(0); t_i(1) = a
+            P0, N0 = P0 + pi * t0, N0 + ni * t0
+            P1, N1 = P1 + pi * a, N1 + ni * a
+            terms.append((li, ci, a, pi, ni))
     # f' rises: f'(0) ≥ 0 puts the optimum at 0, f'(1) ≤ 0 at 1, otherwise it is interior.
     end = where(N0 >= P0, 0.0, 1.0)
     inside = (N0 < P0) & (N1 > P1)
@@ -104,15 +118,24 @@ def _newton(w: Sequence[Lane], lam: Sequence[Lane], c: Sequence[Lane], k: Sequen
     for _ in range(_NEWTON_ITER):
         if everywhere(settled):
             break
-        P = N = dP = dN = 0.0
-        for li, ci, ai, pi, ni in terms:
-            d = li + g * ci  # > 0: a convex combination of 1 and λ_i > 0
-            t = ai / (d * d)
-            dt = t * ci / d  # -t'/2
-            P = P + pi * t
-            dP = dP + pi * dt
-            N = N + ni * t
-            dN = dN + ni * dt
+        if three:
+            d0, d1, d2 = l0 + g * c0, l1 + g * c1, l2 + g * c2
+            t0, t1, t2 = a0 / (d0 * d0), a1 / (d1 * d1), a2 / (d2 * d2)
+            e0, e1, e2 = t0 * c0 / d0, t1 * c1 / d1, t2 * c2 / d2
+            P = 0.0 + p0 * t0 + p1 * t1 + p2 * t2
+            dP = 0.0 + p0 * e0 + p1 * e1 + p2 * e2
+            N = 0.0 + n0 * t0 + n1 * t1 + n2 * t2
+            dN = 0.0 + n0 * e0 + n1 * e1 + n2 * e2
+        else:
+            P = N = dP = dN = 0.0
+            for li, ci, ai, pi, ni in terms:
+                d = li + g * ci  # > 0: a convex combination of 1 and λ_i > 0
+                t = ai / (d * d)
+                dt = t * ci / d  # -t'/2
+                P = P + pi * t
+                dP = dP + pi * dt
+                N = N + ni * t
+                dN = dN + ni * dt
         lo = where(N < P, g, lo)
         hi = where(N > P, g, hi)
         P, rP = positive_rsqrt(P)
@@ -123,7 +146,7 @@ def _newton(w: Sequence[Lane], lam: Sequence[Lane], c: Sequence[Lane], k: Sequen
         if newton is not True:  # (a row of floats taking the Newton step skips where's call)
             gn = where(newton, gn, 0.5 * (lo + hi))
         # Quadratic convergence: after a Newton step of at most 1e-9 the error is round-off.
-        done = (newton & (abs(gn - g) <= 1e-9)) | (hi - lo <= 4.0 * _EPS)
+        done = (newton & (abs(gn - g) <= 1e-9)) | (hi - lo <= _BRACKET)
         # (a row of floats runs this body only while unsettled: where's call is skipped)
         g = gn if settled is False else where(settled, g, gn)
         settled = settled | done
@@ -137,10 +160,10 @@ def edge_value(
     edge's coordinates (``z = Q(γ)⁻¹ x = Tᵀ v`` for ``w = T x``).
 
     :param w: the diagonalised state, ``n`` lanes.
-    :param par: the edge parameters ``(λ, c, k)``.
+    :param par: the edge parameters of :func:`edge_parameters`.
     :param g: the weight ``γ`` of ``Q_a``.
     """
-    lam, c, _ = par
+    lam, c = par[0], par[1]
     n = len(w)
     if n == 2:  # spelled out for speed: the hot case of a planar certificate
         v = [w[0] / (lam[0] + g * c[0]), w[1] / (lam[1] + g * c[1])]

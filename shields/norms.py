@@ -194,17 +194,28 @@ class CompositeNorm:
             return edge_value(w, self._edge, g)[0], [g, 1.0 - g]
         S = self._simplex
         f, *gam, open_, j0, k = S.vertex(x)
-        # A row of floats settled by a stage returns at once (what _refine would give).
+        # A row of floats runs each stage on itself (what _refine would do, without its merge)
+        # and returns as soon as one settles it.
         if open_ is False:
             return f, gam
+        row = open_ is True
         if S.edges:
-            f, *gam, open_ = _refine(S.edge, open_, x, (f, *gam, open_), j0, k)
-            if open_ is False:
-                return f, gam
+            if row:
+                f, *gam, open_ = S.edge(x, j0, k)
+                if open_ is False:
+                    return f, gam
+            else:
+                f, *gam, open_ = _refine(S.edge, open_, x, (f, *gam, open_), j0, k)
         for _ in range(TRIANGLE_ROUNDS if S.triangles else 0):
-            f, *gam, open_ = _refine(S.triangle, open_, x, (f, *gam, open_), *gam)
-            if open_ is False:
-                return f, gam
+            if row:
+                f, *gam, open_ = S.triangle(x, *gam)
+                if open_ is False:
+                    return f, gam
+            else:
+                f, *gam, open_ = _refine(S.triangle, open_, x, (f, *gam, open_), *gam)
+        if row:
+            f, *gam = S.faces(x, *gam)
+            return f, gam
         f, *gam = _refine(S.faces, open_, x, (f, *gam), *gam)
         return f, gam
 

@@ -69,6 +69,17 @@ def test_newton_finds_the_edge_minimum(data: st.DataObject, n: int) -> None:
 
 @PROPS
 @given(data=st.data())
+def test_spelled_out_newton_equals_the_loop(data: st.DataObject) -> None:
+    """n = 3 runs Newton's sums spelled out; an inert fourth coordinate (w = 0, λ = 1, which
+    adds exact zeros) sends the same edge through the plain loop, bit for bit."""
+    lam, w = data.draw(eigenvalues(3)), data.draw(states(3)).tolist()
+    three = edge_parameters(lam, closed=False).tolist()
+    four = edge_parameters(np.append(lam, 1.0), closed=False).tolist()
+    assert edge_weight(w, three, closed=False) == edge_weight([*w, 0.0], four, closed=False)
+
+
+@PROPS
+@given(data=st.data())
 def test_closed_form_equals_newton_in_the_plane(data: st.DataObject) -> None:
     l1 = data.draw(st.floats(1e-2, 1.0, exclude_max=True))
     l2 = data.draw(st.floats(1.0, 1e2, exclude_min=True))
