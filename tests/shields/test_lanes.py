@@ -80,7 +80,9 @@ def test_packed_pairs_give_the_quadratic_form(case: tuple[np.ndarray, np.ndarray
     coef = lanes.packed(M).tolist()
     for v in B:
         q = lanes.dot(coef, lanes.pairs(v.tolist()))
-        assert q == pytest.approx(v @ M @ v, rel=1e-12, abs=1e-12 * np.abs(M).max() * v @ v)
+        # (+ TINY: a form that underflows to a subnormal float keeps fewer than 52 bits)
+        tol = 1e-12 * np.abs(M).max() * v @ v + lanes.TINY
+        assert q == pytest.approx(v @ M @ v, rel=1e-12, abs=tol)
         assert lanes.matvec(M.tolist(), v.tolist()) == pytest.approx(M @ v, rel=1e-12, abs=1e-12)
 
 
