@@ -180,6 +180,9 @@ def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
         if len(M) == 2:
             r, s = M
             return [r[0] * a + r[1] * b, s[0] * a + s[1] * b]
+        if len(M) == 3:
+            r, s, t = M
+            return [r[0] * a + r[1] * b, s[0] * a + s[1] * b, t[0] * a + t[1] * b]
         return [r[0] * a + r[1] * b for r in M]
     if n == 6:  # a packed symmetric 3 x 3 form, summed as dot does
         a, b, c, d, e, f = v
@@ -293,6 +296,11 @@ def argmax(a: Sequence[Lane]) -> tuple[Lane, Lane]:
     """
     best, idx = a[0], 0
     if best.__class__ is float:  # one row: the same comparisons, without where's calls
+        if len(a) == 3:  # spelled out for speed
+            _, b, c = a
+            if b > best:
+                best, idx = b, 1
+            return (c, 2) if c > best else (best, idx)
         for j in range(1, len(a)):
             if a[j] > best:
                 best, idx = a[j], j
@@ -311,6 +319,11 @@ def argmin(a: Sequence[Lane]) -> tuple[Lane, Lane]:
     """
     best, idx = a[0], 0
     if best.__class__ is float:  # one row: the same comparisons, without where's calls
+        if len(a) == 3:  # spelled out for speed
+            _, b, c = a
+            if b < best:
+                best, idx = b, 1
+            return (c, 2) if c < best else (best, idx)
         for j in range(1, len(a)):
             if a[j] < best:
                 best, idx = a[j], j

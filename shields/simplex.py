@@ -99,13 +99,14 @@ class Simplex:
             self.edge_T = Table(T)
             self.edge_par = Table(edge_parameters(lam, self.closed))
             E = np.eye(N)
-            # everything the edge stage reads about edge e, fetched in one pick: T, (λ, c, k),
-            # the KKT forms G_l, and the unit vectors of its two ends
+            # everything the edge stage reads about edge e, fetched in one pick: T, its
+            # parameters, the KKT forms G_l, and its two ends (row l: the l-th entries of the
+            # unit vectors e_j and e_k, so that γ = ends · (g, 1 - g))
             self.edge_all = Tables(
                 T,
                 self.edge_par.arr,
                 packed(np.einsum("eab,lbc,edc->elad", T, np.stack(Qs), T)),
-                np.stack([np.stack([E[j], E[k]]) for j in range(N) for k in range(N)]),
+                np.stack([np.stack([E[j], E[k]], axis=1) for j in range(N) for k in range(N)]),
             )
         # Faces of exactly n = 3 ellipsoids (an edge plus a vertex, t = (j N + k) N + l) are
         # solved through their dual point; other sizes go to the Newton steps alone.
@@ -142,15 +143,14 @@ class Simplex:
         :param k: the most violated vertex there (an index lane).
         """
         e = j0 * self.N + k
-        T, par, G, (e0, e1) = self.edge_all.pick(e)
+        T, par, G, ends = self.edge_all.pick(e)
         w = matvec(T, x)
         g = edge_weight(w, par, self.closed)
         f, v = edge_value(w, par, g)
         vv = pairs(v)
         qmax, _ = argmax(matvec(G, vv))
-        h = 1.0 - g  # γ = g e_j0 + h e_k, as arithmetic on the unit vectors (no where)
-        gam = [g * a + h * b for a, b in zip(e0, e1, strict=True)]
-        return (f, *gam, qmax > f * _KKT)
+        # γ = g e_j0 + (1 - g) e_k, as arithmetic on the unit vectors (no where)
+        return (f, *matvec(ends, [g, 1.0 - g]), qmax > f * _KKT)
 
     def faces(self, x: Sequence[Lane], *gam: Lane) -> tuple[Any, ...]:
         """Stage 4: ``(f, γ_0, ..., γ_{N-1})``, projected Newton from ``γ`` until ``η ≤ _GAP_TOL``.

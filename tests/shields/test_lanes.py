@@ -129,6 +129,9 @@ def test_adjugate_gives_the_inverse(W: np.ndarray) -> None:
 def test_argmax_and_argmin_take_the_first_extreme(a: np.ndarray) -> None:
     assert lanes.argmax(a.tolist()) == (a.max(), int(np.argmax(a)))
     assert lanes.argmin(a.tolist()) == (a.min(), int(np.argmin(a)))
+    for three in (a[:3], a[[0, 0, 1]], a[[1, 0, 0]], a[[0, 1, 0]]):  # spelled out, with ties
+        assert lanes.argmax(three.tolist()) == (three.max(), int(np.argmax(three)))
+        assert lanes.argmin(three.tolist()) == (three.min(), int(np.argmin(three)))
     cols = [np.array([v, -v]) for v in a.tolist()]
     best, idx = lanes.argmax(cols)
     np.testing.assert_array_equal(best, [a.max(), (-a).max()])
@@ -178,6 +181,8 @@ def test_spelled_out_cases_equal_the_plain_loops(case: tuple[np.ndarray, np.ndar
             lanes.dot(P[::-1], lanes.pairs(v)),
         ]
         assert lanes.matvec(M.tolist(), v) == [lanes.dot(row, v) for row in M.tolist()]
+        tall = [*M.tolist(), M.tolist()[0]]  # n + 1 rows (3 x 2 is spelled out)
+        assert lanes.matvec(tall, v) == [lanes.dot(row, v) for row in tall]
     if n == 3:
         W = M.tolist()
         C, det = lanes.adjugate3(W)
