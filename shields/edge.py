@@ -110,10 +110,11 @@ def _newton(w: Sequence[Lane], par: Sequence[Sequence[Lane]]) -> Lane:
     end = where(N0 >= P0, 0.0, 1.0)
     inside = (N0 < P0) & (N1 > P1)
     lo, hi = 0.0 * P0, 0.0 * P0 + 1.0
-    # start at the secant root of ψ through γ = 0 and 1
+    # start at the secant root of ψ through γ = 0 and 1 (inside, ψ(0) = s0 > 0 > s1 = ψ(1)
+    # unless the sums underflow, as for |x| below about 1e-154: then s0 = s1 = 0)
     s0 = 1.0 / sqrt_positive(N0) - 1.0 / sqrt_positive(P0)
     s1 = 1.0 / sqrt_positive(N1) - 1.0 / sqrt_positive(P1)
-    g = clip01(s0 / where(inside, s0 - s1, 1.0))
+    g = clip01(s0 / where(inside & (s0 > s1), s0 - s1, 1.0))
     settled = negate(inside)
     for _ in range(_NEWTON_ITER):
         if everywhere(settled):

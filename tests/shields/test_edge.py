@@ -119,3 +119,13 @@ def test_endpoints_and_degenerate_states() -> None:
     assert f == 0.0
     closed = edge_parameters(np.array([0.5, 2.0]), closed=True).tolist()
     assert edge_weight([0.0, 0.0], closed, closed=True) == 0.0
+
+
+def test_underflowing_states_still_give_a_weight() -> None:
+    # Below |w| of about 1e-154 the sums of the secant start underflow to 0 on both sides; a
+    # row of floats divided by zero there, and a column started from NaN.
+    par = edge_parameters(np.array([0.25, 0.5, 4.0]), closed=False).tolist()
+    w = [1e-156, 3e-157, 2e-156]
+    g = edge_weight(w, par, closed=False)
+    assert 0.0 <= g <= 1.0
+    assert edge_weight(columns(np.array([w, w])), par, closed=False).tolist() == [g, g]
