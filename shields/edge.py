@@ -32,9 +32,9 @@ from shields.lanes import (
     clip01,
     dot,
     everywhere,
+    narrow,
     negate,
     positive_rsqrt,
-    sqrt_positive,
     where,
 )
 
@@ -109,15 +109,22 @@ def _newton(w: Sequence[Lane], par: Sequence[Sequence[Lane]]) -> Lane:
     # f' rises: f'(0) ≥ 0 puts the optimum at 0, f'(1) ≤ 0 at 1, otherwise it is interior.
     end = where(N0 >= P0, 0.0, 1.0)
     inside = (N0 < P0) & (N1 > P1)
+    if inside is False:  # a row of floats whose optimum is an end
+        return end
     lo, hi = 0.0 * P0, 0.0 * P0 + 1.0
     # start at the secant root of ψ through γ = 0 and 1 (inside, ψ(0) = s0 > 0 > s1 = ψ(1)
     # unless the sums underflow, as for |x| below about 1e-154: then s0 = s1 = 0)
-    s0 = 1.0 / sqrt_positive(N0) - 1.0 / sqrt_positive(P0)
-    s1 = 1.0 / sqrt_positive(N1) - 1.0 / sqrt_positive(P1)
-    g = clip01(s0 / where(inside & (s0 > s1), s0 - s1, 1.0))
+    _, rN, _, rP = positive_rsqrt(N0, P0)
+    s0 = rN - rP
+    _, rN, _, rP = positive_rsqrt(N1, P1)
+    s1 = rN - rP
+    ok = inside & (s0 > s1)
+    g = clip01(s0 / (s0 - s1 if ok is True else where(ok, s0 - s1, 1.0)))
+    # Below, `x if c is True else where(c, x, y)` and the like skip where's call on a row of
+    # floats, which runs the loop only while unsettled (where would pick the same value).
     settled = negate(inside)
     for _ in range(_NEWTON_ITER):
-        if everywhere(settled):
+        if settled is not False and everywhere(settled):
             break
         if three:
             d0, d1, d2 = l0 + g * c0, l1 + g * c1, l2 + g * c2
@@ -137,21 +144,19 @@ def _newton(w: Sequence[Lane], par: Sequence[Sequence[Lane]]) -> Lane:
                 dP = dP + pi * dt
                 N = N + ni * t
                 dN = dN + ni * dt
-        lo = where(N < P, g, lo)
-        hi = where(N > P, g, hi)
-        P, rP = positive_rsqrt(P)
-        N, rN = positive_rsqrt(N)
+        lo, hi = narrow(N < P, N > P, g, lo, hi)
+        P, rP, N, rN = positive_rsqrt(P, N)
         slope = rN * dN / N - rP * dP / P  # ψ' < 0
-        gn = g - (rN - rP) / where(slope < 0.0, slope, -1.0)
+        down = slope < 0.0
+        gn = g - (rN - rP) / (slope if down is True else where(down, slope, -1.0))
         newton = (gn >= lo) & (gn <= hi)
-        if newton is not True:  # (a row of floats taking the Newton step skips where's call)
+        if newton is not True:
             gn = where(newton, gn, 0.5 * (lo + hi))
         # Quadratic convergence: after a Newton step of at most 1e-9 the error is round-off.
         done = (newton & (abs(gn - g) <= 1e-9)) | (hi - lo <= _BRACKET)
-        # (a row of floats runs this body only while unsettled: where's call is skipped)
         g = gn if settled is False else where(settled, g, gn)
         settled = settled | done
-    return where(inside, g, end)
+    return g if inside is True else where(inside, g, end)
 
 
 def edge_value(

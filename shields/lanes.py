@@ -65,16 +65,35 @@ def sqrt_positive(a: Lane) -> Lane:
     return np.sqrt(np.where(a > TINY, a, TINY))
 
 
-def positive_rsqrt(a: Lane) -> tuple[Lane, Lane]:
-    """``(p, 1 / sqrt(p))`` for ``p = positive(a)``, in one call.
+def positive_rsqrt(a: Lane, b: Lane) -> tuple[Lane, Lane, Lane, Lane]:
+    """``(p, 1 / sqrt(p), q, 1 / sqrt(q))`` for ``p = positive(a)`` and ``q = positive(b)``, in
+    one call (the two sides of a Newton step).
 
-    :param a: the lane.
+    :param a: the first lane.
+    :param b: the second lane, of the same kind.
     """
     if a.__class__ is float:
         p = a if a > TINY else TINY
-        return p, 1.0 / math.sqrt(p)
+        q = b if b > TINY else TINY
+        return p, 1.0 / math.sqrt(p), q, 1.0 / math.sqrt(q)
     p = np.where(a > TINY, a, TINY)
-    return p, 1.0 / np.sqrt(p)
+    q = np.where(b > TINY, b, TINY)
+    return p, 1.0 / np.sqrt(p), q, 1.0 / np.sqrt(q)
+
+
+def narrow(up: Lane, down: Lane, g: Lane, lo: Lane, hi: Lane) -> tuple[Lane, Lane]:
+    """The bracket ``[lo, hi]`` of a root moved to ``g``: ``lo = g`` where ``up``, ``hi = g``
+    where ``down`` (two :func:`where` in one call).
+
+    :param up: where the root lies above ``g`` (a bool lane).
+    :param down: where it lies below ``g``.
+    :param g: the new end.
+    :param lo: the lower end.
+    :param hi: the upper end.
+    """
+    if up.__class__ is bool:
+        return (g if up else lo), (g if down else hi)
+    return np.where(up, g, lo), np.where(down, g, hi)
 
 
 def clip01(a: Lane) -> Lane:

@@ -101,6 +101,11 @@ def test_helpers_on_floats_and_arrays() -> None:
     assert lanes.everywhere(a > -2.0) and not lanes.everywhere(a > 0.0)
     assert not lanes.everywhere(False)
     assert isinstance(lanes.sqrt(4.0), float) and lanes.sqrt(4.0) == 2.0
+    assert lanes.narrow(True, False, 0.5, 0.0, 1.0) == (0.5, 1.0)
+    assert lanes.narrow(False, True, 0.5, 0.0, 1.0) == (0.0, 0.5)
+    lo, hi = lanes.narrow(a > 0.0, a < 0.0, a, np.zeros(4), np.ones(4))
+    np.testing.assert_array_equal(lo, [0.0, 0.0, 0.5, 2.0])
+    np.testing.assert_array_equal(hi, [-1.0, 1.0, 1.0, 1.0])
     np.testing.assert_array_equal(lanes.sqrt(np.array([4.0, 9.0])), [2.0, 3.0])
 
 
@@ -190,11 +195,14 @@ def test_spelled_out_cases_equal_the_plain_loops(case: tuple[np.ndarray, np.ndar
         assert det == lanes.dot(W[0], C[0])
     assert lanes.sqrt_positive(-1.0) == np.sqrt(lanes.TINY)
     assert lanes.sqrt_positive(4.0) == 2.0
-    assert lanes.positive_rsqrt(-1.0) == (lanes.TINY, 1.0 / np.sqrt(lanes.TINY))
-    assert lanes.positive_rsqrt(4.0) == (4.0, 0.5)
-    p, r = lanes.positive_rsqrt(np.array([-1.0, 4.0]))
+    tiny = (lanes.TINY, 1.0 / np.sqrt(lanes.TINY))
+    assert lanes.positive_rsqrt(-1.0, 4.0) == (*tiny, 4.0, 0.5)
+    assert lanes.positive_rsqrt(4.0, 0.0) == (4.0, 0.5, *tiny)
+    p, r, q, s = lanes.positive_rsqrt(np.array([-1.0, 4.0]), np.array([4.0, 0.0]))
     np.testing.assert_array_equal(p, [lanes.TINY, 4.0])
     np.testing.assert_array_equal(r, [1.0 / np.sqrt(lanes.TINY), 0.5])
+    np.testing.assert_array_equal(q, [4.0, lanes.TINY])
+    np.testing.assert_array_equal(s, [0.5, 1.0 / np.sqrt(lanes.TINY)])
     np.testing.assert_array_equal(
         lanes.sqrt_positive(np.array([-1.0, 4.0])), [np.sqrt(lanes.TINY), 2.0]
     )
