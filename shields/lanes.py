@@ -193,6 +193,16 @@ def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
                 s[0] * a + s[1] * b + s[2] * c,
                 t[0] * a + t[1] * b + t[2] * c,
             ]
+        if len(M) == 6:  # the packed lower triangle of Q(γ) for three ellipsoids in R^3
+            r, s, t, u, w, y = M
+            return [
+                r[0] * a + r[1] * b + r[2] * c,
+                s[0] * a + s[1] * b + s[2] * c,
+                t[0] * a + t[1] * b + t[2] * c,
+                u[0] * a + u[1] * b + u[2] * c,
+                w[0] * a + w[1] * b + w[2] * c,
+                y[0] * a + y[1] * b + y[2] * c,
+            ]
         return [r[0] * a + r[1] * b + r[2] * c for r in M]
     if n == 2:
         a, b = v

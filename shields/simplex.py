@@ -213,17 +213,8 @@ class Simplex:
     ) -> tuple[Lane, list[Lane], Lane]:
         """``(f(γ'), γ', ok)`` of :meth:`triangle` from ``f``, ``z`` and ``q`` at ``γ``."""
         N = self.N
-        count, a, b = 0, 0, 0
-        for j in range(N - 1, -1, -1):
-            pos = gam[j] > 0.0
-            count = count + pos  # a bool lane counts as 0 / 1
-            b = where(pos & (count == 1), j, b)
-            a = where(pos, j, a)
-        best, c = q[0] - q[0] - 1.0, 0
-        for j in range(N):
-            better = (gam[j] <= 0.0) & (q[j] > best)
-            best = where(better, q[j], best)
-            c = where(better, j, c)
+        count, a, b = _support(gam)
+        _, c = _most_violated(q, [gj <= 0.0 for gj in gam])
         t = (a * N + b) * N + c
         QS = self.face_Q.pick(t)
         r = 1.0 / sqrt_positive(f)
@@ -294,12 +285,7 @@ class Simplex:
         """Where a Newton step left exactly two positive weights, jump to the optimum of
         their edge (solved exactly instead of by further Newton steps)."""
         N = self.N
-        count, a, b = 0, 0, 0
-        for j in range(N - 1, -1, -1):
-            pos = gam[j] > 0.0
-            count = count + pos  # a bool lane counts as 0 / 1
-            b = where(pos & (count == 1), j, b)
-            a = where(pos, j, a)
+        count, a, b = _support(gam)
         two = count == 2
         if not anywhere(two):
             return gam
@@ -319,7 +305,8 @@ class Simplex:
         """
         flat = matvec(self.Q_lower, gam)
         if self.n == 3:  # spelled out for speed
-            return [flat[0:1], flat[1:3], flat[3:6]]
+            f0, f1, f2, f3, f4, f5 = flat
+            return [[f0], [f1, f2], [f3, f4, f5]]
         return [flat[i * (i + 1) // 2 : (i + 1) * (i + 2) // 2] for i in range(self.n)]
 
     def value(self, x: Sequence[Lane], gam: Sequence[Lane]) -> tuple[Lane, list[Lane]]:
@@ -346,11 +333,7 @@ class Simplex:
         hi, lo = _extremes(q, active)
         spread = hi - lo
         # Free the most violated vertex once its violation beats the face's own spread.
-        best, j_in = q[0] - q[0] - 1.0, 0  # q ≥ 0, so -1 is below every candidate
-        for j in range(N):
-            better = negate(active[j]) & (q[j] > best)
-            best = where(better, q[j], best)
-            j_in = where(better, j, j_in)
+        best, j_in = _most_violated(q, [negate(aj) for aj in active])
         add = best - f > spread
         m = [where(active[j] | (add & (j_in == j)), 1.0, 0.0) for j in range(N)]
         # Newton on the face: min -qᵀd + ½ dᵀHd subject to Σ_face d = 0, d = 0 off the face.
@@ -403,6 +386,29 @@ class Simplex:
         for j in range(1, N):
             total = total + new[j]
         return [gj / total for gj in new]
+
+
+def _support(gam: Sequence[Lane]) -> tuple[Lane, Lane, Lane]:
+    """``(count, a, b)``: how many weights are positive, and the lowest and the highest index of
+    one (0 where none is), as int lanes."""
+    count, a, b = 0, 0, 0
+    for j in range(len(gam) - 1, -1, -1):
+        pos = gam[j] > 0.0
+        count = count + pos  # a bool lane counts as 0 / 1
+        b = where(pos & (count == 1), j, b)
+        a = where(pos, j, a)
+    return count, a, b
+
+
+def _most_violated(q: Sequence[Lane], off: Sequence[Lane]) -> tuple[Lane, Lane]:
+    """``(q_c, c)``: the largest ``q_j`` over the vertices marked ``off`` and its first index
+    (``-1`` and 0 where none is marked)."""
+    best, c = q[0] - q[0] - 1.0, 0  # q ≥ 0, so -1 is below every candidate
+    for j in range(len(q)):
+        better = off[j] & (q[j] > best)
+        best = where(better, q[j], best)
+        c = where(better, j, c)
+    return best, c
 
 
 def _extremes(q: Sequence[Lane], mask: Sequence[Lane]) -> tuple[Lane, Lane]:

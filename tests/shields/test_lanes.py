@@ -186,8 +186,9 @@ def test_spelled_out_cases_equal_the_plain_loops(case: tuple[np.ndarray, np.ndar
             lanes.dot(P[::-1], lanes.pairs(v)),
         ]
         assert lanes.matvec(M.tolist(), v) == [lanes.dot(row, v) for row in M.tolist()]
-        tall = [*M.tolist(), M.tolist()[0]]  # n + 1 rows (3 x 2 is spelled out)
-        assert lanes.matvec(tall, v) == [lanes.dot(row, v) for row in tall]
+        # n + 1 and 2 n rows: the 3 x 2 and 6 x 3 cases are spelled out
+        for tall in ([*M.tolist(), M.tolist()[0]], M.tolist() * 2):
+            assert lanes.matvec(tall, v) == [lanes.dot(row, v) for row in tall]
     if n == 3:
         W = M.tolist()
         C, det = lanes.adjugate3(W)
