@@ -13,8 +13,8 @@ round-off. Its faces, smallest first:
 2. the edge from ``j0`` to the most violated vertex ``k``, solved exactly by :mod:`shields.edge`
    (this and stage 3 are skipped by ``method="general"``);
 3. for ``n = 3``, the face of that edge and its most violated vertex, solved through its dual
-   point (the meeting point of three ellipsoid boundaries), or else the opposite edge of that
-   face;
+   point (the meeting point of three ellipsoid boundaries, :mod:`shields.triangle`), or else
+   the opposite edge of that face;
 4. from there, projected Newton steps on the face of the positive weights plus the most
    violated vertex (the Hessian ``H_jk = 2 (Q_j z)ᵀ Q(γ)⁻¹ (Q_k z)``, the constraint
    ``Σ_face d = 0`` by a Lagrange multiplier), a ratio test that drops a weight reaching 0,
@@ -39,7 +39,6 @@ from shields.lanes import (
     Lane,
     Table,
     Tables,
-    adjugate3,
     anywhere,
     argmax,
     argmin,
@@ -56,13 +55,13 @@ from shields.lanes import (
     sqrt_positive,
     where,
 )
+from shields.triangle import face_weights
 
 _GAP_TOL = 1e-13  # relative duality gap η at which the search stops
 _KKT = 1.0 + _GAP_TOL  # q_j ≤ f (1 + η) for every j: the stopping test
 _MAX_ITER = 200  # Newton iterations on the faces (typically fewer than 10 are used)
 _ARMIJO = 60  # step halvings before a step is given up
 TRIANGLE_ROUNDS = 3  # faces of three tried in turn before the Newton steps take over
-_FACE_ITER = 8  # Newton steps towards a dual point (quadratic convergence: about 4 are used)
 
 
 class Simplex:
@@ -194,75 +193,24 @@ class Simplex:
         test. The driver runs :data:`TRIANGLE_ROUNDS` rounds on the rows left open (an
         active-set method whose faces are solved exactly), then :meth:`faces`.
 
-        On such a face ``S`` of ``n`` ellipsoids, ``u = z / √f`` is a point where the ``n``
-        ellipsoid boundaries ``uᵀ Q_j u = 1`` meet, and ``x = Σ_S β_j Q_j u`` with
-        ``β = √f γ``. Newton's method on those quadratic equations, from the edge optimum
-        (which satisfies two of them), converges in a few steps; then ``β`` follows from one
-        linear solve, and ``f(γ')`` is evaluated afresh at the feasible ``γ'``.
+        The face is solved through its dual point by :func:`shields.triangle.face_weights`,
+        started from ``u = z / √f`` at the edge optimum; ``f(γ')`` is then evaluated afresh
+        at the feasible ``γ'``.
 
         :param x: the states, ``n`` lanes.
         :param gam: the edge optimum, ``N`` lanes.
         """
+        N = self.N
         gam = list(gam)
         f, z = self.value(x, gam)
-        f3, g3, ok = self._triangle(x, gam, z, f, matvec(self.Q_packed, pairs(z)))
-        return (f3, *g3, negate(ok))
-
-    def _triangle(
-        self, x: Sequence[Lane], gam: list[Lane], z: list[Lane], f: Lane, q: list[Lane]
-    ) -> tuple[Lane, list[Lane], Lane]:
-        """``(f(γ'), γ', ok)`` of :meth:`triangle` from ``f``, ``z`` and ``q`` at ``γ``."""
-        N = self.N
+        q = matvec(self.Q_packed, pairs(z))
         count, a, b = _support(gam)
         _, c = _most_violated(q, [gj <= 0.0 for gj in gam])
         t = (a * N + b) * N + c
         QS = self.face_Q.pick(t)
         r = 1.0 / sqrt_positive(f)
         u = [zi * r for zi in z]
-        # Quadratic convergence: a step taken from |F| ≤ 1e-8 lands within round-off.
-        done = count != 2
-        Q0, Q1, Q2 = QS
-        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = Q0
-        (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = Q1
-        (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = Q2
-        for _ in range(_FACE_ITER):
-            u0, u1, u2 = u
-            # W_j = Q_j u, the rows of the Jacobian / 2 (matvec spelled out, in its order)
-            W0 = [
-                a00 * u0 + a01 * u1 + a02 * u2,
-                a10 * u0 + a11 * u1 + a12 * u2,
-                a20 * u0 + a21 * u1 + a22 * u2,
-            ]
-            W1 = [
-                b00 * u0 + b01 * u1 + b02 * u2,
-                b10 * u0 + b11 * u1 + b12 * u2,
-                b20 * u0 + b21 * u1 + b22 * u2,
-            ]
-            W2 = [
-                c00 * u0 + c01 * u1 + c02 * u2,
-                c10 * u0 + c11 * u1 + c12 * u2,
-                c20 * u0 + c21 * u1 + c22 * u2,
-            ]
-            W = [W0, W1, W2]
-            if everywhere(done):
-                break
-            F0 = u0 * W0[0] + u1 * W0[1] + u2 * W0[2] - 1.0  # dot(u, W_j) - 1, spelled out
-            F1 = u0 * W1[0] + u1 * W1[1] + u2 * W1[2] - 1.0
-            F2 = u0 * W2[0] + u1 * W2[1] + u2 * W2[2] - 1.0
-            (C0, C1, C2), det = adjugate3(W)  # W⁻¹ = [C_0 C_1 C_2] / det
-            v0 = u0 + -0.5 * (C0[0] * F0 + C1[0] * F1 + C2[0] * F2) / det
-            v1 = u1 + -0.5 * (C0[1] * F0 + C1[1] * F1 + C2[1] * F2) / det
-            v2 = u2 + -0.5 * (C0[2] * F0 + C1[2] * F1 + C2[2] * F2) / det
-            # a row of floats runs this body only while not done: where's calls are skipped
-            if done is False:
-                u = [v0, v1, v2]
-            else:
-                u = [where(done, u0, v0), where(done, u1, v1), where(done, u2, v2)]
-            done = done | ((abs(F0) + abs(F1) + abs(F2)) <= 1e-8)
-        else:
-            W = [matvec(Q0, u), matvec(Q1, u), matvec(Q2, u)]
-        C, det = adjugate3(W)
-        beta = [dot(Cj, x) / det for Cj in C]  # Wᵀ β = x
+        beta = face_weights(QS, u, count != 2, x)
         total = beta[0] + beta[1] + beta[2]
         ok = (count == 2) & (beta[0] > 0.0) & (beta[1] > 0.0) & (beta[2] > 0.0)
         total = positive(total)
@@ -273,13 +221,13 @@ class Simplex:
         qmax, _ = argmax(matvec(self.Q_packed, pairs(z3)))
         ok = ok & (qmax <= f3 * _KKT)
         if everywhere(ok):
-            return f3, g3, ok
+            return (f3, *g3, negate(ok))
         # A weight of the face came out negative: the optimum may lie on the opposite edge.
         _, drop = argmin(beta)
         fe, *ge, open_e = self.edge(x, where(drop == 0, b, a), where(drop == 2, b, c))
         f3 = where(ok, f3, fe)
         g3 = [where(ok, g, h) for g, h in zip(g3, ge, strict=True)]
-        return f3, g3, ok | ((count == 2) & negate(open_e))
+        return (f3, *g3, negate(ok | ((count == 2) & negate(open_e))))
 
     def _exact_edge(self, x: Sequence[Lane], gam: list[Lane]) -> list[Lane]:
         """Where a Newton step left exactly two positive weights, jump to the optimum of
