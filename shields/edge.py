@@ -107,10 +107,9 @@ def _newton(w: Sequence[Lane], par: Sequence[Sequence[Lane]]) -> Lane:
             P1, N1 = P1 + pi * a, N1 + ni * a
             terms.append((li, ci, a, pi, ni))
     # f' rises: f'(0) ≥ 0 puts the optimum at 0, f'(1) ≤ 0 at 1, otherwise it is interior.
-    end = where(N0 >= P0, 0.0, 1.0)
     inside = (N0 < P0) & (N1 > P1)
     if inside is False:  # a row of floats whose optimum is an end
-        return end
+        return where(N0 >= P0, 0.0, 1.0)
     lo, hi = 0.0 * P0, 0.0 * P0 + 1.0
     # start at the secant root of ψ through γ = 0 and 1 (inside, ψ(0) = s0 > 0 > s1 = ψ(1)
     # unless the sums underflow, as for |x| below about 1e-154: then s0 = s1 = 0)
@@ -122,7 +121,7 @@ def _newton(w: Sequence[Lane], par: Sequence[Sequence[Lane]]) -> Lane:
     g = clip01(s0 / (s0 - s1 if ok is True else where(ok, s0 - s1, 1.0)))
     # Below, `x if c is True else where(c, x, y)` and the like skip where's call on a row of
     # floats, which runs the loop only while unsettled (where would pick the same value).
-    settled = negate(inside)
+    settled = False if inside is True else negate(inside)
     for _ in range(_NEWTON_ITER):
         if settled is not False and everywhere(settled):
             break
@@ -156,7 +155,7 @@ def _newton(w: Sequence[Lane], par: Sequence[Sequence[Lane]]) -> Lane:
         done = (newton & (abs(gn - g) <= 1e-9)) | (hi - lo <= _BRACKET)
         g = gn if settled is False else where(settled, g, gn)
         settled = settled | done
-    return g if inside is True else where(inside, g, end)
+    return g if inside is True else where(inside, g, where(N0 >= P0, 0.0, 1.0))
 
 
 def edge_value(
