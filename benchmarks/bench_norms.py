@@ -55,13 +55,18 @@ def elongated_ellipsoids(n: int, N: int, seed: int) -> tuple[np.ndarray, ...]:
     return tuple(out)
 
 
-def _seconds_per_call(fn: Callable[[], object], budget: float) -> float:
-    """Best of 3 timing rounds of at least ``budget / 3`` seconds each."""
+def _seconds_per_call(fn: Callable[[], object], budget: float, rounds: int = 15) -> float:
+    """Best of ``rounds`` timing rounds of at least ``budget / rounds`` seconds each.
+
+    The rounds are short (about 2 ms for a point at batch 1) so that on a shared, loaded
+    machine some of them run without being preempted: the best measures the code, not the
+    load (three rounds of 8 ms each read up to 1.6x the quiet figure on 2 busy cores).
+    """
     fn()
     best = np.inf
-    for _ in range(3):
+    for _ in range(rounds):
         calls, start = 0, time.perf_counter()
-        while (elapsed := time.perf_counter() - start) < budget / 3 or calls == 0:
+        while (elapsed := time.perf_counter() - start) < budget / rounds or calls == 0:
             fn()
             calls += 1
         best = min(best, elapsed / calls)
