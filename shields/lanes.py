@@ -2,11 +2,12 @@
 
 A *lane* holds one scalar quantity for every row of a batch: a Python ``float`` for a single
 row, or a float64 array of shape ``(m,)`` for ``m`` rows. Vectors and matrices are (nested)
-lists of lanes. The norm algorithms (:mod:`shields.edge`, :mod:`shields.simplex`) are written
-once with ``+ - * /``, comparisons, ``&``, ``|`` and the few helpers below, so the same
-function evaluates one row in plain floats (where numpy's per-call overhead of about a
-microsecond would dominate) and a batch in numpy. IEEE arithmetic is correctly rounded in
-both, and every reduction here is a left-to-right sum, so the two agree bit for bit.
+lists of lanes. The norm algorithms (:mod:`shields.edge`, :mod:`shields.triangle`,
+:mod:`shields.simplex`) are written once with ``+ - * /``, comparisons, ``&``, ``|`` and the
+few helpers below, so the same function evaluates one row in plain floats (where numpy's
+per-call overhead of about a microsecond would dominate) and a batch in numpy. IEEE
+arithmetic is correctly rounded in both, and every reduction here is a left-to-right sum, so
+the two agree bit for bit.
 
 Rules that keep floats and arrays alike: never use ``~`` (it is ``-2`` on a ``bool``), use
 :func:`where` instead of ``if`` on a lane, and divide only by lanes that cannot be 0 (Python

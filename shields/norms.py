@@ -12,7 +12,8 @@ no solver:
   :mod:`shields.simplex`);
 * two: the exact edge solution of :mod:`shields.edge` (closed form in the plane, bracketed
   Newton otherwise);
-* three or more: the active-set search of :mod:`shields.simplex`, stopped by its duality-gap
+* three or more: the active-set search of :mod:`shields.simplex` (with the dual point of
+  :mod:`shields.triangle` for a face of three in ``R^3``), stopped by its duality-gap
   certificate, so every value returned is ``f(γ)`` at a feasible ``γ`` (never below the norm
   beyond round-off).
 
