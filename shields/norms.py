@@ -195,29 +195,24 @@ class CompositeNorm:
             return edge_value(w, self._edge, g)[0], [g, 1.0 - g]
         S = self._simplex
         f, *gam, open_, j0, k = S.vertex(x)
-        # A row of floats runs each stage on itself (what _refine would do, without its merge)
-        # and returns as soon as one settles it.
-        if open_ is False:
-            return f, gam
+        # A row of floats runs each stage on itself (_refine would have nothing to merge) and
+        # returns as soon as one settles it.
         row = open_ is True
-        if S.edges:
+        if S.edges and open_ is not False:
             if row:
                 f, *gam, open_ = S.edge(x, j0, k)
-                if open_ is False:
-                    return f, gam
             else:
                 f, *gam, open_ = _refine(S.edge, open_, x, (f, *gam, open_), j0, k)
-        for _ in range(TRIANGLE_ROUNDS if S.triangles else 0):
+        for _ in range(TRIANGLE_ROUNDS if S.triangles and open_ is not False else 0):
             if row:
                 f, *gam, open_ = S.triangle(x, *gam)
-                if open_ is False:
-                    return f, gam
             else:
                 f, *gam, open_ = _refine(S.triangle, open_, x, (f, *gam, open_), *gam)
-        if row:
-            f, *gam = S.faces(x, *gam)
+            if open_ is False:
+                break
+        if open_ is False:
             return f, gam
-        f, *gam = _refine(S.faces, open_, x, (f, *gam), *gam)
+        f, *gam = S.faces(x, *gam) if row else _refine(S.faces, open_, x, (f, *gam), *gam)
         return f, gam
 
     def _squared(self, x: list[Any]) -> Any:
