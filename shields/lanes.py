@@ -38,14 +38,6 @@ def where(cond: Lane, a: Lane, b: Lane) -> Lane:
     return np.where(cond, a, b)
 
 
-def sqrt(a: Lane) -> Lane:
-    """Square root of a non-negative lane.
-
-    :param a: the lane.
-    """
-    return math.sqrt(a) if a.__class__ is float else np.sqrt(a)
-
-
 def positive(a: Lane) -> Lane:
     """``a`` where it is positive, else the smallest normal float (a safe divisor).
 
@@ -293,30 +285,6 @@ def backward(L: Sequence[Sequence[Lane]], y: Sequence[Lane]) -> list[Lane]:
             s = s - L[k][i] * z[k]
         z[i] = s / L[i][i]
     return z
-
-
-def adjugate3(W: Sequence[Sequence[Lane]]) -> tuple[list[list[Lane]], Lane]:
-    """``(C, det)`` for a 3 x 3 matrix with rows ``W_j``: ``C_j`` are the cross products of the
-    other two rows (the columns of ``det · W⁻¹``), ``det`` guarded away from 0.
-
-    :param W: the three rows, each three lanes.
-    """
-    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = W
-    # the three cross3 products spelled out for speed
-    C0 = [b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0]
-    C1 = [c1 * a2 - c2 * a1, c2 * a0 - c0 * a2, c0 * a1 - c1 * a0]
-    C = [C0, C1, [a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0]]
-    det = a0 * C0[0] + a1 * C0[1] + a2 * C0[2]
-    return C, where(abs(det) > TINY, det, TINY)
-
-
-def cross3(a: Sequence[Lane], b: Sequence[Lane]) -> list[Lane]:
-    """The cross product ``a × b`` of two 3-vectors of lanes.
-
-    :param a: the first vector.
-    :param b: the second vector.
-    """
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 
 
 def argmax(a: Sequence[Lane]) -> tuple[Lane, Lane]:

@@ -8,8 +8,9 @@ one 3 x 3 linear solve, and ``γ = β / Σ β`` (feasible where every ``β_j > 0
 
 :func:`face_weights` finds ``u`` by Newton's method on the three quadratic equations
 ``F_j(u) = uᵀ Q_j u - 1 = 0`` (Jacobian ``2 W`` with rows ``W_j = Q_j u``), started from the
-optimum of an edge of the face, which satisfies two of them; it converges quadratically, in
-about four steps. The active-set search of :mod:`shields.simplex` picks the face, evaluates
+optimum of an edge of the face, which satisfies two of them. It converges quadratically, in
+about four steps. Each step and the final solve for ``β`` use the adjugate of ``W``
+(:func:`adjugate3`). The active-set search of :mod:`shields.simplex` picks the face, evaluates
 ``f(γ)`` afresh at the ``γ`` found and checks it. Everything is lane arithmetic
 (:mod:`shields.lanes`), written out for ``n = 3``.
 """
@@ -18,7 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from shields.lanes import Lane, adjugate3, dot, everywhere, matvec, where
+from shields.lanes import TINY, Lane, dot, everywhere, matvec, where
 
 _FACE_ITER = 8  # Newton steps towards a dual point (quadratic convergence: about 4 are used)
 
@@ -77,3 +78,18 @@ def face_weights(
         W = [matvec(Q0, u), matvec(Q1, u), matvec(Q2, u)]
     C, det = adjugate3(W)
     return [dot(Cj, x) / det for Cj in C]  # Wᵀ β = x
+
+
+def adjugate3(W: Sequence[Sequence[Lane]]) -> tuple[list[list[Lane]], Lane]:
+    """``(C, det)`` for a 3 x 3 matrix with rows ``W_j``: ``C_j`` are the cross products of the
+    other two rows (the columns of ``det · W⁻¹``), ``det`` guarded away from 0.
+
+    :param W: the three rows, each three lanes.
+    """
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = W
+    # the three cross products, spelled out
+    C0 = [b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0]
+    C1 = [c1 * a2 - c2 * a1, c2 * a0 - c0 * a2, c0 * a1 - c1 * a0]
+    C = [C0, C1, [a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0]]
+    det = a0 * C0[0] + a1 * C0[1] + a2 * C0[2]
+    return C, where(abs(det) > TINY, det, TINY)

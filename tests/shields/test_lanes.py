@@ -61,7 +61,7 @@ def test_floats_and_columns_agree_bit_for_bit(case: tuple[np.ndarray, np.ndarray
         return [
             *z,
             q,
-            lanes.sqrt(lanes.positive(q)),
+            lanes.sqrt_positive(q),
             lanes.clip01(z[0]),
             lanes.where(q > 1, q, 0.5),
         ]
@@ -100,13 +100,11 @@ def test_helpers_on_floats_and_arrays() -> None:
     assert lanes.anywhere(a > 1.5) and not lanes.anywhere(a > 5.0) and lanes.anywhere(True)
     assert lanes.everywhere(a > -2.0) and not lanes.everywhere(a > 0.0)
     assert not lanes.everywhere(False)
-    assert isinstance(lanes.sqrt(4.0), float) and lanes.sqrt(4.0) == 2.0
     assert lanes.narrow(True, False, 0.5, 0.0, 1.0) == (0.5, 1.0)
     assert lanes.narrow(False, True, 0.5, 0.0, 1.0) == (0.0, 0.5)
     lo, hi = lanes.narrow(a > 0.0, a < 0.0, a, np.zeros(4), np.ones(4))
     np.testing.assert_array_equal(lo, [0.0, 0.0, 0.5, 2.0])
     np.testing.assert_array_equal(hi, [-1.0, 1.0, 1.0, 1.0])
-    np.testing.assert_array_equal(lanes.sqrt(np.array([4.0, 9.0])), [2.0, 3.0])
 
 
 def test_table_picks_by_int_and_by_array() -> None:
@@ -116,17 +114,6 @@ def test_table_picks_by_int_and_by_array() -> None:
     picked = table.pick(np.array([3, 0, 3]))
     for r, j in enumerate([3, 0, 3]):
         assert [[float(v[r]) for v in row] for row in picked] == arr[j].tolist()
-
-
-@PROPS
-@given(W=arrays(np.float64, (3, 3), elements=st.floats(-10.0, 10.0)))
-def test_adjugate_gives_the_inverse(W: np.ndarray) -> None:
-    det = np.linalg.det(W)
-    C, d = lanes.adjugate3(W.tolist())
-    if abs(det) > 1e-6 * max(1.0, np.abs(W).max()) ** 3:
-        assert d == pytest.approx(det, rel=1e-9)
-        np.testing.assert_allclose(np.array(C).T / d, np.linalg.inv(W), rtol=1e-6, atol=1e-9)
-    assert d != 0.0  # guarded, so that dividing by it never raises
 
 
 @PROPS
@@ -173,7 +160,6 @@ def _textbook(A: np.ndarray, b: np.ndarray) -> tuple[list, list, list]:
 @given(case=spd_and_vectors())
 def test_spelled_out_cases_equal_the_plain_loops(case: tuple[np.ndarray, np.ndarray]) -> None:
     M, B = case
-    n = M.shape[0]
     ref_L, ref_y, ref_z = _textbook(M, B[0])
     L = lanes.cholesky(_lower(M))
     assert L == ref_L
@@ -189,11 +175,6 @@ def test_spelled_out_cases_equal_the_plain_loops(case: tuple[np.ndarray, np.ndar
         # n + 1 and 2 n rows: the 3 x 2 and 6 x 3 cases are spelled out
         for tall in ([*M.tolist(), M.tolist()[0]], M.tolist() * 2):
             assert lanes.matvec(tall, v) == [lanes.dot(row, v) for row in tall]
-    if n == 3:
-        W = M.tolist()
-        C, det = lanes.adjugate3(W)
-        assert C == [lanes.cross3(W[1], W[2]), lanes.cross3(W[2], W[0]), lanes.cross3(W[0], W[1])]
-        assert det == lanes.dot(W[0], C[0])
     assert lanes.sqrt_positive(-1.0) == np.sqrt(lanes.TINY)
     assert lanes.sqrt_positive(4.0) == 2.0
     tiny = (lanes.TINY, 1.0 / np.sqrt(lanes.TINY))

@@ -1,18 +1,21 @@
 """Tests of shields.triangle: the weights of a face of three ellipsoids from its dual point.
 
 References: a constructed dual point (three ellipsoids scaled so that their boundaries meet at
-a chosen ``u``, and ``x = Σ β_j Q_j u`` for chosen ``β > 0``), and the function applied to
-numpy columns against the same function applied to every row in Python floats (bit for bit).
+a chosen ``u``, and ``x = Σ β_j Q_j u`` for chosen ``β > 0``), the function applied to numpy
+columns against the same function applied to every row in Python floats (bit for bit), and
+``numpy.linalg`` for the adjugate.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
-from shields.lanes import columns
-from shields.triangle import face_weights
+from shields.lanes import TINY, columns, dot
+from shields.triangle import adjugate3, face_weights
 
 PROPS = settings(max_examples=40, deadline=None)
 
@@ -63,3 +66,22 @@ def test_floats_and_columns_agree_bit_for_bit(seed: int) -> None:
     for i in range(7):
         row = face_weights(QS, starts[i].tolist(), bool(done[i]), X[i].tolist())
         assert row == [float(c[i]) for c in cols]
+
+
+@PROPS
+@given(W=arrays(np.float64, (3, 3), elements=st.floats(-10.0, 10.0)))
+def test_adjugate_gives_the_inverse(W: np.ndarray) -> None:
+    det = np.linalg.det(W)
+    C, d = adjugate3(W.tolist())
+    if abs(det) > 1e-6 * max(1.0, np.abs(W).max()) ** 3:
+        assert d == pytest.approx(det, rel=1e-9)
+        np.testing.assert_allclose(np.array(C).T / d, np.linalg.inv(W), rtol=1e-6, atol=1e-9)
+    assert d != 0.0  # guarded, so that dividing by it never raises
+    # bit for bit the cross products of the other two rows, and det their dot with the first
+    R = W.tolist()
+    assert C == [_cross(R[1], R[2]), _cross(R[2], R[0]), _cross(R[0], R[1])]
+    assert d == dot(R[0], C[0]) or d == TINY
+
+
+def _cross(a: list, b: list) -> list:
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
