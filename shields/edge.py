@@ -88,7 +88,7 @@ def _newton(w: Sequence[Lane], par: Sequence[Sequence[Lane]]) -> Lane:
     # The masks k_i and k_i - 1 pick the side of each term: P = Σ k_i t_i, N = Σ (k_i - 1) t_i.
     lam, c, k, km1, lam2 = par
     three = len(w) == 3
-    if three:  # spelled out for speed (a third of the time): the loops below, in their order
+    if three:  # spelled out for speed (a fifth of the time): the loops below, in their order
         (w0, w1, w2), (l0, l1, l2), (c0, c1, c2) = w, lam, c
         (p0, p1, p2), (n0, n1, n2), (q0, q1, q2) = k, km1, lam2
         a0, a1, a2 = w0 * w0 * c0, w1 * w1 * c1, w2 * w2 * c2
