@@ -2,11 +2,12 @@
 
 A *lane* holds one scalar quantity for every row of a batch: a Python ``float`` for a single
 row, or a float64 array of shape ``(m,)`` for ``m`` rows. Vectors and matrices are (nested)
-lists of lanes. The norm algorithms (:mod:`shields.edge`, :mod:`shields.simplex`) are written
-once with ``+ - * /``, comparisons, ``&``, ``|`` and the few helpers below, so the same
-function evaluates one row in plain floats (where numpy's per-call overhead of about a
-microsecond would dominate) and a batch in numpy. IEEE arithmetic is correctly rounded in
-both, and every reduction here is a left-to-right sum, so the two agree bit for bit.
+lists of lanes. The norm algorithms (:mod:`shields.edge`, :mod:`shields.triangle`,
+:mod:`shields.simplex`) are written once with ``+ - * /``, comparisons, ``&``, ``|`` and the
+few helpers below, so the same function evaluates one row in plain floats (where numpy's
+per-call overhead of about a microsecond would dominate) and a batch in numpy. IEEE
+arithmetic is correctly rounded in both, and every reduction here is a left-to-right sum, so
+the two agree bit for bit.
 
 Rules that keep floats and arrays alike: never use ``~`` (it is ``-2`` on a ``bool``), use
 :func:`where` instead of ``if`` on a lane, and divide only by lanes that cannot be 0 (Python
@@ -37,14 +38,6 @@ def where(cond: Lane, a: Lane, b: Lane) -> Lane:
     return np.where(cond, a, b)
 
 
-def sqrt(a: Lane) -> Lane:
-    """Square root of a non-negative lane.
-
-    :param a: the lane.
-    """
-    return math.sqrt(a) if a.__class__ is float else np.sqrt(a)
-
-
 def positive(a: Lane) -> Lane:
     """``a`` where it is positive, else the smallest normal float (a safe divisor).
 
@@ -65,16 +58,35 @@ def sqrt_positive(a: Lane) -> Lane:
     return np.sqrt(np.where(a > TINY, a, TINY))
 
 
-def positive_rsqrt(a: Lane) -> tuple[Lane, Lane]:
-    """``(p, 1 / sqrt(p))`` for ``p = positive(a)``, in one call.
+def positive_rsqrt(a: Lane, b: Lane) -> tuple[Lane, Lane, Lane, Lane]:
+    """``(p, 1 / sqrt(p), q, 1 / sqrt(q))`` for ``p = positive(a)`` and ``q = positive(b)``, in
+    one call (the two sides of a Newton step).
 
-    :param a: the lane.
+    :param a: the first lane.
+    :param b: the second lane, of the same kind.
     """
     if a.__class__ is float:
         p = a if a > TINY else TINY
-        return p, 1.0 / math.sqrt(p)
+        q = b if b > TINY else TINY
+        return p, 1.0 / math.sqrt(p), q, 1.0 / math.sqrt(q)
     p = np.where(a > TINY, a, TINY)
-    return p, 1.0 / np.sqrt(p)
+    q = np.where(b > TINY, b, TINY)
+    return p, 1.0 / np.sqrt(p), q, 1.0 / np.sqrt(q)
+
+
+def narrow(up: Lane, down: Lane, g: Lane, lo: Lane, hi: Lane) -> tuple[Lane, Lane]:
+    """The bracket ``[lo, hi]`` of a root moved to ``g``: ``lo = g`` where ``up``, ``hi = g``
+    where ``down`` (two :func:`where` in one call).
+
+    :param up: where the root lies above ``g`` (a bool lane).
+    :param down: where it lies below ``g``.
+    :param g: the new end.
+    :param lo: the lower end.
+    :param hi: the upper end.
+    """
+    if up.__class__ is bool:
+        return (g if up else lo), (g if down else hi)
+    return np.where(up, g, lo), np.where(down, g, hi)
 
 
 def clip01(a: Lane) -> Lane:
@@ -174,12 +186,25 @@ def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
                 s[0] * a + s[1] * b + s[2] * c,
                 t[0] * a + t[1] * b + t[2] * c,
             ]
+        if len(M) == 6:  # the packed lower triangle of Q(γ) for three ellipsoids in R^3
+            r, s, t, u, w, y = M
+            return [
+                r[0] * a + r[1] * b + r[2] * c,
+                s[0] * a + s[1] * b + s[2] * c,
+                t[0] * a + t[1] * b + t[2] * c,
+                u[0] * a + u[1] * b + u[2] * c,
+                w[0] * a + w[1] * b + w[2] * c,
+                y[0] * a + y[1] * b + y[2] * c,
+            ]
         return [r[0] * a + r[1] * b + r[2] * c for r in M]
     if n == 2:
         a, b = v
         if len(M) == 2:
             r, s = M
             return [r[0] * a + r[1] * b, s[0] * a + s[1] * b]
+        if len(M) == 3:
+            r, s, t = M
+            return [r[0] * a + r[1] * b, s[0] * a + s[1] * b, t[0] * a + t[1] * b]
         return [r[0] * a + r[1] * b for r in M]
     if n == 6:  # a packed symmetric 3 x 3 form, summed as dot does
         a, b, c, d, e, f = v
@@ -262,30 +287,6 @@ def backward(L: Sequence[Sequence[Lane]], y: Sequence[Lane]) -> list[Lane]:
     return z
 
 
-def adjugate3(W: Sequence[Sequence[Lane]]) -> tuple[list[list[Lane]], Lane]:
-    """``(C, det)`` for a 3 x 3 matrix with rows ``W_j``: ``C_j`` are the cross products of the
-    other two rows (the columns of ``det · W⁻¹``), ``det`` guarded away from 0.
-
-    :param W: the three rows, each three lanes.
-    """
-    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = W
-    # the three cross3 products spelled out for speed
-    C0 = [b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0]
-    C1 = [c1 * a2 - c2 * a1, c2 * a0 - c0 * a2, c0 * a1 - c1 * a0]
-    C = [C0, C1, [a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0]]
-    det = a0 * C0[0] + a1 * C0[1] + a2 * C0[2]
-    return C, where(abs(det) > TINY, det, TINY)
-
-
-def cross3(a: Sequence[Lane], b: Sequence[Lane]) -> list[Lane]:
-    """The cross product ``a × b`` of two 3-vectors of lanes.
-
-    :param a: the first vector.
-    :param b: the second vector.
-    """
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-
-
 def argmax(a: Sequence[Lane]) -> tuple[Lane, Lane]:
     """``(max, first index of the max)`` of a list of lanes.
 
@@ -293,6 +294,11 @@ def argmax(a: Sequence[Lane]) -> tuple[Lane, Lane]:
     """
     best, idx = a[0], 0
     if best.__class__ is float:  # one row: the same comparisons, without where's calls
+        if len(a) == 3:  # spelled out for speed
+            _, b, c = a
+            if b > best:
+                best, idx = b, 1
+            return (c, 2) if c > best else (best, idx)
         for j in range(1, len(a)):
             if a[j] > best:
                 best, idx = a[j], j
@@ -311,6 +317,11 @@ def argmin(a: Sequence[Lane]) -> tuple[Lane, Lane]:
     """
     best, idx = a[0], 0
     if best.__class__ is float:  # one row: the same comparisons, without where's calls
+        if len(a) == 3:  # spelled out for speed
+            _, b, c = a
+            if b < best:
+                best, idx = b, 1
+            return (c, 2) if c < best else (best, idx)
         for j in range(1, len(a)):
             if a[j] < best:
                 best, idx = a[j], j

@@ -12,7 +12,8 @@ no solver:
   :mod:`shields.simplex`);
 * two: the exact edge solution of :mod:`shields.edge` (closed form in the plane, bracketed
   Newton otherwise);
-* three or more: the active-set search of :mod:`shields.simplex`, stopped by its duality-gap
+* three or more: the active-set search of :mod:`shields.simplex` (with the dual point of
+  :mod:`shields.triangle` for a face of three in ``R^3``), stopped by its duality-gap
   certificate, so every value returned is ``f(γ)`` at a feasible ``γ`` (never below the norm
   beyond round-off).
 
@@ -194,18 +195,24 @@ class CompositeNorm:
             return edge_value(w, self._edge, g)[0], [g, 1.0 - g]
         S = self._simplex
         f, *gam, open_, j0, k = S.vertex(x)
-        # A row of floats settled by a stage returns at once (what _refine would give).
+        # A row of floats runs each stage on itself (_refine would have nothing to merge) and
+        # returns as soon as one settles it.
+        row = open_ is True
+        if S.edges and open_ is not False:
+            if row:
+                f, *gam, open_ = S.edge(x, j0, k)
+            else:
+                f, *gam, open_ = _refine(S.edge, open_, x, (f, *gam, open_), j0, k)
+        for _ in range(TRIANGLE_ROUNDS if S.triangles and open_ is not False else 0):
+            if row:
+                f, *gam, open_ = S.triangle(x, *gam)
+            else:
+                f, *gam, open_ = _refine(S.triangle, open_, x, (f, *gam, open_), *gam)
+            if open_ is False:
+                break
         if open_ is False:
             return f, gam
-        if S.edges:
-            f, *gam, open_ = _refine(S.edge, open_, x, (f, *gam, open_), j0, k)
-            if open_ is False:
-                return f, gam
-        for _ in range(TRIANGLE_ROUNDS if S.triangles else 0):
-            f, *gam, open_ = _refine(S.triangle, open_, x, (f, *gam, open_), *gam)
-            if open_ is False:
-                return f, gam
-        f, *gam = _refine(S.faces, open_, x, (f, *gam), *gam)
+        f, *gam = S.faces(x, *gam) if row else _refine(S.faces, open_, x, (f, *gam), *gam)
         return f, gam
 
     def _squared(self, x: list[Any]) -> Any:

@@ -69,6 +69,17 @@ def test_newton_finds_the_edge_minimum(data: st.DataObject, n: int) -> None:
 
 @PROPS
 @given(data=st.data())
+def test_spelled_out_newton_equals_the_loop(data: st.DataObject) -> None:
+    """n = 3 runs Newton's sums spelled out; an inert fourth coordinate (w = 0, λ = 1, which
+    adds exact zeros) sends the same edge through the plain loop, bit for bit."""
+    lam, w = data.draw(eigenvalues(3)), data.draw(states(3)).tolist()
+    three = edge_parameters(lam, closed=False).tolist()
+    four = edge_parameters(np.append(lam, 1.0), closed=False).tolist()
+    assert edge_weight(w, three, closed=False) == edge_weight([*w, 0.0], four, closed=False)
+
+
+@PROPS
+@given(data=st.data())
 def test_closed_form_equals_newton_in_the_plane(data: st.DataObject) -> None:
     l1 = data.draw(st.floats(1e-2, 1.0, exclude_max=True))
     l2 = data.draw(st.floats(1.0, 1e2, exclude_min=True))
@@ -108,3 +119,13 @@ def test_endpoints_and_degenerate_states() -> None:
     assert f == 0.0
     closed = edge_parameters(np.array([0.5, 2.0]), closed=True).tolist()
     assert edge_weight([0.0, 0.0], closed, closed=True) == 0.0
+
+
+def test_underflowing_states_still_give_a_weight() -> None:
+    # Below |w| of about 1e-154 the sums of the secant start underflow to 0 on both sides; a
+    # row of floats divided by zero there, and a column started from NaN.
+    par = edge_parameters(np.array([0.25, 0.5, 4.0]), closed=False).tolist()
+    w = [1e-156, 3e-157, 2e-156]
+    g = edge_weight(w, par, closed=False)
+    assert 0.0 <= g <= 1.0
+    assert edge_weight(columns(np.array([w, w])), par, closed=False).tolist() == [g, g]

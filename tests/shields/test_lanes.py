@@ -61,7 +61,7 @@ def test_floats_and_columns_agree_bit_for_bit(case: tuple[np.ndarray, np.ndarray
         return [
             *z,
             q,
-            lanes.sqrt(lanes.positive(q)),
+            lanes.sqrt_positive(q),
             lanes.clip01(z[0]),
             lanes.where(q > 1, q, 0.5),
         ]
@@ -80,7 +80,9 @@ def test_packed_pairs_give_the_quadratic_form(case: tuple[np.ndarray, np.ndarray
     coef = lanes.packed(M).tolist()
     for v in B:
         q = lanes.dot(coef, lanes.pairs(v.tolist()))
-        assert q == pytest.approx(v @ M @ v, rel=1e-12, abs=1e-12 * np.abs(M).max() * v @ v)
+        # (+ TINY: a form that underflows to a subnormal float keeps fewer than 52 bits)
+        tol = 1e-12 * np.abs(M).max() * v @ v + lanes.TINY
+        assert q == pytest.approx(v @ M @ v, rel=1e-12, abs=tol)
         assert lanes.matvec(M.tolist(), v.tolist()) == pytest.approx(M @ v, rel=1e-12, abs=1e-12)
 
 
@@ -98,8 +100,11 @@ def test_helpers_on_floats_and_arrays() -> None:
     assert lanes.anywhere(a > 1.5) and not lanes.anywhere(a > 5.0) and lanes.anywhere(True)
     assert lanes.everywhere(a > -2.0) and not lanes.everywhere(a > 0.0)
     assert not lanes.everywhere(False)
-    assert isinstance(lanes.sqrt(4.0), float) and lanes.sqrt(4.0) == 2.0
-    np.testing.assert_array_equal(lanes.sqrt(np.array([4.0, 9.0])), [2.0, 3.0])
+    assert lanes.narrow(True, False, 0.5, 0.0, 1.0) == (0.5, 1.0)
+    assert lanes.narrow(False, True, 0.5, 0.0, 1.0) == (0.0, 0.5)
+    lo, hi = lanes.narrow(a > 0.0, a < 0.0, a, np.zeros(4), np.ones(4))
+    np.testing.assert_array_equal(lo, [0.0, 0.0, 0.5, 2.0])
+    np.testing.assert_array_equal(hi, [-1.0, 1.0, 1.0, 1.0])
 
 
 def test_table_picks_by_int_and_by_array() -> None:
@@ -112,21 +117,13 @@ def test_table_picks_by_int_and_by_array() -> None:
 
 
 @PROPS
-@given(W=arrays(np.float64, (3, 3), elements=st.floats(-10.0, 10.0)))
-def test_adjugate_gives_the_inverse(W: np.ndarray) -> None:
-    det = np.linalg.det(W)
-    C, d = lanes.adjugate3(W.tolist())
-    if abs(det) > 1e-6 * max(1.0, np.abs(W).max()) ** 3:
-        assert d == pytest.approx(det, rel=1e-9)
-        np.testing.assert_allclose(np.array(C).T / d, np.linalg.inv(W), rtol=1e-6, atol=1e-9)
-    assert d != 0.0  # guarded, so that dividing by it never raises
-
-
-@PROPS
 @given(a=arrays(np.float64, (5,), elements=st.floats(-3.0, 3.0)))
 def test_argmax_and_argmin_take_the_first_extreme(a: np.ndarray) -> None:
     assert lanes.argmax(a.tolist()) == (a.max(), int(np.argmax(a)))
     assert lanes.argmin(a.tolist()) == (a.min(), int(np.argmin(a)))
+    for three in (a[:3], a[[0, 0, 1]], a[[1, 0, 0]], a[[0, 1, 0]]):  # spelled out, with ties
+        assert lanes.argmax(three.tolist()) == (three.max(), int(np.argmax(three)))
+        assert lanes.argmin(three.tolist()) == (three.min(), int(np.argmin(three)))
     cols = [np.array([v, -v]) for v in a.tolist()]
     best, idx = lanes.argmax(cols)
     np.testing.assert_array_equal(best, [a.max(), (-a).max()])
@@ -163,7 +160,6 @@ def _textbook(A: np.ndarray, b: np.ndarray) -> tuple[list, list, list]:
 @given(case=spd_and_vectors())
 def test_spelled_out_cases_equal_the_plain_loops(case: tuple[np.ndarray, np.ndarray]) -> None:
     M, B = case
-    n = M.shape[0]
     ref_L, ref_y, ref_z = _textbook(M, B[0])
     L = lanes.cholesky(_lower(M))
     assert L == ref_L
@@ -176,18 +172,19 @@ def test_spelled_out_cases_equal_the_plain_loops(case: tuple[np.ndarray, np.ndar
             lanes.dot(P[::-1], lanes.pairs(v)),
         ]
         assert lanes.matvec(M.tolist(), v) == [lanes.dot(row, v) for row in M.tolist()]
-    if n == 3:
-        W = M.tolist()
-        C, det = lanes.adjugate3(W)
-        assert C == [lanes.cross3(W[1], W[2]), lanes.cross3(W[2], W[0]), lanes.cross3(W[0], W[1])]
-        assert det == lanes.dot(W[0], C[0])
+        # n + 1 and 2 n rows: the 3 x 2 and 6 x 3 cases are spelled out
+        for tall in ([*M.tolist(), M.tolist()[0]], M.tolist() * 2):
+            assert lanes.matvec(tall, v) == [lanes.dot(row, v) for row in tall]
     assert lanes.sqrt_positive(-1.0) == np.sqrt(lanes.TINY)
     assert lanes.sqrt_positive(4.0) == 2.0
-    assert lanes.positive_rsqrt(-1.0) == (lanes.TINY, 1.0 / np.sqrt(lanes.TINY))
-    assert lanes.positive_rsqrt(4.0) == (4.0, 0.5)
-    p, r = lanes.positive_rsqrt(np.array([-1.0, 4.0]))
+    tiny = (lanes.TINY, 1.0 / np.sqrt(lanes.TINY))
+    assert lanes.positive_rsqrt(-1.0, 4.0) == (*tiny, 4.0, 0.5)
+    assert lanes.positive_rsqrt(4.0, 0.0) == (4.0, 0.5, *tiny)
+    p, r, q, s = lanes.positive_rsqrt(np.array([-1.0, 4.0]), np.array([4.0, 0.0]))
     np.testing.assert_array_equal(p, [lanes.TINY, 4.0])
     np.testing.assert_array_equal(r, [1.0 / np.sqrt(lanes.TINY), 0.5])
+    np.testing.assert_array_equal(q, [4.0, lanes.TINY])
+    np.testing.assert_array_equal(s, [0.5, 1.0 / np.sqrt(lanes.TINY)])
     np.testing.assert_array_equal(
         lanes.sqrt_positive(np.array([-1.0, 4.0])), [np.sqrt(lanes.TINY), 2.0]
     )
