@@ -305,7 +305,6 @@ class SingleShieldCore:
         self._prune = self._xhat_shape[0] >= _PRUNE_VERTICES
         self._decays, self._holds = est._decays.tolist(), est._holds.tolist()
         self._slab = est.slab
-        self._slab_norms = np.zeros(0 if est.slab is None else est.slab.n_points)
         self._eps0 = self.model.eps0_bound
         self.steps = 0
         self.y = 0.0
@@ -389,9 +388,7 @@ class SingleShieldCore:
         worst = None
         if self._slab is not None:
             radius = initial + hold + 1.0
-            worst = largest_on_slab(
-                xhat, self.y, radius, self._slab, self.certificate.composite, self._slab_norms
-            )
+            worst = largest_on_slab(xhat, self.y, radius, self._slab, self.certificate.composite)
         if worst is None:
             worst = self._vertex_max(xhat)
         return worst + initial + hold

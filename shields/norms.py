@@ -325,6 +325,13 @@ class CompositeNorm:
                 best = max(best, self._squared(rows[i]))
         return math.sqrt(best)
 
+    def row(self, x: list[float]) -> float:
+        """Hot path: the norm of one finite state given as a list of Python floats (no check).
+
+        :param x: the state's ``n`` coordinates.
+        """
+        return math.sqrt(self._squared(x))
+
     def into(self, X: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Hot path: norms of the rows of ``X (m, n)`` (float64) written into ``out (m,)``.
 

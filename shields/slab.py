@@ -106,8 +106,12 @@ class SlabModel:
 
     @property
     def edges(self) -> list[tuple[int, int]]:
-        """The edges as ``(i, j)`` tuples of ints."""
-        return list(zip(self.pairs[0].tolist(), self.pairs[1].tolist(), strict=True))
+        """The edges as ``(i, j)`` tuples of ints (built once)."""
+        edges = self.__dict__.get("_edges")
+        if edges is None:
+            edges = list(zip(self.pairs[0].tolist(), self.pairs[1].tolist(), strict=True))
+            object.__setattr__(self, "_edges", edges)
+        return edges
 
     @classmethod
     def build(cls, cert: Certificate, output_error: float) -> SlabModel:
@@ -160,23 +164,29 @@ def edge_ends(
 
 
 def largest_on_slab(
-    xhat: np.ndarray, y: float, radius: float, slab: SlabModel, norm: Any, out: np.ndarray
+    xhat: np.ndarray, y: float, radius: float, slab: SlabModel, norm: Any
 ) -> float | None:
     """The largest norm over the slice for one env (:func:`edge_ends`, then the norms of the
-    ends); None when the slab misses the hull, where (35) applies as it is.
+    ends); None when the slab misses the hull (where (35) applies as it is) or holds all of
+    it (where (35) is the same number, and cheaper).
 
     :param xhat: the vertex estimates ``(n_v, n)``.
     :param y: the measured output.
     :param radius: ``r_k``, the bound on the estimate's error.
     :param slab: the precomputed slab model.
     :param norm: the composite norm (:class:`shields.norms.CompositeNorm`).
-    :param out: a buffer of :attr:`SlabModel.n_points` floats for the norms.
     """
     s = (xhat @ slab.c0).tolist()
     w = slab.rho * radius + slab.width_offset
-    starts, stops, first, second = edge_ends(s, y - w, y + w, slab.edges)
+    lo, hi = y - w, y + w
+    if lo <= min(s) and max(s) <= hi:  # the slab holds the whole hull: (35) is the answer
+        return None
+    X = xhat.tolist()
+    starts, stops, first, second = edge_ends(s, lo, hi, slab.edges)
     if not first:
         return None
-    xi = xhat[first + first]
-    points = xi + np.array(starts + stops)[:, None] * (xhat[second + second] - xi)
-    return max(norm.into(points, out[: len(points)]).tolist())
+    # Python floats: a few rows cost less this way than through numpy's per-call overhead.
+    return max(
+        norm.row([a + t * (b - a) for a, b in zip(X[i], X[j], strict=False)])
+        for i, j, t in zip(first + first, second + second, starts + stops, strict=False)
+    )
