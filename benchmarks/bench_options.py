@@ -201,13 +201,29 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--timesteps", type=int, default=None, help="per run (the YAML's)")
-    parser.add_argument("--seeds", type=int, default=2, help="seeds per option")
+def main(
+    argv: Sequence[str] | None = None,
+    *,
+    table: dict[str, Option] | None = None,
+    eval_seed_base: int | None = None,
+    description: str | None = None,
+) -> None:
+    """The command line of this table, or of another table of rows (:mod:`benchmarks.tune_ppo`).
+
+    :param argv: the arguments (None: ``sys.argv``).
+    :param table: the rows (None: :data:`OPTIONS`).
+    :param eval_seed_base: the first evaluation seed (None: compare's).
+    :param description: the ``--help`` text (None: this module's first line).
+    """
+    rows = OPTIONS if table is None else table
+    parser = argparse.ArgumentParser(description=description or __doc__.splitlines()[0])
+    parser.add_argument(
+        "--timesteps", type=int, default=None, help="per run (the row's, else the YAML's)"
+    )
+    parser.add_argument("--seeds", type=int, default=2, help="seeds per row")
     parser.add_argument("--workers", type=int, default=2, help="worker processes")
     parser.add_argument("--out", default=None, help="keep finished runs here (resumable)")
-    parser.add_argument("--options", default=None, help=f"comma-separated from {list(OPTIONS)}")
+    parser.add_argument("--options", default=None, help=f"comma-separated from {list(rows)}")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     args = parser.parse_args(argv)
     chosen = None if args.options is None else [o for o in args.options.split(",") if o]
@@ -217,6 +233,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         workers=args.workers,
         out=args.out,
         options=chosen,
+        table=rows,
+        eval_seed_base=eval_seed_base,
     )
     print(json.dumps(result, indent=2) if args.json else markdown(result))
 

@@ -1,9 +1,10 @@
 """How the PPO hyperparameters of ``agents/hyperparams/ppo.yml`` were chosen: candidates on the
 unshielded arm, on tuning episodes that no comparison reports.
 
-Run ``python -m benchmarks.tune_ppo [--seeds K] [--workers W] [--out DIR]`` from the
-repository root. Each candidate replaces some PPO keywords of the YAML (or the training
-length) and trains the ``unshielded`` arm on seeds ``0..K-1``; it is evaluated on the env seeds
+Run ``python -m benchmarks.tune_ppo [--seeds K] [--workers W] [--out DIR] [--options A,B]``
+from the repository root. Each candidate sets some PPO keywords and the training length over
+:data:`BASE` (the YAML before tuning: gamma 0.99, 300k steps), whatever the YAML holds now,
+and trains the ``unshielded`` arm on seeds ``0..K-1``; it is evaluated on the env seeds
 ``TUNING_SEED_BASE + i``, disjoint from ``safe-exo compare``'s evaluation seeds, so the
 comparison's figures are not tuned on. Only the unshielded arm is tuned (the rule of the
 comparison: one set of hyperparameters, chosen without looking at the shielded arm), and the
@@ -13,11 +14,10 @@ optimum inside ``Ω_c`` on the same episodes. With ``--out`` finished runs are k
 
 from __future__ import annotations
 
-import argparse
-import json
 from collections.abc import Sequence
 
-from benchmarks.bench_options import Option, markdown, run
+from benchmarks import bench_options
+from benchmarks.bench_options import Option
 
 #: The first env seed of the tuning episodes (compare evaluates on 10000, 10001, ...).
 TUNING_SEED_BASE = 20_000
@@ -67,23 +67,16 @@ CANDIDATES: dict[str, Option] = {
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=2, help="seeds per candidate")
-    parser.add_argument("--workers", type=int, default=2, help="worker processes")
-    parser.add_argument("--out", default=None, help="keep finished runs here (resumable)")
-    parser.add_argument("--candidates", default=None, help=f"from {list(CANDIDATES)}")
-    parser.add_argument("--json", action="store_true", help="print the result as JSON")
-    args = parser.parse_args(argv)
-    chosen = None if args.candidates is None else [c for c in args.candidates.split(",") if c]
-    result = run(
-        seeds=args.seeds,
-        workers=args.workers,
-        out=args.out,
-        options=chosen,
+    """``python -m benchmarks.tune_ppo [--seeds K] [--workers W] [--out DIR] [--options ...]``.
+
+    :param argv: the arguments (None: ``sys.argv``).
+    """
+    bench_options.main(
+        argv,
         table=CANDIDATES,
         eval_seed_base=TUNING_SEED_BASE,
+        description=__doc__.splitlines()[0],
     )
-    print(json.dumps(result, indent=2) if args.json else markdown(result))
 
 
 if __name__ == "__main__":

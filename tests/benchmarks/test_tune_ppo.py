@@ -21,3 +21,18 @@ def test_the_base_candidate_is_fixed_whatever_the_yaml_holds() -> None:
     config = bench_options._config(tune_ppo.CANDIDATES["yaml"], 0, None)
     assert config.hyperparams["gamma"] == pytest.approx(0.99)
     assert config.timesteps == tune_ppo.BASE_STEPS
+
+
+def test_the_command_line_chooses_among_the_candidates(monkeypatch, capsys) -> None:
+    seen: dict = {}
+
+    def fake_run(**kwargs):
+        seen.update(kwargs)
+        return {"options": {}, "clairvoyant_certified_return_mean": -1.0, "eval_seeds": []}
+
+    monkeypatch.setattr(bench_options, "run", fake_run)
+    tune_ppo.main(["--options", "gamma_0.98,yaml", "--seeds", "3", "--workers", "0"])
+    assert seen["options"] == ["gamma_0.98", "yaml"] and seen["seeds"] == 3
+    assert seen["table"] is tune_ppo.CANDIDATES
+    assert seen["eval_seed_base"] == tune_ppo.TUNING_SEED_BASE
+    assert capsys.readouterr().out.startswith("| arm | option |")

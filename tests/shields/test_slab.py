@@ -21,6 +21,19 @@ def _case(seed: int, nv: int, n: int, width: float):
     return xhat, s, np.array([y - width]), np.array([y + width]), c0
 
 
+def _lp_over_the_slice(X: np.ndarray, c0: np.ndarray, lo: float, hi: float, cost: np.ndarray):
+    """min cost·λ over the convex coordinates λ of the hull's points z = Xᵀλ in the slab."""
+    return linprog(
+        cost,
+        A_ub=np.vstack([X @ c0, -(X @ c0)]),
+        b_ub=[hi, -lo],
+        A_eq=np.ones((1, len(X))),
+        b_eq=[1.0],
+        bounds=[(0, None)] * len(X),
+        method="highs",
+    )
+
+
 @settings(max_examples=60, deadline=None)
 @given(
     seed=st.integers(0, 2**31 - 1),
@@ -35,15 +48,7 @@ def test_the_valid_ends_span_the_slice_of_the_hull(seed: int, nv: int, n: int, w
     xhat, s, lo, hi, c0 = _case(seed, nv, n, width)
     points, valid = slab_points(xhat, s, lo, hi, vertex_pairs(nv))
     X = xhat[0]
-    feasible = linprog(
-        np.zeros(nv),
-        A_ub=np.vstack([X @ c0, -(X @ c0)]),
-        b_ub=[hi[0], -lo[0]],
-        A_eq=np.ones((1, nv)),
-        b_eq=[1.0],
-        bounds=[(0, None)] * nv,
-        method="highs",
-    )
+    feasible = _lp_over_the_slice(X, c0, lo[0], hi[0], np.zeros(nv))
     mine = points[0][valid[0]]
     assert (len(mine) > 0) == (feasible.status == 0)
     if not len(mine):
@@ -51,15 +56,7 @@ def test_the_valid_ends_span_the_slice_of_the_hull(seed: int, nv: int, n: int, w
     assert np.all(mine @ c0 >= lo[0] - 1e-9) and np.all(mine @ c0 <= hi[0] + 1e-9)
     rng = np.random.default_rng(seed + 1)
     for g in rng.normal(size=(5, n)):
-        best = linprog(
-            -(X @ g),
-            A_ub=np.vstack([X @ c0, -(X @ c0)]),
-            b_ub=[hi[0], -lo[0]],
-            A_eq=np.ones((1, nv)),
-            b_eq=[1.0],
-            bounds=[(0, None)] * nv,
-            method="highs",
-        )
+        best = _lp_over_the_slice(X, c0, lo[0], hi[0], -(X @ g))
         assert float(np.max(mine @ g)) == pytest.approx(-best.fun, abs=1e-7)
 
 
