@@ -329,7 +329,8 @@ class BatchEstimator:
             worst = self._vertex_max(xhat)
         else:
             sl = self.slab
-            s = xhat @ sl.c0
+            # one 2-D product over the (env, vertex) rows: a stacked 3-D matmul costs ~8x more
+            s = (xhat.reshape(-1, self._n) @ sl.c0).reshape(self.num_envs, -1)
             w = sl.rho * (initial + hold + 1.0) + sl.width_offset
             lo, hi = y - w, y + w
             points, valid = slab_points(xhat, s, lo, hi, sl.pairs)

@@ -97,21 +97,14 @@ class SlabModel:
     :param rho: ``max_{‖η‖_c ≤ 1} |c0 η|``, the output's reach on the unit set.
     :param width_offset: ``ε_y`` plus :data:`_SLAB_SLACK` (the slab's half-width beyond
         ``ρ r_k``).
+    :param edges: ``pairs`` as ``(i, j)`` tuples of ints, for one env's float path.
     """
 
     pairs: tuple[np.ndarray, np.ndarray]
     c0: np.ndarray
     rho: float
     width_offset: float
-
-    @property
-    def edges(self) -> list[tuple[int, int]]:
-        """The edges as ``(i, j)`` tuples of ints (built once)."""
-        edges = self.__dict__.get("_edges")
-        if edges is None:
-            edges = list(zip(self.pairs[0].tolist(), self.pairs[1].tolist(), strict=True))
-            object.__setattr__(self, "_edges", edges)
-        return edges
+    edges: list[tuple[int, int]]
 
     @classmethod
     def build(cls, cert: Certificate, output_error: float) -> SlabModel:
@@ -123,7 +116,9 @@ class SlabModel:
         c0 = np.asarray(cert.plant.c0, dtype=float)
         rho = float(cert.composite.dual(c0))
         pairs = vertex_pairs(cert.plant.n_vertices)
-        return cls(pairs=pairs, c0=c0, rho=rho, width_offset=float(output_error) + _SLAB_SLACK)
+        edges = list(zip(pairs[0].tolist(), pairs[1].tolist(), strict=True))
+        offset = float(output_error) + _SLAB_SLACK
+        return cls(pairs=pairs, c0=c0, rho=rho, width_offset=offset, edges=edges)
 
     @property
     def n_points(self) -> int:
