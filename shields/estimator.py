@@ -43,7 +43,7 @@ from scipy.linalg import expm
 
 from shields.certificate import Certificate
 from shields.errors import ShieldConfigError
-from shields.slab import SLAB_AUTO_VERTICES, SlabModel, slab_points
+from shields.slab import SLAB_AUTO_VERTICES, SlabModel, slab_max
 
 _OFFSET_FLOOR = 1e-17  # past the table, B̂ may exceed the exact bound by at most this much
 _OFFSET_MAX = 250_000  # cap on the table of offsets (2 MB as Python floats)
@@ -263,8 +263,6 @@ class BatchEstimator:
         self._decays, self._holds = offset_tables(model)
         self.eps0 = np.full(self.num_envs, model.eps0_bound)
         self.slab = SlabModel.build(model.cert, model.output_error) if model.output_slab else None
-        if self.slab is not None:
-            self._slab_norms = np.zeros(self.num_envs * self.slab.n_points)
 
     @property
     def theta(self) -> np.ndarray:
@@ -328,15 +326,10 @@ class BatchEstimator:
         if self.slab is None or y is None:
             worst = self._vertex_max(xhat)
         else:
-            sl = self.slab
-            # one 2-D product over the (env, vertex) rows: a stacked 3-D matmul costs ~8x more
-            s = (xhat.reshape(-1, self._n) @ sl.c0).reshape(self.num_envs, -1)
-            w = sl.rho * (initial + hold + 1.0) + sl.width_offset
-            lo, hi = y - w, y + w
-            points, valid = slab_points(xhat, s, lo, hi, sl.pairs)
-            norms = self._composite.into(points.reshape(-1, self._n), self._slab_norms)
-            norms[~valid.reshape(-1)] = -np.inf
-            worst = _row_max(norms, valid.shape[1])
+            ends = xhat if self.slab.ends is None else xhat[:, self.slab.ends]
+            # lanes (n, 2·n_edges, N): each coordinate of each end contiguous over the envs
+            x = np.ascontiguousarray(ends.transpose(2, 1, 0))
+            worst = slab_max(x, y, initial + hold + 1.0, self.slab, self._composite)
             missed = worst == -np.inf
             if missed.any():  # the output contradicts the model: (35) as it is
                 worst = np.where(missed, self._vertex_max(xhat), worst)

@@ -89,6 +89,28 @@ def narrow(up: Lane, down: Lane, g: Lane, lo: Lane, hi: Lane) -> tuple[Lane, Lan
     return np.where(up, g, lo), np.where(down, g, hi)
 
 
+def minimum(a: Lane, b: Lane) -> Lane:
+    """The smaller of two finite lanes, elementwise.
+
+    :param a: the first lane.
+    :param b: the second.
+    """
+    if a.__class__ is float and b.__class__ is float:
+        return b if b < a else a
+    return np.minimum(a, b)
+
+
+def maximum(a: Lane, b: Lane) -> Lane:
+    """The larger of two finite lanes, elementwise.
+
+    :param a: the first lane.
+    :param b: the second.
+    """
+    if a.__class__ is float and b.__class__ is float:
+        return b if b > a else a
+    return np.maximum(a, b)
+
+
 def clip01(a: Lane) -> Lane:
     """``a`` clipped to ``[0, 1]``.
 

@@ -332,6 +332,15 @@ class CompositeNorm:
         """
         return math.sqrt(self._squared(x))
 
+    def squared_lanes(self, x: list[Any]) -> Any:
+        """Hot path: ``‖x‖_c²`` of lanes (:mod:`shields.lanes`), no check: one row as ``n``
+        Python floats, or many rows as ``n`` finite ``(m,)`` float64 columns.
+
+        :param x: the state's ``n`` coordinates.
+        """
+        with self._quiet():
+            return self._squared(x)
+
     def into(self, X: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Hot path: norms of the rows of ``X (m, n)`` (float64) written into ``out (m,)``.
 

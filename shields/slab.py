@@ -15,10 +15,11 @@ segment) this cuts the slack ``B̂ − B`` near the boundary of ``Ω_c`` from ab
 0.01. If the slab misses the hull, the measurements contradict the model (the coefficients
 moved, say) and the bound falls back to (35).
 
-The batched rule is :func:`slab_points`, used by :class:`shields.estimator.BatchEstimator`;
-:func:`edge_ends` is the same rule on one env's floats, used by
-:class:`shields.logic.SingleShieldCore` (``tests/shields/test_slab.py`` checks both against a
-sampled oracle and each other).
+The rule is :func:`slab_cut` and :func:`along`, in lane arithmetic (:mod:`shields.lanes`):
+:func:`slab_max` runs it over a batch for :class:`shields.estimator.BatchEstimator`,
+:func:`largest_on_slab` on one env's floats for :class:`shields.logic.SingleShieldCore`
+(``tests/shields/test_slab.py`` checks it against a linear-programming oracle, and both uses
+against each other).
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ from typing import Any
 import numpy as np
 
 from shields.certificate import Certificate
+from shields.errors import InvalidStateError
+from shields.lanes import Lane, clip01, dot, maximum, minimum, where
 
 #: ``output_slab=None`` narrows the hull by the output for plants with at most this many vertices.
 SLAB_AUTO_VERTICES = 3
@@ -46,46 +49,39 @@ def vertex_pairs(n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
     return i.astype(np.intp), j.astype(np.intp)
 
 
-def slab_points(
-    xhat: np.ndarray, s: np.ndarray, lo: np.ndarray, hi: np.ndarray, pairs: tuple
-) -> tuple[np.ndarray, np.ndarray]:
-    """The ends of each edge's part inside the slab ``lo ≤ c0 z ≤ hi`` (module docstring).
+def slab_cut(si: Lane, sj: Lane, lo: Lane, hi: Lane) -> tuple[Lane, Lane, Lane]:
+    """Where the edge ``[x̂_i, x̂_j]`` meets the slab ``lo ≤ c0 z ≤ hi``: lane arithmetic
+    (:mod:`shields.lanes`), so one env's floats and a batch's arrays run the same rule.
 
-    Over a leading batch axis. Every vertex of the slice ``conv{x̂_i} ∩ slab`` is one of the
-    valid points, so the largest norm over them is the largest over the slice. An edge of
-    constant output inside the slab is kept whole.
+    The edge's outputs run from ``s_i`` to ``s_j``; their part inside the slab is
+    ``[max(lo, min(s_i, s_j)), min(hi, max(s_i, s_j))]``, and its ends lie at the fractions
+    ``t = (v − s_i) / (s_j − s_i)`` of the edge. An edge of constant output inside the slab is
+    kept whole (``t = 0`` and ``1``).
 
-    :param xhat: vertex estimates ``(N, n_v, n)``.
-    :param s: their outputs ``c0 x̂_i``, ``(N, n_v)``.
-    :param lo: the slab's lower ends, ``(N,)``.
-    :param hi: its upper ends, ``(N,)``.
-    :param pairs: the edges, from :func:`vertex_pairs`.
-    :return: the points ``(N, 2·n_edges, n)`` (both ends of every edge, clipped to it) and
-        whether each lies on its edge's part inside the slab, ``(N, 2·n_edges)``.
+    :param si: the output ``c0 x̂_i`` of the edge's first end.
+    :param sj: the output of its second end.
+    :param lo: the slab's lower end.
+    :param hi: its upper end.
+    :return: whether the edge meets the slab, and the fractions of its part's two ends
+        (clipped to the edge against rounding).
     """
-    i, j = pairs
-    n_edges = len(i)
-    si = s[:, i]
-    d = s[:, j] - si
+    d = sj - si
     flat = d == 0.0
-    some_flat = bool(flat.any())  # rare (θ = 0 at a reset): fixed up below, off the hot path
-    if some_flat:
-        d = np.where(flat, 1.0, d)
-    t_lo = (lo[:, None] - si) / d
-    t_hi = (hi[:, None] - si) / d
-    t = np.concatenate([np.minimum(t_lo, t_hi), np.maximum(t_lo, t_hi)], axis=1)
-    valid = (t[:, n_edges:] >= 0.0) & (t[:, :n_edges] <= 1.0)
-    np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
-    if some_flat:
-        valid = np.where(flat, (lo[:, None] <= si) & (si <= hi[:, None]), valid)
-        t[:, :n_edges][flat] = 0.0
-        t[:, n_edges:][flat] = 1.0
-    ends_i, ends_j = np.concatenate([i, i]), np.concatenate([j, j])
-    xi = xhat[:, ends_i]
-    points = xhat[:, ends_j] - xi
-    points *= t[..., None]
-    points += xi
-    return points, np.concatenate([valid, valid], axis=1)
+    step = where(flat, 1.0, d)
+    low = maximum(lo, minimum(si, sj))
+    high = minimum(hi, maximum(si, sj))
+    return low <= high, clip01((low - si) / step), where(flat, 1.0, clip01((high - si) / step))
+
+
+def along(a: Lane, b: Lane, t: Lane) -> Lane:
+    """The point ``a + t (b − a)`` at the fraction ``t`` of the edge ``[a, b]``, elementwise: one
+    coordinate in floats, or whole arrays of coordinates that broadcast.
+
+    :param a: the edge's first end.
+    :param b: its second end.
+    :param t: the fraction.
+    """
+    return a + t * (b - a)
 
 
 @dataclass(frozen=True)
@@ -93,18 +89,21 @@ class SlabModel:
     """What narrowing the hull by the measured output needs, precomputed.
 
     :param pairs: the simplex's edges (:func:`vertex_pairs`).
-    :param c0: the output row, ``y = c0 x``.
+    :param c0_list: the output row ``c0`` (``y = c0 x``) as Python floats, for lane products.
     :param rho: ``max_{‖η‖_c ≤ 1} |c0 η|``, the output's reach on the unit set.
     :param width_offset: ``ε_y`` plus :data:`_SLAB_SLACK` (the slab's half-width beyond
         ``ρ r_k``).
     :param edges: ``pairs`` as ``(i, j)`` tuples of ints, for one env's float path.
+    :param ends: the vertices ``i`` of every edge, then its ``j``: the rows :func:`slab_max`
+        reads; None when that is every vertex in order (two vertices, one edge).
     """
 
     pairs: tuple[np.ndarray, np.ndarray]
-    c0: np.ndarray
+    c0_list: list[float]
     rho: float
     width_offset: float
     edges: list[tuple[int, int]]
+    ends: np.ndarray | None
 
     @classmethod
     def build(cls, cert: Certificate, output_error: float) -> SlabModel:
@@ -118,52 +117,45 @@ class SlabModel:
         pairs = vertex_pairs(cert.plant.n_vertices)
         edges = list(zip(pairs[0].tolist(), pairs[1].tolist(), strict=True))
         offset = float(output_error) + _SLAB_SLACK
-        return cls(pairs=pairs, c0=c0, rho=rho, width_offset=offset, edges=edges)
-
-    @property
-    def n_points(self) -> int:
-        """Candidate points per env: both ends of every edge."""
-        return 2 * len(self.pairs[0])
+        ends = np.concatenate(pairs)
+        same = np.array_equal(ends, np.arange(cert.plant.n_vertices))
+        return cls(pairs, c0.tolist(), rho, offset, edges, None if same else ends)
 
 
-def edge_ends(
-    s: list[float], lo: float, hi: float, edges: list[tuple[int, int]]
-) -> tuple[list[float], list[float], list[int], list[int]]:
-    """:func:`slab_points` for one env, on Python floats: the valid edges only.
+def slab_max(
+    x: np.ndarray, y: np.ndarray, radius: np.ndarray, slab: SlabModel, norm: Any
+) -> np.ndarray:
+    """The largest norm over each env's slice, ``(N,)``, ``−inf`` where the slab misses the
+    hull (where (35) applies as it is): :func:`slab_cut` and :func:`along` over a batch.
 
-    :param s: the vertex outputs ``c0 x̂_i``.
-    :param lo: the slab's lower end.
-    :param hi: its upper end.
-    :param edges: the edges ``(i, j)``.
-    :return: for each edge that meets the slab, the start and stop of its part inside (as
-        fractions of the edge), and its ends ``i`` and ``j``.
+    :param x: the edges' ends as lanes, ``(n, 2·n_edges, N)``: one contiguous ``(N,)`` row per
+        coordinate and end, the ends being the vertex estimates ``x̂`` of
+        :attr:`SlabModel.ends`.
+    :param y: the measured outputs, ``(N,)``.
+    :param radius: ``r_k``, the bounds on the estimates' error, ``(N,)``.
+    :param slab: the precomputed slab model.
+    :param norm: the composite norm (:class:`shields.norms.CompositeNorm`).
+    :raises InvalidStateError: when a vertex estimate is not finite.
     """
-    starts, stops, first, second = [], [], [], []
-    for i, j in edges:
-        d = s[j] - s[i]
-        if d == 0.0:
-            if not lo <= s[i] <= hi:
-                continue
-            start, stop = 0.0, 1.0
-        else:
-            t_lo, t_hi = (lo - s[i]) / d, (hi - s[i]) / d
-            start, stop = min(t_lo, t_hi), max(t_lo, t_hi)
-            if stop < 0.0 or start > 1.0:
-                continue
-            start, stop = min(max(start, 0.0), 1.0), min(max(stop, 0.0), 1.0)
-        starts.append(start)
-        stops.append(stop)
-        first.append(i)
-        second.append(j)
-    return starts, stops, first, second
+    s = dot(slab.c0_list, x)  # 0·inf = NaN, so a non-finite x̂ shows here
+    if not np.isfinite(s).all():
+        raise InvalidStateError("the vertex estimates must be finite; got a NaN/inf estimate")
+    w = slab.rho * radius + slab.width_offset
+    e = len(slab.edges)
+    valid, t_a, t_b = slab_cut(s[:e], s[e:], y - w, y + w)  # (n_edges, N)
+    t = np.concatenate((t_a, t_b)).reshape(2, *t_a.shape)
+    ends = along(x[:, None, :e], x[:, None, e:], t)  # (n, 2, n_edges, N)
+    squared = norm.squared_lanes(list(ends.reshape(len(x), -1)))
+    norms = np.where(valid, np.sqrt(squared).reshape(t.shape), -np.inf)
+    return norms.reshape(-1, t.shape[-1]).max(axis=0)
 
 
 def largest_on_slab(
     xhat: np.ndarray, y: float, radius: float, slab: SlabModel, norm: Any
 ) -> float | None:
-    """The largest norm over the slice for one env (:func:`edge_ends`, then the norms of the
-    ends); None when the slab misses the hull (where (35) applies as it is) or holds all of
-    it (where (35) is the same number, and cheaper).
+    """:func:`slab_max` for one env, on Python floats; None when the slab misses the hull
+    (where (35) applies as it is) or holds all of it (where (35) is the same number, and
+    cheaper).
 
     :param xhat: the vertex estimates ``(n_v, n)``.
     :param y: the measured output.
@@ -171,17 +163,20 @@ def largest_on_slab(
     :param slab: the precomputed slab model.
     :param norm: the composite norm (:class:`shields.norms.CompositeNorm`).
     """
-    s = (xhat @ slab.c0).tolist()
+    X = xhat.tolist()
+    s = [dot(slab.c0_list, x) for x in X]
     w = slab.rho * radius + slab.width_offset
     lo, hi = y - w, y + w
     if lo <= min(s) and max(s) <= hi:  # the slab holds the whole hull: (35) is the answer
         return None
-    X = xhat.tolist()
-    starts, stops, first, second = edge_ends(s, lo, hi, slab.edges)
-    if not first:
-        return None
-    # Python floats: a few rows cost less this way than through numpy's per-call overhead.
-    return max(
-        norm.row([a + t * (b - a) for a, b in zip(X[i], X[j], strict=False)])
-        for i, j, t in zip(first + first, second + second, starts + stops, strict=False)
-    )
+    best = None
+    for i, j in slab.edges:
+        valid, t_a, t_b = slab_cut(s[i], s[j], lo, hi)
+        if valid:
+            ab = list(zip(X[i], X[j], strict=True))
+            top = max(
+                norm.row([along(a, b, t_a) for a, b in ab]),
+                norm.row([along(a, b, t_b) for a, b in ab]),
+            )
+            best = top if best is None or top > best else best
+    return best

@@ -8,17 +8,29 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
-from shields.slab import edge_ends, slab_points, vertex_pairs
+from shields.errors import InvalidStateError
+from shields.norms import CompositeNorm
+from shields.slab import SlabModel, along, largest_on_slab, slab_cut, slab_max, vertex_pairs
 
 
-def _case(seed: int, nv: int, n: int, width: float):
+def _case(seed: int, nv: int, n: int, width: float, batch: int = 1):
     rng = np.random.default_rng(seed)
-    xhat = rng.normal(size=(1, nv, n))
+    xhat = rng.normal(size=(batch, nv, n))
     c0 = np.zeros(n)
     c0[0] = 1.0
     s = xhat @ c0
-    y = rng.uniform(s.min() - 0.2, s.max() + 0.2)
-    return xhat, s, np.array([y - width]), np.array([y + width]), c0
+    y = rng.uniform(s.min(axis=1) - 0.2, s.max(axis=1) + 0.2)
+    return xhat, s, y - width, y + width, c0
+
+
+def _valid_points(xhat: np.ndarray, s: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """Both ends of every edge's part inside the slab, from the rule over a batch of one."""
+    points = []
+    for i, j in zip(*vertex_pairs(xhat.shape[1]), strict=True):
+        valid, t_a, t_b = slab_cut(s[:, i], s[:, j], lo, hi)
+        if valid[0]:
+            points += [along(xhat[0, i], xhat[0, j], t[0]) for t in (t_a, t_b)]
+    return np.array(points)
 
 
 def _lp_over_the_slice(X: np.ndarray, c0: np.ndarray, lo: float, hi: float, cost: np.ndarray):
@@ -46,10 +58,9 @@ def test_the_valid_ends_span_the_slice_of_the_hull(seed: int, nv: int, n: int, w
     coordinates) equals the max over the valid points: they include the slice's vertices,
     and lie in the slice."""
     xhat, s, lo, hi, c0 = _case(seed, nv, n, width)
-    points, valid = slab_points(xhat, s, lo, hi, vertex_pairs(nv))
+    mine = _valid_points(xhat, s, lo, hi)
     X = xhat[0]
     feasible = _lp_over_the_slice(X, c0, lo[0], hi[0], np.zeros(nv))
-    mine = points[0][valid[0]]
     assert (len(mine) > 0) == (feasible.status == 0)
     if not len(mine):
         return
@@ -60,26 +71,71 @@ def test_the_valid_ends_span_the_slice_of_the_hull(seed: int, nv: int, n: int, w
         assert float(np.max(mine @ g)) == pytest.approx(-best.fun, abs=1e-7)
 
 
+def _model(nv: int, n: int, c0: np.ndarray) -> SlabModel:
+    pairs = vertex_pairs(nv)
+    edges = list(zip(pairs[0].tolist(), pairs[1].tolist(), strict=True))
+    ends = np.concatenate(pairs)
+    same = np.array_equal(ends, np.arange(nv))
+    return SlabModel(pairs, c0.tolist(), 1.0, 0.0, edges, None if same else ends)
+
+
+def _norm(seed: int, n: int, k: int) -> CompositeNorm:
+    rng = np.random.default_rng(seed)
+    mats = []
+    for _ in range(k):
+        A = rng.normal(size=(n, n))
+        mats.append(A @ A.T + 0.3 * np.eye(n))
+    return CompositeNorm(mats)
+
+
+def _lanes(xhat: np.ndarray, slab: SlabModel) -> np.ndarray:
+    ends = xhat if slab.ends is None else xhat[:, slab.ends]
+    return np.ascontiguousarray(ends.transpose(2, 1, 0))
+
+
 @settings(max_examples=60, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), nv=st.integers(2, 6), width=st.floats(0.0, 0.5))
-def test_one_env_on_floats_gives_the_batched_points(seed: int, nv: int, width: float) -> None:
-    xhat, s, lo, hi, _ = _case(seed, nv, 2, width)
-    i, j = vertex_pairs(nv)
-    points, valid = slab_points(xhat, s, lo, hi, (i, j))
-    edges = list(zip(i.tolist(), j.tolist(), strict=True))
-    starts, stops, first, second = edge_ends(s[0].tolist(), float(lo[0]), float(hi[0]), edges)
-    X = xhat[0]
-    ends = zip(first * 2, second * 2, starts + stops, strict=True)
-    mine = [X[a] + t * (X[b] - X[a]) for a, b, t in ends]
-    expected = points[0][valid[0]]
-    assert len(mine) == len(expected)
-    if mine:
-        np.testing.assert_array_equal(np.array(mine), expected)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    nv=st.integers(2, 5),
+    n=st.integers(2, 3),
+    k=st.integers(1, 3),
+    width=st.sampled_from([0.0, 1e-3, 0.05, 0.5]),
+)
+def test_the_batch_takes_the_largest_norm_of_the_valid_ends(
+    seed: int, nv: int, n: int, k: int, width: float
+) -> None:
+    """slab_max is the largest composite norm over the valid ends of each env (−inf when the
+    slab misses the hull), and the float path gives the same number for each env, or None
+    exactly when the slab misses the hull or holds all of it."""
+    xhat, s, lo, hi, c0 = _case(seed, nv, n, width, batch=7)
+    slab, norm = _model(nv, n, c0), _norm(seed, n, k)
+    y = 0.5 * (lo + hi)
+    got = slab_max(_lanes(xhat, slab), y, np.full(7, width), slab, norm)
+    for env in range(7):
+        points = _valid_points(
+            xhat[env : env + 1], s[env : env + 1], lo[env : env + 1], hi[env : env + 1]
+        )
+        want = float(np.max(norm(points))) if len(points) else -np.inf
+        assert got[env] == pytest.approx(want, rel=1e-12, abs=1e-15)
+        single = largest_on_slab(xhat[env], float(y[env]), width, slab, norm)
+        holds_all = lo[env] <= s[env].min() and s[env].max() <= hi[env]
+        if not len(points) or holds_all:
+            assert single is None
+        else:
+            assert single == got[env]
 
 
 def test_an_edge_of_constant_output_inside_the_slab_is_kept_whole() -> None:
-    xhat = np.array([[[0.5, 1.0], [0.5, -2.0]]])
-    s = xhat[..., 0]
-    points, valid = slab_points(xhat, s, np.array([0.5]), np.array([0.5]), vertex_pairs(2))
-    assert valid.all()
-    np.testing.assert_array_equal(points[0], xhat[0])
+    valid, t_a, t_b = slab_cut(0.5, 0.5, 0.5, 0.5)
+    assert (valid, t_a, t_b) == (True, 0.0, 1.0)
+    valid, t_a, t_b = slab_cut(np.array([0.5]), np.array([0.5]), np.array([0.5]), np.array([0.5]))
+    assert valid.all() and t_a[0] == 0.0 and t_b[0] == 1.0
+    assert slab_cut(0.5, 0.5, 0.6, 0.7)[0] is False
+
+
+def test_a_non_finite_estimate_is_refused() -> None:
+    xhat, _, lo, hi, c0 = _case(0, 2, 2, 0.1)
+    xhat[0, 1, 1] = np.nan
+    slab = _model(2, 2, c0)
+    with pytest.raises(InvalidStateError, match="finite"):
+        slab_max(_lanes(xhat, slab), 0.5 * (lo + hi), np.full(1, 0.1), slab, _norm(0, 2, 2))
