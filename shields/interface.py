@@ -61,12 +61,16 @@ class ObsOutputMap:
         if not np.isfinite(self.scale) or self.scale == 0.0:
             raise ShieldConfigError(f"output map needs a finite non-zero scale, got {self.scale!r}")
 
-    def to_y(self, obs: np.ndarray) -> np.ndarray:
-        """The measured output in an observation.
+    def to_y(self, obs: np.ndarray) -> Any:
+        """The measured output in an observation, in float64.
 
-        :param obs: one observation ``(d,)`` or a batch ``(N, d)``.
+        :param obs: one observation ``(d,)`` (the output is a Python float) or a batch
+            ``(N, d)`` (an array ``(N,)``).
         """
-        return np.asarray(obs, dtype=float)[..., self.index] * self.scale
+        y = np.asarray(obs)[..., self.index]  # only this column is converted
+        if y.ndim == 0:
+            return float(y) * self.scale
+        return np.asarray(y, dtype=float) * self.scale
 
 
 @dataclass(frozen=True)

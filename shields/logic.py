@@ -139,7 +139,8 @@ class ShieldCore:
         self.interventions = np.zeros(n, dtype=np.int64)
         self.backup_steps = np.zeros(n, dtype=np.int64)
         self.steps = np.zeros(n, dtype=np.int64)
-        self._all = _frozen(np.ones(n, dtype=bool))
+        #: Every env (read-only): the backup of ``always_backup``, and the ``info["_shield"]`` mask.
+        self.all_envs = _frozen(np.ones(n, dtype=bool))
         self._none = _frozen(np.zeros(n, dtype=bool))
         self._margin = _frozen(np.full(n, self.margin.rise))
 
@@ -170,7 +171,7 @@ class ShieldCore:
             raise InvalidStateError(f"the first measured output y0 is not finite: {y0[sel]}")
         self.estimator.reset(mask, eps0)
         self.y[sel] = y0[sel]
-        fresh = self._all if mask is None else mask
+        fresh = self.all_envs if mask is None else mask
         self.backup = self.backup | fresh
         self.b_hat = np.where(fresh, self.estimator.barrier_bound(self.y), self.b_hat)
         self.interventions = np.where(fresh, 0, self.interventions)
@@ -189,7 +190,7 @@ class ShieldCore:
         """
         a_lo, a_hi = self.admissible
         valid = (proposed >= a_lo) & (proposed <= a_hi)  # False for NaN
-        backup = self._all if self.always_backup else self.backup | ~valid
+        backup = self.all_envs if self.always_backup else self.backup | ~valid
         amap = self.action_map
         u_proposed = amap.to_u(proposed)
         if not backup.any():

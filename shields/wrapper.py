@@ -296,7 +296,8 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
         resetting = self._pending_reset  # next-step autoreset: this step was a reset
         if resetting.any():
             core.reset(y, resetting)
-        report = core.report(decision, reward, counted=~resetting)
+        counted = ~resetting
+        report = core.report(decision, reward, counted=counted)
         info = dict(info)
         if final:
             if self._observe:
@@ -305,9 +306,9 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
             report["B_hat"] = core.b_hat
         elif not self._same_step:
             self._pending_reset = done
-        reward = self._shaped(reward, decision, counted=~resetting)
+        reward = self._shaped(reward, decision, counted=counted)
         info["shield"] = report
-        info["_shield"] = np.ones(self.num_envs, dtype=bool)
+        info["_shield"] = core.all_envs
         return self._observation(obs), reward, terminated, truncated, info
 
     def _final_observations(self, final_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
