@@ -31,7 +31,7 @@ import numpy as np
 
 from shields.certificate import Certificate
 from shields.errors import InvalidStateError
-from shields.lanes import Lane, clip01, dot, maximum, minimum, where
+from shields.lanes import Lane, dot, maximum, minimum, where
 
 #: ``output_slab=None`` narrows the hull by the output for plants with at most this many vertices.
 SLAB_AUTO_VERTICES = 3
@@ -56,21 +56,26 @@ def slab_cut(si: Lane, sj: Lane, lo: Lane, hi: Lane) -> tuple[Lane, Lane, Lane]:
     The edge's outputs run from ``s_i`` to ``s_j``; their part inside the slab is
     ``[max(lo, min(s_i, s_j)), min(hi, max(s_i, s_j))]``, and its ends lie at the fractions
     ``t = (v − s_i) / (s_j − s_i)`` of the edge. An edge of constant output inside the slab is
-    kept whole (``t = 0`` and ``1``).
+    kept whole (``t = 0`` and ``1``). The fractions lie in ``[0, 1]`` without clipping:
+    subtraction and division round monotonically, so ``v`` between ``s_i`` and ``s_j`` gives
+    ``t`` between 0 and 1 (and ``v = s_j`` gives exactly 1); an edge that misses the slab gets
+    the fractions of its nearer end, so that its (discarded) points stay on the edge.
 
     :param si: the output ``c0 x̂_i`` of the edge's first end.
     :param sj: the output of its second end.
     :param lo: the slab's lower end.
     :param hi: its upper end.
-    :return: whether the edge meets the slab, and the fractions of its part's two ends
-        (clipped to the edge against rounding).
+    :return: whether the edge meets the slab, and the fractions of its part's two ends.
     """
     d = sj - si
     flat = d == 0.0
     step = where(flat, 1.0, d)
-    low = maximum(lo, minimum(si, sj))
-    high = minimum(hi, maximum(si, sj))
-    return low <= high, clip01((low - si) / step), where(flat, 1.0, clip01((high - si) / step))
+    s_min, s_max = minimum(si, sj), maximum(si, sj)
+    low, high = maximum(lo, s_min), minimum(hi, s_max)
+    valid = low <= high
+    # only where the edge misses the slab do these move low and high (back onto the edge)
+    low, high = minimum(low, s_max), maximum(high, s_min)
+    return valid, (low - si) / step, where(flat, 1.0, (high - si) / step)
 
 
 def along(a: Lane, b: Lane, t: Lane) -> Lane:

@@ -125,6 +125,22 @@ def test_the_batch_takes_the_largest_norm_of_the_valid_ends(
             assert single == got[env]
 
 
+_REALS = st.floats(-1e6, 1e6, allow_nan=False) | st.sampled_from([0.0, 1e-300, -1e-300, 1.0])
+
+
+@settings(max_examples=300, deadline=None)
+@given(si=_REALS, sj=_REALS, lo=_REALS, width=st.floats(0.0, 1e6))
+def test_the_fractions_stay_on_the_edge_unclipped(si: float, sj: float, lo: float, width: float):
+    """Without clipping, rounding keeps every fraction in [0, 1], for edges that meet the slab
+    and edges that miss it, nearly flat ones included; floats and arrays agree."""
+    hi = lo + width
+    valid, t_a, t_b = slab_cut(si, sj, lo, hi)
+    assert valid == (max(lo, min(si, sj)) <= min(hi, max(si, sj)))
+    assert 0.0 <= t_a <= 1.0 and 0.0 <= t_b <= 1.0
+    arrays = slab_cut(*(np.array([v]) for v in (si, sj, lo, hi)))
+    assert [bool(arrays[0][0]), float(arrays[1][0]), float(arrays[2][0])] == [valid, t_a, t_b]
+
+
 def test_an_edge_of_constant_output_inside_the_slab_is_kept_whole() -> None:
     valid, t_a, t_b = slab_cut(0.5, 0.5, 0.5, 0.5)
     assert (valid, t_a, t_b) == (True, 0.0, 1.0)
