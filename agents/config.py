@@ -20,6 +20,7 @@ import functools
 import hashlib
 import inspect
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -59,6 +60,47 @@ RESULT_MODULES = (
     "lagrangian.py",
     "resume.py",
 )
+
+
+@dataclass(frozen=True)
+class LinearSchedule:
+    """rl-baselines3-zoo's ``lin_<value>``: ``value`` times SB3's ``progress_remaining``
+    (1 at the start of training, 0 at its end).
+
+    :param initial: the value at the start.
+    """
+
+    initial: float
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.initial * progress_remaining
+
+
+def ppo_arguments(hyperparams: Mapping[str, Any]) -> tuple[str, dict[str, Any]]:
+    """The policy and the keyword arguments of ``stable_baselines3.PPO`` for a run's
+    hyperparameters: a ``learning_rate`` or ``clip_range`` given as ``"lin_<value>"`` becomes
+    a :class:`LinearSchedule`.
+
+    :param hyperparams: :attr:`RunConfig.hyperparams`.
+    :raises AgentInputError: for a schedule string that is not ``lin_<positive float>``.
+    """
+    kwargs = dict(hyperparams)
+    policy = kwargs.pop("policy")
+    for key in ("learning_rate", "clip_range"):
+        value = kwargs.get(key)
+        if isinstance(value, str):
+            number = value.removeprefix("lin_")
+            try:
+                initial = float(number) if number != value else math.nan
+            except ValueError:
+                initial = math.nan
+            if not (math.isfinite(initial) and initial > 0.0):
+                raise AgentInputError(
+                    f"hyperparams {key}: expected a number or 'lin_<value>' (value > 0), got "
+                    f"{value!r}"
+                )
+            kwargs[key] = LinearSchedule(initial)
+    return policy, kwargs
 
 
 def parse_policy_kwargs(text: str) -> dict[str, Any]:

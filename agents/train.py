@@ -24,6 +24,7 @@ from agents.config import (
     RunConfig,
     code_fingerprint,
     make_run_config,
+    ppo_arguments,
 )
 from agents.envs import make_train_env
 from agents.evaluation import evaluate
@@ -96,8 +97,7 @@ def train_model(
     torch.set_num_threads(1)
     set_random_seed(config.seed)
     venv = make_train_env(config)
-    hp = dict(config.hyperparams)
-    policy = hp.pop("policy")
+    policy, hp = ppo_arguments(config.hyperparams)
     model = PPO(
         policy,
         venv,

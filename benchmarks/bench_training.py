@@ -38,7 +38,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import set_random_seed
 
 from agents.callbacks import SafetyLoggerCallback
-from agents.config import make_run_config
+from agents.config import make_run_config, ppo_arguments
 from agents.envs import make_train_env
 
 #: Shielded over unshielded training throughput (training path) must be at least this.
@@ -106,8 +106,7 @@ class _Trainer:
         config = make_run_config(arm, seed, eval_episodes=1, vec_env=path)
         torch.set_num_threads(1)
         set_random_seed(config.seed)
-        hp = dict(config.hyperparams)
-        policy = hp.pop("policy")
+        policy, hp = ppo_arguments(config.hyperparams)
         self.venv = make_train_env(config)
         self.model = PPO(policy, self.venv, seed=config.seed, device="cpu", verbose=0, **hp)
         self.steps = int(hp["n_steps"]) * config.n_envs  # one rollout

@@ -53,6 +53,14 @@ CANDIDATES: dict[str, Option] = {
     "gamma_0.98": _candidate("gamma 0.98", gamma=0.98),
     "steps_600k": _candidate("600k steps", steps=600_000),
     "gamma_0.98_600k": _candidate("gamma 0.98, 600k steps (chosen)", 600_000, gamma=0.98),
+    "gamma_0.97_600k": _candidate("gamma 0.97, 600k steps", 600_000, gamma=0.97),
+    "gamma_0.95_600k": _candidate("gamma 0.95, 600k steps", 600_000, gamma=0.95),
+    "lin_lr_600k": _candidate(
+        "gamma 0.98, 600k steps, learning rate 1e-3 decayed linearly to 0 (lin_1e-3)",
+        600_000,
+        gamma=0.98,
+        learning_rate="lin_1e-3",
+    ),
     "gamma_0.98_32envs": _candidate(
         "gamma 0.98, 32 envs x 64 steps per rollout", gamma=0.98, n_envs=32, n_steps=64
     ),

@@ -23,6 +23,11 @@
 #     600k steps                                       1.198
 #     gamma 0.98, 600k steps (chosen)                  1.188
 #     gamma 0.98, 32 envs x 64 steps, 300k / 600k      1.226 / 1.245
+#   and later (`--options gamma_0.98_600k,gamma_0.97_600k,gamma_0.95_600k,lin_lr_600k`,
+#   all at 600k steps; gamma 0.98 re-measured at 1.19 in the same runs):
+#     gamma 0.97 / 0.95                                1.22 / 1.31
+#     gamma 0.98, learning rate lin_1e-3 (linear decay)  1.17 (within the spread of two
+#       seeds: not taken)
 SafeExo-v0:
   n_envs: 16
   n_timesteps: !!float 6e5
