@@ -225,7 +225,16 @@ def main(
     parser.add_argument("--out", default=None, help="keep finished runs here (resumable)")
     parser.add_argument("--options", default=None, help=f"comma-separated from {list(rows)}")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    parser.add_argument(
+        "--eval-seed-base",
+        type=int,
+        default=eval_seed_base,
+        help="first env seed of the evaluation episodes (default: compare's; "
+        "20000: the tuning episodes of benchmarks.tune_ppo, which compare never reports)",
+    )
     args = parser.parse_args(argv)
+    if args.eval_seed_base is not None and args.eval_seed_base < 0:
+        parser.error(f"--eval-seed-base must be >= 0, got {args.eval_seed_base}")
     chosen = None if args.options is None else [o for o in args.options.split(",") if o]
     result = run(
         timesteps=args.timesteps,
@@ -234,7 +243,7 @@ def main(
         out=args.out,
         options=chosen,
         table=rows,
-        eval_seed_base=eval_seed_base,
+        eval_seed_base=args.eval_seed_base,
     )
     print(json.dumps(result, indent=2) if args.json else markdown(result))
 

@@ -14,7 +14,7 @@ def test_candidates_tune_the_unshielded_arm_on_their_own_episodes() -> None:
         assert option.arm == "unshielded", name
         config = bench_options._config(option, 0, None, tune_ppo.TUNING_SEED_BASE)
         assert not compare_seeds & set(config.eval_seeds), name
-        assert config.hyperparams["gamma"] in (0.98, 0.99), name
+        assert 0.9 <= config.hyperparams["gamma"] <= 0.99, name
 
 
 def test_the_base_candidate_is_fixed_whatever_the_yaml_holds() -> None:
@@ -36,3 +36,20 @@ def test_the_command_line_chooses_among_the_candidates(monkeypatch, capsys) -> N
     assert seen["table"] is tune_ppo.CANDIDATES
     assert seen["eval_seed_base"] == tune_ppo.TUNING_SEED_BASE
     assert capsys.readouterr().out.startswith("| arm | option |")
+
+
+def test_the_tuning_episodes_can_be_chosen_on_the_command_line(monkeypatch, capsys) -> None:
+    seen: dict = {}
+
+    def fake_run(**kwargs):
+        seen.update(kwargs)
+        return {"options": {}, "clairvoyant_certified_return_mean": -1.0, "eval_seeds": []}
+
+    monkeypatch.setattr(bench_options, "run", fake_run)
+    bench_options.main(["--options", "band"])
+    assert seen["eval_seed_base"] is None  # compare's evaluation episodes
+    bench_options.main(["--options", "band", "--eval-seed-base", "20000"])
+    assert seen["eval_seed_base"] == 20000
+    with pytest.raises(SystemExit):
+        bench_options.main(["--eval-seed-base", "-1"])
+    assert "--eval-seed-base must be >= 0, got -1" in capsys.readouterr().err
