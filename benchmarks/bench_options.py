@@ -49,6 +49,9 @@ class Option:
 
 _OBSERVE = {"observe_shield": ["B_hat", "mode"]}
 _BAND = {"backup_band_rate": -0.2}
+#: The shielded arm's (agents/hyperparams/ppo.yml): the band, and the switch threshold B̄ as
+#: high as the sampled-data margin allows (the shield uses min(B̄, −m)).
+_ARM = {**_BAND, "b_upper": 0.0, "b_lower": -0.01}
 _CORRECTION = {"correction_penalty": 0.1}
 _HISTORY = {"history": 4}
 _PAPER_BOUND = {"output_slab": False}
@@ -60,12 +63,37 @@ OPTIONS: dict[str, Option] = {
     ),
     "eps0_rest": Option("shielded", "ε̄0 = 0 (SafeExo-v0 starts at rest), bound (35)", _PAPER_BOUND),
     "slab": Option("shielded", "ε̄0 = 0, bound narrowed by the output (BarrierShield's default)"),
-    "band": Option("shielded", "default + backup band r = −0.2 (the shielded arm's)", _BAND),
+    "band": Option("shielded", "default + backup band r = −0.2", _BAND),
     "observe": Option("shielded", "default + observe B̂ and the mode", _OBSERVE),
     "correction": Option(
         "shielded", "default + correction penalty 0.1 per unit of correction", _CORRECTION
     ),
     "history": Option("shielded", "default + history H = 4", {}, _HISTORY),
+    "band_0.1": Option("shielded", "default + backup band r = −0.1", {"backup_band_rate": -0.1}),
+    "band_0.3": Option("shielded", "default + backup band r = −0.3", {"backup_band_rate": -0.3}),
+    "band_observe": Option(
+        "shielded", "band r = −0.2 + observe B̂ and the mode", {**_BAND, **_OBSERVE}
+    ),
+    "band_observe_filters": Option(
+        "shielded",
+        "band r = −0.2 + observe B̂, the mode and the filter state θ",
+        {**_BAND, "observe_shield": ["B_hat", "mode", "filters"]},
+    ),
+    "band_hysteresis": Option(
+        "shielded",
+        "band r = −0.2 + B̄ = −0.01, B_ = −0.011 (hysteresis 0.001 instead of 0.01)",
+        {**_BAND, "b_lower": -0.011},
+    ),
+    "band_thresholds_narrow": Option(
+        "shielded",
+        "band r = −0.2 + B̄ = 0, B_ = −0.001 (used: B̄ = −m, hysteresis 0.001)",
+        {**_BAND, "b_upper": 0.0, "b_lower": -0.001},
+    ),
+    "band_thresholds": Option(
+        "shielded",
+        "band r = −0.2 + B̄ = 0, B_ = −0.01 (used: B̄ = −m = −0.005; the shielded arm's)",
+        _ARM,
+    ),
 }
 
 

@@ -45,13 +45,23 @@ SafeExo-v0:
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]))"
   # gymnasium.make keywords of every arm's env (none: SafeExo-v0's defaults).
   env_kwargs: {}
-  # BarrierShield keywords of the shielded arm (training and evaluation). The backup band
-  # (r = -0.2) was chosen by measurement, shielded arm at these settings (600k steps, seeds 0
-  # and 1, compare's evaluation episodes; `python -m benchmarks.bench_options --timesteps
-  # 600000 --options slab,band`): loss ratio 1.26 with the band, 1.29 without. At 300k steps
-  # it was 1.35 against 1.32, so the gain is within the spread of two seeds; the paper's
-  # backup (no band) stays BarrierShield's own default.
-  shield_kwargs: {backup_band_rate: -0.2}
+  # BarrierShield keywords of the shielded arm (training and evaluation), chosen by
+  # measurement on the shielded arm at these settings (600k steps):
+  # - The backup band (r = -0.2): seeds 0 and 1, compare's evaluation episodes
+  #   (`python -m benchmarks.bench_options --timesteps 600000 --options slab,band`), loss
+  #   ratio 1.26 with the band, 1.29 without (at 300k steps 1.35 against 1.32: within the
+  #   spread of two seeds). The paper's backup (no band) stays BarrierShield's own default.
+  # - The switch threshold as high as the sampled-data margin allows: b_upper 0 (the shield
+  #   uses min(b_upper, -m), here -0.005, instead of the paper's -0.01), hysteresis width
+  #   kept at 0.01. Chosen on the tuning episodes (`--eval-seed-base 20000`, seeds 0..4):
+  #   loss ratio 1.23 against 1.25 for the band alone. Rows measured there alongside and
+  #   not taken (3 seeds unless noted; `--options` names of bench_options): band r = -0.1 /
+  #   -0.3 (5 seeds) 1.26 / 1.24, no band 1.26, observe B-hat and the mode 1.26, and the
+  #   filter state too 1.27, hysteresis 0.001 1.25 (with b_upper 0: 1.28, 5 seeds), and a
+  #   shield-aware PPO update (the applied action and its log-probability stored in the
+  #   rollout buffer on overridden steps, 5 seeds) 1.26; that update is not part of the
+  #   package.
+  shield_kwargs: {backup_band_rate: -0.2, b_upper: 0.0, b_lower: -0.01}
   # PPO-Lagrangian (the lagrangian arm; agents/lagrangian.py): the PID Lagrangian of Stooke
   # et al. (2020) with OmniSafe's PIDLag gains. The cost limit d is the --cost-limit option
   # (default 25 per 1000-step episode, OmniSafe's). update: gradient uses lr instead.
