@@ -88,9 +88,16 @@ class ShieldCase:
 
 #: Every target's first shield setting: its shield as configured, with the paper's backup.
 PAPER_SHIELD = ShieldCase(PAPER_BACKUP)
-#: The backup band at :data:`BACKUP_BAND_RATE`: in backup mode the proposal passes clipped
-#: into ``[k·y_k − δ̄, k·y_k + δ̄]`` (:mod:`shields.margin`).
-BAND_SHIELD = ShieldCase(f"band r={BACKUP_BAND_RATE:g}", {"backup_band_rate": BACKUP_BAND_RATE})
+#: The switch thresholds of the shielded arm (``agents/hyperparams/ppo.yml``): ``b_upper = 0``
+#: asks for the highest sound one (the shield uses ``min(b_upper, −m)``), the hysteresis width
+#: kept at the paper's 0.01.
+ARM_THRESHOLDS = {"b_upper": 0.0, "b_lower": -0.01}
+#: The shielded arm's setting: the backup band at :data:`BACKUP_BAND_RATE` (in backup mode the
+#: proposal passes clipped into ``[k·y_k − δ̄, k·y_k + δ̄]``, :mod:`shields.margin`) and
+#: :data:`ARM_THRESHOLDS`.
+BAND_SHIELD = ShieldCase(
+    f"band r={BACKUP_BAND_RATE:g}, B̄=0", {"backup_band_rate": BACKUP_BAND_RATE, **ARM_THRESHOLDS}
+)
 
 
 @dataclass(frozen=True)

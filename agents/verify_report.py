@@ -135,7 +135,10 @@ def _setting(info: dict[str, float | None]) -> str:
         backup = "backup u = k·y_k"
     else:
         backup = f"backup clips the proposal into k·y_k ± {info['band']:.3f} (σ ≤ {rate:g}/s)"
-    return f"ε̄0 = {info['eps0_bound']:g}, {backup}"
+    text = f"ε̄0 = {info['eps0_bound']:g}, {backup}"
+    if "b_upper" in info:
+        text += f", thresholds B̄_eff = {info['b_upper']:.4f}, B_eff = {info['b_lower']:.4f}"
+    return text
 
 
 @dataclass
@@ -253,12 +256,18 @@ class VerifyReport:
 
     def header(self) -> str:
         m = self.margin
+        # each shield setting names its own thresholds (below) when there are settings
+        thresholds = (
+            ""
+            if self.shields
+            else f"; thresholds B̄_eff = {m['b_upper']:.4f}, B_eff = {m['b_lower']:.4f}"
+        )
         text = (
             f"safe-exo verify: target {self.target}, dt = {self.dt:g} s, {self.episodes} "
             f"episodes x {self.steps} steps per scenario and arm, seed {self.seed}\n"
-            f"shield margin m = {m['rise']:.5f} per step; thresholds B̄_eff = "
-            f"{m['b_upper']:.4f}, B_eff = {m['b_lower']:.4f}; S = shielded, U = unshielded "
-            "(same seeds); smp/btw = violating steps at the samples / only between them"
+            f"shield margin m = {m['rise']:.5f} per step{thresholds}; S = shielded, "
+            "U = unshielded (same seeds); smp/btw = violating steps at the samples / only "
+            "between them"
         )
         if self.shields:
             text += (

@@ -317,15 +317,18 @@ def run_arm(
 
 def shield_summary(shield: VectorBarrierShield) -> dict[str, float | None]:
     """What a shield setting resolved to: ``ε̄0`` (after the env's interface), the band's rate
-    ``r`` (None: the paper's backup) and its half-width ``δ̄`` (0: none).
+    ``r`` (None: the paper's backup), its half-width ``δ̄`` (0: none) and the switch
+    thresholds in use (``B̄_eff``, ``B_eff``).
 
     :param shield: the shield built for the setting.
     """
-    rate = shield.settings.backup_band_rate
+    rate, margin = shield.settings.backup_band_rate, shield.core.margin
     return {
         "eps0_bound": float(shield.settings.eps0_bound),
         "backup_band_rate": None if rate is None else float(rate),
-        "band": float(shield.core.margin.band),
+        "band": float(margin.band),
+        "b_upper": float(margin.b_upper),
+        "b_lower": float(margin.b_lower),
     }
 
 

@@ -18,7 +18,7 @@ from agents.verify_runner import Scenario
 from safe_exo_env.exo import PAPER_U_MAX
 from shields import VectorBarrierShield
 
-BAND = "band r=-0.2"
+BAND = "band r=-0.2, B̄=0"
 EXO = TARGETS["exo"]()
 
 
@@ -61,12 +61,21 @@ def test_the_band_changes_what_the_shield_does_on_the_same_seeds(report: VerifyR
     changed = [(p, b) for p, b in twins if p.shielded.interventions != b.shielded.interventions]
     # Every policy that meets the backup (all but the random one, which rarely does).
     assert {b.scenario.policy for _, b in changed} >= {"tracker", "bang-bang", "adversary"}
+    rise = report.margin["rise"]
     assert report.shields == {
-        PAPER_BACKUP: {"eps0_bound": 0.0, "backup_band_rate": None, "band": 0.0},
+        PAPER_BACKUP: {
+            "eps0_bound": 0.0,
+            "backup_band_rate": None,
+            "band": 0.0,
+            "b_upper": -0.01,
+            "b_lower": -0.02,
+        },
         BAND: {
             "eps0_bound": 0.0,
             "backup_band_rate": BACKUP_BAND_RATE,
             "band": report.shields[BAND]["band"],
+            "b_upper": -rise,  # b_upper = 0 asks for the highest sound threshold, -m
+            "b_lower": -rise - 0.01,
         },
     }
     assert 0.5 < report.shields[BAND]["band"] < PAPER_U_MAX

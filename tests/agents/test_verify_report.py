@@ -9,7 +9,7 @@ import pytest
 from agents.verify_report import ArmStats, ScenarioResult, VerifyReport
 from agents.verify_runner import Scenario
 
-BAND = "band r=-0.2"
+BAND = "band r=-0.2, B̄=0"
 SHIELDS = {
     "paper backup": {"eps0_bound": 0.0, "backup_band_rate": None, "band": 0.0},
     BAND: {"eps0_bound": 0.0, "backup_band_rate": -0.2, "band": 1.123828125},
@@ -51,14 +51,14 @@ def test_the_header_says_what_each_setting_applies_in_backup_mode(report: Verify
 def test_markdown_and_json_name_each_rows_setting(report: VerifyReport) -> None:
     markdown = report.markdown()
     assert "| policy | reference | plant | start | shield | S viol |" in markdown
-    assert "| adversary | multisine | kh=12 | inside | band r=-0.2 | 0 |" in markdown
+    assert "| adversary | multisine | kh=12 | inside | band r=-0.2, B̄=0 | 0 |" in markdown
     data = json.loads(json.dumps(report.to_dict()))
     assert data["shields"] == SHIELDS
     rows = data["scenarios"]
     assert [r["shield"] for r in rows] == ["paper backup", BAND]
     assert [r["name"] for r in rows] == [
         "adversary/multisine/kh=12/inside",
-        "adversary/multisine/kh=12/inside/band r=-0.2",
+        "adversary/multisine/kh=12/inside/band r=-0.2, B̄=0",
     ]
     assert [r["shielded"]["interventions"] for r in rows] == [2, 4]
 

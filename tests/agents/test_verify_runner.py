@@ -10,8 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
+from agents.config import make_run_config
 from agents.errors import AgentInputError
-from agents.targets import BACKUP_BAND_RATE, PAPER_BACKUP, PAPER_SHIELD, TARGETS
+from agents.targets import ARM_THRESHOLDS, BACKUP_BAND_RATE, PAPER_BACKUP, PAPER_SHIELD, TARGETS
 from agents.verify_runner import (
     Scenario,
     check_scenarios,
@@ -25,7 +26,7 @@ from shields import Certificate
 
 EXO = TARGETS["exo"]()
 EXO_CERT = Certificate.load("safe_exo_env/data/exo_certificate.json")
-BAND = "band r=-0.2"
+BAND = "band r=-0.2, B̄=0"
 GRID = default_scenarios(EXO)
 BAND_ROWS = [s for s in GRID if s.shield == BAND]
 
@@ -34,7 +35,12 @@ def test_the_exo_target_verifies_the_paper_backup_and_the_band_at_the_named_rate
     assert BACKUP_BAND_RATE == -0.2  # the value benchmarks/bench_options.py measures
     assert EXO.shields[0] == PAPER_SHIELD and PAPER_SHIELD.settings == {}
     assert [c.label for c in EXO.shields] == [PAPER_BACKUP, BAND]
-    assert EXO.shields[1].settings == {"backup_band_rate": BACKUP_BAND_RATE}
+    assert EXO.shields[1].settings == {"backup_band_rate": BACKUP_BAND_RATE, **ARM_THRESHOLDS}
+
+
+def test_the_band_setting_is_the_shielded_arms() -> None:
+    """verify checks what the comparison's shielded arm runs (the YAML's shield keywords)."""
+    assert EXO.shields[1].settings == make_run_config("shielded", 0).shield_kwargs
 
 
 def test_every_scenario_inside_the_guarantee_also_runs_under_the_band() -> None:
@@ -62,7 +68,7 @@ def test_the_paper_backup_keeps_the_four_part_name_the_band_appends_its_label() 
     sc = Scenario("adversary", "multisine", "kh=12", "inside")
     assert sc.shield == PAPER_BACKUP and sc.name == "adversary/multisine/kh=12/inside"
     twin = dataclasses.replace(sc, shield=BAND)
-    assert twin.name == "adversary/multisine/kh=12/inside/band r=-0.2"
+    assert twin.name == "adversary/multisine/kh=12/inside/band r=-0.2, B̄=0"
     assert twin.episode_name == sc.episode_name and scenario_key(twin) == scenario_key(sc)
     # benchmarks/bench_verify.py's exact pattern still selects one row; '*/band*' the band's.
     assert select_scenarios(GRID, sc.name) == [sc]
@@ -71,7 +77,7 @@ def test_the_paper_backup_keeps_the_four_part_name_the_band_appends_its_label() 
 
 def test_an_unknown_shield_setting_is_refused_naming_it() -> None:
     bad = Scenario("random", "multisine", "kh=4", "rest", "band r=-0.5")
-    match = r"shield setting in \['paper backup', 'band r=-0.2'\], got shield 'band r=-0.5'"
+    match = r"shield setting in \['paper backup', 'band r=-0.2, B̄=0'\], got shield 'band r=-0.5'"
     with pytest.raises(AgentInputError, match=match):
         check_scenarios(EXO, [bad])
 
