@@ -93,17 +93,15 @@ def along(a: Lane, b: Lane, t: Lane) -> Lane:
 class SlabModel:
     """What narrowing the hull by the measured output needs, precomputed.
 
-    :param pairs: the simplex's edges (:func:`vertex_pairs`).
     :param c0_list: the output row ``c0`` (``y = c0 x``) as Python floats, for lane products.
     :param rho: ``max_{‖η‖_c ≤ 1} |c0 η|``, the output's reach on the unit set.
     :param width_offset: ``ε_y`` plus :data:`_SLAB_SLACK` (the slab's half-width beyond
         ``ρ r_k``).
-    :param edges: ``pairs`` as ``(i, j)`` tuples of ints, for one env's float path.
+    :param edges: the simplex's edges (:func:`vertex_pairs`) as ``(i, j)`` tuples of ints.
     :param ends: the vertices ``i`` of every edge, then its ``j``: the rows :func:`slab_max`
         reads; None when that is every vertex in order (two vertices, one edge).
     """
 
-    pairs: tuple[np.ndarray, np.ndarray]
     c0_list: list[float]
     rho: float
     width_offset: float
@@ -119,12 +117,26 @@ class SlabModel:
         """
         c0 = np.asarray(cert.plant.c0, dtype=float)
         rho = float(cert.composite.dual(c0))
-        pairs = vertex_pairs(cert.plant.n_vertices)
-        edges = list(zip(pairs[0].tolist(), pairs[1].tolist(), strict=True))
         offset = float(output_error) + _SLAB_SLACK
+        return cls.for_vertices(cert.plant.n_vertices, c0, rho, offset)
+
+    @classmethod
+    def for_vertices(
+        cls, n_vertices: int, c0: np.ndarray, rho: float, width_offset: float
+    ) -> SlabModel:
+        """From its numbers: the edges and their ends of the simplex over ``n_vertices``.
+
+        :param n_vertices: the plant's vertex count (at least 2).
+        :param c0: the output row.
+        :param rho: the output's reach on the unit set.
+        :param width_offset: the slab's half-width beyond ``ρ r_k``.
+        """
+        pairs = vertex_pairs(n_vertices)
+        edges = list(zip(pairs[0].tolist(), pairs[1].tolist(), strict=True))
         ends = np.concatenate(pairs)
-        same = np.array_equal(ends, np.arange(cert.plant.n_vertices))
-        return cls(pairs, c0.tolist(), rho, offset, edges, None if same else ends)
+        same = np.array_equal(ends, np.arange(n_vertices))
+        c0_list = np.asarray(c0, dtype=float).tolist()
+        return cls(c0_list, float(rho), float(width_offset), edges, None if same else ends)
 
 
 def slab_max(

@@ -23,14 +23,20 @@ def test_the_base_candidate_is_fixed_whatever_the_yaml_holds() -> None:
     assert config.timesteps == tune_ppo.BASE_STEPS
 
 
-def test_the_command_line_chooses_among_the_candidates(monkeypatch, capsys) -> None:
-    seen: dict = {}
+@pytest.fixture
+def seen(monkeypatch) -> dict:
+    """The keywords ``bench_options.run`` gets from the command line (nothing is trained)."""
+    calls: dict = {}
 
     def fake_run(**kwargs):
-        seen.update(kwargs)
+        calls.update(kwargs)
         return {"options": {}, "clairvoyant_certified_return_mean": -1.0, "eval_seeds": []}
 
     monkeypatch.setattr(bench_options, "run", fake_run)
+    return calls
+
+
+def test_the_command_line_chooses_among_the_candidates(seen, capsys) -> None:
     tune_ppo.main(["--options", "gamma_0.98,yaml", "--seeds", "3", "--workers", "0"])
     assert seen["options"] == ["gamma_0.98", "yaml"] and seen["seeds"] == 3
     assert seen["table"] is tune_ppo.CANDIDATES
@@ -38,14 +44,7 @@ def test_the_command_line_chooses_among_the_candidates(monkeypatch, capsys) -> N
     assert capsys.readouterr().out.startswith("| arm | option |")
 
 
-def test_the_tuning_episodes_can_be_chosen_on_the_command_line(monkeypatch, capsys) -> None:
-    seen: dict = {}
-
-    def fake_run(**kwargs):
-        seen.update(kwargs)
-        return {"options": {}, "clairvoyant_certified_return_mean": -1.0, "eval_seeds": []}
-
-    monkeypatch.setattr(bench_options, "run", fake_run)
+def test_the_tuning_episodes_can_be_chosen_on_the_command_line(seen, capsys) -> None:
     bench_options.main(["--options", "band"])
     assert seen["eval_seed_base"] is None  # compare's evaluation episodes
     bench_options.main(["--options", "band", "--eval-seed-base", "20000"])

@@ -71,12 +71,8 @@ def test_the_valid_ends_span_the_slice_of_the_hull(seed: int, nv: int, n: int, w
         assert float(np.max(mine @ g)) == pytest.approx(-best.fun, abs=1e-7)
 
 
-def _model(nv: int, n: int, c0: np.ndarray) -> SlabModel:
-    pairs = vertex_pairs(nv)
-    edges = list(zip(pairs[0].tolist(), pairs[1].tolist(), strict=True))
-    ends = np.concatenate(pairs)
-    same = np.array_equal(ends, np.arange(nv))
-    return SlabModel(pairs, c0.tolist(), 1.0, 0.0, edges, None if same else ends)
+def _model(nv: int, c0: np.ndarray) -> SlabModel:
+    return SlabModel.for_vertices(nv, c0, 1.0, 0.0)
 
 
 def _norm(seed: int, n: int, k: int) -> CompositeNorm:
@@ -108,7 +104,7 @@ def test_the_batch_takes_the_largest_norm_of_the_valid_ends(
     slab misses the hull), and the float path gives the same number for each env, or None
     exactly when the slab misses the hull or holds all of it."""
     xhat, s, lo, hi, c0 = _case(seed, nv, n, width, batch=7)
-    slab, norm = _model(nv, n, c0), _norm(seed, n, k)
+    slab, norm = _model(nv, c0), _norm(seed, n, k)
     y = 0.5 * (lo + hi)
     got = slab_max(_lanes(xhat, slab), y, np.full(7, width), slab, norm)
     for env in range(7):
@@ -152,6 +148,6 @@ def test_an_edge_of_constant_output_inside_the_slab_is_kept_whole() -> None:
 def test_a_non_finite_estimate_is_refused() -> None:
     xhat, _, lo, hi, c0 = _case(0, 2, 2, 0.1)
     xhat[0, 1, 1] = np.nan
-    slab = _model(2, 2, c0)
+    slab = _model(2, c0)
     with pytest.raises(InvalidStateError, match="finite"):
         slab_max(_lanes(xhat, slab), 0.5 * (lo + hi), np.full(1, 0.1), slab, _norm(0, 2, 2))
