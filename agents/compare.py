@@ -2,9 +2,9 @@
 
 Files under ``--out DIR``:
 
-- ``settings.json``: the settings that made the folder (:mod:`agents.results_dir`); running
-  again with other settings is refused, naming them, unless ``--force`` (the old folder is kept
-  under a new name);
+- ``settings.json``: the settings that made the folder (:mod:`agents.results_dir`), with each
+  arm's own ones (:data:`ARM_FIELDS`) under its name; running again with other settings is
+  refused, naming them, unless ``--force`` (the old folder is kept under a new name);
 - ``runs/<arm>-seed<k>.json``: one run's config, config hash, training figures and history,
   evaluation (and, for ``unshielded``, the evaluation under the shield); written as soon as the
   run ends, after ``models/<arm>-seed<k>.zip`` (the final model);
@@ -102,12 +102,25 @@ def parse_arms(text: str | Sequence[str]) -> list[str]:
     return arms
 
 
+#: The :class:`RunConfig` fields that belong to one arm; ``settings.json`` records them per arm
+#: (with any other field whose value differs between the arms).
+ARM_FIELDS = ("penalty_lambda", "cost_limit", "lagrangian", "shield_kwargs")
+
+
 def _settings(make: Callable[[str, int], RunConfig]) -> dict[str, Any]:
-    """The folder's settings: every option that changes a run's figures, and the code."""
-    lag = make("lagrangian", 0).to_dict()
-    settings = {k: v for k, v in lag.items() if k not in ("arm", "seed")}
-    settings["penalty_lambda"] = make("penalty", 0).penalty_lambda
-    return {"run_schema": SCHEMA, "code": code_fingerprint(), **settings}
+    """The folder's settings: every option that changes a run's figures, and the code.
+
+    Options shared by the arms are recorded once; each arm's own (:data:`ARM_FIELDS`, such as
+    the shielded arm's ``shield_kwargs``) under ``arms.<arm>``, for every arm, so that a folder
+    cannot be reused with other settings for an arm it does not hold yet.
+    """
+    configs = {arm: make(arm, 0).to_dict() for arm in ARMS}
+    first = configs[ARMS[0]]
+    varying = {k for k in first for c in configs.values() if c[k] != first[k]}
+    own = sorted((set(ARM_FIELDS) | varying) - {"arm"})
+    shared = {k: v for k, v in first.items() if k not in own and k not in ("arm", "seed")}
+    arms = {arm: {k: c[k] for k in own} for arm, c in configs.items()}
+    return {"run_schema": SCHEMA, "code": code_fingerprint(), **shared, "arms": arms}
 
 
 def _finished_runs(out: Path, make: Callable[[str, int], RunConfig]) -> dict[str, dict[str, Any]]:

@@ -222,6 +222,33 @@ def test_other_settings_are_refused_and_leave_every_file_unchanged(copy_of: Path
     assert after == before
 
 
+def test_another_shield_setting_of_one_arm_is_refused(copy_of: Path, tmp_path: Path) -> None:
+    """An arm's own settings (the shielded arm's shield_kwargs, here from another YAML) are
+    recorded per arm, so a folder is never reused with them changed, even for an arm it holds
+    no run of yet, and nothing in it is overwritten."""
+    from agents.config import DEFAULT_HYPERPARAMS
+
+    recorded = json.loads((copy_of / "settings.json").read_text())
+    assert set(recorded["arms"]) >= {"unshielded", "shielded", "penalty", "lagrangian"}
+    assert recorded["arms"]["shielded"]["shield_kwargs"]["backup_band_rate"] == -0.2
+    assert recorded["arms"]["penalty"]["penalty_lambda"] == 10.0
+    assert "shield_kwargs" not in recorded  # not one arm's value standing in for all
+    text = Path(DEFAULT_HYPERPARAMS).read_text()
+    line = "shield_kwargs: {backup_band_rate: -0.2, b_upper: 0.0, b_lower: -0.01}"
+    assert line in text
+    other = tmp_path / "ppo.yml"
+    other.write_text(text.replace(line, "shield_kwargs: {backup_band_rate: -0.3}"))
+    before = {p: p.read_bytes() for p in copy_of.rglob("*") if p.is_file()}
+    for arms in (["shielded"], ["lagrangian"]):
+        with pytest.raises(
+            AgentInputError, match=r"arms\.shielded\.shield_kwargs\.backup_band_rate"
+        ):
+            cmp.compare(
+                arms, [0], out_dir=copy_of, run_fn=_never, hyperparams_path=other, **OPTIONS
+            )
+    assert {p: p.read_bytes() for p in copy_of.rglob("*") if p.is_file()} == before
+
+
 def test_force_keeps_the_old_folder_under_a_new_name(copy_of: Path) -> None:
     old_summary = (copy_of / "summary.json").read_bytes()
     summary = cmp.compare(
