@@ -29,7 +29,8 @@ from agents.config import (
 from agents.envs import make_train_env
 from agents.evaluation import evaluate
 from agents.io import model_bytes
-from shields.fileio import atomic_write_bytes, dumps_json, write_json
+from agents.results_dir import prepare
+from shields.fileio import atomic_write_bytes, dumps_json, read_json, write_json
 
 
 @dataclass(frozen=True)
@@ -218,8 +219,9 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
         help="train and evaluate one PPO run of one arm",
         description="Train one PPO run of one arm (unshielded, shielded, penalty or "
         "lagrangian) and evaluate it; writes result.json, final.zip, checkpoints and TensorBoard "
-        "logs in OUT/<arm>-seed<k>/. A run started again with the same options resumes from its "
-        "last checkpoint.",
+        "logs in OUT/<arm>-seed<k>/, with the settings that made them (settings.json). Started "
+        "again with the same options, a run resumes from its last checkpoint, and a finished one "
+        "is not run again; other options are refused, naming them, unless --force.",
     )
     p.add_argument("--arm", choices=ARMS, default="shielded")
     p.add_argument("--seed", type=int, default=0)
@@ -237,6 +239,12 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
     p.add_argument("--checkpoint-freq", type=int, default=25_000, help="timesteps; 0: final only")
     p.add_argument("--out", default="runs/train")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="if OUT/<arm>-seed<k> holds a run of other settings, keep it under a new name "
+        "(<arm>-seed<k>.old-<time>) and start afresh",
+    )
     p.set_defaults(handler=_run_train)
     return p
 
@@ -253,17 +261,28 @@ def _run_train(args: argparse.Namespace) -> int:
         hyperparams_path=args.hyperparams,
     )
     run_dir = Path(args.out) / config.name
-    task = RunTask(
-        config=config,
-        checkpoint_dir=str(run_dir / "checkpoints"),
-        checkpoint_freq=args.checkpoint_freq,
-        tensorboard_dir=str(run_dir / "tb"),
-        progress_bar=not args.no_progress,
+    # Refuses a folder of other settings before any work: a checkpoint or result of theirs
+    # would otherwise be ignored and then overwritten.
+    moved = prepare(
+        run_dir, {"run": config.to_dict(), "code": code_fingerprint()}, force=args.force
     )
-    output = execute_task(task)
-    atomic_write_bytes(run_dir / "final.zip", output.model_zip)
-    result = dict(output.result, model_path="final.zip")
-    write_json(run_dir / "result.json", result)
+    if moved is not None:
+        sys.stdout.write(f"--force: the run made with other settings is kept in {moved}\n")
+    try:
+        result = read_json(run_dir / "result.json")
+        sys.stdout.write(f"{config.name} is finished already (same settings): not run again\n")
+    except FileNotFoundError:
+        task = RunTask(
+            config=config,
+            checkpoint_dir=str(run_dir / "checkpoints"),
+            checkpoint_freq=args.checkpoint_freq,
+            tensorboard_dir=str(run_dir / "tb"),
+            progress_bar=not args.no_progress,
+        )
+        output = execute_task(task)
+        atomic_write_bytes(run_dir / "final.zip", output.model_zip)
+        result = dict(output.result, model_path="final.zip")
+        write_json(run_dir / "result.json", result)
     brief = {
         "arm": config.arm,
         "seed": config.seed,

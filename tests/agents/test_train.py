@@ -262,6 +262,41 @@ def test_train_command_writes_result_and_model(tmp_path: Path, capsys) -> None:
     assert "results:" in capsys.readouterr().out
 
 
+def test_train_command_never_redoes_or_overwrites_a_run(tmp_path: Path, monkeypatch) -> None:
+    """Started again, a finished run is not retrained; other options into the same folder are
+    refused before any work, naming them, and leave it unchanged; --force keeps it aside."""
+    import agents.train
+    from agents.train import add_train_parser
+
+    parser = argparse.ArgumentParser()
+    add_train_parser(parser.add_subparsers())
+    argv = ["train", "--arm", "penalty", "--n-envs", "1", "--eval-episodes", "1"]
+    argv += ["--out", str(tmp_path), "--no-progress", "--checkpoint-freq", "0"]
+    args = parser.parse_args([*argv, "--timesteps", "64"])
+    assert args.handler(args) == 0
+    run_dir = tmp_path / "penalty-seed0"
+    before = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+
+    def never(task):
+        raise AssertionError(f"{task.config.name} was trained again")
+
+    monkeypatch.setattr(agents.train, "execute_task", never)
+    assert args.handler(args) == 0  # finished: reported, not run again
+    with pytest.raises(AgentInputError, match=r"other settings: run\.timesteps: 64 -> 128"):
+        args = parser.parse_args([*argv, "--timesteps", "128"])
+        args.handler(args)
+    assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == before
+    monkeypatch.undo()
+    args = parser.parse_args([*argv, "--timesteps", "128", "--force"])
+    assert args.handler(args) == 0
+    kept = [p for p in tmp_path.iterdir() if p.name.startswith("penalty-seed0.old-")]
+    assert len(kept) == 1
+    assert {
+        run_dir / p.relative_to(kept[0]): p.read_bytes() for p in kept[0].rglob("*") if p.is_file()
+    } == before
+    assert json.loads((run_dir / "result.json").read_text())["config"]["timesteps"] == 128
+
+
 def test_yaml_env_and_shield_options_reach_the_arms_they_belong_to(tmp_path: Path) -> None:
     path = tmp_path / "ppo.yml"
     path.write_text(
