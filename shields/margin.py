@@ -39,7 +39,6 @@ keeps the user's hysteresis width: ``B_eff = B̄_eff − (B̄ − B_)``. A perio
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -54,8 +53,26 @@ R_LO = 0.5
 SDP_SAFETY = 1e-6
 
 
+#: Relaxation values already solved, by the problem's content (the ellipsoids, ``A``, ``b``,
+#: ``r`` and the linear weight): a shield built for every evaluation episode, or a band's
+#: bisection for another period, would otherwise solve the same SDPs again.
+_RATES: dict[tuple[bytes, ...], float] = {}
+
+
 def _boundary_rate(cert: Certificate, A: np.ndarray, b: np.ndarray, r: float, lin: float) -> float:
-    """``max_{j,v} r·vᵀ A Q_j v + lin·vᵀ b`` over the boundary dual directions (Shor relaxation)."""
+    """``max_{j,v} r·vᵀ A Q_j v + lin·vᵀ b`` over the boundary dual directions (Shor relaxation),
+    solved once per content (:data:`_RATES`)."""
+    A, b = np.asarray(A, dtype=float), np.asarray(b, dtype=float)
+    parts = [np.asarray(Qj, dtype=float) for Qj in cert.Q] + [A, b, np.array([r, lin], float)]
+    key = (repr(A.shape).encode(), *(p.tobytes() for p in parts))
+    if key not in _RATES:
+        _RATES[key] = _solve_boundary_rate(cert, A, b, float(r), float(lin))
+    return _RATES[key]
+
+
+def _solve_boundary_rate(
+    cert: Certificate, A: np.ndarray, b: np.ndarray, r: float, lin: float
+) -> float:
     n = A.shape[0]
     Qs = cert.Q
     best = -np.inf
@@ -217,17 +234,13 @@ def backup_boundary_rate(cert: Certificate, deviation: float) -> float:
     )
 
 
-#: Bands already computed, by the certificate's content and the arguments: a shield built for
-#: every evaluation episode would otherwise repeat the same ~30 SDPs each time.
-_BANDS: dict[tuple[str, float, float, float], float] = {}
-
-
 def backup_band(cert: Certificate, hold_error: float, *, rate: float, rtol: float = 1e-3) -> float:
     """The largest ``δ̄ ≥ 0`` (to ``rtol``, from below) with ``σ(hold_error + δ̄) ≤ rate``.
 
     ``σ`` is non-decreasing in the deviation (module docstring), so bisection over ``δ̄`` is
-    exact up to its tolerance, and the value returned is always on the feasible side. The
-    result is remembered for the certificate's content and these arguments.
+    exact up to its tolerance, and the value returned is always on the feasible side. Each
+    ``σ`` is solved once per content (:func:`_boundary_rate`), so a second shield of the same
+    certificate and arguments repeats none of the SDPs.
 
     :param cert: the certificate enforced.
     :param hold_error: ``|k| (Ẏ h + ε_y)``, the held backup's own mismatch.
@@ -238,10 +251,7 @@ def backup_band(cert: Certificate, hold_error: float, *, rate: float, rtol: floa
     """
     if not np.isfinite(rate) or rate >= 0.0:
         raise ShieldConfigError(f"band rate must be finite and < 0 (1/s), got {rate!r}")
-    key = (json.dumps(cert.to_dict(), sort_keys=True), float(hold_error), float(rate), rtol)
-    if key not in _BANDS:
-        _BANDS[key] = _bisect_band(cert, float(hold_error), float(rate), rtol)
-    return _BANDS[key]
+    return _bisect_band(cert, float(hold_error), float(rate), rtol)
 
 
 def _bisect_band(cert: Certificate, hold_error: float, rate: float, rtol: float) -> float:

@@ -154,19 +154,23 @@ def test_backup_band_needs_a_negative_rate_and_may_be_empty(paper_certificate) -
     assert backup_band(cert, 0.1, rate=plain - 0.05) == 0.0  # stricter than the plain backup
 
 
-def test_a_band_is_computed_once_per_certificate_content(
+def test_each_relaxation_is_solved_once_per_content(
     paper_certificate: Certificate, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The bisection's SDPs run once; an equal certificate (loaded anew) reuses the result,
-    and other arguments do not."""
+    """A band's bisection and the growth bounds solve their SDPs once; an equal certificate
+    (loaded anew) reuses every value, other arguments do not, and the values are the solver's."""
     import shields.margin as margin
 
-    monkeypatch.setattr(margin, "_BANDS", {})
+    monkeypatch.setattr(margin, "_RATES", {})
     first = margin.backup_band(paper_certificate, 0.05, rate=-0.3)
+    growth = margin.GrowthBounds.compute(paper_certificate)
     calls = []
-    original = margin._boundary_rate
-    monkeypatch.setattr(margin, "_boundary_rate", lambda *a: calls.append(a) or original(*a))
+    original = margin._solve_boundary_rate
+    monkeypatch.setattr(margin, "_solve_boundary_rate", lambda *a: calls.append(a) or original(*a))
     copy = Certificate.from_dict(paper_certificate.to_dict())
     assert margin.backup_band(copy, 0.05, rate=-0.3) == first and not calls
+    assert margin.GrowthBounds.compute(copy) == growth and not calls
     other = margin.backup_band(copy, 0.05, rate=-0.35)
     assert calls and other < first
+    cert, A, b, r, lin = calls[-1]  # a remembered value is what the solver gives
+    assert original(cert, A, b, r, lin) == margin._boundary_rate(copy, A, b, r, lin)
