@@ -19,6 +19,12 @@ confidence interval of that median (two order statistics, :func:`median_ci`) and
 
 Goal: on the path training uses, the median ratio is at least ``RATIO_GOAL = 0.95``.
 
+Reference (vector path only): ``bookkeeping``, the shielded stack whose shield does no
+arithmetic: it passes every action and reports a fixed ``info["shield"]`` of the same keys
+(:data:`shields.logic.INFO_KEYS`). Its ratio to the unshielded arm, paired the same way, is the
+cost of the info schema alone (SB3 needs it split into one dict per env), so the table tells
+that cost from the cost of the shield's arithmetic.
+
 Usage: ``python -m benchmarks.bench_training [--quick]`` from the repository root.
 """
 
@@ -32,6 +38,7 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
@@ -45,6 +52,9 @@ from agents.envs import make_train_env
 RATIO_GOAL = 0.95
 PATHS = ("vector", "dummy")
 ARMS = ("unshielded", "shielded")
+#: The reference arm (see the module docstring), run on the vector path after the two arms.
+BOOKKEEPING = "bookkeeping"
+ARMS_BY_PATH = {"vector": (*ARMS, BOOKKEEPING), "dummy": ARMS}
 #: Timed rounds (each: one rollout and update of every model): about 1 s a round on the shared
 #: 2-core machine of the README's table, some 60 s in all with the set-up (quick: some 15 s).
 ROUNDS, QUICK_ROUNDS = 50, 6
@@ -99,15 +109,44 @@ class _Stopwatch(BaseCallback):
         return True
 
 
+def _bookkeeping_only(venv: Any) -> None:
+    """Make the vector shield in an SB3 stack pass every action and report a fixed
+    ``info["shield"]`` with every key of the schema (the :data:`BOOKKEEPING` arm)."""
+    from shields import VectorBarrierShield
+    from shields.logic import INFO_KEYS
+
+    shield = venv
+    while not isinstance(shield, VectorBarrierShield):
+        shield = shield.venv
+    n = shield.num_envs
+    flags, values, counts = np.zeros(n, bool), np.zeros(n), np.zeros(n, np.int64)
+    report = {k: counts if k.startswith("episode_") else values for k in INFO_KEYS}
+    report.update(active=flags, overridden=flags, invalid_proposal=flags)
+    inner = shield.env
+
+    def step(actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = inner.step(actions)
+        info = dict(info)
+        info["shield"] = dict(report)
+        info["_shield"] = shield.core.all_envs
+        return obs, reward, terminated, truncated, info
+
+    shield.step = step
+
+
 class _Trainer:
     """One (path, arm) model, built as :func:`agents.train.train_model` builds it."""
 
     def __init__(self, path: str, arm: str, seed: int) -> None:
-        config = make_run_config(arm, seed, eval_episodes=1, vec_env=path)
+        config = make_run_config(
+            "shielded" if arm == BOOKKEEPING else arm, seed, eval_episodes=1, vec_env=path
+        )
         torch.set_num_threads(1)
         set_random_seed(config.seed)
         policy, hp = ppo_arguments(config.hyperparams)
         self.venv = make_train_env(config)
+        if arm == BOOKKEEPING:
+            _bookkeeping_only(self.venv)
         self.model = PPO(policy, self.venv, seed=config.seed, device="cpu", verbose=0, **hp)
         self.steps = int(hp["n_steps"]) * config.n_envs  # one rollout
         self.stopwatch = _Stopwatch()
@@ -122,24 +161,27 @@ class _Trainer:
 
 
 def run(quick: bool = False) -> dict[str, Any]:
-    """Measure both paths and both arms in interleaved pairs.
+    """Measure both paths and both arms (and the reference) in interleaved pairs.
 
     :param quick: :data:`QUICK_ROUNDS` rounds (else :data:`ROUNDS`).
     :return: the median ratio per path with its 95% interval and quartiles, every pair's
-        ratio and every run's throughput, the median throughput per path and arm, the
-        vector/dummy speed-up per arm (median of the per-round ratios), and whether the
-        training path meets :data:`RATIO_GOAL`.
+        ratio and every run's throughput, the :data:`BOOKKEEPING` reference's ratio, the
+        median throughput per path and arm, the vector/dummy speed-up per arm (median of the
+        per-round ratios), and whether the training path meets :data:`RATIO_GOAL`.
     """
     rounds = QUICK_ROUNDS if quick else ROUNDS
-    trainers = {(p, a): _Trainer(p, a, seed=0) for p in PATHS for a in ARMS}
+    trainers = {(p, a): _Trainer(p, a, seed=0) for p in PATHS for a in ARMS_BY_PATH[p]}
     for t in trainers.values():
         t.steps_per_s()  # warm-up: first calls into torch, the envs' first reset
-    samples: dict[str, dict[str, list[float]]] = {p: {a: [] for a in ARMS} for p in PATHS}
+    samples: dict[str, dict[str, list[float]]] = {
+        p: {a: [] for a in ARMS_BY_PATH[p]} for p in PATHS
+    }
     start = time.perf_counter()
     for i in range(rounds):
         flip = i % 2 == 1
         for path in reversed(PATHS) if flip else PATHS:
-            for arm in reversed(ARMS) if flip else ARMS:
+            arms = ARMS_BY_PATH[path]
+            for arm in reversed(arms) if flip else arms:
                 samples[path][arm].append(trainers[(path, arm)].steps_per_s())
     seconds = time.perf_counter() - start
     for t in trainers.values():
@@ -149,7 +191,11 @@ def run(quick: bool = False) -> dict[str, Any]:
         for p in PATHS
     }
     spread = {p: _spread(pair_ratios[p]) for p in PATHS}
-    med = {p: {a: statistics.median(samples[p][a]) for a in ARMS} for p in PATHS}
+    vector = samples["vector"]
+    bookkeeping = _spread(
+        [k / u for u, k in zip(vector["unshielded"], vector[BOOKKEEPING], strict=True)]
+    )
+    med = {p: {a: statistics.median(samples[p][a]) for a in ARMS_BY_PATH[p]} for p in PATHS}
     speedup = {
         a: statistics.median(
             v / d for v, d in zip(samples["vector"][a], samples["dummy"][a], strict=True)
@@ -176,6 +222,9 @@ def run(quick: bool = False) -> dict[str, Any]:
         "ratio_goal": RATIO_GOAL,
         "meets_goal": bool(ratio >= RATIO_GOAL),
         "ci95_above_goal": bool(spread["vector"]["ci95"][0] >= RATIO_GOAL),
+        "bookkeeping_steps_per_s": med["vector"][BOOKKEEPING],
+        "ratio_bookkeeping_over_unshielded": bookkeeping["median"],
+        "ratio_bookkeeping_spread": bookkeeping,
         "pair_ratios": pair_ratios,
         "samples": samples,
     }
@@ -195,6 +244,11 @@ def main() -> None:
             f"(median of {r['pairs']} pairs, 95% CI {r['ci95'][0]:.3f}-{r['ci95'][1]:.3f}, "
             f"quartiles {r['quartiles'][0]:.3f}-{r['quartiles'][1]:.3f})"
         )
+    b = result["ratio_bookkeeping_spread"]
+    print(
+        f"the shield's bookkeeping alone (fixed info['shield'], no arithmetic), vector path: "
+        f"{b['median']:.3f} of unshielded (95% CI {b['ci95'][0]:.3f}-{b['ci95'][1]:.3f})"
+    )
     print(
         f"vector path over dummy path: {result['speedup_vector_over_dummy']['shielded']:.2f}x "
         f"(shielded); goal shielded/unshielded >= {RATIO_GOAL:.2f} on the vector path: "

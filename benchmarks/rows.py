@@ -234,6 +234,20 @@ def training_rows(r: dict[str, Any]) -> list[Row]:
             "throughputs are medians"
         )
     rows = [row]
+    if "ratio_bookkeeping_over_unshielded" in r:
+        spread = r["ratio_bookkeeping_spread"]
+        row = make_row(
+            "training",
+            "PPO training throughput, the shield's bookkeeping alone (a fixed info['shield'], "
+            "no arithmetic) vs unshielded (SB3VecEnv path)",
+            ("bookkeeping", r["bookkeeping_steps_per_s"]),
+            ("unshielded", un),
+            "steps/s",
+            note=f"the floor of any shield with this info schema; median of "
+            f"{spread['pairs']} pairs, 95% CI {spread['ci95'][0]:.3f}–{spread['ci95'][1]:.3f}×",
+        )
+        row["ratio"] = r["ratio_bookkeeping_over_unshielded"]
+        rows.append(row)
     by_path = r.get("steps_per_s")
     if isinstance(by_path, dict) and {"vector", "dummy"} <= set(by_path):
         for arm in ("shielded", "unshielded"):

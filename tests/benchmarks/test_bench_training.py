@@ -44,28 +44,54 @@ def test_pairs_run_back_to_back_in_alternating_order(monkeypatch: pytest.MonkeyP
 
         def steps_per_s(self) -> float:
             calls.append((self.path, self.arm))
-            k = max(len(calls) - 5, 0) // 4  # 4 warm-ups, then 4 runs a round
+            k = max(len(calls) - 6, 0) // 5  # 5 warm-ups, then 5 runs a round
             base = 2000.0 if self.path == "vector" else 1000.0
-            return base * speed[k] * (0.9 if self.arm == "shielded" else 1.0)
+            return base * speed[k] * {"shielded": 0.9, "bookkeeping": 0.98}.get(self.arm, 1.0)
 
     monkeypatch.setattr(bench_training, "_Trainer", Fake)
     result = bench_training.run(quick=True)
     n = bench_training.QUICK_ROUNDS
-    forward = [(p, a) for p in bench_training.PATHS for a in bench_training.ARMS]
-    assert calls[:4] == forward  # warm-ups
+    forward = [
+        ("vector", "unshielded"),
+        ("vector", "shielded"),
+        ("vector", "bookkeeping"),
+        ("dummy", "unshielded"),
+        ("dummy", "shielded"),
+    ]
+    assert calls[:5] == forward  # warm-ups
     for i in range(n):
-        assert calls[4 + 4 * i : 8 + 4 * i] == (forward if i % 2 == 0 else forward[::-1])
+        assert calls[5 + 5 * i : 10 + 5 * i] == (forward if i % 2 == 0 else forward[::-1])
     assert result["rounds"] == n and len(result["pair_ratios"]["vector"]) == n
     assert result["pair_ratios"]["vector"] == pytest.approx([0.9] * n)
     assert result["ratio_shielded_over_unshielded"] == pytest.approx(0.9)
     assert result["ratio_ci95"] == pytest.approx([0.9, 0.9])
     assert result["speedup_vector_over_dummy"]["shielded"] == pytest.approx(2.0)
+    assert result["ratio_bookkeeping_over_unshielded"] == pytest.approx(0.98)
     assert result["meets_goal"] is False and result["ci95_above_goal"] is False
     assert all(t.venv.closed for t in made)
     [goal_row, *_] = rows.training_rows(result)
     assert goal_row["ratio"] == result["ratio_shielded_over_unshielded"]
     assert f"median of {n} back-to-back pairs" in goal_row["note"]
     assert goal_row["meets_goal"] is False
+    floor = rows.training_rows(result)[1]
+    assert "bookkeeping alone" in floor["what"] and floor["ratio"] == pytest.approx(0.98)
+
+
+def test_the_bookkeeping_arm_passes_every_action_and_reports_the_whole_schema() -> None:
+    """The reference arm: the shielded stack, its shield doing no arithmetic (the applied
+    actions are the proposals even where the real shield would step in)."""
+    from shields.logic import INFO_KEYS
+
+    trainer = bench_training._Trainer("vector", "bookkeeping", seed=0)
+    venv = trainer.venv
+    venv.reset()
+    for _ in range(300):  # the largest force every step: the real shield would override
+        venv.step_async(np.ones((16, 1), np.float32))
+        _, _, _, infos = venv.step_wait()
+        assert all(set(info["shield"]) == set(INFO_KEYS) for info in infos)
+        assert not any(info["shield"]["overridden"] for info in infos)
+    assert max(info["cost"] for info in infos) > 0.0  # unshielded in effect: it violates
+    venv.close()
 
 
 def test_a_real_run_times_one_rollout_and_its_update() -> None:
