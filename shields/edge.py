@@ -87,25 +87,14 @@ def _newton(w: Sequence[Lane], par: Sequence[Sequence[Lane]]) -> Lane:
     # linear for one coordinate on each side (then one step is exact, as in the closed form).
     # The masks k_i and k_i - 1 pick the side of each term: P = Σ k_i t_i, N = Σ (k_i - 1) t_i.
     lam, c, k, km1, lam2 = par
-    three = len(w) == 3
-    if three:  # spelled out for speed (a fifth of the time): the loops below, in their order
-        (w0, w1, w2), (l0, l1, l2), (c0, c1, c2) = w, lam, c
-        (p0, p1, p2), (n0, n1, n2), (q0, q1, q2) = k, km1, lam2
-        a0, a1, a2 = w0 * w0 * c0, w1 * w1 * c1, w2 * w2 * c2
-        t0, t1, t2 = a0 / q0, a1 / q1, a2 / q2
-        P0 = 0.0 + p0 * t0 + p1 * t1 + p2 * t2
-        N0 = 0.0 + n0 * t0 + n1 * t1 + n2 * t2
-        P1 = 0.0 + p0 * a0 + p1 * a1 + p2 * a2
-        N1 = 0.0 + n0 * a0 + n1 * a1 + n2 * a2
-    else:
-        P0 = N0 = P1 = N1 = 0.0
-        terms = []
-        for wi, li, ci, pi, ni, l2 in zip(w, lam, c, k, km1, lam2, strict=True):
-            a = wi * wi * ci
-            t0 = a / l2  # t_i(0); t_i(1) = a
-            P0, N0 = P0 + pi * t0, N0 + ni * t0
-            P1, N1 = P1 + pi * a, N1 + ni * a
-            terms.append((li, ci, a, pi, ni))
+    P0 = N0 = P1 = N1 = 0.0
+    terms = []
+    for wi, li, ci, pi, ni, l2 in zip(w, lam, c, k, km1, lam2, strict=True):
+        a = wi * wi * ci
+        t0 = a / l2  # t_i(0); t_i(1) = a
+        P0, N0 = P0 + pi * t0, N0 + ni * t0
+        P1, N1 = P1 + pi * a, N1 + ni * a
+        terms.append((li, ci, a, pi, ni))
     # f' rises: f'(0) ≥ 0 puts the optimum at 0, f'(1) ≤ 0 at 1, otherwise it is interior.
     inside = (N0 < P0) & (N1 > P1)
     if inside is False:  # a row of floats whose optimum is an end
@@ -125,24 +114,15 @@ def _newton(w: Sequence[Lane], par: Sequence[Sequence[Lane]]) -> Lane:
     for _ in range(_NEWTON_ITER):
         if settled is not False and everywhere(settled):
             break
-        if three:
-            d0, d1, d2 = l0 + g * c0, l1 + g * c1, l2 + g * c2
-            t0, t1, t2 = a0 / (d0 * d0), a1 / (d1 * d1), a2 / (d2 * d2)
-            e0, e1, e2 = t0 * c0 / d0, t1 * c1 / d1, t2 * c2 / d2
-            P = 0.0 + p0 * t0 + p1 * t1 + p2 * t2
-            dP = 0.0 + p0 * e0 + p1 * e1 + p2 * e2
-            N = 0.0 + n0 * t0 + n1 * t1 + n2 * t2
-            dN = 0.0 + n0 * e0 + n1 * e1 + n2 * e2
-        else:
-            P = N = dP = dN = 0.0
-            for li, ci, ai, pi, ni in terms:
-                d = li + g * ci  # > 0: a convex combination of 1 and λ_i > 0
-                t = ai / (d * d)
-                dt = t * ci / d  # -t'/2
-                P = P + pi * t
-                dP = dP + pi * dt
-                N = N + ni * t
-                dN = dN + ni * dt
+        P = N = dP = dN = 0.0
+        for li, ci, ai, pi, ni in terms:
+            d = li + g * ci  # > 0: a convex combination of 1 and λ_i > 0
+            t = ai / (d * d)
+            dt = t * ci / d  # -t'/2
+            P = P + pi * t
+            dP = dP + pi * dt
+            N = N + ni * t
+            dN = dN + ni * dt
         lo, hi = narrow(N < P, N > P, g, lo, hi)
         P, rP, N, rN = positive_rsqrt(P, N)
         slope = rN * dN / N - rP * dP / P  # ψ' < 0
