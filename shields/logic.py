@@ -200,9 +200,9 @@ class ShieldCore:
         cert, (low, high) = self.certificate, self.action_bounds
         force = np.minimum(np.maximum(cert.k * self.y, -cert.u_max), cert.u_max)
         band = self.margin.band
-        if band > 0.0:  # a valid proposal, clipped into the band around k·y_k (and ū)
-            lo = np.maximum(force - band, -cert.u_max)
-            hi = np.minimum(force + band, cert.u_max)
+        if band > 0.0:  # a valid proposal, clipped into the band around k·y_k
+            # (and so within ū: a valid proposal's force and k·y_k both are)
+            lo, hi = force - band, force + band
             force = np.where(valid, np.minimum(np.maximum(u_proposed, lo), hi), force)
         action = np.minimum(np.maximum(amap.to_action(force), low), high)
         action = action.astype(self.action_dtype).astype(float)
@@ -353,8 +353,7 @@ class SingleShieldCore:
         force = min(max(cert.k * self.y, -cert.u_max), cert.u_max)
         band = self.margin.band
         if band > 0.0 and valid:
-            lo, hi = max(force - band, -cert.u_max), min(force + band, cert.u_max)
-            force = min(max(u_proposed, lo), hi)
+            force = min(max(u_proposed, force - band), force + band)
             if force == u_proposed:
                 return Decision(proposed, valid, True, proposed, u_proposed, False)
         low, high = core.action_bounds

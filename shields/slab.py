@@ -163,8 +163,12 @@ def slab_max(
     t = np.concatenate((t_a, t_b)).reshape(2, *t_a.shape)
     ends = along(x[:, None, :e], x[:, None, e:], t)  # (n, 2, n_edges, N)
     squared = norm.squared_lanes(list(ends.reshape(len(x), -1)))
-    norms = np.where(valid, np.sqrt(squared).reshape(t.shape), -np.inf)
-    return norms.reshape(-1, t.shape[-1]).max(axis=0)
+    rows = np.where(valid, np.sqrt(squared).reshape(t.shape), -np.inf).reshape(2 * e, -1)
+    # a running maximum: a reduction along the short axis of 2·n_edges rows costs more
+    worst = np.maximum(rows[0], rows[1])
+    for row in rows[2:]:
+        np.maximum(worst, row, out=worst)
+    return worst
 
 
 def largest_on_slab(

@@ -294,9 +294,10 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
             y[done] = self._omap.to_y(np.stack(info["final_obs"][done]))
         core.observe(decision.u, y)
         resetting = self._pending_reset  # next-step autoreset: this step was a reset
+        counted = None  # every env's step counts, unless some were autoreset steps
         if resetting.any():
             core.reset(y, resetting)
-        counted = ~resetting
+            counted = ~resetting
         report = core.report(decision, reward, counted=counted)
         info = dict(info)
         if final:
