@@ -110,3 +110,15 @@ def as_proposals(actions: Any, num_envs: int) -> np.ndarray:
     except (TypeError, ValueError):
         pass
     return np.full(num_envs, np.nan)
+
+
+def as_proposal(action: Any) -> float:
+    """:func:`as_proposals` for one env, as a Python float (NaN where it is not one number).
+
+    :param action: what the policy returned.
+    """
+    # The common case, a float array of shape (1,), without as_proposals' conversions; the
+    # value is the same (a float16/32/64 converts to a Python float exactly).
+    if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
+        return float(action[0])
+    return as_proposals(action, 1).item()

@@ -19,7 +19,7 @@ from gymnasium.utils import RecordConstructorArgs
 from gymnasium.vector import VectorEnv, VectorWrapper
 from gymnasium.vector.utils import batch_space
 
-from shields.actions import as_proposals
+from shields.actions import as_proposal, as_proposals
 from shields.certificate import Certificate
 from shields.configure import ShieldBase
 from shields.interface import ControlInterface, LinearActionMap, ObsOutputMap
@@ -155,7 +155,7 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         core = self.core
-        decision = core.decide(as_proposals(action, 1).item())
+        decision = core.decide(as_proposal(action))
         if decision.backup:
             action = np.full(self._shape, decision.applied, core.action_dtype)
         obs, reward, terminated, truncated, info = self.env.step(action)

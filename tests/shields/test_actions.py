@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from shields.actions import admissible_actions, as_proposals
+from shields.actions import admissible_actions, as_proposal, as_proposals
 from shields.interface import LinearActionMap
 
 
@@ -22,6 +22,22 @@ from shields.interface import LinearActionMap
 )
 def test_one_real_number_is_one_proposal(action: Any) -> None:
     assert as_proposals(action, 1).tolist() == [float(np.reshape(action, -1)[0])]
+    assert as_proposal(action) == float(np.reshape(action, -1)[0])
+
+
+@given(
+    arr=hnp.arrays(
+        st.sampled_from([np.float16, np.float32, np.float64, np.int32, np.bool_]),
+        st.sampled_from([(1,), (1, 1), (), (2,)]),
+    )
+)
+def test_one_env_reads_what_the_batch_rule_reads(arr: np.ndarray) -> None:
+    """The one-env reading (with its fast path for float arrays of shape (1,)) is the batch
+    rule's, NaN included."""
+    expected = as_proposals(arr, 1).item()
+    got = as_proposal(arr)
+    assert type(got) is float
+    assert got == expected or (math.isnan(got) and math.isnan(expected))
 
 
 @pytest.mark.parametrize(
@@ -31,6 +47,7 @@ def test_one_real_number_is_one_proposal(action: Any) -> None:
 )
 def test_anything_else_is_not_a_proposal(action: Any) -> None:
     assert np.isnan(as_proposals(action, 1)).all()
+    assert math.isnan(as_proposal(action))
 
 
 @given(
