@@ -330,9 +330,8 @@ class BatchEstimator:
             # lanes (n, 2·n_edges, N): each coordinate of each end contiguous over the envs
             x = np.ascontiguousarray(ends.transpose(2, 1, 0))
             worst = slab_max(x, y, initial + hold + 1.0, self.slab, self._composite)
-            missed = worst == -np.inf
-            if missed.any():  # the output contradicts the model: (35) as it is
-                worst = np.where(missed, self._vertex_max(xhat), worst)
+            if worst.min() == -np.inf:  # the output contradicts the model: (35) as it is
+                worst = np.where(worst == -np.inf, self._vertex_max(xhat), worst)
         bound = worst + initial
         bound += hold  # (worst + ε̄0 e_k) + c_k, in the order of (35)
         return bound

@@ -70,7 +70,8 @@ class ObsOutputMap:
         y = np.asarray(obs)[..., self.index]  # only this column is converted
         if y.ndim == 0:
             return float(y) * self.scale
-        return np.asarray(y, dtype=float) * self.scale
+        y = np.asarray(y, dtype=float)
+        return y if self.scale == 1.0 else y * self.scale  # x * 1.0 == x, bit for bit
 
 
 @dataclass(frozen=True)

@@ -190,7 +190,8 @@ class ShieldCore:
         """
         a_lo, a_hi = self.admissible
         valid = (proposed >= a_lo) & (proposed <= a_hi)  # False for NaN
-        backup = self.all_envs if self.always_backup else self.backup | ~valid
+        # on bools, valid <= backup is backup | ~valid, in one call
+        backup = self.all_envs if self.always_backup else np.less_equal(valid, self.backup)
         amap = self.action_map
         u_proposed = amap.to_u(proposed)
         if not backup.any():
@@ -210,7 +211,8 @@ class ShieldCore:
             action = np.where(valid & (force == u_proposed), proposed, action)
         applied = np.where(backup, action, proposed)
         u = np.where(backup, amap.to_u(action), u_proposed)
-        overridden = backup & ~(valid & (u == u_proposed))  # NaN == NaN is False
+        # backup & ~(valid & u == u_proposed), as a > b is a & ~b on bools; NaN == NaN is False
+        overridden = np.greater(backup, valid & (u == u_proposed))
         return Decision(proposed, valid, backup, applied, u, overridden)
 
     def observe(self, u_applied: np.ndarray, y_next: np.ndarray) -> np.ndarray:

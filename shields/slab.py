@@ -31,7 +31,7 @@ import numpy as np
 
 from shields.certificate import Certificate
 from shields.errors import InvalidStateError
-from shields.lanes import Lane, dot, maximum, minimum, where
+from shields.lanes import Lane, dot, maximum, minimum
 
 #: ``output_slab=None`` narrows the hull by the output for plants with at most this many vertices.
 SLAB_AUTO_VERTICES = 3
@@ -68,14 +68,15 @@ def slab_cut(si: Lane, sj: Lane, lo: Lane, hi: Lane) -> tuple[Lane, Lane, Lane]:
     :return: whether the edge meets the slab, and the fractions of its part's two ends.
     """
     d = sj - si
-    flat = d == 0.0
-    step = where(flat, 1.0, d)
+    flat = d == 0.0  # adding it (a bool: 1 or 0) is where(flat, 1 + x, x) in one call
+    step = d + flat
     s_min, s_max = minimum(si, sj), maximum(si, sj)
     low, high = maximum(lo, s_min), minimum(hi, s_max)
     valid = low <= high
     # only where the edge misses the slab do these move low and high (back onto the edge)
     low, high = minimum(low, s_max), maximum(high, s_min)
-    return valid, (low - si) / step, where(flat, 1.0, (high - si) / step)
+    # on a flat edge high = s_i, so its second fraction is 0 + 1
+    return valid, (low - si) / step, (high - si) / step + flat
 
 
 def along(a: Lane, b: Lane, t: Lane) -> Lane:
