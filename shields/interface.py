@@ -40,14 +40,16 @@ class LinearActionMap:
 
         :param action: a float, or an array of them.
         """
-        return action * self.scale + self.offset
+        u = action * self.scale
+        # an offset of 0 (the common case) changes nothing but the sign of a zero force
+        return u if self.offset == 0.0 else u + self.offset
 
     def to_action(self, u: Any) -> Any:
         """The action of a force.
 
         :param u: a float, or an array of them.
         """
-        return (u - self.offset) / self.scale
+        return (u if self.offset == 0.0 else u - self.offset) / self.scale  # u - 0.0 is u
 
 
 @dataclass(frozen=True)
