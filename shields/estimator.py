@@ -203,6 +203,11 @@ class EstimatorModel:
         return self.cert.A0.shape[0]
 
     @property
+    def step_matrix(self) -> np.ndarray:
+        """``[Φ G]``, ``(2n, 2n + 3)``: ``θ_{k+1} = [Φ G]·[θ_k; y_k; y_{k+1}; u_k]``."""
+        return np.hstack([self.Phi, self.G])
+
+    @property
     def eps0_max(self) -> float:
         """``max(1, ε̄0)``: the largest initial-error bound an episode may use (the hold-error
         bound ``Ÿ`` holds on that level set)."""
@@ -253,7 +258,7 @@ class BatchEstimator:
         self._n = model.n
         # One row per env: [θ | y_k | y_{k+1} | u_k], so the update is one matmul.
         self._inp = np.zeros((self.num_envs, n2 + 3))
-        self._stepT = np.ascontiguousarray(np.hstack([model.Phi, model.G]).T)
+        self._stepT = np.ascontiguousarray(model.step_matrix.T)
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
         self._MT = np.ascontiguousarray(model.M.T)
         self._xhat = np.zeros((self.num_envs, model.M.shape[0]))

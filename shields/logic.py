@@ -34,7 +34,7 @@ import numpy as np
 from shields.actions import admissible_actions
 from shields.certificate import Certificate
 from shields.errors import InvalidStateError, ShieldConfigError
-from shields.estimator import BatchEstimator, EstimatorModel
+from shields.estimator import BatchEstimator, EstimatorModel, offset_tables
 from shields.interface import LinearActionMap
 from shields.margin import GrowthBounds, SampledDataMargin, sampled_data_margin
 from shields.report import INFO_KEYS, Decision, reset_report, step_report
@@ -296,7 +296,7 @@ class SingleShieldCore:
         self.action_dtype = core.action_dtype
         est = core.estimator
         # The estimator's matrices, for one row: [θ | y_k | y_{k+1} | u_k] -> θ -> x̂.
-        self._step = np.ascontiguousarray(est._stepT.T)
+        self._step = np.ascontiguousarray(self.model.step_matrix)
         self._M = self.model.M
         self._n2 = self._step.shape[0]
         self._inp = np.zeros(self._step.shape[1])
@@ -306,7 +306,7 @@ class SingleShieldCore:
         # With many vertices, CompositeNorm.largest (bounds first, few exact norms) pays; with
         # two, its bounds cost more than both norms.
         self._prune = self._xhat_shape[0] >= _PRUNE_VERTICES
-        self._decays, self._holds = est._decays.tolist(), est._holds.tolist()
+        self._decays, self._holds = (table.tolist() for table in offset_tables(self.model))
         self._slab = est.slab
         self._eps0 = self.model.eps0_bound
         self.steps = 0
