@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from agents.errors import AgentInputError
+from agents.targets import ARM_THRESHOLDS, BACKUP_BAND_RATE
 
 
 @dataclass(frozen=True)
@@ -48,10 +49,10 @@ class Option:
 
 
 _OBSERVE = {"observe_shield": ["B_hat", "mode"]}
-_BAND = {"backup_band_rate": -0.2}
+_BAND = {"backup_band_rate": BACKUP_BAND_RATE}
 #: The shielded arm's (agents/hyperparams/ppo.yml): the band, and the switch threshold B̄ as
 #: high as the sampled-data margin allows (the shield uses min(B̄, −m)).
-_ARM = {**_BAND, "b_upper": 0.0, "b_lower": -0.01}
+_ARM = {**_BAND, **ARM_THRESHOLDS}
 _CORRECTION = {"correction_penalty": 0.1}
 _HISTORY = {"history": 4}
 _PAPER_BOUND = {"output_slab": False}

@@ -296,7 +296,7 @@ class SingleShieldCore:
         self.action_dtype = core.action_dtype
         est = core.estimator
         # The estimator's matrices, for one row: [θ | y_k | y_{k+1} | u_k] -> θ -> x̂.
-        self._step = np.ascontiguousarray(self.model.step_matrix)
+        self._step = self.model.step_matrix
         self._M = self.model.M
         self._n2 = self._step.shape[0]
         self._inp = np.zeros(self._step.shape[1])
