@@ -37,11 +37,11 @@ from agents.config import (
     DEPLOY_ARM,
     SCHEMA,
     RunConfig,
-    code_fingerprint,
     make_run_config,
 )
 from agents.errors import AgentInputError, CompareError
 from agents.execution import HEARTBEAT_S, execute, print_line
+from agents.identity import result_identity
 from agents.oracles import OracleFn, oracle_returns
 from agents.results_dir import prepare
 from agents.summary import paper_table, summarize, text_table, write_summary
@@ -108,7 +108,7 @@ ARM_FIELDS = ("penalty_lambda", "cost_limit", "lagrangian", "shield_kwargs")
 
 
 def _settings(make: Callable[[str, int], RunConfig]) -> dict[str, Any]:
-    """The folder's settings: every option that changes a run's figures, and the code.
+    """The folder's settings: every option that changes a run's figures, and the results' identity.
 
     Options shared by the arms are recorded once; each arm's own (:data:`ARM_FIELDS`, such as
     the shielded arm's ``shield_kwargs``) under ``arms.<arm>``, for every arm, so that a folder
@@ -120,7 +120,7 @@ def _settings(make: Callable[[str, int], RunConfig]) -> dict[str, Any]:
     own = sorted((set(ARM_FIELDS) | varying) - {"arm"})
     shared = {k: v for k, v in first.items() if k not in own and k not in ("arm", "seed")}
     arms = {arm: {k: c[k] for k in own} for arm, c in configs.items()}
-    return {"run_schema": SCHEMA, "code": code_fingerprint(), **shared, "arms": arms}
+    return {"run_schema": SCHEMA, "identity": result_identity(), **shared, "arms": arms}
 
 
 def _finished_runs(out: Path, make: Callable[[str, int], RunConfig]) -> dict[str, dict[str, Any]]:

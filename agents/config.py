@@ -9,14 +9,14 @@ training.
 
 Hyperparameters come from an rl-baselines3-zoo style YAML file (default: the packaged
 ``hyperparams/ppo.yml``). A :class:`RunConfig` holds everything that determines a run's
-figures; its :meth:`RunConfig.config_hash` also covers the code that produces them, so a stored
-result is reused only while both are unchanged.
+figures; its :meth:`RunConfig.config_hash` also covers :func:`agents.identity.result_identity`
+(an explicit results version and the library versions), so a stored result is reused only while
+both are unchanged.
 """
 
 from __future__ import annotations
 
 import ast
-import functools
 import hashlib
 import inspect
 import json
@@ -24,13 +24,16 @@ import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import gymnasium as gym
 import numpy as np
 import yaml
 
 from agents.errors import AgentInputError
+from agents.identity import result_identity
+
+if TYPE_CHECKING:
+    from agents.lagrangian import LagrangianSettings
 
 ENV_ID = "SafeExo-v0"
 ARMS = ("unshielded", "shielded", "penalty", "lagrangian")
@@ -44,22 +47,8 @@ DEFAULT_PENALTY_LAMBDA = 10.0
 #: ``d`` of the lagrangian arm: OmniSafe's default, 25 (violating steps) per 1000-step episode.
 DEFAULT_COST_LIMIT = 25.0
 EVAL_SEED_BASE = 10_000
-SCHEMA = "safe-exo/run/1"
+SCHEMA = "safe-exo/run/2"
 _NON_PPO_KEYS = ("n_envs", "n_timesteps", "policy", "lagrangian", "env_kwargs", "shield_kwargs")
-#: The modules of :mod:`agents` whose code determines a run's figures (see
-#: :func:`code_fingerprint`); the CLI, tables and plots do not.
-RESULT_MODULES = (
-    "config.py",
-    "envs.py",
-    "train.py",
-    "evaluation.py",
-    "callbacks.py",
-    "metrics.py",
-    "sb3_vec.py",
-    "vec_wrappers.py",
-    "lagrangian.py",
-    "resume.py",
-)
 
 
 @dataclass(frozen=True)
@@ -144,6 +133,19 @@ def parse_policy_kwargs(text: str) -> dict[str, Any]:
     return value
 
 
+def _read_block(path: str | Path | None, env_id: str) -> dict[str, Any]:
+    """The YAML block of ``env_id`` as written (see :func:`load_hyperparams`)."""
+    path = Path(path) if path is not None else DEFAULT_HYPERPARAMS
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise AgentInputError(f"hyperparams file {str(path)!r} does not exist") from exc
+    if not isinstance(data, dict) or env_id not in data:
+        keys = sorted(data) if isinstance(data, dict) else []
+        raise AgentInputError(f"hyperparams file {str(path)!r} has no block {env_id!r}: {keys}")
+    return dict(data[env_id])
+
+
 def load_hyperparams(path: str | Path | None = None, env_id: str = ENV_ID) -> dict[str, Any]:
     """Read the rl-zoo style block of ``env_id`` from a YAML file.
 
@@ -153,25 +155,41 @@ def load_hyperparams(path: str | Path | None = None, env_id: str = ENV_ID) -> di
     :raises AgentInputError: if the file or block is missing, or a key is neither
         ``n_envs``/``n_timesteps``/``policy`` nor an argument of ``stable_baselines3.PPO``.
     """
-    path = Path(path) if path is not None else DEFAULT_HYPERPARAMS
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise AgentInputError(f"hyperparams file {str(path)!r} does not exist") from exc
-    if not isinstance(data, dict) or env_id not in data:
-        keys = sorted(data) if isinstance(data, dict) else []
-        raise AgentInputError(f"hyperparams file {str(path)!r} has no block {env_id!r}: {keys}")
-    block = dict(data[env_id])
+    block = _read_block(path, env_id)
     from stable_baselines3 import PPO
 
     allowed = set(inspect.signature(PPO.__init__).parameters) - {"self", "env", "policy"}
     unknown = sorted(set(block) - allowed - set(_NON_PPO_KEYS))
     if unknown:
         raise AgentInputError(
-            f"hyperparams {env_id!r} in {str(path)!r}: unknown keys {unknown}; expected "
-            f"{sorted(_NON_PPO_KEYS)} or stable_baselines3.PPO arguments"
+            f"hyperparams {env_id!r} in {str(path or DEFAULT_HYPERPARAMS)!r}: unknown keys "
+            f"{unknown}; expected {sorted(_NON_PPO_KEYS)} or stable_baselines3.PPO arguments"
         )
     return block
+
+
+def shielded_arm_shield_kwargs() -> dict[str, Any]:
+    """The shielded arm's ``BarrierShield`` keywords: the packaged YAML's ``shield_kwargs``, the
+    one home of the tuned band rate and switch thresholds.
+
+    :return: the keywords.
+    :raises AgentInputError: if the entry is not a mapping.
+    """
+    return _mapping(_read_block(None, ENV_ID).get("shield_kwargs"), "shield_kwargs")
+
+
+def lagrangian_settings(block: Mapping[str, Any] | None = None) -> LagrangianSettings:
+    """The multiplier's settings: ``block`` (a YAML's ``lagrangian`` entry) over the packaged
+    YAML's, the one home of their defaults.
+
+    :param block: the entry of the run's YAML (None: the packaged YAML's alone).
+    :return: the validated settings.
+    :raises AgentInputError: for an unknown key or a value out of range.
+    """
+    from agents.lagrangian import LagrangianSettings  # SB3 is imported on first use only
+
+    packaged = _mapping(_read_block(None, ENV_ID).get("lagrangian"), "lagrangian")
+    return LagrangianSettings.from_mapping({**packaged, **_mapping(block, "lagrangian")})
 
 
 def run_name(arm: str, seed: int) -> str:
@@ -197,8 +215,8 @@ class RunConfig:
     :param eval_seed_base: the seed of the first evaluation episode.
     :param penalty_lambda: λ of the penalty arm (None for the other arms).
     :param cost_limit: ``d`` of the lagrangian arm, cost per episode (None for the others).
-    :param lagrangian: the multiplier's settings (:class:`agents.lagrangian.LagrangianSettings`
-        as a dict; empty for the other arms).
+    :param lagrangian: the multiplier's settings (:func:`lagrangian_settings` as a dict; empty
+        for the other arms).
     :param vec_env: how training envs are batched, one of :data:`VEC_ENVS`.
     :param env_id: the Gymnasium id of the env.
     :param env_kwargs: keyword arguments of ``gymnasium.make``.
@@ -239,40 +257,17 @@ class RunConfig:
         return data
 
     def config_hash(self) -> str:
-        """Digest of :meth:`to_dict`, the results schema and :func:`code_fingerprint`.
+        """Digest of :meth:`to_dict`, the results schema and
+        :func:`~agents.identity.result_identity`.
 
-        Equal hashes mean equal results, so a finished run is reused only if neither its
-        options nor the code that produced it (env, shield, training) changed since.
+        Equal hashes mean equal results, so a finished run is reused only while its options,
+        the results version and the library versions are unchanged.
+
+        :return: 16 hex digits.
         """
-        payload = {"schema": SCHEMA, "code": code_fingerprint(), **self.to_dict()}
+        payload = {"schema": SCHEMA, "identity": result_identity(), **self.to_dict()}
         text = json.dumps(payload, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-@functools.lru_cache(maxsize=1)
-def code_fingerprint() -> str:
-    """Digest of the sources and data that determine a run's figures, and library versions.
-
-    Covers the env and shield packages (``*.py``, shipped ``*.json``), the
-    :data:`RESULT_MODULES` of this package, and the versions of numpy, gymnasium, torch and
-    SB3.
-    """
-    import stable_baselines3
-    import torch
-
-    root = Path(__file__).resolve().parents[1]
-    files = sorted(
-        [p for pkg in ("safe_exo_env", "shields") for p in (root / pkg).rglob("*.py")]
-        + [p for pkg in ("safe_exo_env", "shields") for p in (root / pkg).rglob("*.json")]
-        + [root / "agents" / name for name in RESULT_MODULES]
-    )
-    digest = hashlib.sha256()
-    for path in files:
-        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
-        digest.update(path.read_bytes() + b"\0")
-    for module in (np, gym, torch, stable_baselines3):
-        digest.update(f"{module.__name__}={module.__version__}\0".encode())
-    return digest.hexdigest()[:16]
 
 
 def _describe(value: Any) -> Any:
@@ -379,12 +374,10 @@ def make_run_config(
     if arm == "lagrangian" and vec_env != "vector":
         raise AgentInputError("the lagrangian arm trains on vec_env='vector' only")
     if arm == "lagrangian":
-        from agents.lagrangian import LagrangianSettings
-
         limit = float(DEFAULT_COST_LIMIT if cost_limit is None else cost_limit)
         if not np.isfinite(limit) or limit < 0:
             raise AgentInputError(f"cost_limit must be a finite float >= 0, got {limit!r}")
-        lag = LagrangianSettings.from_mapping(lagrangian_block).to_dict()
+        lag = lagrangian_settings(lagrangian_block).to_dict()
     return RunConfig(
         arm=arm,
         seed=int(seed),

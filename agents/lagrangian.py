@@ -5,9 +5,9 @@ VecCostPenalty`, the same wrapper as the fixed-λ ``penalty`` arm) and moves λ 
 from the measured cost per episode ``J_c`` against the cost limit ``d``:
 
 - ``update: pid`` — the PID Lagrangian of Stooke, Achiam & Abbeel (2020), "Responsive Safety in
-  Reinforcement Learning by PID Lagrangian Methods", Alg. 2, with OmniSafe's ``PIDLag``
-  defaults (kp 0.1, ki 0.01, kd 0.01, exponential moving averages 0.95 on the proportional and
-  derivative inputs, a derivative over ``d_delay`` updates):
+  Reinforcement Learning by PID Lagrangian Methods", Alg. 2 (gains ``kp``, ``ki``, ``kd``,
+  exponential moving averages on the proportional and derivative inputs, a derivative over
+  ``d_delay`` updates):
   ``Δ = J_c − d``; ``I ← max(0, I + ki·Δ)``; ``P ← EMA(Δ)``; ``D ← max(0, EMA(J_c) − EMA(J_c)
   d_delay updates ago)``; ``λ = min(λ_max, max(0, kp·P + I + kd·D))``.
 - ``update: gradient`` — projected gradient ascent on the dual: ``λ ← min(λ_max, max(0, λ +
@@ -17,7 +17,8 @@ from the measured cost per episode ``J_c`` against the cost limit ``d``:
 the rollout's rate), so λ moves after every rollout although an episode (1000 steps) spans
 several. ``d = 0`` is valid: no quantity divides by ``d`` (OmniSafe issue #384 reports a NaN
 there), and λ then grows while any cost remains. The settings come from the ``lagrangian``
-entry of the hyperparameter YAML (:data:`DEFAULTS`).
+entry of the hyperparameter YAML, the packaged one's (OmniSafe's ``PIDLag`` defaults) being the
+only home of their values (:func:`agents.config.lagrangian_settings`).
 """
 
 from __future__ import annotations
@@ -30,15 +31,15 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from agents.config import DEFAULT_COST_LIMIT
 from agents.errors import AgentInputError
 
-__all__ = ["DEFAULT_COST_LIMIT", "LagrangianCallback", "LagrangianSettings", "Multiplier"]
+__all__ = ["LagrangianCallback", "LagrangianSettings", "Multiplier"]
 
 
 @dataclass(frozen=True)
 class LagrangianSettings:
-    """The multiplier's update rule and bounds (the YAML's ``lagrangian`` entry).
+    """The multiplier's update rule and bounds (the YAML's ``lagrangian`` entry; no defaults
+    here: :func:`agents.config.lagrangian_settings` fills them from the packaged YAML).
 
     :param update: ``"pid"`` or ``"gradient"``.
     :param lambda_init: λ before the first update, >= 0.
@@ -52,18 +53,22 @@ class LagrangianSettings:
     :param lr: step size of gradient ascent (gradient), > 0.
     """
 
-    update: str = "pid"
-    lambda_init: float = 0.0
-    lambda_max: float = 100.0
-    kp: float = 0.1
-    ki: float = 0.01
-    kd: float = 0.01
-    ema_alpha_p: float = 0.95
-    ema_alpha_d: float = 0.95
-    d_delay: int = 10
-    lr: float = 0.05
+    update: str
+    lambda_init: float
+    lambda_max: float
+    kp: float
+    ki: float
+    kd: float
+    ema_alpha_p: float
+    ema_alpha_d: float
+    d_delay: int
+    lr: float
 
     def __post_init__(self) -> None:
+        """Refuse a rule or a value out of range.
+
+        :raises AgentInputError: naming the setting and its value.
+        """
         if self.update not in ("pid", "gradient"):
             raise AgentInputError(
                 f"lagrangian.update must be 'pid' or 'gradient', got {self.update!r}"
@@ -86,27 +91,25 @@ class LagrangianSettings:
             raise AgentInputError(f"lagrangian.d_delay must be an int >= 1, got {self.d_delay!r}")
 
     @classmethod
-    def from_mapping(cls, data: Mapping[str, Any] | None) -> LagrangianSettings:
-        """Settings from the YAML entry; unknown keys are refused.
+    def from_mapping(cls, data: Mapping[str, Any]) -> LagrangianSettings:
+        """Settings from a complete YAML entry.
 
-        :param data: the ``lagrangian`` mapping (None: defaults).
+        :param data: the ``lagrangian`` mapping, every setting given.
         :return: the settings.
+        :raises AgentInputError: for an unknown or a missing key, or a value out of range.
         """
-        data = dict(data or {})
-        unknown = sorted(set(data) - set(cls.__dataclass_fields__))
-        if unknown:
+        fields = set(cls.__dataclass_fields__)
+        unknown, missing = sorted(set(data) - fields), sorted(fields - set(data))
+        if unknown or missing:
             raise AgentInputError(
-                f"lagrangian: unknown keys {unknown}; expected {sorted(cls.__dataclass_fields__)}"
+                f"lagrangian: unknown keys {unknown}, missing keys {missing}; expected "
+                f"{sorted(fields)}"
             )
         return cls(**data)
 
     def to_dict(self) -> dict[str, Any]:
         """The settings as JSON data."""
         return asdict(self)
-
-
-#: The defaults of the ``lagrangian`` YAML entry.
-DEFAULTS = LagrangianSettings().to_dict()
 
 
 class Multiplier:

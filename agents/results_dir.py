@@ -2,14 +2,16 @@
 
 ``DIR/settings.json`` holds every option that changes a run's figures (timesteps, envs,
 evaluation episodes, PPO and Lagrangian hyperparameters, penalty λ, cost limit, env and shield
-arguments, the training path) and the fingerprint of the code that produced them. Before any
-work starts, :func:`prepare` checks ``--out``:
+arguments, the training path) and their identity (:func:`agents.config.result_identity`: the
+results version and the library versions). Before any work starts, :func:`prepare` checks
+``--out``:
 
 - it must be a folder we can write (or creatable); otherwise one clear
   :class:`~agents.errors.AgentInputError`;
-- if it holds results made with other settings, the run is refused, naming the settings that
-  differ, and nothing in the folder changes, unless ``force`` is given: then the old folder is
-  kept under a new name (``DIR.old-<UTC time>``) and a new one is started;
+- if it holds results made with other settings or another identity, the run is refused,
+  naming what differs (e.g. ``identity.results_version: 1 -> 2``), and nothing in the folder
+  changes, unless ``force`` is given: then the old folder is kept under a new name
+  (``DIR.old-<UTC time>``) and a new one is started;
 - with the same settings, more arms or seeds add to the folder (its summary covers every
   finished run), and finished runs are reused.
 """
@@ -26,7 +28,7 @@ from agents.errors import AgentInputError
 from shields.fileio import dumps_json, read_json, write_json
 
 SETTINGS_FILE = "settings.json"
-SCHEMA = "safe-exo/compare-settings/1"
+SCHEMA = "safe-exo/compare-settings/2"
 
 
 def _flat(data: Any, prefix: str = "") -> dict[str, Any]:

@@ -10,7 +10,8 @@ rollout, right after PPO's update, every ``checkpoint_freq`` env steps. It holds
 - the Python, NumPy and torch generator states;
 - the state of every stateful callback (safety counters and history, the Lagrangian
   multiplier with its PID memory, the checkpoint schedule);
-- the run's config hash: a checkpoint of other settings is ignored.
+- the run's config hash: a checkpoint of other settings or another identity (results
+  version, library versions) is ignored.
 
 Resuming loads all of it and calls ``learn(remaining, reset_num_timesteps=False)``, so the
 learning-rate schedule, TensorBoard run folder and counters continue where they were.

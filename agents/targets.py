@@ -22,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import SyncVectorEnv, VectorEnv
 
+from agents.config import shielded_arm_shield_kwargs
 from agents.errors import AgentInputError
 from agents.examples import third_order
 from agents.verify_policies import POLICIES
@@ -42,9 +43,12 @@ STARTS = ("rest", "inside")
 
 #: The shield setting of the paper: in backup mode the shield applies ``u = k·y_k``.
 PAPER_BACKUP = "paper backup"
-#: ``r`` (1/s) of the backup band the exo target also verifies (``VectorBarrierShield(...,
-#: backup_band_rate=r)``): the value ``benchmarks/bench_options.py`` measures under PPO.
-BACKUP_BAND_RATE = -0.2
+#: The shielded arm's shield keywords (the ``shield_kwargs`` of ``agents/hyperparams/ppo.yml``,
+#: their one home), which the exo target also verifies.
+ARM_SHIELD_KWARGS = shielded_arm_shield_kwargs()
+#: ``r`` (1/s) of the shielded arm's backup band (``VectorBarrierShield(...,
+#: backup_band_rate=r)``), chosen under PPO by ``benchmarks/bench_options.py``.
+BACKUP_BAND_RATE = ARM_SHIELD_KWARGS["backup_band_rate"]
 
 
 #: The time-varying stiffness of the exo target's "outside the guarantee" group: the red
@@ -88,15 +92,14 @@ class ShieldCase:
 
 #: Every target's first shield setting: its shield as configured, with the paper's backup.
 PAPER_SHIELD = ShieldCase(PAPER_BACKUP)
-#: The switch thresholds of the shielded arm (``agents/hyperparams/ppo.yml``): ``b_upper = 0``
-#: asks for the highest sound one (the shield uses ``min(b_upper, −m)``), the hysteresis width
-#: kept at the paper's 0.01.
-ARM_THRESHOLDS = {"b_upper": 0.0, "b_lower": -0.01}
-#: The shielded arm's setting: the backup band at :data:`BACKUP_BAND_RATE` (in backup mode the
-#: proposal passes clipped into ``[k·y_k − δ̄, k·y_k + δ̄]``, :mod:`shields.margin`) and
-#: :data:`ARM_THRESHOLDS`.
+#: The switch thresholds of the shielded arm: ``b_upper = 0`` asks for the highest sound one
+#: (the shield uses ``min(b_upper, −m)``), the hysteresis width kept at the paper's 0.01.
+ARM_THRESHOLDS = {k: ARM_SHIELD_KWARGS[k] for k in ("b_upper", "b_lower")}
+#: The shielded arm's setting, :data:`ARM_SHIELD_KWARGS`: the backup band at
+#: :data:`BACKUP_BAND_RATE` (in backup mode the proposal passes clipped into
+#: ``[k·y_k − δ̄, k·y_k + δ̄]``, :mod:`shields.margin`) and :data:`ARM_THRESHOLDS`.
 BAND_SHIELD = ShieldCase(
-    f"band r={BACKUP_BAND_RATE:g}, B̄=0", {"backup_band_rate": BACKUP_BAND_RATE, **ARM_THRESHOLDS}
+    f"band r={BACKUP_BAND_RATE:g}, B̄={ARM_THRESHOLDS['b_upper']:g}", dict(ARM_SHIELD_KWARGS)
 )
 
 

@@ -22,12 +22,12 @@ from agents.config import (
     DEFAULT_PENALTY_LAMBDA,
     SCHEMA,
     RunConfig,
-    code_fingerprint,
     make_run_config,
     ppo_arguments,
 )
 from agents.envs import make_train_env
 from agents.evaluation import evaluate
+from agents.identity import result_identity
 from agents.io import model_bytes
 from agents.results_dir import prepare
 from shields.fileio import atomic_write_bytes, dumps_json, read_json, write_json
@@ -192,7 +192,7 @@ def execute_task(task: RunTask, progress_queue: Any = None) -> RunOutput:
         "seed": config.seed,
         "config": config.to_dict(),
         "config_hash": config.config_hash(),
-        "code_fingerprint": code_fingerprint(),
+        "identity": result_identity(),
         "train": train,
         "eval": evaluation,
         "timing": {
@@ -264,7 +264,7 @@ def _run_train(args: argparse.Namespace) -> int:
     # Refuses a folder of other settings before any work: a checkpoint or result of theirs
     # would otherwise be ignored and then overwritten.
     moved = prepare(
-        run_dir, {"run": config.to_dict(), "code": code_fingerprint()}, force=args.force
+        run_dir, {"run": config.to_dict(), "identity": result_identity()}, force=args.force
     )
     if moved is not None:
         sys.stdout.write(f"--force: the run made with other settings is kept in {moved}\n")

@@ -6,7 +6,8 @@ settings, ``agents/hyperparams/ppo.yml``, the same seeds) with other ``BarrierSh
 keywords, and evaluates it on compare's evaluation seeds. The loss ratio is the arm's return
 over the clairvoyant optimum's inside ``Ω_c`` on the same episodes (1 = the best a certified
 policy can do; both returns are negative). With ``--out`` every finished run is kept as JSON
-and reused while its config (and the code) is unchanged, so an interrupted table resumes. Not
+and reused while its config hash (its settings, the results version and the library versions,
+:meth:`agents.config.RunConfig.config_hash`) is unchanged, so an interrupted table resumes. Not
 part of ``python -m benchmarks``: it trains ``len(OPTIONS) × seeds`` PPO runs (minutes).
 """
 
@@ -25,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from agents.errors import AgentInputError
-from agents.targets import ARM_THRESHOLDS, BACKUP_BAND_RATE
+from agents.targets import ARM_SHIELD_KWARGS, BACKUP_BAND_RATE
 
 
 @dataclass(frozen=True)
@@ -50,9 +51,10 @@ class Option:
 
 _OBSERVE = {"observe_shield": ["B_hat", "mode"]}
 _BAND = {"backup_band_rate": BACKUP_BAND_RATE}
+_R = f"r = {BACKUP_BAND_RATE:g}".replace("-", "−")
 #: The shielded arm's (agents/hyperparams/ppo.yml): the band, and the switch threshold B̄ as
 #: high as the sampled-data margin allows (the shield uses min(B̄, −m)).
-_ARM = {**_BAND, **ARM_THRESHOLDS}
+_ARM = ARM_SHIELD_KWARGS
 _CORRECTION = {"correction_penalty": 0.1}
 _HISTORY = {"history": 4}
 _PAPER_BOUND = {"output_slab": False}
@@ -64,7 +66,7 @@ OPTIONS: dict[str, Option] = {
     ),
     "eps0_rest": Option("shielded", "ε̄0 = 0 (SafeExo-v0 starts at rest), bound (35)", _PAPER_BOUND),
     "slab": Option("shielded", "ε̄0 = 0, bound narrowed by the output (BarrierShield's default)"),
-    "band": Option("shielded", "default + backup band r = −0.2", _BAND),
+    "band": Option("shielded", f"default + backup band {_R}", _BAND),
     "observe": Option("shielded", "default + observe B̂ and the mode", _OBSERVE),
     "correction": Option(
         "shielded", "default + correction penalty 0.1 per unit of correction", _CORRECTION
@@ -73,26 +75,26 @@ OPTIONS: dict[str, Option] = {
     "band_0.1": Option("shielded", "default + backup band r = −0.1", {"backup_band_rate": -0.1}),
     "band_0.3": Option("shielded", "default + backup band r = −0.3", {"backup_band_rate": -0.3}),
     "band_observe": Option(
-        "shielded", "band r = −0.2 + observe B̂ and the mode", {**_BAND, **_OBSERVE}
+        "shielded", f"band {_R} + observe B̂ and the mode", {**_BAND, **_OBSERVE}
     ),
     "band_observe_filters": Option(
         "shielded",
-        "band r = −0.2 + observe B̂, the mode and the filter state θ",
+        f"band {_R} + observe B̂, the mode and the filter state θ",
         {**_BAND, "observe_shield": ["B_hat", "mode", "filters"]},
     ),
     "band_hysteresis": Option(
         "shielded",
-        "band r = −0.2 + B̄ = −0.01, B_ = −0.011 (hysteresis 0.001 instead of 0.01)",
+        f"band {_R} + B̄ = −0.01, B_ = −0.011 (hysteresis 0.001 instead of 0.01)",
         {**_BAND, "b_lower": -0.011},
     ),
     "band_thresholds_narrow": Option(
         "shielded",
-        "band r = −0.2 + B̄ = 0, B_ = −0.001 (used: B̄ = −m, hysteresis 0.001)",
+        f"band {_R} + B̄ = 0, B_ = −0.001 (used: B̄ = −m, hysteresis 0.001)",
         {**_BAND, "b_upper": 0.0, "b_lower": -0.001},
     ),
     "band_thresholds": Option(
         "shielded",
-        "band r = −0.2 + B̄ = 0, B_ = −0.01 (used: B̄ = −m = −0.005; the shielded arm's)",
+        "the shielded arm's (the YAML's shield_kwargs; used: B̄ = −m = −0.005)",
         _ARM,
     ),
 }

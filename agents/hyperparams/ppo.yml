@@ -1,7 +1,9 @@
 # PPO hyperparameters in the rl-baselines3-zoo style: one block per env id.
 # n_envs, n_timesteps, policy and lagrangian are read by agents/config.py; every other key goes
 # to stable_baselines3.PPO unchanged. policy_kwargs is a string holding a dict(...) expression
-# (parsed safely, without eval).
+# (parsed safely, without eval). This packaged file is the one home of every tuned number:
+# agents/targets.py reads the shielded arm's shield_kwargs from it (verify checks that setting),
+# and a run's lagrangian entry is completed from its own (agents.config.lagrangian_settings).
 #
 # How these were chosen (the same for every arm; nothing is tuned on a shielded or Lagrangian
 # run, and nothing on compare's evaluation episodes):

@@ -222,6 +222,29 @@ def test_other_settings_are_refused_and_leave_every_file_unchanged(copy_of: Path
     assert after == before
 
 
+def test_results_of_another_identity_are_refused_naming_it(
+    copy_of: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A folder made under another results version is refused (what differs named, nothing
+    changed); ``force`` keeps it aside."""
+    import agents.identity
+
+    before = {p: p.read_bytes() for p in copy_of.rglob("*") if p.is_file()}
+    version = agents.identity.RESULTS_VERSION
+    monkeypatch.setattr(agents.identity, "RESULTS_VERSION", version + 1)
+    with pytest.raises(
+        AgentInputError, match=rf"identity\.results_version: {version} -> {version + 1}"
+    ):
+        cmp.compare(ARMS, [0, 1], out_dir=copy_of, run_fn=_never, **OPTIONS)
+    assert {p: p.read_bytes() for p in copy_of.rglob("*") if p.is_file()} == before
+    cmp.compare(["penalty"], [0], out_dir=copy_of, force=True, **OPTIONS)
+    kept = [p for p in copy_of.parent.iterdir() if p.name.startswith("copy.old-")]
+    assert len(kept) == 1
+    assert {kept[0] / p.relative_to(copy_of) for p in before} == {
+        p for p in kept[0].rglob("*") if p.is_file()
+    }
+
+
 def test_another_shield_setting_of_one_arm_is_refused(copy_of: Path, tmp_path: Path) -> None:
     """An arm's own settings (the shielded arm's shield_kwargs, here from another YAML) are
     recorded per arm, so a folder is never reused with them changed, even for an arm it holds

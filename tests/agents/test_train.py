@@ -229,7 +229,7 @@ def test_bad_run_config_raises(kwargs: dict, fragment: str) -> None:
 
 
 def test_config_hash_tracks_what_changes_results(monkeypatch) -> None:
-    import agents.config
+    import agents.identity
 
     base = tiny("unshielded")
     assert base.config_hash() == tiny("unshielded").config_hash()
@@ -238,9 +238,9 @@ def test_config_hash_tracks_what_changes_results(monkeypatch) -> None:
     # λ only matters to the penalty arm
     assert tiny("shielded", penalty_lambda=1.0).config_hash() == tiny("shielded").config_hash()
     assert tiny("penalty", penalty_lambda=1.0).config_hash() != tiny("penalty").config_hash()
-    # results of other env / shield / training code are stale too
+    # results of another results version are stale too
     before = base.config_hash()
-    monkeypatch.setattr(agents.config, "code_fingerprint", lambda: "edited-env")
+    monkeypatch.setattr(agents.identity, "RESULTS_VERSION", agents.identity.RESULTS_VERSION + 1)
     assert base.config_hash() != before
 
 

@@ -10,7 +10,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
-from agents.config import make_run_config
 from agents.errors import AgentInputError
 from agents.targets import ARM_THRESHOLDS, BACKUP_BAND_RATE, PAPER_BACKUP, PAPER_SHIELD, TARGETS
 from agents.verify_runner import (
@@ -32,15 +31,9 @@ BAND_ROWS = [s for s in GRID if s.shield == BAND]
 
 
 def test_the_exo_target_verifies_the_paper_backup_and_the_band_at_the_named_rate() -> None:
-    assert BACKUP_BAND_RATE == -0.2  # the value benchmarks/bench_options.py measures
     assert EXO.shields[0] == PAPER_SHIELD and PAPER_SHIELD.settings == {}
     assert [c.label for c in EXO.shields] == [PAPER_BACKUP, BAND]
     assert EXO.shields[1].settings == {"backup_band_rate": BACKUP_BAND_RATE, **ARM_THRESHOLDS}
-
-
-def test_the_band_setting_is_the_shielded_arms() -> None:
-    """verify checks what the comparison's shielded arm runs (the YAML's shield keywords)."""
-    assert EXO.shields[1].settings == make_run_config("shielded", 0).shield_kwargs
 
 
 def test_every_scenario_inside_the_guarantee_also_runs_under_the_band() -> None:
