@@ -11,7 +11,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing as mp
 import queue as queue_mod
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterator, Sequence
 from typing import Any
 
 from agents.errors import AgentInputError, MissingExtraError
@@ -23,7 +23,10 @@ ProgressHook = Callable[[str, int], None]
 
 
 def import_ray() -> Any:
-    """Import Ray, or raise :class:`MissingExtraError` saying how to install it."""
+    """Import Ray, or raise :class:`MissingExtraError` saying how to install it.
+
+    :raises MissingExtraError: if ray is not installed (the ``ray`` extra).
+    """
     try:
         import ray
     except ImportError as exc:
@@ -45,7 +48,10 @@ def _drain(q: Any, hook: ProgressHook | None) -> None:
 
 
 class _HookQueue:
-    """A stand-in for a queue in the in-process backend: ``put`` calls the progress hook."""
+    """A stand-in for a queue in the in-process backend: ``put`` calls the progress hook.
+
+    :param hook: called with each ``(run name, timesteps)`` put.
+    """
 
     def __init__(self, hook: ProgressHook) -> None:
         self.hook = hook
@@ -60,7 +66,7 @@ def run_local(
     *,
     workers: int = 2,
     progress: ProgressHook | None = None,
-) -> Iterator[tuple[int, Any]]:
+) -> Generator[tuple[int, Any], None, None]:
     """Run ``fn(task, queue)`` over ``tasks`` in ``workers`` spawned processes.
 
     With ``workers == 1`` the runs execute in this process, one after another (``queue`` is
@@ -71,8 +77,10 @@ def run_local(
     :param tasks: the tasks.
     :param workers: parallel processes, >= 1.
     :param progress: called with ``(run name, timesteps)`` for each report on the queue.
-    :return: an iterator of ``(index, output)`` as runs end; a failed run's output is its
-        exception.
+    :yield: ``(index, output)`` as runs end; a failed run's output is its exception.
+    :raises AgentInputError: if ``workers < 1``.
+    :raises BaseException: what interrupted the sweep (Ctrl-C, an abandoned iterator), after
+        stopping the workers.
     """
     if workers < 1:
         raise AgentInputError(f"workers must be >= 1, got {workers!r}")
@@ -137,8 +145,7 @@ def run_ray(
     :param tasks: the tasks.
     :param address: the Ray cluster address (None: the running or a new local instance).
     :param num_cpus: CPUs of a new local instance (None: Ray's default).
-    :return: an iterator of ``(index, output)`` as runs end; a failed run's output is its
-        exception.
+    :yield: ``(index, output)`` as runs end; a failed run's output is its exception.
     """
     ray = import_ray()
     started = False

@@ -29,6 +29,7 @@ class CostPenalty(gym.Wrapper):
 
     :param env: the env to wrap (its ``info["cost"]`` is read every step).
     :param penalty_lambda: λ ≥ 0, the price of one unit of cost.
+    :raises AgentInputError: if ``penalty_lambda`` is not a finite float >= 0.
     """
 
     def __init__(self, env: gym.Env, penalty_lambda: float) -> None:
@@ -280,6 +281,7 @@ class AtomicCheckpointCallback(BaseCallback):
     :param save_freq: timesteps between saves, > 0.
     :param save_dir: the directory of the archives.
     :param verbose: SB3's verbosity level.
+    :raises AgentInputError: if ``save_freq`` is not > 0.
     """
 
     def __init__(self, save_freq: int, save_dir: str | Path, verbose: int = 0) -> None:

@@ -166,6 +166,9 @@ def solve_episode(
     :param certified: also keep ``‖x_k‖_c <= 1`` at every sample (inside ``Ω_c``).
     :param certificate: the :class:`shields.Certificate` of ``Ω_c`` (needed when certified).
     :return: the solution (not yet replayed).
+    :raises AgentInputError: for a start outside the state constraints, or ``certified``
+        without a certificate.
+    :raises ClairvoyantError: if the solver fails or returns non-finite actions.
     """
     import cvxpy as cp
 
@@ -252,6 +255,8 @@ def solve_episodes(
     :param seeds: the env seeds, one episode each.
     :param certified: keep the state inside ``Ω_c`` at every sample.
     :return: one replayed solution per seed.
+    :raises AgentInputError: for no seeds, or ``certified`` on an env that ships no
+        certificate.
     """
     seeds = list(seeds)
     if not seeds:

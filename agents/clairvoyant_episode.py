@@ -61,6 +61,7 @@ def make_env(env_kwargs: dict[str, Any]) -> gym.Env:
     """``gymnasium.make("SafeExo-v0", **env_kwargs)``, the env an episode is read from.
 
     :param env_kwargs: keyword arguments of ``gymnasium.make``.
+    :raises AgentInputError: if ``env_kwargs`` is not a dict.
     """
     import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
 
@@ -97,6 +98,8 @@ def read_episode(env: gym.Env, seed: int) -> EpisodeData:
     :param env: a ``SafeExo-v0`` env (from ``gymnasium.make``; it is reset).
     :param seed: the env seed.
     :return: the episode's data.
+    :raises AgentInputError: for a seed that is not an int >= 0, or an episode that
+        does not end by its time limit (or has none within :data:`MAX_STEPS` steps).
     """
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise AgentInputError(f"seeds must be ints >= 0, got {seed!r}")
@@ -158,6 +161,7 @@ def replay(env: gym.Env, seed: int, actions: np.ndarray) -> tuple[float, float]:
     :param env: the env (it is reset with ``seed``).
     :param seed: the env seed.
     :param actions: the actions ``a_k``, shape ``(N,)``; the episode must end with the last.
+    :raises ClairvoyantError: if the replayed episode ends early.
     """
     env.reset(seed=int(seed))
     total, cost = 0.0, 0.0

@@ -58,7 +58,11 @@ def _plain(text: str) -> str:
 
 
 class _SubcommandParser(argparse.ArgumentParser):
-    """Every subcommand's ``--help``: a plain-text description and each option's default."""
+    """Every subcommand's ``--help``: a plain-text description and each option's default.
+
+    :param args: positional arguments of :class:`argparse.ArgumentParser`.
+    :param kwargs: its keyword arguments.
+    """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("formatter_class", _HelpFormatter)

@@ -62,6 +62,11 @@ class LinearSchedule:
     initial: float
 
     def __call__(self, progress_remaining: float) -> float:
+        """The value at ``progress_remaining``.
+
+        :param progress_remaining: SB3's, from 1 at the start of training to 0 at its end.
+        :return: ``initial · progress_remaining``.
+        """
         return self.initial * progress_remaining
 
 

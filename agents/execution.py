@@ -33,7 +33,12 @@ def print_line(text: str) -> None:
 
 
 class _Heartbeat:
-    """Call ``emit(snapshot())`` every ``interval`` seconds from a daemon thread until stopped."""
+    """Call ``emit(snapshot())`` every ``interval`` seconds from a daemon thread until stopped.
+
+    :param emit: writes one status line.
+    :param interval: seconds between two lines.
+    :param snapshot: the line to write.
+    """
 
     def __init__(self, emit: Callable[[str], None], interval: float, snapshot: Callable[[], str]):
         self._stop = threading.Event()

@@ -41,6 +41,11 @@ class SineTracker:
     ref_index: int = 2
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """The action for one observation.
+
+        :param obs: the env's observation.
+        :return: the action, ``(1,)`` in ``[-1, 1]``.
+        """
         y, r = float(obs[self.y_index]), float(obs[self.ref_index])
         u = r + self.kp * (r - y)
         return np.array([np.clip(u / self.u_max, -1.0, 1.0)], dtype=np.float32)
@@ -86,6 +91,8 @@ class _EstimateRecorder:
     shield's own :class:`BatchEstimator` (built on the shield's own model) is fed exactly what
     the shield saw: the measured ``y`` and the applied ``u``. Its ``B̂`` must equal the one the
     shield reports; the largest difference is kept as a check.
+
+    :param shield: the shield whose estimates are recorded.
     """
 
     def __init__(self, shield: Any) -> None:
@@ -130,6 +137,7 @@ def run_experiment(
     :param kh: the true human stiffness.
     :param shield_kwargs: keyword arguments of ``BarrierShield``.
     :return: the trace and the shield (or the bare env when ``cert`` is None).
+    :raises RuntimeError: if the episode ends before ``steps`` steps.
     """
     import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
     from shields.wrapper import BarrierShield

@@ -117,6 +117,7 @@ class Multiplier:
 
     :param settings: the update rule and bounds.
     :param cost_limit: ``d`` >= 0, in cost per episode.
+    :raises AgentInputError: if ``cost_limit`` is not a finite float >= 0.
     """
 
     def __init__(self, settings: LagrangianSettings, cost_limit: float) -> None:
@@ -135,6 +136,7 @@ class Multiplier:
 
         :param episode_cost: ``J_c``, finite and >= 0.
         :return: the new λ, in ``[0, lambda_max]``.
+        :raises AgentInputError: if ``episode_cost`` is not finite and >= 0.
         """
         if not (math.isfinite(episode_cost) and episode_cost >= 0):
             raise AgentInputError(f"episode_cost must be finite and >= 0, got {episode_cost!r}")

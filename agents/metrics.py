@@ -101,6 +101,7 @@ def failure_rate(episode_violating_steps: Sequence[float] | np.ndarray) -> float
 
     :param episode_violating_steps: the violating steps of each episode (at least one).
     :return: the fraction in [0, 1].
+    :raises AgentInputError: for no episodes.
     """
     arr = _as_1d(episode_violating_steps, "episode_violating_steps")
     if arr.size == 0:
@@ -114,6 +115,7 @@ def cost_rate(total_cost: float, steps: int) -> float:
     :param total_cost: the summed cost, finite and >= 0.
     :param steps: the env steps it was summed over, > 0.
     :return: the cost rate.
+    :raises AgentInputError: if ``steps <= 0`` or ``total_cost`` is not finite and >= 0.
     """
     if steps <= 0:
         raise AgentInputError(f"cost_rate needs steps > 0, got steps={steps!r}")
@@ -136,6 +138,7 @@ def tracking_rmse(tracking_errors: Sequence[float] | np.ndarray) -> float:
 
     :param tracking_errors: the per-step errors, finite (at least one).
     :return: the RMSE.
+    :raises AgentInputError: for no steps.
     """
     arr = _as_1d(tracking_errors, "tracking_errors")
     if arr.size == 0:
@@ -148,6 +151,7 @@ def intervention_rate(overridden: Sequence[bool] | np.ndarray) -> float:
 
     :param overridden: the per-step override flags.
     :return: the fraction in [0, 1].
+    :raises AgentInputError: if ``overridden`` is not 1-D.
     """
     arr = np.asarray(overridden, dtype=bool)
     if arr.ndim != 1:
@@ -160,6 +164,7 @@ def mean_std(values: Sequence[float] | np.ndarray) -> tuple[float, float]:
 
     :param values: the values, finite (at least one).
     :return: ``(mean, std)``.
+    :raises AgentInputError: for no values.
     """
     arr = _as_1d(values, "values")
     if arr.size == 0:
@@ -203,6 +208,7 @@ def episode_metrics(
     :param tracking_errors: the per-step tracking errors.
     :param overridden: the per-step override flags.
     :return: the episode's figures.
+    :raises AgentInputError: if the per-step sequences differ in length.
     """
     lengths = {len(costs), len(rewards), len(tracking_errors), len(overridden)}
     if len(lengths) != 1:
@@ -232,6 +238,7 @@ def aggregate_episodes(episodes: Sequence[EpisodeMetrics]) -> dict[str, Any]:
     :param episodes: the episodes' figures (at least one).
     :return: ``episodes``, ``steps``, totals, means, ``failure_rate``, ``intervention_rate``
         and ``per_episode``.
+    :raises AgentInputError: for no episodes.
     """
     if not episodes:
         raise AgentInputError("aggregate_episodes needs at least one episode, got none")

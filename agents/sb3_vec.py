@@ -103,6 +103,7 @@ class SB3VecEnv(VecEnv):
 
     :param venv: the vector env, in any autoreset mode (``metadata["autoreset_mode"]``; the
         default is Gymnasium's ``NEXT_STEP``).
+    :raises AgentInputError: if ``venv`` is not a Gymnasium vector env.
     """
 
     def __init__(self, venv: VectorEnv) -> None:
@@ -121,6 +122,7 @@ class SB3VecEnv(VecEnv):
         used once).
 
         :return: the first observations.
+        :raises AgentInputError: if the sub-envs were given different options.
         """
         seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
         options = self._options[0] or None
@@ -233,6 +235,8 @@ class SB3VecEnv(VecEnv):
         :param attr_name: the attribute.
         :param value: its new value.
         :param indices: must cover every sub-env.
+        :raises AgentInputError: always for one sub-env (``indices``): a vector env's
+            attributes are shared.
         """
         if len(list(self._get_indices(indices))) != self.num_envs:
             raise AgentInputError("SB3VecEnv.set_attr: a vector env's attributes are shared")

@@ -156,6 +156,12 @@ class RowOptions(gym.Wrapper):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
+        """Reset the sub-env with its own row of the batched ``options``.
+
+        :param seed: the sub-env's seed.
+        :param options: ``{key: array (num_envs, ...)}`` (None: no options).
+        :return: the sub-env's first observation and ``info``.
+        """
         if options is not None:
             options = {key: value[self.index] for key, value in options.items()}
         return self.env.reset(seed=seed, options=options)
@@ -330,6 +336,8 @@ def user_target(
     :param output_index: ``y = obs[output_index]``; None: the interface's map or 0.
     :param certificate: a certificate file; None synthesizes one from the plant file.
     :param env_kwargs: keyword arguments of ``CLASS`` (``--env-kwargs`` JSON).
+    :raises AgentInputError: for an ``--env`` that cannot be imported or built with
+        ``env_kwargs``, or that has no ``dt`` when none is given.
     """
     problem = load_problem(plant_file)
     cls = _env_class(env)

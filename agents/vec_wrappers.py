@@ -47,6 +47,7 @@ class VecCostPenalty(PicklableVecEnvWrapper):
 
     :param venv: the SB3 vector env (its infos carry ``cost``).
     :param penalty_lambda: λ >= 0.
+    :raises AgentInputError: if ``penalty_lambda`` is not a finite float >= 0.
     """
 
     def __init__(self, venv: VecEnv, penalty_lambda: float) -> None:

@@ -171,6 +171,7 @@ def run_cli(args: argparse.Namespace) -> int:
     Bad options raise :class:`AgentInputError` (``safe-exo`` prints it and exits with 2).
 
     :param args: the parsed ``verify`` options.
+    :raises AgentInputError: for ``--plant`` without ``--env`` or the reverse.
     """
     if args.out is not None:
         check_out_dir(args.out)

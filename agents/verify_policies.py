@@ -43,6 +43,8 @@ class BatchPolicy:
     :param feedforward: the tracker's action per unit of reference.
     :param output_index: where the observation holds the output ``y``.
     :param reference_index: where it holds the reference.
+    :raises AgentInputError: for an unknown policy, or not one kind and one generator
+        per sub-env.
     """
 
     def __init__(

@@ -61,9 +61,11 @@ class ArmStats:
 
     @property
     def intervention_rate(self) -> float | None:
+        """Overridden steps per step (None unshielded)."""
         return None if self.interventions is None else self.interventions / max(self.steps, 1)
 
     def to_dict(self) -> dict[str, Any]:
+        """The figures as JSON data, the intervention rate included."""
         return {**asdict(self), "intervention_rate": self.intervention_rate}
 
 
@@ -169,6 +171,7 @@ class VerifyReport:
 
     @property
     def shielded_steps(self) -> int:
+        """Shielded env steps over every scenario."""
         return sum(r.shielded.steps for r in self.results)
 
     @property
@@ -222,9 +225,11 @@ class VerifyReport:
 
     @property
     def passed(self) -> bool:
+        """Whether no scenario inside the guarantee failed."""
         return not self.failures
 
     def to_dict(self) -> dict[str, Any]:
+        """The report as JSON data."""
         scenarios = [
             {
                 **asdict(r.scenario),
@@ -255,6 +260,7 @@ class VerifyReport:
         }
 
     def header(self) -> str:
+        """The report's first lines: the target, the margin and the shield settings."""
         m = self.margin
         # each shield setting names its own thresholds (below) when there are settings
         thresholds = (
@@ -345,6 +351,7 @@ class VerifyReport:
         return "\n".join(out)
 
     def markdown(self) -> str:
+        """The whole report as Markdown."""
         table = markdown_table(HEADERS, [_row(r) for r in self.guaranteed])
         text = f"# safe-exo verify\n\n{self.header()}\n\n{table}\n"
         if self.outside:

@@ -108,6 +108,7 @@ def check_scenarios(target: Target, scenarios: Sequence[Scenario]) -> None:
 
     :param target: the target the scenarios run on.
     :param scenarios: the rows to check.
+    :raises AgentInputError: naming the scenario and what the target lacks.
     """
     if not scenarios:
         raise AgentInputError("scenarios must not be empty")
@@ -253,6 +254,8 @@ def run_arm(
     :param output_index: where the observation holds the output ``y`` (for the policies).
     :returns: arrays ``(len(episodes),)`` named by :data:`FIGURES` (shielded figures absent
         for an unshielded arm).
+    :raises AgentInputError: if the env reports ``info['privileged']['x']`` at reset but not
+        after a step.
     """
     shielded = isinstance(env, VectorBarrierShield)
     keys = {k for ep in episodes for k in ep.options}
@@ -366,6 +369,7 @@ def run_batch(
     :param pairs: the episodes of the batch (all of one shield setting).
     :param steps: episode length.
     :param seed: base seed.
+    :raises AgentInputError: if the scenarios of a batch mix shield settings.
     """
     labels = sorted({scenarios[i].shield for i, _ in pairs})
     if len(labels) != 1:  # the batch has one shield, so its episodes must share one setting

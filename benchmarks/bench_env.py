@@ -79,7 +79,10 @@ def _measure(fns: dict[str, tuple[Callable[[], None], int]], rounds: int) -> dic
 
 
 def run(quick: bool = False) -> dict:
-    """Measure and return the figures (µs and ratios); ``quick`` shortens every loop."""
+    """Measure and return the figures (µs and ratios); ``quick`` shortens every loop.
+
+    :param quick: shorten every loop (a smoke run).
+    """
     steps = 2_000 if quick else 20_000
     rounds = 3 if quick else 7
     sizes = (1, 8, 64, 512)
@@ -135,6 +138,7 @@ def run(quick: bool = False) -> dict:
 
 
 def main() -> None:
+    """Print the figures of :func:`run`."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short loops (a smoke run)")
     res = run(quick=parser.parse_args().quick)

@@ -45,7 +45,12 @@ def exo_ellipsoids() -> tuple[np.ndarray, ...]:
 
 def elongated_ellipsoids(n: int, N: int, seed: int) -> tuple[np.ndarray, ...]:
     """``N`` ellipsoids in ``R^n``, each long (semi-axis 1) along a random direction and short
-    (semi-axes 0.2-0.5) across it, so that none contains another."""
+    (semi-axes 0.2-0.5) across it, so that none contains another.
+
+    :param n: the dimension.
+    :param N: the number of ellipsoids.
+    :param seed: the generator's seed.
+    """
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(N):
@@ -125,7 +130,10 @@ def _timings(
 
 
 def run(quick: bool = False) -> dict:
-    """Measure every case; return ``{"rows": [...]}``, one row per (case and method, batch)."""
+    """Measure every case; return ``{"rows": [...]}``, one row per (case and method, batch).
+
+    :param quick: shorten every loop (a smoke run).
+    """
     budget = 0.15 if quick else 1.0
     n_points = 10 if quick else 40
     rows = _case_rows("exo n=2 N=2", exo_ellipsoids(), (1, 2, 512, 10_000), n_points, budget)
@@ -137,6 +145,7 @@ def run(quick: bool = False) -> dict:
 
 
 def main() -> None:
+    """Print the figures of :func:`run`."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short timing rounds")
     result = run(quick=parser.parse_args().quick)

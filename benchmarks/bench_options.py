@@ -171,6 +171,7 @@ def run(
     :param table: the rows to choose from (None: :data:`OPTIONS`).
     :param eval_seed_base: the first evaluation seed (None: compare's).
     :return: per option: mean return, loss ratio, intervention rate, violations; the optimum.
+    :raises AgentInputError: for an option not in ``table``.
     """
     from agents.clairvoyant import clairvoyant_returns
 

@@ -217,6 +217,7 @@ def run(
 
 
 def main() -> None:
+    """Print the figures of :func:`run`."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="3 seeds instead of 10")
     args = parser.parse_args()

@@ -76,7 +76,13 @@ QUICK = Settings(block=500, repeats=5, vector_env_steps=4096, max_vector_block=5
 
 
 class _Runner:
-    """Steps one env (single or vector) through a cyclic action list, resets off the clock."""
+    """Steps one env (single or vector) through a cyclic action list, resets off the clock.
+
+    :param env: the env to step.
+    :param actions: the actions, cycled.
+    :param seed: the reset seed.
+    :param horizon: steps between resets (None: the env's episodes).
+    """
 
     def __init__(
         self, env: Any, actions: Sequence[Any], seed: int, horizon: int | None = None
@@ -101,7 +107,10 @@ class _Runner:
         return w, c
 
     def block(self, steps: int) -> tuple[float, float]:
-        """``(wall, cpu)`` seconds spent in ``step`` over ``steps`` steps, resets excluded."""
+        """``(wall, cpu)`` seconds spent in ``step`` over ``steps`` steps, resets excluded.
+
+        :param steps: the steps to time.
+        """
         step, acts, n = self.env.step, self.actions, len(self.actions)
         pos, horizon, since = self.pos, self.horizon, self.since_reset
         paused_w = paused_c = 0.0
@@ -261,7 +270,11 @@ def _vector_case(n: int, s: Settings, rng: np.random.Generator) -> dict[str, Any
 
 
 def run_vector(quick: bool = False, settings: Settings | None = None) -> dict[str, Any]:
-    """Vector env vs vector shield per env-step at each N of :data:`VECTOR_SIZES`."""
+    """Vector env vs vector shield per env-step at each N of :data:`VECTOR_SIZES`.
+
+    :param quick: shorten every loop (a smoke run).
+    :param settings: the shield's settings (None: its defaults).
+    """
     s = settings or (QUICK if quick else FULL)
     rng = np.random.default_rng(s.seed + 1)
     cases = [_vector_case(n, s, rng) for n in VECTOR_SIZES]
@@ -279,12 +292,18 @@ def run_vector(quick: bool = False, settings: Settings | None = None) -> dict[st
 
 
 def run(quick: bool = False) -> dict[str, Any]:
-    """Both measurements: ``{"single": run_single(...), "vector": run_vector(...)}``."""
+    """Both measurements: ``{"single": run_single(...), "vector": run_vector(...)}``.
+
+    :param quick: shorten every loop (a smoke run).
+    """
     return {"single": run_single(quick), "vector": run_vector(quick)}
 
 
 def format_result(result: dict[str, Any]) -> str:
-    """A plain-text report of :func:`run`'s result."""
+    """A plain-text report of :func:`run`'s result.
+
+    :param result: what :func:`run` returned.
+    """
     single, vector = result["single"], result["vector"]
     lines = [
         f"single env ({single['repeats']} blocks of {single['steps_per_block']} steps, medians, "
@@ -314,6 +333,10 @@ def format_result(result: dict[str, Any]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
+    """Print the figures of :func:`run`.
+
+    :param argv: the arguments (None: ``sys.argv``).
+    """
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="shorter blocks, fewer repeats")
     parser.add_argument("--json", action="store_true", help="print the result dict as JSON")

@@ -49,7 +49,10 @@ def _time(problem: SynthesisProblem, repeats: int) -> dict[str, Any]:
 
 
 def run(quick: bool = False) -> dict[str, Any]:
-    """Median synthesis time for the paper's plant and a third-order box plant."""
+    """Median synthesis time for the paper's plant and a third-order box plant.
+
+    :param quick: fewer repetitions (a smoke run).
+    """
     repeats = 3 if quick else 7
     t0 = time.perf_counter()
     synthesize(paper_problem())
@@ -62,6 +65,7 @@ def run(quick: bool = False) -> dict[str, Any]:
 
 
 def main() -> None:
+    """Print the figures of :func:`run`."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="3 runs per problem instead of 7")
     parser.add_argument("--json", action="store_true", help="print the result dict as JSON")

@@ -135,7 +135,12 @@ def _bookkeeping_only(venv: Any) -> None:
 
 
 class _Trainer:
-    """One (path, arm) model, built as :func:`agents.train.train_model` builds it."""
+    """One (path, arm) model, built as :func:`agents.train.train_model` builds it.
+
+    :param path: where the trainer's files go.
+    :param arm: the arm trained.
+    :param seed: the training seed.
+    """
 
     def __init__(self, path: str, arm: str, seed: int) -> None:
         config = make_run_config(

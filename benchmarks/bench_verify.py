@@ -60,6 +60,7 @@ def run(quick: bool = False) -> dict[str, Any]:
 
 
 def main() -> None:
+    """Print the figures of :func:`run`."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="1000 episodes instead of 4000")
     args = parser.parse_args()

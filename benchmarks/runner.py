@@ -110,6 +110,8 @@ def run_suite(suite: Suite, quick: bool) -> dict[str, Any]:
     :param quick: ask the module for short runs.
     :return: the suite's report entry: ``status`` (``ok``, ``missing`` or ``error``),
         ``error``, ``seconds``, ``result`` and its ``rows``.
+    :raises TypeError: if the suite's result is not a dict (a bug in the suite, not
+        a failure it records).
     """
     entry: dict[str, Any] = {
         "description": suite.description,

@@ -177,6 +177,8 @@ def check_kh(
     :param kh_range: the admissible interval.
     :param error: the exception class raised on a bad value.
     :param name: how the message names the value.
+    :raises Exception: ``error`` (by default :class:`InvalidResetOptionError`) if
+        ``value`` is not a finite number inside ``kh_range``.
     """
     try:
         kh = float(value)  # type: ignore[arg-type]
@@ -192,6 +194,7 @@ def check_state(value: object, name: str = "options['state']") -> np.ndarray:
 
     :param value: the candidate.
     :param name: how the message names the value.
+    :raises InvalidResetOptionError: if ``value`` is not a finite array of shape (2,).
     """
     try:
         x = np.array(value, dtype=float)

@@ -170,6 +170,8 @@ class SafeExoEnv(gym.Env):
     * v0: Initial version. Later additions that leave the default behaviour unchanged: the
       `kh_schedule` argument (time-varying stiffness) and `info["privileged"]["kh"]` reporting
       the stiffness of the last step.
+    :raises EnvConfigError: for an unknown ``render_mode`` or a ``max_episode_steps``
+        that is not None or an int >= 1.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}

@@ -59,6 +59,11 @@ class SineSignal:
     bound: float
 
     def __call__(self, t: np.ndarray) -> np.ndarray:
+        """The reference at times ``t``.
+
+        :param t: times (s), any shape.
+        :return: the reference, the shape of ``t``.
+        """
         t = np.asarray(t, dtype=float)
         return _sines(
             self.amplitudes[None],
@@ -126,6 +131,11 @@ class StepSignal:
     bound: float
 
     def __call__(self, t: np.ndarray) -> np.ndarray:
+        """The reference at times ``t``.
+
+        :param t: times (s), any shape.
+        :return: the reference, the shape of ``t``.
+        """
         t = np.asarray(t, dtype=float)
         jumps = np.diff(self.levels)
         r = self.levels[0] + _smoothstep((t[..., None] - self.times) / self.ramp) @ jumps
@@ -137,7 +147,9 @@ class ReferenceGenerator(Protocol):
     """What the env needs from a generator: a bound on ``|ref|`` and a per-episode draw."""
 
     @property
-    def bound(self) -> float: ...
+    def bound(self) -> float:
+        """The bound on ``|ref|``: every signal of :meth:`sample` stays within it."""
+        ...
 
     def sample(self, rng: np.random.Generator) -> SineSignal | StepSignal:
         """One episode's signal.
@@ -162,6 +174,7 @@ class PaperReference:
 
     @property
     def bound(self) -> float:
+        """The bound on ``|ref|``."""
         return float(self.amplitude)
 
     def sample(self, rng: np.random.Generator) -> SineSignal:
@@ -207,6 +220,7 @@ class MultiSineReference:
 
     @property
     def bound(self) -> float:
+        """The bound on ``|ref|``."""
         return float(self.peak_range[1])
 
     def sample(self, rng: np.random.Generator) -> SineSignal:
@@ -261,6 +275,7 @@ class StepsReference:
 
     @property
     def bound(self) -> float:
+        """The bound on ``|ref|``."""
         return float(self.peak_range[1])
 
     def sample(self, rng: np.random.Generator) -> StepSignal:
@@ -336,6 +351,8 @@ def make_reference(reference: str | ReferenceGenerator) -> ReferenceGenerator:
     """Resolve a name from :data:`REFERENCES` or pass a generator object through.
 
     :param reference: a name of :data:`REFERENCES` or a generator object.
+    :raises EnvConfigError: for an unknown name, or an object without a finite
+        ``bound > 0`` and ``sample(rng)``.
     """
     if isinstance(reference, str):
         try:

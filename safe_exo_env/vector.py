@@ -38,6 +38,8 @@ class SafeExoVectorEnv(VectorEnv):
         1000); ``None`` never truncates.
     :param render_mode: ``None`` or ``"rgb_array"`` (a tuple of frames).
     :param kwargs: the single env's parameters (:class:`~safe_exo_env.config.ExoConfig`).
+    :raises EnvConfigError: for ``num_envs`` or ``max_episode_steps`` out of range, an
+        unknown ``render_mode`` or an unknown env argument.
     """
 
     metadata: ClassVar[dict[str, Any]] = {

@@ -158,6 +158,7 @@ class Certificate:
 
     @property
     def n(self) -> int:
+        """Plant order ``n``."""
         return self.plant.order
 
     def output_derivative_bound(self, order: int, *, radius: float = 1.0) -> float:
@@ -169,6 +170,7 @@ class Certificate:
         :param order: 1 (``ẏ``, for the backup's hold error) or 2 (``ÿ``, for the estimator's
             first-order hold).
         :param radius: the level ``r`` of ``r·Ω_c`` the state stays in.
+        :raises CertificateError: if ``order`` is not 1 or 2.
         """
         if order not in (1, 2):
             raise CertificateError(f"order must be 1 or 2, got {order!r}")
@@ -181,7 +183,10 @@ class Certificate:
 
     # -- verification ----------------------------------------------------------------------------
     def lmi_residuals(self) -> Iterator[tuple[str, float, float]]:
-        """Every LMI of (30)-(34) as ``(label, λ_max, scale)``; it holds when ``λ_max <= 0``."""
+        """Every LMI of (30)-(34) as ``(label, λ_max, scale)``; it holds when ``λ_max <= 0``.
+
+        :yield: ``(label, λ_max, scale)`` per LMI.
+        """
         c0 = self.plant.c0
         out_bound = self.u_max**2 / self.k**2
         Ac = self.plant.closed_loop(self.k)
@@ -272,6 +277,7 @@ class Certificate:
 
         :param plant: the plant polytope to cover.
         :param u_max: the actuator limit, if it is to be checked too.
+        :raises CertificateMismatchError: naming why the certificate does not cover the plant.
         """
         why = self._mismatch(plant, u_max)
         if why is not None:
@@ -301,6 +307,9 @@ class Certificate:
         """Inverse of :meth:`to_dict`; validates schema, keys and shapes (not the LMIs).
 
         :param data: the parsed JSON object.
+        :raises CertificateFileError: for a malformed file (not an object, another schema or
+            version, missing keys, bad contents).
+        :raises CertificateError: for an invalid plant or spec.
         """
         if not isinstance(data, dict):
             raise CertificateFileError(f"expected a JSON object, got {type(data).__name__}")

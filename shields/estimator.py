@@ -168,6 +168,8 @@ class EstimatorModel:
         :param output_slab: narrow the vertices' hull by the measured output; None: when the
             plant has at most :data:`SLAB_AUTO_VERTICES` vertices, where its ``2·C(n_v, 2)``
             candidate points cost at most twice the ``n_v`` vertex norms of (35).
+        :raises ShieldConfigError: for ``h``, ``eps0_bound``, ``radius`` or ``output_error``
+            out of range.
         """
         if not np.isfinite(h) or h <= 0.0:
             raise ShieldConfigError(f"period h must be finite and > 0, got {h!r}")
@@ -200,6 +202,7 @@ class EstimatorModel:
 
     @property
     def n(self) -> int:
+        """Plant order ``n``."""
         return self.cert.A0.shape[0]
 
     @property
@@ -246,6 +249,7 @@ class BatchEstimator:
 
     :param model: precomputed matrices, see :class:`EstimatorModel`.
     :param num_envs: batch size ``N``.
+    :raises ShieldConfigError: if ``num_envs < 1``.
     """
 
     def __init__(self, model: EstimatorModel, num_envs: int = 1) -> None:

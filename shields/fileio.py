@@ -119,6 +119,8 @@ def atomic_write_bytes(path: PathLike, data: bytes) -> Path:
     :param path: the destination file.
     :param data: its complete new contents.
     :return: ``path`` as a :class:`~pathlib.Path`.
+    :raises OSError: if the write fails (the temporary file is removed, ``path`` is left
+        as it was).
     """
     dest = Path(path)
     dest.parent.mkdir(parents=True, exist_ok=True)

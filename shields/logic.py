@@ -74,6 +74,8 @@ class ShieldCore:
         paper's backup ``u = k·y_k``.
     :param output_slab: narrow the vertices' hull by the measured output
         (:mod:`shields.estimator`); None: for plants with few vertices.
+    :raises ShieldConfigError: if ``u_max`` is not finite and > 0, or is below what the
+        certificate's backup needs.
     """
 
     def __init__(
@@ -283,6 +285,7 @@ class SingleShieldCore:
     test_logic.py`` checks that both give the same decisions, ``B̂`` and reports.
 
     :param core: a batched core with ``num_envs = 1``.
+    :raises ShieldConfigError: if ``core`` is not a core of one env.
     """
 
     def __init__(self, core: ShieldCore) -> None:
@@ -325,6 +328,8 @@ class SingleShieldCore:
 
         :param y0: the first measured output.
         :param eps0: this episode's bound ``ε̄0 ≥ ‖x(0)‖_c`` (default ``eps0_bound``).
+        :raises InvalidStateError: if ``y0`` is not finite.
+        :raises ShieldConfigError: if ``eps0`` is outside ``[0, eps0_max]``.
         """
         if not math.isfinite(y0):
             raise InvalidStateError(f"the first measured output y0 is not finite: {y0}")
@@ -368,6 +373,7 @@ class SingleShieldCore:
 
         :param u_applied: the force held over the period.
         :param y_next: the measured output at the new sample.
+        :raises InvalidStateError: if the measured output is not finite.
         """
         if not math.isfinite(y_next):
             raise InvalidStateError(f"measured output y is not finite in env(s) [0]: {y_next}")

@@ -253,7 +253,11 @@ class CompositeNorm:
         return np.ascontiguousarray(arr.reshape(-1, self.n)), arr.shape[:-1]
 
     def __call__(self, X: ArrayLike) -> np.ndarray:
-        """Composite norm (21) of each row: ``(..., n) -> (...)`` (a float for one vector)."""
+        """Composite norm (21) of each row: ``(..., n) -> (...)`` (a float for one vector).
+
+        :param X: the vectors, ``(..., n)``.
+        :return: their norms, ``(...)``.
+        """
         Xm, batch = self._rows(X)
         return np.sqrt(self._squared_rows(Xm)).reshape(batch)[()]
 
@@ -348,6 +352,7 @@ class CompositeNorm:
 
         :param X: states, ``(m, n)`` float64.
         :param out: the result, ``(m,)`` float64.
+        :raises InvalidStateError: for shapes that do not fit, or a row that is not finite.
         """
         m = X.shape[0]
         if X.shape != (m, self.n) or out.shape != (m,):

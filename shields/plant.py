@@ -107,6 +107,8 @@ class UncertainPlant:
         :param a_bounds: ``n`` pairs ``(lo, hi)`` for ``a1..an``.
         :param b_bounds: ``n`` pairs ``(lo, hi)`` for ``b1..bn``.
         :param name: a name for messages and files.
+        :raises PlantSpecError: for bounds that are not ``(lo, hi)`` pairs with ``lo <= hi``,
+            counts that differ, or a numerator that can be zero.
         """
         a_iv = _as_matrix("a_bounds", a_bounds, ndim=2)
         b_iv = _as_matrix("b_bounds", b_bounds, ndim=2)
@@ -142,6 +144,8 @@ class UncertainPlant:
 
         :param vertices: the coefficient vectors ``(a, b)`` of each vertex.
         :param name: a name for messages and files.
+        :raises PlantSpecError: for no vertices, vertices of other orders, or ones that are
+            not ``(a, b)`` pairs.
         """
         if len(vertices) == 0:
             raise PlantSpecError("vertices must list at least one (a, b) pair, got []")
@@ -165,10 +169,12 @@ class UncertainPlant:
 
     @property
     def n_vertices(self) -> int:
+        """Number of vertices of the box."""
         return int(self.a.shape[0])
 
     @property
     def c0(self) -> np.ndarray:
+        """The output row ``c0 = (1, 0, ..., 0)``."""
         c0 = np.zeros(self.order)
         c0[0] = 1.0
         return c0
@@ -188,6 +194,7 @@ class UncertainPlant:
         return Ac
 
     def to_dict(self) -> dict[str, Any]:
+        """The plant as JSON data (:meth:`from_dict` reads it)."""
         return {"name": self.name, "a": self.a.tolist(), "b": self.b.tolist()}
 
     @classmethod
@@ -255,6 +262,7 @@ class SafetySpec:
         """Refuse a spec whose rows do not have length ``n``.
 
         :param n: the plant order.
+        :raises PlantSpecError: if the rows of ``F`` do not have ``n`` columns.
         """
         if self.F.shape[1] != n:
             raise PlantSpecError(
@@ -263,6 +271,7 @@ class SafetySpec:
             )
 
     def to_dict(self) -> dict[str, Any]:
+        """The spec as JSON data (:meth:`from_dict` reads it)."""
         return {"F": self.F.tolist(), "u_max": self.u_max}
 
     @classmethod

@@ -95,6 +95,7 @@ class SynthesisProblem:
         object.__setattr__(self, "alpha0", alpha0)
 
     def to_dict(self) -> dict[str, Any]:
+        """The problem as JSON data."""
         return {
             "plant": self.plant.to_dict(),
             "spec": self.spec.to_dict(),
@@ -173,7 +174,10 @@ def _where(table: str) -> str:
 
 
 class _Reader:
-    """Checks one file's structure; every message starts with the file name, once."""
+    """Checks one file's structure; every message starts with the file name, once.
+
+    :param source: the file's name, for messages.
+    """
 
     def __init__(self, source: str) -> None:
         self.source = source
@@ -182,7 +186,13 @@ class _Reader:
         return PlantSpecError(f"{self.source}: {message}")
 
     def check_keys(self, data: dict[str, Any], table: str, label: str | None = None) -> None:
-        """Refuse a key the format does not have in ``table``, naming the nearest valid one."""
+        """Refuse a key the format does not have in ``table``, naming the nearest valid one.
+
+        :param data: the table's contents.
+        :param table: the table's name in :data:`TABLE_KEYS`.
+        :param label: the name in messages (None: ``table``).
+        :raises PlantSpecError: for a key the format does not have.
+        """
         valid = TABLE_KEYS[table]
         for key in data:
             if key in valid:

@@ -147,6 +147,14 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
+        """Reset the env and the shield's estimator (Gymnasium's ``reset``).
+
+        :param seed: the env's seed.
+        :param options: the env's reset options (a start set through the interface's reset-state
+            option gives ``ε̄0``).
+        :return: the first observation and ``info``, with ``info["shield"]``.
+        :raises InvalidStateError: for a start set outside ``Ω_c``, before the env resets.
+        """
         eps0 = self._start_bound(options)
         obs, info = self.env.reset(seed=seed, options=options)
         self.core.reset(float(self._omap.to_y(obs)), None if eps0 is None else float(eps0[0]))
@@ -154,6 +162,12 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
         return self._observation(obs), info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Step the env with the proposal, or the backup where the shield overrides it.
+
+        :param action: the policy's proposal.
+        :return: Gymnasium's ``(obs, reward, terminated, truncated, info)``, with
+            ``info["shield"]``.
+        """
         core = self.core
         decision = core.decide(as_proposal(action))
         if decision.backup:
@@ -265,6 +279,14 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
+        """Reset the vector env and the shield's estimators (Gymnasium's ``reset``).
+
+        :param seed: the sub-envs' seeds.
+        :param options: the env's reset options (the shield reads ``reset_mask``, and a start
+            set through the interface's reset-state option gives ``ε̄0``).
+        :return: the first observations and ``info``, with ``info["shield"]``.
+        :raises InvalidStateError: for a start set outside ``Ω_c``, before the env resets.
+        """
         # Read before the call: Gymnasium's vector envs pop the mask from the options.
         mask = None if options is None else options.get("reset_mask")
         mask = None if mask is None else np.array(mask, dtype=bool)
@@ -280,6 +302,12 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
         return self._observation(obs), info
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        """Step every sub-env with its proposal, or the backup where the shield overrides it.
+
+        :param actions: the policy's proposals, one per sub-env.
+        :return: Gymnasium's ``(obs, rewards, terminations, truncations, info)``, with
+            ``info["shield"]``.
+        """
         core = self.core
         decision = core.decide(as_proposals(actions, self.num_envs))
         if decision.backup.any():

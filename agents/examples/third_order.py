@@ -67,6 +67,7 @@ class ThirdOrderEnv(gym.Env):
         (``1.2 y_max sin(0.05·2π t)``, the paper's reference scaled to this plant).
     :param max_episode_steps: truncation horizon.
     :param plant_file: the TOML plant file whose coefficient box the true plant is drawn from.
+    :raises ValueError: for a ``dt``, reference or count out of range.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
@@ -104,6 +105,14 @@ class ThirdOrderEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode: a plant drawn from the box, a new reference, the start at rest.
+
+        :param seed: the generator's seed (Gymnasium's).
+        :param options: ``a``, ``b`` (the true plant) and ``state`` (the start), each replacing
+            the draw.
+        :return: the first observation and ``info``.
+        :raises ValueError: for another option.
+        """
         super().reset(seed=seed)
         opts, rng = dict(options or {}), self.np_random
         if not set(opts) <= {"a", "b", "state"}:
@@ -143,6 +152,12 @@ class ThirdOrderEnv(gym.Env):
         }
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Apply ``u = u_max · clip(action, -1, 1)`` over one period.
+
+        :param action: the normalised actuator command.
+        :return: Gymnasium's ``(obs, reward, terminated, truncated, info)``.
+        :raises ValueError: for an action that is not finite.
+        """
         act = float(np.asarray(action, dtype=float).reshape(-1)[0])
         if not math.isfinite(act):
             raise ValueError(f"action must be finite, got {action!r}")
