@@ -7,12 +7,17 @@ the bound's own tables.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
-from hypothesis import HealthCheck
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.integrate import quad
+from scipy.linalg import expm
 
-from shields import Certificate, ShieldCore
-from shields.drift import DriftBound
+from shields import Certificate, InvalidStateError, ShieldConfigError, ShieldCore
+from shields.drift import DriftBound, DriftModel, drift_channels
 from shields.estimator import BatchEstimator, EstimatorModel
 
 H = 0.02
@@ -183,3 +188,151 @@ def test_shield_switching_on_the_sum_keeps_the_state_inside(
     assert worst <= 1.0 + 1e-9, worst
     assert slack >= -1e-9, slack
     assert 0 < backups < n_envs * steps  # the shield acted, and handed control back
+
+
+def test_the_exoskeleton_kernel_is_the_issues_integral(paper_certificate: Certificate) -> None:
+    """One channel ``e_2 · Δkh (u − y)``; its table bounds ``∫ ‖e^{A0 s} e_2‖_c min(ρ s, Δkh) ds``
+    over each period from above (scipy's quadrature on ``expm``), and tightly."""
+    cert, rate = paper_certificate, 1.0
+    model = DriftModel.build(cert, H, rate)
+    (ch,) = model.channels
+    assert ch.v == (0.0, 1.0) and ch.beta == ch.gamma == 8.0  # Δkh = 12 − 4
+    e2 = np.array([0.0, 1.0])
+
+    def kernel(s: float) -> float:
+        return float(cert.norm(expm(cert.A0 * s) @ e2)) * min(rate * s, 8.0)
+
+    for p in (0, 1, 5, 50, 200, 400, 587):  # the knee ρ s = Δkh is at p = 400
+        exact = quad(kernel, p * H, (p + 1) * H, epsabs=1e-14, epsrel=1e-12)[0]
+        table = ch.beta * model.weights[0, p]
+        assert exact <= table <= exact * 1.05 + 1e-15, (p, exact, table)
+    tail = quad(kernel, model.horizon * H, 200.0, limit=400)[0]
+    assert tail <= ch.beta * model.tail[0]
+
+
+_SIGNALS = st.lists(
+    st.tuples(st.floats(-1.2, 1.2), st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.booleans()),
+    min_size=1,
+    max_size=60,
+)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=FIXTURE_OK)
+@given(rows=st.lists(_SIGNALS, min_size=3, max_size=3), rate=st.floats(0.0, 8.0))
+def test_a_batch_is_its_envs_apart(paper_certificate: Certificate, rows, rate: float) -> None:
+    """Envs of one batch, reset at different steps, get what each gets alone; a bound at a
+    higher rate is never lower; and at rate 0 nothing moves, so ``R = 0``."""
+    cert, steps = paper_certificate, max(len(r) for r in rows)
+    data = np.zeros((3, steps, 4))
+    for i, r in enumerate(rows):
+        data[i, : len(r)] = np.array(r, dtype=float)
+    batch = DriftBound.build(cert, H, rate, num_envs=3, horizon=20)
+    alone = [DriftBound.build(cert, H, rate, horizon=20) for _ in range(3)]
+    faster = DriftBound.build(cert, H, rate + 1.0, num_envs=3, horizon=20)
+    still = DriftBound.build(cert, H, 0.0, num_envs=3, horizon=20)
+    for k in range(steps):
+        u, y0, y1, restart = data[:, k, 0], data[:, k, 1], data[:, k, 2], data[:, k, 3] > 0
+        batch.reset(restart)
+        faster.reset(restart)
+        for i in np.flatnonzero(restart):
+            alone[i].reset()
+        r = batch.update(u, y0, y1)
+        mine = [
+            a.update(u[i : i + 1], y0[i : i + 1], y1[i : i + 1])[0] for i, a in enumerate(alone)
+        ]
+        np.testing.assert_allclose(r, mine, rtol=1e-12, atol=0.0)
+        assert np.all(faster.update(u, y0, y1) >= r)
+        assert np.all(still.update(u, y0, y1) == 0.0)
+    assert np.all(batch.remainder <= batch.model.limit * (1.0 + 1e-12))
+
+
+def test_rate_zero_or_a_point_plant_has_no_channels(paper_certificate: Certificate) -> None:
+    assert DriftModel.build(paper_certificate, H, 0.0).channels == ()
+    point = SimpleNamespace(
+        n=2, plant=SimpleNamespace(a=np.array([[12.0, 8.0]]), b=np.array([[0.0, 8.0]]))
+    )
+    assert drift_channels(point, 5.0) == []  # type: ignore[arg-type]
+
+
+def _fake(a, b):
+    a, b = np.array(a, float), np.array(b, float)
+    return SimpleNamespace(n=a.shape[1], plant=SimpleNamespace(a=a, b=b))
+
+
+def test_a_segment_whose_coefficients_move_apart_gets_two_channels() -> None:
+    chans = drift_channels(
+        _fake([[1.0, 2.0, 3.0], [1.0, 4.0, 3.0]], [[0.0, 0.0, 1.0], [0.0, 0.0, 3.0]]), 1.0
+    )  # type: ignore[arg-type]
+    assert sorted((c.beta, c.gamma) for c in chans) == [(0.0, 1.0), (1.0, 0.0)]
+    assert all(c.rate == 0.5 and c.cap == 1.0 for c in chans)  # ‖d‖_∞ = 2
+
+
+@pytest.mark.parametrize(
+    ("a", "b", "rate", "word"),
+    [
+        ([[1.0, 2.0], [1.5, 2.0]], [[0.0, 1.0], [0.0, 1.0]], 1.0, "a1"),
+        ([[1.0, 2.0], [1.0, 2.0]], [[0.5, 1.0], [1.0, 1.0]], 1.0, "b1"),
+        ([[1.0, 2.0], [1.0, 3.0]], [[0.0, 1.0], [0.0, 1.0]], -1.0, "rate_bound"),
+        ([[1.0, 2.0], [1.0, 3.0]], [[0.0, 1.0], [0.0, 1.0]], float("nan"), "rate_bound"),
+        ([[1.0, 2.0], [1.0, 3.0]], [[0.0, 1.0], [0.0, 1.0]], [1.0, 1.0], "4 of them"),
+    ],
+)
+def test_refusals_name_the_reason(a, b, rate, word) -> None:
+    with pytest.raises(ShieldConfigError, match=word):
+        drift_channels(_fake(a, b), rate)  # type: ignore[arg-type]
+
+
+def test_bad_inputs_are_refused(paper_certificate: Certificate) -> None:
+    cert = paper_certificate
+    with pytest.raises(ShieldConfigError, match="dt"):
+        DriftModel.build(cert, 0.0, 1.0)
+    with pytest.raises(ShieldConfigError, match="horizon"):
+        DriftModel.build(cert, H, 1.0, horizon=0)
+    with pytest.raises(ShieldConfigError, match="radius"):
+        DriftModel.build(cert, H, 1.0, radius=float("inf"))
+    with pytest.raises(ShieldConfigError, match="num_envs"):
+        DriftBound(DriftModel.build(cert, H, 1.0), 0)
+    drift = DriftBound.build(cert, H, 1.0, num_envs=2)
+    drift.update(np.array([0.5, 0.5]), np.array([0.1, 0.2]), np.array([0.2, 0.3]))
+    before = drift.remainder.copy()
+    with pytest.raises(InvalidStateError, match=r"env\(s\) \[1\]"):
+        drift.update(np.array([0.5, np.nan]), np.zeros(2), np.zeros(2))
+    np.testing.assert_array_equal(drift.remainder, before)
+
+
+def test_general_polytope_needs_a1_fixed(third_order_certificate: Certificate) -> None:
+    """A box with ``a1 ∈ [6, 7]``: a scalar rate lets ``a1`` move and is refused; rates per
+    coefficient that hold ``a1`` give one channel per moving coefficient."""
+    cert = third_order_certificate
+    with pytest.raises(ShieldConfigError, match="a1"):
+        DriftModel.build(cert, H, 1.0)
+    model = DriftModel.build(cert, H, [0.0, 1.0, 1.0, 0.0, 0.0, 2.0])
+    assert [(c.v, c.rate, c.beta, c.gamma) for c in model.channels] == [
+        ((0.0, 1.0, 0.0), 1.0, 0.0, 1.0),
+        ((0.0, 0.0, 1.0), 1.0, 0.0, 1.0),
+        ((0.0, 0.0, 1.0), 2.0, 1.0, 0.0),
+    ]
+
+
+def test_general_polytope_bound_holds_against_the_true_state(
+    third_order_certificate: Certificate,
+) -> None:
+    """The third-order box plant with ``a2``, ``a3`` and ``b3`` drifting at their rates
+    (``a1`` fixed at a corner): ``B ≤ B̂ + R`` at every sample."""
+    cert, rng = third_order_certificate, np.random.default_rng(3)
+    rates = np.array([0.0, 1.0, 1.0, 0.0, 0.0, 2.0])
+    n_envs, steps, nodes = 4, 500, 500 * SUBSTEPS + 1
+    lo = np.concatenate([cert.plant.a.min(axis=0), cert.plant.b.min(axis=0)])
+    hi = np.concatenate([cert.plant.a.max(axis=0), cert.plant.b.max(axis=0)])
+    p = np.empty((n_envs, nodes, 6))
+    for i in range(n_envs):
+        for m in range(6):
+            kind = "triangle" if i % 2 == 0 else "random"
+            p[i, :, m] = (
+                rate_limited(rng, kind, nodes, H / SUBSTEPS, lo[m], hi[m], rates[m])
+                if rates[m] > 0
+                else (lo[m] if i < 2 else hi[m])
+            )
+    u = bang_bang(rng, n_envs, steps, cert.u_max)
+    B, b_hat, rem = run_open_loop(cert, p[..., :3], p[..., 3:], u, rates)
+    assert np.all(B <= b_hat + rem + 1e-9), float(np.max(B - b_hat - rem))
