@@ -18,7 +18,8 @@ from scipy.linalg import expm
 
 from shields import Certificate, InvalidStateError, ShieldConfigError, ShieldCore
 from shields.drift import DriftBound, DriftModel, drift_channels
-from shields.estimator import BatchEstimator, EstimatorModel
+from shields.estimator import BatchEstimator, EstimatorModel, offset_tables
+from shields.slab import slab_max
 
 H = 0.02
 SUBSTEPS = 20
@@ -336,3 +337,31 @@ def test_general_polytope_bound_holds_against_the_true_state(
     u = bang_bang(rng, n_envs, steps, cert.u_max)
     B, b_hat, rem = run_open_loop(cert, p[..., :3], p[..., 3:], u, rates)
     assert np.all(B <= b_hat + rem + 1e-9), float(np.max(B - b_hat - rem))
+
+
+@pytest.mark.parametrize("rate", [1.0, 4.0])
+def test_the_slab_widened_by_the_remainder_stays_sound(
+    paper_certificate: Certificate, rate: float
+) -> None:
+    """:mod:`shields.slab` with its error radius ``r_k + R_k`` (the core's integration) bounds
+    ``B`` by ``max_P ‖z‖_c + r_k + R_k − 1`` under drift."""
+    cert, rng = paper_certificate, np.random.default_rng(5)
+    a, b, kh = exo_paths(rng, ["triangle", "random"] * 2, 600, rate)
+    u = bang_bang(rng, 4, 600, cert.u_max, kh)
+    fine = simulate(a, b, u)
+    xs, radius = fine[:, ::SUBSTEPS], radius_of(cert, fine)
+    model = EstimatorModel.build(cert, H, eps0_bound=0.0, radius=radius, output_slab=True)
+    est = BatchEstimator(model, 4)
+    drift = DriftBound.build(cert, H, rate, num_envs=4, radius=radius)
+    decays, holds = offset_tables(model)
+    y, gaps = xs[..., 0], []
+    for k in range(600):
+        est.update(y[:, k], y[:, k + 1], u[:, k])
+        rem = drift.update(u[:, k], y[:, k], y[:, k + 1])
+        offset = est.eps0 * decays.take(est.steps, mode="clip") + holds.take(est.steps, mode="clip")
+        xhat = est.vertex_estimates()
+        lanes = np.ascontiguousarray(xhat.transpose(2, 1, 0))
+        worst = slab_max(lanes, y[:, k + 1], offset + 1.0 + rem, est.slab, cert.composite)
+        worst = np.where(worst == -np.inf, cert.norm(xhat).max(axis=1), worst)
+        gaps.append(worst + offset + rem - (cert.norm(xs[:, k + 1]) - 1.0))
+    assert np.min(gaps) >= -1e-9, float(np.min(gaps))
