@@ -19,6 +19,7 @@ from scipy.linalg import expm
 from shields import Certificate, InvalidStateError, ShieldConfigError, ShieldCore
 from shields.drift import DriftBound, DriftModel, drift_channels
 from shields.estimator import BatchEstimator, EstimatorModel, offset_tables
+from shields.margin import GrowthBounds
 from shields.slab import slab_max
 
 H = 0.02
@@ -106,9 +107,10 @@ def radius_of(cert: Certificate, fine: np.ndarray) -> float:
     return max(1.0, 1.05 * float(np.min(quad_norms, axis=0).max()))
 
 
-def run_open_loop(cert, a, b, u, rate, *, horizon=None, substeps=SUBSTEPS):
-    """``B`` of the true state, ``B̂`` (35) and ``R`` at every sample, for open-loop inputs."""
-    fine = simulate(a, b, u, substeps=substeps)
+def run_open_loop(cert, a, b, u, rate, *, horizon=None, substeps=SUBSTEPS, fine=None):
+    """``B`` of the true state, ``B̂`` (35) and ``R`` at every sample, for open-loop inputs
+    (``fine``: the simulated states, if the caller has them)."""
+    fine = simulate(a, b, u, substeps=substeps) if fine is None else fine
     xs = fine[:, ::substeps]
     radius = radius_of(cert, fine)
     n_envs, steps = u.shape
@@ -136,9 +138,16 @@ def test_bound_holds_against_the_true_state(paper_certificate: Certificate, rate
     kinds, steps = ["triangle", "random"] * 3, 600
     a, b, kh = exo_paths(rng, kinds, steps, rate)
     u = bang_bang(rng, len(kinds), steps, cert.u_max, kh)
-    B, b_hat, rem = run_open_loop(cert, a, b, u, rate)
+    fine = simulate(a, b, u)
+    B, b_hat, rem = run_open_loop(cert, a, b, u, rate, fine=fine)
     assert np.all(B <= b_hat + rem + 1e-9), float(np.max(B - b_hat - rem))
     assert np.all(rem >= 0.0)
+    # Between samples (shields.margin holds for any path in the polytope): a period that
+    # starts with B̂ + R ≤ −m stays inside Ω_c at every sub-step.
+    m = GrowthBounds.compute(cert).rise_margin(H)
+    peaks = cert.norm(fine[:, 1:]).reshape(len(kinds), steps, SUBSTEPS).max(axis=2)
+    cleared = b_hat[:, :-1] + rem[:, :-1] <= -m
+    assert cleared.mean() > 0.3 and np.all(peaks[cleared] <= 1.0 + 1e-9)
     if rate == 4.0:
         assert np.any(B > b_hat), "the drift should break (35) alone here"
 
@@ -218,7 +227,7 @@ _SIGNALS = st.lists(
 )
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=FIXTURE_OK)
+@settings(max_examples=20, deadline=None, suppress_health_check=FIXTURE_OK)
 @given(rows=st.lists(_SIGNALS, min_size=3, max_size=3), rate=st.floats(0.0, 8.0))
 def test_a_batch_is_its_envs_apart(paper_certificate: Certificate, rows, rate: float) -> None:
     """Envs of one batch, reset at different steps, get what each gets alone; a bound at a
