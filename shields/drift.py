@@ -316,11 +316,13 @@ class DriftBound:
         self.num_envs = int(num_envs)
         C, K = model.weights.shape
         self._K = K
-        self._buf = np.zeros((self.num_envs, C, 2 * K))
-        self._old = np.zeros((self.num_envs, C))
+        # (C, 2K, N): a step writes two contiguous rows, and the window is one block
+        self._buf = np.zeros((C, 2 * K, self.num_envs))
+        self._old = np.zeros((C, self.num_envs))
         self._pos = 0
-        self._wT = np.ascontiguousarray(model.weights.T)  # (K, C)
-        self._abs_beta, self._abs_gamma = np.abs(model.beta), np.abs(model.gamma)
+        self._w = model.weights
+        self._beta, self._gamma = model.beta[:, None], model.gamma[:, None]
+        self._abs_beta, self._abs_gamma = np.abs(self._beta), np.abs(self._gamma)
         self.remainder = np.zeros(self.num_envs)
 
     @classmethod
@@ -350,8 +352,8 @@ class DriftBound:
         :param mask: boolean ``(N,)``, the envs that start a new episode.
         """
         sel = slice(None) if mask is None else mask
-        self._buf[sel] = 0.0
-        self._old[sel] = 0.0
+        self._buf[:, :, sel] = 0.0
+        self._old[:, sel] = 0.0
         fresh = np.ones(self.num_envs, dtype=bool) if mask is None else mask
         self.remainder = np.where(fresh, 0.0, self.remainder)
 
@@ -364,33 +366,33 @@ class DriftBound:
         :raises InvalidStateError: when an input is not finite (nothing is changed then).
         """
         m = self.model
-        u = np.asarray(u_applied, dtype=float)[:, None]
-        bu = m.beta * u
+        u = np.asarray(u_applied, dtype=float)
+        bu = self._beta * u
         ends = np.maximum(
-            np.abs(bu - m.gamma * np.asarray(y_k, dtype=float)[:, None]),
-            np.abs(bu - m.gamma * np.asarray(y_next, dtype=float)[:, None]),
+            np.abs(bu - self._gamma * np.asarray(y_k, dtype=float)),
+            np.abs(bu - self._gamma * np.asarray(y_next, dtype=float)),
         )
         signal = np.minimum(
             ends + self._abs_gamma * m.y_hold,
             self._abs_beta * np.abs(u) + self._abs_gamma * m.y_max,
-        )  # (N, C)
+        )  # (C, N)
         if not np.isfinite(signal).all():
             raise InvalidStateError(
                 "the drift bound needs finite u and y; got a NaN/inf in env(s) "
-                f"{np.flatnonzero(~np.isfinite(signal).all(axis=1))}"
+                f"{np.flatnonzero(~np.isfinite(signal).all(axis=0))}"
             )
         K, buf = self._K, self._buf
         pos = (self._pos - 1) % K  # the slot of the value that is K periods old now
-        np.maximum(self._old, buf[:, :, pos], out=self._old)
-        buf[:, :, pos] = signal
-        buf[:, :, pos + K] = signal
+        np.maximum(self._old, buf[:, pos], out=self._old)
+        buf[:, pos] = signal
+        buf[:, pos + K] = signal
         self._pos = pos
-        window = buf[:, :, pos : pos + K]  # (N, C, K), newest first
-        if window.shape[1] == 1:  # one channel (the exoskeleton): one matrix-vector product
-            recent = window[:, 0] @ self._wT[:, 0]
+        window = buf[:, pos : pos + K]  # (C, K, N), newest first
+        if len(window) == 1:  # one channel (the exoskeleton): one matrix-vector product
+            recent = self._w[0] @ window[0]
         else:
-            recent = np.einsum("nck,kc->n", window, self._wT)
-        self.remainder = recent + self._old @ m.tail
+            recent = np.einsum("ck,ckn->n", self._w, window)
+        self.remainder = recent + m.tail @ self._old
         return self.remainder
 
 
