@@ -2,7 +2,7 @@
 episodes, and its per-step time.
 
 For each rate ``ρ`` (0.2, 1 and 4 per second) the exoskeleton is simulated open loop from rest
-(classical Runge-Kutta on ``SUBSTEPS`` sub-steps a period, the simulator of
+(classical Runge-Kutta on 50 sub-steps a period, the simulator of
 ``tests/shields/test_drift.py``) with ``kh(t)`` rate-limited at ``ρ`` inside ``[4, 12]`` (a
 triangle wave at the full rate, and random slopes, each twice) under bang-bang forces ``±ū``
 (half of them pushing with the stiffness's direction). At every sample it counts the breaches
@@ -92,7 +92,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_drift")
     parser.add_argument("--quick", action="store_true", help="1,000 steps at 20 sub-steps")
     args = parser.parse_args(argv)
-    steps, substeps = (1000, 20) if args.quick else (3000, 200)
+    # RK4 at h/50 is exact to ~1e-13 here (|λ| δ ≤ 0.005); B is compared at the samples
+    steps, substeps = (1000, 20) if args.quick else (3000, 50)
     print(f"bang-bang, open loop from rest, dt = {H}, {substeps} sub-steps, 4 episodes a rate")
     print("rate (1/s) | samples | mean R | B > B̂ (35) | B > B̂ + R")
     for row in remainder_rows(steps, substeps):
