@@ -107,18 +107,18 @@ def radius_of(cert: Certificate, fine: np.ndarray) -> float:
     return max(1.0, 1.05 * float(np.min(quad_norms, axis=0).max()))
 
 
-def run_open_loop(cert, a, b, u, rate, *, horizon=None, substeps=SUBSTEPS, fine=None):
+def run_open_loop(cert, a, b, u, rate, *, horizon=None, substeps=SUBSTEPS, fine=None, h=H):
     """``B`` of the true state, ``B̂`` (35) and ``R`` at every sample, for open-loop inputs
     (``fine``: the simulated states, if the caller has them)."""
-    fine = simulate(a, b, u, substeps=substeps) if fine is None else fine
+    fine = simulate(a, b, u, h=h, substeps=substeps) if fine is None else fine
     xs = fine[:, ::substeps]
     radius = radius_of(cert, fine)
     n_envs, steps = u.shape
     est = BatchEstimator(
-        EstimatorModel.build(cert, H, eps0_bound=0.0, radius=radius, output_slab=False), n_envs
+        EstimatorModel.build(cert, h, eps0_bound=0.0, radius=radius, output_slab=False), n_envs
     )
     est.reset(eps0=0.0)
-    drift = DriftBound.build(cert, H, rate, num_envs=n_envs, radius=radius, horizon=horizon)
+    drift = DriftBound.build(cert, h, rate, num_envs=n_envs, radius=radius, horizon=horizon)
     drift.reset()
     y = xs[..., 0]
     b_hat, rem = [est.barrier_bound()], [np.zeros(n_envs)]
@@ -374,3 +374,16 @@ def test_the_slab_widened_by_the_remainder_stays_sound(
         worst = np.where(worst == -np.inf, cert.norm(xhat).max(axis=1), worst)
         gaps.append(worst + offset + rem - (cert.norm(xs[:, k + 1]) - 1.0))
     assert np.min(gaps) >= -1e-9, float(np.min(gaps))
+
+
+@settings(max_examples=5, deadline=None, suppress_health_check=FIXTURE_OK)
+@given(seed=st.integers(0, 2**31 - 1), rate=st.floats(0.05, 8.0), dt=st.sampled_from([0.01, 0.02]))
+def test_bound_holds_at_any_rate(
+    paper_certificate: Certificate, seed: int, rate: float, dt
+) -> None:
+    """The same oracle at drawn rates and periods: ``B ≤ B̂ + R`` at every sample."""
+    cert, rng = paper_certificate, np.random.default_rng(seed)
+    a, b, kh = exo_paths(rng, ["triangle", "random"], 200, rate, h=dt)
+    u = bang_bang(rng, 2, 200, cert.u_max, kh)
+    B, b_hat, rem = run_open_loop(cert, a, b, u, rate, h=dt)
+    assert np.all(B <= b_hat + rem + 1e-9), float(np.max(B - b_hat - rem))
