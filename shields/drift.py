@@ -307,6 +307,7 @@ class DriftBound:
 
     :param model: the precomputed tables (:class:`DriftModel`).
     :param num_envs: batch size ``N``.
+    :raises ShieldConfigError: when ``num_envs < 1``.
     """
 
     def __init__(self, model: DriftModel, num_envs: int = 1) -> None:
