@@ -3,6 +3,7 @@ OmniSafe's Lagrange, d = 0 without NaN, rising above the limit and falling back 
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -88,11 +89,11 @@ def test_pid_bound_only_without_sum_norm() -> None:
 def test_lambda_rises_above_the_limit_and_falls_back_below(arm) -> None:
     m = make_multiplier(arm, None, cost_limit=25.0)
     trace = [m.update(60.0) for _ in range(15)]
-    assert all(b > a for a, b in zip(trace, trace[1:], strict=False))
+    assert all(b > a for a, b in itertools.pairwise(trace))
     low = [m.update(0.0) for _ in range(40)]
     # Adam's momentum carries λ up for a few epochs after the switch; then it falls
     tail = low[10:]
-    assert low[-1] < trace[-1] and all(b <= a for a, b in zip(tail, tail[1:], strict=False))
+    assert low[-1] < trace[-1] and all(b <= a for a, b in itertools.pairwise(tail))
     assert min(low) >= 0.0
 
 
@@ -104,7 +105,7 @@ def test_zero_limit_and_zero_cost_keep_lambda_finite_and_nonnegative(arm) -> Non
     if arm == "ppo_lag":
         assert values == [pytest.approx(0.001)] * 20  # a zero gradient: Adam does not move
     rising = [m.update(3.0) for _ in range(5)]
-    assert all(b > a for a, b in zip(rising, rising[1:], strict=False))
+    assert all(b > a for a, b in itertools.pairwise(rising))
 
 
 @pytest.mark.parametrize("arm", ["ppo_lag", "cppo_pid"])
