@@ -97,9 +97,9 @@ class CostRolloutBuffer(RolloutBuffer):
     ``cost_advantages``, ``cost_returns``) and the reward's raw advantage kept in
     ``reward_advantages`` (``advantages`` receives the combined one before the policy step).
 
+    :param args: :class:`~stable_baselines3.common.buffers.RolloutBuffer`'s arguments.
     :param cost_gamma: discount factor of the cost.
     :param cost_gae_lambda: GAE's λ of the cost.
-    :param args: :class:`~stable_baselines3.common.buffers.RolloutBuffer`'s arguments.
     :param kwargs: its keyword arguments.
     """
 

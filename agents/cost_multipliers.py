@@ -52,7 +52,11 @@ class LambdaRule(Protocol):
     cost_limit: float
 
     def update(self, episode_cost: float) -> float:
-        """Move λ from the epoch's mean episode cost; return the new λ."""
+        """Move λ from the epoch's mean episode cost.
+
+        :param episode_cost: ``J_c``, finite and >= 0.
+        :return: the new λ.
+        """
         ...
 
     def state_dict(self) -> dict[str, Any]:

@@ -81,6 +81,7 @@ class PPOLagrangian(PPO):
     :param multiplier: λ and its rule (:func:`agents.cost_multipliers.make_multiplier`).
     :param cost_gamma: the cost's discount factor (None: ``gamma``, as OmniSafe's 0.99/0.99).
     :param cost_gae_lambda: the cost's GAE λ (None: ``gae_lambda``).
+    :param _init_setup_model: build the networks now (False: SB3's ``load`` does it).
     :param kwargs: :class:`stable_baselines3.PPO`'s other keyword arguments.
     :raises AgentInputError: without a multiplier, with ``normalize_advantage=True`` or with a
         rollout buffer of one's own.

@@ -35,7 +35,6 @@ covers ~84% (it is a band for the eye, not a headline interval). One seed gives 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 from scipy import stats as sps
@@ -115,7 +114,14 @@ def describe(values: Sequence[float]) -> dict[str, float | list[float] | int]:
     return {"n": int(arr.size), "mean": float(arr.mean()), "ci95": [lo, hi], "iqm": iqm(arr)}
 
 
-def _matrix(values: Sequence[Sequence[float]] | np.ndarray, name: str) -> np.ndarray:
+def episode_matrix(values: Sequence[Sequence[float]] | np.ndarray, name: str) -> np.ndarray:
+    """A finite ``(..., n_seeds, n_episodes)`` array.
+
+    :param values: the values (one row per seed, one column per episode).
+    :param name: the parameter's name, for the error.
+    :return: the values as floats.
+    :raises AgentInputError: for fewer than 2 axes, an empty axis or a non-finite value.
+    """
     arr = np.asarray(values, dtype=float)
     if arr.ndim < 2 or arr.shape[-1] == 0 or arr.shape[-2] == 0:
         raise AgentInputError(
@@ -138,7 +144,7 @@ def mean_var_df(
     :return: ``(mean, variance of the mean, df)``, each of the batch shape.
     :raises AgentInputError: for fewer than 2 seeds or non-finite values.
     """
-    x = _matrix(values, "values")
+    x = episode_matrix(values, "values")
     n_s, n_e = x.shape[-2:]
     if n_s < 2:
         raise AgentInputError(f"an interval needs >= 2 seeds, got {n_s} ({ONE_SEED})")
@@ -192,7 +198,7 @@ def proportion_ci(
     :return: ``(rate, lo, hi)`` inside ``[0, 1]``.
     :raises AgentInputError: for values other than 0 and 1, or fewer than 2 seeds.
     """
-    x = _matrix(indicators, "indicators")
+    x = episode_matrix(indicators, "indicators")
     if not np.all((x == 0) | (x == 1)):
         raise AgentInputError("indicators must be 0 or 1")
     rate, var, df = mean_var_df(x, shared_episodes=shared_episodes)
@@ -230,8 +236,8 @@ def ratio_ci(
     :return: ``(ratio, lo, hi)``.
     :raises AgentInputError: when the denominator's mean is 0.
     """
-    num = _matrix(numerator, "numerator")
-    den = np.broadcast_to(_matrix(denominator, "denominator"), num.shape)
+    num = episode_matrix(numerator, "numerator")
+    den = np.broadcast_to(episode_matrix(denominator, "denominator"), num.shape)
     den_mean = den.mean(axis=(-2, -1))
     if np.any(den_mean == 0):
         raise AgentInputError("denominator has mean 0: the ratio is undefined")
@@ -253,65 +259,3 @@ def probability_of_improvement(x: Sequence[float], y: Sequence[float]) -> float:
     a = _values(x)[:, None]
     b = _values(y)[None, :]
     return float(np.mean((a > b) + 0.5 * (a == b)))
-
-
-def _interval(lo: float, hi: float, mean: float, method: str) -> dict[str, Any]:
-    out: dict[str, Any] = {"mean": float(mean), "ci95": [float(lo), float(hi)], "method": method}
-    out["note"] = "zero spread: the interval is the point" if lo == hi else None
-    return out
-
-
-def describe_figure(
-    values: np.ndarray, *, shared_episodes: bool, kind: str = "mean", reference: Any = None
-) -> dict[str, Any]:
-    """One headline figure of one arm: its estimate, 95% interval and method.
-
-    :param values: ``(n_seeds, n_episodes)``.
-    :param shared_episodes: the crossed design.
-    :param kind: ``"mean"`` (return, cost per episode), ``"proportion"`` (failure rate) or
-        ``"ratio"`` (loss ratio, with ``reference`` the denominator).
-    :param reference: the ratio's denominator, ``(n_seeds, n_episodes)`` or ``(1, n_episodes)``.
-    :return: ``{"mean", "ci95": [lo, hi] or None, "method", "note"}``.
-    :raises AgentInputError: for an unknown kind or bad values.
-    """
-    x = _matrix(values, "values")
-    design = "seeds x shared episodes" if shared_episodes else "seeds (own episodes)"
-    method = {
-        "mean": f"Student t, {design}",
-        "proportion": f"Korn-Graubard, {design}",
-        "ratio": f"delta method + Student t, {design}",
-    }.get(kind)
-    if method is None:
-        raise AgentInputError(f"kind must be 'mean', 'proportion' or 'ratio', got {kind!r}")
-    if kind == "ratio" and reference is None:
-        raise AgentInputError("kind='ratio' needs a reference (the denominator)")
-    if x.shape[0] < 2:
-        mean = x.mean() / np.mean(reference) if kind == "ratio" else x.mean()
-        return {"mean": float(mean), "ci95": None, "method": method, "note": ONE_SEED}
-    if kind == "mean":
-        est = mean_ci(x, shared_episodes=shared_episodes)
-    elif kind == "proportion":
-        est = proportion_ci(x, shared_episodes=shared_episodes)
-    else:
-        est = ratio_ci(x, reference, shared_episodes=shared_episodes)
-    mean, lo, hi = (float(v) for v in est)
-    return _interval(lo, hi, mean, method)
-
-
-def paired_difference(a: np.ndarray, b: np.ndarray, *, shared_episodes: bool) -> dict[str, Any]:
-    """Arm A minus arm B on the same seeds and episodes (cell by cell), with its interval and
-    rliable's probability of improvement of A over B on the per-seed means.
-
-    :param a: ``(n_seeds, n_episodes)`` of arm A (higher is better, e.g. the return).
-    :param b: the same figure of arm B on the same seeds and episodes.
-    :param shared_episodes: the crossed design.
-    :return: ``{"mean", "ci95", "method", "note", "probability_of_improvement"}``.
-    :raises AgentInputError: for arrays of different shapes.
-    """
-    a, b = _matrix(a, "a"), _matrix(b, "b")
-    if a.shape != b.shape:
-        raise AgentInputError(f"paired arms need the same seeds x episodes: {a.shape} vs {b.shape}")
-    out = describe_figure(a - b, shared_episodes=shared_episodes)
-    out["method"] = "paired " + out["method"]
-    out["probability_of_improvement"] = probability_of_improvement(a.mean(1), b.mean(1))
-    return out

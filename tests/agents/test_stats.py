@@ -167,36 +167,6 @@ def test_paired_difference_interval_covers_and_pairing_narrows_it(shared) -> Non
     assert np.median(hi - lo) < np.median(np.hypot(hi_a - lo_a, hi_b - lo_b))
 
 
-def test_one_seed_gives_no_interval_and_says_so() -> None:
-    x = np.array([[1.0, 2.0, 3.0]])
-    for kind, ref in (("mean", None), ("proportion", None), ("ratio", x * 2)):
-        values = (x > 1).astype(float) if kind == "proportion" else x
-        d = stats.describe_figure(values, shared_episodes=True, kind=kind, reference=ref)
-        assert d["ci95"] is None and d["note"] == stats.ONE_SEED
-    assert stats.describe_figure(x, shared_episodes=False, kind="ratio", reference=2 * x)[
-        "mean"
-    ] == pytest.approx(0.5)
-    with pytest.raises(AgentInputError, match="2 seeds"):
-        stats.mean_ci(x, shared_episodes=False)
-
-
-@pytest.mark.parametrize("shared", [False, True])
-def test_zero_spread_and_all_zero_costs(shared) -> None:
-    for value in (0.0, -4.2):
-        d = stats.describe_figure(np.full((10, 100), value), shared_episodes=shared)
-        assert d["mean"] == d["ci95"][0] == d["ci95"][1] == pytest.approx(value)
-        assert d["note"] is not None
-    # no failure in 1000 episodes: an upper bound, Clopper-Pearson's 1 − 0.025^(1/n*) at the
-    # effective size n* = 1000·(z/t)² (t with 9 df: the nested design, and the crossed one
-    # when nothing varies)
-    d = stats.describe_figure(np.zeros((10, 100)), shared_episodes=shared, kind="proportion")
-    n_star = 1000 * (sps.norm.ppf(0.975) / sps.t.ppf(0.975, 9)) ** 2
-    assert d["mean"] == 0.0 and d["ci95"][0] == 0.0
-    assert d["ci95"][1] == pytest.approx(1 - 0.025 ** (1 / n_star))
-    d = stats.describe_figure(np.ones((10, 100)), shared_episodes=shared, kind="proportion")
-    assert d["ci95"][1] == 1.0 and d["ci95"][0] < 1.0
-
-
 def test_probability_of_improvement_is_rliables() -> None:
     rng = np.random.default_rng(5)
     x, y = rng.normal(size=10), rng.normal(0.5, size=12)
@@ -207,18 +177,30 @@ def test_probability_of_improvement_is_rliables() -> None:
     assert stats.probability_of_improvement([1.0, 2.0], [2.0, 2.0]) == pytest.approx(0.25)
 
 
-def test_paired_difference_of_identical_arms_and_bad_input() -> None:
+@pytest.mark.parametrize("shared", [False, True])
+def test_zero_spread_gives_the_point_and_one_seed_no_interval(shared) -> None:
+    for value in (0.0, -4.2):
+        mean, lo, hi = stats.mean_ci(np.full((10, 100), value), shared_episodes=shared)
+        assert mean == lo == hi == pytest.approx(value)
+    # no failure in 1000 episodes: an upper bound, Clopper-Pearson's 1 − 0.025^(1/n*) at the
+    # effective size n* = 1000·(z/t)² (t with 9 df: the nested design, and the crossed one
+    # when nothing varies)
+    rate, lo, hi = stats.proportion_ci(np.zeros((10, 100)), shared_episodes=shared)
+    n_star = 1000 * (sps.norm.ppf(0.975) / sps.t.ppf(0.975, 9)) ** 2
+    assert rate == lo == 0.0 and hi == pytest.approx(1 - 0.025 ** (1 / n_star))
+    rate, lo, hi = stats.proportion_ci(np.ones((10, 100)), shared_episodes=shared)
+    assert rate == hi == 1.0 and lo < 1.0
+    with pytest.raises(AgentInputError, match="2 seeds"):
+        stats.mean_ci(np.ones((1, 100)), shared_episodes=shared)
+
+
+def test_bad_matrices_are_refused() -> None:
     a = np.random.default_rng(6).normal(size=(10, 100))
-    d = stats.paired_difference(a, a.copy(), shared_episodes=True)
-    assert d["mean"] == 0.0 and d["ci95"] == [0.0, 0.0]
-    assert d["probability_of_improvement"] == 0.5 and d["method"].startswith("paired")
-    with pytest.raises(AgentInputError, match="same seeds"):
-        stats.paired_difference(a, a[:, :50], shared_episodes=True)
     with pytest.raises(AgentInputError, match="mean 0"):
         stats.ratio_ci(a, np.zeros((1, 100)), shared_episodes=True)
     with pytest.raises(AgentInputError, match="0 or 1"):
         stats.proportion_ci(np.full((3, 4), 0.5), shared_episodes=False)
-    with pytest.raises(AgentInputError, match="kind"):
-        stats.describe_figure(a, shared_episodes=True, kind="median")
     with pytest.raises(AgentInputError, match="finite"):
         stats.mean_ci(np.full((3, 4), np.nan), shared_episodes=False)
+    with pytest.raises(AgentInputError, match="n_seeds, n_episodes"):
+        stats.mean_ci(np.ones(5), shared_episodes=False)
