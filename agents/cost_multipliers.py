@@ -26,7 +26,7 @@ import math
 import sys
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 from agents.errors import AgentInputError
 from agents.lagrangian import LagrangianSettings, Multiplier
@@ -64,13 +64,29 @@ class LambdaRule(Protocol):
         ...
 
 
-def _from_mapping(cls: type, data: Mapping[str, Any] | None, entry: str) -> Any:
-    data = dict(data or {})
-    names = {f.name for f in fields(cls)}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise AgentInputError(f"{entry}: unknown keys {unknown}; expected {sorted(names)}")
-    return cls(**data)
+class _YamlEntry:
+    """``from_mapping`` and ``to_dict`` of a settings dataclass read from one YAML entry."""
+
+    ENTRY: ClassVar[str]
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any] | None) -> Any:
+        """Settings from the YAML entry (None: OmniSafe's defaults); unknown keys are refused.
+
+        :param data: the entry's mapping.
+        :return: the settings.
+        :raises AgentInputError: for an unknown key or a value out of range.
+        """
+        data = dict(data or {})
+        names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise AgentInputError(f"{cls.ENTRY}: unknown keys {unknown}; expected {sorted(names)}")
+        return cls(**data)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The settings as JSON data."""
+        return asdict(self)  # type: ignore[call-overload]
 
 
 def _check_cost(name: str, value: float) -> float:
@@ -80,7 +96,7 @@ def _check_cost(name: str, value: float) -> float:
 
 
 @dataclass(frozen=True)
-class GradientLagrangeSettings:
+class GradientLagrangeSettings(_YamlEntry):
     """OmniSafe's ``lagrange_cfgs`` of PPOLag (the YAML's ``ppo_lag`` entry).
 
     :param lagrangian_multiplier_init: λ before the first update (negative values become 0).
@@ -88,6 +104,8 @@ class GradientLagrangeSettings:
     :param lambda_optimizer: ``"Adam"`` or ``"SGD"``.
     :param lagrangian_upper_bound: upper bound of λ (None: none), > 0.
     """
+
+    ENTRY: ClassVar[str] = "ppo_lag"
 
     lagrangian_multiplier_init: float = 0.001
     lambda_lr: float = 0.035
@@ -112,23 +130,9 @@ class GradientLagrangeSettings:
                 f"ppo_lag.lagrangian_upper_bound must be None or > 0, got {upper!r}"
             )
 
-    @classmethod
-    def from_mapping(cls, data: Mapping[str, Any] | None) -> GradientLagrangeSettings:
-        """Settings from the YAML entry (None: OmniSafe's defaults); unknown keys are refused.
-
-        :param data: the ``ppo_lag`` mapping.
-        :return: the settings.
-        :raises AgentInputError: for an unknown key or a value out of range.
-        """
-        return _from_mapping(cls, data, "ppo_lag")
-
-    def to_dict(self) -> dict[str, Any]:
-        """The settings as JSON data."""
-        return asdict(self)
-
 
 @dataclass(frozen=True)
-class PIDLagrangeSettings:
+class PIDLagrangeSettings(_YamlEntry):
     """OmniSafe's ``lagrange_cfgs`` of CPPOPID (the YAML's ``cppo_pid`` entry), its names and
     defaults.
 
@@ -143,6 +147,8 @@ class PIDLagrangeSettings:
     :param penalty_max: bound of λ when ``sum_norm`` is off, > 0.
     :param lagrangian_multiplier_init: initial integral term, >= 0.
     """
+
+    ENTRY: ClassVar[str] = "cppo_pid"
 
     pid_kp: float = 0.1
     pid_ki: float = 0.01
@@ -163,21 +169,13 @@ class PIDLagrangeSettings:
             )
         if not isinstance(self.sum_norm, bool):
             raise AgentInputError(f"cppo_pid.sum_norm must be a bool, got {self.sum_norm!r}")
-        self.multiplier_settings()  # the shared rule checks the ranges
-
-    @classmethod
-    def from_mapping(cls, data: Mapping[str, Any] | None) -> PIDLagrangeSettings:
-        """Settings from the YAML entry (None: OmniSafe's defaults); unknown keys are refused.
-
-        :param data: the ``cppo_pid`` mapping.
-        :return: the settings.
-        :raises AgentInputError: for an unknown key or a value out of range.
-        """
-        return _from_mapping(cls, data, "cppo_pid")
-
-    def to_dict(self) -> dict[str, Any]:
-        """The settings as JSON data."""
-        return asdict(self)
+        try:
+            self.multiplier_settings()  # the shared rule checks the ranges
+        except AgentInputError as err:
+            message = str(err)
+            for ours, theirs in _PID_NAMES.items():
+                message = message.replace(f"lagrangian.{theirs} ", f"cppo_pid.{ours} ")
+            raise AgentInputError(message) from err
 
     def multiplier_settings(self) -> LagrangianSettings:
         """The same rule in :class:`agents.lagrangian.LagrangianSettings`' terms.
@@ -196,6 +194,19 @@ class PIDLagrangeSettings:
             ema_alpha_d=float(self.pid_delta_d_ema_alpha),
             d_delay=self.pid_d_delay,
         )
+
+
+#: OmniSafe's PID names -> :class:`agents.lagrangian.LagrangianSettings`' names.
+_PID_NAMES = {
+    "pid_kp": "kp",
+    "pid_ki": "ki",
+    "pid_kd": "kd",
+    "pid_d_delay": "d_delay",
+    "pid_delta_p_ema_alpha": "ema_alpha_p",
+    "pid_delta_d_ema_alpha": "ema_alpha_d",
+    "penalty_max": "lambda_max",
+    "lagrangian_multiplier_init": "lambda_init",
+}
 
 
 class GradientLagrange:

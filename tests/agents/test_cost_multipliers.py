@@ -129,8 +129,10 @@ def test_bad_settings_and_costs_are_refused() -> None:
         make_multiplier("lagrangian", None, 0.0)
     with pytest.raises(AgentInputError, match="cost_limit"):
         make_multiplier("ppo_lag", None, -1.0)
-    with pytest.raises(AgentInputError, match="ema_alpha_p"):
+    with pytest.raises(AgentInputError, match=r"cppo_pid\.pid_delta_p_ema_alpha "):
         PIDLagrangeSettings(pid_delta_p_ema_alpha=1.0)
+    with pytest.raises(AgentInputError, match=r"cppo_pid\.pid_d_delay "):
+        PIDLagrangeSettings(pid_d_delay=0)
     for arm in ("ppo_lag", "cppo_pid"):
         m = make_multiplier(arm, None, 0.0)
         for bad in (float("nan"), -1.0, float("inf")):
