@@ -110,6 +110,47 @@ def test_policy_step_uses_the_combined_advantage_of_this_epochs_lambda() -> None
     assert np.any(buf.cost_advantages != 0.0)
 
 
+def test_cost_critic_learns_the_discounted_cost_to_go() -> None:
+    """Cost 1 on every step and truncations bootstrapped: V_c = 1/(1 − γ_c) = 2 everywhere."""
+    kwargs = {**TINY, "batch_size": 20, "n_epochs": 10, "learning_rate": 1e-2}
+    model = make_ppo_lagrangian("ppo_lag", toy_venv(), cost_limit=0.0, gamma=0.5, **kwargs)
+    model.learn(10 * 2 * EPISODE)
+    values = model.policy.predict_cost_values(th.linspace(0, 1, 11)[:, None])
+    assert values.detach().numpy() == pytest.approx(np.full((11, 1), 2.0), abs=0.1)
+
+
+class SignEnv(gym.Env):
+    """Reward a, cost 1 when a > 0: the reward pulls the action up, the cost pushes it down."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (1,))
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,))
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(1, dtype=np.float32), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        self.t += 1
+        a = float(np.clip(action[0], -1.0, 1.0))
+        return np.zeros(1, dtype=np.float32), a, False, self.t >= EPISODE, {"cost": float(a > 0)}
+
+
+@pytest.mark.parametrize(("lam", "sign"), [(0.0, 1.0), (10.0, -1.0)])
+def test_the_multiplier_weighs_the_cost_in_the_policy_step(lam, sign) -> None:
+    """λ held fixed (a learning rate of ~0): at 0 the policy follows the reward up, at 10 the
+    cost advantage dominates and the policy learns a <= 0."""
+    fixed = {"lagrangian_multiplier_init": lam, "lambda_lr": 1e-12, "lambda_optimizer": "SGD"}
+    kwargs = {**TINY, "batch_size": 40, "n_epochs": 10, "learning_rate": 1e-2, "gamma": 0.5}
+    venv = DummyVecEnv([SignEnv] * 4)
+    model = make_ppo_lagrangian(
+        "ppo_lag", venv, cost_limit=0.0, multiplier_settings=fixed, **kwargs
+    )
+    model.learn(10 * 4 * EPISODE)
+    action, _ = model.predict(np.zeros((1, 1), dtype=np.float32), deterministic=True)
+    assert np.sign(action[0, 0]) == sign and abs(action[0, 0]) > 0.5
+
+
 def test_reward_and_cost_critics_are_separate() -> None:
     model = make_ppo_lagrangian("ppo_lag", toy_venv(), cost_limit=0.0, **TINY)
     policy = model.policy
