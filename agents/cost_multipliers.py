@@ -99,7 +99,8 @@ def _check_cost(name: str, value: float) -> float:
 class GradientLagrangeSettings(_YamlEntry):
     """OmniSafe's ``lagrange_cfgs`` of PPOLag (the YAML's ``ppo_lag`` entry).
 
-    :param lagrangian_multiplier_init: λ before the first update (negative values become 0).
+    :param lagrangian_multiplier_init: λ before the first update (floored at 0, as recent
+        OmniSafe does; older versions floor it at 1e-5).
     :param lambda_lr: the optimizer's learning rate, > 0.
     :param lambda_optimizer: ``"Adam"`` or ``"SGD"``.
     :param lagrangian_upper_bound: upper bound of λ (None: none), > 0.
