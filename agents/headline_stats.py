@@ -56,6 +56,8 @@ def describe_figure(
     if kind == "ratio" and reference is None:
         raise AgentInputError("kind='ratio' needs a reference (the denominator)")
     if x.shape[0] < 2:
+        if kind == "ratio" and np.mean(reference) == 0:
+            raise AgentInputError("reference has mean 0: the ratio is undefined")
         mean = x.mean() / np.mean(reference) if kind == "ratio" else x.mean()
         return {"mean": float(mean), "ci95": None, "method": method, "note": ONE_SEED}
     if kind == "mean":

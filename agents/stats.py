@@ -229,15 +229,21 @@ def ratio_ci(
     (both negative: the ratio of the losses).
 
     :param numerator: ``(..., n_seeds, n_episodes)``.
-    :param denominator: the same shape, or ``(..., 1, n_episodes)`` for a reference without
-        seeds (broadcast over the seeds).
+    :param denominator: the same shape, or with shared episodes ``(..., 1, n_episodes)`` for
+        a reference without seeds (broadcast over the seeds).
     :param shared_episodes: the crossed design.
     :param confidence: the confidence level.
     :return: ``(ratio, lo, hi)``.
-    :raises AgentInputError: when the denominator's mean is 0.
+    :raises AgentInputError: when the denominator's mean is 0 or its rows do not match.
     """
     num = episode_matrix(numerator, "numerator")
-    den = np.broadcast_to(episode_matrix(denominator, "denominator"), num.shape)
+    den = episode_matrix(denominator, "denominator")
+    if not shared_episodes and den.shape[-2] != num.shape[-2]:
+        raise AgentInputError(
+            f"denominator has {den.shape[-2]} rows for {num.shape[-2]} seeds: with own episodes "
+            "per seed (shared_episodes=False) the reference needs one row per seed"
+        )
+    den = np.broadcast_to(den, num.shape)
     den_mean = den.mean(axis=(-2, -1))
     if np.any(den_mean == 0):
         raise AgentInputError("denominator has mean 0: the ratio is undefined")

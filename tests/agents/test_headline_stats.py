@@ -28,7 +28,7 @@ def test_arm_figures_fill_the_summary_keys(shared) -> None:
     rng = np.random.default_rng(0)
     returns = -5 + rng.normal(size=(10, 100))
     costs = np.where(rng.random((10, 100)) < 0.1, 3.0, 0.0)
-    reference = np.full((1, 100), -4.0)
+    reference = np.full((1, 100) if shared else (10, 100), -4.0)  # the optimum per episode
     f = hs.arm_figures(returns, costs, shared_episodes=shared, reference_returns=reference)
     assert f["n_seeds"] == 10 and f["eval_episodes_per_run"] == 100
     assert f["eval_return_mean"] == pytest.approx(returns.mean())
@@ -84,5 +84,7 @@ def test_paired_difference_of_identical_arms_and_bad_input() -> None:
         hs.describe_figure(a, shared_episodes=True, kind="median")
     with pytest.raises(AgentInputError, match="reference"):
         hs.describe_figure(a, shared_episodes=True, kind="ratio")
+    with pytest.raises(AgentInputError, match="mean 0"):
+        hs.describe_figure(a[:1], shared_episodes=True, kind="ratio", reference=np.zeros((1, 100)))
     with pytest.raises(AgentInputError, match="differ in shape"):
         hs.arm_figures(a, a[:5], shared_episodes=True)

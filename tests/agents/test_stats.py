@@ -198,6 +198,8 @@ def test_bad_matrices_are_refused() -> None:
     a = np.random.default_rng(6).normal(size=(10, 100))
     with pytest.raises(AgentInputError, match="mean 0"):
         stats.ratio_ci(a, np.zeros((1, 100)), shared_episodes=True)
+    with pytest.raises(AgentInputError, match="one row per seed"):
+        stats.ratio_ci(a, np.ones((1, 100)), shared_episodes=False)
     with pytest.raises(AgentInputError, match="0 or 1"):
         stats.proportion_ci(np.full((3, 4), 0.5), shared_episodes=False)
     with pytest.raises(AgentInputError, match="finite"):
