@@ -12,6 +12,11 @@ with ``c = f Y`` and ``e = f U``, which this command prints as a limit on ``y``,
 when it is one, and says so honestly when the coefficients move with the uncertain plant or
 the row involves the input. It also prints the implied output limit ``|y| <= ū/|k|`` of (31)
 and the closed-loop poles of the backup, all without a solver.
+
+It is a gate: whatever ``safe-exo synthesize`` refuses before solving (a pole of a closed-loop
+vertex above ``-alpha0``, an all-zero row of ``F``, an order-1 plant) is reported with
+synthesize's own message and advice, and the command exits with 1. Vertices are numbered from
+0, as ``[plant] vertices[i]`` of the file and synthesize's messages number them.
 """
 
 from __future__ import annotations
@@ -172,9 +177,19 @@ def describe(pf: PlantFile) -> dict[str, Any]:
     :return: ``file``, ``name``, ``order``, ``transfer_function``, ``coefficients`` (interval
         of each ``a_i``, ``b_i``), ``uncertainty``, ``vertices``, ``coordinates``,
         ``constraints``, ``u_max``, ``k``, ``output_limit`` (ū/|k| of (31)), ``closed_loop``,
-        ``alpha0``, ``directions``, ``defaults``.
+        ``alpha0``, ``directions``, ``defaults`` and ``refusal`` (synthesize's reason to refuse
+        the plant before solving, None if there is none).
     """
+    from shields.errors import ShieldError
+    from shields.synthesis import _precheck
+
     p = pf.problem
+    try:
+        # synthesize's own checks: one rule, so the two commands cannot disagree
+        _precheck(p)
+        refusal = None
+    except ShieldError as exc:
+        refusal = str(exc)
     plant, n = p.plant, p.plant.order
     names = [f"a{i + 1}" for i in range(n)] + [f"b{i + 1}" for i in range(n)]
     vals = np.hstack([plant.a, plant.b])
@@ -227,6 +242,7 @@ def describe(pf: PlantFile) -> dict[str, Any]:
         "alpha0": p.alpha0,
         "directions": directions,
         "defaults": list(pf.defaults),
+        "refusal": refusal,
     }
 
 
@@ -257,10 +273,10 @@ def render(info: dict[str, Any]) -> str:
         + ")",
         f"transfer function (1): {info['transfer_function']}",
         "  " + "   ".join(f"{k} = {_coef_text(iv)}" for k, iv in info["coefficients"].items()),
-        "vertices (the true plant is any convex combination of them):",
+        "vertices, numbered from 0 as in the file (the true plant is any convex combination):",
     ]
     lines += [
-        f"  {i + 1}: a = [{', '.join(map(_g, v['a']))}]  b = [{', '.join(map(_g, v['b']))}]"
+        f"  vertex {i}: a = [{', '.join(map(_g, v['a']))}]  b = [{', '.join(map(_g, v['b']))}]"
         for i, v in enumerate(info["vertices"])
     ]
     lines.append("observable canonical coordinates (4)-(5), in which F and the directions live:")
@@ -283,8 +299,7 @@ def render(info: dict[str, Any]) -> str:
         "each vertex alone decays faster than α0 (necessary; (33) also needs one quadratic "
         "Lyapunov function common to all vertices, which synthesis checks)"
         if info["closed_loop"]["decays_at_alpha0"]
-        else "some vertex is slower than α0, so (33) is infeasible: change k or lower alpha0 "
-        f"below {_g(-slowest)}"
+        else "some vertex is slower than α0, so (33) is infeasible (see below)"
     )
     lines.append(
         f"backup loop: slowest closed-loop pole real part {_g(slowest)} over the vertices; "
@@ -299,6 +314,8 @@ def render(info: dict[str, Any]) -> str:
         f"  x_{j + 1} = [{', '.join(map(_g, d['x']))}]: {d['text']}"
         for j, d in enumerate(info["directions"])
     ]
+    if info["refusal"] is not None:
+        lines.append(f"REFUSED: synthesize would refuse this plant: {info['refusal']}")
     return "\n".join(lines)
 
 
@@ -315,7 +332,9 @@ def add_check_plant_parser(subparsers: argparse._SubParsersAction) -> argparse.A
             "Read a plant file strictly and print the plant in physical terms: the transfer "
             "function with each coefficient's interval, the vertices, the observable canonical "
             "coordinates, each constraint row of F as a limit on y, ẏ, ..., the input bound, "
-            "the output limit ū/|k| of (31) and the directions. The plant file guide is under docs."
+            "the output limit ū/|k| of (31) and the directions. The plant file guide is under docs. "
+            "Exit status: 0 if synthesize would accept the plant's checks, 1 if it would refuse "
+            "the plant (the reason and synthesize's advice are printed), 2 if the file is unreadable."
         ),
     )
     p.add_argument("plant", type=Path, metavar="FILE.toml", help="the plant file (required)")
@@ -331,4 +350,4 @@ def _run_check_plant(args: argparse.Namespace) -> int:
 
     info = describe(read_plant_file(args.plant))
     print(json.dumps(info, ensure_ascii=False) if args.json else render(info))
-    return 0
+    return 0 if info["refusal"] is None else 1

@@ -169,13 +169,66 @@ def test_a_row_through_the_input_is_said_so(
     assert "|0.2·ẏ + y - 0.1·u| <= 1" in out and "involves the input" in out
 
 
-def test_a_slow_backup_is_reported(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+def refused(capsys: pytest.CaptureFixture[str], tmp_path: Path, text: str) -> tuple[dict, str]:
+    """check-plant on a plant synthesize refuses: exit 1 in both formats."""
+    path = tmp_path / "plant.toml"
+    path.write_text(text)
+    assert main(["check-plant", str(path), "--json"]) == 1
+    info = json.loads(capsys.readouterr().out)
+    assert main(["check-plant", str(path)]) == 1
+    return info, capsys.readouterr().out
+
+
+def synthesize_refusal(tmp_path: Path) -> str:
+    from shields.errors import InfeasibleSynthesisError
+    from shields.problem import load_problem
+    from shields.synthesis import synthesize
+
+    with pytest.raises(InfeasibleSynthesisError) as err:
+        synthesize(load_problem(tmp_path / "plant.toml"))
+    return str(err.value)
+
+
+def test_a_slow_backup_is_refused_as_synthesize_refuses_it(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
     # closed loop s^2 + 12 s + 2.2 kh; at kh = 4 its slow pole -0.785 is above -alpha0 = -1
-    info, text = check(capsys, tmp_path, EXO_TOML.replace("alpha0 = 0.5", "alpha0 = 1.0"))
+    info, text = refused(capsys, tmp_path, EXO_TOML.replace("alpha0 = 0.5", "alpha0 = 1.0"))
     assert info["closed_loop"]["decays_at_alpha0"] is False
     slow = 6 - np.sqrt(36 - 4 * 2.2)
     assert max(info["closed_loop"]["slowest_pole_real_part"]) == pytest.approx(-slow)
     assert "(33) is infeasible" in text
+    assert info["refusal"] == synthesize_refusal(tmp_path)
+    assert f"change k or lower alpha0 below {slow:.6g}" in info["refusal"]
+
+
+def test_alpha0_3_is_a_refusal_with_exit_status_1(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    info, text = refused(capsys, tmp_path, EXO_TOML.replace("alpha0 = 0.5", "alpha0 = 3.0"))
+    assert "(33) is infeasible" in text and "REFUSED" in text
+    assert info["refusal"] == synthesize_refusal(tmp_path)
+
+
+def test_a_destabilising_backup_is_told_to_change_k(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    # u = +4 y: s^2 + 12 s + kh (1 - 4) has a positive pole; no alpha0 > 0 can be certified
+    info, text = refused(capsys, tmp_path, EXO_TOML.replace("k = -1.2", "k = 4.0"))
+    assert info["refusal"] == synthesize_refusal(tmp_path)
+    assert "change k" in info["refusal"] and "lower alpha0" not in info["refusal"]
+    assert "lower alpha0" not in text
+
+
+def test_vertices_are_numbered_as_synthesize_numbers_them(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    # at alpha0 = 1 only the first vertex (kh = 4, slow pole -0.785) is too slow
+    _, text = refused(capsys, tmp_path, EXO_TOML.replace("alpha0 = 0.5", "alpha0 = 1.0"))
+    named = synthesize_refusal(tmp_path).split("closed-loop vertex ")[1].split(" ")[0]
+    # the vertex synthesize names is listed under the same number, with its a and b
+    assert f"vertex {named}: a = [12, 4]  b = [0, 4]" in text
+    assert "vertex 1: a = [12, 12]  b = [0, 12]" in text
 
 
 def test_a_typo_exits_2_naming_the_key(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
