@@ -332,9 +332,9 @@ def add_check_plant_parser(subparsers: argparse._SubParsersAction) -> argparse.A
             "Read a plant file strictly and print the plant in physical terms: the transfer "
             "function with each coefficient's interval, the vertices, the observable canonical "
             "coordinates, each constraint row of F as a limit on y, ẏ, ..., the input bound, "
-            "the output limit ū/|k| of (31) and the directions. The plant file guide is under docs. "
-            "Exit status: 0 if synthesize would accept the plant's checks, 1 if it would refuse "
-            "the plant (the reason and synthesize's advice are printed), 2 if the file is unreadable."
+            "the output limit ū/|k| of (31) and the directions. The plant file guide is under "
+            "docs. Exit status: 0 if synthesize's checks before solving pass, 1 if synthesize "
+            "would refuse the plant (its reason and advice are printed), 2 for an unreadable file."
         ),
     )
     p.add_argument("plant", type=Path, metavar="FILE.toml", help="the plant file (required)")

@@ -11,10 +11,8 @@ explicitly). Another plant plugs into :func:`agents.verify.run_verify` as one mo
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from types import ModuleType
 from typing import Any
 
@@ -22,19 +20,16 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import SyncVectorEnv, VectorEnv
 
-from agents.errors import AgentInputError
 from agents.examples import third_order
 from agents.verify_policies import POLICIES
 from safe_exo_env.exo import PAPER_KH_RANGE, PAPER_U_MAX, PAPER_Y_MAX
 from safe_exo_env.schedules import KhSchedule
 from shields import (
     BarrierShield,
-    Certificate,
     LinearActionMap,
     ObsOutputMap,
     VectorBarrierShield,
     load_problem,
-    synthesize,
 )
 
 #: Starts of an episode: at rest (the env's default) or drawn inside Ω_c.
@@ -276,117 +271,6 @@ def _third_order_target() -> Target:
         references=("multisine", "sine"),
         feedforward=1.0,  # nominal DC gain 6/6
         episodes=2,
-    )
-
-
-def _env_class(spec: str) -> type[gym.Env]:
-    """The class named by ``MODULE:CLASS`` (``--env``)."""
-    module, sep, name = spec.partition(":")
-    if not (sep and module and name):
-        raise AgentInputError(f"--env must be MODULE:CLASS, got {spec!r}")
-    try:
-        cls = getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError) as exc:
-        raise AgentInputError(
-            f"--env {spec!r}: cannot import {name} from {module} ({exc})"
-        ) from None
-    if not (isinstance(cls, type) and issubclass(cls, gym.Env)):
-        raise AgentInputError(f"--env {spec!r} is not a gymnasium.Env subclass, got {cls!r}")
-    return cls
-
-
-def user_target(
-    plant_file: str | Path,
-    env: str,
-    *,
-    dt: float | None = None,
-    u_max: float | None = None,
-    action_scale: float | None = None,
-    output_index: int | None = None,
-    certificate: str | Path | None = None,
-    env_kwargs: dict[str, Any] | None = None,
-) -> Target:
-    """A user's own env (``safe-exo verify --plant FILE.toml --env MODULE:CLASS``).
-
-    The env is built as ``CLASS(**env_kwargs)`` and needs nothing from the shields. The shield
-    assumes the plant file's plant; the rest comes from the env's ``shield_interface()`` when it
-    has one, else from the pieces passed here (``dt`` defaulting to the env's ``dt`` attribute,
-    ``u_max`` to the plant file's, ``u = action`` and ``y = obs[0]``); a piece passed here
-    replaces the interface's. Violations are counted through ``info["cost"]`` (and
-    ``info["violations"]["actuator"]`` when present); ``B̂ ≥ B`` and ``‖x‖_c`` are checked only
-    when the env reports its true state in ``info["privileged"]["x"]`` (the plant's canonical
-    coordinates). Its own draws set the true plant and the start (no reset options), and the
-    policies are those that read only the output (no tracker).
-
-    :param plant_file: the plant's TOML file (:mod:`shields.problem`): the box the shield
-        assumes.
-    :param env: ``MODULE:CLASS`` of the env.
-    :param dt: control period (s); None: the interface's or the env's ``dt`` attribute.
-    :param u_max: actuator limit; None: the interface's or the plant file's.
-    :param action_scale: ``u = action_scale · action``; None: the interface's map or 1.
-    :param output_index: ``y = obs[output_index]``; None: the interface's map or 0.
-    :param certificate: a certificate file; None synthesizes one from the plant file.
-    :param env_kwargs: keyword arguments of ``CLASS`` (``--env-kwargs`` JSON).
-    """
-    problem = load_problem(plant_file)
-    cls = _env_class(env)
-    kwargs = dict(env_kwargs or {})
-    try:
-        probe = cls(**kwargs)
-    except TypeError as exc:
-        raise AgentInputError(f"--env {env!r} with --env-kwargs {kwargs!r}: {exc}") from None
-    provider = getattr(probe.unwrapped, "shield_interface", None)
-    interface = provider() if callable(provider) else None
-    pieces: dict[str, Any] = {
-        "certificate": synthesize(problem)
-        if certificate is None
-        else Certificate.load(certificate),
-        "plant": problem.plant,
-    }
-    if dt is not None:
-        pieces["dt"] = float(dt)
-    if u_max is not None:
-        pieces["u_max"] = float(u_max)
-    if action_scale is not None:
-        pieces["action_map"] = LinearActionMap(float(action_scale))
-    if output_index is not None:
-        pieces["output_map"] = ObsOutputMap(index=int(output_index))
-    if interface is not None:
-        pieces["interface"] = interface
-        index = int(
-            getattr(interface.output_map, "index", 0) if output_index is None else output_index
-        )
-    else:
-        if dt is None:
-            dt = getattr(probe, "dt", None)
-            if dt is None:
-                raise AgentInputError(
-                    f"--env {env!r} has no dt attribute and no shield_interface(): pass --dt"
-                )
-            pieces["dt"] = float(dt)
-        pieces.setdefault("u_max", problem.spec.u_max)
-        pieces.setdefault("action_map", LinearActionMap(1.0))
-        pieces.setdefault("output_map", ObsOutputMap(index=0))
-        index = int(pieces["output_map"].index)
-    probe.close()
-
-    def make(reference: str, dt: float | None, steps: int, num_envs: int) -> VectorEnv:
-        return sync_vector_env(lambda: gym.wrappers.TimeLimit(cls(**kwargs), steps), num_envs)
-
-    def shield(venv: VectorEnv, **settings: Any) -> VectorBarrierShield:
-        return VectorBarrierShield(venv, **pieces, **settings)
-
-    return Target(
-        name=env,
-        make_vec_env=make,
-        make_shield=shield,
-        parameters=(ParamCase("env's draw", lambda rng: {}),),
-        references=("env's",),
-        feedforward=0.0,
-        episodes=20,
-        starts=("rest",),
-        policies=tuple(p for p in POLICIES if p != "tracker"),
-        output_index=index,
     )
 
 

@@ -30,7 +30,7 @@ piecewise``, ``kh(t) rate-limited``: :mod:`safe_exo_env.schedules`), against the
 assumption of constant parameters. Those scenarios are a separate, labelled group whose
 figures (violations, ``B̂ < B`` breaches) are reported but do not decide PASS or FAIL.
 
-A user's own env (``--plant FILE.toml --env MODULE:CLASS``, :func:`agents.targets.user_target`)
+A user's own env (``--plant FILE.toml --env MODULE:CLASS``, :func:`agents.verify_user.user_target`)
 needs only ``info["cost"]``: without ``info["privileged"]["x"]`` the violations are counted
 through it (and the actuator flag if present), while ``B̂ < B`` and ``‖x‖_c`` are reported as
 "not checked" and the verdict says so.
@@ -49,11 +49,12 @@ from typing import Any
 
 from agents.errors import AgentInputError
 from agents.io import check_out_dir
-from agents.targets import STARTS, TARGETS, Target, user_target
+from agents.targets import STARTS, TARGETS, Target
 from agents.verify_batches import NUM_ENVS, PARALLEL_STEPS, run_verify
 from agents.verify_policies import POLICIES, Policy
 from agents.verify_report import ArmStats, ScenarioResult, VerifyReport
 from agents.verify_runner import BREACH_TOL, Scenario, default_scenarios
+from agents.verify_user import user_maps, user_target
 from shields.errors import SampledDataError
 from shields.fileio import atomic_write_text, write_json
 
@@ -139,7 +140,10 @@ def add_verify_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
     own = p.add_argument_group("your own env (instead of --target)")
     own.add_argument("--plant", type=Path, metavar="FILE.toml", help="the plant the shield assumes")
     own.add_argument(
-        "--env", metavar="MODULE:CLASS", help="the env class, built as CLASS(**ENV_KWARGS)"
+        "--env",
+        metavar="MODULE:CLASS",
+        help="the env class, built as CLASS(**ENV_KWARGS); MODULE is found in the current "
+        "folder too, as python -m finds it",
     )
     own.add_argument(
         "--env-kwargs", metavar="JSON", help="keyword arguments of the env class (default: none)"
@@ -152,12 +156,14 @@ def add_verify_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
     own.add_argument(
         "--action-scale",
         type=float,
-        help="u = scale * action (default: the env's shield_interface(), else 1)",
+        help="u = scale * action (default: the env's shield_interface(), else u_max/h for a "
+        "one-entry action box [-h, h], said so; else refused: verify does not guess)",
     )
     own.add_argument(
         "--output-index",
         type=int,
-        help="y = obs[index] (default: the env's shield_interface(), else 0)",
+        help="y = obs[index] (default: the env's shield_interface(), else 0 for a one-entry "
+        "observation; else refused)",
     )
     own.add_argument("--certificate", type=Path, help="certificate file (default: synthesize)")
     p.add_argument("--out", type=Path, metavar="DIR", help="write verify.json and verify.md")
@@ -185,14 +191,27 @@ def run_cli(args: argparse.Namespace) -> int:
         )
     if args.env is not None:
         env_kwargs = _json_object("--env-kwargs", args.env_kwargs)
+        action_scale, output_index = args.action_scale, args.output_index
+        maps = user_maps(
+            args.plant,
+            args.env,
+            u_max=args.u_max,
+            action_scale=action_scale,
+            output_index=output_index,
+            env_kwargs=env_kwargs,
+        )
+        if maps is not None:
+            for note in maps.notes:
+                print(f"safe-exo verify: {note}")
+            action_scale, output_index = maps.action_scale, maps.output_index
         target = functools.partial(
             user_target,
             args.plant,
             args.env,
             dt=args.dt,
             u_max=args.u_max,
-            action_scale=args.action_scale,
-            output_index=args.output_index,
+            action_scale=action_scale,
+            output_index=output_index,
             certificate=args.certificate,
             env_kwargs=env_kwargs,
         )

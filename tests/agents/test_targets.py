@@ -10,8 +10,8 @@ from agents.targets import (
     TARGETS,
     sync_vector_env,
     third_order_vector_shield,
-    user_target,
 )
+from agents.verify_user import user_target
 
 SETTINGS = {"b_upper": -0.05, "b_lower": -0.07, "intervention_penalty": 0.5}
 
@@ -36,7 +36,9 @@ def test_a_targets_shield_factory_takes_a_settings_keywords(kind: str) -> None:
         target = TARGETS["third-order"]()
     else:
         env = "agents.examples.third_order:ThirdOrderEnv"
-        target = user_target(PLANT_FILE, env, u_max=1.0, certificate=CERTIFICATE_FILE)
+        target = user_target(
+            PLANT_FILE, env, u_max=1.0, output_index=0, certificate=CERTIFICATE_FILE
+        )
     assert target.shields == (PAPER_SHIELD,)  # no band unless a target declares one
     venv = target.make_vec_env(target.references[0], None, 10, 2)
     try:

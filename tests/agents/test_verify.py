@@ -465,7 +465,14 @@ def test_cli_verifies_a_users_own_env(tmp_path, capsys: pytest.CaptureFixture) -
         (["--env", "agents.examples.third_order:Nope"], "cannot import Nope"),
         (["--env", "agents.examples.third_order:PLANT_FILE"], "not a gymnasium.Env subclass"),
         (
-            ["--env", "gymnasium.envs.classic_control.pendulum:PendulumEnv", "--dt", "0.05"],
+            [
+                "--env",
+                "gymnasium.envs.classic_control.pendulum:PendulumEnv",
+                "--dt",
+                "0.05",
+                "--output-index",
+                "0",
+            ],
             r"verify counts violations through info\['cost'\]",
         ),
         (["--env", OWN_ENV, "--env-kwargs", "[1]"], "--env-kwargs must be a JSON object"),
@@ -597,6 +604,23 @@ class InterfaceEnv(UserEnv):
             action_map=LinearActionMap(1.0),
             output_map=ObsOutputMap(index=1),
         )
+
+
+class DoubledEnv(UserEnv):
+    """Maps u = 2·action: the action box [-0.5, 0.5] spans the actuator's |u| <= 1."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.action_space = gym.spaces.Box(-0.5, 0.5, (1,), np.float32)
+
+    def step(self, action):
+        return super().step(2.0 * np.asarray(action, dtype=float))
+
+
+class TwoActionEnv(UserEnv):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
 '''
 
 
@@ -613,6 +637,8 @@ def verify_user_env(tmp_path, cls: str, *extra: str) -> tuple[int, dict, list[st
     out = tmp_path / "out"
     argv = ["--plant", str(PLANT_FILE), "--env", cls, "--certificate", str(CERTIFICATE_FILE)]
     argv += ["--episodes", "2", "--steps", "150", "--out", str(out), *extra]
+    if "InterfaceEnv" not in cls and "--output-index" not in extra:
+        argv += ["--output-index", "0"]
     code = run_cli(argv)
     data = json.loads((out / "verify.json").read_text())
     return code, data, (out / "verify.md").read_text().strip().splitlines()
@@ -685,3 +711,35 @@ def test_a_plant_file_with_a_typod_key_is_refused_naming_it(tmp_path) -> None:
         PlantSpecError, match=r"unknown key 'f' in \[constraints\]; did you mean 'F'"
     ):
         run_cli(["--plant", str(typo), "--env", OWN_ENV, "--episodes", "1", "--steps", "10"])
+
+
+def test_verify_derives_the_action_scale_of_an_env_mapping_u_2_action_and_says_so(
+    tmp_path, user_module: str, capsys: pytest.CaptureFixture
+) -> None:
+    code, data, _ = verify_user_env(
+        tmp_path, f"{user_module}:DoubledEnv", "--env-kwargs", '{"report_state": true}'
+    )
+    out = capsys.readouterr().out
+    assert "--action-scale 2 derived: u_max = 1 over the env's action box [-0.5, 0.5]" in out
+    assert code == 0
+    for row in data["scenarios"]:
+        assert row["shielded"]["violating_steps"] == 0 and row["shielded"]["breaches"] == 0
+
+
+@pytest.mark.parametrize(
+    ("cls", "extra", "missing"),
+    [
+        ("UserEnv", [], "--output-index"),  # obs [y, u]: which entry is y?
+        ("TwoActionEnv", ["--output-index", "0"], "--action-scale"),
+    ],
+)
+def test_verify_refuses_to_guess_the_maps_of_an_env_without_an_interface(
+    user_module: str, cls: str, extra: list[str], missing: str
+) -> None:
+    argv = ["--plant", str(PLANT_FILE), "--env", f"{user_module}:{cls}", *extra]
+    with pytest.raises(AgentInputError, match="must not guess") as err:
+        run_cli([*argv, "--episodes", "1", "--steps", "5"])
+    message = str(err.value)
+    assert f"pass {missing}" in message
+    for option in ("--u-max", "--dt"):
+        assert option in message
