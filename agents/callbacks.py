@@ -272,7 +272,8 @@ class SafetyLoggerCallback(BaseCallback):
 
 
 class AtomicCheckpointCallback(BaseCallback):
-    """Save the model every ``save_freq`` timesteps (summed over envs), atomically.
+    """Save the model every ``save_freq`` timesteps (summed over envs), atomically, at the
+    start of the first rollout past each multiple (with :mod:`agents.resume`'s checkpoint).
 
     Files are ``<save_dir>/model_<timesteps>_steps.zip``; SB3's own CheckpointCallback writes
     in place, which an interrupted run could leave truncated.
@@ -304,13 +305,17 @@ class AtomicCheckpointCallback(BaseCallback):
         self.paths = [Path(p) for p in state["paths"]]
 
     def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_start(self) -> None:
+        # After PPO's update, when agents.resume takes its checkpoint: every archive on disk
+        # then has a resume state of the same step, so a re-run resumes from the newest one.
         due = self.num_timesteps // self.save_freq
         if due > self._saved:
             self._saved = due
             path = self.save_dir / f"model_{self.num_timesteps}_steps.zip"
             save_model(self.model, path)
             self.paths.append(path)
-        return True
 
 
 class QueueProgressCallback(BaseCallback):

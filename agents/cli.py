@@ -8,7 +8,9 @@ so a fast command such as ``safe-exo synthesize`` never pays for them. To add a 
 write its ``add_<name>_parser`` and append it to :data:`SUBCOMMANDS`.
 
 Errors of :mod:`shields` and :mod:`agents` (and unreadable files) are printed as
-``safe-exo: error: <message>`` on stderr with exit status 2, without a traceback.
+``safe-exo: error: <message>`` on stderr with exit status 2, without a traceback. Ctrl-C gives
+one line, ``safe-exo <command>: interrupted; <what was kept>`` (the subcommand's
+``interrupted`` default, if it sets one), and exit status 130.
 """
 
 from __future__ import annotations
@@ -96,6 +98,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ShieldError, AgentError, OSError) as exc:
         print(f"safe-exo: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        kept = getattr(args, "interrupted", None) or "nothing more was written"
+        print(f"\nsafe-exo {args.command}: interrupted; {kept}", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -8,8 +8,9 @@ Files under ``--out DIR``:
 - ``runs/<arm>-seed<k>.json``: one run's config, config hash, training figures and history,
   evaluation (and, for ``unshielded``, the evaluation under the shield); written as soon as the
   run ends, after ``models/<arm>-seed<k>.zip`` (the final model);
-- ``checkpoints/<arm>-seed<k>/``: periodic model archives and ``resume.pkl``, from which an
-  interrupted run resumes (:mod:`agents.resume`); ``tb/<arm>-seed<k>_1/`` (TensorBoard, one
+- ``checkpoints/<arm>-seed<k>/``: periodic model archives and ``resume-<steps>.pkl``, from the
+  latest valid of which an interrupted run resumes (:mod:`agents.resume`);
+  ``tb/<arm>-seed<k>_1/`` (TensorBoard, one
   folder per run, continued on resume);
 - ``oracles.json``: the clairvoyant optima on the evaluation seeds (computed once);
 - ``summary.json``, ``summary.csv``, ``summary.md``, ``runs.csv`` and ``plots/*.png``, written
@@ -336,7 +337,11 @@ def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.Argum
         help="timesteps between checkpoints (an interrupted run resumes from the last); 0: none",
     )
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
-    p.set_defaults(handler=_run_compare)
+    p.set_defaults(
+        handler=_run_compare,
+        interrupted="finished runs are saved in OUT/runs and unfinished ones resume from their "
+        "last checkpoint: run the same command again",
+    )
     return p
 
 
@@ -373,13 +378,6 @@ def _run_compare(args: argparse.Namespace) -> int:
     except CompareError as exc:
         print(f"safe-exo compare: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print(
-            f"safe-exo compare: interrupted; finished runs are saved in {out}/runs and "
-            "unfinished ones resume from their last checkpoint: run the same command again",
-            file=sys.stderr,
-        )
-        return 130
     headers, rows = paper_table(summary)
     sys.stdout.write(text_table(headers, rows))
     sys.stdout.write(f"results: {Path(out) / 'summary.json'} (and .csv, .md, plots/)\n")

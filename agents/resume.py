@@ -1,7 +1,11 @@
 """Resumable training checkpoints: everything a run needs to go on as if never stopped.
 
-A checkpoint (``<checkpoint_dir>/resume.pkl``, replaced atomically) is taken at the start of a
-rollout, right after PPO's update, every ``checkpoint_freq`` env steps. It holds:
+A checkpoint (``<checkpoint_dir>/resume-<steps>.pkl``, written atomically; the previous one is
+kept, older ones deleted) is taken at the start of a rollout, right after PPO's update, every
+``checkpoint_freq`` env steps, at the same moment as the model archive ``model_<steps>_steps.zip``
+(:class:`agents.callbacks.AtomicCheckpointCallback`), so every archive on disk has its resume
+state. A run resumes from the latest valid one (:func:`latest_checkpoint`: readable, of this
+schema and config hash), and says so before it starts. It holds:
 
 - the model archive (``model.save``: policy, **optimizer state**, ``num_timesteps``, the last
   observations and episode starts, SB3's episode buffer);
@@ -31,8 +35,45 @@ from stable_baselines3.common.callbacks import BaseCallback
 from agents.io import model_bytes
 from shields.fileio import atomic_write_bytes
 
-RESUME_FILE = "resume.pkl"
 SCHEMA = "safe-exo/resume/1"
+#: Resume checkpoints kept in a run's folder: the newest, and one to fall back on.
+KEEP = 2
+
+
+def checkpoint_path(checkpoint_dir: str | Path, steps: int) -> Path:
+    """The resume checkpoint of ``checkpoint_dir`` taken at ``steps`` env steps.
+
+    :param checkpoint_dir: the run's checkpoint folder.
+    :param steps: the env steps of the checkpoint.
+    """
+    return Path(checkpoint_dir) / f"resume-{int(steps)}.pkl"
+
+
+def _by_steps(checkpoint_dir: str | Path) -> list[tuple[int, Path]]:
+    """The resume files of the folder, newest first."""
+    found = []
+    for path in Path(checkpoint_dir).glob("resume-*.pkl"):
+        steps = path.stem.removeprefix("resume-")
+        if steps.isdigit():
+            found.append((int(steps), path))
+    return sorted(found, reverse=True)
+
+
+def latest_checkpoint(
+    checkpoint_dir: str | Path, config_hash: str
+) -> tuple[Path, dict[str, Any]] | None:
+    """The newest checkpoint of this run that loads: a truncated or foreign file is passed
+    over for the one before it.
+
+    :param checkpoint_dir: the run's checkpoint folder.
+    :param config_hash: the run's config hash.
+    :return: ``(path, state)`` (see :func:`load_checkpoint`), or None if none is valid.
+    """
+    for _, path in _by_steps(checkpoint_dir):
+        state = load_checkpoint(path, config_hash)
+        if state is not None:
+            return path, state
+    return None
 
 
 def _rng_state() -> dict[str, Any]:
@@ -58,7 +99,7 @@ def save_checkpoint(
 ) -> Path:
     """Write a resumable checkpoint of ``model`` (see the module docstring).
 
-    :param path: the checkpoint file.
+    :param path: the checkpoint file (:func:`checkpoint_path`).
     :param model: the PPO model (its env is the training env stack).
     :param callbacks: the stateful callbacks by name (each with ``state_dict()``).
     :param config_hash: the run's :meth:`~agents.config.RunConfig.config_hash`.
@@ -114,10 +155,10 @@ def restore(state: Mapping[str, Any], callbacks: Mapping[str, Any], **load_kwarg
 
 class ResumeCheckpointCallback(BaseCallback):
     """Write :func:`save_checkpoint` at the start of the first rollout after every
-    ``save_freq`` env steps.
+    ``save_freq`` env steps, keeping the newest :data:`KEEP` of them.
 
     :param save_freq: env steps between checkpoints, > 0.
-    :param path: the checkpoint file.
+    :param path: the checkpoint folder.
     :param config_hash: the run's config hash.
     :param stateful: the callbacks whose state goes into the checkpoint, by name.
     """
@@ -129,7 +170,7 @@ class ResumeCheckpointCallback(BaseCallback):
     ) -> None:
         super().__init__(0)
         self.save_freq = int(save_freq)
-        self.path = Path(path)
+        self.dir = Path(path)
         self.config_hash = config_hash
         self.stateful = dict(stateful)
         self._saved = 0
@@ -141,9 +182,10 @@ class ResumeCheckpointCallback(BaseCallback):
         due = int(self.model.num_timesteps) // self.save_freq
         if due > self._saved:
             self._saved = due
-            save_checkpoint(
-                self.path, self.model, {**self.stateful, "resume": self}, self.config_hash
-            )
+            path = checkpoint_path(self.dir, int(self.model.num_timesteps))
+            save_checkpoint(path, self.model, {**self.stateful, "resume": self}, self.config_hash)
+            for _, old in _by_steps(self.dir)[KEEP:]:
+                old.unlink(missing_ok=True)
 
     def state_dict(self) -> dict[str, Any]:
         """The checkpoint schedule."""

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -63,8 +63,15 @@ class RunOutput:
     model_zip: bytes
 
 
+def _stderr(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
 def train_model(
-    task: RunTask, progress_queue: Any = None, extra_callbacks: Sequence[Any] = ()
+    task: RunTask,
+    progress_queue: Any = None,
+    extra_callbacks: Sequence[Any] = (),
+    log: Callable[[str], None] = _stderr,
 ) -> tuple[Any, dict[str, Any], float]:
     """Train the PPO model of ``task``, resuming from its checkpoint if there is one.
 
@@ -77,6 +84,7 @@ def train_model(
     :param progress_queue: a queue that receives ``(run name, timesteps)`` after each rollout
         (None: no reports).
     :param extra_callbacks: further SB3 callbacks (not checkpointed).
+    :param log: receives the line that says what a resumed run resumes, before it starts.
     :return: ``(model, training figures, wall time of learn)``; the figures are
         :meth:`agents.callbacks.SafetyLoggerCallback.summary`, plus ``resumed_from`` (the
         steps of the checkpoint it started from, 0 for none) and, for the lagrangian arm,
@@ -119,12 +127,16 @@ def train_model(
     callbacks: list[Any] = list(stateful.values())
     resumed_from = 0
     if task.checkpoint_dir and task.checkpoint_freq > 0:
-        path = Path(task.checkpoint_dir) / resume.RESUME_FILE
         saver = resume.ResumeCheckpointCallback(
-            task.checkpoint_freq, path, config.config_hash(), stateful
+            task.checkpoint_freq, task.checkpoint_dir, config.config_hash(), stateful
         )
-        state = resume.load_checkpoint(path, config.config_hash())
-        if state is not None:
+        found = resume.latest_checkpoint(task.checkpoint_dir, config.config_hash())
+        if found is not None:
+            path, state = found
+            log(
+                f"{config.name}: resuming from its checkpoint at step {state['num_timesteps']:,} "
+                f"of {config.timesteps:,} ({path})"
+            )
             venv.close()
             model = resume.restore(
                 state, {**stateful, "resume": saver}, tensorboard_log=task.tensorboard_dir
@@ -245,7 +257,10 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
         help="if OUT/<arm>-seed<k> holds a run of other settings, keep it under a new name "
         "(<arm>-seed<k>.old-<time>) and start afresh",
     )
-    p.set_defaults(handler=_run_train)
+    p.set_defaults(
+        handler=_run_train,
+        interrupted="the run resumes from its last checkpoint: run the same command again",
+    )
     return p
 
 
@@ -268,10 +283,10 @@ def _run_train(args: argparse.Namespace) -> int:
     )
     if moved is not None:
         sys.stdout.write(f"--force: the run made with other settings is kept in {moved}\n")
-    try:
+    if (run_dir / "result.json").is_file():
         result = read_json(run_dir / "result.json")
         sys.stdout.write(f"{config.name} is finished already (same settings): not run again\n")
-    except FileNotFoundError:
+    else:
         task = RunTask(
             config=config,
             checkpoint_dir=str(run_dir / "checkpoints"),

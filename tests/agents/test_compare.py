@@ -80,7 +80,7 @@ def test_compare_writes_every_result_file(finished) -> None:
     assert {p.stem for p in (out / "models").glob("*.zip")} == names
     for name in names:
         checkpoints = sorted(p.name for p in (out / "checkpoints" / name).iterdir())
-        assert checkpoints == ["model_128_steps.zip", "model_64_steps.zip", "resume.pkl"]
+        assert checkpoints == ["model_64_steps.zip", "resume-64.pkl"]
     for fname in ("summary.json", "summary.csv", "summary.md", "runs.csv", "settings.json"):
         assert (out / fname).stat().st_size > 0
     plots = (

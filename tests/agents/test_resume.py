@@ -10,7 +10,7 @@ import pytest
 from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.config import make_run_config
-from agents.resume import RESUME_FILE, load_checkpoint
+from agents.resume import checkpoint_path, latest_checkpoint, load_checkpoint
 from agents.train import RunTask, execute_task, train_model
 
 TINY = {"n_steps": 32, "batch_size": 32, "n_epochs": 2}
@@ -56,8 +56,8 @@ def test_interrupted_run_resumes_from_its_checkpoint_bit_identically(arm, tmp_pa
     )
     with pytest.raises(KeyboardInterrupt):
         train_model(task, extra_callbacks=[Interrupt(at=300)])
-    state = load_checkpoint(tmp_path / "ckpt" / RESUME_FILE, config.config_hash())
-    assert state is not None and state["num_timesteps"] == 256
+    path, state = latest_checkpoint(tmp_path / "ckpt", config.config_hash())
+    assert path.name == "resume-256.pkl" and state["num_timesteps"] == 256
     resumed = execute_task(task).result
     assert resumed["train"]["resumed_from"] == 256
     assert resumed["train"]["steps_this_session"] == 384 - 256
@@ -81,7 +81,7 @@ def test_checkpoint_of_other_settings_is_ignored(tmp_path: Path) -> None:
     )
     task = RunTask(config, checkpoint_dir=str(tmp_path), checkpoint_freq=64)
     execute_task(task)
-    path = tmp_path / RESUME_FILE
+    path = checkpoint_path(tmp_path, 64)
     assert load_checkpoint(path, config.config_hash()) is not None
     assert load_checkpoint(path, "another-hash") is None
     other = make_run_config(
@@ -97,3 +97,39 @@ def test_checkpoint_of_other_settings_is_ignored(tmp_path: Path) -> None:
     assert result["train"]["resumed_from"] == 0  # the checkpoint there was of other settings
     path.write_bytes(b"truncated")
     assert load_checkpoint(path, other.config_hash()) is None
+
+
+def test_a_resumed_run_announces_and_takes_the_latest_valid_checkpoint(tmp_path: Path) -> None:
+    config = make_run_config(
+        "shielded",
+        0,
+        timesteps=384,
+        n_envs=2,
+        eval_episodes=1,
+        max_episode_steps=50,
+        overrides=TINY,
+    )
+    task = RunTask(config, checkpoint_dir=str(tmp_path), checkpoint_freq=64)
+    with pytest.raises(KeyboardInterrupt):
+        train_model(task, extra_callbacks=[Interrupt(at=200)])
+    # checkpoints at the rollout starts 64, 128 and 192: the newest two resume files are kept,
+    # and every model archive has the resume state of its step
+    assert sorted(p.name for p in tmp_path.glob("resume-*.pkl")) == [
+        "resume-128.pkl",
+        "resume-192.pkl",
+    ]
+    assert sorted(p.name for p in tmp_path.glob("model_*.zip")) == [
+        f"model_{n}_steps.zip" for n in (128, 192, 64)
+    ]
+    said: list[str] = []
+    _, train, _ = train_model(task, log=said.append)
+    assert train["resumed_from"] == 192
+    assert said == [
+        f"{config.name}: resuming from its checkpoint at step 192 of 384 "
+        f"({checkpoint_path(tmp_path, 192)})"
+    ]
+    # a truncated newest file is passed over for the one before it
+    checkpoint_path(tmp_path, 384).write_bytes(b"truncated")
+    # (the resumed session took 256 and 320, and kept those two)
+    path, state = latest_checkpoint(tmp_path, config.config_hash())
+    assert path == checkpoint_path(tmp_path, 320) and state["num_timesteps"] == 320

@@ -159,19 +159,19 @@ def test_unshielded_run_result_schema_and_deployment_evaluation(tmp_path: Path) 
     assert r["eval"]["shielded"] is False and r["eval_deployed_shielded"]["shielded"] is True
     assert r["eval"]["interventions_total"] == 0
     json.dumps(r, allow_nan=False)  # the result is plain JSON
-    # checkpoints every 128 steps (taken while collecting, as SB3's own) load as PPO models;
-    # the final model is the one after the last update, so it acts differently
+    # checkpoints every 128 steps (taken after an update, with the resume state) load as PPO
+    # models; the final model is the one after the last update, so it acts differently
     names = sorted(p.name for p in (tmp_path / "ckpt").glob("model_*.zip"))
-    assert names == ["model_128_steps.zip", "model_256_steps.zip"]
-    assert (tmp_path / "ckpt" / "resume.pkl").stat().st_size > 0  # taken at step 128
+    assert names == ["model_128_steps.zip"]  # no rollout starts after the last one, at 256
+    assert (tmp_path / "ckpt" / "resume-128.pkl").stat().st_size > 0
     final = tmp_path / "final.zip"
     final.write_bytes(output.model_zip)
     obs = np.full((1, 6), 0.3, dtype=np.float32)
     acts = [
         PPO.load(path, device="cpu").predict(obs, deterministic=True)[0]
-        for path in (tmp_path / "ckpt" / names[0], tmp_path / "ckpt" / names[1], final)
+        for path in (tmp_path / "ckpt" / names[0], final)
     ]
-    assert len({a.tobytes() for a in acts}) == 3
+    assert len({a.tobytes() for a in acts}) == 2
     tb_runs = list((tmp_path / "tb").iterdir())
     assert len(tb_runs) == 1 and any(p.name.startswith("events.") for p in tb_runs[0].iterdir())
 
@@ -330,3 +330,48 @@ def test_a_typo_in_the_shield_options_is_refused_before_training(tmp_path: Path)
     path.write_text("SafeExo-v0:\n  n_steps: 64\n  env_kwargs: [1, 2]\n")
     with pytest.raises(AgentInputError, match="env_kwargs must be a mapping"):
         make_run_config("shielded", 0, hyperparams_path=path)
+
+
+def test_ctrl_c_on_train_is_one_line_and_130_and_the_rerun_resumes_saying_from_where(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import functools
+
+    import yaml
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    import agents.train
+    from agents.cli import main
+    from agents.config import DEFAULT_HYPERPARAMS
+
+    class Interrupt(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps > 200:  # after the checkpoints at 64, 128 and 192
+                raise KeyboardInterrupt
+            return True
+
+    blocks = yaml.safe_load(DEFAULT_HYPERPARAMS.read_text())
+    for block in blocks.values():
+        block.update(n_steps=32, batch_size=32, n_epochs=1)
+    hyperparams = tmp_path / "tiny.yml"
+    hyperparams.write_text(yaml.safe_dump(blocks))
+    argv = ["train", "--timesteps", "384", "--n-envs", "2", "--eval-episodes", "1"]
+    argv += ["--checkpoint-freq", "64", "--hyperparams", str(hyperparams), "--no-progress"]
+    argv += ["--out", str(tmp_path / "out")]
+    original = agents.train.train_model
+    interrupted = functools.partial(original, extra_callbacks=[Interrupt(0)])
+    monkeypatch.setattr(agents.train, "train_model", interrupted)
+    assert main(argv) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        "safe-exo train: interrupted; the run resumes from its last checkpoint: run the same "
+        "command again"
+    ]
+    monkeypatch.setattr(agents.train, "train_model", original)
+    assert main(argv) == 0
+    checkpoint = tmp_path / "out" / "shielded-seed0" / "checkpoints" / "resume-192.pkl"
+    assert capsys.readouterr().err.splitlines()[0] == (
+        f"shielded-seed0: resuming from its checkpoint at step 192 of 384 ({checkpoint})"
+    )
+    result = json.loads((tmp_path / "out" / "shielded-seed0" / "result.json").read_text())
+    assert result["train"]["resumed_from"] == 192
