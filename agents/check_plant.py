@@ -24,11 +24,12 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:  # imported by the command, so that --help starts fast
+    import numpy as np
 
-from shields.problem import PlantFile
+    from shields.problem import PlantFile
 
 #: Relative size below which a coefficient of a row is a rounding residue, taken as zero.
 ZERO_RTOL = 1e-9
@@ -45,6 +46,8 @@ def coordinate_map(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray
     :return: ``(Y, U)``, each ``(..., n, n)``: ``Y[m, d] = a_{m-d}`` (``a_0 = 1``) for
         ``d <= m`` and ``U[m, d] = -b_{m-d}`` for ``d < m`` (0-based ``m``, ``d``).
     """
+    import numpy as np
+
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     n = a.shape[-1]
@@ -77,6 +80,8 @@ def _g(v: float) -> str:
 def _interval(values: np.ndarray, scale: float = 0.0) -> list[float]:
     """``[min, max]`` of ``values``, with rounding residues below ``ZERO_RTOL * scale`` (and
     below that of the values themselves) snapped to zero and to a single point."""
+    import numpy as np
+
     lo, hi = float(np.min(values)), float(np.max(values))
     tol = ZERO_RTOL * max(scale, abs(lo), abs(hi))
     lo, hi = (0.0 if abs(lo) <= tol else lo), (0.0 if abs(hi) <= tol else hi)
@@ -110,6 +115,8 @@ def _terms(coefs: np.ndarray, symbol: str, scale: np.ndarray | None = None) -> l
     With ``scale`` (the size of the products that were summed into each coefficient), a
     coefficient below ``ZERO_RTOL * scale`` is a cancellation residue and dropped.
     """
+    import numpy as np
+
     keep = []
     for d in range(coefs.shape[1]):
         size = float(np.abs(coefs[:, d]).max())
@@ -120,6 +127,8 @@ def _terms(coefs: np.ndarray, symbol: str, scale: np.ndarray | None = None) -> l
 
 def _row(f: np.ndarray, Y: np.ndarray, U: np.ndarray, uncertain: list[str]) -> dict[str, Any]:
     """One constraint row ``|f x| <= 1`` (28) in physical terms."""
+    import numpy as np
+
     c, e = f @ Y, f @ U  # (V, n): coefficients of y^(d) and u^(d) at each vertex
     y_terms = _terms(c, "y", (np.abs(f) @ np.abs(Y)).max(axis=0))
     u_terms = _terms(e, "u", (np.abs(f) @ np.abs(U)).max(axis=0))
@@ -180,6 +189,8 @@ def describe(pf: PlantFile) -> dict[str, Any]:
         ``alpha0``, ``directions``, ``defaults`` and ``refusal`` (synthesize's reason to refuse
         the plant before solving, None if there is none).
     """
+    import numpy as np
+
     from shields.errors import ShieldError
     from shields.synthesis import _precheck
 

@@ -28,7 +28,6 @@ from agents.reproduce import add_reproduce_parser
 from agents.synthesize import add_synthesize_parser
 from agents.train import add_train_parser
 from agents.verify import add_verify_parser
-from shields.errors import ShieldError
 
 #: The subcommands, in the order ``--help`` lists them.
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], object], ...] = (
@@ -93,6 +92,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     :return: the exit status (argparse usage errors exit with 2).
     """
     args = build_parser().parse_args(argv)
+    from shields.errors import ShieldError  # after parsing: --help imports no solver
+
     try:
         return args.handler(args)
     except (ShieldError, AgentError, OSError) as exc:

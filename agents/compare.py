@@ -28,26 +28,17 @@ import argparse
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from agents import backends
-from agents.config import (
-    ARMS,
-    DEFAULT_COST_LIMIT,
-    DEFAULT_PENALTY_LAMBDA,
-    DEPLOY_ARM,
-    SCHEMA,
-    RunConfig,
-    code_fingerprint,
-    make_run_config,
-)
+from agents.arms import ARMS, DEFAULT_COST_LIMIT, DEFAULT_PENALTY_LAMBDA, DEPLOY_ARM
 from agents.errors import AgentInputError, CompareError
 from agents.execution import HEARTBEAT_S, execute, print_line
-from agents.oracles import OracleFn, oracle_returns
-from agents.results_dir import prepare
-from agents.summary import paper_table, summarize, text_table, write_summary
 from agents.train import RunOutput, RunTask, execute_task
-from shields.fileio import read_json
+
+if TYPE_CHECKING:  # the heavy imports are in the functions, so that --help starts fast
+    from agents.config import RunConfig
+    from agents.oracles import OracleFn
 
 #: The default arms: the fixed-λ ``penalty`` arm stays available through ``--arms``.
 DEFAULT_ARMS = ("unshielded", "shielded", "lagrangian")
@@ -115,6 +106,8 @@ def _settings(make: Callable[[str, int], RunConfig]) -> dict[str, Any]:
     the shielded arm's ``shield_kwargs``) under ``arms.<arm>``, for every arm, so that a folder
     cannot be reused with other settings for an arm it does not hold yet.
     """
+    from agents.config import SCHEMA, code_fingerprint
+
     configs = {arm: make(arm, 0).to_dict() for arm in ARMS}
     first = configs[ARMS[0]]
     varying = {k for k in first for c in configs.values() if c[k] != first[k]}
@@ -126,6 +119,8 @@ def _settings(make: Callable[[str, int], RunConfig]) -> dict[str, Any]:
 
 def _finished_runs(out: Path, make: Callable[[str, int], RunConfig]) -> dict[str, dict[str, Any]]:
     """Every run JSON in ``out/runs`` that matches its config under these settings."""
+    from shields.fileio import read_json
+
     found: dict[str, dict[str, Any]] = {}
     for path in sorted((out / "runs").glob("*.json")):
         try:
@@ -199,6 +194,11 @@ def compare(
         settings (nothing written then).
     :raises CompareError: if some runs failed (the others are saved).
     """
+    from agents.config import make_run_config
+    from agents.oracles import oracle_returns
+    from agents.results_dir import prepare
+    from agents.summary import summarize, write_summary
+
     arms = parse_arms(arms)
     seeds = parse_seeds(seeds)
     out = Path(out_dir)
@@ -378,6 +378,8 @@ def _run_compare(args: argparse.Namespace) -> int:
     except CompareError as exc:
         print(f"safe-exo compare: {exc}", file=sys.stderr)
         return 1
+    from agents.summary import paper_table, text_table
+
     headers, rows = paper_table(summary)
     sys.stdout.write(text_table(headers, rows))
     sys.stdout.write(f"results: {Path(out) / 'summary.json'} (and .csv, .md, plots/)\n")

@@ -30,19 +30,18 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
+from agents.arms import ARMS as ARMS
+from agents.arms import DEFAULT_COST_LIMIT as DEFAULT_COST_LIMIT
+from agents.arms import DEFAULT_PENALTY_LAMBDA as DEFAULT_PENALTY_LAMBDA
+from agents.arms import DEPLOY_ARM as DEPLOY_ARM
 from agents.errors import AgentInputError
 
 ENV_ID = "SafeExo-v0"
-ARMS = ("unshielded", "shielded", "penalty", "lagrangian")
 #: How training envs are batched: ``vector`` (the native vector env, shielded by
 #: ``VectorBarrierShield``, through :class:`agents.SB3VecEnv`; the default) or ``dummy`` (SB3's
 #: ``DummyVecEnv`` of single envs; kept for the training benchmark).
 VEC_ENVS = ("vector", "dummy")
-DEPLOY_ARM = "unshielded_deployed_shielded"
 DEFAULT_HYPERPARAMS = Path(__file__).with_name("hyperparams") / "ppo.yml"
-DEFAULT_PENALTY_LAMBDA = 10.0
-#: ``d`` of the lagrangian arm: OmniSafe's default, 25 (violating steps) per 1000-step episode.
-DEFAULT_COST_LIMIT = 25.0
 EVAL_SEED_BASE = 10_000
 SCHEMA = "safe-exo/run/1"
 _NON_PPO_KEYS = ("n_envs", "n_timesteps", "policy", "lagrangian", "env_kwargs", "shield_kwargs")

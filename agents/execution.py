@@ -14,12 +14,13 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from agents import backends
-from agents.config import RunConfig
-from agents.train import RunOutput, RunTask
-from shields.fileio import atomic_write_bytes, write_json
+
+if TYPE_CHECKING:
+    from agents.config import RunConfig
+    from agents.train import RunOutput, RunTask
 
 HEARTBEAT_S = 30.0
 
@@ -98,6 +99,8 @@ def execute(
     :return: the failed runs, ``(name, exception)``.
     """
     from tqdm.auto import tqdm
+
+    from shields.fileio import atomic_write_bytes, write_json
 
     totals = [rounded_steps(t.config) for t in tasks]
     seen: dict[str, int] = {}

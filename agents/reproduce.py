@@ -18,25 +18,11 @@ import argparse
 import io
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from agents.experiments import (
-    PAPER_KH,
-    SineTracker,
-    Trace,
-    run_experiment,
-    trace_summary,
-    zero_policy,
-)
-from agents.fig5 import plot_fig5
-from agents.io import check_out_dir, save_figure
-from safe_exo_env.exo import PAPER_A_HAT, PAPER_ALPHA, PAPER_ALPHA0, paper_problem
-from shields.certificate import Certificate
-from shields.fileio import atomic_write_bytes, write_json
-from shields.lmi import decay_lmi, decay_rate
-from shields.plant import canonical_form
+if TYPE_CHECKING:  # the command's imports are in its functions, so that --help starts fast
+    from agents.experiments import Trace
+    from shields.certificate import Certificate
 
 #: Release point of experiment (a): ``RELEASE_LEVEL · d/‖d‖_c`` along ``d = RELEASE_DIRECTION``
 #: (the paper's second ellipsoid direction: ``ẏ = −12 x1 + x2 = 0``, a force held near its limit).
@@ -60,6 +46,12 @@ def paper_figures(cert: Certificate) -> dict[str, Any]:
     :param cert: our certificate for the paper's problem.
     :return: ``ours``, ``paper`` and ``paper_a_hat_check``.
     """
+    import numpy as np
+
+    from safe_exo_env.exo import PAPER_A_HAT, PAPER_ALPHA, PAPER_ALPHA0
+    from shields.lmi import decay_lmi, decay_rate
+    from shields.plant import canonical_form
+
     a_paper = np.array(PAPER_A_HAT)
     A0p = canonical_form(a_paper, np.zeros_like(a_paper))[0]
     eigs = [decay_lmi(A0p, Qj, cert.alpha - FEASIBILITY_SLACK)[0] for Qj in cert.Q]
@@ -116,6 +108,10 @@ def _print_figures(fig: dict[str, Any], margin: Any) -> None:
 
 
 def _save_traces(path: Path, traces: dict[str, Trace]) -> Path:
+    import numpy as np
+
+    from shields.fileio import atomic_write_bytes
+
     arrays = {
         f"{name}_{field}": getattr(tr, field)
         for name, tr in traces.items()
@@ -132,7 +128,14 @@ def reproduce(out: Path) -> dict[str, Any]:
     :param out: the output directory (created if missing).
     :return: the contents of ``reproduce.json``.
     """
+    import numpy as np
+
+    from agents.experiments import PAPER_KH, SineTracker, run_experiment, trace_summary, zero_policy
+    from agents.fig5 import plot_fig5
+    from agents.io import save_figure
+    from safe_exo_env.exo import paper_problem
     from shields import synthesize
+    from shields.fileio import write_json
 
     start = time.perf_counter()
     out = Path(out)
@@ -217,6 +220,8 @@ def reproduce(out: Path) -> dict[str, Any]:
 
 
 def _run_reproduce(args: argparse.Namespace) -> int:
+    from agents.io import check_out_dir
+
     reproduce(check_out_dir(args.out))
     return 0
 

@@ -16,10 +16,12 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from agents.errors import AgentInputError
-from shields.certificate import Certificate
+
+if TYPE_CHECKING:  # imported by the command, so that --help starts fast
+    from shields.certificate import Certificate
 
 
 def certificate_summary(cert: Certificate, seconds: float) -> dict[str, Any]:

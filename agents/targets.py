@@ -21,6 +21,7 @@ import numpy as np
 from gymnasium.vector import SyncVectorEnv, VectorEnv
 
 from agents.examples import third_order
+from agents.verify_defaults import TARGET_NAMES
 from agents.verify_policies import POLICIES
 from safe_exo_env.exo import PAPER_KH_RANGE, PAPER_U_MAX, PAPER_Y_MAX
 from safe_exo_env.schedules import KhSchedule
@@ -274,4 +275,6 @@ def _third_order_target() -> Target:
     )
 
 
-TARGETS: dict[str, Callable[[], Target]] = {"exo": _exo_target, "third-order": _third_order_target}
+TARGETS: dict[str, Callable[[], Target]] = dict(
+    zip(TARGET_NAMES, (_exo_target, _third_order_target), strict=True)
+)

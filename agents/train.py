@@ -14,23 +14,12 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from agents.config import (
-    ARMS,
-    DEFAULT_COST_LIMIT,
-    DEFAULT_PENALTY_LAMBDA,
-    SCHEMA,
-    RunConfig,
-    code_fingerprint,
-    make_run_config,
-    ppo_arguments,
-)
-from agents.envs import make_train_env
-from agents.evaluation import evaluate
-from agents.io import model_bytes
-from agents.results_dir import prepare
-from shields.fileio import atomic_write_bytes, dumps_json, read_json, write_json
+from agents.arms import ARMS, DEFAULT_COST_LIMIT, DEFAULT_PENALTY_LAMBDA
+
+if TYPE_CHECKING:  # the heavy imports are in the functions, so that --help starts fast
+    from agents.config import RunConfig
 
 
 @dataclass(frozen=True)
@@ -100,6 +89,8 @@ def train_model(
         QueueProgressCallback,
         SafetyLoggerCallback,
     )
+    from agents.config import ppo_arguments
+    from agents.envs import make_train_env
     from agents.vec_wrappers import VecCostPenalty, find_wrapper
 
     config = task.config
@@ -191,6 +182,10 @@ def execute_task(task: RunTask, progress_queue: Any = None) -> RunOutput:
     :return: the results (config, hash, training figures, evaluation, and for the unshielded
         arm the evaluation under the shield) and the final model.
     """
+    from agents.config import SCHEMA, code_fingerprint
+    from agents.evaluation import evaluate
+    from agents.io import model_bytes
+
     config = task.config
     model, train, train_wall = train_model(task, progress_queue)
     start = time.perf_counter()
@@ -265,6 +260,10 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
 
 
 def _run_train(args: argparse.Namespace) -> int:
+    from agents.config import code_fingerprint, make_run_config
+    from agents.results_dir import prepare
+    from shields.fileio import atomic_write_bytes, dumps_json, read_json, write_json
+
     config = make_run_config(
         args.arm,
         args.seed,

@@ -40,23 +40,47 @@ from __future__ import annotations
 
 import argparse
 import functools
+import importlib
 import json
 import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from agents.errors import AgentInputError
-from agents.io import check_out_dir
-from agents.targets import STARTS, TARGETS, Target
-from agents.verify_batches import NUM_ENVS, PARALLEL_STEPS, run_verify
-from agents.verify_policies import POLICIES, Policy
-from agents.verify_report import ArmStats, ScenarioResult, VerifyReport
-from agents.verify_runner import BREACH_TOL, Scenario, default_scenarios
-from agents.verify_user import user_maps, user_target
-from shields.errors import SampledDataError
-from shields.fileio import atomic_write_text, write_json
+from agents.verify_defaults import NUM_ENVS, PARALLEL_STEPS, TARGET_NAMES
+
+if TYPE_CHECKING:
+    from agents.targets import STARTS, TARGETS, Target
+    from agents.verify_batches import run_verify
+    from agents.verify_policies import POLICIES, Policy
+    from agents.verify_report import ArmStats, ScenarioResult, VerifyReport
+    from agents.verify_runner import BREACH_TOL, Scenario, default_scenarios
+
+#: Where the names this module re-exports live: they are imported on first use, so that
+#: ``safe-exo verify --help`` imports neither the shields nor a solver.
+_REEXPORTS = {
+    "BREACH_TOL": "agents.verify_runner",
+    "Scenario": "agents.verify_runner",
+    "default_scenarios": "agents.verify_runner",
+    "POLICIES": "agents.verify_policies",
+    "Policy": "agents.verify_policies",
+    "STARTS": "agents.targets",
+    "TARGETS": "agents.targets",
+    "Target": "agents.targets",
+    "ArmStats": "agents.verify_report",
+    "ScenarioResult": "agents.verify_report",
+    "VerifyReport": "agents.verify_report",
+    "run_verify": "agents.verify_batches",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _REEXPORTS:
+        return getattr(importlib.import_module(_REEXPORTS[name]), name)
+    raise AttributeError(f"module 'agents.verify' has no attribute {name!r}")
+
 
 __all__ = [
     "BREACH_TOL",
@@ -115,7 +139,9 @@ def add_verify_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
         help="Monte Carlo + adversarial check of the shield, shielded vs unshielded",
         description=__doc__.split("\n\n")[0],
     )
-    p.add_argument("--target", choices=sorted(TARGETS), default="exo", help="a built-in target")
+    p.add_argument(
+        "--target", choices=sorted(TARGET_NAMES), default="exo", help="a built-in target"
+    )
     p.add_argument(
         "--episodes",
         type=_positive(int),
@@ -178,6 +204,12 @@ def run_cli(args: argparse.Namespace) -> int:
 
     :param args: the parsed ``verify`` options.
     """
+    from agents.io import check_out_dir
+    from agents.verify_batches import run_verify
+    from agents.verify_user import user_maps, user_target
+    from shields.errors import SampledDataError
+    from shields.fileio import atomic_write_text, write_json
+
     if args.out is not None:
         check_out_dir(args.out)
     episodes, steps = args.episodes, args.steps

@@ -22,6 +22,7 @@ import numpy as np
 
 from agents.errors import AgentInputError
 from agents.targets import TARGETS, Target
+from agents.verify_defaults import NUM_ENVS, PARALLEL_STEPS
 from agents.verify_report import ArmStats, ScenarioResult, VerifyReport
 from agents.verify_runner import (
     BatchResult,
@@ -31,11 +32,6 @@ from agents.verify_runner import (
     run_batch,
     select_scenarios,
 )
-
-#: Sub-envs per batch by default: large enough that numpy's per-call cost is amortised.
-NUM_ENVS = 1024
-#: Below this many env-steps (both arms) a second worker costs more than it saves.
-PARALLEL_STEPS = 4_000_000
 
 
 def _env_group(target: Target, scenario: Scenario) -> str | None:

@@ -103,3 +103,57 @@ def test_an_out_folder_that_cannot_be_used_is_refused_before_any_work(
         err = capsys.readouterr().err
         assert err.count("error:") == 1 and str(afile) in err
     assert afile.read_text() == "keep me" and sorted(tmp_path.iterdir()) == [afile]
+
+
+HEAVY = ("torch", "stable_baselines3", "cvxpy")
+
+_PROBE = """
+import json, sys
+from agents.cli import main
+try:
+    main(sys.argv[1:])
+except SystemExit as exc:
+    code = exc.code
+print(json.dumps({"code": code, "heavy": [m for m in %r if m in sys.modules]}))
+"""
+
+
+@pytest.mark.parametrize("command", [None, *sorted(_subparsers(cli.build_parser()))])
+def test_help_imports_no_torch_sb3_or_solver(command: str | None) -> None:
+    """``safe-exo --help`` and every subcommand's ``--help`` leave the heavy libraries
+    unimported: they are imported inside the commands (a fresh interpreter, so nothing this
+    test session imported counts)."""
+    import json
+    import subprocess
+    import sys
+
+    argv = [*([command] if command else []), "--help"]
+    root = Path(__file__).resolve().parents[2]
+    done = subprocess.run(
+        [sys.executable, "-c", _PROBE % (HEAVY,), *argv],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=root,
+        env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"},
+    )
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    assert report == {"code": 0, "heavy": []}
+    assert "usage: safe-exo" in done.stdout
+
+
+def test_ctrl_c_in_any_command_is_one_line_and_status_130(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    parser = cli.build_parser()
+    for name, sub in _subparsers(parser).items():
+
+        def interrupted(_args: argparse.Namespace) -> int:
+            raise KeyboardInterrupt
+
+        sub.set_defaults(handler=interrupted)
+        monkeypatch.setattr(cli, "build_parser", lambda: parser)
+        argv = {"check-plant": ["x.toml"], "synthesize": ["--preset", "paper"]}.get(name, [])
+        assert cli.main([name, *argv]) == 130, name
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"safe-exo {name}: interrupted; "), err
