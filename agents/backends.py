@@ -54,6 +54,16 @@ class _HookQueue:
         self.hook(*item)
 
 
+def check_workers(workers: object) -> None:
+    """Refuse a worker count that is not an int >= 1 (before any file is written).
+
+    :param workers: ``--workers``.
+    :raises AgentInputError: naming the value.
+    """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise AgentInputError(f"--workers must be an integer >= 1, got {workers!r}")
+
+
 def run_local(
     fn: Callable[[Any, Any], Any],
     tasks: Sequence[Any],
@@ -74,8 +84,7 @@ def run_local(
     :return: an iterator of ``(index, output)`` as runs end; a failed run's output is its
         exception.
     """
-    if workers < 1:
-        raise AgentInputError(f"workers must be >= 1, got {workers!r}")
+    check_workers(workers)
     if workers == 1 or len(tasks) <= 1:
         reports = _HookQueue(progress) if progress is not None else None
         for i, task in enumerate(tasks):

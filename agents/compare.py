@@ -49,30 +49,38 @@ QUICK = {"seeds": 1, "timesteps": 80_000, "eval_episodes": 5}
 
 
 def parse_seeds(text: str | int | Sequence[int]) -> list[int]:
-    """The seeds of ``--seeds``: ``"3"`` -> ``[0, 1, 2]`` (a count); ``"0,4,7"`` or ``"7,"``
-    -> that list.
+    """The seeds of ``--seeds``: one number is a count >= 1 (``"3"`` -> ``[0, 1, 2]``); a
+    comma-separated list gives the seeds themselves (``"0,4,7"``; ``"7,"`` or ``"0,"`` for one).
 
-    :param text: a count or a comma-separated list (or an int, or a sequence of ints).
+    :param text: a count or a comma-separated list (or an int count, or a sequence of seeds).
     :return: distinct seeds >= 0, at least one.
-    :raises AgentInputError: for anything else.
+    :raises AgentInputError: for anything else, saying which form was read.
     """
-    if isinstance(text, int):
-        items: list[int] = list(range(text)) if text >= 1 else []
-    elif isinstance(text, str):
-        parts = [p.strip() for p in text.split(",")]
+    usage = "a count >= 1 like '5' (seeds 0..4) or a list like '0,3,5' ('0,' for seed 0 alone)"
+    if isinstance(text, str) and "," not in text:
         try:
-            if len(parts) == 1:
-                items = list(range(int(parts[0])))
-            else:
-                items = [int(p) for p in parts if p]
-        except ValueError as exc:
+            text = int(text.strip())
+        except ValueError:
+            raise AgentInputError(f"--seeds must be {usage}, got {text!r}") from None
+    if isinstance(text, int):
+        if text < 1:
             raise AgentInputError(
-                f"--seeds must be a count like '2' or a list like '0,3,5', got {text!r}"
-            ) from exc
-    else:
-        items = [int(s) for s in text]
+                f"--seeds {text} is read as a count of seeds, which must be >= 1; for seed "
+                f"{text} alone write '{text},' (--seeds is {usage})"
+            )
+        return list(range(text))
+    try:
+        items = (
+            [int(p) for p in (p.strip() for p in text.split(",")) if p]
+            if isinstance(text, str)
+            else [int(s) for s in text]
+        )
+    except ValueError:
+        raise AgentInputError(f"--seeds must be {usage}, got {text!r}") from None
     if not items or any(s < 0 for s in items) or len(set(items)) != len(items):
-        raise AgentInputError(f"--seeds must give distinct seeds >= 0 (at least one), got {text!r}")
+        raise AgentInputError(
+            f"--seeds as a list must give distinct seeds >= 0 (at least one), got {text!r}"
+        )
     return items
 
 
@@ -201,6 +209,7 @@ def compare(
 
     arms = parse_arms(arms)
     seeds = parse_seeds(seeds)
+    backends.check_workers(workers)
     out = Path(out_dir)
     options = dict(
         timesteps=timesteps,
@@ -272,10 +281,10 @@ def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.Argum
         "compare",
         help="compare arms of PPO over seeds (resumable; results are never overwritten)",
         description="Train and evaluate every arm × seed of PPO (in parallel), then write "
-        "summary.json/.csv/.md (means with bootstrap 95%% CIs over seeds), runs.csv and plots "
-        "to OUT. OUT records its settings: finished runs with the same settings are reused, an "
-        "interrupted run resumes from its last checkpoint, more arms or seeds add to the "
-        "summary, and other settings are refused unless --force.",
+        "summary.json/.csv/.md (means with bootstrap 95% CIs over seeds; one seed: no "
+        "interval), runs.csv and plots to OUT. OUT records its settings: finished runs with "
+        "the same settings are reused, an interrupted run resumes from its last checkpoint, "
+        "more arms or seeds add to the summary, and other settings are refused unless --force.",
     )
     p.add_argument(
         "--arms",
@@ -286,8 +295,8 @@ def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.Argum
     p.add_argument(
         "--seeds",
         default=None,
-        help=f"a count ('5' -> seeds 0..4) or a list ('0,3,5'; '7,' for one seed); default "
-        f"{DEFAULT_SEEDS} ({QUICK['seeds']} with --quick)",
+        help=f"a count >= 1 ('5' -> seeds 0..4) or a list ('0,3,5'; '7,' for seed 7 alone); "
+        f"default {DEFAULT_SEEDS} ({QUICK['seeds']} with --quick)",
     )
     p.add_argument(
         "--timesteps",

@@ -215,7 +215,7 @@ def reproduce(out: Path) -> dict[str, Any]:
     )
     result["wall_seconds"] = time.perf_counter() - start
     path = write_json(out / "reproduce.json", result)
-    print(f"wrote {png}, {pdf}, {path} in {result['wall_seconds']:.1f} s")
+    print(f"wrote {png}, {pdf}, {npz}, {path} in {result['wall_seconds']:.1f} s")
     return result
 
 
@@ -236,7 +236,10 @@ def add_reproduce_parser(subparsers: argparse._SubParsersAction) -> argparse.Arg
         "reproduce",
         help="reproduce the paper's synthesis figures and Fig. 5",
         description="Print the synthesis figures beside the paper's and regenerate Fig. 5 "
-        "(PNG and PDF) with the project's own env, estimator and shield.",
+        "(PNG and PDF) with the project's own env, estimator and shield. Writes fig5.png, "
+        "fig5.pdf, reproduce.json (the figures and each experiment's summary) and traces.npz "
+        "(every recorded signal, to replot: arrays <run>_<signal> for the runs a, b and "
+        "b_unshielded and the signals t, x, x_hat, b_hat, ref, active, cost).",
     )
     p.add_argument(
         "--out",

@@ -230,22 +230,40 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
         "again with the same options, a run resumes from its last checkpoint, and a finished one "
         "is not run again; other options are refused, naming them, unless --force.",
     )
-    p.add_argument("--arm", choices=ARMS, default="shielded")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--timesteps", type=int, default=None, help="default: n_timesteps of the YAML")
-    p.add_argument("--n-envs", type=int, default=None, help="default: n_envs of the YAML")
-    p.add_argument("--eval-episodes", type=int, default=10)
-    p.add_argument("--penalty-lambda", type=float, default=DEFAULT_PENALTY_LAMBDA)
+    p.add_argument("--arm", choices=ARMS, default="shielded", help="the arm to train")
+    p.add_argument("--seed", type=int, default=0, help="training seed, >= 0")
+    p.add_argument(
+        "--timesteps", type=int, default=None, help="env steps (default: n_timesteps of the YAML)"
+    )
+    p.add_argument(
+        "--n-envs", type=int, default=None, help="parallel training envs (default: the YAML's)"
+    )
+    p.add_argument(
+        "--eval-episodes", type=int, default=10, help="held-out evaluation episodes after training"
+    )
+    p.add_argument(
+        "--penalty-lambda",
+        type=float,
+        default=DEFAULT_PENALTY_LAMBDA,
+        help="λ of the penalty arm: reward r - λ·cost",
+    )
     p.add_argument(
         "--cost-limit",
         type=float,
         default=DEFAULT_COST_LIMIT,
-        help="d of the lagrangian arm: cost per episode (default 25 per 1000-step episode)",
+        help="d of the lagrangian arm: cost per 1000-step episode",
     )
     p.add_argument("--hyperparams", default=None, help="rl-zoo style YAML (default: packaged)")
-    p.add_argument("--checkpoint-freq", type=int, default=25_000, help="timesteps; 0: final only")
-    p.add_argument("--out", default="runs/train")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument(
+        "--checkpoint-freq",
+        type=int,
+        default=25_000,
+        help="timesteps between checkpoints (an interrupted run resumes from the latest); 0: none",
+    )
+    p.add_argument("--out", default="runs/train", help="results go to OUT/<arm>-seed<k>/")
+    p.add_argument(
+        "--no-progress", action="store_true", help="hide the progress bar and progress lines"
+    )
     p.add_argument(
         "--force",
         action="store_true",

@@ -14,6 +14,9 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ constraints.txt -nt
     .venv/bin/python -m pip install --quiet --upgrade pip
     spec="."
     [ -n "$extras" ] && spec=".[$extras]"
-    .venv/bin/python -m pip install --quiet -c constraints.txt -e "$spec"
+    # setuptools' "Editable installation." notice is a warning pip prints despite --quiet;
+    # silence that one message only (errors and every other warning stay visible).
+    PYTHONWARNINGS="${PYTHONWARNINGS:+$PYTHONWARNINGS,}ignore:Editable installation.:UserWarning" \
+        .venv/bin/python -m pip install --quiet -c constraints.txt -e "$spec"
     touch "$stamp"
 fi

@@ -24,7 +24,7 @@ def test_local_backend_in_process_yields_every_result_and_failures_as_values() -
 
 
 def test_local_backend_rejects_zero_workers() -> None:
-    with pytest.raises(AgentInputError, match="workers must be >= 1, got 0"):
+    with pytest.raises(AgentInputError, match="--workers must be an integer >= 1, got 0"):
         list(backends.run_local(_square_or_fail, [1, 2], workers=0))
 
 

@@ -386,9 +386,13 @@ def test_parse_seeds_and_arms() -> None:
     assert cmp.parse_seeds("0,4,7") == [0, 4, 7]
     assert cmp.parse_seeds("7,") == [7]
     assert cmp.parse_seeds(2) == [0, 1]
-    for bad in ("0", "a", "1,1", "-1,2"):
+    assert cmp.parse_seeds("0,") == [0]
+    for bad in ("0", "a", "1,1", "-1,2", "", ","):
         with pytest.raises(AgentInputError, match="--seeds"):
             cmp.parse_seeds(bad)
+    # a lone number is a count: '0' says so and shows how to ask for seed 0
+    with pytest.raises(AgentInputError, match=r"--seeds 0 is read as a count .* write '0,'"):
+        cmp.parse_seeds("0")
     assert cmp.parse_arms("shielded, penalty") == ["shielded", "penalty"]
     with pytest.raises(AgentInputError, match="--arms must be distinct names"):
         cmp.parse_arms("shielded,oops")
@@ -413,3 +417,18 @@ def test_quick_and_default_options_of_the_cli(monkeypatch, tmp_path: Path) -> No
     assert (quick["seeds"], quick["timesteps"], quick["eval_episodes"]) == (1, 80_000, 5)
     assert quick["out_dir"] == "runs/compare-quick"
     assert quick3["seeds"] == "3"
+
+
+def test_zero_workers_is_refused_before_any_file_is_written(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    with pytest.raises(AgentInputError, match="--workers must be an integer >= 1, got 0"):
+        cmp.compare(["shielded"], 1, out_dir=out, workers=0)
+    assert not out.exists()
+
+
+def test_compare_help_prints_percent_signs_as_they_read() -> None:
+    from agents.cli import build_parser
+
+    (sub,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    text = sub.choices["compare"].format_help()
+    assert "95% CIs" in text and "%%" not in text
