@@ -1,57 +1,28 @@
 """Executing a comparison's runs: on a backend, each result saved as soon as it ends, with
-status lines.
+progress (:mod:`agents.progress`).
 
-When stdout is not a terminal (a log file, CI), :func:`execute` reports one line per finished
-run (:func:`run_line`: arm, seed, steps/s, training cost, evaluation cost and return) and a
-heartbeat every ``heartbeat_s`` seconds (30 by default) with the runs finished and env steps
-trained so far, so a long comparison never looks stuck.
+On a terminal a tqdm bar counts the env steps trained. Elsewhere (a log file, CI),
+:func:`execute` reports one line per finished run (:func:`run_line`: arm, seed, steps/s,
+training cost, evaluation cost and return, then done/total, rate and ETA), a heartbeat every
+``heartbeat_s`` seconds (30 by default) with the same figures and a per-arm breakdown of runs
+and env steps, and a last line with the total time.
 """
 
 from __future__ import annotations
 
 import math
-import threading
-import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from agents import backends
+from agents.progress import HEARTBEAT_S, Progress, print_line
 
 if TYPE_CHECKING:
     from agents.config import RunConfig
     from agents.train import RunOutput, RunTask
 
-HEARTBEAT_S = 30.0
-
-
-def print_line(text: str) -> None:
-    """Print a status line to stdout at once (the default ``status`` off a terminal).
-
-    :param text: the line.
-    """
-    print(text, flush=True)
-
-
-class _Heartbeat:
-    """Call ``emit(snapshot())`` every ``interval`` seconds from a daemon thread until stopped."""
-
-    def __init__(self, emit: Callable[[str], None], interval: float, snapshot: Callable[[], str]):
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._loop, args=(emit, interval, snapshot))
-        self._thread.daemon = True
-
-    def _loop(self, emit: Callable[[str], None], interval: float, snapshot: Callable[[], str]):
-        while not self._stop.wait(interval):
-            emit(snapshot())
-
-    def __enter__(self) -> _Heartbeat:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._thread.join()
+__all__ = ["HEARTBEAT_S", "execute", "print_line", "rounded_steps", "run_line"]
 
 
 def run_line(result: Mapping[str, Any], done: int, total: int) -> str:
@@ -65,7 +36,7 @@ def run_line(result: Mapping[str, Any], done: int, total: int) -> str:
     train, ev, timing = result["train"], result["eval"], result["timing"]
     rate = timing.get("train_steps_per_s")
     return (
-        f"[compare] run {done}/{total} finished: {result['arm']} seed {result['seed']}: "
+        f"run {done}/{total} finished: {result['arm']} seed {result['seed']}: "
         f"{train['timesteps']} steps at {rate or 0:.0f} steps/s; train cost "
         f"{train['cost_total']:g}; eval cost/episode {ev['cost_mean']:.2f}, return "
         f"{ev['return_mean']:.2f}"
@@ -98,50 +69,64 @@ def execute(
     :param heartbeat_s: seconds between heartbeats.
     :return: the failed runs, ``(name, exception)``.
     """
-    from tqdm.auto import tqdm
-
     from shields.fileio import atomic_write_bytes, write_json
 
     totals = [rounded_steps(t.config) for t in tasks]
     seen: dict[str, int] = {}
-    finished = [0]
-    start = time.monotonic()
-    pbar = tqdm(total=sum(totals), unit="step", desc="compare", disable=None) if bar else None
+    finished: dict[str, int] = {}
+
+    def breakdown() -> str:
+        parts = []
+        for arm in dict.fromkeys(t.config.arm for t in tasks):
+            mine = [
+                (t.config.name, n)
+                for t, n in zip(tasks, totals, strict=True)
+                if t.config.arm == arm
+            ]
+            runs = sum(finished.get(name, 0) for name, _ in mine)
+            steps = sum(seen.get(name, 0) for name, _ in mine)
+            parts.append(
+                f"{arm} {runs}/{len(mine)} runs, {steps:,}/{sum(n for _, n in mine):,} steps"
+            )
+        return "; ".join(parts)
+
+    progress = Progress(
+        "compare",
+        sum(totals),
+        "env steps",
+        terminal=status is None,
+        emit=status if status is not None else print_line,
+        heartbeat_s=heartbeat_s,
+        detail=breakdown,
+        enabled=bar or status is not None,
+    )
 
     def hook(name: str, steps: int) -> None:
-        if pbar is not None:
-            pbar.update(max(0, steps - seen.get(name, 0)))
         seen[name] = max(steps, seen.get(name, 0))
-
-    def snapshot() -> str:
-        return (
-            f"[compare] {time.monotonic() - start:.0f} s: {finished[0]}/{len(tasks)} runs "
-            f"finished, {sum(seen.values())}/{sum(totals)} env steps trained"
-        )
+        progress.update_to(sum(seen.values()))
 
     failures: list[tuple[str, BaseException]] = []
-    emit = status if status is not None else (lambda _text: None)
-    try:
-        with _Heartbeat(emit, heartbeat_s, snapshot):
-            stream = backends.run_tasks(
-                run_fn, tasks, backend=backend, workers=workers, address=address, progress=hook
-            )
-            for index, output in stream:
-                config = tasks[index].config
-                hook(config.name, totals[index])
-                finished[0] += 1
-                if isinstance(output, BaseException):
-                    failures.append((config.name, output))
-                    emit(f"[compare] run {config.name} failed: {type(output).__name__}: {output}")
-                    continue
-                atomic_write_bytes(out / "models" / f"{config.name}.zip", output.model_zip)
-                result = dict(output.result, model_path=f"models/{config.name}.zip")
-                write_json(out / "runs" / f"{config.name}.json", result)
-                results[config.name] = result
-                emit(run_line(result, finished[0], len(tasks)))
-    finally:
-        if pbar is not None:
-            pbar.close()
+    with progress:
+        stream = backends.run_tasks(
+            run_fn, tasks, backend=backend, workers=workers, address=address, progress=hook
+        )
+        for index, output in stream:
+            config = tasks[index].config
+            hook(config.name, totals[index])
+            finished[config.name] = 1
+            done = sum(finished.values())
+            if isinstance(output, BaseException):
+                failures.append((config.name, output))
+                progress.finished(
+                    f"run {done}/{len(tasks)} {config.name} failed: "
+                    f"{type(output).__name__}: {output}"
+                )
+                continue
+            atomic_write_bytes(out / "models" / f"{config.name}.zip", output.model_zip)
+            result = dict(output.result, model_path=f"models/{config.name}.zip")
+            write_json(out / "runs" / f"{config.name}.json", result)
+            results[config.name] = result
+            progress.finished(run_line(result, done, len(tasks)))
     return failures
 
 

@@ -30,7 +30,8 @@ class RunTask:
     :param checkpoint_dir: where periodic checkpoints go (None: none).
     :param checkpoint_freq: timesteps between checkpoints (0: none).
     :param tensorboard_dir: TensorBoard log directory (None: no logs).
-    :param progress_bar: show SB3's progress bar.
+    :param progress_bar: show the run's progress (:mod:`agents.progress`: a bar on a terminal,
+        else lines with a heartbeat).
     """
 
     config: RunConfig
@@ -91,6 +92,8 @@ def train_model(
     )
     from agents.config import ppo_arguments
     from agents.envs import make_train_env
+    from agents.execution import rounded_steps
+    from agents.progress import Progress
     from agents.vec_wrappers import VecCostPenalty, find_wrapper
 
     config = task.config
@@ -140,15 +143,23 @@ def train_model(
         callbacks.append(saver)
     if progress_queue is not None:
         callbacks.append(QueueProgressCallback(progress_queue, config.name))
+    progress = Progress(
+        config.name,
+        rounded_steps(config),
+        "steps",
+        enabled=task.progress_bar,
+        initial=resumed_from,
+    )
+    callbacks.append(QueueProgressCallback(progress, config.name))
     callbacks.extend(extra_callbacks)
     start = time.perf_counter()
-    model.learn(
-        max(config.timesteps - resumed_from, 0),
-        callback=callbacks,
-        progress_bar=task.progress_bar,
-        tb_log_name=config.name,
-        reset_num_timesteps=resumed_from == 0,
-    )
+    with progress:
+        model.learn(
+            max(config.timesteps - resumed_from, 0),
+            callback=callbacks,
+            tb_log_name=config.name,
+            reset_num_timesteps=resumed_from == 0,
+        )
     wall = time.perf_counter() - start
     venv.close()
     train = logger_cb.summary()

@@ -333,7 +333,12 @@ def test_status_lines_per_finished_run_and_heartbeat(tmp_path: Path) -> None:
         "unshielded seed 1",
     ]
     assert all("steps/s" in line and "train cost" in line for line in finished)
-    assert any("runs finished" in line and "env steps trained" in line for line in lines)
+    # each finished run and each heartbeat carry done/total, rate and ETA over the env steps
+    total = 2 * 128
+    assert all(f"/{total:,} env steps (" in line and "ETA" in line for line in finished)
+    heartbeats = [line for line in lines if "finished" not in line and "done:" not in line]
+    assert heartbeats and all("unshielded " in h and "/2 runs" in h for h in heartbeats)
+    assert lines[-1].startswith(f"[compare] done: {total:,}/{total:,} env steps in ")
 
 
 def test_penalty_totals_with_violations(tmp_path: Path) -> None:
