@@ -193,6 +193,9 @@ def add_verify_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
     )
     own.add_argument("--certificate", type=Path, help="certificate file (default: synthesize)")
     p.add_argument("--out", type=Path, metavar="DIR", help="write verify.json and verify.md")
+    p.add_argument(
+        "--no-progress", action="store_true", help="hide the progress bar and progress lines"
+    )
     p.set_defaults(handler=run_cli)
     return p
 
@@ -258,6 +261,7 @@ def run_cli(args: argparse.Namespace) -> int:
             num_envs=args.num_envs,
             workers=args.workers,
             select=args.scenario,
+            progress=not args.no_progress,
         )
     except SampledDataError as exc:
         print(

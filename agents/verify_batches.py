@@ -11,16 +11,16 @@ collects the per-episode figures, episodes in order, into one
 from __future__ import annotations
 
 import itertools
-import multiprocessing
 import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any, NamedTuple
 
 import numpy as np
 
+from agents.backends import run_local
 from agents.errors import AgentInputError
+from agents.progress import Progress
 from agents.targets import TARGETS, Target
 from agents.verify_defaults import NUM_ENVS, PARALLEL_STEPS
 from agents.verify_report import ArmStats, ScenarioResult, VerifyReport
@@ -71,6 +71,33 @@ def _batches(
     return out
 
 
+class Share(NamedTuple):
+    """One worker's work: its batches, and what every batch needs."""
+
+    worker: int
+    target: Any  # a Target (in this process) or a picklable function returning one
+    batches: Sequence[Batch]
+    scenarios: Sequence[Scenario]
+    dt: float | None
+    steps: int
+    seed: int
+
+
+def _run_share(share: Share, queue: Any = None) -> list[BatchResult]:
+    """:func:`_run_batches` of a share, reporting ``("worker w", episodes done)`` on
+    ``queue`` after each batch (the shape :func:`agents.backends.run_local` drains)."""
+    done = [0]
+
+    def report(batch: Batch) -> None:
+        done[0] += len(batch.pairs)
+        if queue is not None:
+            queue.put((f"worker {share.worker}", done[0]))
+
+    return _run_batches(
+        share.target, share.batches, share.scenarios, share.dt, share.steps, share.seed, report
+    )
+
+
 def _run_batches(
     target: Target | Callable[[], Target],
     batches: Sequence[Batch],
@@ -78,9 +105,10 @@ def _run_batches(
     dt: float | None,
     steps: int,
     seed: int,
+    report: Callable[[Batch], None] | None = None,
 ) -> list[BatchResult]:
     """One worker's share: its batches in turn, one env per reference, env and size, and one
-    shield per env and setting."""
+    shield per env and setting; ``report(batch)`` after each."""
     if not isinstance(target, Target):
         target = target()
     kwargs = {c.label: c.env_kwargs for c in target.parameters}
@@ -98,6 +126,8 @@ def _run_batches(
             shield_key = (key, label)
             shield = target.make_shield(venv, **settings[label])
         results.append(run_batch(target, venv, shield, scenarios, pairs, steps=steps, seed=seed))
+        if report is not None:
+            report(Batch(ref, group, label, pairs))
     if venv is not None:
         venv.close()
     return results
@@ -120,7 +150,7 @@ def run_verify(
     num_envs: int = NUM_ENVS,
     workers: int | None = 1,
     select: str | None = None,
-    progress: Callable[[str], None] | None = None,
+    progress: bool = False,
 ) -> VerifyReport:
     """Run every scenario shielded and unshielded with identical seeds.
 
@@ -137,7 +167,8 @@ def run_verify(
     :param num_envs: sub-envs per batch (the per-episode figures do not depend on it).
     :param workers: worker processes; None picks ``min(2, cores)`` for large runs, else 1.
     :param select: a shell pattern on the scenario names (``"adversary/*"``); None runs all.
-    :param progress: called with a line after each worker's share is done.
+    :param progress: show the episodes done (both arms of an episode count as one), rate and
+        ETA (:mod:`agents.progress`: a bar on a terminal, else lines and a heartbeat).
     :raises SampledDataError: when the shield has no sound margin at ``dt``.
     """
     factory: Callable[[], Target] | None = None
@@ -169,19 +200,33 @@ def run_verify(
         big = 2 * len(scenarios) * episodes * steps >= PARALLEL_STEPS
         workers = min(2, len(os.sched_getaffinity(0))) if big else 1
     workers = min(_positive_int("workers", workers), len(batches))
-    shares = [batches[w::workers] for w in range(workers)]
+    if factory is None:
+        workers = 1  # a Target instance need not pickle: it runs here
     common = (scenarios, dt, steps, int(seed))
-    if workers == 1 or factory is None:
-        workers = 1
-        done = [_run_batches(target, batches, *common)]
-    else:
-        context = multiprocessing.get_context("spawn")  # no fork of a threaded parent
-        with ProcessPoolExecutor(workers, mp_context=context) as pool:
-            futures = [pool.submit(_run_batches, factory, share, *common) for share in shares]
-            done = [f.result() for f in futures]
-    if progress is not None:
-        for w, share in enumerate(done):
-            progress(f"worker {w}: {len(share)} batch(es)")
+    shares = [
+        Share(w, target if workers == 1 else factory, batches[w::workers], *common)
+        for w in range(workers)
+    ]
+    seen: dict[str, int] = {}
+    bar = Progress(
+        "verify",
+        sum(len(b.pairs) for b in batches),
+        "episodes",
+        enabled=progress,
+        detail=lambda: ", ".join(f"{k}: {v:,}" for k, v in sorted(seen.items())),
+    )
+
+    def hook(name: str, episodes: int) -> None:
+        seen[name] = episodes
+        bar.update_to(sum(seen.values()))
+
+    done: list[list[BatchResult]] = [[] for _ in shares]
+    with bar:
+        for index, output in run_local(_run_share, shares, workers=workers, progress=hook):
+            if isinstance(output, BaseException):
+                raise output
+            done[index] = output
+            bar.finished(f"worker {index} finished its {len(shares[index].batches)} batch(es)")
     flat = [r for share in done for r in share]
     results = _collect(target, scenarios, flat)
     # What each setting resolved to, in the order of the target's settings.

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from agents.progress import Progress
 from benchmarks import rows
 from benchmarks.report import NOISE_NOTE, machine_info, render_markdown
 from shields.fileio import atomic_write_text, jsonable, write_json
@@ -150,6 +151,10 @@ def run_suite(suite: Suite, quick: bool) -> dict[str, Any]:
     return entry
 
 
+def _to_stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
 def run_benchmarks(
     names: Sequence[str] | None, *, quick: bool, out: Path, command: str = "python -m benchmarks"
 ) -> tuple[dict[str, Any], int]:
@@ -172,13 +177,25 @@ def run_benchmarks(
         "table": [],
     }
     t0 = time.perf_counter()
-    for i, name in enumerate(wanted, 1):
-        print(f"[{i}/{len(wanted)}] {name}: {SUITES[name].description} ...", file=sys.stderr)
-        entry = run_suite(SUITES[name], quick)
-        error = f": {entry['error']}" if entry["error"] else ""
-        print(f"    {entry['status']} in {entry['seconds']:.1f} s{error}", file=sys.stderr)
-        report["table"] += entry.pop("rows")
-        report["suites"][name] = entry
+    progress = Progress(
+        "benchmarks",
+        len(wanted),
+        "suites",
+        terminal=sys.stderr.isatty(),
+        emit=_to_stderr,
+        detail=lambda: f"running {current[0]}",
+    )
+    current = [""]
+    with progress:
+        for i, name in enumerate(wanted, 1):
+            current[0] = name
+            _to_stderr(f"[{i}/{len(wanted)}] {name}: {SUITES[name].description} ...")
+            entry = run_suite(SUITES[name], quick)
+            error = f": {entry['error']}" if entry["error"] else ""
+            progress.advance(1)
+            progress.finished(f"{name} {entry['status']} in {entry['seconds']:.1f} s{error}")
+            report["table"] += entry.pop("rows")
+            report["suites"][name] = entry
     report["total_seconds"] = time.perf_counter() - t0
     report["failed"] = [n for n, s in report["suites"].items() if s["status"] != "ok"]
     report["machine"]["load_average_end"] = machine_info()["load_average"]

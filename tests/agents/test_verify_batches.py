@@ -152,3 +152,24 @@ def test_the_band_keeps_the_guarantee_on_any_seed(
     s = result.shielded
     assert (s.violating_steps, s.breaches) == (0, 0)
     assert s.max_norm <= 1.0 and s.min_slack >= -1e-9
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_progress_lines_count_the_episodes_of_every_worker(
+    workers: int, capsys: pytest.CaptureFixture[str]
+) -> None:
+    report = run_verify(
+        "third-order",  # a name: a factory that workers build again
+        episodes=3,
+        steps=20,
+        num_envs=2,
+        workers=workers,
+        select="random/*",
+        progress=True,
+    )
+    total = sum(r.shielded.steps for r in report.results) // 20
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("[verify]")]
+    finished = [line for line in lines if " finished its " in line]
+    assert len(finished) == workers
+    assert f"{total}/{total} episodes (100%)" in finished[-1] and "ETA" in finished[-1]
+    assert lines[-1].startswith(f"[verify] done: {total}/{total} episodes in ")

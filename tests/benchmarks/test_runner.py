@@ -138,7 +138,7 @@ def test_a_failing_suite_is_recorded_and_the_next_still_runs(
 
 
 def test_missing_module_and_bad_result_are_failures(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     monkeypatch.setattr(bench_shield, "run_single", lambda quick=False: [1.0, 2.0])
     suites = {
@@ -154,6 +154,12 @@ def test_missing_module_and_bad_result_are_failures(
     assert report["suites"]["shield"]["status"] == "error"
     assert "returned list, expected a dict" in report["suites"]["shield"]["error"]
     assert report["failed"] == ["ghost", "shield"]
+    # off a terminal: a line per finished suite with done/total, rate and ETA, then the total
+    lines = [x for x in capsys.readouterr().err.splitlines() if x.startswith("[benchmarks]")]
+    assert lines[0].startswith("[benchmarks] ghost missing in ")
+    assert "; 1/2 suites (50%), " in lines[0] and "ETA" in lines[0]
+    assert "; 2/2 suites (100%), " in lines[1]
+    assert lines[-1].startswith("[benchmarks] done: 2/2 suites in ")
 
 
 def test_a_result_json_cannot_hold_fails_its_suite_not_the_report(
