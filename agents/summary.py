@@ -208,9 +208,12 @@ def loss_ratio(eval_return: float | None, oracles: Mapping[str, Any] | None) -> 
     return float(eval_return) / float(best)
 
 
-def _with_ci(mean: float | None, ci: Sequence[float] | None, spec: str) -> str:
+def _with_ci(mean: float | None, ci: Sequence[float] | None, spec: str, n_seeds: int) -> str:
+    """``mean [lo, hi]``; one seed has no interval, and the cell says so."""
     if mean is None or ci is None:
         return "n/a"
+    if n_seeds < 2:
+        return f"{mean:{spec}} (1 seed, no interval)"
     return f"{mean:{spec}} [{ci[0]:{spec}}, {ci[1]:{spec}}]"
 
 
@@ -244,8 +247,13 @@ def paper_table(summary: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]
             [
                 arm,
                 str(e["n_seeds"]),
-                _with_ci(e["eval_return_mean"], e["eval_return_ci95"], ".2f"),
-                _with_ci(e["eval_cost_per_episode_mean"], e["eval_cost_per_episode_ci95"], ".1f"),
+                _with_ci(e["eval_return_mean"], e["eval_return_ci95"], ".2f", e["n_seeds"]),
+                _with_ci(
+                    e["eval_cost_per_episode_mean"],
+                    e["eval_cost_per_episode_ci95"],
+                    ".1f",
+                    e["n_seeds"],
+                ),
                 _fmt(e["mean"]["eval_failure_rate"], ".2f"),
                 _fmt(e["loss_ratio"], ".2f"),
                 _fmt(e["mean"]["eval_intervention_rate"], ".3f"),
@@ -254,9 +262,11 @@ def paper_table(summary: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]
     return list(PAPER_HEADERS), rows
 
 
-def _mean_pm_std(mean: float | None, std: float | None, spec: str) -> str:
+def _mean_pm_std(mean: float | None, std: float | None, spec: str, n_seeds: int) -> str:
     if mean is None:
         return "n/a"
+    if n_seeds < 2:
+        return f"{mean:{spec}} (1 seed)"
     return f"{mean:{spec}} ± {std:{spec}}"
 
 
@@ -269,7 +279,7 @@ def format_table(summary: Mapping[str, Any]) -> tuple[list[str], list[list[str]]
     headers = ["arm", "seeds", *(label for _, label, _ in TABLE)]
     rows = []
     for arm, e in summary["arms"].items():
-        cells = [_mean_pm_std(e["mean"][k], e["std"][k], spec) for k, _, spec in TABLE]
+        cells = [_mean_pm_std(e["mean"][k], e["std"][k], spec, e["n_runs"]) for k, _, spec in TABLE]
         rows.append([arm, str(e["n_runs"]), *cells])
     return headers, rows
 
