@@ -67,3 +67,27 @@ def test_setup_commands_match_ci() -> None:
     setup = next(code for lang, code in blocks() if lang == "bash" and "scripts/setup.sh" in code)
     test_cmd = setup.strip().splitlines()[1].split("#")[0].strip()
     assert test_cmd in (ROOT / ".ci" / "run").read_text()
+
+
+def _table(name: str) -> list[list[str]]:
+    """The rows of the README table between ``<!-- name:begin -->`` and ``<!-- name:end -->``."""
+    text = README.read_text()
+    body = text.split(f"<!-- {name}:begin -->")[1].split(f"<!-- {name}:end -->")[0]
+    lines = [line.strip() for line in body.strip().splitlines()]
+    return [[c.strip() for c in line.strip("|").split("|")] for line in lines[2:]]
+
+
+@pytest.mark.parametrize(
+    ("name", "space"), [("env-observation", "observation_space"), ("env-action", "action_space")]
+)
+def test_readme_env_tables_agree_with_the_spaces(name: str, space: str) -> None:
+    import gymnasium as gym
+    import numpy as np
+
+    import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
+
+    box = getattr(gym.make("SafeExo-v0"), space)
+    rows = _table(name)
+    assert [int(r[0]) for r in rows] == list(range(box.shape[0]))
+    np.testing.assert_allclose([float(r[2]) for r in rows], box.low, rtol=1e-6)
+    np.testing.assert_allclose([float(r[3]) for r in rows], box.high, rtol=1e-6)
