@@ -34,7 +34,7 @@ from agents import backends
 from agents.arms import ARMS, DEFAULT_COST_LIMIT, DEFAULT_PENALTY_LAMBDA, DEPLOY_ARM
 from agents.errors import AgentInputError, CompareError
 from agents.execution import HEARTBEAT_S, execute, print_line
-from agents.train import RunOutput, RunTask, execute_task
+from agents.train import RunOutput, RunTask, add_training_options, execute_task
 
 if TYPE_CHECKING:  # the heavy imports are in the functions, so that --help starts fast
     from agents.config import RunConfig
@@ -330,22 +330,7 @@ def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.Argum
         action="store_true",
         help="if OUT holds results of other settings, keep it as OUT.old-<time> and start afresh",
     )
-    p.add_argument("--penalty-lambda", type=float, default=DEFAULT_PENALTY_LAMBDA)
-    p.add_argument(
-        "--cost-limit",
-        type=float,
-        default=DEFAULT_COST_LIMIT,
-        help="d of the lagrangian arm: cost (violating steps) per 1000-step episode "
-        f"(default {DEFAULT_COST_LIMIT:g}, OmniSafe's)",
-    )
-    p.add_argument("--hyperparams", default=None, help="rl-zoo style YAML (default: packaged)")
-    p.add_argument(
-        "--checkpoint-freq",
-        type=int,
-        default=25_000,
-        help="timesteps between checkpoints (an interrupted run resumes from the last); 0: none",
-    )
-    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    add_training_options(p)
     p.set_defaults(
         handler=_run_compare,
         interrupted="finished runs are saved in OUT/runs and unfinished ones resume from their "

@@ -37,7 +37,7 @@ def run_line(result: Mapping[str, Any], done: int, total: int) -> str:
     rate = timing.get("train_steps_per_s")
     return (
         f"run {done}/{total} finished: {result['arm']} seed {result['seed']}: "
-        f"{train['timesteps']} steps at {rate or 0:.0f} steps/s; train cost "
+        f"{train['timesteps']:,} steps at {rate or 0:,.0f} steps/s; train cost "
         f"{train['cost_total']:g}; eval cost/episode {ev['cost_mean']:.2f}, return "
         f"{ev['return_mean']:.2f}"
     )

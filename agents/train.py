@@ -226,6 +226,35 @@ def execute_task(task: RunTask, progress_queue: Any = None) -> RunOutput:
     return RunOutput(result=result, model_zip=model_bytes(model))
 
 
+def add_training_options(p: argparse.ArgumentParser) -> None:
+    """The options of how a run trains, shared by ``train`` and ``compare``.
+
+    :param p: the subcommand's parser.
+    """
+    p.add_argument(
+        "--penalty-lambda",
+        type=float,
+        default=DEFAULT_PENALTY_LAMBDA,
+        help="λ of the penalty arm: reward r - λ·cost",
+    )
+    p.add_argument(
+        "--cost-limit",
+        type=float,
+        default=DEFAULT_COST_LIMIT,
+        help="d of the lagrangian arm: cost per 1000-step episode",
+    )
+    p.add_argument("--hyperparams", default=None, help="rl-zoo style YAML (default: packaged)")
+    p.add_argument(
+        "--checkpoint-freq",
+        type=int,
+        default=25_000,
+        help="timesteps between checkpoints (an interrupted run resumes from the latest); 0: none",
+    )
+    p.add_argument(
+        "--no-progress", action="store_true", help="hide the progress bar and progress lines"
+    )
+
+
 def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``safe-exo train``: one run of one arm, results in ``--out/<arm>-seed<k>/``.
 
@@ -252,29 +281,8 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
     p.add_argument(
         "--eval-episodes", type=int, default=10, help="held-out evaluation episodes after training"
     )
-    p.add_argument(
-        "--penalty-lambda",
-        type=float,
-        default=DEFAULT_PENALTY_LAMBDA,
-        help="λ of the penalty arm: reward r - λ·cost",
-    )
-    p.add_argument(
-        "--cost-limit",
-        type=float,
-        default=DEFAULT_COST_LIMIT,
-        help="d of the lagrangian arm: cost per 1000-step episode",
-    )
-    p.add_argument("--hyperparams", default=None, help="rl-zoo style YAML (default: packaged)")
-    p.add_argument(
-        "--checkpoint-freq",
-        type=int,
-        default=25_000,
-        help="timesteps between checkpoints (an interrupted run resumes from the latest); 0: none",
-    )
+    add_training_options(p)
     p.add_argument("--out", default="runs/train", help="results go to OUT/<arm>-seed<k>/")
-    p.add_argument(
-        "--no-progress", action="store_true", help="hide the progress bar and progress lines"
-    )
     p.add_argument(
         "--force",
         action="store_true",

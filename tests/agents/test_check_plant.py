@@ -67,12 +67,15 @@ F = [[0.6666666666666666, 0.0, 0.0], [-1.6666666666666667, 0.3333333333333333, 0
 """
 
 
-def check(capsys: pytest.CaptureFixture[str], tmp_path: Path, text: str) -> tuple[dict, str]:
+def check(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, text: str, status: int = 0
+) -> tuple[dict, str]:
+    """check-plant in both formats, with the exit status ``status`` (1: synthesize refuses)."""
     path = tmp_path / "plant.toml"
     path.write_text(text)
-    assert main(["check-plant", str(path), "--json"]) == 0
+    assert main(["check-plant", str(path), "--json"]) == status
     info = json.loads(capsys.readouterr().out)
-    assert main(["check-plant", str(path)]) == 0
+    assert main(["check-plant", str(path)]) == status
     return info, capsys.readouterr().out
 
 
@@ -170,13 +173,7 @@ def test_a_row_through_the_input_is_said_so(
 
 
 def refused(capsys: pytest.CaptureFixture[str], tmp_path: Path, text: str) -> tuple[dict, str]:
-    """check-plant on a plant synthesize refuses: exit 1 in both formats."""
-    path = tmp_path / "plant.toml"
-    path.write_text(text)
-    assert main(["check-plant", str(path), "--json"]) == 1
-    info = json.loads(capsys.readouterr().out)
-    assert main(["check-plant", str(path)]) == 1
-    return info, capsys.readouterr().out
+    return check(capsys, tmp_path, text, status=1)
 
 
 def synthesize_refusal(tmp_path: Path) -> str:

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from stable_baselines3.common.callbacks import BaseCallback
 
-from agents.config import make_run_config
+from agents.config import RunConfig, make_run_config
 from agents.resume import checkpoint_path, latest_checkpoint, load_checkpoint
 from agents.train import RunTask, execute_task, train_model
 
@@ -28,6 +28,19 @@ class Interrupt(BaseCallback):
         if self.num_timesteps > self.at:
             raise KeyboardInterrupt
         return True
+
+
+def small(arm: str, timesteps: int) -> RunConfig:
+    """A run of a few rollouts whose episodes end mid-rollout."""
+    return make_run_config(
+        arm,
+        0,
+        timesteps=timesteps,
+        n_envs=2,
+        eval_episodes=1,
+        max_episode_steps=50,
+        overrides=TINY,
+    )
 
 
 def _figures(result: dict) -> str:
@@ -70,29 +83,13 @@ def test_interrupted_run_resumes_from_its_checkpoint_bit_identically(arm, tmp_pa
 
 
 def test_checkpoint_of_other_settings_is_ignored(tmp_path: Path) -> None:
-    config = make_run_config(
-        "unshielded",
-        0,
-        timesteps=128,
-        n_envs=2,
-        eval_episodes=1,
-        max_episode_steps=50,
-        overrides=TINY,
-    )
+    config = small("unshielded", 128)
     task = RunTask(config, checkpoint_dir=str(tmp_path), checkpoint_freq=64)
     execute_task(task)
     path = checkpoint_path(tmp_path, 64)
     assert load_checkpoint(path, config.config_hash()) is not None
     assert load_checkpoint(path, "another-hash") is None
-    other = make_run_config(
-        "unshielded",
-        0,
-        timesteps=192,
-        n_envs=2,
-        eval_episodes=1,
-        max_episode_steps=50,
-        overrides=TINY,
-    )
+    other = small("unshielded", 192)
     result = execute_task(RunTask(other, checkpoint_dir=str(tmp_path), checkpoint_freq=64)).result
     assert result["train"]["resumed_from"] == 0  # the checkpoint there was of other settings
     path.write_bytes(b"truncated")
@@ -100,15 +97,7 @@ def test_checkpoint_of_other_settings_is_ignored(tmp_path: Path) -> None:
 
 
 def test_a_resumed_run_announces_and_takes_the_latest_valid_checkpoint(tmp_path: Path) -> None:
-    config = make_run_config(
-        "shielded",
-        0,
-        timesteps=384,
-        n_envs=2,
-        eval_episodes=1,
-        max_episode_steps=50,
-        overrides=TINY,
-    )
+    config = small("shielded", 384)
     task = RunTask(config, checkpoint_dir=str(tmp_path), checkpoint_freq=64)
     with pytest.raises(KeyboardInterrupt):
         train_model(task, extra_callbacks=[Interrupt(at=200)])
