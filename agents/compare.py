@@ -44,7 +44,8 @@ if TYPE_CHECKING:  # the heavy imports are in the functions, so that --help star
 DEFAULT_ARMS = ("unshielded", "shielded", "lagrangian")
 DEFAULT_SEEDS = 5
 DEFAULT_OUT = "runs/compare"
-#: ``--quick``: one seed, short runs, fewer evaluation episodes (a first look in < 2 minutes).
+#: ``--quick``: one seed, short runs, fewer evaluation episodes: 159 s of CPU in all, measured
+#: with ``/usr/bin/time safe-exo compare --quick`` (under 2 minutes on 2 free cores).
 QUICK = {"seeds": 1, "timesteps": 80_000, "eval_episodes": 5}
 
 
@@ -314,7 +315,9 @@ def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.Argum
     p.add_argument(
         "--quick",
         action="store_true",
-        help="a first look in under 2 minutes: 1 seed, short runs (use another --out)",
+        help=f"a first look: {QUICK['seeds']} seed, {QUICK['timesteps']:,} steps per arm; about "
+        "160 s of CPU, so under 2 minutes on 2 free cores (longer on a busy machine; the last "
+        "line gives the time taken)",
     )
     p.add_argument(
         "--workers",

@@ -155,13 +155,15 @@ def _curve(ax: Any, runs_by_arm: Mapping[str, Sequence[Mapping[str, Any]]], key:
             continue
         t, mean, band = found
         colour, marker, line = _style(arm, i)
+        every = max(1, len(t) // 8)
         ax.plot(
             t,
             mean,
             color=colour,
             ls=line,
             marker=marker,
-            markevery=max(1, len(t) // 8),
+            # each arm marks other points, so a curve lying on another still shows its markers
+            markevery=(i * every // max(1, len(runs_by_arm)), every),
             markersize=5,
             markerfacecolor="none",
             label=f"{arm_label(arm)} ({_seeds_text(len(runs))})",
@@ -326,7 +328,8 @@ def make_eval_bars(summary: Mapping[str, Any]) -> Figure:
             ci = arms[a]["ci95"][key]
             if arms[a]["n_seeds"] >= 2 and ci is not None:
                 err[:, j] = [max(0.0, means[j] - ci[0]), max(0.0, ci[1] - means[j])]
-        bars = ax.bar(range(len(names)), means, yerr=err, color=colours, capsize=3)
+        yerr = err if err.any() else None  # no caps for arms without an interval
+        bars = ax.bar(range(len(names)), means, yerr=yerr, color=colours, capsize=3)
         for bar, hatch in zip(bars, hatches * len(names), strict=False):
             bar.set_hatch(hatch)
         ax.set_xticks(range(len(names)), [arm_label(a) for a in names], rotation=35, ha="right")
