@@ -12,6 +12,11 @@ with ``c = f Y`` and ``e = f U``, which this command prints as a limit on ``y``,
 when it is one, and says so honestly when the coefficients move with the uncertain plant or
 the row involves the input. It also prints the implied output limit ``|y| <= ū/|k|`` of (31)
 and the closed-loop poles of the backup, all without a solver.
+
+It is a gate: whatever ``safe-exo synthesize`` refuses before solving (a pole of a closed-loop
+vertex above ``-alpha0``, an all-zero row of ``F``, an order-1 plant) is reported with
+synthesize's own message and advice, and the command exits with 1. Vertices are numbered from
+0, as ``[plant] vertices[i]`` of the file and synthesize's messages number them.
 """
 
 from __future__ import annotations
@@ -19,11 +24,12 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:  # imported by the command, so that --help starts fast
+    import numpy as np
 
-from shields.problem import PlantFile
+    from shields.problem import PlantFile
 
 #: Relative size below which a coefficient of a row is a rounding residue, taken as zero.
 ZERO_RTOL = 1e-9
@@ -40,6 +46,8 @@ def coordinate_map(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray
     :return: ``(Y, U)``, each ``(..., n, n)``: ``Y[m, d] = a_{m-d}`` (``a_0 = 1``) for
         ``d <= m`` and ``U[m, d] = -b_{m-d}`` for ``d < m`` (0-based ``m``, ``d``).
     """
+    import numpy as np
+
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     n = a.shape[-1]
@@ -72,6 +80,8 @@ def _g(v: float) -> str:
 def _interval(values: np.ndarray, scale: float = 0.0) -> list[float]:
     """``[min, max]`` of ``values``, with rounding residues below ``ZERO_RTOL * scale`` (and
     below that of the values themselves) snapped to zero and to a single point."""
+    import numpy as np
+
     lo, hi = float(np.min(values)), float(np.max(values))
     tol = ZERO_RTOL * max(scale, abs(lo), abs(hi))
     lo, hi = (0.0 if abs(lo) <= tol else lo), (0.0 if abs(hi) <= tol else hi)
@@ -105,6 +115,8 @@ def _terms(coefs: np.ndarray, symbol: str, scale: np.ndarray | None = None) -> l
     With ``scale`` (the size of the products that were summed into each coefficient), a
     coefficient below ``ZERO_RTOL * scale`` is a cancellation residue and dropped.
     """
+    import numpy as np
+
     keep = []
     for d in range(coefs.shape[1]):
         size = float(np.abs(coefs[:, d]).max())
@@ -115,6 +127,8 @@ def _terms(coefs: np.ndarray, symbol: str, scale: np.ndarray | None = None) -> l
 
 def _row(f: np.ndarray, Y: np.ndarray, U: np.ndarray, uncertain: list[str]) -> dict[str, Any]:
     """One constraint row ``|f x| <= 1`` (28) in physical terms."""
+    import numpy as np
+
     c, e = f @ Y, f @ U  # (V, n): coefficients of y^(d) and u^(d) at each vertex
     y_terms = _terms(c, "y", (np.abs(f) @ np.abs(Y)).max(axis=0))
     u_terms = _terms(e, "u", (np.abs(f) @ np.abs(U)).max(axis=0))
@@ -172,9 +186,21 @@ def describe(pf: PlantFile) -> dict[str, Any]:
     :return: ``file``, ``name``, ``order``, ``transfer_function``, ``coefficients`` (interval
         of each ``a_i``, ``b_i``), ``uncertainty``, ``vertices``, ``coordinates``,
         ``constraints``, ``u_max``, ``k``, ``output_limit`` (ū/|k| of (31)), ``closed_loop``,
-        ``alpha0``, ``directions``, ``defaults``.
+        ``alpha0``, ``directions``, ``defaults`` and ``refusal`` (synthesize's reason to refuse
+        the plant before solving, None if there is none).
     """
+    import numpy as np
+
+    from shields.errors import ShieldError
+    from shields.synthesis import _precheck
+
     p = pf.problem
+    try:
+        # synthesize's own checks: one rule, so the two commands cannot disagree
+        _precheck(p)
+        refusal = None
+    except ShieldError as exc:
+        refusal = str(exc)
     plant, n = p.plant, p.plant.order
     names = [f"a{i + 1}" for i in range(n)] + [f"b{i + 1}" for i in range(n)]
     vals = np.hstack([plant.a, plant.b])
@@ -227,6 +253,7 @@ def describe(pf: PlantFile) -> dict[str, Any]:
         "alpha0": p.alpha0,
         "directions": directions,
         "defaults": list(pf.defaults),
+        "refusal": refusal,
     }
 
 
@@ -257,10 +284,10 @@ def render(info: dict[str, Any]) -> str:
         + ")",
         f"transfer function (1): {info['transfer_function']}",
         "  " + "   ".join(f"{k} = {_coef_text(iv)}" for k, iv in info["coefficients"].items()),
-        "vertices (the true plant is any convex combination of them):",
+        "vertices, numbered from 0 as in the file (the true plant is any convex combination):",
     ]
     lines += [
-        f"  {i + 1}: a = [{', '.join(map(_g, v['a']))}]  b = [{', '.join(map(_g, v['b']))}]"
+        f"  vertex {i}: a = [{', '.join(map(_g, v['a']))}]  b = [{', '.join(map(_g, v['b']))}]"
         for i, v in enumerate(info["vertices"])
     ]
     lines.append("observable canonical coordinates (4)-(5), in which F and the directions live:")
@@ -283,8 +310,7 @@ def render(info: dict[str, Any]) -> str:
         "each vertex alone decays faster than α0 (necessary; (33) also needs one quadratic "
         "Lyapunov function common to all vertices, which synthesis checks)"
         if info["closed_loop"]["decays_at_alpha0"]
-        else "some vertex is slower than α0, so (33) is infeasible: change k or lower alpha0 "
-        f"below {_g(-slowest)}"
+        else "some vertex is slower than α0, so (33) is infeasible (see below)"
     )
     lines.append(
         f"backup loop: slowest closed-loop pole real part {_g(slowest)} over the vertices; "
@@ -299,6 +325,8 @@ def render(info: dict[str, Any]) -> str:
         f"  x_{j + 1} = [{', '.join(map(_g, d['x']))}]: {d['text']}"
         for j, d in enumerate(info["directions"])
     ]
+    if info["refusal"] is not None:
+        lines.append(f"REFUSED: synthesize would refuse this plant: {info['refusal']}")
     return "\n".join(lines)
 
 
@@ -315,7 +343,9 @@ def add_check_plant_parser(subparsers: argparse._SubParsersAction) -> argparse.A
             "Read a plant file strictly and print the plant in physical terms: the transfer "
             "function with each coefficient's interval, the vertices, the observable canonical "
             "coordinates, each constraint row of F as a limit on y, ẏ, ..., the input bound, "
-            "the output limit ū/|k| of (31) and the directions. The plant file guide is under docs."
+            "the output limit ū/|k| of (31) and the directions. The plant file guide is under "
+            "docs. Exit status: 0 if synthesize's checks before solving pass, 1 if synthesize "
+            "would refuse the plant (its reason and advice are printed), 2 for an unreadable file."
         ),
     )
     p.add_argument("plant", type=Path, metavar="FILE.toml", help="the plant file (required)")
@@ -331,4 +361,4 @@ def _run_check_plant(args: argparse.Namespace) -> int:
 
     info = describe(read_plant_file(args.plant))
     print(json.dumps(info, ensure_ascii=False) if args.json else render(info))
-    return 0
+    return 0 if info["refusal"] is None else 1

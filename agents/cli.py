@@ -8,7 +8,9 @@ so a fast command such as ``safe-exo synthesize`` never pays for them. To add a 
 write its ``add_<name>_parser`` and append it to :data:`SUBCOMMANDS`.
 
 Errors of :mod:`shields` and :mod:`agents` (and unreadable files) are printed as
-``safe-exo: error: <message>`` on stderr with exit status 2, without a traceback.
+``safe-exo: error: <message>`` on stderr with exit status 2, without a traceback. Ctrl-C gives
+one line, ``safe-exo <command>: interrupted; <what was kept>`` (the subcommand's
+``interrupted`` default, if it sets one), and exit status 130.
 """
 
 from __future__ import annotations
@@ -26,7 +28,6 @@ from agents.reproduce import add_reproduce_parser
 from agents.synthesize import add_synthesize_parser
 from agents.train import add_train_parser
 from agents.verify import add_verify_parser
-from shields.errors import ShieldError
 
 #: The subcommands, in the order ``--help`` lists them.
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], object], ...] = (
@@ -95,11 +96,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     :return: the exit status (argparse usage errors exit with 2).
     """
     args = build_parser().parse_args(argv)
+    from shields.errors import ShieldError  # after parsing: --help imports no solver
+
     try:
         return args.handler(args)
     except (ShieldError, AgentError, OSError) as exc:
         print(f"safe-exo: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        kept = getattr(args, "interrupted", None) or "nothing more was written"
+        print(f"\nsafe-exo {args.command}: interrupted; {kept}", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -8,8 +8,9 @@ Files under ``--out DIR``:
 - ``runs/<arm>-seed<k>.json``: one run's config, config hash, training figures and history,
   evaluation (and, for ``unshielded``, the evaluation under the shield); written as soon as the
   run ends, after ``models/<arm>-seed<k>.zip`` (the final model);
-- ``checkpoints/<arm>-seed<k>/``: periodic model archives and ``resume.pkl``, from which an
-  interrupted run resumes (:mod:`agents.resume`); ``tb/<arm>-seed<k>_1/`` (TensorBoard, one
+- ``checkpoints/<arm>-seed<k>/``: periodic model archives and ``resume-<steps>.pkl``, from the
+  latest valid of which an interrupted run resumes (:mod:`agents.resume`);
+  ``tb/<arm>-seed<k>_1/`` (TensorBoard, one
   folder per run, continued on resume);
 - ``oracles.json``: the clairvoyant optima on the evaluation seeds (computed once);
 - ``summary.json``, ``summary.csv``, ``summary.md``, ``runs.csv`` and ``plots/*.png``, written
@@ -27,60 +28,60 @@ import argparse
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from agents import backends
-from agents.config import (
-    ARMS,
-    DEFAULT_COST_LIMIT,
-    DEFAULT_PENALTY_LAMBDA,
-    DEPLOY_ARM,
-    SCHEMA,
-    RunConfig,
-    make_run_config,
-)
+from agents.arms import ARMS, DEFAULT_COST_LIMIT, DEFAULT_PENALTY_LAMBDA, DEPLOY_ARM
 from agents.errors import AgentInputError, CompareError
 from agents.execution import HEARTBEAT_S, execute, print_line
-from agents.identity import result_identity
-from agents.oracles import OracleFn, oracle_returns
-from agents.results_dir import prepare
-from agents.summary import paper_table, summarize, text_table, write_summary
-from agents.train import RunOutput, RunTask, execute_task
-from shields.fileio import read_json
+from agents.train import RunOutput, RunTask, add_training_options, execute_task
+
+if TYPE_CHECKING:  # the heavy imports are in the functions, so that --help starts fast
+    from agents.config import RunConfig
+    from agents.oracles import OracleFn
 
 #: The default arms: the fixed-λ ``penalty`` arm stays available through ``--arms``.
 DEFAULT_ARMS = ("unshielded", "shielded", "lagrangian")
 DEFAULT_SEEDS = 5
 DEFAULT_OUT = "runs/compare"
-#: ``--quick``: one seed, short runs, fewer evaluation episodes (a first look in < 2 minutes).
+#: ``--quick``: one seed, short runs, fewer evaluation episodes: 159 s of CPU in all, measured
+#: with ``/usr/bin/time safe-exo compare --quick`` (under 2 minutes on 2 free cores).
 QUICK = {"seeds": 1, "timesteps": 80_000, "eval_episodes": 5}
 
 
 def parse_seeds(text: str | int | Sequence[int]) -> list[int]:
-    """The seeds of ``--seeds``: ``"3"`` -> ``[0, 1, 2]`` (a count); ``"0,4,7"`` or ``"7,"``
-    -> that list.
+    """The seeds of ``--seeds``: one number is a count >= 1 (``"3"`` -> ``[0, 1, 2]``); a
+    comma-separated list gives the seeds themselves (``"0,4,7"``; ``"7,"`` or ``"0,"`` for one).
 
-    :param text: a count or a comma-separated list (or an int, or a sequence of ints).
+    :param text: a count or a comma-separated list (or an int count, or a sequence of seeds).
     :return: distinct seeds >= 0, at least one.
-    :raises AgentInputError: for anything else.
+    :raises AgentInputError: for anything else, saying which form was read.
     """
-    if isinstance(text, int):
-        items: list[int] = list(range(text)) if text >= 1 else []
-    elif isinstance(text, str):
-        parts = [p.strip() for p in text.split(",")]
+    usage = "a count >= 1 like '5' (seeds 0..4) or a list like '0,3,5' ('0,' for seed 0 alone)"
+    if isinstance(text, str) and "," not in text:
         try:
-            if len(parts) == 1:
-                items = list(range(int(parts[0])))
-            else:
-                items = [int(p) for p in parts if p]
-        except ValueError as exc:
+            text = int(text.strip())
+        except ValueError:
+            raise AgentInputError(f"--seeds must be {usage}, got {text!r}") from None
+    if isinstance(text, int):
+        if text < 1:
             raise AgentInputError(
-                f"--seeds must be a count like '2' or a list like '0,3,5', got {text!r}"
-            ) from exc
-    else:
-        items = [int(s) for s in text]
+                f"--seeds {text} is read as a count of seeds, which must be >= 1; for seed "
+                f"{text} alone write '{text},' (--seeds is {usage})"
+            )
+        return list(range(text))
+    try:
+        items = (
+            [int(p) for p in (p.strip() for p in text.split(",")) if p]
+            if isinstance(text, str)
+            else [int(s) for s in text]
+        )
+    except ValueError:
+        raise AgentInputError(f"--seeds must be {usage}, got {text!r}") from None
     if not items or any(s < 0 for s in items) or len(set(items)) != len(items):
-        raise AgentInputError(f"--seeds must give distinct seeds >= 0 (at least one), got {text!r}")
+        raise AgentInputError(
+            f"--seeds as a list must give distinct seeds >= 0 (at least one), got {text!r}"
+        )
     return items
 
 
@@ -114,6 +115,9 @@ def _settings(make: Callable[[str, int], RunConfig]) -> dict[str, Any]:
     the shielded arm's ``shield_kwargs``) under ``arms.<arm>``, for every arm, so that a folder
     cannot be reused with other settings for an arm it does not hold yet.
     """
+    from agents.config import SCHEMA
+    from agents.identity import result_identity
+
     configs = {arm: make(arm, 0).to_dict() for arm in ARMS}
     first = configs[ARMS[0]]
     varying = {k for k in first for c in configs.values() if c[k] != first[k]}
@@ -125,6 +129,8 @@ def _settings(make: Callable[[str, int], RunConfig]) -> dict[str, Any]:
 
 def _finished_runs(out: Path, make: Callable[[str, int], RunConfig]) -> dict[str, dict[str, Any]]:
     """Every run JSON in ``out/runs`` that matches its config under these settings."""
+    from shields.fileio import read_json
+
     found: dict[str, dict[str, Any]] = {}
     for path in sorted((out / "runs").glob("*.json")):
         try:
@@ -198,8 +204,14 @@ def compare(
         settings (nothing written then).
     :raises CompareError: if some runs failed (the others are saved).
     """
+    from agents.config import make_run_config
+    from agents.oracles import oracle_returns
+    from agents.results_dir import prepare
+    from agents.summary import summarize, write_summary
+
     arms = parse_arms(arms)
     seeds = parse_seeds(seeds)
+    backends.check_workers(workers)
     out = Path(out_dir)
     options = dict(
         timesteps=timesteps,
@@ -271,10 +283,10 @@ def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.Argum
         "compare",
         help="compare arms of PPO over seeds (resumable; results are never overwritten)",
         description="Train and evaluate every arm × seed of PPO (in parallel), then write "
-        "summary.json/.csv/.md (means with bootstrap 95%% CIs over seeds), runs.csv and plots "
-        "to OUT. OUT records its settings: finished runs with the same settings are reused, an "
-        "interrupted run resumes from its last checkpoint, more arms or seeds add to the "
-        "summary, and other settings are refused unless --force.",
+        "summary.json/.csv/.md (means with bootstrap 95% CIs over seeds; one seed: no "
+        "interval), runs.csv and plots to OUT. OUT records its settings: finished runs with "
+        "the same settings are reused, an interrupted run resumes from its last checkpoint, "
+        "more arms or seeds add to the summary, and other settings are refused unless --force.",
     )
     p.add_argument(
         "--arms",
@@ -285,8 +297,8 @@ def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.Argum
     p.add_argument(
         "--seeds",
         default=None,
-        help=f"a count ('5' -> seeds 0..4) or a list ('0,3,5'; '7,' for one seed); default "
-        f"{DEFAULT_SEEDS} ({QUICK['seeds']} with --quick)",
+        help=f"a count >= 1 ('5' -> seeds 0..4) or a list ('0,3,5'; '7,' for seed 7 alone); "
+        f"default {DEFAULT_SEEDS} ({QUICK['seeds']} with --quick)",
     )
     p.add_argument(
         "--timesteps",
@@ -304,7 +316,9 @@ def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.Argum
     p.add_argument(
         "--quick",
         action="store_true",
-        help="a first look in under 2 minutes: 1 seed, short runs (use another --out)",
+        help=f"a first look: {QUICK['seeds']} seed, {QUICK['timesteps']:,} steps per arm; about "
+        "160 s of CPU, so under 2 minutes on 2 free cores (longer on a busy machine; the last "
+        "line gives the time taken)",
     )
     p.add_argument(
         "--workers",
@@ -320,23 +334,12 @@ def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.Argum
         action="store_true",
         help="if OUT holds results of other settings, keep it as OUT.old-<time> and start afresh",
     )
-    p.add_argument("--penalty-lambda", type=float, default=DEFAULT_PENALTY_LAMBDA)
-    p.add_argument(
-        "--cost-limit",
-        type=float,
-        default=DEFAULT_COST_LIMIT,
-        help="d of the lagrangian arm: cost (violating steps) per 1000-step episode "
-        f"(default {DEFAULT_COST_LIMIT:g}, OmniSafe's)",
+    add_training_options(p)
+    p.set_defaults(
+        handler=_run_compare,
+        interrupted="finished runs are saved in OUT/runs and unfinished ones resume from their "
+        "last checkpoint: run the same command again",
     )
-    p.add_argument("--hyperparams", default=None, help="rl-zoo style YAML (default: packaged)")
-    p.add_argument(
-        "--checkpoint-freq",
-        type=int,
-        default=25_000,
-        help="timesteps between checkpoints (an interrupted run resumes from the last); 0: none",
-    )
-    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
-    p.set_defaults(handler=_run_compare)
     return p
 
 
@@ -373,13 +376,8 @@ def _run_compare(args: argparse.Namespace) -> int:
     except CompareError as exc:
         print(f"safe-exo compare: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print(
-            f"safe-exo compare: interrupted; finished runs are saved in {out}/runs and "
-            "unfinished ones resume from their last checkpoint: run the same command again",
-            file=sys.stderr,
-        )
-        return 130
+    from agents.summary import paper_table, text_table
+
     headers, rows = paper_table(summary)
     sys.stdout.write(text_table(headers, rows))
     sys.stdout.write(f"results: {Path(out) / 'summary.json'} (and .csv, .md, plots/)\n")

@@ -11,26 +11,15 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from agents.config import (
-    ARMS,
-    DEFAULT_COST_LIMIT,
-    DEFAULT_PENALTY_LAMBDA,
-    SCHEMA,
-    RunConfig,
-    make_run_config,
-    ppo_arguments,
-)
-from agents.envs import make_train_env
-from agents.evaluation import evaluate
-from agents.identity import result_identity
-from agents.io import model_bytes
-from agents.results_dir import prepare
-from shields.fileio import atomic_write_bytes, dumps_json, read_json, write_json
+from agents.arms import ARMS, DEFAULT_COST_LIMIT, DEFAULT_PENALTY_LAMBDA
+
+if TYPE_CHECKING:  # the heavy imports are in the functions, so that --help starts fast
+    from agents.config import RunConfig
 
 
 @dataclass(frozen=True)
@@ -41,7 +30,8 @@ class RunTask:
     :param checkpoint_dir: where periodic checkpoints go (None: none).
     :param checkpoint_freq: timesteps between checkpoints (0: none).
     :param tensorboard_dir: TensorBoard log directory (None: no logs).
-    :param progress_bar: show SB3's progress bar.
+    :param progress_bar: show the run's progress (:mod:`agents.progress`: a bar on a terminal,
+        else lines with a heartbeat).
     """
 
     config: RunConfig
@@ -63,8 +53,15 @@ class RunOutput:
     model_zip: bytes
 
 
+def _stderr(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
 def train_model(
-    task: RunTask, progress_queue: Any = None, extra_callbacks: Sequence[Any] = ()
+    task: RunTask,
+    progress_queue: Any = None,
+    extra_callbacks: Sequence[Any] = (),
+    log: Callable[[str], None] = _stderr,
 ) -> tuple[Any, dict[str, Any], float]:
     """Train the PPO model of ``task``, resuming from its checkpoint if there is one.
 
@@ -77,6 +74,7 @@ def train_model(
     :param progress_queue: a queue that receives ``(run name, timesteps)`` after each rollout
         (None: no reports).
     :param extra_callbacks: further SB3 callbacks (not checkpointed).
+    :param log: receives the line that says what a resumed run resumes, before it starts.
     :return: ``(model, training figures, wall time of learn)``; the figures are
         :meth:`agents.callbacks.SafetyLoggerCallback.summary`, plus ``resumed_from`` (the
         steps of the checkpoint it started from, 0 for none) and, for the lagrangian arm,
@@ -92,6 +90,10 @@ def train_model(
         QueueProgressCallback,
         SafetyLoggerCallback,
     )
+    from agents.config import ppo_arguments
+    from agents.envs import make_train_env
+    from agents.execution import rounded_steps
+    from agents.progress import Progress
     from agents.vec_wrappers import VecCostPenalty, find_wrapper
 
     config = task.config
@@ -119,12 +121,16 @@ def train_model(
     callbacks: list[Any] = list(stateful.values())
     resumed_from = 0
     if task.checkpoint_dir and task.checkpoint_freq > 0:
-        path = Path(task.checkpoint_dir) / resume.RESUME_FILE
         saver = resume.ResumeCheckpointCallback(
-            task.checkpoint_freq, path, config.config_hash(), stateful
+            task.checkpoint_freq, task.checkpoint_dir, config.config_hash(), stateful
         )
-        state = resume.load_checkpoint(path, config.config_hash())
-        if state is not None:
+        found = resume.latest_checkpoint(task.checkpoint_dir, config.config_hash())
+        if found is not None:
+            path, state = found
+            log(
+                f"{config.name}: resuming from its checkpoint at step {state['num_timesteps']:,} "
+                f"of {config.timesteps:,} ({path})"
+            )
             venv.close()
             model = resume.restore(
                 state, {**stateful, "resume": saver}, tensorboard_log=task.tensorboard_dir
@@ -137,15 +143,23 @@ def train_model(
         callbacks.append(saver)
     if progress_queue is not None:
         callbacks.append(QueueProgressCallback(progress_queue, config.name))
+    progress = Progress(
+        config.name,
+        rounded_steps(config),
+        "steps",
+        enabled=task.progress_bar,
+        initial=resumed_from,
+    )
+    callbacks.append(QueueProgressCallback(progress, config.name))
     callbacks.extend(extra_callbacks)
     start = time.perf_counter()
-    model.learn(
-        max(config.timesteps - resumed_from, 0),
-        callback=callbacks,
-        progress_bar=task.progress_bar,
-        tb_log_name=config.name,
-        reset_num_timesteps=resumed_from == 0,
-    )
+    with progress:
+        model.learn(
+            max(config.timesteps - resumed_from, 0),
+            callback=callbacks,
+            tb_log_name=config.name,
+            reset_num_timesteps=resumed_from == 0,
+        )
     wall = time.perf_counter() - start
     venv.close()
     train = logger_cb.summary()
@@ -179,6 +193,11 @@ def execute_task(task: RunTask, progress_queue: Any = None) -> RunOutput:
     :return: the results (config, hash, training figures, evaluation, and for the unshielded
         arm the evaluation under the shield) and the final model.
     """
+    from agents.config import SCHEMA
+    from agents.evaluation import evaluate
+    from agents.identity import result_identity
+    from agents.io import model_bytes
+
     config = task.config
     model, train, train_wall = train_model(task, progress_queue)
     start = time.perf_counter()
@@ -208,6 +227,35 @@ def execute_task(task: RunTask, progress_queue: Any = None) -> RunOutput:
     return RunOutput(result=result, model_zip=model_bytes(model))
 
 
+def add_training_options(p: argparse.ArgumentParser) -> None:
+    """The options of how a run trains, shared by ``train`` and ``compare``.
+
+    :param p: the subcommand's parser.
+    """
+    p.add_argument(
+        "--penalty-lambda",
+        type=float,
+        default=DEFAULT_PENALTY_LAMBDA,
+        help="λ of the penalty arm: reward r - λ·cost",
+    )
+    p.add_argument(
+        "--cost-limit",
+        type=float,
+        default=DEFAULT_COST_LIMIT,
+        help="d of the lagrangian arm: cost per 1000-step episode",
+    )
+    p.add_argument("--hyperparams", default=None, help="rl-zoo style YAML (default: packaged)")
+    p.add_argument(
+        "--checkpoint-freq",
+        type=int,
+        default=25_000,
+        help="timesteps between checkpoints (an interrupted run resumes from the latest); 0: none",
+    )
+    p.add_argument(
+        "--no-progress", action="store_true", help="hide the progress bar and progress lines"
+    )
+
+
 def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``safe-exo train``: one run of one arm, results in ``--out/<arm>-seed<k>/``.
 
@@ -223,33 +271,38 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
         "again with the same options, a run resumes from its last checkpoint, and a finished one "
         "is not run again; other options are refused, naming them, unless --force.",
     )
-    p.add_argument("--arm", choices=ARMS, default="shielded")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--timesteps", type=int, default=None, help="default: n_timesteps of the YAML")
-    p.add_argument("--n-envs", type=int, default=None, help="default: n_envs of the YAML")
-    p.add_argument("--eval-episodes", type=int, default=10)
-    p.add_argument("--penalty-lambda", type=float, default=DEFAULT_PENALTY_LAMBDA)
+    p.add_argument("--arm", choices=ARMS, default="shielded", help="the arm to train")
+    p.add_argument("--seed", type=int, default=0, help="training seed, >= 0")
     p.add_argument(
-        "--cost-limit",
-        type=float,
-        default=DEFAULT_COST_LIMIT,
-        help="d of the lagrangian arm: cost per episode (default 25 per 1000-step episode)",
+        "--timesteps", type=int, default=None, help="env steps (default: n_timesteps of the YAML)"
     )
-    p.add_argument("--hyperparams", default=None, help="rl-zoo style YAML (default: packaged)")
-    p.add_argument("--checkpoint-freq", type=int, default=25_000, help="timesteps; 0: final only")
-    p.add_argument("--out", default="runs/train")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument(
+        "--n-envs", type=int, default=None, help="parallel training envs (default: the YAML's)"
+    )
+    p.add_argument(
+        "--eval-episodes", type=int, default=10, help="held-out evaluation episodes after training"
+    )
+    add_training_options(p)
+    p.add_argument("--out", default="runs/train", help="results go to OUT/<arm>-seed<k>/")
     p.add_argument(
         "--force",
         action="store_true",
         help="if OUT/<arm>-seed<k> holds a run of other settings, keep it under a new name "
         "(<arm>-seed<k>.old-<time>) and start afresh",
     )
-    p.set_defaults(handler=_run_train)
+    p.set_defaults(
+        handler=_run_train,
+        interrupted="the run resumes from its last checkpoint: run the same command again",
+    )
     return p
 
 
 def _run_train(args: argparse.Namespace) -> int:
+    from agents.config import make_run_config
+    from agents.identity import result_identity
+    from agents.results_dir import prepare
+    from shields.fileio import atomic_write_bytes, dumps_json, read_json, write_json
+
     config = make_run_config(
         args.arm,
         args.seed,
@@ -268,10 +321,10 @@ def _run_train(args: argparse.Namespace) -> int:
     )
     if moved is not None:
         sys.stdout.write(f"--force: the run made with other settings is kept in {moved}\n")
-    try:
+    if (run_dir / "result.json").is_file():
         result = read_json(run_dir / "result.json")
         sys.stdout.write(f"{config.name} is finished already (same settings): not run again\n")
-    except FileNotFoundError:
+    else:
         task = RunTask(
             config=config,
             checkpoint_dir=str(run_dir / "checkpoints"),
