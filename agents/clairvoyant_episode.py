@@ -71,7 +71,7 @@ def make_env(env_kwargs: dict[str, Any]) -> gym.Env:
 
 def _env_constants(env: gym.Env) -> dict[str, Any]:
     """The env's own parameters (not retyped here): dynamics, limits, checks and reward."""
-    from safe_exo_env.functional import ERROR_CLIP
+    from safe_exo_env.task import ERROR_CLIP
 
     cfg = env.unwrapped.cfg
     return {

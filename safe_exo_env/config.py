@@ -7,7 +7,7 @@ observation space, and what the env tells a shield (:func:`control_interface`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -141,6 +141,22 @@ class ExoConfig:
             )
         put(self, "obs_y_bound", OBS_Y_FACTOR * max(self.y_max, self.u_max) / self.y_max)
 
+    @classmethod
+    def from_kwargs(cls, kwargs: dict[str, Any]) -> ExoConfig:
+        """The parameters from an env's keyword arguments, refusing unknown names.
+
+        :param kwargs: keywords among the fields of :class:`ExoConfig`.
+        :raises EnvConfigError: naming the unknown keywords and listing the valid ones.
+        """
+        valid = [f.name for f in fields(cls) if f.init]
+        unknown = sorted(set(kwargs) - set(valid))
+        if unknown:
+            raise EnvConfigError(
+                f"unknown SafeExo-v0 argument(s) {unknown}: the env takes render_mode, "
+                f"max_episode_steps and the ExoConfig fields {valid}"
+            )
+        return cls(**kwargs)
+
     @property
     def is_paper_plant(self) -> bool:
         """The plant and limits of Section V, for which a certificate ships with the package."""
@@ -162,6 +178,31 @@ class ExoConfig:
             np.float32
         )
         return spaces.Box(-high, high, dtype=np.float32)
+
+
+def check_max_episode_steps(value: object) -> int | None:
+    """A truncation horizon inside the env: ``None`` or an int ``>= 1``.
+
+    :param value: the candidate ``max_episode_steps``.
+    :raises EnvConfigError: otherwise.
+    """
+    if value is None:
+        return None
+    if not (isinstance(value, int | np.integer) and value >= 1):
+        raise EnvConfigError(f"max_episode_steps must be None or an int >= 1, got {value!r}")
+    return int(value)
+
+
+def check_render_mode(value: object, modes: list[str]) -> str | None:
+    """A render mode: ``None`` or one of ``modes``.
+
+    :param value: the candidate ``render_mode``.
+    :param modes: the env's ``metadata["render_modes"]``.
+    :raises EnvConfigError: otherwise.
+    """
+    if value is not None and value not in modes:
+        raise EnvConfigError(f"render_mode must be None or one of {modes}, got {value!r}")
+    return value  # type: ignore[return-value]
 
 
 def check_kh(

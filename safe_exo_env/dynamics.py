@@ -6,7 +6,7 @@ The plant is ``P(s) = kh / (me s² + be s + kh)`` in the observable canonical co
 is held over each control period (exact ZOH). At reset, :func:`zoh_maps` builds each episode's
 maps (``kh`` changes per episode); a step is then :func:`transition` and :func:`violations`,
 written with elementwise arithmetic so that they run on arrays ``(N,)`` (a batch of envs) and on
-Python floats (one env) alike (:mod:`safe_exo_env.ops`).
+Python floats (one env) alike (lanes, :mod:`shields.lanes`).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from safe_exo_env.ops import Ops
+from shields import lanes
 from shields.plant import canonical_form
 
 if TYPE_CHECKING:
@@ -247,7 +247,6 @@ def violations(
     n2: Any,
     start_near: bool,
     cfg: ExoConfig,
-    ops: Ops,
 ) -> tuple[Any, Any, bool]:
     """Whether the step from ``(x1, x2)`` to ``(n1, n2)`` breaks ``|y| <= y_max`` (force) or
     ``|ẏ| <= ẏ_max`` (force rate) at any of its ``M + 1`` sub-samples (28).
@@ -267,13 +266,12 @@ def violations(
     :param n2: ``x2`` at the end of the step.
     :param start_near: whether some env may have been at a level at the start of the step.
     :param cfg: the env's parameters (``be/me``).
-    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
     :return: ``force``, ``rate`` (per env) and ``end_near``, for the next step.
     """
     y_end, d_end = magnitudes(n1, n2, cfg)
-    end_near = bool(ops.largest(y_end) >= clear[0] or ops.largest(d_end) >= clear[1])
+    end_near = bool(lanes.largest(y_end) >= clear[0] or lanes.largest(d_end) >= clear[1])
     if not (start_near or end_near):
-        no = ops.falses(n1)
+        no = lanes.falses(n1)
         return no, no, False
     py, pd = subsample_peaks(rows, x1, x2, u)
-    return ops.flag(py > 1.0), ops.flag(pd > 1.0), end_near
+    return lanes.as_flag(py > 1.0), lanes.as_flag(pd > 1.0), end_near

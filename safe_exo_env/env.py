@@ -1,8 +1,8 @@
 """``SafeExo-v0``: a human-exoskeleton contact-force tracking task with hidden state.
 
-A thin shell over the functional core (:mod:`safe_exo_env.functional`,
-:mod:`safe_exo_env.dynamics`) that holds one env's state as Python floats; its batched twin is
-:class:`safe_exo_env.vector.SafeExoVectorEnv`.
+A shell that holds one env's state (:class:`safe_exo_env.functional.ExoState`, Python floats)
+and runs the one step and reset of :mod:`safe_exo_env.functional`; the native vector env
+:class:`safe_exo_env.vector.SafeExoVectorEnv` runs the same functions on arrays.
 """
 
 from __future__ import annotations
@@ -14,13 +14,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from safe_exo_env import dynamics, schedules
 from safe_exo_env import functional as F
-from safe_exo_env.config import ExoConfig, control_interface, parse_reset_options
-from safe_exo_env.errors import EnvConfigError, InvalidActionError
-from safe_exo_env.ops import FLOAT
-from safe_exo_env.references import ReferenceGenerator
-from safe_exo_env.schedules import KhSchedule
+from safe_exo_env.config import (
+    ExoConfig,
+    check_render_mode,
+    control_interface,
+    parse_reset_options,
+)
+from safe_exo_env.errors import InvalidActionError
+from safe_exo_env.task import TABLE_STEPS
 from shields.interface import ControlInterface
 
 #: Default reference-table horizon when neither the env nor its spec limits the episode.
@@ -133,28 +135,19 @@ class SafeExoEnv(gym.Env):
 
     ## Arguments
 
-    Bad values raise `EnvConfigError` naming the argument. `shield_interface()` returns what a
-    shield may assume (:func:`~safe_exo_env.config.control_interface`).
+    The env's parameters are the keywords of :class:`~safe_exo_env.config.ExoConfig`, the one
+    home of their defaults and meaning, taken the same way by the vector env: `me`, `be`,
+    `kh_range`, `kh` (a fixed true stiffness; `None` draws one per episode), `u_max`, `y_max`,
+    `ydot_max`, `dt`, `substeps`, `reference` (`"multisine"`, `"paper"`, `"steps"` or a
+    generator object), `preview`, `history`, `action_penalty`, `terminate_on_violation` and
+    `kh_schedule` (see above). An unknown keyword or a bad value raises `EnvConfigError` naming
+    it. `shield_interface()` returns what a shield may assume
+    (:func:`~safe_exo_env.config.control_interface`).
 
     :param render_mode: `None` or `"rgb_array"`.
-    :param me: exoskeleton mass (1).
-    :param be: damping (12).
-    :param kh_range: the interval of the human stiffness (`(4, 12)`).
-    :param kh: a fixed true stiffness inside `kh_range`; `None` (default) draws one per episode.
-    :param u_max: actuator limit `ū` (1.2).
-    :param y_max: contact-force limit (1).
-    :param ydot_max: force-rate limit (12).
-    :param dt: control period in seconds (0.02).
-    :param substeps: constraint sub-samples `M` per step; `None` (default): automatic.
-    :param reference: `"multisine"` (default), `"paper"`, `"steps"` or a generator object.
-    :param preview: future times (s) at which the reference is observed (`(0.2, 0.5, 1.0)`).
-    :param history: number of past `y` and `u` samples in the observation (0).
-    :param action_penalty: weight `λ` of `a²` in the reward (0.01).
-    :param terminate_on_violation: end the episode at the first step with `cost > 0` (False).
     :param max_episode_steps: truncation inside the env, for use without `gymnasium.make`
         (`None`: none).
-    :param kh_schedule: a time-varying true stiffness (a `KhSchedule` or a dict of its fields;
-        outside the guarantee, see above); `None` (default): constant within an episode.
+    :param kwargs: the parameters, fields of :class:`~safe_exo_env.config.ExoConfig`.
 
     ```python
     >>> import gymnasium as gym, safe_exo_env
@@ -175,68 +168,21 @@ class SafeExoEnv(gym.Env):
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
 
     def __init__(
-        self,
-        render_mode: str | None = None,
-        *,
-        me: float = 1.0,
-        be: float = 12.0,
-        kh_range: tuple[float, float] = (4.0, 12.0),
-        kh: float | None = None,
-        u_max: float = 1.2,
-        y_max: float = 1.0,
-        ydot_max: float = 12.0,
-        dt: float = 0.02,
-        substeps: int | None = None,
-        reference: str | ReferenceGenerator = "multisine",
-        preview: tuple[float, ...] = (0.2, 0.5, 1.0),
-        history: int = 0,
-        action_penalty: float = 0.01,
-        terminate_on_violation: bool = False,
-        max_episode_steps: int | None = None,
-        kh_schedule: KhSchedule | dict[str, Any] | None = None,
+        self, render_mode: str | None = None, *, max_episode_steps: int | None = None, **kwargs: Any
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise EnvConfigError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, "
-                f"got {render_mode!r}"
-            )
-        if max_episode_steps is not None and not (
-            isinstance(max_episode_steps, int | np.integer) and max_episode_steps >= 1
-        ):
-            raise EnvConfigError(
-                f"max_episode_steps must be None or an int >= 1, got {max_episode_steps!r}"
-            )
-        self.cfg = ExoConfig(
-            me=me,
-            be=be,
-            kh_range=kh_range,
-            kh=kh,
-            u_max=u_max,
-            y_max=y_max,
-            ydot_max=ydot_max,
-            dt=dt,
-            substeps=substeps,
-            reference=reference,
-            preview=preview,
-            history=history,
-            action_penalty=action_penalty,
-            terminate_on_violation=terminate_on_violation,
-            kh_schedule=kh_schedule,
-        )
-        # A schedule's levels get their maps once; constant stiffness builds them per episode.
-        self._maps = None if self.cfg.kh_schedule is None else schedules.level_maps(self.cfg)
-        self.render_mode = render_mode
-        self.max_episode_steps = max_episode_steps
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
+        self.params = F.EnvParams(ExoConfig.from_kwargs(kwargs), max_episode_steps)
+        self.cfg = self.params.cfg
+        self.max_episode_steps = self.params.limit
         self.dt = self.cfg.dt
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = self.cfg.observation_space()
-        self._started = False
+        self._state: F.ExoState | None = None
 
     def shield_interface(self) -> ControlInterface:
         """What a shield may assume: the uncertain plant, ``dt``, ``ū`` and the maps."""
         return control_interface(self.cfg)
 
-    # -- reset ----------------------------------------------------------------------------------
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -248,34 +194,17 @@ class SafeExoEnv(gym.Env):
         :return: the first observation and the reset ``info``.
         """
         super().reset(seed=seed)
-        cfg = self.cfg
-        kh_opt, x0 = parse_reset_options(options, cfg)
-        kh, signals, self._key = F.draw_episodes([self.np_random], cfg, kh_opt)
-        kh, self._level, phi, clear, rows = schedules.episode_maps(kh, cfg, self._maps)
-        self._target = self._level
-        # One env's maps as Python floats: the step is plain float arithmetic.
-        self._phi = tuple(phi[:, 0].tolist())
-        self._clear = tuple(clear[:, 0].tolist())
-        self._rows = rows[:, :, 0]
-        self._kh = float(kh[0])
-        self._signal = signals[0]
+        kh, x0 = parse_reset_options(options, self.cfg)
         horizon = self.max_episode_steps
         if horizon is None and self.spec is not None:
             horizon = self.spec.max_episode_steps
         if horizon is None:
-            horizon = math.ceil(_DEFAULT_SECONDS / cfg.dt)
+            horizon = math.ceil(_DEFAULT_SECONDS / self.dt)
         # Long or unlimited episodes extend the table (doubling) when they get there.
-        horizon = min(int(horizon), F.TABLE_STEPS)
-        self._ref_rows = F.reference_rows(signals, cfg, 0, horizon + 1)[0].tolist()
-        self._x1, self._x2 = (0.0, 0.0) if x0 is None else tuple(x0[0].tolist())
-        self._near = True  # the initial state is measured by the first step
-        self._u = 0.0
-        self._k = 0
-        self._ep_cost, self._ep_viol = 0.0, 0
-        row = self._ref_rows[0]
-        self._obs = F.initial_observation(self._x1, row, cfg, FLOAT)
-        self._started = True
-        return self._obs.copy(), F.reset_info(self._x1, self._x2, row[0], self._kh, cfg, FLOAT)
+        width = min(int(horizon), TABLE_STEPS) + 1
+        state = F.initial([self.np_random], self.params, kh, x0, width, one=True)
+        self._state = state
+        return state.obs.copy(), F.reset_info(state, self.params)
 
     @staticmethod
     def _coerce_action(action: Any) -> float:
@@ -291,68 +220,24 @@ class SafeExoEnv(gym.Env):
             )
         return float(arr.reshape(-1)[0])
 
-    # -- step -------------------------------------------------------------------------------------
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Hold ``u = ū clip(a, -1, 1)`` over ``dt``; the functional core on Python floats.
+        """Hold ``u = ū clip(a, -1, 1)`` over ``dt``: :func:`safe_exo_env.functional.step` on
+        Python floats.
 
         :param action: ``a``, an array of shape ``(1,)`` (or a number).
         :return: observation, reward, terminated, truncated, info.
         :raises gymnasium.error.ResetNeeded: before the first :meth:`reset`.
         :raises InvalidActionError: on a non-finite or malformed action (the state is kept).
         """
-        if not self._started:
+        if self._state is None:
             raise gym.error.ResetNeeded("call reset() before step()")
         if type(action) is np.ndarray and action.shape == (1,):
             a = float(action[0])
         else:
             a = self._coerce_action(action)
-        cfg = self.cfg
-        if self._maps is not None:
-            self._advance_kh()
-        a, saturated = F.saturate(a, FLOAT)
-        u = cfg.u_max * a
-        x1, x2 = self._x1, self._x2
-        n1, n2 = dynamics.transition(self._phi, x1, x2, u)
-        force, rate, self._near = dynamics.violations(
-            self._clear, self._rows, x1, x2, u, n1, n2, self._near, cfg, FLOAT
-        )
-        self._x1, self._x2, self._u = n1, n2, u
-        k = self._k = self._k + 1
-        if k >= len(self._ref_rows):
-            n = len(self._ref_rows)
-            self._ref_rows += F.reference_rows([self._signal], cfg, n, 2 * n)[0].tolist()
-        row = self._ref_rows[k]
-        F.observe(self._obs, n1, a, row, cfg, FLOAT)
-        c = F.cost(force, rate, saturated)
-        self._ep_cost, self._ep_viol = F.tally(self._ep_cost, self._ep_viol, c, FLOAT)
-        ep_cost, ep_viol = self._ep_cost, self._ep_viol
-        info = F.step_info(
-            c, force, rate, saturated, ep_cost, ep_viol, n1, n2, row[0], self._kh, cfg, FLOAT
-        )
-        return (
-            self._obs.copy(),
-            F.reward(n1, row[0], a, cfg, FLOAT),
-            F.terminal(c, cfg, FLOAT),
-            F.truncated(k, self.max_episode_steps),
-            info,
-        )
-
-    def _advance_kh(self) -> None:
-        """The scheduled stiffness of the coming step (:func:`schedules.advance` on a batch
-        of one); its maps are selected only when it changes."""
-        maps = self._maps
-        level, self._target = schedules.advance(
-            self.cfg.kh_schedule,  # type: ignore[arg-type]
-            self._key,
-            np.array([self._k]),
-            self._level,
-            self._target,
-            len(maps.levels),  # type: ignore[union-attr]
-        )
-        if level[0] != self._level[0]:
-            kh, phi, rows = maps.at(int(level[0]))  # type: ignore[union-attr]
-            self._phi, self._rows, self._kh = tuple(phi.tolist()), rows, float(kh)
-        self._level = level
+        state, r, terminated, truncated, info = F.step(self._state, a, self.params)
+        self._state = state
+        return state.obs.copy(), r, terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
         """An ``rgb_array`` frame of the exoskeleton, the limb and the force bars."""
@@ -364,8 +249,7 @@ class SafeExoEnv(gym.Env):
             return None
         from safe_exo_env.render import render_frame
 
-        cfg = self.cfg
-        if not self._started:
+        cfg, state = self.cfg, self._state
+        if state is None:
             return render_frame(0.0, 0.0, 0.0, cfg.kh_range[0], cfg)
-        k = min(self._k, len(self._ref_rows) - 1)
-        return render_frame(self._x1, self._ref_rows[k][0] * cfg.y_max, self._u, self._kh, cfg)
+        return render_frame(state.x1, state.ref * cfg.y_max, state.u, state.kh, cfg)

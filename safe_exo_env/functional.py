@@ -1,277 +1,297 @@
-"""The task of ``SafeExo-v0`` as pure functions: episode draws, observation, reward, cost, info.
+"""The one step and the one reset of ``SafeExo-v0``, over an explicit state.
 
-Modelled on Gymnasium's functional envs (``gymnasium.experimental.functional.FuncEnv``,
-``gymnasium/envs/phys2d/pendulum.py``): the state is passed in and out explicitly, and the
-Gymnasium classes :class:`~safe_exo_env.env.SafeExoEnv` and
-:class:`~safe_exo_env.vector.SafeExoVectorEnv` are thin shells that hold it. Every function runs
-on a batch (arrays with a leading env axis, ``ops=ARRAY``) and on one env as Python floats
-(``ops=FLOAT``); the plant's own step is in :mod:`safe_exo_env.dynamics`.
+Modelled on Gymnasium's functional envs (``gymnasium.experimental.functional.FuncEnv`` run by
+``gymnasium.envs.functional_jax_env``, e.g. ``gymnasium/envs/phys2d/pendulum.py``): the state
+is a value (:class:`ExoState`); :func:`initial` makes it, :func:`transition` moves it by one
+control period, :func:`outcome` reads the step's termination and ``info`` off it, and
+:func:`step` is the two in a row. The Gymnasium classes only hold the state and do the
+autoreset: :class:`~safe_exo_env.env.SafeExoEnv` holds one env's state as Python floats and
+:class:`~safe_exo_env.vector.SafeExoVectorEnv` a batch's as arrays with a leading env axis,
+putting new episodes into finished sub-envs with :func:`restart`. The same code runs on both
+through lanes (:mod:`shields.lanes`); the task's pieces are in :mod:`safe_exo_env.task`, the
+plant's step in :mod:`safe_exo_env.dynamics`.
 
-One step, in both shells::
-
-    a, saturated = saturate(a, ops); u = u_max * a
-    n1, n2 = dynamics.transition(phi, x1, x2, u)
-    force, rate, near = dynamics.violations(clear, rows, x1, x2, u, n1, n2, near, cfg, ops)
-    observe(obs, n1, a, ref_row, cfg, ops); r = reward(n1, ref_row[0], a, cfg, ops)
-    c = cost(force, rate, saturated); totals = tally(*totals, c, ops)
-    terminated = terminal(c, cfg, ops); info = step_info(c, force, rate, saturated, ...)
+Two buffers of the state are written in place, for speed: the observation (the shells hand out
+copies) and a batch's reference table (never handed out). Every other value is new after a step.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from safe_exo_env.config import ExoConfig
-from safe_exo_env.errors import InvalidActionError
-from safe_exo_env.ops import Ops
-from safe_exo_env.references import evaluate_grid, sample_many
+from safe_exo_env import dynamics, schedules, task
+from safe_exo_env.config import ExoConfig, check_max_episode_steps
+from safe_exo_env.schedules import LevelMaps
+from shields import lanes
 
-#: Squared normalised tracking error is clipped here so that the reward is bounded.
-ERROR_CLIP = 4.0
-#: Reference-table rows built at reset at most (20 s at 50 Hz); longer episodes extend it.
-TABLE_STEPS = 1000
+Lane = Any  # a Python float (one env) or an array (N,) (a batch), see shields.lanes
 
 
-# -- episodes ------------------------------------------------------------------------------------
-def draw_episodes(
-    rngs: Sequence[np.random.Generator], cfg: ExoConfig, kh: np.ndarray | None = None
-) -> tuple[np.ndarray, list[Any], np.ndarray]:
-    """The true stiffness, the reference signal and the schedule key of a new episode per
-    random generator.
+@dataclass(frozen=True)
+class EnvParams:
+    """What a step needs beside the state, fixed when the env is made.
 
-    Each generator draws ``kh`` first (always, then overridden by ``kh`` or ``cfg.kh``, so that
-    the reference does not depend on the options), then its reference signal, then, with a
-    ``kh_schedule`` only, the key of the episode's schedule (:mod:`safe_exo_env.schedules`).
-
-    :param rngs: one random generator per env.
     :param cfg: the env's parameters.
-    :param kh: stiffnesses from ``reset(options=...)``, one per generator, or ``None``.
-    :return: ``kh (N,)`` (the start of a schedule), the ``N`` signals and the keys
-        ``uint64 (N,)`` (zeros without a schedule).
+    :param limit: the truncation inside the env (``max_episode_steps``; ``None``: none).
     """
-    drawn = np.array([float(rng.uniform(*cfg.kh_range)) for rng in rngs])
-    if kh is None:
-        kh = drawn if cfg.kh is None else np.full(len(rngs), cfg.kh)
-    signals = sample_many(cfg.generator, rngs)
-    keys = np.zeros(len(rngs), dtype=np.uint64)
-    if cfg.kh_schedule is not None:
-        keys = np.array([rng.integers(0, 2**63) for rng in rngs], dtype=np.uint64)
-    return np.asarray(kh, dtype=float), signals, keys
+
+    cfg: ExoConfig
+    limit: int | None = None
+    #: The exact maps of every level of ``cfg.kh_schedule``, built once (``None`` without one).
+    maps: LevelMaps | None = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "limit", check_max_episode_steps(self.limit))
+        sched = self.cfg.kh_schedule
+        object.__setattr__(self, "maps", None if sched is None else schedules.level_maps(self.cfg))
 
 
-def reference_rows(
-    signals: Sequence[Any], cfg: ExoConfig, k0: int, k1: int, out: np.ndarray | None = None
-) -> np.ndarray:
-    """``rows[i, k - k0] = [ref_i(t_k), ref_i(t_k + d_1), ...] / y_max`` for ``k0 <= k < k1``.
+class ExoState(NamedTuple):
+    """The state of one env (Python floats, ``list`` table) or of a batch (arrays ``(N,)``)."""
 
-    ``t_k = k dt``; the whole episode's table is built at reset so a step only indexes it.
-    Batched over the signals (one per env), shape ``(len(signals), k1 - k0, 1 + P)``.
+    x1: Lane  #: the true ``y``
+    x2: Lane  #: the true ``ẏ + (be/me) y``
+    u: Lane  #: the input held over the last step
+    steps: Lane  #: steps taken in the episode (int)
+    clock: int  #: steps since the batch started together: no episode is longer
+    near: bool  #: whether some env may be near a limit (the step's start is checked)
+    episode_cost: Lane
+    violating_steps: Lane
+    kh: Lane  #: the true stiffness over the last step
+    phi: tuple[Lane, ...]  #: the six coefficients of the one-step map
+    clears: tuple[Lane, Lane]  #: each env's levels of :func:`dynamics.zoh_maps`
+    clear: tuple[float, float]  #: the lowest of ``clears``, for the whole batch
+    rows: np.ndarray  #: the sub-sample rows of :func:`dynamics.zoh_maps`
+    level: np.ndarray  #: the schedule's level index (zeros without a schedule)
+    target: np.ndarray  #: the rate-limited schedule's target level
+    key: np.ndarray  #: the episode's schedule key
+    ref: Lane  #: ``ref / y_max`` now
+    table: Any  #: the reference rows (:func:`task.reference_rows`), a list for one env
+    signals: list[Any]  #: the reference signals
+    obs: np.ndarray  #: the observation now (written in place)
+    synced: bool  #: every episode of the batch at the same step
 
-    :param signals: one reference signal per env.
-    :param cfg: the env's parameters (``dt``, preview, ``y_max``).
-    :param k0: first step.
-    :param k1: end step (exclusive).
-    :param out: written in place when given (no temporary of that size).
+
+class Events(NamedTuple):
+    """What happened during a step: its cost and the constraints it broke (per env)."""
+
+    cost: Lane
+    force: Lane
+    rate: Lane
+    saturated: Lane
+
+
+def _lanes(kh: np.ndarray, phi: np.ndarray, rows: np.ndarray, one: bool) -> tuple:
+    """``(kh, phi, rows)`` as lanes: one env's as Python floats, a batch's as arrays."""
+    if one:
+        return float(kh[0]), tuple(phi[:, 0].tolist()), rows[:, :, 0]
+    return kh, tuple(phi), rows
+
+
+def initial(
+    rngs: Sequence[np.random.Generator],
+    params: EnvParams,
+    kh: np.ndarray | None = None,
+    x0: np.ndarray | None = None,
+    width: int = task.TABLE_STEPS + 1,
+    *,
+    one: bool = False,
+) -> ExoState:
+    """New episodes, one per random generator (:func:`task.draw_episodes`).
+
+    :param rngs: the envs' generators.
+    :param params: the env's parameters.
+    :param kh: stiffnesses from ``reset(options=...)`` ``(N,)``, or ``None``.
+    :param x0: true initial states ``(N, 2)``, or ``None`` (at rest).
+    :param width: reference-table rows to build now (later steps extend it).
+    :param one: one env: the state's lanes are Python floats.
+    :return: the state at ``t = 0``.
     """
-    offs = (0, *cfg.preview_steps)
-    n = k1 - k0
-    r = evaluate_grid(signals, k0, n + max(offs), cfg.dt)
-    r *= 1.0 / cfg.y_max
-    if out is None:
-        out = np.empty((len(signals), n, len(offs)))
-    for j, off in enumerate(offs):
-        out[:, :, j] = r[:, off : off + n]
-    return out
+    cfg = params.cfg
+    kh, signals, key = task.draw_episodes(rngs, cfg, kh)
+    kh, level, phi, clear, rows = schedules.episode_maps(kh, cfg, params.maps)
+    n = len(rngs)
+    if level is None:
+        level = np.zeros(n, dtype=np.int64)
+    table = task.reference_rows(signals, cfg, 0, width)
+    x = np.zeros((n, 2)) if x0 is None else np.asarray(x0, dtype=float)
+    kh, phi, rows = _lanes(kh, phi, rows, one)
+    if one:
+        table = table[0].tolist()
+        (x1, x2), row = x[0].tolist(), table[0]
+        clears = clear_min = tuple(clear[:, 0].tolist())
+        zero, count, ref = 0.0, 0, row[0]
+    else:
+        x1, x2, row = x[:, 0].copy(), x[:, 1].copy(), table[:, 0]
+        clears = (clear[0].copy(), clear[1].copy())
+        clear_min = (float(clear[0].min()), float(clear[1].min()))
+        zero, count, ref = np.zeros(n), np.zeros(n, dtype=np.int64), row[:, 0].copy()
+    obs = task.initial_observation(x1, row, cfg)
+    return ExoState(
+        x1, x2, zero, count, 0, True, zero, count, kh, phi, clears, clear_min, rows,
+        level, level, key, ref, table, signals, obs, True,
+    )  # fmt: skip
 
 
-# -- actions -------------------------------------------------------------------------------------
-def check_finite(a: Any, ops: Ops) -> None:
-    """Reject non-finite actions before they reach the state.
+def restart(state: ExoState, idx: np.ndarray, fresh: ExoState) -> ExoState:
+    """A batch's state with sub-envs ``idx`` replaced by the new episodes ``fresh``.
 
-    :param a: the actions (an array ``(N,)`` or a float).
-    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
-    :raises InvalidActionError: naming the values (and, in a batch, the sub-envs).
+    :param state: the batch's state.
+    :param idx: the sub-envs to restart (sorted, distinct).
+    :param fresh: ``len(idx)`` new episodes (:func:`initial`).
+    :return: the new state (the others' values unchanged).
     """
-    if ops.all_finite(a):
-        return
-    arr = np.asarray(a, dtype=float)
-    if arr.ndim == 0:
-        raise InvalidActionError(f"action must be finite, got {a!r}; the state was not changed")
-    bad = np.flatnonzero(~np.isfinite(arr)).tolist()
-    raise InvalidActionError(
-        f"actions must be finite, got {arr[bad].tolist()} at sub-envs {bad}; no state was changed"
+    if len(idx) == len(state.x1):
+        return fresh._replace(obs=fresh.obs.copy())  # fresh's buffer may start over again
+
+    def put(mine: np.ndarray, new: Any) -> np.ndarray:
+        out = mine.copy()  # arrays handed out in an earlier info are never written
+        out[idx] = new
+        return out
+
+    state.table[idx, : fresh.table.shape[1]] = fresh.table
+    state.obs[idx] = fresh.obs
+    signals = list(state.signals)
+    for i, sig in zip(idx.tolist(), fresh.signals, strict=True):
+        signals[i] = sig
+    rows = state.rows.copy()
+    rows[:, :, idx] = fresh.rows
+    clears = (put(state.clears[0], fresh.clears[0]), put(state.clears[1], fresh.clears[1]))
+    return state._replace(
+        x1=put(state.x1, fresh.x1),
+        x2=put(state.x2, fresh.x2),
+        u=put(state.u, fresh.u),
+        steps=put(state.steps, fresh.steps),
+        near=True,  # the new states are measured by the next step
+        episode_cost=put(state.episode_cost, fresh.episode_cost),
+        violating_steps=put(state.violating_steps, fresh.violating_steps),
+        kh=put(state.kh, fresh.kh),
+        phi=tuple(put(p, q) for p, q in zip(state.phi, fresh.phi, strict=True)),
+        clears=clears,
+        clear=(float(clears[0].min()), float(clears[1].min())),
+        rows=rows,
+        level=put(state.level, fresh.level),
+        target=put(state.target, fresh.target),
+        key=put(state.key, fresh.key),
+        ref=put(state.ref, fresh.ref),
+        signals=signals,
+        synced=False,
     )
 
 
-def saturate(a: Any, ops: Ops) -> tuple[Any, Any]:
-    """The applied action ``clip(a, -1, 1)`` (the actuator cannot exceed ``ū``) and whether it
-    was clipped (an ``actuator`` violation, (29)).
+def _scheduled(state: ExoState, maps: LevelMaps, cfg: ExoConfig) -> tuple:
+    """``(kh, phi, rows, level, target)`` of the coming step under ``cfg.kh_schedule``
+    (:func:`schedules.advance`); the maps are gathered only when some level changes."""
+    level, target = schedules.advance(
+        cfg.kh_schedule,  # type: ignore[arg-type]
+        state.key,
+        np.atleast_1d(state.steps),  # uint64 arrays wrap silently, numpy scalars warn
+        state.level,
+        state.target,
+        len(maps.levels),
+    )
+    if lanes.anywhere(level != state.level):
+        kh, phi, rows = _lanes(*maps.at(level), one=state.x1.__class__ is float)
+        return kh, phi, rows, level, target
+    return state.kh, state.phi, state.rows, level, target
 
+
+def _reference_row(state: ExoState, steps: Lane, clock: int, cfg: ExoConfig) -> tuple:
+    """``(table, row)``: the table, extended (doubled) when an episode reaches its end, and the
+    row of ``ref / y_max`` at each env's step."""
+    table = state.table
+    one = table.__class__ is list
+    width = len(table) if one else table.shape[1]
+    if clock >= width and (one or steps.max() >= width):
+        ext = task.reference_rows(state.signals, cfg, width, 2 * width)
+        table = table + ext[0].tolist() if one else np.concatenate([table, ext], axis=1)
+    if one:
+        return table, table[steps]
+    if state.synced:  # a view, not a gather
+        return table, table[:, int(steps[0])]
+    return table, table[np.arange(len(steps)), steps]
+
+
+def transition(state: ExoState, a: Lane, params: EnvParams) -> tuple[ExoState, Lane, Events]:
+    """Hold ``u = ū clip(a, -1, 1)`` over ``dt`` (exact ZOH) and check (28)-(29) on the way.
+
+    :param state: the state now.
     :param a: the actions.
-    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
-    :raises InvalidActionError: on a non-finite action (:func:`check_finite`).
+    :param params: the env's parameters.
+    :return: the state after the step, the reward and the step's :class:`Events`.
+    :raises InvalidActionError: on a non-finite action (:func:`task.saturate`).
     """
-    if ops.largest(abs(a)) <= 1.0:  # the common case; NaN fails the test
-        return a, ops.falses(a)
-    check_finite(a, ops)
-    return ops.clip(a, -1.0, 1.0), abs(a) > 1.0
+    cfg = params.cfg
+    if params.maps is None:
+        kh, phi, rows, level, target = state.kh, state.phi, state.rows, state.level, state.target
+    else:
+        kh, phi, rows, level, target = _scheduled(state, params.maps, cfg)
+    a, saturated = task.saturate(a)
+    u = cfg.u_max * a
+    x1, x2 = state.x1, state.x2
+    n1, n2 = dynamics.transition(phi, x1, x2, u)
+    force, rate, near = dynamics.violations(state.clear, rows, x1, x2, u, n1, n2, state.near, cfg)
+    steps, clock = state.steps + 1, state.clock + 1
+    table, row = _reference_row(state, steps, clock, cfg)
+    ref = row[0] if table.__class__ is list else row[:, 0]
+    task.observe(state.obs, n1, a, row, cfg)
+    c = task.cost(force, rate, saturated)
+    episode_cost, violating = task.tally(state.episode_cost, state.violating_steps, c)
+    new = ExoState(
+        n1, n2, u, steps, clock, near, episode_cost, violating, kh, phi, state.clears,
+        state.clear, rows, level, target, state.key, ref, table, state.signals, state.obs,
+        state.synced,
+    )  # fmt: skip
+    return new, task.reward(n1, ref, a, cfg), Events(c, force, rate, saturated)
 
 
-# -- observation, reward, cost -------------------------------------------------------------------
-def observe(out: np.ndarray, y: Any, a: Any, ref_row: Any, cfg: ExoConfig, ops: Ops) -> None:
-    """Write the observation after a step into ``out``, which holds the one before it.
+def outcome(state: ExoState, events: Events, params: EnvParams) -> tuple[Lane, Lane, dict]:
+    """The step's ``terminated``, ``truncated`` and ``info``, from the state after it.
 
-    Layout ``[y/y_max, a, ref(t), ref(t + d_p)..., y/y_max j = 1..H steps ago,
-    a j = 1..H steps ago]`` (:class:`~safe_exo_env.env.SafeExoEnv`): the history shifts by one.
-
-    :param out: float32 observations, ``(N, D)`` or one env's ``(D,)``; updated in place.
-    :param y: the contact force now (unclipped).
-    :param a: the applied action of the step.
-    :param ref_row: ``ref / y_max`` now and at the preview times (:func:`reference_rows`).
-    :param cfg: the env's parameters.
-    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
+    :param state: the state after the step.
+    :param events: the step's events.
+    :param params: the env's parameters.
     """
-    h = cfg.history
-    if h:
-        s = 3 + len(cfg.preview_steps)
-        out[..., s + 1 : s + h] = out[..., s : s + h - 1]
-        out[..., s + h + 1 : s + 2 * h] = out[..., s + h : s + 2 * h - 1]
-        out[..., s] = out[..., 0]
-        out[..., s + h] = out[..., 1]
-    bound = cfg.obs_y_bound
-    out[..., 0] = ops.clip(y / cfg.y_max, -bound, bound)
-    out[..., 1] = a
-    out[..., 2 : 3 + len(cfg.preview_steps)] = ref_row
+    c, force, rate, saturated = events
+    cfg = params.cfg
+    info = task.step_info(
+        c, force, rate, saturated, state.episode_cost, state.violating_steps,
+        state.x1, state.x2, state.ref, state.kh, cfg,
+    )  # fmt: skip
+    return task.terminal(c, cfg), task.truncated(state.steps, params.limit), info
 
 
-def initial_observation(y: Any, ref_row: Any, cfg: ExoConfig, ops: Ops) -> np.ndarray:
-    """The observation at reset: no action applied yet (0) and an empty history (0).
+def step(state: ExoState, a: Lane, params: EnvParams) -> tuple[ExoState, Lane, Lane, Lane, dict]:
+    """One env step: :func:`transition` then :func:`outcome`.
 
-    :param y: the initial contact force.
-    :param ref_row: the reference row at ``t = 0``.
-    :param cfg: the env's parameters.
-    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
+    :param state: the state now.
+    :param a: the actions.
+    :param params: the env's parameters.
+    :return: the new state, reward, terminated, truncated and info.
     """
-    out = np.zeros((*np.shape(y), cfg.obs_dim), dtype=np.float32)
-    observe(out, y, 0.0, ref_row, cfg, ops)
-    return out
+    state, r, events = transition(state, a, params)
+    terminated, truncated, info = outcome(state, events, params)
+    return state, r, terminated, truncated, info
 
 
-def reward(y: Any, ref: Any, a: Any, cfg: ExoConfig, ops: Ops) -> Any:
-    """``r = -min(e², 4) - λ a²`` with ``e = y/y_max - ref/y_max`` at the end of the step.
+def masked(events: Events, keep: np.ndarray) -> Events:
+    """The events of a batch with the sub-envs outside ``keep`` cleared (an ignored step).
 
-    :param y: the contact force at the end of the step.
-    :param ref: ``ref / y_max`` at the end of the step.
-    :param a: the applied (saturated) action.
-    :param cfg: the env's parameters (``y_max``, ``λ = action_penalty``).
-    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
+    :param events: the step's events.
+    :param keep: the sub-envs whose step counts.
     """
-    e = y / cfg.y_max - ref
-    return -cfg.action_penalty * (a * a) - ops.minimum(e * e, ERROR_CLIP)
+    force, rate, saturated = events.force & keep, events.rate & keep, events.saturated & keep
+    return Events(task.cost(force, rate, saturated), force, rate, saturated)
 
 
-def cost(force: Any, rate: Any, saturated: Any) -> Any:
-    """The number of constraints violated during the step: 0, 1, 2 or 3 (as a float).
+def reset_info(state: ExoState, params: EnvParams) -> dict[str, Any]:
+    """The ``info`` of a reset (:func:`task.reset_info`).
 
-    :param force: ``|y| > y_max`` at some sub-sample.
-    :param rate: ``|ẏ| > ẏ_max`` at some sub-sample.
-    :param saturated: the action was clipped.
+    :param state: the state at the start of the episodes.
+    :param params: the env's parameters.
     """
-    return (force + 0.0) + rate + saturated
-
-
-def tally(episode_cost: Any, violating_steps: Any, c: Any, ops: Ops) -> tuple[Any, Any]:
-    """The episode's running totals after a step: cost, and steps with a cost.
-
-    New values (arrays handed out in an earlier info are never written); the same ones when no
-    env has a cost, the common case.
-
-    :param episode_cost: the total before the step.
-    :param violating_steps: the count before the step.
-    :param c: the step's cost.
-    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
-    """
-    if not ops.any(c):
-        return episode_cost, violating_steps
-    return episode_cost + c, violating_steps + (c > 0.0)
-
-
-def terminal(c: Any, cfg: ExoConfig, ops: Ops) -> Any:
-    """End of the episode: at the first violating step when ``terminate_on_violation``.
-
-    :param c: the step's cost.
-    :param cfg: the env's parameters.
-    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
-    """
-    return c > 0.0 if cfg.terminate_on_violation else ops.falses(c)
-
-
-def truncated(steps: Any, limit: int | None) -> Any:
-    """The time limit: ``steps >= limit`` (never when ``limit`` is ``None``).
-
-    :param steps: steps taken in the episode.
-    :param limit: the episode's step limit.
-    """
-    return steps >= limit if limit is not None else steps < 0
-
-
-# -- info ----------------------------------------------------------------------------------------
-def step_info(
-    c: Any,
-    force: Any,
-    rate: Any,
-    saturated: Any,
-    episode_cost: Any,
-    episode_violating_steps: Any,
-    x1: Any,
-    x2: Any,
-    ref: Any,
-    kh: Any,
-    cfg: ExoConfig,
-    ops: Ops,
-) -> dict[str, Any]:
-    """The ``info`` dict of a step or a reset (its keys are documented on ``SafeExoEnv``).
-
-    :param c: the step's cost.
-    :param force: force-limit violation.
-    :param rate: force-rate violation.
-    :param saturated: actuator violation.
-    :param episode_cost: running total of the cost.
-    :param episode_violating_steps: running count of steps with a cost.
-    :param x1: the true ``x1 = y`` now.
-    :param x2: the true ``x2`` now.
-    :param ref: ``ref / y_max`` now.
-    :param kh: the true stiffness.
-    :param cfg: the env's parameters.
-    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
-    """
-    ref = ref * cfg.y_max
-    return {
-        "cost": c,
-        "violations": {"force": force, "force_rate": rate, "actuator": saturated},
-        "episode_cost": episode_cost,
-        "episode_violating_steps": episode_violating_steps,
-        "y": x1,
-        "ref": ref,
-        "tracking_error": x1 - ref,
-        "privileged": {"x": ops.pair(x1, x2), "kh": kh},
-    }
-
-
-def reset_info(x1: Any, x2: Any, ref: Any, kh: Any, cfg: ExoConfig, ops: Ops) -> dict[str, Any]:
-    """The ``info`` dict at reset: no step taken, so no cost yet.
-
-    :param x1: the true initial ``x1 = y``.
-    :param x2: the true initial ``x2``.
-    :param ref: ``ref / y_max`` at ``t = 0``.
-    :param kh: the true stiffness.
-    :param cfg: the env's parameters.
-    :param ops: :data:`~safe_exo_env.ops.FLOAT` or :data:`~safe_exo_env.ops.ARRAY`.
-    """
-    no = ops.falses(x1)
-    return step_info(
-        ops.zeros(x1), no, no, no, ops.zeros(x1), ops.int_zeros(x1), x1, x2, ref, kh, cfg, ops
-    )
+    return task.reset_info(state.x1, state.x2, state.ref, state.kh, params.cfg)

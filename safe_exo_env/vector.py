@@ -1,14 +1,29 @@
 """Native numpy vector env of ``SafeExo-v0``: one batched step for ``num_envs`` episodes.
 
-A thin shell over the functional core (:mod:`safe_exo_env.functional`,
-:mod:`safe_exo_env.dynamics`) holding the batch's state as arrays with a leading env axis; the
-single env :class:`~safe_exo_env.env.SafeExoEnv` runs the same functions on Python floats. It
-gives the numbers of ``num_envs`` single envs (through ``gymnasium.make``) seeded
-``seed, seed + 1, ...``: each sub-env owns its random generator and draws its episodes exactly
-as the single env does. Autoreset follows Gymnasium's default ``NEXT_STEP`` mode: the step after
-an episode ends resets that sub-env, ignores its action, and returns its first observation with
-reward 0 and the reset ``info`` values. ``infos`` is a dict of arrays with the single env's keys
-(every key for every sub-env, so no ``_key`` masks).
+A shell that holds the batch's state (:class:`safe_exo_env.functional.ExoState`, arrays with a
+leading env axis) and does the autoreset; the step and reset are those of
+:mod:`safe_exo_env.functional`, which the single env :class:`~safe_exo_env.env.SafeExoEnv` runs
+on Python floats. It gives the numbers of ``num_envs`` single envs (through ``gymnasium.make``)
+seeded ``seed, seed + 1, ...``: each sub-env owns its random generator and draws its episodes
+exactly as the single env does. ``infos`` is a dict of arrays with the single env's keys, every
+key for every sub-env (no ``_key`` masks) except where noted below.
+
+The three autoreset modes of Gymnasium's ``VectorEnv`` (``autoreset_mode=``, also in
+``metadata["autoreset_mode"]``), with the layout of ``gymnasium.vector.SyncVectorEnv``:
+
+* ``NEXT_STEP`` (default): the step after an episode ends resets that sub-env, ignores its
+  action, and returns its first observation with reward 0 and the reset ``info`` values.
+* ``SAME_STEP``: a sub-env whose episode ends is reset within that step; the step returns the new
+  episode's first observation and reset ``info`` values, the last observation in
+  ``info["final_obs"]`` (an object array, ``None`` elsewhere) and the last step's info in
+  ``info["final_info"]``, each with its mask (``_final_obs``, ``_final_info``, and ``_key`` for
+  every key inside ``final_info``).
+* ``DISABLED``: nothing is reset by ``step``; the caller resets finished sub-envs with
+  ``reset(options={"reset_mask": mask})``. Stepping a finished sub-env raises ``ResetNeeded``.
+
+``reset(options={"reset_mask": mask})`` (a bool array of shape ``(num_envs,)``) resets only the
+marked sub-envs, in every mode, as ``SyncVectorEnv`` does: the others keep their observation,
+and the top-level ``info`` keys carry ``_key`` masks marking the reset sub-envs.
 """
 
 from __future__ import annotations
@@ -22,12 +37,49 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from safe_exo_env import dynamics, schedules
 from safe_exo_env import functional as F
-from safe_exo_env.config import ExoConfig, control_interface, parse_reset_options
+from safe_exo_env.config import (
+    ExoConfig,
+    check_render_mode,
+    control_interface,
+    parse_reset_options,
+)
 from safe_exo_env.errors import EnvConfigError, InvalidActionError, InvalidResetOptionError
-from safe_exo_env.ops import ARRAY
+from safe_exo_env.task import TABLE_STEPS
 from shields.interface import ControlInterface
+
+
+def _autoreset_mode(value: object) -> AutoresetMode:
+    try:
+        return value if isinstance(value, AutoresetMode) else AutoresetMode(value)
+    except ValueError:
+        raise EnvConfigError(
+            f"autoreset_mode must be one of {[m.value for m in AutoresetMode]} (or the "
+            f"AutoresetMode members), got {value!r}"
+        ) from None
+
+
+def _spliced(info: dict[str, Any], part: dict[str, Any], idx: np.ndarray) -> dict[str, Any]:
+    """``info`` with the entries ``idx`` of every array replaced by ``part``'s (new arrays)."""
+    out: dict[str, Any] = {}
+    for key, value in info.items():
+        if isinstance(value, dict):
+            out[key] = _spliced(value, part[key], idx)
+        else:
+            new = np.array(value, copy=True)
+            new[idx] = part[key]
+            out[key] = new
+    return out
+
+
+def _marked(info: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+    """``info`` with a ``_key`` mask beside every key, nested dicts included (Gymnasium's
+    layout for values present in some sub-envs only)."""
+    out: dict[str, Any] = {}
+    for key, value in info.items():
+        out[key] = _marked(value, mask) if isinstance(value, dict) else value
+        out["_" + key] = mask.copy()
+    return out
 
 
 class SafeExoVectorEnv(VectorEnv):
@@ -37,7 +89,10 @@ class SafeExoVectorEnv(VectorEnv):
     :param max_episode_steps: truncation horizon (``gymnasium.make_vec`` passes the spec's
         1000); ``None`` never truncates.
     :param render_mode: ``None`` or ``"rgb_array"`` (a tuple of frames).
-    :param kwargs: the single env's parameters (:class:`~safe_exo_env.config.ExoConfig`).
+    :param autoreset_mode: ``NEXT_STEP`` (default), ``SAME_STEP`` or ``DISABLED``
+        (a ``gymnasium.vector.AutoresetMode`` or its value).
+    :param kwargs: the single env's parameters, fields of
+        :class:`~safe_exo_env.config.ExoConfig` (taken as :class:`SafeExoEnv` takes them).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -52,63 +107,28 @@ class SafeExoVectorEnv(VectorEnv):
         *,
         max_episode_steps: int | None = 1000,
         render_mode: str | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         **kwargs: Any,
     ) -> None:
         if not (isinstance(num_envs, int | np.integer) and num_envs >= 1):
             raise EnvConfigError(f"num_envs must be an int >= 1, got {num_envs!r}")
-        if max_episode_steps is not None and not (
-            isinstance(max_episode_steps, int | np.integer) and max_episode_steps >= 1
-        ):
-            raise EnvConfigError(
-                f"max_episode_steps must be None or an int >= 1, got {max_episode_steps!r}"
-            )
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise EnvConfigError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, "
-                f"got {render_mode!r}"
-            )
-        try:
-            self.cfg = ExoConfig(**kwargs)
-        except TypeError as exc:
-            raise EnvConfigError(f"unknown SafeExo-v0 argument: {exc}") from None
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
+        self.autoreset_mode = _autoreset_mode(autoreset_mode)
+        self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
+        self.params = F.EnvParams(ExoConfig.from_kwargs(kwargs), max_episode_steps)
+        self.cfg = self.params.cfg
         n = int(num_envs)
         self.num_envs = n
-        self.max_episode_steps = max_episode_steps
-        self.render_mode = render_mode
+        self.max_episode_steps = self.params.limit
         self.dt = self.cfg.dt
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, n)
         self.single_observation_space = self.cfg.observation_space()
         self.observation_space = batch_space(self.single_observation_space, n)
-        cfg = self.cfg
-        m = 2 * (cfg.substeps + 1)
-        self._index = np.arange(n)
         self._rngs: list[np.random.Generator | None] = [None] * n
-        self._signals: list[Any] = [None] * n
-        # The functional core's state, one entry per sub-env.
-        self._x1, self._x2, self._u = np.zeros(n), np.zeros(n), np.zeros(n)
-        # Coefficient tuples (unpacking a tuple is free, an array's rows are views to build).
-        self._phi = tuple(np.zeros(n) for _ in range(6))
-        self._clears = (np.zeros(n), np.zeros(n))
-        self._clear = (0.0, 0.0)  # the lowest of each, for the whole batch
-        self._near = True
-        self._rows = np.zeros((3, m, n))
-        self._kh = np.full(n, cfg.kh_range[0])
-        # A schedule's levels, their maps (built once) and each sub-env's place in it.
-        self._maps = None if cfg.kh_schedule is None else schedules.level_maps(cfg)
-        self._level = np.zeros(n, dtype=np.int64)
-        self._target = np.zeros(n, dtype=np.int64)
-        self._key = np.zeros(n, dtype=np.uint64)
-        self._steps = np.zeros(n, dtype=np.int64)
-        self._obs = np.zeros((n, cfg.obs_dim), dtype=np.float32)
-        self._ep_cost = np.zeros(n)
-        self._ep_viol = np.zeros(n, dtype=np.int64)
+        self._state: F.ExoState | None = None
         self._done = np.zeros(n, dtype=bool)
-        self._clock = 0
-        self._synced = True
-        horizon = min(max_episode_steps or F.TABLE_STEPS, F.TABLE_STEPS)
-        self._table = np.zeros((n, int(horizon) + 1, 1 + len(cfg.preview_steps)))
-        self._started = False
+        self._width = min(self.max_episode_steps or TABLE_STEPS, TABLE_STEPS) + 1
 
     def shield_interface(self) -> ControlInterface:
         """What a shield may assume, identical for every sub-env."""
@@ -128,69 +148,58 @@ class SafeExoVectorEnv(VectorEnv):
             )
         return seeds
 
-    def _reset_envs(
-        self, idx: np.ndarray, kh_opt: np.ndarray | None, x0: np.ndarray | None
-    ) -> None:
-        """Start new episodes in sub-envs ``idx``, drawing from their own generators.
+    def _reset_mask(self, mask: Any) -> np.ndarray:
+        n = self.num_envs
+        if not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (n,)):
+            raise InvalidResetOptionError(
+                f"options['reset_mask'] must be a numpy bool array of shape ({n},), got {mask!r}"
+            )
+        if not mask.any():
+            raise InvalidResetOptionError(
+                f"options['reset_mask'] must mark at least one sub-env, got {mask!r}"
+            )
+        return mask.copy()
 
-        :param idx: the sub-envs.
-        :param kh_opt: their stiffnesses from the reset options, or ``None``.
-        :param x0: their initial states ``(len(idx), 2)``, or ``None`` (at rest).
-        """
-        cfg = self.cfg
-        kh, signals, keys = F.draw_episodes([self._rngs[i] for i in idx], cfg, kh_opt)
-        kh, level, phi, clear, rows = schedules.episode_maps(kh, cfg, self._maps)
-        if level is not None:
-            self._level[idx], self._target[idx], self._key[idx] = level, level, keys
-        # Arrays handed out in an earlier info are never written: copy before editing.
-        self._kh = self._kh.copy()
-        self._kh[idx] = kh
-        for i, sig in zip(idx, signals, strict=True):
-            self._signals[i] = sig
-        if len(idx) == self.num_envs:  # written in place: no table-sized temporary
-            F.reference_rows(signals, cfg, 0, self._table.shape[1], out=self._table)
-        else:
-            self._table[idx] = F.reference_rows(signals, cfg, 0, self._table.shape[1])
-        for mine, new in zip((*self._phi, *self._clears), (*phi, *clear), strict=True):
-            mine[idx] = new
-        self._rows[:, :, idx] = rows
-        self._x1[idx], self._x2[idx] = (0.0, 0.0) if x0 is None else (x0[:, 0], x0[:, 1])
-        self._u[idx] = 0.0
-        # The batch is settled against its lowest levels; the new states are measured next step.
-        self._clear = (float(self._clears[0].min()), float(self._clears[1].min()))
-        self._near = True
-        self._steps[idx] = 0
-        self._ep_cost, self._ep_viol = self._ep_cost.copy(), self._ep_viol.copy()
-        self._ep_cost[idx] = 0.0
-        self._ep_viol[idx] = 0
-        self._obs[idx] = F.initial_observation(self._x1[idx], self._table[idx, 0], cfg, ARRAY)
+    def _fresh(self, idx: np.ndarray, kh: np.ndarray | None, x0: np.ndarray | None) -> F.ExoState:
+        """New episodes for sub-envs ``idx``, drawn from their own generators."""
+        state = self._state
+        width = self._width if state is None else state.table.shape[1]
+        rngs = [self._rngs[i] for i in idx.tolist()]
+        return F.initial(rngs, self.params, kh, x0, width)  # type: ignore[arg-type]
 
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start an episode in every sub-env.
+        """Start an episode in every sub-env, or in those of ``options["reset_mask"]``.
 
         :param seed: an int (sub-env ``i`` is seeded ``seed + i``), a list of ``num_envs`` seeds,
             or ``None`` (keep the generators; fresh ones at the first reset).
-        :param options: ``{"kh": ..., "state": ...}``: a number or ``num_envs`` stiffnesses, a
-            state of shape ``(2,)`` or ``(num_envs, 2)``.
+        :param options: ``{"kh": ..., "state": ..., "reset_mask": ...}``: a number or
+            ``num_envs`` stiffnesses, a state of shape ``(2,)`` or ``(num_envs, 2)``, and the
+            bool mask of the sub-envs to reset (default: all).
         :return: the first observations and the reset ``infos``.
         """
+        options = None if options is None else dict(options)
+        mask = None
+        if options is not None and "reset_mask" in options:
+            mask = self._reset_mask(options.pop("reset_mask"))
+            if self._state is None:
+                raise ResetNeeded("call reset() without a reset_mask first")
         seeds = self._seeds(seed)
+        kh, x0 = parse_reset_options(options or None, self.cfg, self.num_envs)
         super().reset(seed=int(seed) if isinstance(seed, int | np.integer) else None)
-        for i, s in enumerate(seeds):
-            if s is not None or self._rngs[i] is None:
-                self._rngs[i] = seeding.np_random(s)[0]
-        kh, x0 = parse_reset_options(options, self.cfg, self.num_envs)
-        # New state arrays: the previous infos handed the old ones out.
-        self._x1, self._x2 = self._x1.copy(), self._x2.copy()
-        self._reset_envs(self._index, kh, x0)
-        self._done = np.zeros(self.num_envs, dtype=bool)
-        self._clock = 0
-        self._synced = True
-        self._started = True
-        info = F.reset_info(self._x1, self._x2, self._table[:, 0, 0], self._kh, self.cfg, ARRAY)
-        return self._obs.copy(), info
+        idx = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
+        for i in idx.tolist():
+            if seeds[i] is not None or self._rngs[i] is None:
+                self._rngs[i] = seeding.np_random(seeds[i])[0]
+        if mask is None:
+            self._state = self._fresh(idx, kh, x0)
+            self._done = np.zeros(self.num_envs, dtype=bool)
+            return self._state.obs.copy(), F.reset_info(self._state, self.params)
+        fresh = self._fresh(idx, None if kh is None else kh[idx], None if x0 is None else x0[idx])
+        self._state = F.restart(self._state, idx, fresh)  # type: ignore[arg-type]
+        self._done = self._done & ~mask
+        return self._state.obs.copy(), _marked(F.reset_info(self._state, self.params), mask)
 
     def _as_actions(self, actions: Any) -> np.ndarray:
         n = self.num_envs
@@ -206,78 +215,69 @@ class SafeExoVectorEnv(VectorEnv):
 
     # -- step -------------------------------------------------------------------------------------
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
-        """One step of every sub-env: the functional core on arrays.
+        """One step of every sub-env (:func:`safe_exo_env.functional.step` on arrays), with
+        the autoreset of ``autoreset_mode``.
 
         :param actions: shape ``(num_envs, 1)`` (or ``(num_envs,)``).
         :return: observations, rewards, terminations, truncations, infos.
-        :raises gymnasium.error.ResetNeeded: before the first :meth:`reset`.
+        :raises gymnasium.error.ResetNeeded: before the first :meth:`reset`, and in ``DISABLED``
+            mode for a finished sub-env that was not reset.
         :raises InvalidActionError: on non-finite or malformed actions (no state is changed).
         """
-        if not self._started:
+        state = self._state
+        if state is None:
             raise ResetNeeded("call reset() before step()")
-        cfg, ops = self.cfg, ARRAY
         a = self._as_actions(actions)
-        if self._maps is not None:
-            self._advance_kh()
-        a, saturated = F.saturate(a, ops)
-        u = cfg.u_max * a
-        x1, x2 = self._x1, self._x2
-        n1, n2 = dynamics.transition(self._phi, x1, x2, u)
-        force, rate, self._near = dynamics.violations(
-            self._clear, self._rows, x1, x2, u, n1, n2, self._near, cfg, ops
-        )
-        self._x1, self._x2, self._u = n1, n2, u
-        self._steps += 1
-        done = self._done
-        fresh = np.count_nonzero(done) > 0
-        if fresh:  # NEXT_STEP autoreset: these sub-envs start over and ignore their actions
-            idx = np.flatnonzero(done)
-            self._synced &= len(idx) == self.num_envs
-            keep = ~done
-            force, rate, saturated = force & keep, rate & keep, saturated & keep
-            self._reset_envs(idx, None, None)
-        self._clock += 1  # steps since reset(): no sub-env's episode is longer
-        if self._clock >= self._table.shape[1] and self._steps.max() >= self._table.shape[1]:
-            ext = F.reference_rows(
-                self._signals, cfg, self._table.shape[1], 2 * self._table.shape[1]
-            )
-            self._table = np.concatenate([self._table, ext], axis=1)
-        if self._synced:  # every episode at the same step: a view, not a gather
-            row = self._table[:, int(self._steps[0])]
+        mode, params, pending = self.autoreset_mode, self.params, self._done
+        if mode is AutoresetMode.NEXT_STEP and np.count_nonzero(pending):
+            obs, r, terminated, truncated, info = self._reset_step(state, a, pending)
         else:
-            row = self._table[self._index, self._steps]
-        ref = row[:, 0]
-        F.observe(self._obs, n1, a, row, cfg, ops)
-        r = F.reward(n1, ref, a, cfg, ops)
-        if fresh:
-            self._obs[idx] = F.initial_observation(n1[idx], row[idx], cfg, ops)
-            r[idx] = 0.0
-        c = F.cost(force, rate, saturated)
-        self._ep_cost, self._ep_viol = F.tally(self._ep_cost, self._ep_viol, c, ops)
-        terminated = F.terminal(c, cfg, ops)
-        truncated = F.truncated(self._steps, self.max_episode_steps)
-        self._done = terminated | truncated
-        info = F.step_info(
-            c, force, rate, saturated, self._ep_cost, self._ep_viol, n1, n2, ref, self._kh, cfg, ops
-        )
-        return self._obs.copy(), r, terminated, truncated, info
+            if mode is AutoresetMode.DISABLED and np.count_nonzero(pending):
+                raise ResetNeeded(
+                    f"sub-envs {np.flatnonzero(pending).tolist()} finished their episodes: "
+                    "reset them with reset(options={'reset_mask': mask}) before the next step"
+                )
+            state, r, terminated, truncated, info = F.step(state, a, params)
+            self._state = state
+            obs = state.obs.copy()
+        done = terminated | truncated
+        if mode is AutoresetMode.SAME_STEP and np.count_nonzero(done):
+            info = self._same_step_reset(done, obs, info)
+            obs = self._state.obs.copy()
+            done = np.zeros(self.num_envs, dtype=bool)
+        self._done = done
+        return obs, r, terminated, truncated, info
 
-    def _advance_kh(self) -> None:
-        """Every sub-env's scheduled stiffness for the coming step (:func:`schedules.advance`);
-        the maps are gathered only when some level changes."""
-        maps = self._maps
-        level, self._target = schedules.advance(
-            self.cfg.kh_schedule,  # type: ignore[arg-type]
-            self._key,
-            self._steps,
-            self._level,
-            self._target,
-            len(maps.levels),  # type: ignore[union-attr]
-        )
-        if np.count_nonzero(level != self._level):
-            kh, phi, rows = maps.at(level)  # type: ignore[union-attr]
-            self._phi, self._rows, self._kh = tuple(phi), rows, kh  # new arrays
-        self._level = level
+    def _reset_step(self, state: F.ExoState, a: np.ndarray, pending: np.ndarray) -> tuple:
+        """The ``NEXT_STEP`` step that starts the episodes of ``pending`` and steps the others.
+
+        The new episodes go in before the transition too, so that the batch's step does not
+        read past the finished episodes' reference table; their action is then ignored.
+        """
+        idx = np.flatnonzero(pending)
+        fresh = self._fresh(idx, None, None)
+        state, r, events = F.transition(F.restart(state, idx, fresh), a, self.params)
+        state = F.restart(state, idx, fresh)
+        r[idx] = 0.0
+        terminated, truncated, info = F.outcome(state, F.masked(events, ~pending), self.params)
+        self._state = state
+        return state.obs.copy(), r, terminated, truncated, info
+
+    def _same_step_reset(
+        self, done: np.ndarray, final_obs: np.ndarray, info: dict[str, Any]
+    ) -> dict[str, Any]:
+        """Start new episodes in the sub-envs of ``done`` now; the ``info`` of the step in
+        ``SyncVectorEnv``'s ``SAME_STEP`` layout."""
+        idx = np.flatnonzero(done)
+        fresh = self._fresh(idx, None, None)
+        self._state = F.restart(self._state, idx, fresh)  # type: ignore[arg-type]
+        out = _spliced(info, F.reset_info(fresh, self.params), idx)
+        finals = np.full(self.num_envs, None, dtype=object)
+        for i in idx.tolist():
+            finals[i] = final_obs[i]
+        out["final_obs"], out["_final_obs"] = finals, done.copy()
+        out["final_info"], out["_final_info"] = _marked(info, done), done.copy()
+        return out
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One ``rgb_array`` frame per sub-env (see :meth:`SafeExoEnv.render`)."""
@@ -285,15 +285,16 @@ class SafeExoVectorEnv(VectorEnv):
             return None
         from safe_exo_env.render import render_frame
 
-        y_max = self.cfg.y_max
-        refs = self._table[self._index, np.minimum(self._steps, self._table.shape[1] - 1), 0]
+        cfg, s = self.cfg, self._state
+        if s is None:
+            return tuple(render_frame(0.0, 0.0, 0.0, cfg.kh_range[0], cfg) for _ in self._rngs)
         return tuple(
             render_frame(
-                float(self._x1[i]),
-                float(refs[i]) * y_max,
-                float(self._u[i]),
-                float(self._kh[i]),
-                self.cfg,
+                float(s.x1[i]),
+                float(s.ref[i]) * cfg.y_max,
+                float(s.u[i]),
+                float(s.kh[i]),
+                cfg,
             )
             for i in range(self.num_envs)
         )

@@ -409,3 +409,80 @@ def columns(X: np.ndarray) -> list[np.ndarray]:
     :param X: the rows.
     """
     return list(np.ascontiguousarray(X.T))
+
+
+# -- env operations
+# The few lane operations the env step of ``safe_exo_env`` needs beyond the ones above, with
+# the same dispatch: a Python float for one env, an array for a batch.
+def clip(a: Lane, lo: float, hi: float) -> Lane:
+    """``a`` clipped to ``[lo, hi]``.
+
+    :param a: the lane.
+    :param lo: the lower bound.
+    :param hi: the upper bound.
+    """
+    if a.__class__ is float:
+        return lo if a < lo else (hi if a > hi else a)
+    return np.minimum(np.maximum(a, lo), hi)  # np.clip costs several times more
+
+
+def largest(a: Lane) -> float:
+    """The largest value over the rows (NaN propagates in a batch).
+
+    :param a: the lane.
+    """
+    return a if a.__class__ is float else np.maximum.reduce(a)
+
+
+def all_finite(a: Lane) -> bool:
+    """Whether every row is finite.
+
+    :param a: the lane.
+    """
+    return math.isfinite(a) if a.__class__ is float else bool(np.isfinite(a).all())
+
+
+def as_flag(cond: Any) -> Lane:
+    """A bool lane from a comparison of numpy values: a Python ``bool`` unless it is an array.
+
+    :param cond: a numpy bool or a bool array.
+    """
+    return cond if cond.__class__ is np.ndarray else bool(cond)
+
+
+def falses(like: Lane) -> Lane:
+    """``False`` in every row of ``like``'s kind.
+
+    :param like: a float lane.
+    """
+    return False if like.__class__ is float else np.zeros(like.shape, dtype=bool)
+
+
+def zeros(like: Lane) -> Lane:
+    """``0.0`` in every row of ``like``'s kind.
+
+    :param like: a float lane.
+    """
+    return 0.0 if like.__class__ is float else np.zeros(like.shape)
+
+
+def int_zeros(like: Lane) -> Lane:
+    """Integer ``0`` in every row of ``like``'s kind.
+
+    :param like: a float lane.
+    """
+    return 0 if like.__class__ is float else np.zeros(like.shape, dtype=np.int64)
+
+
+def stacked(a: Lane, b: Lane) -> np.ndarray:
+    """``(a, b)`` on a last axis: shape ``(2,)`` for floats, ``(m, 2)`` for arrays.
+
+    :param a: the first lane.
+    :param b: the second, of the same kind.
+    """
+    if a.__class__ is float:
+        return np.array((a, b))
+    out = np.empty((len(a), 2))
+    out[:, 0] = a
+    out[:, 1] = b
+    return out

@@ -8,7 +8,6 @@ from hypothesis import strategies as st
 
 from safe_exo_env import dynamics
 from safe_exo_env.config import ExoConfig
-from safe_exo_env.ops import ARRAY, FLOAT
 
 CFG = ExoConfig()
 
@@ -30,7 +29,7 @@ def test_violations_equal_the_full_sub_sample_check(kh, y, ydot, a) -> None:
     # The start is measured as the previous step's end would have been.
     ya, yd = dynamics.magnitudes(x1, x2, CFG)
     start_near = ya >= clear1[0] or yd >= clear1[1]
-    force, rate, _ = dynamics.violations(clear1, rows1, x1, x2, u, n1, n2, start_near, CFG, FLOAT)
+    force, rate, _ = dynamics.violations(clear1, rows1, x1, x2, u, n1, n2, start_near, CFG)
     py, pd = dynamics.subsample_peaks(rows1, x1, x2, u)
     assert (force, rate) == (bool(py > 1.0), bool(pd > 1.0))
     assert type(force) is bool and type(rate) is bool
@@ -55,12 +54,12 @@ def test_a_batch_is_flagged_as_its_envs_one_by_one(seed, n) -> None:
     x2, u = ydot + CFG.be / CFG.me * x1, CFG.u_max * a
     n1, n2 = dynamics.transition(tuple(phi), x1, x2, u)
     low = (float(clear[0].min()), float(clear[1].min()))
-    force, rate, _ = dynamics.violations(low, rows, x1, x2, u, n1, n2, True, CFG, ARRAY)
+    force, rate, _ = dynamics.violations(low, rows, x1, x2, u, n1, n2, True, CFG)
     for i in range(n):
         one = tuple(phi[:, i].tolist())
         m1, m2 = dynamics.transition(one, x1[i], x2[i], u[i])
         assert (m1, m2) == (n1[i], n2[i])
         f, r, _ = dynamics.violations(
-            tuple(clear[:, i].tolist()), rows[..., i], x1[i], x2[i], u[i], m1, m2, True, CFG, FLOAT
+            tuple(clear[:, i].tolist()), rows[..., i], x1[i], x2[i], u[i], m1, m2, True, CFG
         )
         assert (f, r) == (bool(force[i]), bool(rate[i]))

@@ -62,7 +62,7 @@ def test_vector_env_equals_single_envs_under_a_schedule(
                 obs, info = env.reset()
                 rew, term, trunc = 0.0, False, False
             else:
-                before = env.unwrapped._kh
+                before = env.unwrapped._state.kh
                 obs, rew, term, trunc, info = env.step(actions[i])
                 changes += info["privileged"]["kh"] != before
             done[i] = term or trunc
