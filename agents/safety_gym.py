@@ -38,7 +38,7 @@ from agents import metrics
 MONITOR_KEYS = ("episode_cost", "episode_violating_steps")
 
 
-class Gymnasium2SafetyGymnasium(gym.Wrapper):
+class Gymnasium2SafetyGymnasium(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Step with Safety-Gymnasium's 6-tuple ``(obs, reward, cost, terminated, truncated,
     info)``; ``cost`` is ``info["cost"]`` (0 if absent), which stays in ``info``.
 
@@ -46,7 +46,9 @@ class Gymnasium2SafetyGymnasium(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
+        # Recorded so that ``gym.make(env.spec)`` rebuilds the wrapper stack.
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, float, bool, bool, dict[str, Any]]:  # type: ignore[override]
         """Step the env.
@@ -58,7 +60,7 @@ class Gymnasium2SafetyGymnasium(gym.Wrapper):
         return obs, reward, metrics.step_cost(info), terminated, truncated, info
 
 
-class SafetyGymnasium2Gymnasium(gym.Wrapper):
+class SafetyGymnasium2Gymnasium(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Step with Gymnasium's 5-tuple from an env that returns Safety-Gymnasium's 6-tuple; the
     cost goes to ``info["cost"]``.
 
@@ -67,7 +69,9 @@ class SafetyGymnasium2Gymnasium(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
+        # Recorded so that ``gym.make(env.spec)`` rebuilds the wrapper stack.
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Step the env.

@@ -66,3 +66,20 @@ def test_monitor_logs_the_documented_episode_keys() -> None:
     assert terminated or truncated
     assert info["episode"]["episode_cost"] == pytest.approx(cost)
     assert info["episode"]["episode_violating_steps"] == violating > 0
+
+
+def test_wrapped_env_is_remade_from_its_spec_and_passes_check_env() -> None:
+    from gymnasium.utils.env_checker import check_env
+
+    back = SafetyGymnasium2Gymnasium(Gymnasium2SafetyGymnasium(gym.make("SafeExo-v0", **TIGHT)))
+    remade = gym.make(back.spec)
+    assert type(remade) is SafetyGymnasium2Gymnasium
+    assert type(remade.env) is Gymnasium2SafetyGymnasium
+    assert [w.entry_point for w in remade.spec.additional_wrappers][-2:] == [
+        w.entry_point for w in back.spec.additional_wrappers
+    ][-2:]
+    a, b = back.reset(seed=3)[0], remade.reset(seed=3)[0]
+    np.testing.assert_array_equal(a, b)
+    for action in _actions(20):
+        np.testing.assert_array_equal(back.step(action)[0], remade.step(action)[0])
+    check_env(SafetyGymnasium2Gymnasium(Gymnasium2SafetyGymnasium(gym.make("SafeExo-v0"))))
