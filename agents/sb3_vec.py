@@ -18,17 +18,25 @@ callbacks work unchanged:
 - **Autoreset.** SB3 resets a finished env within the same ``step``: the returned observation
   is the new episode's first, the last one is ``infos[i]["terminal_observation"]``, and
   ``infos[i]["TimeLimit.truncated"]`` tells a time limit from a termination. Gymnasium's vector
-  envs may do the same (``SAME_STEP``), let the caller reset (``DISABLED``: the adapter calls
-  ``reset(options={"reset_mask": done})``), or reset one step late (``NEXT_STEP``, the default,
-  and ``SafeExo-v0``'s native vector env). In ``NEXT_STEP`` mode the adapter takes the reset
-  step itself, at once, when *every* sub-env has finished (the usual case of envs reset together
-  and ended by the same time limit); a finished subset cannot be reset alone in that mode, so
-  the adapter then raises :class:`~agents.errors.AgentInputError` asking for ``SAME_STEP`` or
-  ``DISABLED`` mode (``gymnasium.vector.SyncVectorEnv(..., autoreset_mode=...)``).
-- **Seeding.** ``seed(s)`` then ``reset()`` seeds sub-env ``i`` with ``s + i``, as
-  ``DummyVecEnv`` does; ``set_options`` passes one options dict to the vector env's reset (all
-  sub-envs must get the same dict). ``reset_infos[i]`` is the info of sub-env ``i``'s last
-  reset, autoresets included.
+  envs may do the same (``SAME_STEP``: the adapter reads ``final_obs`` and ``final_info``), let
+  the caller reset (``DISABLED``), or reset one step late (``NEXT_STEP``, the default). In the
+  last two modes the adapter resets the finished sub-envs at once with
+  ``reset(options={"reset_mask": done})``, which ``SyncVectorEnv``, ``AsyncVectorEnv``,
+  ``SafeExo-v0``'s native vector env and ``VectorBarrierShield`` accept (in ``NEXT_STEP`` mode
+  it clears their pending autoreset); when every sub-env of a ``NEXT_STEP`` env has finished
+  (envs reset together and ended by the same time limit) it takes the autoreset step instead.
+- **Seeding and options.** ``seed(s)`` then ``reset()`` seeds sub-env ``i`` with ``s + i``, as
+  ``DummyVecEnv`` does. ``set_options`` passes one options dict to the vector env's reset: a
+  Gymnasium vector env takes one dict for all sub-envs, so different dicts are refused at the
+  call (:class:`~agents.errors.AgentInputError`) and the options set before are kept.
+  ``reset_infos[i]`` is the info of sub-env ``i``'s last reset, autoresets included.
+- **Per-index calls.** ``get_attr`` returns the vector env's attribute once per index. Over a
+  ``SyncVectorEnv`` (found through vector wrappers) ``set_attr``, and ``env_method`` of a method
+  its sub-envs have, act on the sub-envs of ``indices``, as ``DummyVecEnv``'s do. Otherwise
+  (the native env, its wrappers) an attribute or method belongs to the whole batch:
+  ``env_method("render", indices=...)`` returns the frames of those sub-envs, and ``set_attr``
+  or another ``env_method`` on a subset of the sub-envs is refused at the call
+  (:class:`~agents.errors.AgentInputError`), changing nothing.
 - **Infos.** A Gymnasium vector env's dict of arrays (nested dicts, such as
   ``info["shield"]``, included) becomes one dict per sub-env with Python scalars; keys masked
   out by Gymnasium's ``_key`` arrays are left out of that sub-env's dict.
@@ -42,7 +50,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnv,
     VecEnvIndices,
@@ -124,16 +132,24 @@ class SB3VecEnv(VecEnv):
         """
         seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
         options = self._options[0] or None
-        if any(o != self._options[0] for o in self._options):
-            raise AgentInputError(
-                "SB3VecEnv.set_options: a Gymnasium vector env takes one options dict for all "
-                f"sub-envs, got different ones: {self._options!r}"
-            )
         obs, info = self.venv.reset(seed=seeds, options=dict(options) if options else None)
         self.reset_infos = split_infos(info, self.num_envs)
         self._reset_seeds()
         self._reset_options()
         return obs
+
+    def set_options(self, options: list[dict] | dict | None = None) -> None:
+        """Options of the next :meth:`reset`: one dict for every sub-env.
+
+        :param options: a dict, or one dict per sub-env (all equal).
+        :raises AgentInputError: on different dicts (the options set before are kept).
+        """
+        if isinstance(options, Sequence) and any(o != options[0] for o in options):
+            raise AgentInputError(
+                "SB3VecEnv.set_options: a Gymnasium vector env takes one options dict for all "
+                f"sub-envs, got different ones: {list(options)!r}; nothing was set"
+            )
+        super().set_options(options)
 
     def step_async(self, actions: np.ndarray) -> None:
         """Store the actions of the next :meth:`step_wait`.
@@ -177,27 +193,19 @@ class SB3VecEnv(VecEnv):
 
     def _reset_finished(self, done: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """Start new episodes in the finished sub-envs now; return the updated observations."""
-        if self.autoreset_mode is AutoresetMode.DISABLED:
-            new_obs, info = self.venv.reset(options={"reset_mask": done.copy()})
-            parts = split_infos(info, self.num_envs)
-            for i in np.flatnonzero(done):
-                self.reset_infos[i] = parts[i]
-            obs = np.array(obs, copy=True)
-            obs[done] = new_obs[done]
-            return obs
-        if not done.all():
-            raise AgentInputError(
-                "SB3VecEnv: sub-envs "
-                f"{np.flatnonzero(done).tolist()} of {self.num_envs} finished while the others "
-                "run on, and a NEXT_STEP-autoreset vector env cannot reset a subset within the "
-                "step; use a vector env in SAME_STEP or DISABLED autoreset mode (e.g. "
-                "gymnasium.vector.SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP))"
-            )
-        # NEXT_STEP: the next step resets every sub-env and ignores its action; take it now.
-        actions = np.zeros(self.venv.action_space.shape, dtype=self.venv.action_space.dtype)
-        new_obs, _, _, _, info = self.venv.step(actions)
-        self.reset_infos = split_infos(info, self.num_envs)
-        return new_obs
+        if self.autoreset_mode is AutoresetMode.NEXT_STEP and done.all():
+            # The next step resets every sub-env and ignores its action; take it now.
+            actions = np.zeros(self.venv.action_space.shape, dtype=self.venv.action_space.dtype)
+            new_obs, _, _, _, info = self.venv.step(actions)
+            self.reset_infos = split_infos(info, self.num_envs)
+            return new_obs
+        new_obs, info = self.venv.reset(options={"reset_mask": done.copy()})
+        parts = split_infos(info, self.num_envs)
+        for i in np.flatnonzero(done):
+            self.reset_infos[i] = parts[i]
+        obs = np.array(obs, copy=True)
+        obs[done] = new_obs[done]
+        return obs
 
     def close(self) -> None:
         """Close the vector env."""
@@ -214,43 +222,85 @@ class SB3VecEnv(VecEnv):
                 return getattr(env, name)
             env = inner
 
+    def _sub_envs(self, name: str | None = None) -> list[gym.Env] | None:
+        """The sub-env objects of a ``SyncVectorEnv`` under vector wrappers, when they have
+        ``name`` (else ``None``: the name belongs to the batch)."""
+        env: Any = self.venv
+        while env is not None:
+            if isinstance(env, SyncVectorEnv):
+                subs = list(env.envs)
+                return subs if name is None or all(e.has_wrapper_attr(name) for e in subs) else None
+            inner = getattr(env, "env", None)
+            env = None if inner is env else inner
+        return None
+
+    def _subset(self, call: str, indices: VecEnvIndices) -> list[int]:
+        """The indices, refused when they are a strict subset and the batch is shared."""
+        idx = list(self._get_indices(indices))
+        if sorted(set(idx)) != list(range(self.num_envs)):
+            raise AgentInputError(
+                f"SB3VecEnv.{call}: {type(self.venv).__name__} has no sub-env objects, so it "
+                f"cannot act on sub-envs {idx} alone (of {self.num_envs}); call it for every "
+                "sub-env (indices=None). Nothing was changed"
+            )
+        return idx
+
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         """The vector env's attribute (sub-envs share it), once per index.
 
         :param attr_name: the attribute, looked up through the vector wrappers.
         :param indices: the sub-envs (None: all).
-        :return: the value, repeated per index.
+        :return: one value per index.
         """
+        idx = list(self._get_indices(indices))
         if attr_name == "render_mode":
             value = getattr(self.venv, "render_mode", None)
         else:
             value = self._lookup(attr_name)
-        return [value for _ in self._get_indices(indices)]
+        return [value for _ in idx]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        """Set an attribute of the vector env (all sub-envs share it).
+        """Set an attribute of each sub-env of ``indices`` (of the batch, when it is shared).
 
         :param attr_name: the attribute.
         :param value: its new value.
-        :param indices: must cover every sub-env.
+        :param indices: the sub-envs (None: all).
+        :raises AgentInputError: for a subset of a shared batch (nothing is set).
         """
-        if len(list(self._get_indices(indices))) != self.num_envs:
-            raise AgentInputError("SB3VecEnv.set_attr: a vector env's attributes are shared")
+        subs = self._sub_envs()
+        if subs is not None:
+            for i in self._get_indices(indices):
+                subs[i].set_wrapper_attr(attr_name, value)
+            return
+        self._subset("set_attr", indices)
         setattr(self.venv, attr_name, value)
 
     def env_method(
         self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **kwargs: Any
     ) -> list[Any]:
-        """Call a method of the vector env once and return its result per index.
+        """Call a method of each sub-env of ``indices`` (a shared batch's method once).
 
         :param method_name: the method.
         :param method_args: its positional arguments.
         :param indices: the sub-envs (None: all).
         :param kwargs: its keyword arguments.
-        :return: the result, repeated per index.
+        :return: one result per index (``"render"`` of a batch: each sub-env's frame).
+        :raises AgentInputError: for another method on a subset of a shared batch (nothing is
+            called).
         """
+        subs = self._sub_envs(method_name)
+        if subs is not None:
+            return [
+                subs[i].get_wrapper_attr(method_name)(*method_args, **kwargs)
+                for i in self._get_indices(indices)
+            ]
+        if method_name == "render":
+            frames = self.venv.render()
+            idx = list(self._get_indices(indices))
+            return [None if frames is None else frames[i] for i in idx]
+        idx = self._subset("env_method", indices)
         result = self._lookup(method_name)(*method_args, **kwargs)
-        return [result for _ in self._get_indices(indices)]
+        return [result for _ in idx]
 
     def env_is_wrapped(
         self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None

@@ -100,21 +100,67 @@ def test_same_step_and_disabled_modes_reset_a_subset_within_the_step(mode, shiel
     assert _run_side_by_side(ours, theirs, steps=90, seed=1) >= 2
 
 
-def test_next_step_mode_refuses_a_subset_that_finishes_alone() -> None:
+@pytest.mark.parametrize("mode", list(AutoresetMode))
+@pytest.mark.parametrize("shielded", [False, True])
+def test_native_env_in_every_mode_matches_single_envs_when_episodes_end_apart(
+    mode, shielded
+) -> None:
+    # a violation ends an episode, so sub-envs finish at different steps
+    kwargs = {"max_episode_steps": 40, "terminate_on_violation": True}
+    if not shielded:
+        kwargs["y_max"] = 0.05
     venv = gym.make_vec(
         "SafeExo-v0",
         num_envs=N,
         vectorization_mode="vector_entry_point",
-        y_max=0.05,
-        terminate_on_violation=True,
+        autoreset_mode=mode,
+        **kwargs,
     )
-    ours = SB3VecEnv(venv)
-    ours.seed(0)
-    ours.reset()
-    rng = np.random.default_rng(0)
-    with pytest.raises(AgentInputError, match="SAME_STEP or DISABLED"):
-        for _ in range(200):
-            ours.step(rng.uniform(-1, 1, (N, 1)).astype(np.float32))
+    assert venv.metadata["autoreset_mode"] is mode
+    ours = SB3VecEnv(VectorBarrierShield(venv) if shielded else venv)
+    theirs = DummyVecEnv([_single(shielded, **kwargs) for _ in range(N)])
+    assert _run_side_by_side(ours, theirs, steps=90, seed=1) >= 2
+
+
+@pytest.mark.parametrize("shielded", [False, True])
+def test_ppo_trains_with_terminate_on_violation_on_the_native_env(shielded) -> None:
+    from stable_baselines3 import PPO
+
+    # Unshielded, a random policy breaks |y| <= 0.05 soon, at a different step in each sub-env.
+    # The shield prevents every violation, so there the episodes end at the time limit, made to
+    # fall apart by restarting sub-env 0 alone early on (through the reset_mask).
+    kwargs: dict[str, Any] = {"max_episode_steps": 100} if shielded else {"y_max": 0.05}
+    venv = gym.make_vec(
+        "SafeExo-v0",
+        num_envs=4,
+        vectorization_mode="vector_entry_point",
+        terminate_on_violation=True,
+        **kwargs,
+    )
+    ours = SB3VecEnv(VectorBarrierShield(venv) if shielded else venv)
+    dones: list[np.ndarray] = []
+
+    class Ends:
+        def __call__(self, local: dict[str, Any], _: Any) -> bool:
+            dones.append(np.array(local["dones"]))
+            if shielded and len(dones) == 37:
+                first = np.array([True, False, False, False])
+                obs, _ = ours.venv.reset(options={"reset_mask": first})
+                local["new_obs"][0] = obs[0]  # what PPO sees next
+            for done, info in zip(local["dones"], local["infos"], strict=True):
+                if done:
+                    assert info["terminal_observation"].shape == venv.single_observation_space.shape
+                    assert info["TimeLimit.truncated"] is shielded  # a violation ends it
+            return True
+
+    from stable_baselines3.common.callbacks import ConvertCallback
+
+    model = PPO("MlpPolicy", ours, n_steps=256, batch_size=256, n_epochs=1, seed=0, device="cpu")
+    model.learn(2048, callback=ConvertCallback(Ends()))
+    assert model.num_timesteps >= 2048
+    counts = np.array(dones).sum(axis=1)
+    assert np.any((counts > 0) & (counts < 4))  # some sub-envs ended while others ran on
+    assert counts.sum() >= 8
 
 
 def test_seeding_is_per_env_and_used_once() -> None:
@@ -235,3 +281,50 @@ def test_split_infos_refuses_a_value_with_too_few_entries() -> None:
         split_infos({"y": np.zeros(2), "_y": np.ones(3, dtype=bool)}, 3)
     # extra entries beyond num_envs are ignored, as before
     assert split_infos({"y": np.arange(4.0)}, 3) == [{"y": 0.0}, {"y": 1.0}, {"y": 2.0}]
+
+
+def test_set_options_refuses_different_dicts_at_the_call_and_keeps_the_previous() -> None:
+    ours = SB3VecEnv(
+        gym.make_vec("SafeExo-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    )
+    ours.set_options({"kh": 5.0})
+    with pytest.raises(AgentInputError, match="different"):
+        ours.set_options([{"kh": 5.0}, {"kh": 6.0}])
+    ours.reset()  # the options set before are used, nothing left behind
+    assert [info["privileged"]["kh"] for info in ours.reset_infos] == [5.0, 5.0]
+    ours.set_options([{"kh": 7.0}, {"kh": 7.0}])  # equal dicts are one dict
+    ours.reset()
+    assert [info["privileged"]["kh"] for info in ours.reset_infos] == [7.0, 7.0]
+    ours.reset()  # options are used once
+    assert [info["privileged"]["kh"] for info in ours.reset_infos] != [7.0, 7.0]
+
+
+def test_per_index_calls_on_a_shared_batch_act_or_refuse_without_side_effects() -> None:
+    venv = gym.make_vec(
+        "SafeExo-v0", num_envs=3, vectorization_mode="vector_entry_point", render_mode="rgb_array"
+    )
+    ours = SB3VecEnv(venv)
+    ours.seed(2)
+    ours.reset()
+    frames = venv.render()
+    picked = ours.env_method("render", indices=[1])
+    assert len(picked) == 1
+    np.testing.assert_array_equal(picked[0], frames[1])
+    with pytest.raises(AgentInputError, match=r"sub-envs \[1\] alone"):
+        ours.set_attr("dt", 0.5, indices=1)
+    assert venv.dt == 0.02  # nothing was set
+    with pytest.raises(AgentInputError, match=r"sub-envs \[0, 2\] alone"):
+        ours.env_method("shield_interface", indices=[0, 2])
+    assert [c.dt for c in ours.env_method("shield_interface")] == [0.02] * 3
+    ours.set_attr("marker", 1)
+    assert ours.get_attr("marker", indices=[2]) == [1]
+
+
+def test_per_index_calls_on_sub_env_objects_act_on_those_sub_envs() -> None:
+    venv = SyncVectorEnv([_single(False) for _ in range(3)])
+    ours = SB3VecEnv(venv)
+    ours.set_attr("marker", "b", indices=1)
+    assert [getattr(e.unwrapped, "marker", None) for e in venv.envs] == [None, "b", None]
+    ours.reset()
+    ours.set_attr("marker", "c", indices=[0, 2])
+    assert ours.env_method("get_wrapper_attr", "marker", indices=[2, 1]) == ["c", "b"]

@@ -112,7 +112,9 @@ def test_zoh_maps_match_scipy_expm_of_the_augmented_matrix(dt: float) -> None:
     for kh in (4.0, 7.5, 12.0):
         env.reset(seed=0, options={"kh": kh})
         aug = np.array([[-12.0, 1.0, 0.0], [-kh, 0.0, kh], [0.0, 0.0, 0.0]])
-        np.testing.assert_allclose(env._state.phi, expm(aug * dt)[:2].ravel(), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(
+            env._state.phi, expm(aug * dt)[:2].ravel(), rtol=1e-12, atol=1e-15
+        )
 
 
 def test_default_substeps_resolve_peaks_to_1e_4() -> None:
