@@ -324,7 +324,7 @@ def test_per_index_calls_on_sub_env_objects_act_on_those_sub_envs() -> None:
     venv = SyncVectorEnv([_single(False) for _ in range(3)])
     ours = SB3VecEnv(venv)
     ours.set_attr("marker", "b", indices=1)
-    assert [getattr(e.unwrapped, "marker", None) for e in venv.envs] == [None, "b", None]
+    assert [getattr(e, "marker", None) for e in venv.envs] == [None, "b", None]
     ours.reset()
     ours.set_attr("marker", "c", indices=[0, 2])
     assert ours.env_method("get_wrapper_attr", "marker", indices=[2, 1]) == ["c", "b"]
