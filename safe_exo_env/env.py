@@ -155,6 +155,11 @@ class SafeExoEnv(gym.Env):
     >>> obs, info = env.reset(seed=0, options={"kh": 8.0})
     >>> env.unwrapped.dt
     0.02
+    >>> obs.shape  # y, u, ref now and at the three preview times
+    (6,)
+    >>> obs, reward, terminated, truncated, info = env.step(np.array([0.5], np.float32))
+    >>> float(obs[1]), info["cost"], sorted(info["violations"])
+    (0.5, 0.0, ['actuator', 'force', 'force_rate'])
 
     ```
 

@@ -306,3 +306,13 @@ def test_stepping_before_reset_raises_reset_needed_in_both_envs(make) -> None:
     action = np.zeros((n, 1) if n else (1,), dtype=np.float32)
     with pytest.raises(gym.error.ResetNeeded, match="reset"):
         env.step(action)
+
+
+def test_the_env_docstring_example_runs_as_a_doctest() -> None:
+    import doctest
+
+    import safe_exo_env.env as module
+
+    result = doctest.testmod(module)
+    assert result.failed == 0
+    assert result.attempted >= 6  # every line of the example ran
