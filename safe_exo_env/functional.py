@@ -76,13 +76,9 @@ class ExoState(NamedTuple):
     synced: bool  #: every episode of the batch at the same step
 
 
-class Events(NamedTuple):
-    """What happened during a step: its cost and the constraints it broke (per env)."""
-
-    cost: Lane
-    force: Lane
-    rate: Lane
-    saturated: Lane
+#: What happened during a step, per env: ``(cost, force, rate, saturated)``, the cost and the
+#: constraints broken (a plain tuple: a named one costs a microsecond per step to build).
+Events = tuple[Lane, Lane, Lane, Lane]
 
 
 def _lanes(kh: np.ndarray, phi: np.ndarray, rows: np.ndarray, one: bool) -> tuple:
@@ -222,7 +218,7 @@ def transition(state: ExoState, a: Lane, params: EnvParams) -> tuple[ExoState, L
     :param state: the state now.
     :param a: the actions.
     :param params: the env's parameters.
-    :return: the state after the step, the reward and the step's :class:`Events`.
+    :return: the state after the step, the reward and the step's :data:`Events`.
     :raises InvalidActionError: on a non-finite action (:func:`task.saturate`).
     """
     cfg = params.cfg
@@ -246,7 +242,7 @@ def transition(state: ExoState, a: Lane, params: EnvParams) -> tuple[ExoState, L
         state.clear, rows, level, target, state.key, ref, table, state.signals, state.obs,
         state.synced,
     )  # fmt: skip
-    return new, task.reward(n1, ref, a, cfg), Events(c, force, rate, saturated)
+    return new, task.reward(n1, ref, a, cfg), (c, force, rate, saturated)
 
 
 def outcome(state: ExoState, events: Events, params: EnvParams) -> tuple[Lane, Lane, dict]:
@@ -284,8 +280,9 @@ def masked(events: Events, keep: np.ndarray) -> Events:
     :param events: the step's events.
     :param keep: the sub-envs whose step counts.
     """
-    force, rate, saturated = events.force & keep, events.rate & keep, events.saturated & keep
-    return Events(task.cost(force, rate, saturated), force, rate, saturated)
+    _, force, rate, saturated = events
+    force, rate, saturated = force & keep, rate & keep, saturated & keep
+    return task.cost(force, rate, saturated), force, rate, saturated
 
 
 def reset_info(state: ExoState, params: EnvParams) -> dict[str, Any]:
