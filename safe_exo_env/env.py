@@ -167,7 +167,8 @@ class SafeExoEnv(gym.Env):
 
     * v0: Initial version. Later additions that leave the default behaviour unchanged: the
       `kh_schedule` argument (time-varying stiffness) and `info["privileged"]["kh"]` reporting
-      the stiffness of the last step.
+      the stiffness of the last step; the native vector env's `autoreset_mode` (`NEXT_STEP`,
+      `SAME_STEP`, `DISABLED`) and `reset(options={"reset_mask": mask})`.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
