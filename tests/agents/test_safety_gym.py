@@ -82,4 +82,10 @@ def test_wrapped_env_is_remade_from_its_spec_and_passes_check_env() -> None:
     np.testing.assert_array_equal(a, b)
     for action in _actions(20):
         np.testing.assert_array_equal(back.step(action)[0], remade.step(action)[0])
-    check_env(SafetyGymnasium2Gymnasium(Gymnasium2SafetyGymnasium(gym.make("SafeExo-v0"))))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # any other warning fails the check
+        # check_env always notes that a wrapped env is not its unwrapped version
+        warnings.filterwarnings("ignore", message=".*different from the unwrapped version")
+        check_env(SafetyGymnasium2Gymnasium(Gymnasium2SafetyGymnasium(gym.make("SafeExo-v0"))))
