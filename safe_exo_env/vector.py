@@ -38,6 +38,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from safe_exo_env import functional as F
+from safe_exo_env import task
 from safe_exo_env.config import (
     ExoConfig,
     check_render_mode,
@@ -254,6 +255,7 @@ class SafeExoVectorEnv(VectorEnv):
         The new episodes go in before the transition too, so that the batch's step does not
         read past the finished episodes' reference table; their action is then ignored.
         """
+        task.check_finite(a)  # before any draw: a refused step changes nothing
         idx = np.flatnonzero(pending)
         fresh = self._fresh(idx, None, None)
         state, r, events = F.transition(F.restart(state, idx, fresh), a, self.params)

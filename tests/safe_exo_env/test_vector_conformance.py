@@ -169,3 +169,19 @@ def test_sb3_wrappers_over_the_native_env_match_a_dummy_vec_env_of_single_envs(m
                     x["terminal_observation"], y["terminal_observation"], rtol=0, atol=1e-12
                 )
     assert episodes >= N + 2  # some sub-envs went through several episodes
+
+
+def test_a_refused_action_at_an_autoreset_step_changes_nothing() -> None:
+    ours, _ = _pair(AutoresetMode.NEXT_STEP)
+    twin, _ = _pair(AutoresetMode.NEXT_STEP)
+    a = np.ones((N, 1), dtype=np.float32)
+    for env in (ours, twin):
+        env.reset(seed=1)
+        while not np.any(env.step(a)[2]):  # full force: some sub-env ends by a violation
+            pass
+    bad = a.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(safe_exo_env.InvalidActionError, match="finite"):
+        ours.step(bad)
+    for x, y in zip(ours.step(a)[:4], twin.step(a)[:4], strict=True):
+        np.testing.assert_array_equal(x, y)  # the same new episodes are drawn
