@@ -213,6 +213,8 @@ def user_target(
         one-entry observation, else refused.
     :param certificate: a certificate file; None synthesizes one from the plant file.
     :param env_kwargs: keyword arguments of ``CLASS`` (``--env-kwargs`` JSON).
+    :raises AgentInputError: when the env cannot be built or a piece of its interface can be
+        neither derived nor was passed.
     """
     problem = load_problem(plant_file)
     kwargs = dict(env_kwargs or {})

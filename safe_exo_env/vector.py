@@ -94,6 +94,8 @@ class SafeExoVectorEnv(VectorEnv):
         (a ``gymnasium.vector.AutoresetMode`` or its value).
     :param kwargs: the single env's parameters, fields of
         :class:`~safe_exo_env.config.ExoConfig` (taken as :class:`SafeExoEnv` takes them).
+    :raises EnvConfigError: when ``num_envs`` is not an int ≥ 1, the autoreset mode is not one
+        of the three, or a keyword is not a field of ``ExoConfig``.
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -179,6 +181,7 @@ class SafeExoVectorEnv(VectorEnv):
             ``num_envs`` stiffnesses, a state of shape ``(2,)`` or ``(num_envs, 2)``, and the
             bool mask of the sub-envs to reset (default: all).
         :return: the first observations and the reset ``infos``.
+        :raises ResetNeeded: when a ``reset_mask`` is given before the first full reset.
         """
         options = None if options is None else dict(options)
         mask = None
