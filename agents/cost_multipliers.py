@@ -184,16 +184,20 @@ class PIDLagrangeSettings(_YamlEntry):
         :return: the ``pid`` settings (``lambda_max`` the largest float under ``sum_norm``).
         :raises AgentInputError: for a gain or factor out of range.
         """
-        return LagrangianSettings(
-            update="pid",
-            lambda_init=float(self.lagrangian_multiplier_init),
-            lambda_max=sys.float_info.max if self.sum_norm else float(self.penalty_max),
-            kp=float(self.pid_kp),
-            ki=float(self.pid_ki),
-            kd=float(self.pid_kd),
-            ema_alpha_p=float(self.pid_delta_p_ema_alpha),
-            ema_alpha_d=float(self.pid_delta_d_ema_alpha),
-            d_delay=self.pid_d_delay,
+        from agents.config import lagrangian_settings  # the packaged YAML fills the rest
+
+        return lagrangian_settings(
+            {
+                "update": "pid",
+                "lambda_init": float(self.lagrangian_multiplier_init),
+                "lambda_max": sys.float_info.max if self.sum_norm else float(self.penalty_max),
+                "kp": float(self.pid_kp),
+                "ki": float(self.pid_ki),
+                "kd": float(self.pid_kd),
+                "ema_alpha_p": float(self.pid_delta_p_ema_alpha),
+                "ema_alpha_d": float(self.pid_delta_d_ema_alpha),
+                "d_delay": self.pid_d_delay,
+            }
         )
 
 

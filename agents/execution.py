@@ -10,19 +10,18 @@ and env steps, and a last line with the total time.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from agents import backends
 from agents.progress import HEARTBEAT_S, Progress, print_line
+from agents.train import rounded_steps
 
 if TYPE_CHECKING:
-    from agents.config import RunConfig
     from agents.train import RunOutput, RunTask
 
-__all__ = ["HEARTBEAT_S", "execute", "print_line", "rounded_steps", "run_line"]
+__all__ = ["HEARTBEAT_S", "execute", "print_line", "run_line"]
 
 
 def run_line(result: Mapping[str, Any], done: int, total: int) -> str:
@@ -128,13 +127,3 @@ def execute(
             results[config.name] = result
             progress.finished(run_line(result, done, len(tasks)))
     return failures
-
-
-def rounded_steps(config: RunConfig) -> int:
-    """The steps SB3 will take: ``timesteps`` rounded up to whole rollouts (SB3's n_steps
-    default is 2048).
-
-    :param config: the run's configuration.
-    """
-    per_rollout = int(config.hyperparams.get("n_steps", 2048)) * config.n_envs
-    return math.ceil(config.timesteps / per_rollout) * per_rollout

@@ -9,6 +9,7 @@ process or on any Ray worker.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -20,6 +21,16 @@ from agents.arms import ARMS, DEFAULT_COST_LIMIT, DEFAULT_PENALTY_LAMBDA
 
 if TYPE_CHECKING:  # the heavy imports are in the functions, so that --help starts fast
     from agents.config import RunConfig
+
+
+def rounded_steps(config: RunConfig) -> int:
+    """The steps SB3 will take: ``timesteps`` rounded up to whole rollouts (SB3's n_steps
+    default is 2048).
+
+    :param config: the run's configuration.
+    """
+    per_rollout = int(config.hyperparams.get("n_steps", 2048)) * config.n_envs
+    return math.ceil(config.timesteps / per_rollout) * per_rollout
 
 
 @dataclass(frozen=True)
@@ -92,7 +103,6 @@ def train_model(
     )
     from agents.config import ppo_arguments
     from agents.envs import make_train_env
-    from agents.execution import rounded_steps
     from agents.progress import Progress
     from agents.vec_wrappers import VecCostPenalty, find_wrapper
 
