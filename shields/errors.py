@@ -42,3 +42,18 @@ class ShieldConfigError(ShieldError, ValueError):
 
 class InvalidStateError(ShieldError, ValueError):
     """A state (or batch of states) given to a norm has the wrong shape or is not finite."""
+
+
+class InconsistentDataError(ShieldError, RuntimeError):
+    """The measured outputs contradict the model the shield certifies (``on_inconsistency=
+    "raise"``): the message names the check that failed and its values."""
+
+
+class ShieldAssumptionWarning(UserWarning):
+    """The shield cannot check an assumption (an env it cannot see into): the message says
+    what it then trusts."""
+
+
+class InconsistentDataWarning(UserWarning):
+    """The measured outputs contradict the model (``on_inconsistency="warn"``; once per
+    episode and env)."""

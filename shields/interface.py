@@ -8,16 +8,26 @@ period, the input bound and the maps between actions, forces and observations.
 
 from __future__ import annotations
 
-import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
-from shields.errors import ShieldConfigError
+from shields.declared import Declaration, all_limits, conflict
+from shields.errors import ShieldAssumptionWarning, ShieldConfigError
 from shields.plant import UncertainPlant
+from shields.visibility import (
+    TRANSPARENT_WRAPPERS as TRANSPARENT_WRAPPERS,
+)
+from shields.visibility import (
+    check_wrappers,
+    opaque_reason,
+    runs_elsewhere,
+    sub_envs,
+    wrapper_problem,
+)
 
 
 @dataclass(frozen=True)
@@ -119,105 +129,98 @@ class ControlInterface:
             object.__setattr__(self, "limits", rows)
 
 
-#: Wrappers that change neither actions nor observations (nor the episode's start), so an
-#: interface read from ``env.unwrapped`` still describes what passes through them.
-TRANSPARENT_WRAPPERS: tuple[type, ...] = (
-    gym.wrappers.TimeLimit,
-    gym.wrappers.OrderEnforcing,
-    gym.wrappers.PassiveEnvChecker,
-    gym.wrappers.RecordEpisodeStatistics,
-    gym.wrappers.vector.RecordEpisodeStatistics,
-    gym.wrappers.vector.DictInfoToList,
-)
+#: The fields of :class:`ControlInterface` that describe the plant and the env's declared
+#: behaviour (not the maps, which a user may restate for wrapped spaces).
+_FIELDS = ("dt", "u_max", "limits", "reset_state_key", "starts_at_rest", "certificate_path")
 
 
-def _is_transparent(wrapper: Any) -> bool:
-    # A user's wrapper that passes actions and observations through unchanged may say so.
-    return isinstance(wrapper, TRANSPARENT_WRAPPERS) or bool(
-        getattr(type(wrapper), "shield_transparent", False)
-    )
+def interface_difference(a: ControlInterface, b: ControlInterface) -> str | None:
+    """The first field in which two interfaces differ, or None when they are the same.
 
-
-def check_wrappers(env: Any) -> None:
-    """Refuse wrappers between the shield and ``env.unwrapped`` that may change what passes.
-
-    The interface an env declares describes its own actions and observations. A wrapper above
-    it that changes either (any action or observation wrapper, or one that overrides ``step``,
-    ``reset``, ``action_space`` or ``observation_space``) would make the shield check and send
-    actions in one space and read outputs in another, which voids the guarantee. The wrappers
-    of :data:`TRANSPARENT_WRAPPERS` are fine, and so is a wrapper class that sets
-    ``shield_transparent = True`` (it promises to pass both through unchanged).
-
-    :param env: the env (or vector env) handed to the shield.
-    :raises ShieldConfigError: naming the first wrapper that is not transparent.
+    :param a: one interface.
+    :param b: the other.
     """
-    layer = env
-    while hasattr(layer, "env") and layer is not layer.unwrapped:
-        if not _is_transparent(layer):
-            raise ShieldConfigError(
-                f"{type(layer).__name__} sits between the shield and "
-                f"{type(layer.unwrapped).__name__}: it may change actions or observations, so "
-                "the control interface the env declares no longer describes what the shield "
-                "sees. Shield the env first and wrap the shield (e.g. "
-                f"{type(layer).__name__}(BarrierShield(env))), or pass interface= (or both "
-                "action_map= and output_map=) for the wrapped spaces explicitly; a wrapper that "
-                "passes both through unchanged may set shield_transparent = True"
-            )
-        layer = layer.env
-    base = env.unwrapped
-    if callable(getattr(base, "shield_interface", None)) or not hasattr(base, "num_envs"):
-        return
-    # A vector env of sub-envs (SyncVectorEnv, AsyncVectorEnv): the interface comes from the
-    # sub-envs, so their own wrappers matter too.
-    subs = getattr(base, "envs", None)
-    if subs is None:
-        if callable(getattr(base, "call", None)):
-            raise ShieldConfigError(
-                f"{type(base).__name__} runs its sub-envs in other processes, so the shield "
-                "cannot check the wrappers between them and their declared interface; use a "
-                "native vector env (vectorization_mode='vector_entry_point') or a "
-                "SyncVectorEnv, or pass interface= explicitly"
-            )
-        return
-    for sub in subs:
-        check_wrappers(sub)
+    if not a.plant.same_polytope(b.plant):
+        return "plant"
+    for name in ("action_map", "output_map", *_FIELDS):
+        x, y = getattr(a, name), getattr(b, name)
+        same = (x is None) == (y is None) and (
+            x is None or (np.array_equal(x, y) if name == "limits" else x == y)
+        )
+        if not same:
+            return name
+    return None
 
 
-def declared_interface(env: Any) -> ControlInterface | None:
-    """What ``env`` declares through ``shield_interface()``, or None.
+def _own(base: Any, label: str) -> Declaration:
+    provider = getattr(base, "shield_interface", None)
+    found = provider() if callable(provider) else None
+    dt = getattr(base, "dt", None)
+    return Declaration(label, found if isinstance(found, ControlInterface) else None, dt)
 
-    A vector env that does not declare one itself (``SyncVectorEnv``, ``AsyncVectorEnv``)
-    declares its sub-envs' interface, provided they all declare the same one.
+
+def read_declarations(env: Any) -> list[Declaration]:
+    """Every declaration the shield can read from ``env``: its own, each ``SyncVectorEnv``
+    sub-env's, or an ``AsyncVectorEnv``'s through ``call`` (the sub-envs' ``shield_interface()``
+    and ``dt``, as they are).
 
     :param env: a Gymnasium env or vector env.
-    :raises ShieldConfigError: when the sub-envs of a vector env declare different interfaces.
     """
-    provider = getattr(env.unwrapped, "shield_interface", None)
-    if callable(provider):
-        return provider()
-    call = getattr(env.unwrapped, "call", None)
-    if not callable(call) or not hasattr(env.unwrapped, "num_envs"):
-        return None
+    base = env.unwrapped
+    if callable(getattr(base, "shield_interface", None)) or not hasattr(base, "num_envs"):
+        return [_own(base, "the env")]
+    subs = sub_envs(base)
+    if subs is not None:
+        return [_own(sub.unwrapped, f"sub-env {i}") for i, sub in enumerate(subs)]
+    if not runs_elsewhere(base):
+        return [_own(base, "the env")]
     try:
-        found = list(call("shield_interface"))
+        found = list(base.call("shield_interface"))
+        periods = list(base.call("dt"))
     except AttributeError:
-        return None
-    if not found or not all(isinstance(f, ControlInterface) for f in found):
-        return None
-    first = found[0]
-    for i, other in enumerate(found[1:], start=1):
-        same = (other.dt, other.u_max, other.action_map, other.output_map) == (
-            first.dt,
-            first.u_max,
-            first.action_map,
-            first.output_map,
-        ) and other.plant.same_polytope(first.plant)
-        if not same:
-            raise ShieldConfigError(
-                f"sub-env {i} of the vector env declares another shield interface than sub-env "
-                f"0 ({other} vs {first}); shield each sub-env alone or pass interface= explicitly"
-            )
-    return first
+        return [Declaration("the env", None, getattr(base, "dt", None))]
+    return [
+        Declaration(f"sub-env {i}", f if isinstance(f, ControlInterface) else None, dt)
+        for i, (f, dt) in enumerate(zip(found, periods, strict=True))
+    ]
+
+
+def _blind_spots(env: Any, check_layers: bool) -> tuple[list[str], list[str]]:
+    """What the shield cannot check: the wrappers it then trusts the given maps through, and
+    why it cannot see into the env at all (both empty: it can check everything).
+
+    With ``check_layers`` a wrapper that may change what passes is refused (the shield relies
+    on the declared maps); without, it is reported (the user restated the maps).
+    """
+    layers_found: list[str] = []
+    opaque_found: list[str] = []
+
+    def layers(top: Any, label: str) -> None:
+        if check_layers:
+            check_wrappers(top)
+        layer = top
+        while hasattr(layer, "env") and layer is not layer.unwrapped:
+            why = wrapper_problem(layer)
+            if why is not None:
+                layers_found.append(f"{label}: {why}")
+            layer = layer.env
+        opaque = opaque_reason(top.unwrapped)
+        if opaque is not None:
+            opaque_found.append(f"{label}: {opaque}")
+
+    layers(env, "the env")
+    base = env.unwrapped
+    if callable(getattr(base, "shield_interface", None)):
+        return layers_found, opaque_found
+    for i, sub in enumerate(sub_envs(base) or []):
+        layers(sub, f"sub-env {i}")
+    if runs_elsewhere(base):
+        opaque_found.append(
+            f"{type(base).__name__} runs its sub-envs in other processes, where the shield "
+            "cannot check the wrappers between them and their declared interface (use a "
+            "native vector env, vectorization_mode='vector_entry_point', or a SyncVectorEnv)"
+        )
+    return layers_found, opaque_found
 
 
 def resolve_interface(
@@ -230,33 +233,48 @@ def resolve_interface(
     action_map: LinearActionMap | None = None,
     output_map: ObsOutputMap | None = None,
 ) -> ControlInterface:
-    """The env's :class:`ControlInterface`, with every explicitly passed piece taking over.
+    """The env's :class:`ControlInterface`, with every explicitly passed piece taking over,
+    checked against every declaration the shield can read.
 
-    :param env: a Gymnasium env or vector env; its ``unwrapped.shield_interface()`` is used
-        when it has one.
+    ``dt`` and every limit are read from each (sub-)env as it is (:func:`read_declarations`)
+    and compared with the interface the shield will use: a period or a start other than the
+    env's, a plant polytope that does not contain the env's, an actuator limit above the
+    env's, or a reset option other than the env's is refused; the limits of every sub-env
+    are kept (the certificate must cover them all). An env the shield cannot see into
+    (see :mod:`shields.visibility`) needs ``interface=`` and gets a
+    :class:`ShieldAssumptionWarning` saying what the shield then trusts.
+
+    :param env: a Gymnasium env or vector env.
     :param interface: a whole interface replacing the env's.
     :param plant: the uncertain plant.
     :param dt: the control period (s).
     :param u_max: the actuator limit.
     :param action_map: action ↔ force map.
     :param output_map: observation → output map.
-    :raises ShieldConfigError: when a piece is neither passed nor declared by the env.
+    :raises ShieldConfigError: when a piece is neither passed nor declared, a declaration
+        contradicts the interface, or the env cannot be seen into and no ``interface=`` is given.
     """
-    base = interface if interface is not None else declared_interface(env)
-    if interface is None and (action_map is None or output_map is None):
-        check_wrappers(env)
-    own_dt = getattr(env.unwrapped, "dt", None)
-    declared_dt = getattr(base, "dt", None)
-    for label, other in (
-        ("the env's dt attribute", own_dt),
-        ("its control interface", declared_dt),
-    ):
-        if dt is not None and other is not None and not math.isclose(dt, other, rel_tol=1e-12):
-            raise ShieldConfigError(
-                f"dt={dt!r} was passed but {label} says the control period is {other!r} s: "
-                "a shield told another period than the env's is not sound; drop dt= or "
-                "make the env step at that period"
-            )
+    maps_given = interface is not None or (action_map is not None and output_map is not None)
+    wrapped, opaque = _blind_spots(env, check_layers=not maps_given)
+    blind = wrapped + opaque
+    decls = read_declarations(env)
+    if opaque and interface is None:
+        raise ShieldConfigError(
+            f"the shield cannot see into the env: {'; '.join(opaque)}. Pass interface= "
+            "explicitly, describing the actions, observations and start that reach the shield"
+        )
+    declared = [d.interface for d in decls if d.interface is not None]
+    base = interface if interface is not None else (declared[0] if declared else None)
+    if interface is None and not maps_given and len(declared) < len(decls):
+        base = None  # a sub-env that declares nothing: its maps are unknown
+    if interface is None and not maps_given:
+        for d in decls[1:]:
+            for name in ("action_map", "output_map"):
+                if d.interface is not None and getattr(d.interface, name) != getattr(base, name):
+                    raise ShieldConfigError(
+                        f"{d.label} declares another {name} than {decls[0].label}; shield "
+                        "each sub-env alone or pass interface= explicitly"
+                    )
     pieces = {
         "plant": plant if plant is not None else getattr(base, "plant", None),
         "dt": dt if dt is not None else getattr(base, "dt", None),
@@ -267,13 +285,77 @@ def resolve_interface(
     missing = [name for name, value in pieces.items() if value is None]
     if missing:
         raise ShieldConfigError(
-            f"the env {env.unwrapped.__class__.__name__} has no shield_interface(), so pass "
-            f"{', '.join(missing)} explicitly"
+            f"the env {env.unwrapped.__class__.__name__} (or a sub-env) has no "
+            f"shield_interface(), so pass {', '.join(missing)} explicitly"
         )
-    return ControlInterface(
+    candidate = ControlInterface(
         **pieces,
         certificate_path=getattr(base, "certificate_path", None),
         limits=getattr(base, "limits", None),
         reset_state_key=getattr(base, "reset_state_key", None),
         starts_at_rest=bool(getattr(base, "starts_at_rest", False)),
     )
+    for d in decls:
+        why = conflict(candidate, d)
+        if why is not None:
+            raise ShieldConfigError(why)
+    if blind:
+        warnings.warn(
+            f"the shield cannot see into the env ({'; '.join(blind)}). It trusts that the "
+            f"interface it was given describes what reaches it: actions map to forces as "
+            f"{candidate.action_map}, the output is {candidate.output_map}, the period is "
+            f"{candidate.dt} s, the actuator limit {candidate.u_max}, and the episodes start "
+            + ("at rest" if candidate.starts_at_rest else "anywhere inside Ω_c")
+            + (
+                f" or where reset option {candidate.reset_state_key!r} says"
+                if candidate.reset_state_key
+                else ""
+            )
+            + ". Only the declarations it can read were compared with it.",
+            ShieldAssumptionWarning,
+            stacklevel=4,
+        )
+    limits = all_limits(candidate, decls)
+    if limits is None or candidate.limits is None or len(limits) != len(candidate.limits):
+        candidate = ControlInterface(**{**vars(candidate), "limits": limits})
+    return candidate
+
+
+class DeclarationWatch:
+    """The declarations an env gave when its shield was built, re-read and compared on demand.
+
+    A shield checks at construction that its interface agrees with what the env declares;
+    an env whose declaration changes afterwards (its ``unwrapped.cfg`` replaced, say) would
+    step with another period, plant or limits than the shield certifies. :meth:`check` reads
+    the declarations again (cheap: one ``shield_interface()`` per visible (sub-)env; an
+    ``AsyncVectorEnv``'s sub-envs are not re-read) and refuses any change.
+
+    :param env: the env handed to the shield.
+    """
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+        self.remote = runs_elsewhere(env.unwrapped)
+        self.declarations = [] if self.remote else read_declarations(env)
+
+    def check(self) -> None:
+        """Refuse an env whose declarations changed since the shield was built.
+
+        :raises ShieldConfigError: naming the (sub-)env and the field that changed.
+        """
+        if self.remote:
+            return
+        for old, new in zip(self.declarations, read_declarations(self.env), strict=True):
+            changed = None
+            if old.dt != new.dt:
+                changed = "dt"
+            elif (old.interface is None) != (new.interface is None):
+                changed = "shield_interface()"
+            elif old.interface is not None and new.interface is not None:
+                changed = interface_difference(old.interface, new.interface)
+            if changed is not None:
+                raise ShieldConfigError(
+                    f"{new.label}'s declared {changed} changed since the shield was built "
+                    "(its configuration was replaced): the shield certifies the env as it was; "
+                    "build a new shield around the reconfigured env"
+                )
