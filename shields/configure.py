@@ -20,7 +20,7 @@ import numpy as np
 from shields.actions import action_bounds
 from shields.certificate import Certificate
 from shields.errors import CertificateMismatchError, InvalidStateError, ShieldConfigError
-from shields.interface import ControlInterface, resolve_interface
+from shields.interface import ControlInterface, DeclarationWatch, resolve_interface
 from shields.learner import append_features, check_features, observed_space, shaped_reward
 from shields.logic import ShieldCore, SingleShieldCore
 
@@ -159,6 +159,8 @@ class ShieldBase:
         settings = ShieldSettings(**{name: options[name] for name in fields})
         certificate = options["certificate"]
         self.interface = resolve_interface(env, **{k: options[k] for k in INTERFACE_KEYS})
+        # issue 20 (7): the env's declarations, compared again at every reset (_start_bound)
+        self._declarations = DeclarationWatch(env)
         if settings.eps0_bound is None:
             settings = dataclasses.replace(
                 settings, eps0_bound=0.0 if self.interface.starts_at_rest else 1.0
@@ -226,6 +228,7 @@ class ShieldBase:
         ``Ω_c`` is certified. The state is the user's own input, not something the shield
         measures.
         """
+        self._declarations.check()  # issue 20 (7): refuse an env reconfigured since
         key = self.interface.reset_state_key
         if key is None or not options or options.get(key) is None:
             return None

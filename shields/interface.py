@@ -8,6 +8,7 @@ period, the input bound and the maps between actions, forces and observations.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -321,14 +322,38 @@ def resolve_interface(
     return candidate
 
 
+def _bases(env: Any) -> list[Any]:
+    """The envs whose declarations :func:`read_declarations` reads (not remote sub-envs)."""
+    base = env.unwrapped
+    subs = None if callable(getattr(base, "shield_interface", None)) else sub_envs(base)
+    return [base] if subs is None else [sub.unwrapped for sub in subs]
+
+
+def _config_refs(base: Any) -> dict[str, Any]:
+    """The attributes a declaration is read from: ``dt`` and every frozen dataclass (a
+    configuration such as SafeExo's ``cfg``), by reference."""
+    return {
+        name: value
+        for name, value in vars(base).items()
+        if name == "dt"
+        or (
+            dataclasses.is_dataclass(value)
+            and not isinstance(value, type)
+            and value.__dataclass_params__.frozen  # type: ignore[union-attr]
+        )
+    }
+
+
 class DeclarationWatch:
-    """The declarations an env gave when its shield was built, re-read and compared on demand.
+    """The declarations an env gave when its shield was built, compared again at each reset.
 
     A shield checks at construction that its interface agrees with what the env declares;
-    an env whose declaration changes afterwards (its ``unwrapped.cfg`` replaced, say) would
-    step with another period, plant or limits than the shield certifies. :meth:`check` reads
-    the declarations again (cheap: one ``shield_interface()`` per visible (sub-)env; an
-    ``AsyncVectorEnv``'s sub-envs are not re-read) and refuses any change.
+    an env reconfigured afterwards (its ``unwrapped.cfg`` replaced, say) would step with
+    another period, plant or limits than the shield certifies. :meth:`check` is cheap: it
+    compares by reference the attributes a declaration is read from (``dt`` and every frozen
+    dataclass attribute of each visible (sub-)env), and only when one was rebound reads the
+    declarations again and refuses any change. A declaration computed from other mutable
+    state, or an ``AsyncVectorEnv``'s sub-envs, is not re-read.
 
     :param env: the env handed to the shield.
     """
@@ -337,13 +362,22 @@ class DeclarationWatch:
         self.env = env
         self.remote = runs_elsewhere(env.unwrapped)
         self.declarations = [] if self.remote else read_declarations(env)
+        self._bases = [] if self.remote else _bases(env)
+        self._refs = [_config_refs(b) for b in self._bases]
+
+    def _rebound(self) -> bool:
+        return any(
+            getattr(base, name, None) is not value
+            for base, refs in zip(self._bases, self._refs, strict=True)
+            for name, value in refs.items()
+        )
 
     def check(self) -> None:
         """Refuse an env whose declarations changed since the shield was built.
 
         :raises ShieldConfigError: naming the (sub-)env and the field that changed.
         """
-        if self.remote:
+        if self.remote or not self._rebound():
             return
         for old, new in zip(self.declarations, read_declarations(self.env), strict=True):
             changed = None
@@ -359,3 +393,4 @@ class DeclarationWatch:
                     "(its configuration was replaced): the shield certifies the env as it was; "
                     "build a new shield around the reconfigured env"
                 )
+        self._refs = [_config_refs(b) for b in self._bases]

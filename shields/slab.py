@@ -13,7 +13,8 @@ the polytope ``P`` at a vertex of ``P``, and every vertex of ``P`` is an end of 
 some edge ``[x̂_i, x̂_j]`` inside the slab. On the exoskeleton (two vertices, ``P`` one
 segment) this cuts the slack ``B̂ − B`` near the boundary of ``Ω_c`` from about 0.06 to under
 0.01. If the slab misses the hull, the measurements contradict the model (the coefficients
-moved, say) and the bound falls back to (35).
+moved, say) and the bound falls back to (35); :func:`meets_hull` is that test on its own,
+per env, for the consistency monitor (:mod:`shields.monitor`).
 
 The rule is :func:`slab_cut` and :func:`along`, in lane arithmetic (:mod:`shields.lanes`):
 :func:`slab_max` runs it over a batch for :class:`shields.estimator.BatchEstimator`,
@@ -139,6 +140,31 @@ class SlabModel:
         c0_list = np.asarray(c0, dtype=float).tolist()
         return cls(c0_list, float(rho), float(width_offset), edges, None if same else ends)
 
+    def half_width(self, radius: Lane) -> Lane:
+        """``w = ρ r + ε_y`` (plus the rounding slack): the slab's half-width for an error
+        bound ``r`` on the estimates.
+
+        :param radius: ``r``, a float or an array.
+        """
+        return self.rho * radius + self.width_offset
+
+
+def meets_hull(s_min: Lane, s_max: Lane, y: Lane, w: Lane) -> Lane:
+    """Whether the slab ``|c0 z − y| ≤ w`` meets the hull of the vertex estimates, whose
+    outputs ``c0 x̂_i`` span ``[s_min, s_max]``: lane arithmetic.
+
+    The hull's outputs are exactly that interval, and some edge of the simplex spans it, so
+    this is :func:`slab_cut`'s ``valid`` for some edge, with the same float expressions
+    (``y − w``, ``y + w``): it is False exactly where :func:`slab_max` gives ``−inf``. False
+    means the measured output contradicts the model (False for NaN too).
+
+    :param s_min: the smallest vertex output.
+    :param s_max: the largest.
+    :param y: the measured output.
+    :param w: the slab's half-width (:meth:`SlabModel.half_width`).
+    """
+    return (y - w <= s_max) & (s_min <= y + w)
+
 
 def slab_max(
     x: np.ndarray, y: np.ndarray, radius: np.ndarray, slab: SlabModel, norm: Any
@@ -158,7 +184,7 @@ def slab_max(
     s = dot(slab.c0_list, x)  # 0·inf = NaN, so a non-finite x̂ shows here
     if not np.isfinite(s).all():
         raise InvalidStateError("the vertex estimates must be finite; got a NaN/inf estimate")
-    w = slab.rho * radius + slab.width_offset
+    w = slab.half_width(radius)
     e = len(slab.edges)
     valid, t_a, t_b = slab_cut(s[:e], s[e:], y - w, y + w)  # (n_edges, N)
     t = np.concatenate((t_a, t_b)).reshape(2, *t_a.shape)
@@ -187,7 +213,7 @@ def largest_on_slab(
     """
     X = xhat.tolist()
     s = [dot(slab.c0_list, x) for x in X]
-    w = slab.rho * radius + slab.width_offset
+    w = slab.half_width(radius)
     lo, hi = y - w, y + w
     if lo <= min(s) and max(s) <= hi:  # the slab holds the whole hull: (35) is the answer
         return None

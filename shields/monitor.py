@@ -1,0 +1,256 @@
+"""The run-time consistency monitor: do the measured outputs agree with the certified model?
+
+The shield's guarantee rests on assumptions it cannot see directly: the plant's coefficients
+lie in the polytope and stay constant, the actions reach the plant through the declared map,
+the episode starts where the env declares. Each of them implies something about the measured
+outputs, which the shield does see, and the monitor checks exactly that, per env:
+
+- **the first output** must match the declared start within the output error bound ``ε_y``
+  (the one the shield already uses, ``output_error``): an env that starts at rest must give
+  ``|y0| ≤ ε_y``; a start ``x0`` set through the reset option ``|y0 − c0·x0| ≤ ε_y``; a start
+  anywhere in ``ε̄0·Ω_c`` ``|y0| ≤ ρ ε̄0 + ε_y`` (``ρ = max_{‖η‖_c ≤ 1} |c0 η|``);
+- **each new output** must be consistent with the model: by the argument of
+  :mod:`shields.slab`, inside the guarantee ``|c0 Σ λ_i x̂_i − y| ≤ ρ r_k + ε_y`` for the true
+  coefficients' convex weights ``λ``, so the slab of half-width ``w = ρ r_k + ε_y`` around the
+  measured ``y`` must meet the hull of the vertex estimates (:func:`shields.slab.meets_hull`,
+  the very test after which :func:`shields.slab.slab_max` falls back to (35)).
+
+Both are the same rule, "the output lies in the hull's outputs widened by ``w``" (the first
+output's hull is the one point ``c0·x0``), both hold whenever the assumptions do, so inside
+the guarantee the monitor never flags (``tests/shields/test_monitor.py`` counts the flags over
+many episodes against the true plant): a monitor that cries wolf would force the backup for
+nothing. Outside, it flags when the outputs show it, not always: a data set can be
+consistent with a model that is false (a stiffness that moves inside the interval, say).
+
+What happens then is ``on_inconsistency`` (:data:`ON_INCONSISTENCY`):
+
+- ``"backup"`` (the default): the env stays in backup for the rest of its episode (the
+  backup is the certified controller; with the model false this is the best effort left);
+- ``"raise"``: :class:`shields.errors.InconsistentDataError`, naming the check and values
+  (the env is also held in backup, should the caller go on);
+- ``"warn"``: a :class:`shields.errors.InconsistentDataWarning` once per episode and env.
+
+Everything is batched over a leading env axis: :func:`start_check` and :func:`output_check`
+are pure functions of arrays; :class:`ConsistencyMonitor` keeps the per-episode flags.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from shields.certificate import Certificate
+from shields.errors import InconsistentDataError, InconsistentDataWarning, ShieldConfigError
+from shields.slab import SlabModel, meets_hull
+
+#: The values of ``on_inconsistency``.
+ON_INCONSISTENCY = ("backup", "raise", "warn")
+
+#: The keys the monitor adds to ``info["shield"]``.
+MONITOR_KEYS = ("consistent", "episode_inconsistencies")
+
+
+def check_on_inconsistency(value: Any) -> str:
+    """Validate ``on_inconsistency``.
+
+    :param value: the option as given.
+    :return: it, one of :data:`ON_INCONSISTENCY`.
+    :raises ShieldConfigError: for anything else.
+    """
+    if not isinstance(value, str) or value not in ON_INCONSISTENCY:
+        raise ShieldConfigError(
+            f"on_inconsistency must be one of {', '.join(map(repr, ON_INCONSISTENCY))}, "
+            f"got {value!r}"
+        )
+    return value
+
+
+@dataclass(frozen=True)
+class MonitorModel:
+    """What the monitor needs, precomputed.
+
+    :param slab: the slab's numbers: ``c0``, ``ρ`` and the half-width offset ``ε_y`` (plus
+        rounding slack), from :class:`shields.slab.SlabModel`.
+    :param c0: the output row ``(n,)``.
+    :param on_inconsistency: what to do on a flag (:data:`ON_INCONSISTENCY`).
+    """
+
+    slab: SlabModel
+    c0: np.ndarray
+    on_inconsistency: str = "backup"
+
+    @classmethod
+    def build(
+        cls, cert: Certificate, output_error: float, on_inconsistency: str = "backup"
+    ) -> MonitorModel:
+        """For a certificate and the output error bound the shield uses.
+
+        :param cert: the certificate enforced.
+        :param output_error: ``ε_y``, the bound on ``|y_measured − y|``.
+        :param on_inconsistency: one of :data:`ON_INCONSISTENCY`.
+        :raises ShieldConfigError: for a bad ``on_inconsistency`` or ``output_error``.
+        """
+        check_on_inconsistency(on_inconsistency)
+        if not np.isfinite(output_error) or output_error < 0.0:
+            raise ShieldConfigError(f"output_error must be finite and >= 0, got {output_error!r}")
+        c0 = np.array(cert.plant.c0, dtype=float)
+        c0.setflags(write=False)
+        return cls(SlabModel.build(cert, output_error), c0, on_inconsistency)
+
+
+class Check(NamedTuple):
+    """One check over a batch: where it passed, and what it compared.
+
+    :param name: ``"first output"`` or ``"output slab"``.
+    :param ok: ``(N,)``, True where the output is consistent.
+    :param y: the measured outputs ``(N,)``.
+    :param lo: the smallest output the model allows ``(N,)``.
+    :param hi: the largest ``(N,)``.
+    """
+
+    name: str
+    ok: np.ndarray
+    y: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+def _check(name: str, s_min: Any, s_max: Any, y: Any, w: Any) -> Check:
+    y = np.asarray(y, dtype=float)
+    ok = np.asarray(meets_hull(s_min, s_max, y, w), dtype=bool)
+    return Check(name, ok, y, np.asarray(s_min - w), np.asarray(s_max + w))
+
+
+def start_check(
+    model: MonitorModel, y0: np.ndarray, x0: np.ndarray | None = None, spread: Any = 0.0
+) -> Check:
+    """Does the first output match the declared start ``x(0) ∈ x0 + spread·Ω_c``?
+
+    :param model: the monitor's model.
+    :param y0: the first measured outputs ``(N,)``.
+    :param x0: the declared start ``(N, n)`` (or ``(n,)`` for all): the state set through the
+        reset option; None: the origin (an env that starts at rest, or "anywhere in Ω_c").
+    :param spread: ``(N,)`` or a number: 0 for a known start (at rest, or set), ``ε̄0`` for a
+        start anywhere in ``ε̄0·Ω_c``.
+    """
+    y0 = np.asarray(y0, dtype=float)
+    y_start = np.zeros_like(y0) if x0 is None else np.asarray(x0, dtype=float) @ model.c0
+    y_start = np.broadcast_to(y_start, y0.shape)
+    w = model.slab.half_width(np.asarray(spread, dtype=float))
+    return _check("first output", y_start, y_start, y0, w)
+
+
+def output_check(model: MonitorModel, xhat: np.ndarray, y: np.ndarray, radius: Any) -> Check:
+    """Does the slab of the measured output meet the hull of the vertex estimates?
+
+    :param model: the monitor's model.
+    :param xhat: the vertex estimates ``(N, n_vertices, n)`` at this sample (13).
+    :param y: the measured outputs at this sample ``(N,)``.
+    :param radius: ``r_k = ε̄0 e^{−αkh} + d_k``, the bound on the estimates' error ``(N,)``
+        (the radius :func:`shields.slab.slab_max` is given).
+    """
+    s = np.asarray(xhat, dtype=float) @ model.c0  # (N, n_vertices)
+    w = model.slab.half_width(np.asarray(radius, dtype=float))
+    return _check("output slab", s.min(axis=-1), s.max(axis=-1), y, w)
+
+
+class ConsistencyMonitor:
+    """The per-episode flags of a batch of ``num_envs`` envs, and the action on a flag.
+
+    Call :meth:`start` with a :func:`start_check` when envs start an episode and
+    :meth:`record` with an :func:`output_check` after each step; :attr:`hold` is the mask of
+    envs to keep in backup (``"backup"`` and ``"raise"``), :meth:`report` the keys
+    :data:`MONITOR_KEYS` for ``info["shield"]``.
+
+    :param model: the monitor's model.
+    :param num_envs: the batch size ``N``.
+    """
+
+    def __init__(self, model: MonitorModel, num_envs: int) -> None:
+        if int(num_envs) < 1:
+            raise ShieldConfigError(f"num_envs must be >= 1, got {num_envs!r}")
+        self.model = model
+        n = int(num_envs)
+        #: This step's verdict per env (True until a check fails).
+        self.consistent = np.ones(n, dtype=bool)
+        #: Failed checks in the current episode, per env.
+        self.inconsistencies = np.zeros(n, dtype=np.int64)
+        #: Envs held in backup until their episode ends.
+        self.hold = np.zeros(n, dtype=bool)
+        self._warned = np.zeros(n, dtype=bool)
+
+    def start(self, check: Check, mask: np.ndarray | None = None) -> np.ndarray:
+        """New episodes in the envs of ``mask`` (all if None): clear their flags, then record
+        their first-output check.
+
+        :param check: a :func:`start_check` over the whole batch.
+        :param mask: boolean ``(N,)``, the envs that start.
+        :return: :attr:`hold`.
+        :raises InconsistentDataError: with ``"raise"``, when a first output fails.
+        """
+        sel = slice(None) if mask is None else np.asarray(mask, dtype=bool)
+        self.inconsistencies[sel] = 0
+        self.hold[sel] = False
+        self._warned[sel] = False
+        return self.record(check, mask)
+
+    def record(self, check: Check, mask: np.ndarray | None = None) -> np.ndarray:
+        """Count the envs of ``mask`` (all if None) where ``check`` failed, and act on them.
+
+        :param check: a check over the whole batch.
+        :param mask: boolean ``(N,)``: the envs this check concerns (e.g. not the envs whose
+            step was an autoreset); the others keep their verdict.
+        :return: :attr:`hold`.
+        :raises InconsistentDataError: with ``"raise"``, naming the check and the values.
+        """
+        ok = check.ok if mask is None else check.ok | ~np.asarray(mask, dtype=bool)
+        if mask is None:
+            self.consistent = ok.copy()
+        else:
+            self.consistent = np.where(mask, ok, self.consistent)
+        if ok.all():
+            return self.hold
+        bad = ~ok
+        self.inconsistencies = self.inconsistencies + bad
+        action = self.model.on_inconsistency
+        if action == "warn":
+            new = bad & ~self._warned
+            if new.any():
+                self._warned |= new
+                warnings.warn(describe(check, new), InconsistentDataWarning, stacklevel=3)
+            return self.hold
+        self.hold = self.hold | bad
+        if action == "raise":
+            raise InconsistentDataError(
+                describe(check, bad) + "; the env's outputs contradict the model the shield "
+                "certifies (plant polytope, action and output maps, start): check what the env "
+                "declares, or pass on_inconsistency='backup' to hold the backup instead"
+            )
+        return self.hold
+
+    def report(self) -> dict[str, np.ndarray]:
+        """``consistent`` (this step's verdict) and ``episode_inconsistencies`` (failed checks
+        so far in the episode), arrays ``(N,)`` (copies)."""
+        return {
+            "consistent": self.consistent.copy(),
+            "episode_inconsistencies": self.inconsistencies.copy(),
+        }
+
+
+def describe(check: Check, where: np.ndarray) -> str:
+    """What failed, for a message: the check, the envs and their values (up to four).
+
+    :param check: the check.
+    :param where: boolean ``(N,)``, the envs to describe.
+    """
+    envs = np.flatnonzero(where)
+    shown = "; ".join(
+        f"env {i}: y = {float(check.y[i]):.9g}, the model allows "
+        f"[{float(check.lo[i]):.9g}, {float(check.hi[i]):.9g}]"
+        for i in envs[:4]
+    )
+    more = f" (and {len(envs) - 4} more)" if len(envs) > 4 else ""
+    return f"the {check.name} check failed in {len(envs)} env(s): {shown}{more}"
