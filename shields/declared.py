@@ -37,10 +37,10 @@ def conflict(candidate: Any, decl: Declaration) -> str | None:
     :param decl: what the (sub-)env declares.
     :return: the reason, naming the (sub-)env and the piece, or None when it can.
     """
-    periods = [("its dt attribute", decl.dt)]
+    periods = [("dt attribute", decl.dt)]
     own = decl.interface
     if own is not None:
-        periods.append(("its control interface", own.dt))
+        periods.append(("control interface", own.dt))
     for where, dt in periods:
         if dt is not None and not math.isclose(candidate.dt, dt, rel_tol=1e-12):
             return (

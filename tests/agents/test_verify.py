@@ -328,8 +328,11 @@ def test_a_breached_shield_fails_the_verification(monkeypatch: pytest.MonkeyPatc
     base = verify.TARGETS["exo"]()
 
     def blind(venv: Any, **settings: Any) -> VectorBarrierShield:
-        iface = dataclasses.replace(venv.unwrapped.shield_interface(), reset_state_key=None)
-        return VectorBarrierShield(venv, eps0_bound=0.0, interface=iface, **settings)
+        # Blinded after construction: the shield refuses an interface that hides the env's
+        # reset option (issue 20), so the test breaks it where no configuration can.
+        shield = VectorBarrierShield(venv, eps0_bound=0.0, **settings)
+        shield.interface = dataclasses.replace(shield.interface, reset_state_key=None)
+        return shield
 
     broken = dataclasses.replace(base, make_shield=blind)
     monkeypatch.setitem(verify.TARGETS, "exo", lambda: broken)
