@@ -10,6 +10,7 @@ claim of a start at rest), never less: :func:`conflict` says where it would be, 
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,7 +43,7 @@ def conflict(candidate: Any, decl: Declaration) -> str | None:
     if own is not None:
         periods.append(("control interface", own.dt))
     for where, dt in periods:
-        if dt is not None and not math.isclose(candidate.dt, dt, rel_tol=1e-12):
+        if isinstance(dt, numbers.Real) and not math.isclose(candidate.dt, dt, rel_tol=1e-12):
             return (
                 f"the shield would use dt={candidate.dt!r} but {decl.label}'s {where} says the "
                 f"control period is {dt!r} s: a shield told another period than the env's is "

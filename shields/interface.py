@@ -162,8 +162,8 @@ def _own(base: Any, label: str) -> Declaration:
 
 def read_declarations(env: Any) -> list[Declaration]:
     """Every declaration the shield can read from ``env``: its own, each ``SyncVectorEnv``
-    sub-env's, or an ``AsyncVectorEnv``'s through ``call`` (the sub-envs' ``shield_interface()``
-    and ``dt``, as they are).
+    sub-env's (``shield_interface()`` and ``dt``, as they are), or an ``AsyncVectorEnv``'s
+    ``shield_interface()`` through ``call``.
 
     :param env: a Gymnasium env or vector env.
     """
@@ -176,13 +176,13 @@ def read_declarations(env: Any) -> list[Declaration]:
     if not runs_elsewhere(base):
         return [_own(base, "the env")]
     try:
+        # only the declaration: a remote sub-env without an attribute asked for loses its pipe
         found = list(base.call("shield_interface"))
-        periods = list(base.call("dt"))
     except AttributeError:
         return [Declaration("the env", None, getattr(base, "dt", None))]
     return [
-        Declaration(f"sub-env {i}", f if isinstance(f, ControlInterface) else None, dt)
-        for i, (f, dt) in enumerate(zip(found, periods, strict=True))
+        Declaration(f"sub-env {i}", f if isinstance(f, ControlInterface) else None, None)
+        for i, f in enumerate(found)
     ]
 
 

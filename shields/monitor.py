@@ -31,7 +31,8 @@ What happens then is ``on_inconsistency`` (:data:`ON_INCONSISTENCY`):
 - ``"warn"``: a :class:`shields.errors.InconsistentDataWarning` once per episode and env.
 
 Everything is batched over a leading env axis: :func:`start_check` and :func:`output_check`
-are pure functions of arrays; :class:`ConsistencyMonitor` keeps the per-episode flags.
+are pure functions of arrays (:func:`output_consistent` is the latter for one env, in
+floats); :class:`ConsistencyMonitor` keeps the per-episode flags.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ import numpy as np
 
 from shields.certificate import Certificate
 from shields.errors import InconsistentDataError, InconsistentDataWarning, ShieldConfigError
+from shields.lanes import dot
 from shields.slab import SlabModel, meets_hull
 
 #: The values of ``on_inconsistency``.
@@ -107,21 +109,31 @@ class Check(NamedTuple):
     :param name: ``"first output"`` or ``"output slab"``.
     :param ok: ``(N,)``, True where the output is consistent.
     :param y: the measured outputs ``(N,)``.
-    :param lo: the smallest output the model allows ``(N,)``.
-    :param hi: the largest ``(N,)``.
+    :param s_min: the smallest output of the hull ``(N,)``.
+    :param s_max: the largest ``(N,)``.
+    :param w: the slab's half-width ``(N,)`` (or a number).
     """
 
     name: str
     ok: np.ndarray
     y: np.ndarray
-    lo: np.ndarray
-    hi: np.ndarray
+    s_min: Any
+    s_max: Any
+    w: Any
+
+    @property
+    def lo(self) -> np.ndarray:
+        """The smallest output the model allows, ``s_min − w``."""
+        return np.broadcast_to(self.s_min - self.w, self.ok.shape)
+
+    @property
+    def hi(self) -> np.ndarray:
+        """The largest output the model allows, ``s_max + w``."""
+        return np.broadcast_to(self.s_max + self.w, self.ok.shape)
 
 
-def _check(name: str, s_min: Any, s_max: Any, y: Any, w: Any) -> Check:
-    y = np.asarray(y, dtype=float)
-    ok = np.asarray(meets_hull(s_min, s_max, y, w), dtype=bool)
-    return Check(name, ok, y, np.asarray(s_min - w), np.asarray(s_max + w))
+def _check(name: str, s_min: Any, s_max: Any, y: np.ndarray, w: Any) -> Check:
+    return Check(name, np.asarray(meets_hull(s_min, s_max, y, w), dtype=bool), y, s_min, s_max, w)
 
 
 def start_check(
@@ -148,13 +160,34 @@ def output_check(model: MonitorModel, xhat: np.ndarray, y: np.ndarray, radius: A
 
     :param model: the monitor's model.
     :param xhat: the vertex estimates ``(N, n_vertices, n)`` at this sample (13).
-    :param y: the measured outputs at this sample ``(N,)``.
+    :param y: the measured outputs at this sample ``(N,)``, float64.
     :param radius: ``r_k = ε̄0 e^{−αkh} + d_k``, the bound on the estimates' error ``(N,)``
         (the radius :func:`shields.slab.slab_max` is given).
     """
-    s = np.asarray(xhat, dtype=float) @ model.c0  # (N, n_vertices)
-    w = model.slab.half_width(np.asarray(radius, dtype=float))
-    return _check("output slab", s.min(axis=-1), s.max(axis=-1), y, w)
+    s = xhat @ model.c0  # (N, n_vertices)
+    # a running minimum and maximum: a reduction along the short axis costs more
+    if s.shape[1] == 1:  # a plant known exactly: its hull is one point
+        s_min = s_max = s[:, 0]
+    else:
+        s_min, s_max = np.minimum(s[:, 0], s[:, 1]), np.maximum(s[:, 0], s[:, 1])
+    for i in range(2, s.shape[1]):
+        np.minimum(s_min, s[:, i], out=s_min)
+        np.maximum(s_max, s[:, i], out=s_max)
+    return _check("output slab", s_min, s_max, y, model.slab.half_width(radius))
+
+
+def output_consistent(model: MonitorModel, xhat: np.ndarray, y: float, radius: float) -> bool:
+    """:func:`output_check` for one env, in Python floats (lane arithmetic): numpy's per-call
+    overhead would dominate a batch of one.
+
+    :param model: the monitor's model.
+    :param xhat: the vertex estimates ``(n_vertices, n)``.
+    :param y: the measured output.
+    :param radius: ``r_k``, the bound on the estimate's error.
+    """
+    c0 = model.slab.c0_list
+    s = [dot(c0, row) for row in xhat.tolist()]
+    return bool(meets_hull(min(s), max(s), y, model.slab.half_width(radius)))
 
 
 class ConsistencyMonitor:
@@ -206,11 +239,11 @@ class ConsistencyMonitor:
         :return: :attr:`hold`.
         :raises InconsistentDataError: with ``"raise"``, naming the check and the values.
         """
-        ok = check.ok if mask is None else check.ok | ~np.asarray(mask, dtype=bool)
         if mask is None:
-            self.consistent = ok.copy()
+            ok = self.consistent = check.ok  # a new array of every check: no copy needed
         else:
-            self.consistent = np.where(mask, ok, self.consistent)
+            ok = check.ok | ~np.asarray(mask, dtype=bool)
+            self.consistent = np.where(mask, check.ok, self.consistent)
         if ok.all():
             return self.hold
         bad = ~ok

@@ -152,7 +152,7 @@ def test_an_async_vector_env_needs_an_interface_and_is_compared_through_call() -
     try:
         with pytest.raises(ShieldConfigError, match="runs its sub-envs in other processes"):
             VectorBarrierShield(venv)
-        with pytest.raises(ShieldConfigError, match=r"sub-env 1's dt attribute says"):
+        with pytest.raises(ShieldConfigError, match=r"sub-env 1's control interface says"):
             VectorBarrierShield(venv, interface=declared())
     finally:
         venv.close()

@@ -31,6 +31,7 @@ from shields.monitor import (
     MonitorModel,
     check_on_inconsistency,
     output_check,
+    output_consistent,
     start_check,
 )
 
@@ -114,6 +115,7 @@ def test_the_output_check_is_the_slab_meeting_the_hull(xhat, y, radius) -> None:
 
     m = model()
     check = output_check(m, xhat[None], np.array([y]), np.array([radius]))
+    assert output_consistent(m, xhat, y, radius) == bool(check.ok[0])  # the one-env twin
     w = m.slab.half_width(radius)
     s = xhat @ np.asarray(CERT.plant.c0, float)
     gap = max(s.min() - (y + w), (y - w) - s.max())
