@@ -268,7 +268,7 @@ def resolve_interface(
     base = interface if interface is not None else (declared[0] if declared else None)
     if interface is None and not maps_given and len(declared) < len(decls):
         base = None  # a sub-env that declares nothing: its maps are unknown
-    if interface is None and not maps_given:
+    if base is not None and interface is None and not maps_given:
         for d in decls[1:]:
             for name in ("action_map", "output_map"):
                 if d.interface is not None and getattr(d.interface, name) != getattr(base, name):
@@ -317,9 +317,9 @@ def resolve_interface(
             stacklevel=4,
         )
     limits = all_limits(candidate, decls)
-    if limits is None or candidate.limits is None or len(limits) != len(candidate.limits):
-        candidate = ControlInterface(**{**vars(candidate), "limits": limits})
-    return candidate
+    if limits is None:
+        return candidate
+    return ControlInterface(**{**vars(candidate), "limits": limits})
 
 
 def _bases(env: Any) -> list[Any]:

@@ -102,3 +102,12 @@ def test_the_watch_re_reads_only_what_was_rebound(monkeypatch: pytest.MonkeyPatc
     env.dt = 0.05
     with pytest.raises(ShieldConfigError, match="the env's declared dt changed"):
         watch.check()
+
+
+def test_a_sub_env_that_declares_nothing_needs_the_pieces() -> None:
+    class Silent(SafeExoEnv):
+        shield_interface = None  # type: ignore[assignment]
+
+    sync = gym.vector.SyncVectorEnv([SafeExoEnv, Silent])
+    with pytest.raises(ShieldConfigError, match="has no shield_interface\\(\\), so pass plant"):
+        resolve_interface(sync)
