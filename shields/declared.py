@@ -91,3 +91,26 @@ def all_limits(candidate: Any, decls: list[Declaration]) -> np.ndarray | None:
     stacked = np.vstack(rows)
     _, first = np.unique(stacked, axis=0, return_index=True)
     return stacked[np.sort(first)]
+
+
+#: The fields of an interface beyond the plant and the maps: the env's period, limits and
+#: declared behaviour.
+_FIELDS = ("dt", "u_max", "limits", "reset_state_key", "starts_at_rest", "certificate_path")
+
+
+def interface_difference(a: Any, b: Any) -> str | None:
+    """The first field in which two interfaces differ, or None when they are the same.
+
+    :param a: one :class:`shields.interface.ControlInterface`.
+    :param b: the other.
+    """
+    if not a.plant.same_polytope(b.plant):
+        return "plant"
+    for name in ("action_map", "output_map", *_FIELDS):
+        x, y = getattr(a, name), getattr(b, name)
+        same = (x is None) == (y is None) and (
+            x is None or (np.array_equal(x, y) if name == "limits" else x == y)
+        )
+        if not same:
+            return name
+    return None

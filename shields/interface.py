@@ -4,6 +4,12 @@ An env that wants to be shielded without arguments exposes ``shield_interface() 
 ControlInterface``. Any other env can be shielded by passing the same pieces explicitly.
 Nothing here carries the true state or the true parameters: only the uncertain plant, the
 period, the input bound and the maps between actions, forces and observations.
+
+A declaration is checked where it can be: :func:`resolve_interface` reads every (sub-)env's
+declaration as it is and compares it with the interface the shield will use
+(:mod:`shields.declared`), through wrappers it can trust (:mod:`shields.visibility`);
+:class:`DeclarationWatch` compares it again at each reset; the start and the model are
+checked against the measured outputs at run time (:mod:`shields.monitor`).
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from shields.declared import Declaration, all_limits, conflict
+from shields.declared import Declaration, all_limits, conflict, interface_difference
 from shields.errors import ShieldAssumptionWarning, ShieldConfigError
 from shields.plant import UncertainPlant
 from shields.visibility import (
@@ -128,29 +134,6 @@ class ControlInterface:
                 raise ShieldConfigError(f"limits must be finite rows, got {self.limits!r}")
             rows.setflags(write=False)
             object.__setattr__(self, "limits", rows)
-
-
-#: The fields of :class:`ControlInterface` that describe the plant and the env's declared
-#: behaviour (not the maps, which a user may restate for wrapped spaces).
-_FIELDS = ("dt", "u_max", "limits", "reset_state_key", "starts_at_rest", "certificate_path")
-
-
-def interface_difference(a: ControlInterface, b: ControlInterface) -> str | None:
-    """The first field in which two interfaces differ, or None when they are the same.
-
-    :param a: one interface.
-    :param b: the other.
-    """
-    if not a.plant.same_polytope(b.plant):
-        return "plant"
-    for name in ("action_map", "output_map", *_FIELDS):
-        x, y = getattr(a, name), getattr(b, name)
-        same = (x is None) == (y is None) and (
-            x is None or (np.array_equal(x, y) if name == "limits" else x == y)
-        )
-        if not same:
-            return name
-    return None
 
 
 def _own(base: Any, label: str) -> Declaration:

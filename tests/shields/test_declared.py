@@ -7,7 +7,8 @@ import dataclasses
 import numpy as np
 
 from safe_exo_env.env import SafeExoEnv
-from shields.declared import Declaration, all_limits, conflict
+from shields.declared import Declaration, all_limits, conflict, interface_difference
+from shields.interface import LinearActionMap
 
 
 def test_a_more_conservative_interface_is_no_conflict() -> None:
@@ -43,3 +44,20 @@ def test_every_declared_limit_is_kept_once_in_order() -> None:
     rows = all_limits(dataclasses.replace(a, limits=None), decls)
     np.testing.assert_array_equal(rows, [a.limits[0], a.limits[1], b.limits[0]])
     assert all_limits(dataclasses.replace(a, limits=None), []) is None
+
+
+def test_interface_difference_names_the_first_differing_field() -> None:
+    a = SafeExoEnv().shield_interface()
+    assert interface_difference(a, SafeExoEnv().shield_interface()) is None
+    other_plant = SafeExoEnv(kh_range=(4.0, 13.0)).shield_interface()
+    assert interface_difference(a, other_plant) == "plant"
+    for field, value in [
+        ("action_map", LinearActionMap(2.0)),
+        ("dt", 0.05),
+        ("u_max", 1.5),
+        ("limits", None),
+        ("reset_state_key", None),
+        ("starts_at_rest", False),
+        ("certificate_path", None),
+    ]:
+        assert interface_difference(a, dataclasses.replace(a, **{field: value})) == field

@@ -15,27 +15,9 @@ from shields.errors import ShieldAssumptionWarning
 from shields.interface import (
     DeclarationWatch,
     LinearActionMap,
-    interface_difference,
     read_declarations,
     resolve_interface,
 )
-
-
-def test_interface_difference_names_the_first_differing_field() -> None:
-    a = SafeExoEnv().shield_interface()
-    assert interface_difference(a, SafeExoEnv().shield_interface()) is None
-    other_plant = SafeExoEnv(kh_range=(4.0, 13.0)).shield_interface()
-    assert interface_difference(a, other_plant) == "plant"
-    for field, value in [
-        ("action_map", LinearActionMap(2.0)),
-        ("dt", 0.05),
-        ("u_max", 1.5),
-        ("limits", None),
-        ("reset_state_key", None),
-        ("starts_at_rest", False),
-        ("certificate_path", None),
-    ]:
-        assert interface_difference(a, dataclasses.replace(a, **{field: value})) == field
 
 
 def test_each_sub_env_is_read_as_it_is() -> None:
