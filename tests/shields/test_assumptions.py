@@ -15,6 +15,7 @@ import pytest
 
 import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
 from safe_exo_env.env import SafeExoEnv
+from safe_exo_env.exo import CERTIFICATE_PATH
 from shields import BarrierShield, CertificateMismatchError, ShieldConfigError, VectorBarrierShield
 from shields.errors import ShieldAssumptionWarning
 from shields.monitor import MonitorModel, start_check
@@ -144,6 +145,15 @@ def test_every_sub_env_of_a_sync_vector_env_is_checked() -> None:
             gym.vector.SyncVectorEnv([make(), make(), make(kh_range=(4.0, 14.0))]),
             interface=declared(),
         )
+
+
+def test_the_native_vector_envs_one_configuration_is_checked() -> None:
+    with pytest.raises(CertificateMismatchError, match="reaches"):
+        VectorBarrierShield(
+            gym.make_vec("SafeExo-v0", num_envs=3, ydot_max=1.5), certificate=CERTIFICATE_PATH
+        )
+    with pytest.raises(ShieldConfigError, match=r"the env's dt attribute says"):
+        VectorBarrierShield(gym.make_vec("SafeExo-v0", num_envs=3, dt=0.05), interface=declared())
 
 
 def test_an_async_vector_env_needs_an_interface_and_is_compared_through_call() -> None:
