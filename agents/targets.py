@@ -146,6 +146,10 @@ class RowOptions(gym.Wrapper):
     :param index: its position in the vector env.
     """
 
+    # each sub-env gets its own row of the options the shield read: actions, observations
+    # and the start pass unchanged (shields.visibility)
+    shield_transparent = True
+
     def __init__(self, env: gym.Env, index: int) -> None:
         super().__init__(env)
         self.index = int(index)
