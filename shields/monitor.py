@@ -200,6 +200,7 @@ class ConsistencyMonitor:
 
     :param model: the monitor's model.
     :param num_envs: the batch size ``N``.
+    :raises ShieldConfigError: when ``num_envs < 1``.
     """
 
     def __init__(self, model: MonitorModel, num_envs: int) -> None:
