@@ -21,13 +21,13 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from agents.check_plant import add_check_plant_parser
-from agents.compare import add_compare_parser
+from agents.comparison.compare import add_compare_parser
 from agents.errors import AgentError
-from agents.reproduce import add_reproduce_parser
-from agents.synthesize import add_synthesize_parser
-from agents.train import add_train_parser
-from agents.verify import add_verify_parser
+from agents.paper.reproduce import add_reproduce_parser
+from agents.paper.synthesize import add_synthesize_parser
+from agents.training.train import add_train_parser
+from agents.verification.check_plant import add_check_plant_parser
+from agents.verification.verify import add_verify_parser
 
 #: The subcommands, in the order ``--help`` lists them.
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], object], ...] = (

@@ -3,7 +3,8 @@ versions of the libraries that computed it.
 
 Every stored result (a run's JSON, a resumable checkpoint, a results folder's
 ``settings.json``, a benchmark's kept run) is keyed by its settings and this identity, through
-:meth:`agents.config.RunConfig.config_hash` or recorded beside the settings, and is reused only
+:meth:`agents.training.config.RunConfig.config_hash` or recorded beside the settings, and is reused
+only
 while both are unchanged. The source files are not part of it: an edit that changes no figure
 keeps every stored result, and one that does change a figure says so by bumping
 :data:`RESULTS_VERSION`.

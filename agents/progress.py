@@ -132,7 +132,7 @@ class Progress:
 
     def put(self, item: tuple[str, float]) -> None:
         """``update_to(item[1])``: a progress queue's interface, so that
-        :class:`agents.callbacks.QueueProgressCallback` can report to this directly.
+        :class:`agents.training.callbacks.QueueProgressCallback` can report to this directly.
 
         :param item: ``(name, work done)``.
         """

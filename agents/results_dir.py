@@ -2,7 +2,8 @@
 
 ``DIR/settings.json`` holds every option that changes a run's figures (timesteps, envs,
 evaluation episodes, PPO and Lagrangian hyperparameters, penalty λ, cost limit, env and shield
-arguments, the training path) and their identity (:func:`agents.config.result_identity`: the
+arguments, the training path) and their identity (:func:`agents.training.config.result_identity`:
+the
 results version and the library versions). Before any work starts, :func:`prepare` checks
 ``--out``:
 

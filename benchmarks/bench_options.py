@@ -7,7 +7,8 @@ keywords, and evaluates it on compare's evaluation seeds. The loss ratio is the 
 over the clairvoyant optimum's inside ``Ω_c`` on the same episodes (1 = the best a certified
 policy can do; both returns are negative). With ``--out`` every finished run is kept as JSON
 and reused while its config hash (its settings, the results version and the library versions,
-:meth:`agents.config.RunConfig.config_hash`) is unchanged, so an interrupted table resumes. Not
+:meth:`agents.training.config.RunConfig.config_hash`) is unchanged, so an interrupted table
+resumes. Not
 part of ``python -m benchmarks``: it trains ``len(OPTIONS) × seeds`` PPO runs (minutes).
 """
 
@@ -26,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from agents.errors import AgentInputError
-from agents.targets import ARM_SHIELD_KWARGS, BACKUP_BAND_RATE
+from agents.verification.targets import ARM_SHIELD_KWARGS, BACKUP_BAND_RATE
 
 
 @dataclass(frozen=True)
@@ -103,7 +104,7 @@ OPTIONS: dict[str, Option] = {
 def _config(
     opt: Option, seed: int, timesteps: int | None, eval_seed_base: int | None = None
 ) -> Any:
-    from agents.config import make_run_config
+    from agents.training.config import make_run_config
 
     config = make_run_config(
         opt.arm,
@@ -126,7 +127,7 @@ def _run(
     table: dict[str, Option] | None = None,
     eval_seed_base: int | None = None,
 ) -> dict[str, Any]:
-    from agents.train import RunTask, execute_task
+    from agents.training.train import RunTask, execute_task
     from shields.fileio import read_json, write_json
 
     config = _config((table or OPTIONS)[option], seed, timesteps, eval_seed_base)
@@ -173,7 +174,7 @@ def run(
     :return: per option: mean return, loss ratio, intervention rate, violations; the optimum.
     :raises AgentInputError: for an option not in ``table``.
     """
-    from agents.clairvoyant import clairvoyant_returns
+    from agents.comparison.clairvoyant import clairvoyant_returns
 
     rows = OPTIONS if table is None else table
     names = list(rows) if options is None else list(options)

@@ -3,7 +3,8 @@
 Issue 10's anchor row: on the evaluation seeds of ``safe-exo compare`` (``EVAL_SEED_BASE + i``,
 i = 0..9), the PI tracker of :class:`PITracker` (``kp = ki = 10``, reference clipped at 0.95)
 runs once unshielded and once under ``shields.BarrierShield`` with its defaults, and the
-certified clairvoyant optimum (:mod:`agents.clairvoyant`, inside ``Ω_c``, true ``kh`` and the
+certified clairvoyant optimum (:mod:`agents.comparison.clairvoyant`, inside ``Ω_c``, true ``kh``
+and the
 whole future reference) is solved on the same episodes.
 
 **Loss ratio.** ``SafeExo-v0``'s reward is a negative loss (``r <= 0``), so a return is minus
@@ -160,8 +161,8 @@ def run(
     :return: ``rows`` (:func:`benchmarks.rows.make_row`), the per-arm figures, both optima
         (means, per-episode values, solve seconds) and the seeds.
     """
-    from agents.clairvoyant import solve_episodes
-    from agents.config import EVAL_SEED_BASE
+    from agents.comparison.clairvoyant import solve_episodes
+    from agents.training.config import EVAL_SEED_BASE
     from benchmarks.rows import make_row
 
     env_kwargs = dict(env_kwargs or {})

@@ -35,7 +35,7 @@ import numpy as np
 
 import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
 import shields
-from agents.targets import third_order_module, third_order_shield
+from agents.verification.targets import third_order_module, third_order_shield
 
 ENV_ID = "SafeExo-v0"
 VECTOR_SIZES: tuple[int, ...] = (1, 8, 64, 512)

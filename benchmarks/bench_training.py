@@ -1,13 +1,13 @@
 """PPO training throughput (env-steps/s), shielded against unshielded, in interleaved pairs.
 
-Paths (see :mod:`agents.envs`): ``vector`` (the native vector env, shielded by
+Paths (see :mod:`agents.training.envs`): ``vector`` (the native vector env, shielded by
 ``VectorBarrierShield``, through :class:`agents.SB3VecEnv`; what ``safe-exo train`` and
 ``compare`` use) and ``dummy`` (SB3's ``DummyVecEnv`` of single envs, shielded by
 ``BarrierShield``; the path training used before).
 
 Method. The four (path, arm) models are built once, in this process, as
-:func:`agents.train.train_model` builds them (packaged hyperparameters: 16 envs x 128 steps
-per rollout; one torch thread; the same seed; the same :class:`agents.callbacks.
+:func:`agents.training.train.train_model` builds them (packaged hyperparameters: 16 envs x 128 steps
+per rollout; one torch thread; the same seed; the same :class:`agents.training.callbacks.
 SafetyLoggerCallback`), and each trains one rollout to warm up. Then every round trains each
 model for one more rollout and its update (``model.learn(2048, reset_num_timesteps=False)``),
 timed from SB3's training start to its end, so only rollouts and updates count. The two arms of
@@ -44,9 +44,9 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import set_random_seed
 
-from agents.callbacks import SafetyLoggerCallback
-from agents.config import make_run_config, ppo_arguments
-from agents.envs import make_train_env
+from agents.training.callbacks import SafetyLoggerCallback
+from agents.training.config import make_run_config, ppo_arguments
+from agents.training.envs import make_train_env
 
 #: Shielded over unshielded training throughput (training path) must be at least this.
 RATIO_GOAL = 0.95
@@ -135,7 +135,7 @@ def _bookkeeping_only(venv: Any) -> None:
 
 
 class _Trainer:
-    """One (path, arm) model, built as :func:`agents.train.train_model` builds it.
+    """One (path, arm) model, built as :func:`agents.training.train.train_model` builds it.
 
     :param path: where the trainer's files go.
     :param arm: the arm trained.

@@ -15,7 +15,7 @@ import json
 import os
 from typing import Any
 
-from agents.verify import run_verify
+from agents.verification.verify import run_verify
 from benchmarks.rows import make_row
 
 SUITE = "verify"

@@ -1,9 +1,9 @@
 # PPO hyperparameters in the rl-baselines3-zoo style: one block per env id.
-# n_envs, n_timesteps, policy and lagrangian are read by agents/config.py; every other key goes
+# n_envs, n_timesteps, policy and lagrangian are read by agents/training/config.py; every other key goes
 # to stable_baselines3.PPO unchanged. policy_kwargs is a string holding a dict(...) expression
 # (parsed safely, without eval). This packaged file is the one home of every tuned number:
-# agents/targets.py reads the shielded arm's shield_kwargs from it (verify checks that setting),
-# and a run's lagrangian entry is completed from its own (agents.config.lagrangian_settings).
+# agents/verification/targets.py reads the shielded arm's shield_kwargs from it (verify checks that setting),
+# and a run's lagrangian entry is completed from its own (agents.training.config.lagrangian_settings).
 #
 # How these were chosen (the same for every arm; nothing is tuned on a shielded or Lagrangian
 # run, and nothing on compare's evaluation episodes):
@@ -64,7 +64,7 @@ SafeExo-v0:
   #   rollout buffer on overridden steps, 5 seeds) 1.26; that update is not part of the
   #   package.
   shield_kwargs: {backup_band_rate: -0.2, b_upper: 0.0, b_lower: -0.01}
-  # PPO-Lagrangian (the lagrangian arm; agents/lagrangian.py): the PID Lagrangian of Stooke
+  # PPO-Lagrangian (the lagrangian arm; agents/training/lagrangian.py): the PID Lagrangian of Stooke
   # et al. (2020) with OmniSafe's PIDLag gains. The cost limit d is the --cost-limit option
   # (default 25 per 1000-step episode, OmniSafe's). update: gradient uses lr instead.
   lagrangian:

@@ -218,7 +218,7 @@ def test_out_replaces_an_existing_file_and_says_so(
 
 
 def test_every_option_help_shows_its_default() -> None:
-    from agents.synthesize import add_synthesize_parser
+    from agents.paper.synthesize import add_synthesize_parser
 
     parser = add_synthesize_parser(argparse.ArgumentParser().add_subparsers())
     options = [a for a in parser._actions if a.option_strings and a.dest != "help"]

@@ -14,9 +14,9 @@ import gymnasium as gym
 import pytest
 
 import agents.identity
-from agents.config import make_run_config
 from agents.errors import AgentInputError
 from agents.identity import RESULTS_VERSION, result_identity
+from agents.training.config import make_run_config
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -76,7 +76,7 @@ def test_an_edit_to_the_sources_that_changes_no_figure_keeps_the_hash(tmp_path: 
     for module in tmp_path.rglob("*.py"):
         module.write_text(module.read_text(encoding="utf-8") + "# an edit\n", encoding="utf-8")
     code = (
-        "import shields; from agents.config import make_run_config; "
+        "import shields; from agents.training.config import make_run_config; "
         "print(shields.__file__); print(make_run_config('shielded', 0).config_hash())"
     )
     env = {**os.environ, "PYTHONPATH": str(tmp_path)}

@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-from agents import compare as cmp
+from agents.comparison import compare as cmp
 
 ray = pytest.importorskip("ray", reason="the Ray backend needs the extra: pip install -e '.[ray]'")
 

@@ -33,11 +33,13 @@ def test_the_table_averages_each_options_seeds_against_the_optimum(
     returns = {(o, s): -6.0 - s for o in bench_options.OPTIONS for s in (0, 1)}
     returns |= {("band", 0): -5.5, ("band", 1): -6.5}
     calls: list = []
-    import agents.clairvoyant
+    import agents.comparison.clairvoyant
 
     monkeypatch.setattr(bench_options, "_run", _fake_run(returns, calls))
     monkeypatch.setattr(
-        agents.clairvoyant, "clairvoyant_returns", lambda env, seeds, certified: [-4.0, -6.0]
+        agents.comparison.clairvoyant,
+        "clairvoyant_returns",
+        lambda env, seeds, certified: [-4.0, -6.0],
     )
     result = bench_options.run(seeds=2, workers=0)
     assert result["clairvoyant_certified_return_mean"] == -5.0
@@ -65,7 +67,7 @@ def test_every_option_is_a_valid_run_config() -> None:
 def test_a_kept_run_is_reused_and_a_changed_one_is_not(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import agents.train
+    import agents.training.train
 
     trained: list = []
 
@@ -75,7 +77,7 @@ def test_a_kept_run_is_reused_and_a_changed_one_is_not(
             ev = {"return_mean": -7.0, "violating_steps_total": 0, "intervention_rate": 0.1}
             self.result = {"eval": ev, "train": {"cost_total": 0.0}}
 
-    monkeypatch.setattr(agents.train, "execute_task", lambda task: Output(task.config))
+    monkeypatch.setattr(agents.training.train, "execute_task", lambda task: Output(task.config))
     first = bench_options._run("band", 0, 2048, str(tmp_path))
     again = bench_options._run("band", 0, 2048, str(tmp_path))
     assert first == again and trained == [2048]

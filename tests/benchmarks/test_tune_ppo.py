@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from agents.config import EVAL_SEED_BASE
+from agents.training.config import EVAL_SEED_BASE
 from benchmarks import bench_options, tune_ppo
 
 

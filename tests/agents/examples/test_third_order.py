@@ -16,8 +16,12 @@ from scipy import signal
 from scipy.linalg import expm
 
 from agents.examples.third_order import CERTIFICATE_FILE, PLANT_FILE, ThirdOrderEnv
-from agents.targets import sync_vector_env, third_order_shield, third_order_vector_shield
-from agents.verify import Policy
+from agents.verification.targets import (
+    sync_vector_env,
+    third_order_shield,
+    third_order_vector_shield,
+)
+from agents.verification.verify import Policy
 from shields import BarrierShield, Certificate, ShieldConfigError, load_problem
 
 BOX = load_problem(PLANT_FILE).plant

@@ -1,0 +1,1 @@
+"""The comparison: compare's runs, their summary, statistics, plots and oracles."""

@@ -1,0 +1,1 @@
+"""Training: the arms' settings, the PPO variants, env stacks, callbacks and resume."""

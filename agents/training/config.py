@@ -1,0 +1,400 @@
+"""The configuration of one PPO run: arms, hyperparameters, :class:`RunConfig` and its hash.
+
+Arms (see :data:`ARMS`): ``unshielded`` (plain PPO), ``shielded`` (PPO on the barrier shield
+in training and evaluation), ``penalty`` (PPO on ``r - λ·cost`` with a fixed λ) and
+``lagrangian`` (PPO-Lagrangian: λ moved after every rollout towards the cost limit ``d``, see
+:mod:`agents.training.lagrangian`); the last two are evaluated on the task reward. An unshielded
+run is
+also evaluated under the shield (:data:`DEPLOY_ARM`, "shield at deployment"), at no extra
+training.
+
+Hyperparameters come from an rl-baselines3-zoo style YAML file (default: the packaged
+``hyperparams/ppo.yml``). A :class:`RunConfig` holds everything that determines a run's
+figures; its :meth:`RunConfig.config_hash` also covers :func:`agents.identity.result_identity`
+(an explicit results version and the library versions), so a stored result is reused only while
+both are unchanged.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import inspect
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import yaml
+
+from agents.errors import AgentInputError
+from agents.identity import result_identity
+from agents.training.arms import ARMS as ARMS
+from agents.training.arms import DEFAULT_COST_LIMIT as DEFAULT_COST_LIMIT
+from agents.training.arms import DEFAULT_PENALTY_LAMBDA as DEFAULT_PENALTY_LAMBDA
+from agents.training.arms import DEPLOY_ARM as DEPLOY_ARM
+
+if TYPE_CHECKING:
+    from agents.training.lagrangian import LagrangianSettings
+
+ENV_ID = "SafeExo-v0"
+#: How training envs are batched: ``vector`` (the native vector env, shielded by
+#: ``VectorBarrierShield``, through :class:`agents.SB3VecEnv`; the default) or ``dummy`` (SB3's
+#: ``DummyVecEnv`` of single envs; kept for the training benchmark).
+VEC_ENVS = ("vector", "dummy")
+DEFAULT_HYPERPARAMS = Path(__file__).resolve().parents[1] / "hyperparams" / "ppo.yml"
+EVAL_SEED_BASE = 10_000
+SCHEMA = "safe-exo/run/2"
+_NON_PPO_KEYS = ("n_envs", "n_timesteps", "policy", "lagrangian", "env_kwargs", "shield_kwargs")
+
+
+@dataclass(frozen=True)
+class LinearSchedule:
+    """rl-baselines3-zoo's ``lin_<value>``: ``value`` times SB3's ``progress_remaining``
+    (1 at the start of training, 0 at its end).
+
+    :param initial: the value at the start.
+    """
+
+    initial: float
+
+    def __call__(self, progress_remaining: float) -> float:
+        """The value at ``progress_remaining``.
+
+        :param progress_remaining: SB3's, from 1 at the start of training to 0 at its end.
+        :return: ``initial · progress_remaining``.
+        """
+        return self.initial * progress_remaining
+
+
+def ppo_arguments(hyperparams: Mapping[str, Any]) -> tuple[str, dict[str, Any]]:
+    """The policy and the keyword arguments of ``stable_baselines3.PPO`` for a run's
+    hyperparameters: a ``learning_rate`` or ``clip_range`` given as ``"lin_<value>"`` becomes
+    a :class:`LinearSchedule`.
+
+    :param hyperparams: :attr:`RunConfig.hyperparams`.
+    :raises AgentInputError: for a schedule string that is not ``lin_<positive float>``.
+    """
+    kwargs = dict(hyperparams)
+    policy = kwargs.pop("policy")
+    for key in ("learning_rate", "clip_range"):
+        value = kwargs.get(key)
+        if isinstance(value, str):
+            number = value.removeprefix("lin_")
+            try:
+                initial = float(number) if number != value else math.nan
+            except ValueError:
+                initial = math.nan
+            if not (math.isfinite(initial) and initial > 0.0):
+                raise AgentInputError(
+                    f"hyperparams {key}: expected a number or 'lin_<value>' (value > 0), got "
+                    f"{value!r}"
+                )
+            kwargs[key] = LinearSchedule(initial)
+    return policy, kwargs
+
+
+def parse_policy_kwargs(text: str) -> dict[str, Any]:
+    """Parse an rl-zoo ``policy_kwargs`` string such as ``"dict(net_arch=[64, 64])"``.
+
+    Only literals, ``dict(...)`` calls and ``nn.<Activation>`` names are accepted (no eval).
+
+    :param text: the Python expression of a dict.
+    :return: the dict, with ``nn.<Name>`` replaced by the ``torch.nn`` class.
+    :raises AgentInputError: for any other expression.
+    """
+    import torch.nn as nn
+
+    def convert(node: ast.AST) -> Any:
+        if isinstance(node, ast.Constant):
+            return node.value
+        if isinstance(node, ast.List | ast.Tuple):
+            return [convert(e) for e in node.elts]
+        if isinstance(node, ast.Dict):
+            return {convert(k): convert(v) for k, v in zip(node.keys, node.values, strict=True)}
+        is_call = isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+        if is_call and node.func.id == "dict":
+            if node.args:
+                raise AgentInputError(f"policy_kwargs: dict() takes keywords only, got {text!r}")
+            return {kw.arg: convert(kw.value) for kw in node.keywords}
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name):
+            if node.value.id == "nn" and isinstance(getattr(nn, node.attr, None), type):
+                return getattr(nn, node.attr)
+        raise AgentInputError(
+            f"policy_kwargs: unsupported expression {ast.unparse(node)!r} in {text!r}; expected "
+            "literals, dict(...) and nn.<Module> names"
+        )
+
+    try:
+        tree = ast.parse(text, mode="eval")
+    except SyntaxError as exc:
+        raise AgentInputError(f"policy_kwargs: not a Python expression: {text!r}") from exc
+    value = convert(tree.body)
+    if not isinstance(value, dict):
+        raise AgentInputError(f"policy_kwargs must be a dict expression, got {text!r}")
+    return value
+
+
+def _read_block(path: str | Path | None, env_id: str) -> dict[str, Any]:
+    """The YAML block of ``env_id`` as written (see :func:`load_hyperparams`)."""
+    path = Path(path) if path is not None else DEFAULT_HYPERPARAMS
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise AgentInputError(f"hyperparams file {str(path)!r} does not exist") from exc
+    if not isinstance(data, dict) or env_id not in data:
+        keys = sorted(data) if isinstance(data, dict) else []
+        raise AgentInputError(f"hyperparams file {str(path)!r} has no block {env_id!r}: {keys}")
+    return dict(data[env_id])
+
+
+def load_hyperparams(path: str | Path | None = None, env_id: str = ENV_ID) -> dict[str, Any]:
+    """Read the rl-zoo style block of ``env_id`` from a YAML file.
+
+    :param path: the YAML file (None: the packaged :data:`DEFAULT_HYPERPARAMS`).
+    :param env_id: the block to read.
+    :return: the block as given (``policy_kwargs`` still a string).
+    :raises AgentInputError: if the file or block is missing, or a key is neither
+        ``n_envs``/``n_timesteps``/``policy`` nor an argument of ``stable_baselines3.PPO``.
+    """
+    block = _read_block(path, env_id)
+    from stable_baselines3 import PPO
+
+    allowed = set(inspect.signature(PPO.__init__).parameters) - {"self", "env", "policy"}
+    unknown = sorted(set(block) - allowed - set(_NON_PPO_KEYS))
+    if unknown:
+        raise AgentInputError(
+            f"hyperparams {env_id!r} in {str(path or DEFAULT_HYPERPARAMS)!r}: unknown keys "
+            f"{unknown}; expected {sorted(_NON_PPO_KEYS)} or stable_baselines3.PPO arguments"
+        )
+    return block
+
+
+def shielded_arm_shield_kwargs() -> dict[str, Any]:
+    """The shielded arm's ``BarrierShield`` keywords: the packaged YAML's ``shield_kwargs``, the
+    one home of the tuned band rate and switch thresholds.
+
+    :return: the keywords.
+    :raises AgentInputError: if the entry is not a mapping.
+    """
+    return _mapping(_read_block(None, ENV_ID).get("shield_kwargs"), "shield_kwargs")
+
+
+def lagrangian_settings(block: Mapping[str, Any] | None = None) -> LagrangianSettings:
+    """The multiplier's settings: ``block`` (a YAML's ``lagrangian`` entry) over the packaged
+    YAML's, the one home of their defaults.
+
+    :param block: the entry of the run's YAML (None: the packaged YAML's alone).
+    :return: the validated settings.
+    :raises AgentInputError: for an unknown key or a value out of range.
+    """
+    from agents.training.lagrangian import LagrangianSettings  # SB3 is imported on first use only
+
+    packaged = _mapping(_read_block(None, ENV_ID).get("lagrangian"), "lagrangian")
+    return LagrangianSettings.from_mapping({**packaged, **_mapping(block, "lagrangian")})
+
+
+def run_name(arm: str, seed: int) -> str:
+    """``<arm>-seed<k>``: the stem of a run's files.
+
+    :param arm: the arm.
+    :param seed: the training seed.
+    :return: the name.
+    """
+    return f"{arm}-seed{seed}"
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that determines a run's figures (and nothing that does not, like paths).
+
+    :param arm: one of :data:`ARMS`.
+    :param seed: training seed; env ``i`` of the vector env is seeded ``seed + i``.
+    :param timesteps: training env steps, summed over envs (rounded up to whole rollouts).
+    :param n_envs: parallel training envs (a ``DummyVecEnv``).
+    :param hyperparams: PPO keyword arguments (``policy`` included, ``policy_kwargs`` parsed).
+    :param eval_episodes: evaluation episodes, on seeds ``eval_seed_base + i``.
+    :param eval_seed_base: the seed of the first evaluation episode.
+    :param penalty_lambda: λ of the penalty arm (None for the other arms).
+    :param cost_limit: ``d`` of the lagrangian arm, cost per episode (None for the others).
+    :param lagrangian: the multiplier's settings (:func:`lagrangian_settings` as a dict; empty
+        for the other arms).
+    :param vec_env: how training envs are batched, one of :data:`VEC_ENVS`.
+    :param env_id: the Gymnasium id of the env.
+    :param env_kwargs: keyword arguments of ``gymnasium.make``.
+    :param shield_kwargs: keyword arguments of ``BarrierShield`` (shielded evaluation).
+    :param max_episode_steps: override of the env's time limit (None: the env's own, 1000).
+    """
+
+    arm: str
+    seed: int
+    timesteps: int
+    n_envs: int
+    hyperparams: Mapping[str, Any]
+    eval_episodes: int = 10
+    eval_seed_base: int = EVAL_SEED_BASE
+    penalty_lambda: float | None = None
+    cost_limit: float | None = None
+    lagrangian: Mapping[str, Any] = field(default_factory=dict)
+    vec_env: str = "vector"
+    env_id: str = ENV_ID
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    shield_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    max_episode_steps: int | None = None
+
+    @property
+    def name(self) -> str:
+        """``<arm>-seed<k>``: the stem of the run's files."""
+        return run_name(self.arm, self.seed)
+
+    @property
+    def eval_seeds(self) -> list[int]:
+        """The env seeds of the evaluation episodes, one episode each."""
+        return [self.eval_seed_base + i for i in range(self.eval_episodes)]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as JSON data (an activation class becomes its dotted name)."""
+        data = asdict(self)
+        data["hyperparams"] = _describe(self.hyperparams)
+        return data
+
+    def config_hash(self) -> str:
+        """Digest of :meth:`to_dict`, the results schema and
+        :func:`~agents.identity.result_identity`.
+
+        Equal hashes mean equal results, so a finished run is reused only while its options,
+        the results version and the library versions are unchanged.
+
+        :return: 16 hex digits.
+        """
+        payload = {"schema": SCHEMA, "identity": result_identity(), **self.to_dict()}
+        text = json.dumps(payload, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _describe(value: Any) -> Any:
+    """JSON-able view of hyperparams, keys sorted (an activation class becomes its dotted name)."""
+    if isinstance(value, Mapping):
+        return {str(k): _describe(v) for k, v in sorted(value.items())}
+    if isinstance(value, list | tuple):
+        return [_describe(v) for v in value]
+    if isinstance(value, type):
+        return f"{value.__module__}.{value.__qualname__}"
+    return value
+
+
+def _mapping(value: Any, name: str) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise AgentInputError(f"hyperparams {name} must be a mapping of keywords, got {value!r}")
+    return dict(value)
+
+
+def _check_shield_kwargs(kwargs: Mapping[str, Any]) -> None:
+    """Refuse a keyword ``BarrierShield`` does not take, before any training starts."""
+    from shields import BarrierShield
+
+    allowed = set(inspect.signature(BarrierShield.__init__).parameters) - {"self", "env"}
+    unknown = sorted(set(kwargs) - allowed)
+    if unknown:
+        raise AgentInputError(
+            f"shield_kwargs: unknown BarrierShield keywords {unknown}; expected some of "
+            f"{sorted(allowed)}"
+        )
+
+
+def make_run_config(
+    arm: str,
+    seed: int,
+    *,
+    timesteps: int | None = None,
+    n_envs: int | None = None,
+    eval_episodes: int = 10,
+    penalty_lambda: float = DEFAULT_PENALTY_LAMBDA,
+    cost_limit: float | None = None,
+    hyperparams_path: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    max_episode_steps: int | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+    shield_kwargs: Mapping[str, Any] | None = None,
+    vec_env: str = "vector",
+) -> RunConfig:
+    """Build a validated :class:`RunConfig` from the YAML hyperparams plus explicit options.
+
+    :param arm: one of :data:`ARMS`.
+    :param seed: training seed, an int >= 0.
+    :param timesteps: training env steps (None: the YAML's ``n_timesteps``).
+    :param n_envs: parallel training envs (None: the YAML's ``n_envs``).
+    :param eval_episodes: evaluation episodes, >= 1.
+    :param penalty_lambda: λ >= 0 of the penalty arm (ignored by the other arms).
+    :param cost_limit: ``d`` >= 0 of the lagrangian arm (None: 25, OmniSafe's default; ignored
+        by the other arms).
+    :param hyperparams_path: the YAML file (None: the packaged one).
+    :param overrides: PPO keyword arguments replacing the file's (e.g. a tiny ``n_steps``).
+    :param max_episode_steps: override of the env's time limit, >= 1 (None: the env's own).
+    :param env_kwargs: keyword arguments of ``gymnasium.make``, over the YAML's ``env_kwargs``
+        (every arm's).
+    :param shield_kwargs: keyword arguments of ``BarrierShield`` (None: the YAML's
+        ``shield_kwargs`` for the shielded arm, none for the others).
+    :param vec_env: how training envs are batched, one of :data:`VEC_ENVS`.
+    :return: the config.
+    :raises AgentInputError: naming the option that is out of range.
+    """
+    if arm not in ARMS:
+        raise AgentInputError(f"arm must be one of {list(ARMS)}, got {arm!r}")
+    if not isinstance(seed, int | np.integer) or seed < 0:
+        raise AgentInputError(f"seed must be an int >= 0, got {seed!r}")
+    if vec_env not in VEC_ENVS:
+        raise AgentInputError(f"vec_env must be one of {list(VEC_ENVS)}, got {vec_env!r}")
+    block = load_hyperparams(hyperparams_path)
+    block.update(overrides or {})
+    lagrangian_block = block.pop("lagrangian", None)
+    env_kwargs = {**_mapping(block.pop("env_kwargs", None), "env_kwargs"), **(env_kwargs or {})}
+    yaml_shield = _mapping(block.pop("shield_kwargs", None), "shield_kwargs")
+    if shield_kwargs is None:  # the YAML's options are the shielded arm's
+        shield_kwargs = yaml_shield if arm == "shielded" else {}
+    _check_shield_kwargs(shield_kwargs)
+    timesteps = int(timesteps if timesteps is not None else block.get("n_timesteps", 100_000))
+    n_envs = int(n_envs if n_envs is not None else block.get("n_envs", 4))
+    counts = {"timesteps": timesteps, "n_envs": n_envs, "eval_episodes": eval_episodes}
+    for name, value in counts.items():
+        if value < 1:
+            raise AgentInputError(f"{name} must be >= 1, got {value!r}")
+    if max_episode_steps is not None and max_episode_steps < 1:
+        raise AgentInputError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps!r}")
+    ppo = {k: v for k, v in block.items() if k not in ("n_envs", "n_timesteps")}
+    ppo.setdefault("policy", "MlpPolicy")
+    if isinstance(ppo.get("policy_kwargs"), str):
+        ppo["policy_kwargs"] = parse_policy_kwargs(ppo["policy_kwargs"])
+    lam = None
+    if arm == "penalty":
+        lam = float(penalty_lambda)
+        if not np.isfinite(lam) or lam < 0:
+            raise AgentInputError(f"penalty_lambda must be a finite float >= 0, got {lam!r}")
+    limit, lag = None, {}
+    if arm == "lagrangian" and vec_env != "vector":
+        raise AgentInputError("the lagrangian arm trains on vec_env='vector' only")
+    if arm == "lagrangian":
+        limit = float(DEFAULT_COST_LIMIT if cost_limit is None else cost_limit)
+        if not np.isfinite(limit) or limit < 0:
+            raise AgentInputError(f"cost_limit must be a finite float >= 0, got {limit!r}")
+        lag = lagrangian_settings(lagrangian_block).to_dict()
+    return RunConfig(
+        arm=arm,
+        seed=int(seed),
+        timesteps=timesteps,
+        n_envs=n_envs,
+        hyperparams=ppo,
+        eval_episodes=int(eval_episodes),
+        penalty_lambda=lam,
+        cost_limit=limit,
+        lagrangian=lag,
+        vec_env=vec_env,
+        env_kwargs=dict(env_kwargs or {}),
+        shield_kwargs=dict(shield_kwargs or {}),
+        max_episode_steps=max_episode_steps,
+    )

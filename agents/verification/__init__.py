@@ -1,0 +1,1 @@
+"""Verification of the guarantee: verify, its runners and report, check-plant."""

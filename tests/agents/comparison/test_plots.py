@@ -1,0 +1,182 @@
+"""The comparison figures, rendered from a small fake summary and read back through
+matplotlib's objects (titles, legends, labels, ticks, markers), not pixels."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from matplotlib.lines import Line2D
+
+from agents.comparison.plots import (
+    ARM_LABELS,
+    EVAL_BAR_METRICS,
+    make_eval_bars,
+    make_final_performance,
+    make_learning_curves,
+    make_violations,
+    write_plots,
+)
+
+ARMS = ("unshielded", "shielded", "lagrangian", "unshielded_deployed_shielded")
+STEPS = [2048 * k for k in range(1, 21)]
+
+
+def run(arm: str, seed: int) -> dict[str, Any]:
+    rng = np.random.default_rng(seed)
+    history = [
+        {
+            "timesteps": t,
+            "mean_episode_return": -500.0 / (k + 1) - 5 + rng.normal(0, 0.1),
+            "mean_episode_cost": (0.0 if arm == "shielded" else 40.0 / (k + 1)),
+            "cumulative_violating_steps": 0 if arm == "shielded" else 10 * k,
+        }
+        for k, t in enumerate(STEPS)
+    ]
+    config = {"env_id": "SafeExo-v0", "env_kwargs": {}, "timesteps": STEPS[-1], "eval_episodes": 5}
+    return {
+        "arm": arm,
+        "seed": seed,
+        "config": dict(config, arm=arm, seed=seed),
+        "train": {"history": history},
+        "eval": {"seeds": [10_000 + i for i in range(5)]},
+    }
+
+
+def summary(n_seeds: int) -> dict[str, Any]:
+    def entry(ret: float, cost: float) -> dict[str, Any]:
+        spread = 0.0 if n_seeds == 1 else 0.5
+        figures = {
+            "eval_violating_steps_mean": cost,
+            "eval_failure_rate": 0.1,
+            "eval_return_mean": ret,
+            "eval_intervention_rate": 0.01,
+            "eval_cost_mean": cost,
+        }
+        return {
+            "n_seeds": n_seeds,
+            "n_runs": n_seeds,
+            "eval_return_mean": ret,
+            "eval_return_ci95": [ret - spread, ret + spread],
+            "eval_cost_per_episode_mean": cost,
+            "eval_cost_per_episode_ci95": [cost - spread, cost + spread],
+            "mean": figures,
+            "std": dict.fromkeys(figures, spread),
+            "ci95": {k: [v - spread, v + spread] for k, v in figures.items()},
+            "loss_ratio": 1.2,
+        }
+
+    seeds = range(n_seeds)
+    return {
+        # shielded and deployed-shielded at the same point: both must stay visible
+        "arms": {
+            "unshielded": entry(-9.45, 20.0),
+            "shielded": entry(-6.0, 0.0),
+            "lagrangian": entry(-7.0, 24.0),
+            "unshielded_deployed_shielded": entry(-6.0, 0.0),
+        },
+        "oracles": {"clairvoyant_certified": {"eval_return_mean": -5.0}},
+        "eval_seeds": [10_000 + i for i in range(5)],
+        "config": {
+            "cost_limit": 25.0,
+            "configs": {f"{a}-seed{s}": run(a, s)["config"] for a in ARMS[:3] for s in seeds},
+        },
+    }
+
+
+def runs_by_arm(n_seeds: int) -> dict[str, list[dict[str, Any]]]:
+    return {a: [run(a, s) for s in range(n_seeds)] for a in ARMS[:3]}
+
+
+def legend_texts(ax: Any) -> list[str]:
+    return [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def check_caption(fig: Any, n_seeds: int) -> None:
+    text = fig.get_supxlabel()
+    assert "env SafeExo-v0" in text and f"{STEPS[-1]:,} training env steps per run" in text
+    assert f"training seeds {', '.join(map(str, range(n_seeds)))}" in text
+    assert "5 evaluation episodes per run (env seeds 10000–10004)" in text
+
+
+def visible_ticks(axis: Any, lo: float, hi: float) -> int:
+    return sum(lo <= t <= hi for t in axis.get_ticklocs())
+
+
+@pytest.mark.parametrize("n_seeds", [1, 3])
+def test_learning_curves_name_the_arms_and_use_linear_axes(n_seeds: int) -> None:
+    fig = make_learning_curves(runs_by_arm(n_seeds), cost_limit=25.0)
+    ax_r, ax_c = fig.axes
+    check_caption(fig, n_seeds)
+    for ax in (ax_r, ax_c):
+        assert ax.get_yscale() == "linear" and ax.get_xlabel() == "training env steps"
+        assert visible_ticks(ax.yaxis, *ax.get_ylim()) >= 4
+        if n_seeds == 1:
+            assert "1 seed, no interval" in ax.get_title() and "CI" not in ax.get_title()
+        else:
+            assert "95% CI over seeds" in ax.get_title()
+    words = f"({'1 seed, no interval' if n_seeds == 1 else f'{n_seeds} seeds, 95% CI'})"
+    assert legend_texts(ax_r) == [f"{ARM_LABELS[a]} {words}" for a in ARMS[:3]]
+    assert "cost limit d = 25" in legend_texts(ax_c)
+    curves = [line for line in ax_r.get_lines() if line.get_label() in legend_texts(ax_r)]
+    # no two arms share a marker or a line style, so equal curves stay distinguishable
+    assert len({c.get_marker() for c in curves}) == len({str(c.get_linestyle()) for c in curves})
+    assert len({c.get_marker() for c in curves}) == 3
+    assert len({str(c.get_linestyle()) for c in curves}) == 3
+    # the y range is fitted to the last 90% of training: the first rollout's -505 is clipped
+    assert -300 < ax_r.get_ylim()[0] < -250
+    assert len(ax_r.collections) == (0 if n_seeds == 1 else 3)  # no degenerate band
+
+
+@pytest.mark.parametrize("n_seeds", [1, 3])
+def test_final_performance_keeps_equal_points_visible(n_seeds: int) -> None:
+    fig = make_final_performance(summary(n_seeds))
+    (ax,) = fig.axes
+    check_caption(fig, n_seeds)
+    texts = legend_texts(ax)
+    for arm in ARMS:
+        assert any(t.startswith(ARM_LABELS[arm]) for t in texts)
+    assert not any(arm in t for arm in ARMS for t in texts)  # no code identifiers
+    points = [
+        line for line in ax.get_lines() if isinstance(line, Line2D) and len(line.get_xdata()) == 1
+    ]
+    at_origin = [p for p in points if p.get_xdata()[0] == 0.0 and p.get_ydata()[0] == -6.0]
+    assert len(at_origin) == 2
+    first, second = at_origin
+    assert first.get_marker() != second.get_marker()
+    assert first.get_markersize() != second.get_markersize()
+    assert all(p.get_markerfacecolor() == "none" for p in at_origin)
+    assert ("1 seed, no interval" in ax.get_title()) == (n_seeds == 1)
+    caps = [c for c in ax.collections if c.get_segments()]  # error bars
+    assert (len(caps) == 0) == (n_seeds == 1)
+    assert ax.get_xscale() == ax.get_yscale() == "linear"
+    assert visible_ticks(ax.yaxis, *ax.get_ylim()) >= 4
+
+
+def test_eval_bars_label_the_x_axis_with_arm_names() -> None:
+    fig = make_eval_bars(summary(2))
+    assert len(fig.axes) == len(EVAL_BAR_METRICS)
+    for ax, (_, label) in zip(fig.axes, EVAL_BAR_METRICS, strict=True):
+        assert [t.get_text() for t in ax.get_xticklabels()] == [ARM_LABELS[a] for a in ARMS]
+        assert ax.get_title() == label
+    check_caption(fig, 2)
+
+
+def test_violations_caption_and_one_seed_title() -> None:
+    fig = make_violations(runs_by_arm(1))
+    (ax,) = fig.axes
+    assert "1 seed, no interval" in ax.get_title()
+    assert ax.get_ylim()[0] == 0.0 and ax.get_ylabel() == "cumulative violating steps (count)"
+    check_caption(fig, 1)
+
+
+def test_write_plots_writes_the_four_figures(tmp_path) -> None:
+    paths = write_plots(tmp_path, runs_by_arm(2), summary(2))
+    assert [p.name for p in paths] == [
+        "learning_curves.png",
+        "final_performance.png",
+        "train_violations.png",
+        "eval_bars.png",
+    ]
+    assert all(p.read_bytes()[:4] == b"\x89PNG" for p in paths)
