@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from tests.agents.test_plots import summary
+from tests.agents.comparison.test_plots import summary
 
 from agents.comparison.summary import TABLE, format_table, paper_table
 
