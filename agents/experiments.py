@@ -2,9 +2,8 @@
 
 There is no separate simulation: the true state ``x`` is read from ``info["privileged"]``
 (evaluation only; the shield never reads it), ``B̂`` (35) from ``info["shield"]["B_hat"]`` and
-the vertex estimates ``x̂_i`` (13) from the shield's own estimator model, fed what the shield
-saw (its ``B̂`` is checked against the shield's to rounding). :mod:`agents.reproduce` runs
-them; :mod:`agents.fig5` draws them.
+the vertex estimates ``x̂_i`` (13) from the shield's core (:attr:`shields.ShieldCore.x_hat`).
+:mod:`agents.reproduce` runs them; :mod:`agents.fig5` draws them.
 """
 
 from __future__ import annotations
@@ -66,7 +65,6 @@ class Trace:
     :param ref: reference force at each sample.
     :param active: backup applied over step ``k`` ``(K,)``.
     :param cost: the env's ``info["cost"]`` per step ``(K,)``.
-    :param estimator_mismatch: ``max |B̂_replayed − B̂_shield|`` (see ``_EstimateRecorder``).
     """
 
     t: np.ndarray
@@ -76,40 +74,6 @@ class Trace:
     ref: np.ndarray
     active: np.ndarray
     cost: np.ndarray
-    estimator_mismatch: float
-
-
-class _EstimateRecorder:
-    """The vertex estimates ``x̂_i`` (13) of a shield, for plotting.
-
-    The single-env wrapper runs a scalar kernel whose state is not in ``x`` coordinates, so the
-    shield's own :class:`BatchEstimator` (built on the shield's own model) is fed exactly what
-    the shield saw: the measured ``y`` and the applied ``u``. Its ``B̂`` must equal the one the
-    shield reports; the largest difference is kept as a check.
-    """
-
-    def __init__(self, shield: Any) -> None:
-        from shields.estimator import BatchEstimator
-
-        self._est = BatchEstimator(shield.core.model, 1)
-        self._amap = shield.interface.action_map
-        self._omap = shield.interface.output_map
-        self._y = np.zeros(1)
-        self.mismatch = 0.0
-
-    def reset(self, obs: np.ndarray) -> np.ndarray:
-        self._est.reset()
-        self._y = np.atleast_1d(self._omap.to_y(obs))
-        return self._est.vertex_estimates()[0].copy()
-
-    def step(self, obs: np.ndarray, shield_info: dict[str, Any]) -> np.ndarray:
-        applied = np.asarray(shield_info["applied_action"], dtype=float).reshape(-1)[:1]
-        y = np.atleast_1d(self._omap.to_y(obs))
-        self._est.update(self._y, y, self._amap.to_u(applied))
-        self._y = y
-        gap = abs(float(self._est.barrier_bound(y)[0]) - float(shield_info["B_hat"]))
-        self.mismatch = max(self.mismatch, gap)
-        return self._est.vertex_estimates()[0].copy()
 
 
 def run_experiment(
@@ -141,18 +105,18 @@ def run_experiment(
     steps = round(seconds / env.unwrapped.dt)
     obs, info = runner.reset(seed=0, options={"state": np.asarray(x0, float), "kh": kh})
     n = len(info["privileged"]["x"])
-    rec = _EstimateRecorder(runner) if cert is not None else None
+    shielded = cert is not None
     xs, refs = [info["privileged"]["x"]], [info["ref"]]
-    xh = [rec.reset(obs) if rec else np.full((1, n), np.nan)]
-    bh = [info["shield"]["B_hat"] if rec else np.nan]
+    xh = [runner.core.x_hat if shielded else np.full((1, n), np.nan)]
+    bh = [info["shield"]["B_hat"] if shielded else np.nan]
     act, cost = np.zeros(steps, dtype=bool), np.zeros(steps)
     for k in range(steps):
         obs, _, terminated, truncated, info = runner.step(policy(obs))
         xs.append(info["privileged"]["x"])
         refs.append(info["ref"])
         cost[k] = info["cost"]
-        if rec is not None:
-            xh.append(rec.step(obs, info["shield"]))
+        if shielded:
+            xh.append(runner.core.x_hat)
             bh.append(info["shield"]["B_hat"])
             act[k] = info["shield"]["active"]
         else:
@@ -168,7 +132,6 @@ def run_experiment(
         ref=np.array(refs),
         active=act,
         cost=cost,
-        estimator_mismatch=rec.mismatch if rec else float("nan"),
     )
     return trace, runner
 
@@ -191,5 +154,4 @@ def trace_summary(trace: Trace, cert: Certificate) -> dict[str, Any]:
         "final_norm_c": float(norm[-1]),
         "backup_fraction": float(np.mean(trace.active)),
         "cost_total": float(trace.cost.sum()),
-        "estimator_replay_mismatch": trace.estimator_mismatch,
     }

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import numbers
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,9 +21,12 @@ import numpy as np
 from shields.actions import action_bounds
 from shields.certificate import Certificate
 from shields.errors import CertificateMismatchError, InvalidStateError, ShieldConfigError
-from shields.interface import ControlInterface, resolve_interface
+from shields.estimator import EstimatorModel
+from shields.interface import ControlInterface, LinearActionMap, ObsOutputMap, resolve_interface
 from shields.learner import append_features, check_features, observed_space, shaped_reward
-from shields.logic import ShieldCore, SingleShieldCore
+from shields.logic import ShieldCore
+from shields.margin import sampled_data_margin
+from shields.plant import UncertainPlant
 
 
 def resolve_certificate(
@@ -80,19 +84,23 @@ def rounding_error(
     return 2.0 * _eps(observation_space) * y_bound + _eps(action_space) * cert.u_max / abs(cert.k)
 
 
-#: The constructor keywords that describe the env's interface (see :func:`resolve_interface`).
+#: The settings that describe the env's interface (see :func:`resolve_interface`).
 INTERFACE_KEYS = ("interface", "plant", "dt", "u_max", "action_map", "output_map")
 
 
 @dataclass(frozen=True)
 class ShieldSettings:
-    """The options shared by :class:`BarrierShield` and :class:`VectorBarrierShield`.
+    """The options of :class:`BarrierShield` and :class:`VectorBarrierShield`: their one home,
+    defaults and documentation. The wrappers take them as ``settings=`` and/or as keywords
+    (:meth:`with_overrides`).
 
     :param b_upper: ``B̄``: switch to backup at ``B̂ ≥ B̄`` (tightened by the margin).
     :param b_lower: ``B_``: hand back at ``B̂ ≤ B_`` (tightened alike).
     :param eps0_bound: ``ε̄0``, a bound on ``‖x(0)‖_c`` for the episodes the env starts by
         itself; None takes it from the env's interface: 0 when it declares that it starts at
-        rest, else 1 ("anywhere in Ω_c").
+        rest, else 1 ("anywhere in Ω_c"). A reset that sets the state through the reset option
+        the interface declares uses ``max(ε̄0, ‖x0‖_c)`` for that episode, and a state outside
+        ``Ω_c`` is refused.
     :param intervention_penalty: reward subtracted per overridden step.
     :param correction_penalty: reward subtracted per unit of ``|a_applied − a_proposed|``
         (action units; see :func:`shields.learner.shaped_reward`).
@@ -109,6 +117,13 @@ class ShieldSettings:
         sound tightening of (35) (:mod:`shields.estimator`); None: on for plants with at most
         3 vertices (as the exoskeleton's 2), where it costs no more than twice (35); False:
         the paper's (35).
+    :param interface: a :class:`ControlInterface` replacing the env's
+        (``env.unwrapped.shield_interface()``); the pieces below override single parts.
+    :param plant: the uncertain plant.
+    :param dt: control period (s).
+    :param u_max: actuator limit.
+    :param action_map: action <-> force map.
+    :param output_map: observation -> output map.
     """
 
     b_upper: float = -0.01
@@ -121,6 +136,12 @@ class ShieldSettings:
     output_error: float | None = None
     backup_band_rate: float | None = None
     output_slab: bool | None = None
+    interface: ControlInterface | None = None
+    plant: UncertainPlant | None = None
+    dt: float | None = None
+    u_max: float | None = None
+    action_map: LinearActionMap | None = None
+    output_map: ObsOutputMap | None = None
 
     def __post_init__(self) -> None:
         for name in ("intervention_penalty", "correction_penalty"):
@@ -130,6 +151,90 @@ class ShieldSettings:
         # frozen: normalise the sequence in place once, at construction
         object.__setattr__(self, "observe_shield", check_features(self.observe_shield))
 
+    @classmethod
+    def with_overrides(
+        cls, settings: ShieldSettings | None = None, **overrides: Any
+    ) -> ShieldSettings:
+        """``settings`` (default: the defaults) with the keywords ``overrides`` replacing fields.
+
+        :param settings: the base settings.
+        :param overrides: field names and their values.
+        :raises ShieldConfigError: for a keyword that names no field (listing the valid ones),
+            or a ``settings`` that is not a :class:`ShieldSettings`.
+        """
+        if settings is not None and not isinstance(settings, ShieldSettings):
+            raise ShieldConfigError(
+                f"settings must be a ShieldSettings or None, got {type(settings).__name__}"
+            )
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(overrides) - set(names))
+        if unknown:
+            raise ShieldConfigError(
+                f"unknown shield option(s) {unknown}; the options are {names} (and certificate)"
+            )
+        base = settings if settings is not None else cls()
+        return dataclasses.replace(base, **overrides) if overrides else base
+
+
+def build_core(
+    env: Any,
+    certificate: Certificate | str | Path | None,
+    settings: ShieldSettings,
+    action_space: gym.Space,
+    observation_space: gym.Space,
+    num_envs: int | None,
+) -> tuple[ControlInterface, Certificate, ShieldSettings, ShieldCore]:
+    """The one recipe: interface → certificate → estimator model → margin → core, each input
+    entering once.
+
+    :param env: the env (or vector env) to shield.
+    :param certificate: a certificate, a path to one, or None for the env's.
+    :param settings: the shield's options.
+    :param action_space: the env's (single) action space.
+    :param observation_space: the env's (single) observation space.
+    :param num_envs: batch size, or None for one env in Python floats.
+    :return: the interface, the certificate, the settings with ``eps0_bound`` resolved, and
+        the core.
+    """
+    interface = resolve_interface(env, **{k: getattr(settings, k) for k in INTERFACE_KEYS})
+    if settings.eps0_bound is None:
+        settings = dataclasses.replace(
+            settings, eps0_bound=0.0 if interface.starts_at_rest else 1.0
+        )
+    certificate = resolve_certificate(certificate, interface)
+    output_error = settings.output_error
+    if output_error is None:
+        output_error = rounding_error(
+            certificate, observation_space, action_space, settings.eps0_bound
+        )
+    model = EstimatorModel.build(
+        certificate,
+        interface.dt,
+        eps0_bound=settings.eps0_bound,
+        output_error=output_error,
+        output_slab=settings.output_slab,
+    )
+    margin = sampled_data_margin(
+        certificate,
+        model.h,
+        b_upper=settings.b_upper,
+        b_lower=settings.b_lower,
+        foh_limit=model.foh_bound_limit,
+        output_error=model.output_error,
+        band_rate=settings.backup_band_rate,
+    )
+    core = ShieldCore(
+        model,
+        margin,
+        u_max=interface.u_max,
+        num_envs=num_envs,
+        always_backup=settings.always_backup,
+        action_map=interface.action_map,
+        action_bounds=action_bounds(action_space),
+        action_dtype=action_space.dtype,
+    )
+    return interface, certificate, settings, core
+
 
 class ShieldBase:
     """What both wrappers share: configuration from the env, and the attributes it sets."""
@@ -138,7 +243,7 @@ class ShieldBase:
 
     interface: ControlInterface
     certificate: Certificate
-    core: ShieldCore | SingleShieldCore
+    core: ShieldCore
     settings: ShieldSettings
 
     def _configure(
@@ -146,50 +251,22 @@ class ShieldBase:
         env: Any,
         action_space: gym.Space,
         observation_space: gym.Space,
-        num_envs: int,
-        options: dict[str, Any],
+        num_envs: int | None,
+        certificate: Certificate | str | Path | None,
+        settings: ShieldSettings,
     ) -> None:
-        """Resolve interface and certificate, then build the core (the data path runs
-        interface → certificate → estimator and margin → core).
+        """Build the core (:func:`build_core`) and the adapters' pieces.
 
-        :param options: the wrapper's constructor keywords: ``certificate``, the fields of
-            :class:`ShieldSettings` and the pieces of :data:`INTERFACE_KEYS`.
+        :param certificate: the wrapper's ``certificate``.
+        :param settings: its options.
         """
-        fields = [f.name for f in dataclasses.fields(ShieldSettings)]
-        settings = ShieldSettings(**{name: options[name] for name in fields})
-        certificate = options["certificate"]
-        self.interface = resolve_interface(env, **{k: options[k] for k in INTERFACE_KEYS})
-        if settings.eps0_bound is None:
-            settings = dataclasses.replace(
-                settings, eps0_bound=0.0 if self.interface.starts_at_rest else 1.0
-            )
-        self.settings = settings
-        self.certificate = resolve_certificate(certificate, self.interface)
-        output_error = settings.output_error
-        if output_error is None:
-            output_error = rounding_error(
-                self.certificate, observation_space, action_space, settings.eps0_bound
-            )
-        bounds = action_bounds(action_space)
-        self.core = ShieldCore(
-            self.certificate,
-            self.interface.dt,
-            u_max=self.interface.u_max,
-            num_envs=num_envs,
-            b_upper=settings.b_upper,
-            b_lower=settings.b_lower,
-            eps0_bound=settings.eps0_bound,
-            always_backup=settings.always_backup,
-            output_error=output_error,
-            action_map=self.interface.action_map,
-            action_bounds=bounds,
-            action_dtype=action_space.dtype,
-            band_rate=settings.backup_band_rate,
-            output_slab=settings.output_slab,
+        self.interface, self.certificate, self.settings, self.core = build_core(
+            env, certificate, settings, action_space, observation_space, num_envs
         )
         self._omap = self.interface.output_map
-        self._action_width = bounds[1] - bounds[0]
-        self._observe = settings.observe_shield
+        low, high = self.core.action_bounds
+        self._action_width = high - low
+        self._observe = self.settings.observe_shield
         n_filters = self.core.theta.shape[-1]
         self._observed_space = observed_space(observation_space, self._observe, n_filters)
 
@@ -227,9 +304,19 @@ class ShieldBase:
         measures.
         """
         key = self.interface.reset_state_key
-        if key is None or not options or options.get(key) is None:
+        # Options that are no mapping are the env's to refuse, with its own error.
+        if key is None or not isinstance(options, Mapping) or options.get(key) is None:
             return None
-        norms = np.atleast_1d(self.certificate.norm(np.asarray(options[key], dtype=float)))
+        try:
+            x0 = np.asarray(options[key], dtype=float)
+        except (TypeError, ValueError):
+            x0 = np.full(self.certificate.n, np.nan)
+        if x0.shape[-1:] != (self.certificate.n,) or not np.isfinite(x0).all():
+            raise InvalidStateError(
+                f"reset option {key!r} = {options[key]!r} is not a finite start state of "
+                f"{self.certificate.n} numbers (one row per env)"
+            )
+        norms = np.atleast_1d(self.certificate.norm(x0))
         worst = float(norms.max())
         if worst > 1.0:
             raise InvalidStateError(

@@ -149,12 +149,8 @@ def edge_value(
     :param g: the weight ``γ`` of ``Q_a``.
     """
     lam, c = par[0], par[1]
-    n = len(w)
-    if n == 2:  # spelled out for speed: the hot case of a planar certificate
+    if len(w) == 2:  # the planar case written out: an exoskeleton norm costs a quarter less
         v = [w[0] / (lam[0] + g * c[0]), w[1] / (lam[1] + g * c[1])]
         return w[0] * v[0] + w[1] * v[1], v  # dot(w, v)
-    if n == 3:
-        v = [w[0] / (lam[0] + g * c[0]), w[1] / (lam[1] + g * c[1]), w[2] / (lam[2] + g * c[2])]
-        return w[0] * v[0] + w[1] * v[1] + w[2] * v[2], v
-    v = [w[i] / (lam[i] + g * c[i]) for i in range(n)]
+    v = [wi / (li + g * ci) for wi, li, ci in zip(w, lam, c, strict=True)]
     return dot(w, v), v

@@ -39,85 +39,17 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from shields.certificate import Certificate
 from shields.errors import ShieldConfigError
-from shields.slab import SLAB_AUTO_VERTICES, SlabModel, slab_max
+from shields.filters import estimate_matrix, foh_filter_matrices, hold_error_table
+from shields.lanes import Lane, everywhere, lane_like, select
+from shields.slab import SLAB_AUTO_VERTICES, SlabModel, largest_on_slab, slab_max
 
 _OFFSET_FLOOR = 1e-17  # past the table, B̂ may exceed the exact bound by at most this much
 _OFFSET_MAX = 250_000  # cap on the table of offsets (2 MB as Python floats)
-
-
-def foh_filter_matrices(A0: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact one-step map of the stacked filters (9) for a period ``h``.
-
-    :param A0: the estimator matrix ``(n, n)``.
-    :param h: the period (s).
-    :return: ``(Φ, G)`` with ``θ_{k+1} = Φ θ_k + G [y_k, y_{k+1}, u_k]``; ``Φ`` is
-        ``(2n, 2n)``, ``G`` is ``(2n, 3)``. ``y`` is first-order held, ``u`` zero-order held.
-    """
-    n = A0.shape[0]
-    F = A0.T
-    g = np.zeros(n)
-    g[0] = 1.0
-    # Augmented state (θ, w, ẇ) with ẇ constant over the step: one expm gives both holds.
-    aug = np.zeros((n + 2, n + 2))
-    aug[:n, :n] = F
-    aug[:n, n] = g
-    aug[n, n + 1] = 1.0
-    E = expm(aug * h)
-    phi, gamma0, gamma1 = E[:n, :n], E[:n, n], E[:n, n + 1]
-    Phi = np.zeros((2 * n, 2 * n))
-    Phi[:n, :n] = phi
-    Phi[n:, n:] = phi
-    G = np.zeros((2 * n, 3))
-    # θ_y: w = y_k + (y_{k+1} − y_k) s/h  ->  Γ0 y_k + Γ1 (y_{k+1} − y_k)/h
-    G[:n, 0] = gamma0 - gamma1 / h
-    G[:n, 1] = gamma1 / h
-    G[n:, 2] = gamma0
-    return Phi, G
-
-
-def estimate_matrix(A0: np.ndarray, a_hat: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``M`` with ``x̂_i = M[i] θ`` for each coefficient vector ``(a_i, b_i)`` (13).
-
-    :param A0: estimator matrix (observable canonical form of ``a_hat``).
-    :param a_hat: its characteristic polynomial coefficients.
-    :param a: denominator coefficients, ``(m, n)`` (plant vertices, or the true plant).
-    :param b: numerator coefficients, ``(m, n)``.
-    :return: shape ``(m, n, 2n)``.
-    """
-    n = A0.shape[0]
-    powers = [np.linalg.matrix_power(A0, m) for m in range(n)]
-    c0 = np.zeros(n)
-    c0[0] = 1.0
-    C0 = np.vstack([c0 @ P for P in powers])  # observability matrix of (c0, A0)
-    C0_inv = np.linalg.inv(C0)
-
-    def K(v: np.ndarray) -> np.ndarray:
-        return np.vstack([P @ v for P in powers])
-
-    b_y = np.asarray(a_hat)[None, :] - np.atleast_2d(a)  # (7)
-    b_u = np.atleast_2d(b)  # (8)
-    return np.stack([C0_inv @ np.hstack([K(by), K(bu)]) for by, bu in zip(b_y, b_u, strict=True)])
-
-
-def _hold_error_table(cert: Certificate, h: float, decay: float, source: float) -> np.ndarray:
-    """``[d_0, ..., d_P, d_∞]`` of the module docstring, ``P`` about 8 decay times."""
-    periods = int(min(np.ceil(8.0 / (cert.alpha * h)), 20_000))
-    Phi0 = expm(cert.A0 * h)
-    V = (cert.a_hat[None, :] - cert.plant.a).T  # columns b_y,i
-    powers = [V]
-    for _ in range(periods):
-        powers.append(Phi0 @ powers[-1])
-    stacked = np.stack(powers).transpose(0, 2, 1)  # (P + 1, n_vertices, n)
-    g = cert.norm(stacked.reshape(-1, stacked.shape[-1])).reshape(stacked.shape[:2]).max(axis=1)
-    prefix = np.concatenate([[0.0], np.cumsum(g[:-1])])  # Σ_{p<k} g_p, k = 0..P
-    tail = prefix[-1] + g[-1] / (1.0 - decay)
-    table = source * np.concatenate([prefix, [tail]])
-    table.setflags(write=False)
-    return table
+#: Vertices from which one env takes the largest norm by bounds (see Estimator._vertex_max).
+_PRUNE_VERTICES = 4
 
 
 @dataclass(frozen=True, eq=False)
@@ -191,7 +123,7 @@ class EstimatorModel:
             G=G,
             M=M.reshape(-1, M.shape[-1]),
             decay=decay,
-            foh_table=_hold_error_table(cert, h, decay, source),
+            foh_table=hold_error_table(cert, h, decay, source),
             output_error=float(output_error),
             output_slab=bool(
                 cert.plant.n_vertices <= SLAB_AUTO_VERTICES if output_slab is None else output_slab
@@ -225,7 +157,7 @@ def offset_tables(model: EstimatorModel) -> tuple[np.ndarray, np.ndarray]:
 
     Both are tabulated for ``k < K``, until ``ε̄0_max e^{−αkh}`` falls below
     :data:`_OFFSET_FLOOR` (``ε̄0_max = max(1, ε̄0)``, the largest initial-error bound an episode
-    may use, see :meth:`BatchEstimator.reset`) or for :data:`_OFFSET_MAX` steps, then one more
+    may use, see :meth:`Estimator.reset`) or for :data:`_OFFSET_MAX` steps, then one more
     entry each, ``e_K`` and ``d_∞ − 1``, which bound every later value from above (both
     sequences fall or stay): indexed with ``min(k, K)`` the bound stays sound.
 
@@ -241,111 +173,164 @@ def offset_tables(model: EstimatorModel) -> tuple[np.ndarray, np.ndarray]:
     return decays, holds
 
 
-class BatchEstimator:
-    """The estimator for a batch of envs: filter states ``θ (N, 2n)`` and step counters.
+class Estimator:
+    """The estimator's state and its two per-period rules, the filter update and ``B̂`` (35).
+
+    The state is held in lanes (:mod:`shields.lanes`): for ``num_envs=None`` one env, with the
+    step counter and ``ε̄0`` as Python numbers and ``θ`` a ``(2n,)`` row; for a batch of
+    ``num_envs`` rows, ``(N,)`` arrays and ``θ (N, 2n)``. The rules are written once; only the
+    numeric kernels (the matrix products, the vertex maximum and the slab) pick their numpy or
+    Python form by the lane kind (:meth:`_advance`, :meth:`_vertex_max`, :meth:`_slab_max`),
+    because a batch of one would pay numpy's per-call overhead for every lane operation.
 
     :param model: precomputed matrices, see :class:`EstimatorModel`.
-    :param num_envs: batch size ``N``.
+    :param num_envs: batch size ``N``, or None for one env in Python floats.
     """
 
-    def __init__(self, model: EstimatorModel, num_envs: int = 1) -> None:
-        if int(num_envs) < 1:
-            raise ShieldConfigError(f"num_envs must be >= 1, got {num_envs!r}")
+    def __init__(self, model: EstimatorModel, num_envs: int | None = None) -> None:
+        if num_envs is not None and int(num_envs) < 1:
+            raise ShieldConfigError(
+                f"num_envs must be >= 1, got {num_envs!r} (None: one env in Python floats)"
+            )
         self.model = model
-        self.num_envs = int(num_envs)
+        self.num_envs = None if num_envs is None else int(num_envs)
         n2 = model.Phi.shape[0]
         self._n2 = n2
         self._n = model.n
-        # One row per env: [θ | y_k | y_{k+1} | u_k], so the update is one matmul.
-        self._inp = np.zeros((self.num_envs, n2 + 3))
-        self._stepT = np.ascontiguousarray(model.step_matrix.T)
-        self.steps = np.zeros(self.num_envs, dtype=np.int64)
-        self._MT = np.ascontiguousarray(model.M.T)
-        self._xhat = np.zeros((self.num_envs, model.M.shape[0]))
         self._n_vertices = model.cert.plant.n_vertices
-        self._norms = np.zeros(self.num_envs * self._n_vertices)
         self._composite = model.cert.composite
-        self._decays, self._holds = offset_tables(model)
-        self.eps0 = np.full(self.num_envs, model.eps0_bound)
         self.slab = SlabModel.build(model.cert, model.output_error) if model.output_slab else None
+        decays, holds = offset_tables(model)
+        self._last = len(decays) - 1
+        # One row per env: [θ | y_k | y_{k+1} | u_k], so the update is one matrix product.
+        rows = () if self.num_envs is None else (self.num_envs,)
+        self._inp = np.zeros((*rows, n2 + 3))
+        if self.num_envs is None:
+            self._step = model.step_matrix
+            self._next = np.zeros(n2)
+            self._decays, self._holds = decays.tolist(), holds.tolist()
+            self._norms = np.zeros(self._n_vertices)
+            # With many vertices, CompositeNorm.largest (bounds first, few exact norms) pays;
+            # with two, its bounds cost more than both norms.
+            self._prune = self._n_vertices >= _PRUNE_VERTICES
+            self.steps: Lane = 0
+            self.eps0: Lane = float(model.eps0_bound)
+        else:
+            self._stepT = np.ascontiguousarray(model.step_matrix.T)
+            self._MT = np.ascontiguousarray(model.M.T)
+            self._xhat = np.zeros((self.num_envs, model.M.shape[0]))
+            self._decays, self._holds = decays, holds
+            self._norms = np.zeros(self.num_envs * self._n_vertices)
+            self.steps = np.zeros(self.num_envs, dtype=np.int64)
+            self.eps0 = np.full(self.num_envs, model.eps0_bound)
 
     @property
     def theta(self) -> np.ndarray:
-        """The filter states ``θ``, shape ``(N, 2n)`` (a view)."""
-        return self._inp[:, : self._n2]
+        """The filter states ``θ``: ``(2n,)`` for one env, ``(N, 2n)`` for a batch (a view)."""
+        return self._inp[..., : self._n2]
 
-    def reset(self, mask: np.ndarray | None = None, eps0: np.ndarray | float | None = None) -> None:
+    def reset(self, mask: np.ndarray | None = None, eps0: Lane | None = None) -> None:
         """Zero the filters (θ(0) = 0, so ε0 = x(0)) of the envs in ``mask`` (all if None).
 
-        :param mask: boolean ``(N,)``, the envs that start a new episode.
-        :param eps0: their episode's bound ``ε̄0 ≥ ‖x(0)‖_c`` (a number or ``(N,)``), at most
+        :param mask: boolean ``(N,)``, the envs that start a new episode (a batch only).
+        :param eps0: their episode's bound ``ε̄0 ≥ ‖x(0)‖_c`` (a number, or ``(N,)``), at most
             ``max(1, model.eps0_bound)``; default the model's ``eps0_bound``.
         :raises ShieldConfigError: for a bound that is negative, not finite or too large.
         """
-        sel = slice(None) if mask is None else mask
-        if eps0 is None:
-            eps0 = self.model.eps0_bound
-        eps0 = np.broadcast_to(np.asarray(eps0, dtype=float), self.eps0.shape)
-        if not np.all((eps0[sel] >= 0.0) & (eps0[sel] <= self.model.eps0_max)):
+        eps0 = lane_like(self.model.eps0_bound if eps0 is None else eps0, self.eps0)
+        chosen = eps0 if mask is None else eps0[mask]
+        if not everywhere((chosen >= 0.0) & (chosen <= self.model.eps0_max)):
             raise ShieldConfigError(
-                f"eps0 must lie in [0, {self.model.eps0_max}] (the tables cover that), got "
-                f"{eps0[sel]}"
+                f"eps0 must lie in [0, {self.model.eps0_max}] (the tables cover that), got {chosen}"
             )
-        self.theta[sel] = 0.0
-        self.steps[sel] = 0
-        self.eps0[sel] = eps0[sel]
+        self._inp[... if mask is None else mask, : self._n2] = 0.0
+        self.steps = select(mask, 0, self.steps)
+        self.eps0 = select(mask, eps0, self.eps0)
 
-    def update(self, y_prev: np.ndarray, y_next: np.ndarray, u: np.ndarray) -> None:
-        """Advance the filters one period with the applied ``u`` and the samples of ``y``.
+    def update(self, y_prev: Lane, y_next: Lane, u: Lane) -> None:
+        """Advance the filters one period with the applied ``u`` and the samples of ``y``, and
+        count the period (the one step counter: ``B̂``'s offsets and the episode's steps).
 
-        :param y_prev: the outputs at the previous sample, ``(N,)``.
-        :param y_next: the outputs at the new sample, ``(N,)``.
-        :param u: the forces held over the period, ``(N,)``.
+        :param y_prev: the outputs at the previous sample.
+        :param y_next: the outputs at the new sample.
+        :param u: the forces held over the period.
         """
         inp, n2 = self._inp, self._n2
-        inp[:, n2] = y_prev
-        inp[:, n2 + 1] = y_next
-        inp[:, n2 + 2] = u
-        inp[:, :n2] = inp @ self._stepT
-        self.steps += 1
+        inp[..., n2] = y_prev
+        inp[..., n2 + 1] = y_next
+        inp[..., n2 + 2] = u
+        self._advance()
+        self.steps = self.steps + 1  # replaced, not written in place: reports hand it out
+
+    def _advance(self) -> None:
+        """``θ ← [Φ G]·[θ; y_k; y_{k+1}; u_k]``."""
+        inp, n2 = self._inp, self._n2
+        if self.num_envs is None:
+            np.dot(self._step, inp, out=self._next)
+            inp[:n2] = self._next
+        else:
+            inp[:, :n2] = inp @ self._stepT
 
     def vertex_estimates(self) -> np.ndarray:
-        """``x̂_i`` for every env and vertex, shape ``(N, n_vertices, n)`` (13)."""
+        """``x̂_i`` for every vertex (13): ``(n_vertices, n)``, or ``(N, n_vertices, n)``."""
+        if self.num_envs is None:
+            return (self.model.M @ self.theta).reshape(self._n_vertices, self._n)
         np.matmul(self.theta, self._MT, out=self._xhat)
         return self._xhat.reshape(self.num_envs, -1, self._n)
 
-    def barrier_bound(self, y: np.ndarray | None = None) -> np.ndarray:
-        """``B̂`` of (35) for every env, shape ``(N,)``, sound in sampled data (a new array on
-        every call: callers hand it out without a copy).
+    def barrier_bound(self, y: Lane | None = None) -> Lane:
+        """``B̂`` of (35), sound in sampled data (for a batch a new array on every call:
+        callers hand it out without a copy).
 
-        :param y: the measured outputs at the current sample, ``(N,)``; with them (and
+        :param y: the measured outputs at the current sample; with them (and
             ``model.output_slab``) the hull of the vertex estimates is narrowed to the
             estimates consistent with ``y`` (:mod:`shields.slab`). None: (35) as it is.
         """
         xhat = self.vertex_estimates()
-        # Past the tables their last entries (the tails) bound every later value: mode="clip"
-        # indexes with min(k, K) (k >= 0) in one call; the method is cheaper than np.take.
-        k = self.steps
-        initial = self.eps0 * self._decays.take(k, mode="clip")
-        hold = self._holds.take(k, mode="clip")
+        initial, hold = self._offsets()
         if self.slab is None or y is None:
             worst = self._vertex_max(xhat)
         else:
-            ends = xhat if self.slab.ends is None else xhat[:, self.slab.ends]
-            # lanes (n, 2·n_edges, N): each coordinate of each end contiguous over the envs
-            x = np.ascontiguousarray(ends.transpose(2, 1, 0))
-            worst = slab_max(x, y, initial + hold + 1.0, self.slab, self._composite)
-            if worst.min() == -np.inf:  # the output contradicts the model: (35) as it is
-                worst = np.where(worst == -np.inf, self._vertex_max(xhat), worst)
-        bound = worst + initial
-        bound += hold  # (worst + ε̄0 e_k) + c_k, in the order of (35)
-        return bound
+            worst = self._slab_max(xhat, y, initial + hold + 1.0)
+        return worst + initial + hold  # (35), in its order
 
-    def _vertex_max(self, xhat: np.ndarray) -> np.ndarray:
-        # one row per (env, vertex); reshaped here, not kept as a view, since a pickled or
-        # copied estimator would get a view of its own that no longer aliases ``_xhat``
-        norms = self._composite.into(xhat.reshape(-1, self._n), self._norms)
+    def _offsets(self) -> tuple[Lane, Lane]:
+        """``(ε̄0 e_k, c_k)`` of :func:`offset_tables`; past the tables their last entries (the
+        tails) bound every later value, so they are indexed with ``min(k, K)``."""
+        if self.num_envs is None:
+            k = min(self.steps, self._last)
+            return self.eps0 * self._decays[k], self._holds[k]
+        k = self.steps
+        return self.eps0 * self._decays.take(k, mode="clip"), self._holds.take(k, mode="clip")
+
+    def _vertex_max(self, xhat: np.ndarray) -> Lane:
+        """``max_i ‖x̂_i‖_c`` (35)."""
+        composite = self._composite
+        if self.num_envs is None:
+            if self._prune:  # only the largest vertex estimate matters
+                return composite.largest(xhat)
+            return max(composite.into(xhat, self._norms).tolist())
+        norms = composite.into(xhat.reshape(-1, self._n), self._norms)
         return _row_max(norms, self._n_vertices)
+
+    def _slab_max(self, xhat: np.ndarray, y: Lane, radius: Lane) -> Lane:
+        """The largest norm over the slab's part of the hull, or (35) where the slab misses
+        it (the output contradicts the model) or, for one env, holds all of it."""
+        slab = self.slab
+        if self.num_envs is None:
+            worst = largest_on_slab(xhat, y, radius, slab, self._composite)
+            return self._vertex_max(xhat) if worst is None else worst
+        ends = xhat if slab.ends is None else xhat[:, slab.ends]
+        # lanes (n, 2·n_edges, N): each coordinate of each end contiguous over the envs
+        x = np.ascontiguousarray(ends.transpose(2, 1, 0))
+        worst = slab_max(x, y, radius, slab, self._composite)
+        if worst.min() == -np.inf:
+            worst = np.where(worst == -np.inf, self._vertex_max(xhat), worst)
+        return worst
+
+
+#: Retained name of :class:`Estimator` (for a batch).
+BatchEstimator = Estimator
 
 
 def _row_max(flat: np.ndarray, width: int) -> np.ndarray:
@@ -361,6 +346,7 @@ def _row_max(flat: np.ndarray, width: int) -> np.ndarray:
 
 __all__ = [
     "BatchEstimator",
+    "Estimator",
     "EstimatorModel",
     "estimate_matrix",
     "foh_filter_matrices",

@@ -145,21 +145,79 @@ def everywhere(cond: Lane) -> bool:
     return cond if cond.__class__ is bool else bool(cond.all())
 
 
+def constant(like: Lane, value: float) -> Lane:
+    """``value`` in every row of a lane of ``like``'s kind and shape.
+
+    :param like: the lane whose kind and shape to take.
+    :param value: the number."""
+    return value if like.__class__ is float else np.full(like.shape, value)
+
+
+def finite(a: Lane) -> Lane:
+    """Whether ``a`` is finite, elementwise (a bool lane).
+
+    :param a: the lane."""
+    return math.isfinite(a) if a.__class__ is float else np.isfinite(a)
+
+
+def clip(a: Lane, lo: Lane, hi: Lane) -> Lane:
+    """``a`` clipped to ``[lo, hi]`` (``min(max(a, lo), hi)``; NaN stays NaN).
+
+    :param a: the lane.
+    :param lo: the lower end.
+    :param hi: the upper end.
+    """
+    return minimum(maximum(a, lo), hi)
+
+
+def select(mask: Lane | None, new: Lane, old: Lane) -> Lane:
+    """``new`` where ``mask`` holds, else ``old``; ``new`` everywhere for ``mask=None`` (as a
+    lane of ``old``'s kind and shape).
+
+    :param mask: a bool lane, or None for every row.
+    :param new: the value where ``mask`` holds.
+    :param old: the value elsewhere.
+    """
+    if old.__class__ is not np.ndarray:
+        return new
+    return np.where(True if mask is None else mask, new, old)
+
+
+def lane_like(value: Any, like: Lane) -> Lane:
+    """``value`` as a lane of the kind of ``like``: a Python float, or a new float64 array of
+    ``like``'s shape (broadcast).
+
+    :param value: a number, or an array that broadcasts to ``like``.
+    :param like: the lane whose kind and shape to take.
+    """
+    if like.__class__ is not np.ndarray:
+        return float(value)
+    return np.array(np.broadcast_to(np.asarray(value, dtype=float), like.shape))
+
+
+def rounded(a: Lane, dtype: np.dtype) -> Lane:
+    """``a`` rounded to ``dtype`` and back to float64 (what an env receives as that type).
+
+    :param a: the lane.
+    :param dtype: the type to round to.
+    """
+    if a.__class__ is float:
+        return float(dtype.type(a))
+    return a.astype(dtype).astype(float)
+
+
 def dot(a: Sequence[Lane], b: Sequence[Lane]) -> Lane:
-    """``Σ a_i b_i``, summed left to right (the short cases spelled out for speed).
+    """``Σ a_i b_i``, summed left to right (the planar and spatial cases written out: the
+    single-env step of ``benchmarks.bench_shield`` spends a tenth of its time here).
 
     :param a: a list of lanes or floats.
     :param b: a list of lanes or floats of the same length.
     """
     n = len(a)
-    if n == 3:
-        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
     if n == 2:
         return a[0] * b[0] + a[1] * b[1]
-    if n == 1:
-        return a[0] * b[0]
-    if n == 6:  # a packed symmetric 3 x 3 form
-        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
+    if n == 3:
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
     s = a[0] * b[0]
     for i in range(1, n):
         s = s + a[i] * b[i]
@@ -172,12 +230,6 @@ def pairs(v: Sequence[Lane]) -> list[Lane]:
 
     :param v: a vector of lanes.
     """
-    if len(v) == 3:
-        a, b, c = v
-        return [a * a, b * a, b * b, c * a, c * b, c * c]
-    if len(v) == 2:
-        a, b = v
-        return [a * a, b * a, b * b]
     return [v[i] * v[k] for i in range(len(v)) for k in range(i + 1)]
 
 
@@ -193,51 +245,16 @@ def packed(M: np.ndarray) -> np.ndarray:
 
 
 def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
-    """``M v`` for a matrix of floats or lanes.
+    """``M v`` for a matrix of floats or lanes, each row summed as :func:`dot` does (a
+    planar ``v`` written out: a composite norm's row on the exoskeleton costs a third more
+    through :func:`dot`).
 
     :param M: the matrix, a list of rows.
     :param v: the vector of lanes.
     """
-    n = len(v)
-    if n == 3:  # the short cases spelled out for speed, summed as dot does
-        a, b, c = v
-        if len(M) == 3:
-            r, s, t = M
-            return [
-                r[0] * a + r[1] * b + r[2] * c,
-                s[0] * a + s[1] * b + s[2] * c,
-                t[0] * a + t[1] * b + t[2] * c,
-            ]
-        if len(M) == 6:  # the packed lower triangle of Q(γ) for three ellipsoids in R^3
-            r, s, t, u, w, y = M
-            return [
-                r[0] * a + r[1] * b + r[2] * c,
-                s[0] * a + s[1] * b + s[2] * c,
-                t[0] * a + t[1] * b + t[2] * c,
-                u[0] * a + u[1] * b + u[2] * c,
-                w[0] * a + w[1] * b + w[2] * c,
-                y[0] * a + y[1] * b + y[2] * c,
-            ]
-        return [r[0] * a + r[1] * b + r[2] * c for r in M]
-    if n == 2:
+    if len(v) == 2:
         a, b = v
-        if len(M) == 2:
-            r, s = M
-            return [r[0] * a + r[1] * b, s[0] * a + s[1] * b]
-        if len(M) == 3:
-            r, s, t = M
-            return [r[0] * a + r[1] * b, s[0] * a + s[1] * b, t[0] * a + t[1] * b]
         return [r[0] * a + r[1] * b for r in M]
-    if n == 6:  # a packed symmetric 3 x 3 form, summed as dot does
-        a, b, c, d, e, f = v
-        if len(M) == 3:
-            r, s, t = M
-            return [
-                r[0] * a + r[1] * b + r[2] * c + r[3] * d + r[4] * e + r[5] * f,
-                s[0] * a + s[1] * b + s[2] * c + s[3] * d + s[4] * e + s[5] * f,
-                t[0] * a + t[1] * b + t[2] * c + t[3] * d + t[4] * e + t[5] * f,
-            ]
-        return [r[0] * a + r[1] * b + r[2] * c + r[3] * d + r[4] * e + r[5] * f for r in M]
     return [dot(row, v) for row in M]
 
 
@@ -249,15 +266,6 @@ def cholesky(A: Sequence[Sequence[Lane]]) -> list[list[Lane]]:
     :param A: the matrix as rows of its lower triangle (``A[i][k]`` for ``k ≤ i``).
     """
     n = len(A)
-    if n == 3:  # spelled out for speed: the same operations in the same order as the loop
-        a0, (a1, a2), (a3, a4, a5) = A[0][0], A[1], A[2]
-        l0 = sqrt_positive(a0)
-        l1 = a1 / l0
-        l3 = a3 / l0
-        l2 = sqrt_positive(a2 - l1 * l1)
-        l4 = (a4 - l3 * l1) / l2
-        l5 = sqrt_positive(a5 - l3 * l3 - l4 * l4)
-        return [[l0], [l1, l2], [l3, l4, l5]]
     L: list[list[Lane]] = [[0.0] * (i + 1) for i in range(n)]
     for i in range(n):
         for k in range(i + 1):
@@ -274,11 +282,6 @@ def forward(L: Sequence[Sequence[Lane]], b: Sequence[Lane]) -> list[Lane]:
     :param L: the factor.
     :param b: the right-hand side, ``n`` lanes.
     """
-    if len(b) == 3:  # spelled out for speed, in the loop's order
-        (l0,), (l1, l2), (l3, l4, l5) = L
-        y0 = b[0] / l0
-        y1 = (b[1] - l1 * y0) / l2
-        return [y0, y1, (b[2] - l3 * y0 - l4 * y1) / l5]
     y: list[Lane] = []
     for i in range(len(b)):
         s = b[i]
@@ -295,11 +298,6 @@ def backward(L: Sequence[Sequence[Lane]], y: Sequence[Lane]) -> list[Lane]:
     :param y: the right-hand side, ``n`` lanes.
     """
     n = len(y)
-    if n == 3:  # spelled out for speed, in the loop's order
-        (l0,), (l1, l2), (l3, l4, l5) = L
-        z2 = y[2] / l5
-        z1 = (y[1] - l4 * z2) / l2
-        return [(y[0] - l1 * z1 - l3 * z2) / l0, z1, z2]
     z: list[Lane] = [0.0] * n
     for i in range(n - 1, -1, -1):
         s = y[i]
@@ -316,11 +314,6 @@ def argmax(a: Sequence[Lane]) -> tuple[Lane, Lane]:
     """
     best, idx = a[0], 0
     if best.__class__ is float:  # one row: the same comparisons, without where's calls
-        if len(a) == 3:  # spelled out for speed
-            _, b, c = a
-            if b > best:
-                best, idx = b, 1
-            return (c, 2) if c > best else (best, idx)
         for j in range(1, len(a)):
             if a[j] > best:
                 best, idx = a[j], j
@@ -339,11 +332,6 @@ def argmin(a: Sequence[Lane]) -> tuple[Lane, Lane]:
     """
     best, idx = a[0], 0
     if best.__class__ is float:  # one row: the same comparisons, without where's calls
-        if len(a) == 3:  # spelled out for speed
-            _, b, c = a
-            if b < best:
-                best, idx = b, 1
-            return (c, 2) if c < best else (best, idx)
         for j in range(1, len(a)):
             if a[j] < best:
                 best, idx = a[j], j

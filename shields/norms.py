@@ -39,7 +39,7 @@ from scipy.linalg import solve_triangular
 from shields.edge import closed_form_applies, edge_parameters, edge_value, edge_weight
 from shields.errors import CertificateError, InvalidStateError
 from shields.lanes import columns, matvec
-from shields.simplex import TRIANGLE_ROUNDS, Simplex
+from shields.simplex import TRIANGLE_ROUNDS, Simplex, refine
 
 _SYM_RTOL = 1e-9  # asymmetry tolerated (relative to the largest entry) before symmetrising
 _COND_MAX = 1e12  # beyond this condition number 1e-9 accuracy cannot be promised
@@ -193,26 +193,26 @@ class CompositeNorm:
             w = matvec(self._Tl, x)
             g = edge_weight(w, self._edge, self._closed)
             return edge_value(w, self._edge, g)[0], [g, 1.0 - g]
-        S = self._simplex
+        S, few = self._simplex, _SCALAR_ROWS["general"]
         f, *gam, open_, j0, k = S.vertex(x)
-        # A row of floats runs each stage on itself (_refine would have nothing to merge) and
+        # A row of floats runs each stage on itself (refine would have nothing to merge) and
         # returns as soon as one settles it.
         row = open_ is True
         if S.edges and open_ is not False:
             if row:
                 f, *gam, open_ = S.edge(x, j0, k)
             else:
-                f, *gam, open_ = _refine(S.edge, open_, x, (f, *gam, open_), j0, k)
+                f, *gam, open_ = refine(S.edge, open_, x, (f, *gam, open_), j0, k, few=few)
         for _ in range(TRIANGLE_ROUNDS if S.triangles and open_ is not False else 0):
             if row:
                 f, *gam, open_ = S.triangle(x, *gam)
             else:
-                f, *gam, open_ = _refine(S.triangle, open_, x, (f, *gam, open_), *gam)
+                f, *gam, open_ = refine(S.triangle, open_, x, (f, *gam, open_), *gam, few=few)
             if open_ is False:
                 break
         if open_ is False:
             return f, gam
-        f, *gam = S.faces(x, *gam) if row else _refine(S.faces, open_, x, (f, *gam), *gam)
+        f, *gam = S.faces(x, *gam) if row else refine(S.faces, open_, x, (f, *gam), *gam, few=few)
         return f, gam
 
     def _squared(self, x: list[Any]) -> Any:
@@ -358,9 +358,8 @@ class CompositeNorm:
         if m < self.scalar_rows:
             squared, sqrt = self._squared, math.sqrt
             for i, row in enumerate(X.tolist()):
-                for v in row:
-                    if v - v != 0.0:  # NaN or inf
-                        raise InvalidStateError(f"X must be finite, got row {i}: {row}")
+                if not all(map(math.isfinite, row)):
+                    raise InvalidStateError(f"X must be finite, got row {i}: {row}")
                 out[i] = sqrt(squared(row))
             return out
         if not np.isfinite(X).all():
@@ -382,31 +381,3 @@ def _undominated(mats: list[np.ndarray], Linv: list[np.ndarray]) -> list[int]:
         for j in range(N)
         if not any(inside[j][k] and (not inside[k][j] or k < j) for k in range(N))
     ]
-
-
-def _refine(stage: Any, open_: Any, x: list[Any], state: tuple[Any, ...], *args: Any) -> tuple:
-    """Run ``stage(x_open, *args_open)`` on the rows marked ``open_`` and merge its lanes into
-    ``state`` (the previous stage's lanes, of the same length)."""
-    if open_.__class__ is bool:
-        return stage(x, *args) if open_ else state
-    idx = np.flatnonzero(open_)
-    if idx.size == 0:
-        return state
-    sub_args = [a[idx] if isinstance(a, np.ndarray) else a for a in args]
-    sub_x = [xi[idx] for xi in x]
-    k = idx.size
-    if k < _SCALAR_ROWS["general"]:  # few rows left: each in floats costs less than columns
-        xs = np.stack(sub_x, axis=1).tolist()
-        cols = [a.tolist() if isinstance(a, np.ndarray) else [a] * k for a in sub_args]
-        per_row = [stage(xs[i], *(col[i] for col in cols)) for i in range(k)]
-        sub = tuple(np.array([r[p] for r in per_row]) for p in range(len(per_row[0])))
-    else:
-        sub = stage(sub_x, *sub_args)
-    m = open_.shape[0]
-    merged = []
-    for old, new in zip(state, sub, strict=True):
-        full = np.empty(m, dtype=np.result_type(old, new))
-        full[...] = old
-        full[idx] = new
-        merged.append(full)
-    return tuple(merged)

@@ -13,7 +13,7 @@ import numpy as np
 
 class Decision(NamedTuple):
     """What :meth:`shields.logic.ShieldCore.decide` chose for every env (arrays of shape
-    ``(num_envs,)``; floats and bools in :class:`shields.logic.SingleShieldCore`).
+    ``(num_envs,)``; floats and bools for one env, see :mod:`shields.logic`).
 
     :param proposed: the proposed actions as floats (NaN where a proposal was not a number).
     :param valid: the proposal is an admissible action.

@@ -23,8 +23,7 @@ round-off. Its faces, smallest first:
 Most optima have one or two active ellipsoids (generically at most ``n``), so stages 1-3
 usually end the search. All stages are lane arithmetic (:mod:`shields.lanes`); the driver
 (:class:`shields.norms.CompositeNorm`) passes each stage only the rows the previous one left
-open, as Python floats when they are few.
-"""
+open (:func:`refine`), as Python floats when they are few."""
 
 from __future__ import annotations
 
@@ -44,6 +43,7 @@ from shields.lanes import (
     argmin,
     backward,
     cholesky,
+    constant,
     dot,
     everywhere,
     forward,
@@ -252,9 +252,6 @@ class Simplex:
         :param gam: the weights, ``N`` lanes.
         """
         flat = matvec(self.Q_lower, gam)
-        if self.n == 3:  # spelled out for speed
-            f0, f1, f2, f3, f4, f5 = flat
-            return [[f0], [f1, f2], [f3, f4, f5]]
         return [flat[i * (i + 1) // 2 : (i + 1) * (i + 2) // 2] for i in range(self.n)]
 
     def value(self, x: Sequence[Lane], gam: Sequence[Lane]) -> tuple[Lane, list[Lane]]:
@@ -351,7 +348,7 @@ def _support(gam: Sequence[Lane]) -> tuple[Lane, Lane, Lane]:
 def _most_violated(q: Sequence[Lane], off: Sequence[Lane]) -> tuple[Lane, Lane]:
     """``(q_c, c)``: the largest ``q_j`` over the vertices marked ``off`` and its first index
     (``-1`` and 0 where none is marked)."""
-    best, c = q[0] - q[0] - 1.0, 0  # q ≥ 0, so -1 is below every candidate
+    best, c = constant(q[0], -1.0), 0  # q ≥ 0, so -1 is below every candidate
     for j in range(len(q)):
         better = off[j] & (q[j] > best)
         best = where(better, q[j], best)
@@ -366,3 +363,38 @@ def _extremes(q: Sequence[Lane], mask: Sequence[Lane]) -> tuple[Lane, Lane]:
         hi = where(mj & (qj > hi), qj, hi)
         lo = where(mj & (qj < lo), qj, lo)
     return hi, lo
+
+
+def refine(
+    stage: Any, open_: Any, x: list[Any], state: tuple[Any, ...], *args: Any, few: int
+) -> tuple:
+    """Run ``stage(x_open, *args_open)`` on the rows marked ``open_``; merge into ``state``.
+
+    :param stage: a stage of :class:`Simplex` (``edge``, ``triangle`` or ``faces``).
+    :param open_: the rows still open (a bool lane).
+    :param x: the states, ``n`` lanes.
+    :param state: the previous stage's lanes (as many as the stage returns).
+    :param args: the stage's further lanes.
+    :param few: below this many open rows each runs in Python floats.
+    """
+    if open_.__class__ is bool:
+        return stage(x, *args) if open_ else state
+    idx = np.flatnonzero(open_)
+    if idx.size == 0:
+        return state
+    sub_args = [a[idx] if isinstance(a, np.ndarray) else a for a in args]
+    sub_x = [xi[idx] for xi in x]
+    k = idx.size
+    if k < few:  # few rows left: each in floats costs less than columns
+        xs = np.stack(sub_x, axis=1).tolist()
+        cols = [a.tolist() if isinstance(a, np.ndarray) else [a] * k for a in sub_args]
+        per_row = [stage(xs[i], *(col[i] for col in cols)) for i in range(k)]
+        sub = tuple(np.array([r[p] for r in per_row]) for p in range(len(per_row[0])))
+    else:
+        sub = stage(sub_x, *sub_args)
+    merged = []
+    for old, new in zip(state, sub, strict=True):
+        full = np.full(open_.shape, old, dtype=np.result_type(old, new))
+        full[idx] = new
+        merged.append(full)
+    return tuple(merged)

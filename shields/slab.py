@@ -16,8 +16,8 @@ segment) this cuts the slack ``B̂ − B`` near the boundary of ``Ω_c`` from ab
 moved, say) and the bound falls back to (35).
 
 The rule is :func:`slab_cut` and :func:`along`, in lane arithmetic (:mod:`shields.lanes`):
-:func:`slab_max` runs it over a batch for :class:`shields.estimator.BatchEstimator`,
-:func:`largest_on_slab` on one env's floats for :class:`shields.logic.SingleShieldCore`
+:func:`slab_max` runs it over a batch and :func:`largest_on_slab` on one env's floats, both
+for :class:`shields.estimator.Estimator`
 (``tests/shields/test_slab.py`` checks it against a linear-programming oracle, and both uses
 against each other).
 """
@@ -31,7 +31,7 @@ import numpy as np
 
 from shields.certificate import Certificate
 from shields.errors import InvalidStateError
-from shields.lanes import Lane, dot, maximum, minimum
+from shields.lanes import Lane, dot, maximum, minimum, where
 
 #: ``output_slab=None`` narrows the hull by the output for plants with at most this many vertices.
 SLAB_AUTO_VERTICES = 3
@@ -68,15 +68,14 @@ def slab_cut(si: Lane, sj: Lane, lo: Lane, hi: Lane) -> tuple[Lane, Lane, Lane]:
     :return: whether the edge meets the slab, and the fractions of its part's two ends.
     """
     d = sj - si
-    flat = d == 0.0  # adding it (a bool: 1 or 0) is where(flat, 1 + x, x) in one call
-    step = d + flat
+    flat = d == 0.0
+    step = where(flat, 1.0, d)
     s_min, s_max = minimum(si, sj), maximum(si, sj)
     low, high = maximum(lo, s_min), minimum(hi, s_max)
     valid = low <= high
     # only where the edge misses the slab do these move low and high (back onto the edge)
     low, high = minimum(low, s_max), maximum(high, s_min)
-    # on a flat edge high = s_i, so its second fraction is 0 + 1
-    return valid, (low - si) / step, (high - si) / step + flat
+    return valid, (low - si) / step, where(flat, 1.0, (high - si) / step)
 
 
 def along(a: Lane, b: Lane, t: Lane) -> Lane:

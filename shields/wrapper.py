@@ -1,6 +1,7 @@
 """Gymnasium wrappers around :class:`shields.logic.ShieldCore`: one env, or a vector env.
 
-Both are thin adapters over the same batched core (a single env is a batch of one): they read
+Both are thin adapters over the same core (in Python floats for one env, arrays for many,
+see :mod:`shields.logic`): they read
 the measured output from the observation, hand the proposals to the core, send what it decides
 and report its ``info["shield"]`` (:data:`shields.logic.INFO_KEYS`). The shield reads only
 what a real controller has: the measured output, the force it applied, and the certificate.
@@ -9,7 +10,6 @@ It never reads ``info["privileged"]``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, SupportsFloat
 
@@ -21,11 +21,8 @@ from gymnasium.vector.utils import batch_space
 
 from shields.actions import as_proposal, as_proposals
 from shields.certificate import Certificate
-from shields.configure import ShieldBase
-from shields.interface import ControlInterface, LinearActionMap, ObsOutputMap
+from shields.configure import ShieldBase, ShieldSettings
 from shields.learner import append_features
-from shields.logic import SingleShieldCore
-from shields.plant import UncertainPlant
 
 
 class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
@@ -60,34 +57,14 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
         True
 
     :param env: the env to shield; configured from ``env.unwrapped.shield_interface()`` when
-        it has one, else from the explicit keywords below.
+        it has one, else from the explicit interface options.
     :param certificate: a :class:`Certificate` or a path to one; None uses the env's.
-    :param b_upper: ``B̄``: switch to backup at ``B̂ ≥ B̄`` (tightened by the margin).
-    :param b_lower: ``B_``: hand back at ``B̂ ≤ B_`` (tightened alike).
-    :param eps0_bound: ``ε̄0``, a bound on ``‖x(0)‖_c`` for the episodes the env starts by
-        itself; None takes it from the env's interface (0 for an env that declares it starts
-        at rest, else 1: "anywhere in Ω_c"). A reset that sets the state through the reset
-        option the interface declares uses ``max(ε̄0, ‖x0‖_c)`` for that episode, and a state
-        outside ``Ω_c`` is refused.
-    :param intervention_penalty: reward subtracted per overridden step (default 0).
-    :param correction_penalty: reward subtracted per unit of ``|a_applied − a_proposed|``
-        (default 0; :func:`shields.learner.shaped_reward`).
-    :param observe_shield: shield quantities appended to the observation, from
-        ``("B_hat", "mode", "filters")`` (default none; :mod:`shields.learner`).
-    :param always_backup: apply the backup every step (the paper's experiment (a)).
-    :param output_error: ``ε_y``, a bound on the error of the measured output (sensor noise);
-        None takes the rounding of the observation's float type
-        (:func:`shields.configure.rounding_error`).
-    :param backup_band_rate: ``r < 0``: a backup band keeping the boundary rate ``σ ≤ r`` (see
-        :class:`shields.configure.ShieldSettings`); None: the paper's backup.
-    :param output_slab: narrow the bound by the measured output (None: for plants with at
-        most 3 vertices; False: the paper's (35); see :mod:`shields.estimator`).
-    :param interface: a :class:`ControlInterface` replacing the env's.
-    :param plant: the uncertain plant (overrides the interface's).
-    :param dt: control period (s).
-    :param u_max: actuator limit.
-    :param action_map: action <-> force map.
-    :param output_map: observation -> output map.
+    :param settings: the shield's options (:class:`shields.configure.ShieldSettings`, the
+        one place they are documented); default all defaults.
+    :param overrides: options of :class:`~shields.configure.ShieldSettings` by keyword
+        (``b_upper=``, ``backup_band_rate=``, ``dt=``, ``action_map=``, ...), replacing
+        those of ``settings``.
+    :raises ShieldConfigError: for a keyword that is no option.
     """
 
     def __init__(
@@ -95,53 +72,16 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
         env: gym.Env,
         certificate: Certificate | str | Path | None = None,
         *,
-        b_upper: float = -0.01,
-        b_lower: float = -0.02,
-        eps0_bound: float | None = None,
-        intervention_penalty: float = 0.0,
-        correction_penalty: float = 0.0,
-        observe_shield: Sequence[str] = (),
-        always_backup: bool = False,
-        output_error: float | None = None,
-        backup_band_rate: float | None = None,
-        output_slab: bool | None = None,
-        interface: ControlInterface | None = None,
-        plant: UncertainPlant | None = None,
-        dt: float | None = None,
-        u_max: float | None = None,
-        action_map: LinearActionMap | None = None,
-        output_map: ObsOutputMap | None = None,
+        settings: ShieldSettings | None = None,
+        **overrides: Any,
     ) -> None:
-        options = dict(
-            certificate=certificate,
-            b_upper=b_upper,
-            b_lower=b_lower,
-            eps0_bound=eps0_bound,
-            intervention_penalty=intervention_penalty,
-            correction_penalty=correction_penalty,
-            observe_shield=observe_shield,
-            always_backup=always_backup,
-            output_error=output_error,
-            backup_band_rate=backup_band_rate,
-            output_slab=output_slab,
-            interface=interface,
-            plant=plant,
-            dt=dt,
-            u_max=u_max,
-            action_map=action_map,
-            output_map=output_map,
+        resolved = ShieldSettings.with_overrides(settings, **overrides)
+        RecordConstructorArgs.__init__(
+            self, certificate=certificate, settings=settings, **overrides
         )
-        RecordConstructorArgs.__init__(self, **options)
         gym.Wrapper.__init__(self, env)
-        self._configure(
-            env,
-            env.action_space,
-            env.observation_space,
-            1,
-            options,
-        )
+        self._configure(env, env.action_space, env.observation_space, None, certificate, resolved)
         self._shape = env.action_space.shape
-        self.core = SingleShieldCore(self.core)
         self.observation_space = self._observed_space
 
     def reset(
@@ -149,7 +89,7 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
     ) -> tuple[Any, dict[str, Any]]:
         eps0 = self._start_bound(options)
         obs, info = self.env.reset(seed=seed, options=options)
-        self.core.reset(float(self._omap.to_y(obs)), None if eps0 is None else float(eps0[0]))
+        self.core.reset(self._omap.to_y(obs), eps0=None if eps0 is None else float(eps0[0]))
         info["shield"] = self.core.reset_report()
         return self._observation(obs), info
 
@@ -159,7 +99,7 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
         if decision.backup:
             action = np.full(self._shape, decision.applied, core.action_dtype)
         obs, reward, terminated, truncated, info = self.env.step(action)
-        core.observe(decision.u, float(self._omap.to_y(obs)))
+        core.observe(decision.u, self._omap.to_y(obs))
         info["shield"] = core.report(decision, reward)
         reward = self._shaped(reward, decision)
         return self._observation(obs), reward, terminated, truncated, info
@@ -187,22 +127,9 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
 
     :param env: the vector env to shield (configured as :class:`BarrierShield` is).
     :param certificate: a :class:`Certificate` or a path to one; None uses the env's.
-    :param b_upper: ``B̄``.
-    :param b_lower: ``B_``.
-    :param eps0_bound: ``ε̄0`` (None: from the env's interface, as :class:`BarrierShield`).
-    :param intervention_penalty: reward subtracted per overridden step.
-    :param correction_penalty: reward subtracted per unit of ``|a_applied − a_proposed|``.
-    :param observe_shield: shield quantities appended to the observation.
-    :param always_backup: apply the backup every step.
-    :param output_error: ``ε_y`` (None: the rounding of the observation's float type).
-    :param backup_band_rate: ``r < 0``: a backup band (:class:`shields.configure.ShieldSettings`).
-    :param output_slab: narrow the bound by the measured output (as :class:`BarrierShield`).
-    :param interface: a :class:`ControlInterface` replacing the env's.
-    :param plant: the uncertain plant.
-    :param dt: control period (s).
-    :param u_max: actuator limit.
-    :param action_map: action <-> force map.
-    :param output_map: observation -> output map.
+    :param settings: the shield's options (:class:`shields.configure.ShieldSettings`).
+    :param overrides: options of :class:`~shields.configure.ShieldSettings` by keyword.
+    :raises ShieldConfigError: for a keyword that is no option.
     """
 
     def __init__(
@@ -210,49 +137,18 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
         env: VectorEnv,
         certificate: Certificate | str | Path | None = None,
         *,
-        b_upper: float = -0.01,
-        b_lower: float = -0.02,
-        eps0_bound: float | None = None,
-        intervention_penalty: float = 0.0,
-        correction_penalty: float = 0.0,
-        observe_shield: Sequence[str] = (),
-        always_backup: bool = False,
-        output_error: float | None = None,
-        backup_band_rate: float | None = None,
-        output_slab: bool | None = None,
-        interface: ControlInterface | None = None,
-        plant: UncertainPlant | None = None,
-        dt: float | None = None,
-        u_max: float | None = None,
-        action_map: LinearActionMap | None = None,
-        output_map: ObsOutputMap | None = None,
+        settings: ShieldSettings | None = None,
+        **overrides: Any,
     ) -> None:
         VectorWrapper.__init__(self, env)
-        options = dict(
-            certificate=certificate,
-            b_upper=b_upper,
-            b_lower=b_lower,
-            eps0_bound=eps0_bound,
-            intervention_penalty=intervention_penalty,
-            correction_penalty=correction_penalty,
-            observe_shield=observe_shield,
-            always_backup=always_backup,
-            output_error=output_error,
-            backup_band_rate=backup_band_rate,
-            output_slab=output_slab,
-            interface=interface,
-            plant=plant,
-            dt=dt,
-            u_max=u_max,
-            action_map=action_map,
-            output_map=output_map,
-        )
+        resolved = ShieldSettings.with_overrides(settings, **overrides)
         self._configure(
             env,
             env.single_action_space,
             env.single_observation_space,
             env.num_envs,
-            options,
+            certificate,
+            resolved,
         )
         mode = env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
         self._same_step = str(getattr(mode, "value", mode)) == "SameStep"

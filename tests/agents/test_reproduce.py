@@ -119,7 +119,6 @@ def test_summaries_show_what_fig5_shows(run: dict[str, Any]) -> None:
     for exp in (a, b):
         assert exp["min_gap_b_hat_minus_b"] >= 0.0  # B̂ above B throughout (35)
         assert exp["cost_total"] == 0.0  # no constraint violated, between samples included
-        assert exp["estimator_replay_mismatch"] < 1e-9
     assert a["backup_fraction"] == 1.0 and a["steps"] == 200
     assert 0.95 <= a["initial_norm_c"] <= 1.0 and a["final_norm_c"] < 0.5 * a["initial_norm_c"]
     assert b["steps"] == 1000 and 0.0 < b["backup_fraction"] < 1.0

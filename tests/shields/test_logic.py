@@ -13,9 +13,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shields import Certificate, InvalidStateError, ShieldConfigError, ShieldCore
+from shields.estimator import EstimatorModel
 from shields.interface import LinearActionMap
-from shields.logic import INFO_KEYS, SingleShieldCore
-from shields.margin import GrowthBounds
+from shields.logic import INFO_KEYS
+from shields.margin import GrowthBounds, sampled_data_margin
 
 FIXTURE_OK = [HealthCheck.function_scoped_fixture]
 
@@ -25,8 +26,15 @@ def growth(paper_certificate: Certificate) -> GrowthBounds:
     return GrowthBounds.compute(paper_certificate)
 
 
-def _core(cert: Certificate, growth: GrowthBounds, num_envs: int = 1, **kw) -> ShieldCore:
-    return ShieldCore(cert, 0.02, u_max=1.2, num_envs=num_envs, growth=growth, **kw)
+def _core(
+    cert: Certificate, growth: GrowthBounds | None, num_envs: int | None = 1, **kw
+) -> ShieldCore:
+    """A core at h = 0.02 s, ū = 1.2; ``num_envs=None``: one env in Python floats."""
+    model = EstimatorModel.build(cert, 0.02)
+    margin = sampled_data_margin(cert, 0.02, foh_limit=model.foh_bound_limit, growth=growth)
+    return ShieldCore(
+        model, margin, u_max=cert.u_max if growth is None else 1.2, num_envs=num_envs, **kw
+    )
 
 
 def _signals(seed: int, steps: int, num: int) -> tuple[np.ndarray, np.ndarray]:
@@ -151,6 +159,8 @@ def test_report_counts_only_the_counted_envs(
     core = _core(paper_certificate, growth, 2, always_backup=True)
     core.reset(np.zeros(2))
     d = core.decide(np.array([0.5, 0.5]))
+    core.observe(d.u, np.zeros(2))
+    core.reset(np.zeros(2), np.array([False, True]))  # as a vector env's autoreset step
     rep = core.report(d, np.zeros(2), counted=np.array([True, False]))
     assert set(rep) == set(INFO_KEYS)
     assert rep["active"].tolist() == [True, False]
@@ -176,7 +186,7 @@ def test_core_survives_pickle_and_deepcopy(
                 np.testing.assert_array_equal(a, b)
 
 
-def _drive_single(core: SingleShieldCore, ys: np.ndarray, props: np.ndarray) -> list[dict]:
+def _drive_single(core: ShieldCore, ys: np.ndarray, props: np.ndarray) -> list[dict]:
     core.reset(float(ys[0, 0]))
     out = []
     for k in range(len(props)):
@@ -193,7 +203,7 @@ def _drive_single(core: SingleShieldCore, ys: np.ndarray, props: np.ndarray) -> 
     dtype=st.sampled_from([np.float32, np.float64]),
     scale=st.sampled_from([1.0, 1.2, -0.7]),
 )
-def test_the_single_env_twin_equals_a_batch_of_one(
+def test_one_env_in_floats_equals_a_batch_of_one(
     paper_certificate: Certificate,
     growth: GrowthBounds,
     seed: int,
@@ -209,7 +219,9 @@ def test_the_single_env_twin_equals_a_batch_of_one(
     )
     ys, props = _signals(seed, 300, 1)
     batch = _drive(_core(paper_certificate, growth, 1, **kw), ys, props)
-    single = _drive_single(SingleShieldCore(_core(paper_certificate, growth, 1, **kw)), ys, props)
+    single = _drive_single(_core(paper_certificate, growth, None, **kw), ys, props)
+    # The rules are the same code; the matrix products of numpy's vector and matrix kernels
+    # may round differently in the last bit, hence the tolerance on the numbers.
     for t, (b, s) in enumerate(zip(batch, single, strict=True)):
         assert list(s) == list(INFO_KEYS)
         for key in INFO_KEYS:
@@ -219,7 +231,7 @@ def test_the_single_env_twin_equals_a_batch_of_one(
             )
 
 
-def test_the_twin_equals_the_batch_on_a_third_order_plant(
+def test_floats_equal_arrays_on_a_third_order_plant(
     third_order_certificate: Certificate,
 ) -> None:
     """16 vertices, n = 3: the filter and vertex-estimate arithmetic in every dimension."""
@@ -227,26 +239,18 @@ def test_the_twin_equals_the_batch_on_a_third_order_plant(
     ys, props = _signals(4, 200, 1)
     ys *= 0.2
 
-    def make() -> ShieldCore:
-        return ShieldCore(cert, 0.02, u_max=cert.u_max, num_envs=1)
-
-    batch = _drive(make(), ys, props * cert.u_max)
-    single = _drive_single(SingleShieldCore(make()), ys, props * cert.u_max)
+    batch = _drive(_core(cert, None, 1), ys, props * cert.u_max)
+    single = _drive_single(_core(cert, None, None), ys, props * cert.u_max)
     for b, s in zip(batch, single, strict=True):
         assert b["B_hat"][0] == pytest.approx(s["B_hat"], rel=1e-12, abs=1e-14)
         assert bool(b["active"][0]) is s["active"]
 
 
-def test_the_twin_refuses_a_batch(paper_certificate: Certificate, growth: GrowthBounds) -> None:
-    with pytest.raises(ShieldConfigError, match="one env"):
-        SingleShieldCore(_core(paper_certificate, growth, 2))
-
-
 @pytest.mark.parametrize("bad", [math.nan, math.inf])
-def test_the_twin_refuses_non_finite_measurements(
+def test_one_env_refuses_non_finite_measurements(
     paper_certificate: Certificate, growth: GrowthBounds, bad: float
 ) -> None:
-    core = SingleShieldCore(_core(paper_certificate, growth, 1))
+    core = _core(paper_certificate, growth, None)
     core.reset(0.1)
     core.observe(0.2, 0.11)
     before = (core.b_hat, core.backup, core.theta.tolist())
@@ -277,12 +281,92 @@ def test_in_backup_mode_a_banded_proposal_is_clipped_into_the_band(
 
 @settings(max_examples=15, deadline=None, suppress_health_check=FIXTURE_OK)
 @given(seed=st.integers(0, 2**31 - 1), band=st.sampled_from([0.2, 0.7, 1.5]))
-def test_the_twin_equals_the_batch_with_a_band(
+def test_floats_equal_arrays_with_a_band(
     paper_certificate: Certificate, growth: GrowthBounds, seed: int, band: float
 ) -> None:
     ys, props = _signals(seed, 200, 1)
     batch = _drive(_banded(_core(paper_certificate, growth, 1), band), ys, props)
-    twin = SingleShieldCore(_banded(_core(paper_certificate, growth, 1), band))
-    for b, s in zip(batch, _drive_single(twin, ys, props), strict=True):
+    one = _banded(_core(paper_certificate, growth, None), band)
+    for b, s in zip(batch, _drive_single(one, ys, props), strict=True):
         for key in INFO_KEYS:
             np.testing.assert_allclose(b[key][0], s[key], rtol=1e-12, atol=1e-14, err_msg=key)
+
+
+def test_a_batch_of_no_envs_is_refused(
+    paper_certificate: Certificate, growth: GrowthBounds
+) -> None:
+    with pytest.raises(ShieldConfigError, match="num_envs"):
+        _core(paper_certificate, growth, 0)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=FIXTURE_OK)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    band=st.sampled_from([0.0, 0.3, 1.5]),
+    always=st.booleans(),
+    dtype=st.sampled_from([np.float32, np.float64]),
+)
+def test_decide_on_floats_is_decide_on_arrays_bit_for_bit(
+    paper_certificate: Certificate,
+    growth: GrowthBounds,
+    seed: int,
+    band: float,
+    always: bool,
+    dtype: type,
+) -> None:
+    """The one decide, run on a float lane and on an array lane, chooses the same bits."""
+    rng = np.random.default_rng(seed)
+    n = 16
+    kw = dict(
+        always_backup=always,
+        action_map=LinearActionMap(1.2, 0.01),
+        action_bounds=(-1.0, 1.0),
+        action_dtype=dtype,
+    )
+    batch = _banded(_core(paper_certificate, growth, n, **kw), band)
+    props = rng.uniform(-1.3, 1.3, n)
+    props[rng.random(n) < 0.2] = np.nan
+    batch.y = rng.uniform(-1.5, 1.5, n)
+    batch.backup = rng.random(n) < 0.5
+    got = batch.decide(props)
+    for i in range(n):
+        one = _banded(_core(paper_certificate, growth, None, **kw), band)
+        one.y, one.backup = float(batch.y[i]), bool(batch.backup[i])
+        d = one.decide(float(props[i]))
+        for field, a in zip(d._fields, d, strict=True):
+            b = getattr(got, field)[i]
+            assert type(a) in (bool, float), field
+            assert np.array(a).tobytes() == np.array(b, dtype=type(a)).tobytes(), (field, a, b)
+
+
+def test_x_hat_is_the_vertex_estimates_of_the_filter_state(
+    paper_certificate: Certificate, growth: GrowthBounds
+) -> None:
+    """``x̂_i = M_i θ`` (13), for one env and for a batch, handed out as a copy."""
+    ys, props = _signals(5, 50, 2)
+    batch = _core(paper_certificate, growth, 2)
+    one = _core(paper_certificate, growth, None)
+    _drive(batch, ys, props)
+    _drive_single(one, ys, props)
+    M, n = batch.model.M, paper_certificate.n
+    for core, theta in ((one, one.theta), (batch, batch.theta)):
+        expected = (theta @ M.T).reshape(*np.shape(theta)[:-1], -1, n)
+        np.testing.assert_allclose(core.x_hat, expected, rtol=1e-13, atol=1e-15)
+        got = core.x_hat
+        got[...] = np.nan
+        assert np.isfinite(core.x_hat).all()
+    assert one.x_hat.shape == (paper_certificate.plant.n_vertices, n)
+
+
+def test_the_reported_raw_reward_is_a_copy(
+    paper_certificate: Certificate, growth: GrowthBounds
+) -> None:
+    """A learner that shapes the returned reward in place must not change the report."""
+    core = _core(paper_certificate, growth, 2)
+    core.reset(np.zeros(2))
+    d = core.decide(np.array([0.1, 0.2]))
+    core.observe(d.u, np.zeros(2))
+    reward = np.array([-1.0, -2.0])
+    rep = core.report(d, reward)
+    reward -= 5.0
+    assert rep["raw_reward"].tolist() == [-1.0, -2.0]

@@ -1,0 +1,79 @@
+"""The shield's options (ShieldSettings, declared once) and the recipe that builds the core."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
+from shields import BarrierShield, InvalidStateError, ShieldConfigError, VectorBarrierShield
+from shields.configure import ShieldSettings
+
+
+def test_an_unknown_option_is_refused_with_the_valid_ones() -> None:
+    with pytest.raises(ShieldConfigError, match=r"unknown shield option\(s\) \['b_uper'\]") as e:
+        BarrierShield(gym.make("SafeExo-v0"), b_uper=-0.05)
+    for name in (f.name for f in dataclasses.fields(ShieldSettings)):
+        assert name in str(e.value)
+    with pytest.raises(ShieldConfigError, match="unknown shield option"):
+        VectorBarrierShield(gym.make_vec("SafeExo-v0", num_envs=2), bupper=0.0)
+
+
+def test_settings_must_be_shield_settings() -> None:
+    with pytest.raises(ShieldConfigError, match="settings must be a ShieldSettings"):
+        BarrierShield(gym.make("SafeExo-v0"), settings={"b_upper": -0.05})
+
+
+def test_keywords_override_the_settings_and_the_rest_is_kept() -> None:
+    base = ShieldSettings(b_upper=-0.05, b_lower=-0.1, intervention_penalty=0.5)
+    env = BarrierShield(gym.make("SafeExo-v0"), settings=base, b_lower=-0.2)
+    assert (env.settings.b_upper, env.settings.b_lower) == (-0.05, -0.2)
+    assert env.settings.intervention_penalty == 0.5
+    assert env.settings.eps0_bound == 0.0  # resolved from the env's interface (starts at rest)
+    assert base.b_lower == -0.1  # the caller's settings are not changed
+    # the thresholds reach the margin: B̄_eff = min(B̄, −m), B_eff keeps the width
+    m = env.core.margin
+    assert m.b_upper == min(-0.05, -m.rise) and m.b_lower == pytest.approx(m.b_upper - 0.15)
+
+
+def test_the_keyword_form_equals_the_settings_form() -> None:
+    a = BarrierShield(gym.make("SafeExo-v0"), b_upper=0.0, always_backup=True)
+    b = BarrierShield(
+        gym.make("SafeExo-v0"), settings=ShieldSettings(b_upper=0.0, always_backup=True)
+    )
+    assert a.settings == b.settings
+    for env in (a, b):
+        env.reset(seed=3)
+    for _ in range(20):
+        ra = a.step(np.array([0.4], np.float32))[4]["shield"]
+        rb = b.step(np.array([0.4], np.float32))[4]["shield"]
+        assert ra == rb and ra["active"]
+
+
+def test_gym_make_of_the_spec_rebuilds_the_shield_with_its_options() -> None:
+    env = BarrierShield(gym.make("SafeExo-v0"), b_upper=-0.005, b_lower=-0.03)
+    again = gym.make(env.spec)
+    assert isinstance(again, BarrierShield)
+    assert again.settings == env.settings
+    assert again.core.margin == env.core.margin
+
+
+def test_options_that_are_no_mapping_get_the_env_s_own_error() -> None:
+    plain = gym.make("SafeExo-v0")
+    with pytest.raises(Exception) as expected:
+        plain.reset(options=42)
+    with pytest.raises(type(expected.value)) as got:
+        BarrierShield(gym.make("SafeExo-v0")).reset(options=42)
+    assert not isinstance(got.value, AttributeError)
+    assert str(got.value) == str(expected.value)
+
+
+@pytest.mark.parametrize("state", [[np.nan, 0.0], [0.1], "x", [[0.1, np.inf]]])
+def test_a_start_state_that_is_no_finite_state_is_refused_by_its_option_name(state) -> None:
+    env = BarrierShield(gym.make("SafeExo-v0"))
+    with pytest.raises(InvalidStateError, match="reset option 'state'") as e:
+        env.reset(options={"state": state})
+    assert "X must" not in str(e.value)
