@@ -7,6 +7,7 @@ alone (35) and switches to the backup ``u = k y`` before the state can leave ``Î
 """
 
 from shields.certificate import Certificate as Certificate
+from shields.configure import ShieldSettings as ShieldSettings
 from shields.errors import (
     CertificateError as CertificateError,
 )

@@ -112,6 +112,30 @@ def as_proposals(actions: Any, num_envs: int) -> np.ndarray:
     return np.full(num_envs, np.nan)
 
 
+def batch_proposals(actions: Any, num_envs: int) -> np.ndarray:
+    """:func:`as_proposals` for a vector env, which first refuses a batch whose count does not
+    match the envs: that is a programming error, not an unsafe proposal (Gymnasium's vector
+    envs raise too). A batch of shape ``(num_envs,)`` is accepted for a one-dimensional action
+    space as well as ``(num_envs, 1)``; within a well-formed batch, NaN, out-of-box and
+    non-numeric entries stay unsafe proposals (the backup is applied).
+
+    :param actions: what the policy returned.
+    :param num_envs: the number of envs.
+    :raises ValueError: when the batch has another shape than ``(num_envs,)`` or
+        ``(num_envs, 1)``.
+    """
+    try:
+        shape = np.shape(actions)
+    except ValueError:  # a ragged nesting: no shape, so no count to match
+        shape = None
+    if shape not in ((num_envs,), (num_envs, 1)):
+        raise ValueError(
+            f"the vector shield got actions of shape {shape} for {num_envs} envs; expected "
+            f"({num_envs},) or ({num_envs}, 1)"
+        )
+    return as_proposals(actions, num_envs)
+
+
 def as_proposal(action: Any) -> float:
     """:func:`as_proposals` for one env, as a Python float (NaN where it is not one number).
 

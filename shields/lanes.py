@@ -2,10 +2,12 @@
 
 A *lane* holds one scalar quantity for every row of a batch: a Python ``float`` for a single
 row, or a float64 array of shape ``(m,)`` for ``m`` rows. Vectors and matrices are (nested)
-lists of lanes. The norm algorithms (:mod:`shields.edge`, :mod:`shields.triangle`,
-:mod:`shields.simplex`) are written once with ``+ - * /``, comparisons, ``&``, ``|`` and the
-few helpers below, so the same function evaluates one row in plain floats (where numpy's
-per-call overhead of about a microsecond would dominate) and a batch in numpy. IEEE
+lists of lanes (their factorisations: :mod:`shields.lane_algebra`). The norm algorithms
+(:mod:`shields.edge`, :mod:`shields.triangle`, :mod:`shields.simplex`) and the shield's core
+(:mod:`shields.logic`, :mod:`shields.estimator`) are written once with ``+ - * /``,
+comparisons, ``&``, ``|`` and the few helpers below, so the same function evaluates one row in
+plain floats (where numpy's per-call overhead of about a microsecond would dominate) and a
+batch in numpy. IEEE
 arithmetic is correctly rounded in both, and every reduction here is a left-to-right sum, so
 the two agree bit for bit.
 
@@ -207,104 +209,73 @@ def rounded(a: Lane, dtype: np.dtype) -> Lane:
 
 
 def dot(a: Sequence[Lane], b: Sequence[Lane]) -> Lane:
-    """``Σ a_i b_i``, summed left to right (the planar and spatial cases written out: the
-    single-env step of ``benchmarks.bench_shield`` spends a tenth of its time here).
+    """``Σ a_i b_i``, summed left to right (the short cases spelled out for speed).
 
     :param a: a list of lanes or floats.
     :param b: a list of lanes or floats of the same length.
     """
     n = len(a)
-    if n == 2:
-        return a[0] * b[0] + a[1] * b[1]
     if n == 3:
         return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    if n == 2:
+        return a[0] * b[0] + a[1] * b[1]
+    if n == 1:
+        return a[0] * b[0]
+    if n == 6:  # a packed symmetric 3 x 3 form
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
     s = a[0] * b[0]
     for i in range(1, n):
         s = s + a[i] * b[i]
     return s
 
 
-def pairs(v: Sequence[Lane]) -> list[Lane]:
-    """The products ``v_i v_k`` for ``k ≤ i``, row by row: with :func:`packed`,
-    ``vᵀ M v = dot(packed(M), pairs(v))`` costs one short dot per matrix.
-
-    :param v: a vector of lanes.
-    """
-    return [v[i] * v[k] for i in range(len(v)) for k in range(i + 1)]
-
-
-def packed(M: np.ndarray) -> np.ndarray:
-    """The lower triangle of the symmetric ``M (..., n, n)`` as the coefficients of
-    :func:`pairs`, off-diagonal entries doubled: shape ``(..., n (n + 1) / 2)``.
-
-    :param M: symmetric matrices, shape ``(..., n, n)``.
-    """
-    n = M.shape[-1]
-    rows, cols = np.tril_indices(n)
-    return np.where(rows == cols, 1.0, 2.0) * M[..., rows, cols]
-
-
 def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
-    """``M v`` for a matrix of floats or lanes, each row summed as :func:`dot` does (a
-    planar ``v`` written out: a composite norm's row on the exoskeleton costs a third more
-    through :func:`dot`).
+    """``M v`` for a matrix of floats or lanes.
 
     :param M: the matrix, a list of rows.
     :param v: the vector of lanes.
     """
-    if len(v) == 2:
+    n = len(v)
+    if n == 3:  # the short cases spelled out for speed, summed as dot does
+        a, b, c = v
+        if len(M) == 3:
+            r, s, t = M
+            return [
+                r[0] * a + r[1] * b + r[2] * c,
+                s[0] * a + s[1] * b + s[2] * c,
+                t[0] * a + t[1] * b + t[2] * c,
+            ]
+        if len(M) == 6:  # the packed lower triangle of Q(γ) for three ellipsoids in R^3
+            r, s, t, u, w, y = M
+            return [
+                r[0] * a + r[1] * b + r[2] * c,
+                s[0] * a + s[1] * b + s[2] * c,
+                t[0] * a + t[1] * b + t[2] * c,
+                u[0] * a + u[1] * b + u[2] * c,
+                w[0] * a + w[1] * b + w[2] * c,
+                y[0] * a + y[1] * b + y[2] * c,
+            ]
+        return [r[0] * a + r[1] * b + r[2] * c for r in M]
+    if n == 2:
         a, b = v
+        if len(M) == 2:
+            r, s = M
+            return [r[0] * a + r[1] * b, s[0] * a + s[1] * b]
+        if len(M) == 3:
+            r, s, t = M
+            return [r[0] * a + r[1] * b, s[0] * a + s[1] * b, t[0] * a + t[1] * b]
         return [r[0] * a + r[1] * b for r in M]
+    if n == 6:  # a packed symmetric 3 x 3 form, summed as dot does
+        a, b, c, d, e, f = v
+        if len(M) == 3:
+            r, s, t = M
+            return [
+                r[0] * a + r[1] * b + r[2] * c + r[3] * d + r[4] * e + r[5] * f,
+                s[0] * a + s[1] * b + s[2] * c + s[3] * d + s[4] * e + s[5] * f,
+                t[0] * a + t[1] * b + t[2] * c + t[3] * d + t[4] * e + t[5] * f,
+            ]
+        return [r[0] * a + r[1] * b + r[2] * c + r[3] * d + r[4] * e + r[5] * f for r in M]
     return [dot(row, v) for row in M]
-
-
-def cholesky(A: Sequence[Sequence[Lane]]) -> list[list[Lane]]:
-    """Lower-triangular ``L`` with ``L Lᵀ = A`` for a symmetric positive definite ``A`` (only
-    its lower triangle is read). A pivot lost to round-off is replaced by a tiny positive one,
-    so the factor stays finite.
-
-    :param A: the matrix as rows of its lower triangle (``A[i][k]`` for ``k ≤ i``).
-    """
-    n = len(A)
-    L: list[list[Lane]] = [[0.0] * (i + 1) for i in range(n)]
-    for i in range(n):
-        for k in range(i + 1):
-            s = A[i][k]
-            for p in range(k):
-                s = s - L[i][p] * L[k][p]
-            L[i][k] = sqrt_positive(s) if i == k else s / L[k][k]
-    return L
-
-
-def forward(L: Sequence[Sequence[Lane]], b: Sequence[Lane]) -> list[Lane]:
-    """``L⁻¹ b`` for the lower-triangular factor of :func:`cholesky`.
-
-    :param L: the factor.
-    :param b: the right-hand side, ``n`` lanes.
-    """
-    y: list[Lane] = []
-    for i in range(len(b)):
-        s = b[i]
-        for k in range(i):
-            s = s - L[i][k] * y[k]
-        y.append(s / L[i][i])
-    return y
-
-
-def backward(L: Sequence[Sequence[Lane]], y: Sequence[Lane]) -> list[Lane]:
-    """``L⁻ᵀ y`` for the lower-triangular factor of :func:`cholesky`.
-
-    :param L: the factor.
-    :param y: the right-hand side, ``n`` lanes.
-    """
-    n = len(y)
-    z: list[Lane] = [0.0] * n
-    for i in range(n - 1, -1, -1):
-        s = y[i]
-        for k in range(i + 1, n):
-            s = s - L[k][i] * z[k]
-        z[i] = s / L[i][i]
-    return z
 
 
 def argmax(a: Sequence[Lane]) -> tuple[Lane, Lane]:
@@ -314,6 +285,11 @@ def argmax(a: Sequence[Lane]) -> tuple[Lane, Lane]:
     """
     best, idx = a[0], 0
     if best.__class__ is float:  # one row: the same comparisons, without where's calls
+        if len(a) == 3:  # spelled out for speed
+            _, b, c = a
+            if b > best:
+                best, idx = b, 1
+            return (c, 2) if c > best else (best, idx)
         for j in range(1, len(a)):
             if a[j] > best:
                 best, idx = a[j], j
@@ -332,6 +308,11 @@ def argmin(a: Sequence[Lane]) -> tuple[Lane, Lane]:
     """
     best, idx = a[0], 0
     if best.__class__ is float:  # one row: the same comparisons, without where's calls
+        if len(a) == 3:  # spelled out for speed
+            _, b, c = a
+            if b < best:
+                best, idx = b, 1
+            return (c, 2) if c < best else (best, idx)
         for j in range(1, len(a)):
             if a[j] < best:
                 best, idx = a[j], j

@@ -34,6 +34,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from shields.edge import _EPS, closed_form_applies, edge_parameters, edge_value, edge_weight
+from shields.lane_algebra import backward, cholesky, forward, packed, pairs
 from shields.lanes import (
     Lane,
     Table,
@@ -41,16 +42,11 @@ from shields.lanes import (
     anywhere,
     argmax,
     argmin,
-    backward,
-    cholesky,
     constant,
     dot,
     everywhere,
-    forward,
     matvec,
     negate,
-    packed,
-    pairs,
     positive,
     sqrt_positive,
     where,
@@ -252,6 +248,9 @@ class Simplex:
         :param gam: the weights, ``N`` lanes.
         """
         flat = matvec(self.Q_lower, gam)
+        if self.n == 3:  # written out with lane_algebra's n = 3 cases (bench_norms "general")
+            f0, f1, f2, f3, f4, f5 = flat
+            return [[f0], [f1, f2], [f3, f4, f5]]
         return [flat[i * (i + 1) // 2 : (i + 1) * (i + 2) // 2] for i in range(self.n)]
 
     def value(self, x: Sequence[Lane], gam: Sequence[Lane]) -> tuple[Lane, list[Lane]]:

@@ -19,7 +19,7 @@ from gymnasium.utils import RecordConstructorArgs
 from gymnasium.vector import VectorEnv, VectorWrapper
 from gymnasium.vector.utils import batch_space
 
-from shields.actions import as_proposal, as_proposals
+from shields.actions import as_proposal, batch_proposals
 from shields.certificate import Certificate
 from shields.configure import ShieldBase, ShieldSettings
 from shields.learner import append_features
@@ -177,7 +177,7 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         core = self.core
-        decision = core.decide(as_proposals(actions, self.num_envs))
+        decision = core.decide(batch_proposals(actions, self.num_envs))
         if decision.backup.any():
             actions = decision.applied.astype(core.action_dtype).reshape(self._shape)
         obs, reward, terminated, truncated, info = self.env.step(actions)

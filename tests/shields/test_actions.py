@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from shields.actions import admissible_actions, as_proposal, as_proposals
+from shields.actions import admissible_actions, as_proposal, as_proposals, batch_proposals
 from shields.interface import LinearActionMap
 
 
@@ -88,3 +88,15 @@ def test_admissible_actions_is_exactly_the_valid_set(
             candidates += [end, math.nextafter(end, -math.inf), math.nextafter(end, math.inf)]
     for a in candidates:
         assert (a_lo <= a <= a_hi) == valid(a), (a, a_lo, a_hi)
+
+
+@given(num=st.integers(1, 6), extra=st.integers(1, 3))
+def test_a_batch_of_another_count_is_a_value_error(num: int, extra: int) -> None:
+    good = np.linspace(-1.0, 1.0, num)
+    np.testing.assert_array_equal(batch_proposals(good, num), good)
+    np.testing.assert_array_equal(batch_proposals(good[:, None], num), good)
+    for bad in (np.zeros(num + extra), np.zeros((num, 2)), np.zeros((1, num + extra)), 0.3):
+        with pytest.raises(ValueError, match=f"for {num} envs"):
+            batch_proposals(bad, num)
+    nan = batch_proposals(np.array([np.nan] * num), num)  # well formed: unsafe, not an error
+    assert np.isnan(nan).all()

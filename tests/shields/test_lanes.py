@@ -1,4 +1,5 @@
-"""Tests of shields.lanes: the same arithmetic on Python floats and on numpy columns.
+"""Tests of shields.lanes and shields.lane_algebra: the same arithmetic on Python floats and
+on numpy columns.
 
 References: ``numpy.linalg`` for the small dense linear algebra, and each function applied to
 floats row by row against the same function applied to columns (bit for bit).
@@ -12,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from shields import lanes
+from shields import lane_algebra, lanes
 
 PROPS = settings(max_examples=40, deadline=None)
 
@@ -35,14 +36,14 @@ def _lower(M: np.ndarray) -> list[list[float]]:
 @given(case=spd_and_vectors())
 def test_cholesky_and_triangular_solves_match_numpy(case: tuple[np.ndarray, np.ndarray]) -> None:
     M, B = case
-    L = lanes.cholesky(_lower(M))
+    L = lane_algebra.cholesky(_lower(M))
     ref = np.linalg.cholesky(M)
     for i, row in enumerate(L):
         np.testing.assert_allclose(row, ref[i, : i + 1], rtol=1e-12, atol=1e-14)
     for b in B:
-        y = lanes.forward(L, b.tolist())
+        y = lane_algebra.forward(L, b.tolist())
         np.testing.assert_allclose(y, np.linalg.solve(ref, b), rtol=1e-9, atol=1e-9)
-        z = lanes.backward(L, y)
+        z = lane_algebra.backward(L, y)
         np.testing.assert_allclose(z, np.linalg.solve(M, b), rtol=1e-8, atol=1e-8)
 
 
@@ -55,9 +56,9 @@ def test_floats_and_columns_agree_bit_for_bit(case: tuple[np.ndarray, np.ndarray
     def pipeline(x: list) -> list:
         # A matrix whose entries are lanes: M scaled by 1 + x_0² (positive definite)
         s = 1.0 + x[0] * x[0]
-        L = lanes.cholesky([[Ml[i][k] * s for k in range(i + 1)] for i in range(n)])
-        z = lanes.backward(L, lanes.forward(L, x))
-        q = lanes.dot(lanes.packed(M).tolist(), lanes.pairs(z))
+        L = lane_algebra.cholesky([[Ml[i][k] * s for k in range(i + 1)] for i in range(n)])
+        z = lane_algebra.backward(L, lane_algebra.forward(L, x))
+        q = lanes.dot(lane_algebra.packed(M).tolist(), lane_algebra.pairs(z))
         return [
             *z,
             q,
@@ -77,9 +78,9 @@ def test_floats_and_columns_agree_bit_for_bit(case: tuple[np.ndarray, np.ndarray
 @given(case=spd_and_vectors())
 def test_packed_pairs_give_the_quadratic_form(case: tuple[np.ndarray, np.ndarray]) -> None:
     M, B = case
-    coef = lanes.packed(M).tolist()
+    coef = lane_algebra.packed(M).tolist()
     for v in B:
-        q = lanes.dot(coef, lanes.pairs(v.tolist()))
+        q = lanes.dot(coef, lane_algebra.pairs(v.tolist()))
         # (+ TINY: a form that underflows to a subnormal float keeps fewer than 52 bits)
         tol = 1e-12 * np.abs(M).max() * v @ v + lanes.TINY
         assert q == pytest.approx(v @ M @ v, rel=1e-12, abs=tol)
@@ -161,15 +162,15 @@ def _textbook(A: np.ndarray, b: np.ndarray) -> tuple[list, list, list]:
 def test_spelled_out_cases_equal_the_plain_loops(case: tuple[np.ndarray, np.ndarray]) -> None:
     M, B = case
     ref_L, ref_y, ref_z = _textbook(M, B[0])
-    L = lanes.cholesky(_lower(M))
+    L = lane_algebra.cholesky(_lower(M))
     assert L == ref_L
-    assert lanes.forward(L, B[0].tolist()) == ref_y
-    assert lanes.backward(L, ref_y) == ref_z
+    assert lane_algebra.forward(L, B[0].tolist()) == ref_y
+    assert lane_algebra.backward(L, ref_y) == ref_z
     for v in B.tolist():
-        P = lanes.packed(M).tolist()
-        assert lanes.matvec([P, P[::-1]], lanes.pairs(v)) == [
-            lanes.dot(P, lanes.pairs(v)),
-            lanes.dot(P[::-1], lanes.pairs(v)),
+        P = lane_algebra.packed(M).tolist()
+        assert lanes.matvec([P, P[::-1]], lane_algebra.pairs(v)) == [
+            lanes.dot(P, lane_algebra.pairs(v)),
+            lanes.dot(P[::-1], lane_algebra.pairs(v)),
         ]
         assert lanes.matvec(M.tolist(), v) == [lanes.dot(row, v) for row in M.tolist()]
         # n + 1 and 2 n rows: the 3 x 2 and 6 x 3 cases are spelled out

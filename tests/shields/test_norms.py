@@ -7,6 +7,8 @@ support ``S`` and smaller elsewhere has ``‖x‖_c = 1``, ``γ* = θ``), and ``
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -402,7 +404,9 @@ def test_largest_is_the_largest_norm_of_the_rows(Q: list, data: st.DataObject) -
     X = X[:1] + data.draw(st.floats(0.0, 0.3)) * X
     norm = CompositeNorm(Q)
     expected = float(np.max(norm(X)))
-    assert norm.largest(X) == pytest.approx(expected, rel=1e-12, abs=1e-300)
+    # a norm below sqrt(tiny) ~ 1.5e-154 squares to a subnormal (or 0): known only to that
+    tol = math.sqrt(np.finfo(float).tiny)
+    assert norm.largest(X) == pytest.approx(expected, rel=1e-12, abs=tol)
 
 
 def test_largest_refuses_bad_input() -> None:

@@ -288,8 +288,8 @@ def test_default_output_error_covers_float32_rounding(paper_certificate: Certifi
 
 @pytest.mark.parametrize(
     "junk",
-    [np.full((3, 1), 0.5j), np.zeros((2, 1), np.float32), [[None]] * 3],
-    ids=["complex", "wrong-size", "objects"],
+    [np.full((3, 1), 0.5j), np.array(["a", "b", "c"]), [[None]] * 3],
+    ids=["complex", "strings", "objects"],
 )
 def test_vector_shield_treats_junk_actions_as_invalid(junk: Any) -> None:
     venv = VectorBarrierShield(
@@ -490,3 +490,17 @@ def test_the_shipped_certificate_is_refused_on_an_env_with_tighter_limits() -> N
         BarrierShield(gym.make("SafeExo-v0", y_max=0.5), certificate=CERTIFICATE_PATH)
     with pytest.raises(InvalidStateError, match="outside the certified set"):
         BarrierShield(gym.make("SafeExo-v0")).reset(seed=0, options={"state": [0.0, 11.0]})
+
+
+@pytest.mark.parametrize(
+    "wrong", [np.zeros((2, 1), np.float32), np.zeros((1, 3), np.float32), 0.5, [[0.1, 0.2]] * 3]
+)
+def test_vector_shield_refuses_a_batch_of_the_wrong_count(wrong: Any) -> None:
+    venv = VectorBarrierShield(
+        gym.make_vec("SafeExo-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    )
+    venv.reset(seed=4)
+    with pytest.raises(ValueError, match=r"shape .* for 3 envs; expected \(3,\) or \(3, 1\)"):
+        venv.step(wrong)
+    _, _, _, _, info = venv.step(np.zeros(3, np.float32))  # (N,) is a batch too
+    assert not info["shield"]["invalid_proposal"].any()
