@@ -296,9 +296,9 @@ def _mapping(value: Any, name: str) -> dict[str, Any]:
 
 def _check_shield_kwargs(kwargs: Mapping[str, Any]) -> None:
     """Refuse a keyword ``BarrierShield`` does not take, before any training starts."""
-    from shields import BarrierShield
+    from shields import ShieldSettings
 
-    allowed = set(inspect.signature(BarrierShield.__init__).parameters) - {"self", "env"}
+    allowed = {"certificate", "settings", *ShieldSettings.option_names()}
     unknown = sorted(set(kwargs) - allowed)
     if unknown:
         raise AgentInputError(

@@ -152,6 +152,12 @@ class ShieldSettings:
         object.__setattr__(self, "observe_shield", check_features(self.observe_shield))
 
     @classmethod
+    def option_names(cls) -> tuple[str, ...]:
+        """The options' names: the keywords the wrappers take besides ``certificate`` and
+        ``settings``."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
     def with_overrides(
         cls, settings: ShieldSettings | None = None, **overrides: Any
     ) -> ShieldSettings:
@@ -166,7 +172,7 @@ class ShieldSettings:
             raise ShieldConfigError(
                 f"settings must be a ShieldSettings or None, got {type(settings).__name__}"
             )
-        names = [f.name for f in dataclasses.fields(cls)]
+        names = list(cls.option_names())
         unknown = sorted(set(overrides) - set(names))
         if unknown:
             raise ShieldConfigError(

@@ -109,7 +109,9 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
     """:class:`BarrierShield` for a :class:`gymnasium.vector.VectorEnv`: one batched core.
 
     Same options as :class:`BarrierShield`; ``info["shield"]`` holds the same keys
-    (:data:`shields.logic.INFO_KEYS`) as arrays of shape ``(num_envs,)``. Handles the autoreset
+    (:data:`shields.logic.INFO_KEYS`) as arrays of shape ``(num_envs,)`` (at reset, as for one
+    env, only ``active``, ``overridden``, ``B_hat`` and ``margin``). A batch of actions must
+    have shape ``(num_envs,)`` or ``(num_envs, 1)`` (else ``ValueError``). Handles the autoreset
     modes of Gymnasium's vector envs: a sub-env that starts a new episode (next-step and
     same-step autoreset, or ``reset(options={"reset_mask": m})`` in disabled mode) starts its
     estimator afresh, and only that sub-env's.
