@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, given, reject, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -107,7 +107,10 @@ def test_three_or_four_ellipsoids_agree_with_sdp_oracle(Q: list, data: st.DataOb
     for method in ("auto", "general"):
         got = CompositeNorm(Q, method=method)(X)
         for x, g in zip(X, got, strict=True):
-            ref = oracle(x)
+            try:
+                ref = oracle(x)
+            except RuntimeError:  # the SDP solver gave up (e.g. on 1e-128 entries): no oracle
+                reject()
             assert abs(g - ref) <= 1e-9 * ref
 
 
