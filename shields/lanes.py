@@ -2,10 +2,12 @@
 
 A *lane* holds one scalar quantity for every row of a batch: a Python ``float`` for a single
 row, or a float64 array of shape ``(m,)`` for ``m`` rows. Vectors and matrices are (nested)
-lists of lanes. The norm algorithms (:mod:`shields.edge`, :mod:`shields.triangle`,
-:mod:`shields.simplex`) are written once with ``+ - * /``, comparisons, ``&``, ``|`` and the
-few helpers below, so the same function evaluates one row in plain floats (where numpy's
-per-call overhead of about a microsecond would dominate) and a batch in numpy. IEEE
+lists of lanes (their factorisations: :mod:`shields.lane_algebra`). The norm algorithms
+(:mod:`shields.edge`, :mod:`shields.triangle`, :mod:`shields.simplex`) and the shield's core
+(:mod:`shields.logic`, :mod:`shields.estimator`) are written once with ``+ - * /``,
+comparisons, ``&``, ``|`` and the few helpers below, so the same function evaluates one row in
+plain floats (where numpy's per-call overhead of about a microsecond would dominate) and a
+batch in numpy. IEEE
 arithmetic is correctly rounded in both, and every reduction here is a left-to-right sum, so
 the two agree bit for bit.
 
@@ -145,168 +147,65 @@ def everywhere(cond: Lane) -> bool:
     return cond if cond.__class__ is bool else bool(cond.all())
 
 
-def dot(a: Sequence[Lane], b: Sequence[Lane]) -> Lane:
-    """``Σ a_i b_i``, summed left to right (the short cases spelled out for speed).
+def constant(like: Lane, value: float) -> Lane:
+    """``value`` in every row of a lane of ``like``'s kind and shape.
 
-    :param a: a list of lanes or floats.
-    :param b: a list of lanes or floats of the same length.
+    :param like: the lane whose kind and shape to take.
+    :param value: the number."""
+    return value if like.__class__ is float else np.full(like.shape, value)
+
+
+def finite(a: Lane) -> Lane:
+    """Whether ``a`` is finite, elementwise (a bool lane).
+
+    :param a: the lane."""
+    return math.isfinite(a) if a.__class__ is float else np.isfinite(a)
+
+
+def clip(a: Lane, lo: Lane, hi: Lane) -> Lane:
+    """``a`` clipped to ``[lo, hi]`` (``min(max(a, lo), hi)``; NaN stays NaN).
+
+    :param a: the lane.
+    :param lo: the lower end.
+    :param hi: the upper end.
     """
-    n = len(a)
-    if n == 3:
-        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-    if n == 2:
-        return a[0] * b[0] + a[1] * b[1]
-    if n == 1:
-        return a[0] * b[0]
-    if n == 6:  # a packed symmetric 3 x 3 form
-        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
-    s = a[0] * b[0]
-    for i in range(1, n):
-        s = s + a[i] * b[i]
-    return s
+    return minimum(maximum(a, lo), hi)
 
 
-def pairs(v: Sequence[Lane]) -> list[Lane]:
-    """The products ``v_i v_k`` for ``k ≤ i``, row by row: with :func:`packed`,
-    ``vᵀ M v = dot(packed(M), pairs(v))`` costs one short dot per matrix.
+def select(mask: Lane | None, new: Lane, old: Lane) -> Lane:
+    """``new`` where ``mask`` holds, else ``old``; ``new`` everywhere for ``mask=None`` (as a
+    lane of ``old``'s kind and shape).
 
-    :param v: a vector of lanes.
+    :param mask: a bool lane, or None for every row.
+    :param new: the value where ``mask`` holds.
+    :param old: the value elsewhere.
     """
-    if len(v) == 3:
-        a, b, c = v
-        return [a * a, b * a, b * b, c * a, c * b, c * c]
-    if len(v) == 2:
-        a, b = v
-        return [a * a, b * a, b * b]
-    return [v[i] * v[k] for i in range(len(v)) for k in range(i + 1)]
+    if old.__class__ is not np.ndarray:
+        return new
+    return np.where(True if mask is None else mask, new, old)
 
 
-def packed(M: np.ndarray) -> np.ndarray:
-    """The lower triangle of the symmetric ``M (..., n, n)`` as the coefficients of
-    :func:`pairs`, off-diagonal entries doubled: shape ``(..., n (n + 1) / 2)``.
+def lane_like(value: Any, like: Lane) -> Lane:
+    """``value`` as a lane of the kind of ``like``: a Python float, or a new float64 array of
+    ``like``'s shape (broadcast).
 
-    :param M: symmetric matrices, shape ``(..., n, n)``.
+    :param value: a number, or an array that broadcasts to ``like``.
+    :param like: the lane whose kind and shape to take.
     """
-    n = M.shape[-1]
-    rows, cols = np.tril_indices(n)
-    return np.where(rows == cols, 1.0, 2.0) * M[..., rows, cols]
+    if like.__class__ is not np.ndarray:
+        return float(value)
+    return np.array(np.broadcast_to(np.asarray(value, dtype=float), like.shape))
 
 
-def matvec(M: Sequence[Sequence[Any]], v: Sequence[Lane]) -> list[Lane]:
-    """``M v`` for a matrix of floats or lanes.
+def rounded(a: Lane, dtype: np.dtype) -> Lane:
+    """``a`` rounded to ``dtype`` and back to float64 (what an env receives as that type).
 
-    :param M: the matrix, a list of rows.
-    :param v: the vector of lanes.
+    :param a: the lane.
+    :param dtype: the type to round to.
     """
-    n = len(v)
-    if n == 3:  # the short cases spelled out for speed, summed as dot does
-        a, b, c = v
-        if len(M) == 3:
-            r, s, t = M
-            return [
-                r[0] * a + r[1] * b + r[2] * c,
-                s[0] * a + s[1] * b + s[2] * c,
-                t[0] * a + t[1] * b + t[2] * c,
-            ]
-        if len(M) == 6:  # the packed lower triangle of Q(γ) for three ellipsoids in R^3
-            r, s, t, u, w, y = M
-            return [
-                r[0] * a + r[1] * b + r[2] * c,
-                s[0] * a + s[1] * b + s[2] * c,
-                t[0] * a + t[1] * b + t[2] * c,
-                u[0] * a + u[1] * b + u[2] * c,
-                w[0] * a + w[1] * b + w[2] * c,
-                y[0] * a + y[1] * b + y[2] * c,
-            ]
-        return [r[0] * a + r[1] * b + r[2] * c for r in M]
-    if n == 2:
-        a, b = v
-        if len(M) == 2:
-            r, s = M
-            return [r[0] * a + r[1] * b, s[0] * a + s[1] * b]
-        if len(M) == 3:
-            r, s, t = M
-            return [r[0] * a + r[1] * b, s[0] * a + s[1] * b, t[0] * a + t[1] * b]
-        return [r[0] * a + r[1] * b for r in M]
-    if n == 6:  # a packed symmetric 3 x 3 form, summed as dot does
-        a, b, c, d, e, f = v
-        if len(M) == 3:
-            r, s, t = M
-            return [
-                r[0] * a + r[1] * b + r[2] * c + r[3] * d + r[4] * e + r[5] * f,
-                s[0] * a + s[1] * b + s[2] * c + s[3] * d + s[4] * e + s[5] * f,
-                t[0] * a + t[1] * b + t[2] * c + t[3] * d + t[4] * e + t[5] * f,
-            ]
-        return [r[0] * a + r[1] * b + r[2] * c + r[3] * d + r[4] * e + r[5] * f for r in M]
-    return [dot(row, v) for row in M]
-
-
-def cholesky(A: Sequence[Sequence[Lane]]) -> list[list[Lane]]:
-    """Lower-triangular ``L`` with ``L Lᵀ = A`` for a symmetric positive definite ``A`` (only
-    its lower triangle is read). A pivot lost to round-off is replaced by a tiny positive one,
-    so the factor stays finite.
-
-    :param A: the matrix as rows of its lower triangle (``A[i][k]`` for ``k ≤ i``).
-    """
-    n = len(A)
-    if n == 3:  # spelled out for speed: the same operations in the same order as the loop
-        a0, (a1, a2), (a3, a4, a5) = A[0][0], A[1], A[2]
-        l0 = sqrt_positive(a0)
-        l1 = a1 / l0
-        l3 = a3 / l0
-        l2 = sqrt_positive(a2 - l1 * l1)
-        l4 = (a4 - l3 * l1) / l2
-        l5 = sqrt_positive(a5 - l3 * l3 - l4 * l4)
-        return [[l0], [l1, l2], [l3, l4, l5]]
-    L: list[list[Lane]] = [[0.0] * (i + 1) for i in range(n)]
-    for i in range(n):
-        for k in range(i + 1):
-            s = A[i][k]
-            for p in range(k):
-                s = s - L[i][p] * L[k][p]
-            L[i][k] = sqrt_positive(s) if i == k else s / L[k][k]
-    return L
-
-
-def forward(L: Sequence[Sequence[Lane]], b: Sequence[Lane]) -> list[Lane]:
-    """``L⁻¹ b`` for the lower-triangular factor of :func:`cholesky`.
-
-    :param L: the factor.
-    :param b: the right-hand side, ``n`` lanes.
-    """
-    if len(b) == 3:  # spelled out for speed, in the loop's order
-        (l0,), (l1, l2), (l3, l4, l5) = L
-        y0 = b[0] / l0
-        y1 = (b[1] - l1 * y0) / l2
-        return [y0, y1, (b[2] - l3 * y0 - l4 * y1) / l5]
-    y: list[Lane] = []
-    for i in range(len(b)):
-        s = b[i]
-        for k in range(i):
-            s = s - L[i][k] * y[k]
-        y.append(s / L[i][i])
-    return y
-
-
-def backward(L: Sequence[Sequence[Lane]], y: Sequence[Lane]) -> list[Lane]:
-    """``L⁻ᵀ y`` for the lower-triangular factor of :func:`cholesky`.
-
-    :param L: the factor.
-    :param y: the right-hand side, ``n`` lanes.
-    """
-    n = len(y)
-    if n == 3:  # spelled out for speed, in the loop's order
-        (l0,), (l1, l2), (l3, l4, l5) = L
-        z2 = y[2] / l5
-        z1 = (y[1] - l4 * z2) / l2
-        return [(y[0] - l1 * z1 - l3 * z2) / l0, z1, z2]
-    z: list[Lane] = [0.0] * n
-    for i in range(n - 1, -1, -1):
-        s = y[i]
-        for k in range(i + 1, n):
-            s = s - L[k][i] * z[k]
-        z[i] = s / L[i][i]
-    return z
+    if a.__class__ is float:
+        return float(dtype.type(a))
+    return a.astype(dtype).astype(float)
 
 
 def argmax(a: Sequence[Lane]) -> tuple[Lane, Lane]:
@@ -414,18 +313,6 @@ def columns(X: np.ndarray) -> list[np.ndarray]:
 # -- env operations
 # The few lane operations the env step of ``safe_exo_env`` needs beyond the ones above, with
 # the same dispatch: a Python float for one env, an array for a batch.
-def clip(a: Lane, lo: float, hi: float) -> Lane:
-    """``a`` clipped to ``[lo, hi]``.
-
-    :param a: the lane.
-    :param lo: the lower bound.
-    :param hi: the upper bound.
-    """
-    if a.__class__ is float:
-        return lo if a < lo else (hi if a > hi else a)
-    return np.minimum(np.maximum(a, lo), hi)  # np.clip costs several times more
-
-
 def largest(a: Lane) -> float:
     """The largest value over the rows (NaN propagates in a batch).
 

@@ -45,7 +45,7 @@ import numpy as np
 
 from shields.certificate import Certificate
 from shields.errors import InconsistentDataError, InconsistentDataWarning, ShieldConfigError
-from shields.lanes import dot
+from shields.lane_algebra import dot
 from shields.slab import SlabModel, meets_hull
 
 #: The values of ``on_inconsistency``.

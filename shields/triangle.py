@@ -19,7 +19,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from shields.lanes import TINY, Lane, dot, everywhere, matvec, where
+from shields.lane_algebra import dot, matvec
+from shields.lanes import TINY, Lane, everywhere, where
 
 _FACE_ITER = 8  # Newton steps towards a dual point (quadratic convergence: about 4 are used)
 

@@ -19,7 +19,7 @@ from scipy.linalg import expm
 from shields import Certificate, InvalidStateError, ShieldConfigError, ShieldCore
 from shields.drift import DriftBound, DriftModel, drift_channels
 from shields.estimator import BatchEstimator, EstimatorModel, offset_tables
-from shields.margin import GrowthBounds
+from shields.margin import GrowthBounds, sampled_data_margin
 from shields.slab import slab_max
 
 H = 0.02
@@ -174,7 +174,9 @@ def test_shield_switching_on_the_sum_keeps_the_state_inside(
     proposals = bang_bang(rng, n_envs, steps, cert.u_max, kh)
     square = np.sign(np.sin(2.0 * np.pi * np.arange(steps) * H / 8.0 + 0.1))
     proposals[::2] = cert.u_max * square  # long pushes that would leave Ω_c
-    core = ShieldCore(cert, H, u_max=cert.u_max, num_envs=n_envs, eps0_bound=0.0, output_slab=False)
+    model = EstimatorModel.build(cert, H, eps0_bound=0.0, output_slab=False)
+    margin = sampled_data_margin(cert, H, foh_limit=model.foh_bound_limit)
+    core = ShieldCore(model, margin, u_max=cert.u_max, num_envs=n_envs)
     drift = DriftBound.build(cert, H, rate, num_envs=n_envs)
     core.reset(np.zeros(n_envs))
     drift.reset()

@@ -7,9 +7,11 @@ support ``S`` and smaller elsewhere has ``‖x‖_c = 1``, ``γ* = θ``), and ``
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, given, reject, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -105,7 +107,10 @@ def test_three_or_four_ellipsoids_agree_with_sdp_oracle(Q: list, data: st.DataOb
     for method in ("auto", "general"):
         got = CompositeNorm(Q, method=method)(X)
         for x, g in zip(X, got, strict=True):
-            ref = oracle(x)
+            try:
+                ref = oracle(x)
+            except RuntimeError:  # the SDP solver gave up (e.g. on 1e-128 entries): no oracle
+                reject()
             assert abs(g - ref) <= 1e-9 * ref
 
 
@@ -402,7 +407,9 @@ def test_largest_is_the_largest_norm_of_the_rows(Q: list, data: st.DataObject) -
     X = X[:1] + data.draw(st.floats(0.0, 0.3)) * X
     norm = CompositeNorm(Q)
     expected = float(np.max(norm(X)))
-    assert norm.largest(X) == pytest.approx(expected, rel=1e-12, abs=1e-300)
+    # a norm below sqrt(tiny) ~ 1.5e-154 squares to a subnormal (or 0): known only to that
+    tol = math.sqrt(np.finfo(float).tiny)
+    assert norm.largest(X) == pytest.approx(expected, rel=1e-12, abs=tol)
 
 
 def test_largest_refuses_bad_input() -> None:

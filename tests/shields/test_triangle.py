@@ -14,7 +14,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from shields.lanes import TINY, columns, dot
+from shields.lane_algebra import dot
+from shields.lanes import TINY, columns
 from shields.triangle import adjugate3, face_weights
 
 PROPS = settings(max_examples=40, deadline=None)

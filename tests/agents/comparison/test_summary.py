@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from tests.agents.comparison.test_plots import summary
-
 from agents.comparison.summary import TABLE, format_table, paper_table
+from tests.agents.comparison.test_plots import summary
 
 
 def test_one_seed_tables_print_no_degenerate_interval() -> None:
