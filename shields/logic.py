@@ -182,6 +182,11 @@ class ShieldCore:
         With a backup band ``δ̄ > 0`` (:func:`shields.margin.backup_band`) a valid proposal in
         backup mode is clipped into ``[k·y_k − δ̄, k·y_k + δ̄]`` instead of replaced.
 
+        When no env is in backup the proposals are sent as they came. Otherwise the wrappers
+        send every action in the env's action type, so ``applied`` (and the force ``u`` the
+        estimator sees) is rounded to it in every env, a passed proposal included; an env in
+        backup whose proposal the rounding changed counts as overridden.
+
         :param proposed: the proposed actions as floats (one float, or ``(num_envs,)``); NaN
             marks a proposal that was not a number (see :func:`shields.actions.as_proposals`).
         """
@@ -198,12 +203,13 @@ class ShieldCore:
         if band > 0.0:  # a valid proposal, clipped into the band around k·y_k
             # (and so within ū: a valid proposal's force and k·y_k both are)
             force = where(valid, clip(u_proposed, force - band, force + band), force)
-        # The backup is sent in the env's action type and applied as sent.
-        action = rounded(clip(amap.to_action(force), low, high), self.action_dtype)
+        action = clip(amap.to_action(force), low, high)
         if band > 0.0:  # a proposal inside the band passes as it was sent
             action = where(valid & (force == u_proposed), proposed, action)
-        applied = where(backup, action, proposed)
-        u = where(backup, amap.to_u(action), u_proposed)
+        # With a backup to send, the wrappers send the whole batch (or the one action) in the
+        # env's action type: report, and feed the estimator, what the env then receives.
+        applied = rounded(where(backup, action, proposed), self.action_dtype)
+        u = amap.to_u(applied)
         overridden = backup & negate(valid & (u == u_proposed))  # NaN == NaN is False
         return Decision(proposed, valid, backup, applied, u, overridden)
 

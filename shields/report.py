@@ -108,3 +108,24 @@ def reset_report(backup: Any, overridden: Any, b_hat: Any, margin: Any) -> dict[
     :param margin: the rise margin ``m``.
     """
     return {"active": backup, "overridden": overridden, "B_hat": b_hat, "margin": margin}
+
+
+def restarted_report(
+    step: dict[str, np.ndarray], reset: dict[str, np.ndarray], mask: np.ndarray
+) -> dict[str, np.ndarray]:
+    """A vector env's ``info["shield"]`` at a same-step autoreset: the sub-envs of ``mask``
+    report their new episode's reset (:func:`reset_report`), the others their step.
+
+    The keys stay those of :data:`INFO_KEYS` in every sub-env; for the restarted ones the keys
+    that only a step has hold zero (``False``, ``0``, ``0.0``), as ``SyncVectorEnv`` leaves a
+    value that a sub-env did not report. The step itself goes to ``info["final_info"]``.
+
+    :param step: the step's report (arrays of shape ``(num_envs,)``).
+    :param reset: the reset report after the sub-envs of ``mask`` restarted.
+    :param mask: the sub-envs that started a new episode.
+    :return: a new dict; ``step`` is left unchanged.
+    """
+    return {
+        key: np.where(mask, reset.get(key, False), value).astype(value.dtype, copy=False)
+        for key, value in step.items()
+    }

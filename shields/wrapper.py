@@ -23,6 +23,7 @@ from shields.actions import as_proposal, batch_proposals
 from shields.certificate import Certificate
 from shields.configure import ShieldBase, ShieldSettings
 from shields.learner import append_features
+from shields.report import restarted_report
 
 
 class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
@@ -128,7 +129,10 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
     have shape ``(num_envs,)`` or ``(num_envs, 1)`` (else ``ValueError``). Handles the autoreset
     modes of Gymnasium's vector envs: a sub-env that starts a new episode (next-step and
     same-step autoreset, or ``reset(options={"reset_mask": m})`` in disabled mode) starts its
-    estimator afresh, and only that sub-env's.
+    estimator afresh, and only that sub-env's. In same-step mode, as ``SyncVectorEnv`` lays
+    out its info, a finished sub-env's last step is reported in
+    ``info["final_info"]["shield"]`` (mask ``info["final_info"]["_shield"]``) and its new
+    episode's reset at the top level (:func:`shields.report.restarted_report`).
 
     Example:
         >>> import gymnasium as gym
@@ -226,11 +230,16 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
             counted = ~resetting
         report = core.report(decision, reward, counted=counted)
         info = dict(info)
-        if final:
+        if final:  # Gymnasium's layout: the finished step under final_info, the reset on top
             if self._observe:
                 info["final_obs"] = self._final_observations(info["final_obs"], done)
+            info["final_info"] = {
+                **info.get("final_info", {}),
+                "shield": report,
+                "_shield": done.copy(),
+            }
             core.reset(y_first, done)
-            report["B_hat"] = core.b_hat
+            report = restarted_report(report, core.reset_report(), done)
         elif not self._same_step:
             self._pending_reset = done
         reward = self._shaped(reward, decision, counted=counted)

@@ -314,7 +314,9 @@ def test_decide_on_floats_is_decide_on_arrays_bit_for_bit(
     always: bool,
     dtype: type,
 ) -> None:
-    """The one decide, run on a float lane and on an array lane, chooses the same bits."""
+    """The one decide, run on a float lane and on an array lane, chooses the same bits, but
+    for the one difference of what is sent: a batch with an env in backup is sent whole in the
+    env's type, so its passed proposals are rounded to it, where one env's pass unrounded."""
     rng = np.random.default_rng(seed)
     n = 16
     kw = dict(
@@ -333,6 +335,9 @@ def test_decide_on_floats_is_decide_on_arrays_bit_for_bit(
         one = _banded(_core(paper_certificate, growth, None, **kw), band)
         one.y, one.backup = float(batch.y[i]), bool(batch.backup[i])
         d = one.decide(float(props[i]))
+        if got.backup.any() and not got.backup[i]:
+            sent = float(np.dtype(dtype).type(d.applied))
+            d = d._replace(applied=sent, u=one.action_map.to_u(sent))
         for field, a in zip(d._fields, d, strict=True):
             b = getattr(got, field)[i]
             assert type(a) in (bool, float), field

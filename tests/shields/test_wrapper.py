@@ -504,3 +504,105 @@ def test_vector_shield_refuses_a_batch_of_the_wrong_count(wrong: Any) -> None:
         venv.step(wrong)
     _, _, _, _, info = venv.step(np.zeros(3, np.float32))  # (N,) is a batch too
     assert not info["shield"]["invalid_proposal"].any()
+
+
+RESET_KEYS = ("active", "overridden", "B_hat", "margin")
+
+
+def _same_step_pair(
+    ends: list[int],
+) -> tuple[gym.vector.SyncVectorEnv, VectorBarrierShield]:
+    """The reference (SyncVectorEnv of single shields) and ours (the vector shield over a
+    SyncVectorEnv of plain envs), same-step autoreset, episodes ending at ``ends`` apart."""
+    mode = gym.vector.AutoresetMode.SAME_STEP
+    ref = gym.vector.SyncVectorEnv(
+        [lambda m=m: BarrierShield(gym.make("SafeExo-v0", max_episode_steps=m)) for m in ends],
+        autoreset_mode=mode,
+    )
+    ours = VectorBarrierShield(
+        gym.vector.SyncVectorEnv(
+            [lambda m=m: gym.make("SafeExo-v0", max_episode_steps=m) for m in ends],
+            autoreset_mode=mode,
+        )
+    )
+    return ref, ours
+
+
+def _ulps(value: Any) -> Any:
+    """Equal to ``value`` up to the last bits of batched against scalar float arithmetic."""
+    return pytest.approx(value, rel=0, abs=1e-12)
+
+
+def test_same_step_autoreset_reports_the_finished_step_in_final_info() -> None:
+    """Gymnasium's same-step layout, against SyncVectorEnv of single shields step for step:
+    a finished sub-env's last step under ``final_info["shield"]``, its reset on top."""
+    ends = [5, 8, 13]
+    ref, ours = _same_step_pair(ends)
+    ref.reset(seed=3)
+    ours.reset(seed=3)
+    rng = np.random.default_rng(3)
+    finished = 0
+    for t in range(60):
+        actions = rng.choice([-1.0, 1.0], (len(ends), 1)).astype(np.float32)  # bang-bang
+        _, _, term, trunc, want = ref.step(actions)
+        _, _, term_o, trunc_o, got = ours.step(actions)
+        done = term | trunc
+        np.testing.assert_array_equal(done, term_o | trunc_o)
+        assert ("final_info" in got) == done.any(), t
+        for i in range(len(ends)):
+            if done[i]:
+                finished += 1
+                assert got["_final_info"][i] and got["final_info"]["_shield"][i]
+                for key in INFO_KEYS:  # the finished step, at the episode's end
+                    a, b = got["final_info"]["shield"][key][i], want["final_info"]["shield"][key]
+                    assert a == _ulps(b[i]), (t, i, key)
+                for key in RESET_KEYS:  # the new episode's reset report
+                    assert got["shield"][key][i] == _ulps(want["shield"][key][i]), (t, i, key)
+                assert got["shield"]["B_hat"][i] == -1.0  # at rest: ε̄0 = 0
+                assert got["shield"]["episode_steps"][i] == 0
+            else:
+                if "final_info" in got:
+                    assert not got["final_info"]["_shield"][i]
+                for key in INFO_KEYS:
+                    assert got["shield"][key][i] == _ulps(want["shield"][key][i]), (t, i, key)
+        assert set(got["shield"]) == set(INFO_KEYS)
+    assert finished >= 9  # every sub-env ended several episodes, at different steps
+
+
+def test_the_applied_action_is_what_the_env_receives() -> None:
+    """Float64 proposals: when a batch (or the one env) is sent in the env's float32, the
+    report is the cast value that reached the env, and ``overridden`` says whether it differs
+    from the proposal."""
+    rng = np.random.default_rng(7)
+    recorders = [ActionRecorder(gym.make("SafeExo-v0")) for _ in range(3)]
+    venv = VectorBarrierShield(
+        gym.vector.SyncVectorEnv([lambda r=r: r for r in recorders]), backup_band_rate=-0.2
+    )
+    single_rec = ActionRecorder(gym.make("SafeExo-v0"))
+    single = BarrierShield(single_rec, backup_band_rate=-0.2)
+    venv.reset(seed=2)
+    single.reset(seed=2)
+    mixed = rounded_in_band = 0
+    for t in range(600):
+        # near the largest force, from different steps on: the envs enter the backup apart
+        sign = np.where(t >= np.array([[0], [60], [120]]), 1.0, 0.0)
+        proposals = sign * (1.0 - 0.1 * rng.random((3, 1)))  # float64, not float32 values
+        _, _, _, _, info = venv.step(proposals)
+        rep = info["shield"]
+        for i, rec in enumerate(recorders):
+            assert rep["applied_action"][i] == rec.received[-1][0]
+            differs = rep["applied_action"][i] != rep["proposed_action"][i]
+            assert rep["overridden"][i] == (rep["active"][i] and differs)
+        if rep["active"].any() and not rep["active"].all():
+            mixed += 1
+        core = single.core
+        if core.backup:  # near the backup k·y, inside the band: passed, sent as float32
+            near = core.certificate.k * core.y + 1e-3 * rng.standard_normal()
+            proposals[0] = core.action_map.to_action(near)
+        _, _, _, _, info = single.step(proposals[0])
+        one = info["shield"]
+        assert one["applied_action"] == single_rec.received[-1][0]
+        assert one["overridden"] == (one["applied_action"] != one["proposed_action"])
+        rounded_in_band += one["active"] and np.float32(proposals[0, 0]) == one["applied_action"]
+    assert mixed > 0  # batches with some envs in backup, some passing a float64 proposal
+    assert rounded_in_band > 0  # in-band proposals passed in backup, sent as float32

@@ -34,7 +34,7 @@ def _single(shielded: bool, **kwargs):
     return build
 
 
-def _assert_same_step(ours, theirs, t: int, same_step: bool = False) -> None:
+def _assert_same_step(ours, theirs, t: int) -> None:
     obs, rew, done, infos = ours
     obs_d, rew_d, done_d, infos_d = theirs
     np.testing.assert_allclose(obs, obs_d, rtol=0, atol=1e-12, err_msg=f"obs at step {t}")
@@ -49,14 +49,11 @@ def _assert_same_step(ours, theirs, t: int, same_step: bool = False) -> None:
             np.testing.assert_allclose(a["terminal_observation"], b["terminal_observation"])
         if "shield" in b:
             assert set(a["shield"]) == set(b["shield"])
-            for key, value in b["shield"].items():
-                if same_step and key == "B_hat" and done_d[i]:
-                    continue  # in SAME_STEP mode the vector shield reports the new episode's
+            for key, value in b["shield"].items():  # at an end: the finished step's report
                 assert a["shield"][key] == pytest.approx(value, rel=1e-9, nan_ok=True), (t, key)
 
 
 def _run_side_by_side(ours: SB3VecEnv, theirs: DummyVecEnv, steps: int, seed: int) -> int:
-    same_step = ours.autoreset_mode is AutoresetMode.SAME_STEP
     ours.seed(seed)
     theirs.seed(seed)
     np.testing.assert_array_equal(ours.reset(), theirs.reset())
@@ -67,12 +64,15 @@ def _run_side_by_side(ours: SB3VecEnv, theirs: DummyVecEnv, steps: int, seed: in
         ours.step_async(actions)
         theirs.step_async(actions)
         a, b = ours.step_wait(), theirs.step_wait()
-        _assert_same_step(a, b, t, same_step)
+        _assert_same_step(a, b, t)
         if b[2].any():
             boundaries += 1
             for i in np.flatnonzero(b[2]):
                 assert set(ours.reset_infos[i]) >= {"cost", "y", "ref"}
                 assert ours.reset_infos[i]["cost"] == theirs.reset_infos[i]["cost"] == 0.0
+                if "shield" in theirs.reset_infos[i]:  # the new episode's reset report
+                    for key, value in theirs.reset_infos[i]["shield"].items():
+                        assert ours.reset_infos[i]["shield"][key] == value, (t, i, key)
     return boundaries
 
 
