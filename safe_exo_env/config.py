@@ -326,7 +326,7 @@ def control_interface(cfg: ExoConfig) -> ControlInterface:
         u_max=cfg.u_max,
         action_map=LinearActionMap(cfg.u_max),
         output_map=ObsOutputMap(index=0, scale=cfg.y_max),
-        certificate_path=exo.CERTIFICATE_PATH if cfg.is_paper_plant else None,
+        certificate=exo.shipped_certificate() if cfg.is_paper_plant else None,
         limits=[[1.0 / cfg.y_max, 0.0], [-rate / cfg.ydot_max, 1.0 / cfg.ydot_max]],
         reset_state_key="state",
         starts_at_rest=True,

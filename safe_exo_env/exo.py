@@ -9,9 +9,11 @@ stiffness ``kh`` unknown in ``[4, 12]``; the constraints (28)-(29) are ``|y| <= 
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
+from shields.certificate import Certificate
 from shields.errors import PlantSpecError
 from shields.plant import SafetySpec, UncertainPlant
 from shields.problem import SynthesisProblem
@@ -38,6 +40,16 @@ PAPER_ALPHA = 0.68
 
 #: The certificate synthesized for :func:`paper_problem` (package data).
 CERTIFICATE_PATH = Path(__file__).resolve().parent / "data" / "exo_certificate.json"
+
+
+@functools.cache
+def shipped_certificate() -> Certificate:
+    """The certificate at :data:`CERTIFICATE_PATH`, read and checked on first use, then this one
+    immutable object for the process: every env of the paper's plant declares it, so the SDP
+    bounds a shield memoises on it (:meth:`shields.Certificate.remembered`) serve the next. A
+    corrupt file, or one failing its LMIs, is refused (:meth:`shields.Certificate.load`).
+    """
+    return Certificate.load(CERTIFICATE_PATH)
 
 
 def exo_plant(

@@ -12,7 +12,7 @@ exact.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Hashable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -70,6 +70,7 @@ class Certificate:
     plant: UncertainPlant
     directions: np.ndarray
     _composite: Any = field(init=False, default=None, repr=False)
+    _memo: dict[Hashable, float] = field(init=False, default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         n = self.plant.order
@@ -148,6 +149,17 @@ class Certificate:
 
             object.__setattr__(self, "_composite", CompositeNorm(self.Q))
         return self._composite
+
+    def remembered(self, key: Hashable, compute: Callable[[], float]) -> float:
+        """``compute()``, once per ``key`` (e.g. :mod:`shields.margin`'s SDP bounds) in a memo
+        that lives and dies with this immutable certificate, and is neither saved nor compared.
+
+        :param key: what the value depends on besides this certificate's data.
+        :param compute: evaluates the value.
+        """
+        if key not in self._memo:
+            self._memo[key] = compute()
+        return self._memo[key]
 
     def norm(self, X: np.ndarray) -> np.ndarray:
         """Composite norm ``‖x‖_c`` (21) of each row of ``X``.
@@ -350,9 +362,8 @@ class Certificate:
         return cert
 
     def save(self, path: str | Path) -> Path:
-        """Write the certificate as JSON, atomically (see :mod:`shields.fileio`).
-
-        A crash mid-write leaves any previous file at ``path`` intact.
+        """Write the certificate as JSON, atomically (:mod:`shields.fileio`): a crash mid-write
+        leaves any previous file at ``path`` intact.
 
         :param path: the file to write (its folder is created if needed).
         :return: ``path``.
@@ -375,9 +386,7 @@ class Certificate:
             data = read_json(path)
         except FileNotFoundError as exc:
             raise CertificateFileError(f"certificate file {path} does not exist") from exc
-        except UnicodeDecodeError as exc:
-            raise CertificateFileError(f"cannot read certificate file {path}: {exc}") from exc
-        except OSError as exc:
+        except (UnicodeDecodeError, OSError) as exc:  # UnicodeDecodeError is a ValueError
             raise CertificateFileError(f"cannot read certificate file {path}: {exc}") from exc
         except ValueError as exc:
             raise CertificateFileError(

@@ -40,18 +40,20 @@ def resolve_certificate(
 ) -> Certificate:
     """Load/validate the certificate and refuse one that does not certify the env's plant.
 
-    :param certificate: a certificate, a path to one, or None for the one the env ships.
+    :param certificate: a certificate, a path to one, or None for the one the env ships (its
+        interface's object itself, so that the SDP bounds memoised on it are shared by every
+        shield built on that env's certificate).
     :param iface: the env's control interface.
     :raises ShieldConfigError: when none is given and the env ships none.
     :raises CertificateMismatchError: when it does not cover the env's plant or input bound.
     """
     if certificate is None:
-        if iface.certificate_path is None:
+        if iface.certificate is None:
             raise ShieldConfigError(
                 "no certificate given and the env ships none: synthesize one "
                 "(`safe-exo synthesize --plant FILE.toml --out cert.json`) and pass it"
             )
-        certificate = iface.certificate_path
+        certificate = iface.certificate
     if not isinstance(certificate, Certificate):
         certificate = Certificate.load(certificate)
     certificate.require_matches(iface.plant, u_max=iface.u_max)
@@ -227,12 +229,9 @@ def build_core(
         output_slab=settings.output_slab,
     )
     margin = sampled_data_margin(
-        certificate,
-        model.h,
+        model,
         b_upper=settings.b_upper,
         b_lower=settings.b_lower,
-        foh_limit=model.foh_bound_limit,
-        output_error=model.output_error,
         band_rate=settings.backup_band_rate,
     )
     core = ShieldCore(

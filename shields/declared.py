@@ -94,8 +94,8 @@ def all_limits(candidate: Any, decls: list[Declaration]) -> np.ndarray | None:
 
 
 #: The fields of an interface beyond the plant and the maps: the env's period, limits and
-#: declared behaviour.
-_FIELDS = ("dt", "u_max", "limits", "reset_state_key", "starts_at_rest", "certificate_path")
+#: declared behaviour (the certificate compared as an object: an env hands out one).
+_FIELDS = ("dt", "u_max", "limits", "reset_state_key", "starts_at_rest", "certificate")
 
 
 def interface_difference(a: Any, b: Any) -> str | None:

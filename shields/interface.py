@@ -17,11 +17,11 @@ from __future__ import annotations
 import dataclasses
 import warnings
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from shields.certificate import Certificate
 from shields.declared import Declaration, all_limits, conflict, interface_difference
 from shields.errors import ShieldAssumptionWarning, ShieldConfigError
 from shields.plant import UncertainPlant
@@ -102,7 +102,9 @@ class ControlInterface:
     :param u_max: actuator limit ``ū``.
     :param action_map: action <-> force ``u``.
     :param output_map: observation -> measured output ``y``.
-    :param certificate_path: a certificate file synthesized for this plant, if the env ships one.
+    :param certificate: the certificate synthesized for this plant, if the env ships one: one
+        object, built once and handed out by every call of the env's ``shield_interface()``, so
+        the SDP bounds memoised on it (:meth:`Certificate.remembered`) serve every shield.
     :param limits: the env's state constraints as rows ``f_i`` of ``|f_i x| ≤ 1`` (28), in the
         plant's observable canonical coordinates; a shield refuses a certificate whose
         ``Ω_c`` does not lie inside them. None: the env declares no limits.
@@ -118,7 +120,7 @@ class ControlInterface:
     u_max: float
     action_map: LinearActionMap
     output_map: ObsOutputMap
-    certificate_path: Path | None = None
+    certificate: Certificate | None = None
     limits: np.ndarray | None = None
     reset_state_key: str | None = None
     starts_at_rest: bool = False
@@ -274,7 +276,7 @@ def resolve_interface(
         )
     candidate = ControlInterface(
         **pieces,
-        certificate_path=getattr(base, "certificate_path", None),
+        certificate=getattr(base, "certificate", None),
         limits=getattr(base, "limits", None),
         reset_state_key=getattr(base, "reset_state_key", None),
         starts_at_rest=bool(getattr(base, "starts_at_rest", False)),

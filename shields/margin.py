@@ -46,6 +46,7 @@ import numpy as np
 
 from shields.certificate import Certificate
 from shields.errors import SampledDataError, ShieldConfigError
+from shields.estimator import EstimatorModel
 
 #: The level down to which the chord bound on ρ(r) is valid; margins beyond 1 − R_LO are refused.
 R_LO = 0.5
@@ -53,21 +54,14 @@ R_LO = 0.5
 SDP_SAFETY = 1e-6
 
 
-#: Relaxation values already solved, by the problem's content (the ellipsoids, ``A``, ``b``,
-#: ``r`` and the linear weight): a shield built for every evaluation episode, or a band's
-#: bisection for another period, would otherwise solve the same SDPs again.
-_RATES: dict[tuple[bytes, ...], float] = {}
-
-
 def _boundary_rate(cert: Certificate, A: np.ndarray, b: np.ndarray, r: float, lin: float) -> float:
     """``max_{j,v} r·vᵀ A Q_j v + lin·vᵀ b`` over the boundary dual directions (Shor relaxation),
-    solved once per content (:data:`_RATES`)."""
+    solved once per certificate and arguments (:meth:`Certificate.remembered`): a shield built
+    for every evaluation episode, or a band's bisection for another period, would otherwise
+    solve the same SDPs again."""
     A, b = np.asarray(A, dtype=float), np.asarray(b, dtype=float)
-    parts = [np.asarray(Qj, dtype=float) for Qj in cert.Q] + [A, b, np.array([r, lin], float)]
-    key = (repr(A.shape).encode(), *(p.tobytes() for p in parts))
-    if key not in _RATES:
-        _RATES[key] = _solve_boundary_rate(cert, A, b, float(r), float(lin))
-    return _RATES[key]
+    key = ("boundary_rate", A.shape, A.tobytes(), b.tobytes(), np.array([r, lin], float).tobytes())
+    return cert.remembered(key, lambda: _solve_boundary_rate(cert, A, b, float(r), float(lin)))
 
 
 def _solve_boundary_rate(
@@ -153,27 +147,24 @@ class SampledDataMargin:
 
 
 def sampled_data_margin(
-    cert: Certificate,
-    h: float,
+    model: EstimatorModel,
     *,
-    b_upper: float = -0.01,
-    b_lower: float = -0.02,
-    foh_limit: float = 0.0,
-    output_error: float = 0.0,
+    b_upper: float,
+    b_lower: float,
     growth: GrowthBounds | None = None,
     band_rate: float | None = None,
 ) -> SampledDataMargin:
-    """Thresholds for period ``h`` that are no looser than the sampled-data bounds allow.
+    """Thresholds for the estimator's period that are no looser than the sampled-data bounds
+    allow. The certificate, the period ``h``, ``ε_y`` and ``d_∞`` are the estimator's own
+    (:class:`shields.estimator.EstimatorModel`), so each enters the shield once.
 
-    :param cert: the certificate enforced.
-    :param h: control period (s).
+    :param model: the estimator model: its certificate, period, output error and ``d_∞``.
     :param b_upper: the user's ``B̄`` (``B_ < B̄ ≤ 0``).
     :param b_lower: the user's ``B_`` (``−1 < B_``).
-    :param foh_limit: ``d_∞`` of the estimator (its first-order-hold error bound).
-    :param output_error: ``ε_y``, a bound on the error of the measured output.
     :param growth: precomputed :class:`GrowthBounds` (computed here if omitted).
     :param band_rate: ``r < 0``: also compute the backup band :func:`backup_band` keeping
         ``σ ≤ r``; None: no band.
+    :raises ShieldConfigError: for thresholds out of order.
     :raises SampledDataError: when no sound margin exists at this period.
     """
     if not (-1.0 < b_lower < b_upper <= 0.0):
@@ -181,8 +172,7 @@ def sampled_data_margin(
             f"thresholds must satisfy -1 < b_lower < b_upper <= 0, got b_lower={b_lower!r}, "
             f"b_upper={b_upper!r}"
         )
-    if not np.isfinite(h) or h <= 0.0:
-        raise ShieldConfigError(f"period h must be finite and > 0, got {h!r}")
+    cert, h, output_error = model.cert, model.h, model.output_error
     growth = growth or GrowthBounds.compute(cert)
     rise = growth.rise_margin(h)
     if rise >= 1.0 - R_LO:
@@ -201,12 +191,13 @@ def sampled_data_margin(
         )
     upper = min(b_upper, -rise)
     lower = upper - (b_upper - b_lower)
-    floor = foh_limit - 1.0
+    floor = model.foh_bound_limit - 1.0
     if lower <= floor:
         raise SampledDataError(
             f"period h={h} s leaves no room to hand control back: the return threshold "
             f"{lower:.4f} is below the estimator's floor {floor:.4f} (first-order-hold error "
-            f"bound {foh_limit:.4f}). Use a shorter control period or a narrower hysteresis."
+            f"bound {model.foh_bound_limit:.4f}). Use a shorter control period or a narrower "
+            "hysteresis."
         )
     band = 0.0 if band_rate is None else backup_band(cert, hold_error, rate=band_rate)
     return SampledDataMargin(
@@ -239,8 +230,8 @@ def backup_band(cert: Certificate, hold_error: float, *, rate: float, rtol: floa
 
     ``σ`` is non-decreasing in the deviation (module docstring), so bisection over ``δ̄`` is
     exact up to its tolerance, and the value returned is always on the feasible side. Each
-    ``σ`` is solved once per content (:func:`_boundary_rate`), so a second shield of the same
-    certificate and arguments repeats none of the SDPs.
+    ``σ`` is solved once per certificate (:func:`_boundary_rate`), so a second shield on the
+    same certificate object and arguments repeats none of the SDPs.
 
     :param cert: the certificate enforced.
     :param hold_error: ``|k| (Ẏ h + ε_y)``, the held backup's own mismatch.

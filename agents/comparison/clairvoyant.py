@@ -265,15 +265,12 @@ def solve_episodes(
     try:
         certificate = None
         if certified:
-            from shields import Certificate
-
-            path = env.unwrapped.shield_interface().certificate_path
-            if path is None:
+            certificate = env.unwrapped.shield_interface().certificate
+            if certificate is None:
                 raise AgentInputError(
                     f"certified=True needs the env's certificate, but env_kwargs={env_kwargs!r} "
                     "give an env whose interface ships none"
                 )
-            certificate = Certificate.load(path)
         out = []
         for seed in seeds:
             sol = solve_episode(

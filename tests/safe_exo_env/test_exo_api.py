@@ -24,6 +24,7 @@ from safe_exo_env import (
 )
 from safe_exo_env import render as exo_render
 from safe_exo_env.exo import exo_plant
+from shields import Certificate
 
 
 def rollout(env: gym.Env, seed: int, steps: int, options: dict | None = None) -> list:
@@ -258,17 +259,18 @@ def test_shield_interface_exposes_the_interval_not_the_truth() -> None:
     assert iface.plant.same_polytope(exo_plant((4.0, 12.0)))
     assert iface.dt == env.unwrapped.dt and iface.u_max == 1.2
     assert iface.action_map.to_u(np.array([1.0]))[0] == pytest.approx(1.2)
-    assert iface.certificate_path == Path(safe_exo_env.__file__).parent / "data" / (
-        "exo_certificate.json"
-    )
+    shipped = Certificate.load(Path(safe_exo_env.__file__).parent / "data" / "exo_certificate.json")
+    assert iface.certificate.to_dict() == shipped.to_dict()
+    # one object for every env of the paper's plant: what a shield memoises on it is shared
+    assert SafeExoEnv().shield_interface().certificate is iface.certificate
     for _ in range(30):
         obs, *_, info = env.step(np.array([0.8], dtype=np.float32))
         assert iface.output_map.to_y(obs) == pytest.approx(info["y"], abs=1e-6)
     other = SafeExoEnv(kh_range=(5.0, 10.0), y_max=2.0).shield_interface()
-    assert other.certificate_path is None
+    assert other.certificate is None
     assert other.plant.same_polytope(exo_plant((5.0, 10.0)))
     assert other.output_map.scale == 2.0
-    assert SafeExoEnv(dt=0.05).shield_interface().certificate_path is not None
+    assert SafeExoEnv(dt=0.05).shield_interface().certificate is iface.certificate
 
 
 def _red_pixels(frame: np.ndarray) -> int:

@@ -77,3 +77,20 @@ def test_a_start_state_that_is_no_finite_state_is_refused_by_its_option_name(sta
     with pytest.raises(InvalidStateError, match="reset option 'state'") as e:
         env.reset(options={"state": state})
     assert "X must" not in str(e.value)
+
+
+def test_shields_of_the_env_s_certificate_share_it_and_its_sdp_values(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """With no certificate given, each shield takes the env's own object (not a reload of its
+    file): once one shield solved the margin's SDPs on it, the next solves none."""
+    import shields.margin as margin
+
+    BarrierShield(gym.make("SafeExo-v0"))
+    calls: list[tuple] = []
+    original = margin._solve_boundary_rate
+    monkeypatch.setattr(margin, "_solve_boundary_rate", lambda *a: calls.append(a) or original(*a))
+    a = BarrierShield(gym.make("SafeExo-v0"))
+    b = VectorBarrierShield(gym.make_vec("SafeExo-v0", num_envs=2, vectorization_mode="sync"))
+    assert a.certificate is b.certificate is a.interface.certificate and not calls
+    assert a.core.margin == b.core.margin

@@ -58,6 +58,6 @@ def test_interface_difference_names_the_first_differing_field() -> None:
         ("limits", None),
         ("reset_state_key", None),
         ("starts_at_rest", False),
-        ("certificate_path", None),
+        ("certificate", None),
     ]:
         assert interface_difference(a, dataclasses.replace(a, **{field: value})) == field

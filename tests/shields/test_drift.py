@@ -175,7 +175,7 @@ def test_shield_switching_on_the_sum_keeps_the_state_inside(
     square = np.sign(np.sin(2.0 * np.pi * np.arange(steps) * H / 8.0 + 0.1))
     proposals[::2] = cert.u_max * square  # long pushes that would leave Ω_c
     model = EstimatorModel.build(cert, H, eps0_bound=0.0, output_slab=False)
-    margin = sampled_data_margin(cert, H, foh_limit=model.foh_bound_limit)
+    margin = sampled_data_margin(model, b_upper=-0.01, b_lower=-0.02)
     core = ShieldCore(model, margin, u_max=cert.u_max, num_envs=n_envs)
     drift = DriftBound.build(cert, H, rate, num_envs=n_envs)
     core.reset(np.zeros(n_envs))

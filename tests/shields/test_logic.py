@@ -31,7 +31,7 @@ def _core(
 ) -> ShieldCore:
     """A core at h = 0.02 s, ū = 1.2; ``num_envs=None``: one env in Python floats."""
     model = EstimatorModel.build(cert, 0.02)
-    margin = sampled_data_margin(cert, 0.02, foh_limit=model.foh_bound_limit, growth=growth)
+    margin = sampled_data_margin(model, b_upper=-0.01, b_lower=-0.02, growth=growth)
     return ShieldCore(
         model, margin, u_max=cert.u_max if growth is None else 1.2, num_envs=num_envs, **kw
     )

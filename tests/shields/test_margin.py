@@ -11,9 +11,16 @@ from hypothesis import strategies as st
 from scipy.linalg import expm
 
 from shields import Certificate, SampledDataError, ShieldConfigError
+from shields.estimator import EstimatorModel
 from shields.margin import GrowthBounds, sampled_data_margin
 
 FIXTURE_OK = [HealthCheck.function_scoped_fixture]
+#: The user's thresholds B̄ and B_ of the tests that do not vary them.
+USER = {"b_upper": -0.01, "b_lower": -0.02}
+
+
+def _margin(cert: Certificate, h: float, growth: GrowthBounds | None = None, **kw):
+    return sampled_data_margin(EstimatorModel.build(cert, h), growth=growth, **(USER | kw))
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +87,7 @@ def test_nominal_step_from_the_margin_stays_inside(
 def test_held_backup_keeps_the_hull_invariant(paper_certificate: Certificate, h, vertex) -> None:
     """From ∂Ω_c, u = k·y_k held for a whole period never leaves Ω_c (σ < 0 at these h)."""
     cert = paper_certificate
-    sampled_data_margin(cert, h)  # accepted
+    _margin(cert, h)  # accepted
     A, b = cert.plant.A[vertex], cert.plant.b[vertex]
     P, q = _fine_maps(A, b, h, 20)
     X0 = _boundary(cert, 720)
@@ -92,27 +99,36 @@ def test_held_backup_keeps_the_hull_invariant(paper_certificate: Certificate, h,
 def test_margin_grows_with_the_period_and_long_periods_are_refused(
     paper_certificate: Certificate, growth
 ) -> None:
-    rises = [
-        sampled_data_margin(paper_certificate, h, growth=growth).rise for h in (0.005, 0.02, 0.05)
-    ]
+    rises = [_margin(paper_certificate, h, growth).rise for h in (0.005, 0.02, 0.05)]
     assert rises == sorted(rises) and rises[0] > 0
     with pytest.raises(SampledDataError, match=r"period h=0.2 s is too long"):
-        sampled_data_margin(paper_certificate, 0.2, growth=growth)
+        _margin(paper_certificate, 0.2, growth)
 
 
 def test_thresholds_are_tightened_not_loosened(paper_certificate: Certificate, growth) -> None:
-    m = sampled_data_margin(paper_certificate, 0.05, growth=growth)
+    m = _margin(paper_certificate, 0.05, growth)
     assert m.b_upper == pytest.approx(min(-0.01, -m.rise))
     assert m.b_upper - m.b_lower == pytest.approx(0.01)
-    loose = sampled_data_margin(paper_certificate, 0.02, b_upper=-0.2, b_lower=-0.3, growth=growth)
+    loose = _margin(paper_certificate, 0.02, growth, b_upper=-0.2, b_lower=-0.3)
     assert (loose.b_upper, loose.b_lower) == (-0.2, -0.3)
 
 
-def test_a_floor_above_the_return_threshold_is_refused(
+def test_the_estimator_s_floor_and_output_error_are_the_model_s(
     paper_certificate: Certificate, growth
 ) -> None:
+    """``d_∞`` and ``ε_y`` are read from the estimator model, the one place they enter."""
+    from shields.margin import backup_boundary_rate
+
+    cert = paper_certificate
+    model = EstimatorModel.build(cert, 0.02, output_error=0.01)
+    m = sampled_data_margin(model, growth=growth, **USER)
+    assert m.estimator_floor == model.foh_bound_limit - 1.0
+    hold = abs(cert.k) * (cert.output_derivative_bound(1) * 0.02 + 0.01)
+    assert m.backup_rate == backup_boundary_rate(cert, hold)
+    assert m.backup_rate > _margin(cert, 0.02, growth).backup_rate  # ε_y = 0 holds better
+    # a return threshold at or below that floor could never be reached: refused
     with pytest.raises(SampledDataError, match="no room to hand control back"):
-        sampled_data_margin(paper_certificate, 0.02, b_lower=-0.99, b_upper=-0.98, foh_limit=0.05)
+        sampled_data_margin(model, b_lower=m.estimator_floor - 1e-3, b_upper=-0.98)
 
 
 @pytest.mark.parametrize(
@@ -125,7 +141,7 @@ def test_a_floor_above_the_return_threshold_is_refused(
 )
 def test_bad_thresholds(paper_certificate: Certificate, growth, kwargs, match) -> None:
     with pytest.raises(ShieldConfigError, match=match):
-        sampled_data_margin(paper_certificate, 0.02, growth=growth, **kwargs)
+        _margin(paper_certificate, 0.02, growth, **kwargs)
 
 
 @pytest.mark.parametrize("rate", [-0.1, -0.3])
@@ -154,23 +170,33 @@ def test_backup_band_needs_a_negative_rate_and_may_be_empty(paper_certificate) -
     assert backup_band(cert, 0.1, rate=plain - 0.05) == 0.0  # stricter than the plain backup
 
 
-def test_each_relaxation_is_solved_once_per_content(
+def test_each_relaxation_is_solved_once_per_certificate(
     paper_certificate: Certificate, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A band's bisection and the growth bounds solve their SDPs once; an equal certificate
-    (loaded anew) reuses every value, other arguments do not, and the values are the solver's."""
+    """The SDP values live on the certificate: a band's bisection and the growth bounds solve
+    each relaxation once per certificate object; a certificate of equal content read afresh
+    starts with an empty memo and solves again (the memo belongs to the object, no content is
+    hashed), to the same values; a remembered value is what the solver gives; the memo is
+    neither saved nor compared."""
     import shields.margin as margin
 
-    monkeypatch.setattr(margin, "_RATES", {})
-    first = margin.backup_band(paper_certificate, 0.05, rate=-0.3)
-    growth = margin.GrowthBounds.compute(paper_certificate)
-    calls = []
+    calls: list[tuple] = []
     original = margin._solve_boundary_rate
     monkeypatch.setattr(margin, "_solve_boundary_rate", lambda *a: calls.append(a) or original(*a))
-    copy = Certificate.from_dict(paper_certificate.to_dict())
-    assert margin.backup_band(copy, 0.05, rate=-0.3) == first and not calls
-    assert margin.GrowthBounds.compute(copy) == growth and not calls
-    other = margin.backup_band(copy, 0.05, rate=-0.35)
-    assert calls and other < first
-    cert, A, b, r, lin = calls[-1]  # a remembered value is what the solver gives
-    assert original(cert, A, b, r, lin) == margin._boundary_rate(copy, A, b, r, lin)
+    cert = Certificate.from_dict(paper_certificate.to_dict())
+    first = margin.backup_band(cert, 0.05, rate=-0.3)
+    growth = margin.GrowthBounds.compute(cert)
+    solved = [(A.tobytes(), b.tobytes(), r, lin) for _, A, b, r, lin in calls]
+    assert len(solved) == len(set(solved))  # no relaxation solved twice on one certificate
+    count = len(calls)
+    assert margin.backup_band(cert, 0.05, rate=-0.3) == first
+    assert margin.GrowthBounds.compute(cert) == growth and len(calls) == count
+    other = margin.backup_band(cert, 0.05, rate=-0.35)
+    assert len(calls) > count and other < first
+    fresh, count = Certificate.from_dict(cert.to_dict()), len(calls)
+    assert margin.GrowthBounds.compute(fresh) == growth
+    assert len(calls) == count + 2 * len(cert.plant.A)  # r = 1 and r = R_LO at each vertex
+    assert all(c[0] is fresh for c in calls[count:])
+    _, A, b, r, lin = calls[-1]
+    assert original(cert, A, b, r, lin) == margin._boundary_rate(fresh, A, b, r, lin)
+    assert cert.to_dict() == paper_certificate.to_dict() and cert != fresh  # identity, as before

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
+from safe_exo_env.exo import CERTIFICATE_PATH
 from shields import (
     BarrierShield,
     Certificate,
@@ -201,7 +202,7 @@ def test_explicit_configuration_equals_the_env_interface(paper_certificate: Cert
     a = BarrierShield(gym.make("SafeExo-v0", reference="paper"))
     b = BarrierShield(
         gym.make("SafeExo-v0", reference="paper"),
-        certificate=iface.certificate_path,
+        certificate=CERTIFICATE_PATH,  # a path, loaded afresh: the same decisions
         plant=iface.plant,
         dt=iface.dt,
         u_max=iface.u_max,
@@ -217,7 +218,7 @@ def test_mismatched_certificate_is_refused() -> None:
     with pytest.raises(CertificateMismatchError, match="outside the certificate's polytope"):
         BarrierShield(
             gym.make("SafeExo-v0", kh_range=(2.0, 20.0)),
-            certificate=gym.make("SafeExo-v0").unwrapped.shield_interface().certificate_path,
+            certificate=gym.make("SafeExo-v0").unwrapped.shield_interface().certificate,
         )
     with pytest.raises(ShieldConfigError, match="ships none"):
         BarrierShield(gym.make("SafeExo-v0", kh_range=(2.0, 20.0)))
@@ -484,8 +485,6 @@ def test_the_sub_envs_wrappers_of_a_sync_vector_env_are_checked_too() -> None:
 
 
 def test_the_shipped_certificate_is_refused_on_an_env_with_tighter_limits() -> None:
-    from safe_exo_env.exo import CERTIFICATE_PATH
-
     with pytest.raises(CertificateMismatchError, match=r"\[2\.0, 0\.0\]"):
         BarrierShield(gym.make("SafeExo-v0", y_max=0.5), certificate=CERTIFICATE_PATH)
     with pytest.raises(InvalidStateError, match="outside the certified set"):

@@ -31,7 +31,7 @@ KWARGS = {
 @pytest.fixture(scope="module")
 def certificate() -> Certificate:
     env = gym.make("SafeExo-v0")
-    return Certificate.load(env.unwrapped.shield_interface().certificate_path)
+    return env.unwrapped.shield_interface().certificate
 
 
 @pytest.fixture(scope="module")
