@@ -46,7 +46,7 @@ def test_pairs_run_back_to_back_in_alternating_order(monkeypatch: pytest.MonkeyP
             calls.append((self.path, self.arm))
             k = max(len(calls) - 6, 0) // 5  # 5 warm-ups, then 5 runs a round
             base = 2000.0 if self.path == "vector" else 1000.0
-            return base * speed[k] * {"shielded": 0.9, "bookkeeping": 0.98}.get(self.arm, 1.0)
+            return base * speed[k] * {"shielded": 0.85, "bookkeeping": 0.98}.get(self.arm, 1.0)
 
     monkeypatch.setattr(bench_training, "_Trainer", Fake)
     result = bench_training.run(quick=True)
@@ -62,9 +62,9 @@ def test_pairs_run_back_to_back_in_alternating_order(monkeypatch: pytest.MonkeyP
     for i in range(n):
         assert calls[5 + 5 * i : 10 + 5 * i] == (forward if i % 2 == 0 else forward[::-1])
     assert result["rounds"] == n and len(result["pair_ratios"]["vector"]) == n
-    assert result["pair_ratios"]["vector"] == pytest.approx([0.9] * n)
-    assert result["ratio_shielded_over_unshielded"] == pytest.approx(0.9)
-    assert result["ratio_ci95"] == pytest.approx([0.9, 0.9])
+    assert result["pair_ratios"]["vector"] == pytest.approx([0.85] * n)
+    assert result["ratio_shielded_over_unshielded"] == pytest.approx(0.85)  # < RATIO_GOAL
+    assert result["ratio_ci95"] == pytest.approx([0.85, 0.85])
     assert result["speedup_vector_over_dummy"]["shielded"] == pytest.approx(2.0)
     assert result["ratio_bookkeeping_over_unshielded"] == pytest.approx(0.98)
     assert result["meets_goal"] is False and result["ci95_above_goal"] is False
