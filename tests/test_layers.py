@@ -37,6 +37,11 @@ def test_the_contracts_refuse_an_import_against_the_layers_and_a_cycle(tmp_path:
         "agents/a.py": "import agents.b\nimport benchmarks.bench\n",
         "agents/b.py": "import agents.a\n",
         "benchmarks/bench.py": "import agents.a\n",
+        "safe_exo_env/config.py": "import safe_exo_env.schedules\n",
+        "safe_exo_env/schedules.py": "import safe_exo_env.config\n",
+        # an import for annotations only is never executed, so it closes no cycle
+        "shields/a.py": "import shields.b\n",
+        "shields/b.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import shields.a\n",
     }
     for name, text in files.items():
         path = tmp_path / name
@@ -49,3 +54,5 @@ def test_the_contracts_refuse_an_import_against_the_layers_and_a_cycle(tmp_path:
     assert "agents is not allowed to import benchmarks" in out.stdout
     assert "benchmarks is not allowed" not in out.stdout  # the top layer imports any other
     assert "No cycles are allowed in agents" in out.stdout
+    assert "No cycles are allowed in safe_exo_env" in out.stdout
+    assert "No cycles are allowed in shields" not in out.stdout
