@@ -41,7 +41,9 @@ def test_the_contracts_refuse_an_import_against_the_layers_and_a_cycle(tmp_path:
         "safe_exo_env/schedules.py": "import safe_exo_env.config\n",
         # an import for annotations only is never executed, so it closes no cycle
         "shields/a.py": "import shields.b\n",
-        "shields/b.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import shields.a\n",
+        "shields/b.py": (
+            "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import shields.a\n"
+        ),
     }
     for name, text in files.items():
         path = tmp_path / name
