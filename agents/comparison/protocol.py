@@ -11,6 +11,9 @@ reported.
   reported seed at index ``k`` gets its own block ``start + k·E .. start + (k+1)·E − 1``; with
   ``True`` every reported seed runs the same ``E`` episodes. Arms are paired on the same seed
   index, hence on the same episodes, either way.
+- **Curve episodes**: the few episodes of the held-out evaluation curve during training
+  (:mod:`agents.training.eval_curve`), the same for every run, so that the curve is measured
+  neither on a reported nor on a tuning episode.
 
 Training seeds and episode seeds share one namespace: a run with seed ``s`` seeds its ``n_envs``
 training envs ``s .. s + n_envs − 1``, and a training env reset with seed ``x`` starts with
@@ -28,6 +31,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from agents.errors import AgentInputError
+from agents.training.curve_settings import CURVE_EPISODE_START, CURVE_EPISODES, CurveSettings
 
 __all__ = ["Protocol", "ProtocolError", "check_tuning_seeds"]
 
@@ -50,6 +54,8 @@ class Protocol:
     :param eval_episodes_per_run: evaluation episodes of each reported run, >= 1 (default 100).
     :param shared_eval_episodes: every reported seed runs the same episodes.
     :param n_envs: training envs per run (their seeds are ``seed .. seed + n_envs − 1``), >= 1.
+    :param curve_episode_start: the first episode (env seed) of the held-out curve.
+    :param n_curve_episodes: the curve's episodes, >= 1.
     :raises ProtocolError: for a count < 1, a negative start or overlapping sets.
     """
 
@@ -63,6 +69,8 @@ class Protocol:
     eval_episodes_per_run: int = 100
     shared_eval_episodes: bool = False
     n_envs: int = 16
+    curve_episode_start: int = CURVE_EPISODE_START
+    n_curve_episodes: int = CURVE_EPISODES
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
@@ -78,6 +86,7 @@ class Protocol:
             "reported training envs": _envs(self.train_seeds, self.n_envs),
             "tuning episodes": set(self.tuning_episodes),
             "reported evaluation episodes": set(self.eval_episodes),
+            "curve episodes": set(self.curve_episodes),
         }
         names = list(sets)
         for i, a in enumerate(names):
@@ -112,6 +121,21 @@ class Protocol:
         start = self.eval_episode_start
         return tuple(range(start, start + blocks * self.eval_episodes_per_run))
 
+    @property
+    def curve_episodes(self) -> tuple[int, ...]:
+        """The episodes (env seeds) of the held-out evaluation curve."""
+        start = self.curve_episode_start
+        return tuple(range(start, start + self.n_curve_episodes))
+
+    def curve(self, every: int) -> CurveSettings:
+        """The curve settings of a reported run: a point every ``every`` steps on
+        :attr:`curve_episodes`.
+
+        :param every: training env steps between points (0: no curve).
+        :return: the settings (:attr:`agents.training.config.RunConfig.curve`).
+        """
+        return CurveSettings(every, self.curve_episode_start, self.n_curve_episodes)
+
     def eval_episodes_for(self, seed: int) -> tuple[int, ...]:
         """The evaluation episodes of the reported run with training seed ``seed``.
 
@@ -134,7 +158,8 @@ class Protocol:
 
         :return: ``{"settings": {...}, "tuning": {"train_seeds", "eval_episodes"},
             "reported_train_seeds": [...], "reported_eval_episodes": {"per_run", "shared",
-            "by_seed": {seed: [first, last]}}, "disjoint": True}``.
+            "by_seed": {seed: [first, last]}}, "curve_episodes": [first, last],
+            "disjoint": True}``.
         """
         by_seed = {}
         for s in self.train_seeds:
@@ -152,6 +177,7 @@ class Protocol:
                 "shared": self.shared_eval_episodes,
                 "by_seed": by_seed,
             },
+            "curve_episodes": [self.curve_episodes[0], self.curve_episodes[-1]],
             "disjoint": True,
         }
 
@@ -184,7 +210,7 @@ def check_tuning_seeds(
 ) -> None:
     """Refuse a tuning run that would touch what the protocol reports: a training seed whose
     training envs share a seed with a reported run's, or one that is a reported evaluation
-    episode, or an evaluation episode that is a reported one.
+    episode, or an evaluation episode that is a reported one or a curve episode.
 
     :param protocol: the protocol.
     :param train_seeds: the tuning command's training seeds.
@@ -214,4 +240,9 @@ def check_tuning_seeds(
                 f"tuning evaluation episode {episode} is a reported evaluation episode "
                 f"({protocol.eval_episodes[0]}..{protocol.eval_episodes[-1]}); use the tuning "
                 f"episodes {protocol.tuning_episodes[0]}..{protocol.tuning_episodes[-1]}"
+            )
+        if episode in protocol.curve_episodes:
+            raise ProtocolError(
+                f"tuning evaluation episode {episode} is an episode of the reported runs' "
+                f"held-out curve ({protocol.curve_episodes[0]}..{protocol.curve_episodes[-1]})"
             )

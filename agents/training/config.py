@@ -2,11 +2,8 @@
 
 Arms (see :data:`ARMS`): ``unshielded`` (plain PPO), ``shielded`` (PPO on the barrier shield
 in training and evaluation), ``penalty`` (PPO on ``r - λ·cost`` with a fixed λ) and
-``lagrangian`` (PPO-Lagrangian: λ moved after every rollout towards the cost limit ``d``, see
-:mod:`agents.training.lagrangian`); the last two are evaluated on the task reward. An unshielded
-run is
-also evaluated under the shield (:data:`DEPLOY_ARM`, "shield at deployment"), at no extra
-training.
+``lagrangian`` (λ moved after every rollout towards the cost limit ``d``,
+:mod:`agents.training.lagrangian`); an unshielded run is also evaluated under the shield.
 
 Hyperparameters come from an rl-baselines3-zoo style YAML file (default: the packaged
 ``hyperparams/ppo.yml``). A :class:`RunConfig` holds everything that determines a run's
@@ -36,6 +33,7 @@ from agents.training.arms import ARMS as ARMS
 from agents.training.arms import DEFAULT_COST_LIMIT as DEFAULT_COST_LIMIT
 from agents.training.arms import DEFAULT_PENALTY_LAMBDA as DEFAULT_PENALTY_LAMBDA
 from agents.training.arms import DEPLOY_ARM as DEPLOY_ARM
+from agents.training.curve_settings import CurveSettings
 
 if TYPE_CHECKING:
     from agents.training.lagrangian import LagrangianSettings
@@ -227,6 +225,7 @@ class RunConfig:
     :param env_kwargs: keyword arguments of ``gymnasium.make``.
     :param shield_kwargs: keyword arguments of ``BarrierShield`` (shielded evaluation).
     :param max_episode_steps: override of the env's time limit (None: the env's own, 1000).
+    :param curve: the held-out evaluation curve's settings (:mod:`agents.training.eval_curve`).
     """
 
     arm: str
@@ -244,6 +243,7 @@ class RunConfig:
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     shield_kwargs: Mapping[str, Any] = field(default_factory=dict)
     max_episode_steps: int | None = None
+    curve: CurveSettings = field(default_factory=CurveSettings)
 
     @property
     def name(self) -> str:

@@ -69,6 +69,32 @@ def make_env(config: RunConfig, *, shielded: bool, training: bool) -> gym.Env:
     return env
 
 
+def make_vec_env(config: RunConfig, num_envs: int, *, shielded: bool) -> Any:
+    """The run's env as one batch of the native vector env (Gymnasium's API, not yet reset),
+    behind ``VectorBarrierShield`` when ``shielded``: the training env's core and the held-out
+    curve's env (:mod:`agents.training.eval_curve`).
+
+    :param config: the run; gives the env id, its keyword arguments, the time limit and the
+        shield's keyword arguments.
+    :param num_envs: sub-envs.
+    :param shielded: wrap the batch in ``VectorBarrierShield``.
+    :return: the Gymnasium vector env.
+    """
+    import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
+
+    kwargs = dict(config.env_kwargs)
+    if config.max_episode_steps is not None:
+        kwargs["max_episode_steps"] = config.max_episode_steps
+    gvenv = gym.make_vec(
+        config.env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs
+    )
+    if shielded:
+        from shields import VectorBarrierShield
+
+        gvenv = VectorBarrierShield(gvenv, **shield_kwargs(config))
+    return gvenv
+
+
 def make_train_env(config: RunConfig) -> Any:
     """The training vector env of ``config.n_envs`` envs, seeded ``seed + i`` (see the module
     docstring for the two paths).
@@ -78,21 +104,11 @@ def make_train_env(config: RunConfig) -> Any:
     """
     if config.vec_env == "dummy":
         return _make_dummy_train_env(config)
-    import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
     from agents.training.callbacks import EPISODE_KEYS
     from agents.training.sb3_vec import SB3VecEnv
     from agents.training.vec_wrappers import SafetyVecMonitor, VecCostPenalty, VecEpisodeSafetyStats
 
-    kwargs = dict(config.env_kwargs)
-    if config.max_episode_steps is not None:
-        kwargs["max_episode_steps"] = config.max_episode_steps
-    gvenv = gym.make_vec(
-        config.env_id, num_envs=config.n_envs, vectorization_mode="vector_entry_point", **kwargs
-    )
-    if config.arm == "shielded":
-        from shields import VectorBarrierShield
-
-        gvenv = VectorBarrierShield(gvenv, **shield_kwargs(config))
+    gvenv = make_vec_env(config, config.n_envs, shielded=config.arm == "shielded")
     venv: Any = SB3VecEnv(gvenv)
     if config.arm in ("penalty", "lagrangian"):
         lam = config.penalty_lambda if config.arm == "penalty" else 0.0

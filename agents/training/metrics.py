@@ -70,12 +70,29 @@ def task_reward(reward: float, info: Mapping[str, Any]) -> float:
     :param info: the step's info dict (``task_reward`` or ``shield.raw_reward`` if present).
     :return: the task reward.
     """
+    return float(_reported_task_reward(reward, info))
+
+
+def task_rewards(rewards: np.ndarray, info: Mapping[str, Any]) -> np.ndarray:
+    """:func:`task_reward` of a Gymnasium vector env's step: its reward array and its info of
+    arrays (``info["shield"]["raw_reward"]`` when a vector shield penalised the reward).
+
+    :param rewards: the step's rewards, one per sub-env.
+    :param info: the step's info dict of arrays.
+    :return: the task rewards, float, one per sub-env.
+    """
+    return np.asarray(_reported_task_reward(rewards, info), dtype=float)
+
+
+def _reported_task_reward(reward: Any, info: Mapping[str, Any]) -> Any:
+    """The one rule of both: a cost penalty's ``task_reward``, else a shield's ``raw_reward``,
+    else the reward itself."""
     if "task_reward" in info:
-        return float(info["task_reward"])
+        return info["task_reward"]
     shield = info.get("shield")
     if shield and "raw_reward" in shield:
-        return float(shield["raw_reward"])
-    return float(reward)
+        return shield["raw_reward"]
+    return reward
 
 
 def episode_cost(costs: Sequence[float] | np.ndarray) -> float:

@@ -125,6 +125,10 @@ def train_model(
     stateful: dict[str, Any] = {"safety": logger_cb}
     if config.arm == "lagrangian":
         stateful["lagrangian"] = _lagrangian_callback(config, venv)
+    if config.curve.every > 0:  # the held-out curve (agents.training.eval_curve)
+        from agents.training.eval_curve import EvalCurveCallback
+
+        stateful["curve"] = EvalCurveCallback(config)
     if task.checkpoint_dir and task.checkpoint_freq > 0:
         stateful["checkpoints"] = AtomicCheckpointCallback(
             task.checkpoint_freq, task.checkpoint_dir
@@ -174,6 +178,9 @@ def train_model(
     wall = time.perf_counter() - start
     venv.close()
     train = logger_cb.summary()
+    if "curve" in stateful:  # its wall time goes to the run's timing (not a figure)
+        train["eval_curve"] = stateful["curve"].summary()
+        train["eval_curve_wall_s"] = stateful["curve"].wall_s
     train["resumed_from"] = resumed_from
     train["steps_this_session"] = int(model.num_timesteps) - resumed_from
     if "lagrangian" in stateful:
@@ -211,6 +218,7 @@ def execute_task(task: RunTask, progress_queue: Any = None) -> RunOutput:
 
     config = task.config
     model, train, train_wall = train_model(task, progress_queue)
+    curve_wall = train.pop("eval_curve_wall_s", None)
     start = time.perf_counter()
     evaluation = evaluate(model, config, shielded=config.arm == "shielded")
     deployed = evaluate(model, config, shielded=True) if config.arm == "unshielded" else None
@@ -231,6 +239,7 @@ def execute_task(task: RunTask, progress_queue: Any = None) -> RunOutput:
                 train["steps_this_session"] / train_wall if train_wall > 0 else None
             ),
             "eval_wall_s": eval_wall,
+            "eval_curve_wall_s": curve_wall,  # part of train_wall_s
         },
     }
     if deployed is not None:

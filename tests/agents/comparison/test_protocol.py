@@ -133,3 +133,28 @@ def test_json_round_trip_names_the_three_sets() -> None:
         Protocol.from_dict(data)
     with pytest.raises(ProtocolError, match="unknown keys"):
         Protocol.from_dict({"settings": {"seeds": 3}})
+
+
+def test_the_curve_episodes_are_a_fourth_disjoint_set() -> None:
+    p = Protocol()
+    curve = set(p.curve_episodes)
+    assert len(curve) == p.n_curve_episodes >= 8
+    others = [
+        env_seeds(p.tuning_seeds, p.n_envs),
+        env_seeds(p.train_seeds, p.n_envs),
+        set(p.tuning_episodes),
+        set(p.eval_episodes),
+    ]
+    assert all(not curve & s for s in others)
+    settings = p.curve(50_000)
+    assert settings.seeds == p.curve_episodes and settings.every == 50_000
+    assert p.to_dict()["curve_episodes"] == [min(curve), max(curve)]
+    for changes in (
+        {"curve_episode_start": 10_050},  # inside the reported evaluation episodes
+        {"curve_episode_start": 20_000 - 5},  # runs into the tuning episodes
+        {"curve_episode_start": 3, "n_curve_episodes": 2},  # a reported run's training env
+    ):
+        with pytest.raises(ProtocolError, match="curve episodes"):
+            Protocol(**changes)
+    with pytest.raises(ProtocolError, match="held-out curve"):
+        check_tuning_seeds(p, p.tuning_seeds, [p.curve_episode_start + 1])

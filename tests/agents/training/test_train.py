@@ -148,7 +148,12 @@ def test_unshielded_run_result_schema_and_deployment_evaluation(tmp_path: Path) 
     r = output.result
     assert r["arm"] == "unshielded" and r["seed"] == 0 and r["name"] == "unshielded-seed0"
     assert r["config_hash"] == config.config_hash() and len(r["config_hash"]) == 16
-    assert set(r["timing"]) == {"train_wall_s", "train_steps_per_s", "eval_wall_s"}
+    assert set(r["timing"]) == {
+        "train_wall_s",
+        "train_steps_per_s",
+        "eval_wall_s",
+        "eval_curve_wall_s",
+    }
     for key in ("eval", "eval_deployed_shielded"):
         ev = r[key]
         assert ev["seeds"] == [10_000, 10_001, 10_002]
