@@ -4,8 +4,8 @@ deterministic policy against training steps), and λ over time.
 Every ``config.curve.every`` training env steps (default 50 000,
 :class:`~agents.training.curve_settings.CurveSettings`) :class:`EvalCurveCallback` runs the
 current policy deterministically on a fixed set of episodes of their own (env seeds
-``config.curve.seeds``, 30000..30015 by default, disjoint from the tuning and the reported evaluation episodes:
-:class:`agents.comparison.protocol.Protocol` checks it), as the arm is deployed (the shielded
+``config.curve.seeds``, 30000..30015 by default, disjoint from the tuning and the reported
+evaluation episodes: :class:`agents.comparison.protocol.Protocol` checks it), as the arm is deployed (the shielded
 arm behind ``VectorBarrierShield`` with its own settings), all episodes as one batch of the
 native vector env (:func:`run_episodes`), so a point costs about one episode's worth of
 batched steps. Points are taken at the start of a rollout, right after PPO's update (the
