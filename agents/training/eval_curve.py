@@ -5,12 +5,12 @@ Every ``config.curve.every`` training env steps (default 50 000,
 :class:`~agents.training.curve_settings.CurveSettings`) :class:`EvalCurveCallback` runs the
 current policy deterministically on a fixed set of episodes of their own (env seeds
 ``config.curve.seeds``, 30000..30015 by default, disjoint from the tuning and the reported
-evaluation episodes: :class:`agents.comparison.protocol.Protocol` checks it), as the arm is deployed (the shielded
-arm behind ``VectorBarrierShield`` with its own settings), all episodes as one batch of the
-native vector env (:func:`run_episodes`), so a point costs about one episode's worth of
-batched steps. Points are taken at the start of a rollout, right after PPO's update (the
-moment of the resumable checkpoint, :mod:`agents.training.resume`), at step 0, at the first
-rollout past each multiple of ``every``, and at the end of training.
+evaluation episodes: :class:`agents.comparison.protocol.Protocol` checks it), as the arm is
+deployed (the shielded arm behind ``VectorBarrierShield`` with its own settings), all episodes
+as one batch of the native vector env (:func:`run_episodes`), so a point costs about one
+episode's worth of batched steps. Points are taken at the start of a rollout, right after
+PPO's update (the moment of the resumable checkpoint, :mod:`agents.training.resume`): at step
+0, at the first rollout past each multiple of ``every``, and at the end of training.
 
 λ is read at every rollout start, whatever the arm keeps it in (:func:`current_lambda`): the
 cost-critic learners' ``multiplier`` (:mod:`agents.training.ppo_lagrangian`), or the price of
