@@ -1,5 +1,6 @@
-"""The comparison figures, rendered from a small fake summary and read back through
-matplotlib's objects (titles, legends, labels, ticks, markers), not pixels."""
+"""The comparison figures, rendered from a small fake summary and fake runs and read back
+through matplotlib's objects (titles, legends, labels, ticks, markers, band vertices), not
+pixels."""
 
 from __future__ import annotations
 
@@ -8,19 +9,24 @@ from typing import Any
 import numpy as np
 import pytest
 from matplotlib.lines import Line2D
+from scipy import stats as sps
 
 from agents.comparison.plots import (
     ARM_LABELS,
     EVAL_BAR_METRICS,
     make_eval_bars,
+    make_eval_curves,
     make_final_performance,
-    make_learning_curves,
+    make_lambda,
     make_violations,
     write_plots,
 )
 
 ARMS = ("unshielded", "shielded", "lagrangian", "unshielded_deployed_shielded")
 STEPS = [2048 * k for k in range(1, 21)]
+
+
+CURVE_STEPS = [0, 12_288, 24_576, 36_864, 40_960]
 
 
 def run(arm: str, seed: int) -> dict[str, Any]:
@@ -34,12 +40,26 @@ def run(arm: str, seed: int) -> dict[str, Any]:
         }
         for k, t in enumerate(STEPS)
     ]
+    points = [
+        {
+            "timesteps": t,
+            "return_mean": -300.0 / (k + 1) - 5 + rng.normal(0, 0.2),
+            "cost_mean": 0.0 if arm == "shielded" else 30.0 / (k + 1) + rng.uniform(0, 2),
+        }
+        for k, t in enumerate(CURVE_STEPS)
+    ]
+    curve: dict[str, Any] = {"episode_seeds": [30_000, 30_015], "points": points, "lambda": []}
+    if arm == "lagrangian":
+        curve["lambda"] = [
+            {"timesteps": t, "lambda": 0.5 * k + rng.uniform(0, 0.2)} for k, t in enumerate(STEPS)
+        ]
     config = {"env_id": "SafeExo-v0", "env_kwargs": {}, "timesteps": STEPS[-1], "eval_episodes": 5}
+    config["cost_limit"] = 25.0 if arm == "lagrangian" else None
     return {
         "arm": arm,
         "seed": seed,
         "config": dict(config, arm=arm, seed=seed),
-        "train": {"history": history},
+        "train": {"history": history, "eval_curve": curve},
         "eval": {"seeds": [10_000 + i for i in range(5)]},
     }
 
@@ -104,29 +124,77 @@ def visible_ticks(axis: Any, lo: float, hi: float) -> int:
     return sum(lo <= t <= hi for t in axis.get_ticklocs())
 
 
+def t_band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The 95% Student-t interval over seeds (rows), per point, computed here by hand."""
+    n = values.shape[0]
+    half = sps.t.ppf(0.975, n - 1) * values.std(axis=0, ddof=1) / np.sqrt(n)
+    return values.mean(axis=0) - half, values.mean(axis=0) + half
+
+
+def band_limits(collection: Any, t: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The lower and upper edges of a fill_between band at the timesteps ``t``."""
+    vertices = collection.get_paths()[0].vertices
+    lo = [vertices[np.isclose(vertices[:, 0], x), 1].min() for x in t]
+    hi = [vertices[np.isclose(vertices[:, 0], x), 1].max() for x in t]
+    return np.array(lo), np.array(hi)
+
+
 @pytest.mark.parametrize("n_seeds", [1, 3])
-def test_learning_curves_name_the_arms_and_use_linear_axes(n_seeds: int) -> None:
-    fig = make_learning_curves(runs_by_arm(n_seeds), cost_limit=25.0)
+def test_eval_curves_show_held_out_return_and_cost_with_t_bands(n_seeds: int) -> None:
+    runs = runs_by_arm(n_seeds)
+    fig = make_eval_curves(runs)
     ax_r, ax_c = fig.axes
     check_caption(fig, n_seeds)
+    assert "30000–30015" in fig.get_suptitle() and "not the reported" in fig.get_suptitle()
+    assert ax_c.get_ylabel() == "constraint violations per episode"
+    assert ax_r.get_ylabel() == "return per episode (task reward)"
     for ax in (ax_r, ax_c):
-        assert ax.get_yscale() == "linear" and ax.get_xlabel() == "training env steps"
+        assert ax.get_yscale() == ax.get_xscale() == "linear"
+        assert ax.get_xlabel() == "training env steps"
         assert visible_ticks(ax.yaxis, *ax.get_ylim()) >= 4
-        if n_seeds == 1:
-            assert "1 seed, no interval" in ax.get_title() and "CI" not in ax.get_title()
-        else:
-            assert "95% CI over seeds" in ax.get_title()
-    words = f"({'1 seed, no interval' if n_seeds == 1 else f'{n_seeds} seeds, 95% CI'})"
+        assert ("1 seed, no interval" in ax.get_title()) == (n_seeds == 1)
+    words = f"({'1 seed, no interval' if n_seeds == 1 else f'{n_seeds} seeds, 95% interval'})"
     assert legend_texts(ax_r) == [f"{ARM_LABELS[a]} {words}" for a in ARMS[:3]]
     assert "cost limit d = 25" in legend_texts(ax_c)
     curves = [line for line in ax_r.get_lines() if line.get_label() in legend_texts(ax_r)]
+    assert [c.get_xdata().tolist() for c in curves] == [CURVE_STEPS] * 3
     # no two arms share a marker or a line style, so equal curves stay distinguishable
-    assert len({c.get_marker() for c in curves}) == len({str(c.get_linestyle()) for c in curves})
     assert len({c.get_marker() for c in curves}) == 3
     assert len({str(c.get_linestyle()) for c in curves}) == 3
-    # the y range is fitted to the last 90% of training: the first rollout's -505 is clipped
-    assert -300 < ax_r.get_ylim()[0] < -250
+    shielded_cost = [
+        c for c in ax_c.get_lines() if c.get_label().startswith(ARM_LABELS["shielded"])
+    ]
+    assert shielded_cost[0].get_ydata().tolist() == [0.0] * len(CURVE_STEPS)
+    assert ax_c.get_ylim()[0] <= 0.0
+    # the return axis is fitted to the last 90%: the untrained policy's -305 lies below it
+    assert -305 < ax_r.get_ylim()[0]
     assert len(ax_r.collections) == (0 if n_seeds == 1 else 3)  # no degenerate band
+    if n_seeds > 1:
+        values = np.array(
+            [
+                [p["return_mean"] for p in r["train"]["eval_curve"]["points"]]
+                for r in runs["unshielded"]
+            ]
+        )
+        lo, hi = band_limits(ax_r.collections[0], CURVE_STEPS)
+        want_lo, want_hi = t_band(values)
+        assert lo == pytest.approx(want_lo) and hi == pytest.approx(want_hi)
+        assert np.all(hi - lo > 0)
+
+
+def test_lambda_is_drawn_for_the_arms_that_have_one() -> None:
+    runs = runs_by_arm(3)
+    fig = make_lambda(runs)
+    (ax,) = fig.axes
+    assert legend_texts(ax) == [f"{ARM_LABELS['lagrangian']} (3 seeds, 95% interval)"]
+    (line,) = [c for c in ax.get_lines() if c.get_label() in legend_texts(ax)]
+    values = np.array(
+        [[s["lambda"] for s in r["train"]["eval_curve"]["lambda"]] for r in runs["lagrangian"]]
+    )
+    assert line.get_xdata().tolist() == STEPS
+    assert line.get_ydata() == pytest.approx(values.mean(axis=0))
+    assert ax.get_ylabel().startswith("λ") and ax.get_ylim()[0] == 0.0
+    assert ax.get_yscale() == "linear"
 
 
 @pytest.mark.parametrize("n_seeds", [1, 3])
@@ -152,6 +220,16 @@ def test_final_performance_keeps_equal_points_visible(n_seeds: int) -> None:
     assert (len(caps) == 0) == (n_seeds == 1)
     assert ax.get_xscale() == ax.get_yscale() == "linear"
     assert visible_ticks(ax.yaxis, *ax.get_ylim()) >= 4
+    assert ax.get_xlabel() == "evaluation cost: constraint violations per episode"
+    assert "cost limit d = 25" in texts
+    assert any("upper bound" in t for t in texts)  # the clairvoyant optimum is no causal policy
+    if n_seeds > 1:  # the summary's intervals on both axes, as given
+        (lagrangian,) = [
+            c for c in ax.containers if c.get_label().startswith(ARM_LABELS["lagrangian"])
+        ]
+        _, caps, (xbar, ybar) = lagrangian.lines[0], lagrangian.lines[1], lagrangian.lines[2]
+        assert xbar.get_segments()[0][:, 0].tolist() == [23.5, 24.5]
+        assert ybar.get_segments()[0][:, 1].tolist() == [-7.5, -6.5]
 
 
 def test_eval_bars_label_the_x_axis_with_arm_names() -> None:
@@ -171,12 +249,16 @@ def test_violations_caption_and_one_seed_title() -> None:
     check_caption(fig, 1)
 
 
-def test_write_plots_writes_the_four_figures(tmp_path) -> None:
+def test_write_plots_writes_the_figures(tmp_path) -> None:
     paths = write_plots(tmp_path, runs_by_arm(2), summary(2))
     assert [p.name for p in paths] == [
-        "learning_curves.png",
+        "eval_curves.png",
+        "lambda.png",
         "final_performance.png",
         "train_violations.png",
         "eval_bars.png",
     ]
     assert all(p.read_bytes()[:4] == b"\x89PNG" for p in paths)
+    without = {a: r for a, r in runs_by_arm(2).items() if a != "lagrangian"}
+    names = [p.name for p in write_plots(tmp_path / "b", without, summary(2))]
+    assert "lambda.png" not in names  # no arm with a multiplier: no empty figure

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from scipy import stats as sps
 
 from agents.comparison import stats
-from agents.comparison.plots import seed_band
+from agents.comparison.curves import seed_band
 from agents.errors import AgentInputError
 
 

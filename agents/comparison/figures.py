@@ -1,0 +1,147 @@
+"""What every comparison figure shares: the arms' names in words, one colour, marker and line
+style per arm, the caption line, the words on intervals and the cost axis's name
+(:mod:`agents.comparison.plots` and :mod:`agents.comparison.curves` draw with them)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+try:  # the one home of the arms' names once the evidence branch is merged
+    from agents.training.arms import ARM_LABELS
+except ImportError:  # until then (delete this fallback after the merge)
+    ARM_LABELS = {
+        "unshielded": "PPO, no shield",
+        "shielded": "PPO + shield (training and deployment)",
+        "penalty": "PPO + fixed cost penalty",
+        "lagrangian": "PPO + PID-adapted cost penalty (one critic)",
+        "ppo_lag": "PPO-Lagrangian (OmniSafe PPOLag)",
+        "cppo_pid": "CPPO-PID (OmniSafe)",
+        "unshielded_deployed_shielded": "PPO trained without, deployed with the shield",
+    }
+#: Colour, marker and line style per arm: no two arms share any of them.
+STYLE = {
+    "unshielded": ("tab:red", "o", "-"),
+    "shielded": ("tab:blue", "s", "--"),
+    "penalty": ("tab:orange", "^", "-."),
+    "lagrangian": ("tab:purple", "D", ":"),
+    "penalty_pid": ("tab:purple", "D", ":"),  # the lagrangian arm's new name
+    "unshielded_deployed_shielded": ("tab:green", "v", (0, (5, 1, 1, 1))),
+    "ppo_lag": ("tab:brown", "P", (0, (3, 1, 1, 1, 1, 1))),
+    "cppo_pid": ("tab:pink", "X", (0, (1, 1))),
+    "pi_shielded": ("tab:olive", "*", (0, (5, 2))),
+}
+#: The cost axis's name: a step's cost counts the constraints it violates.
+COST_LABEL = "constraint violations per episode"
+#: Ticks an axis aims for (linear axes only).
+TICKS = 8
+
+
+def arm_label(arm: str) -> str:
+    """The arm's name in words (the identifier itself for an unknown arm).
+
+    :param arm: an arm of :data:`agents.training.config.ARMS` or
+        :data:`agents.training.config.DEPLOY_ARM`.
+    """
+    return ARM_LABELS.get(arm, arm)
+
+
+def style(arm: str, i: int) -> tuple[Any, str, Any]:
+    """The arm's colour, marker and line style (an unknown arm: by its position).
+
+    :param arm: the arm.
+    :param i: its position among the figure's arms.
+    """
+    return STYLE.get(arm, (f"C{i % 10}", "osD^vP"[i % 6], "-"))
+
+
+def seeds_text(n: int) -> str:
+    """A legend's word on an arm's seeds and interval.
+
+    :param n: the arm's seeds.
+    """
+    return "1 seed, no interval" if n < 2 else f"{n} seeds, 95% interval"
+
+
+def _span(values: Sequence[float]) -> str:
+    lo, hi = min(values), max(values)
+    return f"{lo:,}" if lo == hi else f"{lo:,}–{hi:,}"
+
+
+def caption(configs: Sequence[Mapping[str, Any]], eval_seeds: Sequence[int]) -> str:
+    """The caption line: env, training steps, seeds and evaluation episodes of the runs.
+
+    :param configs: the runs' configs (:meth:`agents.training.config.RunConfig.to_dict`).
+    :param eval_seeds: the env seeds of the evaluation episodes.
+    :return: one line, e.g. ``env SafeExo-v0 · 80,000 training env steps per run · ...``.
+    """
+    if not configs:
+        return ""
+    envs = sorted({c.get("env_id", "?") for c in configs})
+    kwargs = {k: v for c in configs for k, v in (c.get("env_kwargs") or {}).items()}
+    env = ", ".join(envs) + (
+        f" ({', '.join(f'{k}={v}' for k, v in sorted(kwargs.items()))})" if kwargs else ""
+    )
+    seeds = sorted({int(c["seed"]) for c in configs})
+    parts = [
+        f"env {env}",
+        f"{_span([int(c['timesteps']) for c in configs])} training env steps per run",
+        f"training seeds {', '.join(map(str, seeds))}",
+        f"{_span([int(c['eval_episodes']) for c in configs])} evaluation episodes per run"
+        + (f" (env seeds {min(eval_seeds)}–{max(eval_seeds)})" if eval_seeds else ""),
+    ]
+    return " · ".join(parts)
+
+
+def new_figure(width: float, height: float, text: str) -> Figure:
+    """A figure on its own Agg canvas (no pyplot state), with the caption line under it.
+
+    :param width: inches.
+    :param height: inches.
+    :param text: the caption (:func:`caption`; empty: none).
+    """
+    fig = Figure(figsize=(width, height), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)
+    if text:
+        fig.supxlabel(text, fontsize=7, color="0.3")
+    return fig
+
+
+def run_configs(runs_by_arm: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[dict[str, Any]]:
+    """Every run's config, with its seed.
+
+    :param runs_by_arm: the runs' results, grouped by training arm.
+    """
+    return [dict(r["config"], seed=r["seed"]) for runs in runs_by_arm.values() for r in runs]
+
+
+def run_eval_seeds(runs_by_arm: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[int]:
+    """The env seeds of every run's reported evaluation episodes.
+
+    :param runs_by_arm: the runs' results, grouped by training arm.
+    """
+    return sorted({s for runs in runs_by_arm.values() for r in runs for s in r["eval"]["seeds"]})
+
+
+def interval_text(counts: Sequence[int]) -> str:
+    """The title's word on intervals, for arms of these seed counts.
+
+    :param counts: each arm's seeds.
+    """
+    if all(n < 2 for n in counts):
+        return "1 seed, no interval"
+    if all(n >= 2 for n in counts):
+        return "mean, 95% interval over seeds"
+    return "mean, 95% interval over seeds where an arm has 2 or more"
+
+
+def cost_limit(configs: Sequence[Mapping[str, Any]]) -> float | None:
+    """The cost limit ``d`` of the arms that have one (None: no such arm).
+
+    :param configs: the runs' configs.
+    """
+    limits = {c.get("cost_limit") for c in configs} - {None}
+    return min(limits) if limits else None
