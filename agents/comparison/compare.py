@@ -36,6 +36,7 @@ from agents import backends
 from agents.comparison.execution import HEARTBEAT_S, execute, print_line
 from agents.errors import AgentInputError, CompareError
 from agents.training.arms import ARMS, DEFAULT_COST_LIMIT, DEFAULT_PENALTY_LAMBDA, DEPLOY_ARM
+from agents.training.curve_settings import CURVE_EVERY
 from agents.training.train import RunOutput, RunTask, add_training_options, execute_task
 
 if TYPE_CHECKING:  # the heavy imports are in the functions, so that --help starts fast
@@ -48,7 +49,7 @@ DEFAULT_SEEDS = 5
 DEFAULT_OUT = "runs/compare"
 #: ``--quick``: one seed, short runs, fewer evaluation episodes: 159 s of CPU in all, measured
 #: with ``/usr/bin/time safe-exo compare --quick`` (under 2 minutes on 2 free cores).
-QUICK = {"seeds": 1, "timesteps": 80_000, "eval_episodes": 5}
+QUICK = {"seeds": 1, "timesteps": 80_000, "eval_episodes": 5, "curve_every": 10_000}
 
 
 def parse_seeds(text: str | int | Sequence[int]) -> list[int]:
@@ -165,6 +166,7 @@ def compare(
     max_episode_steps: int | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
     checkpoint_freq: int = 25_000,
+    curve_every: int = CURVE_EVERY,
     tensorboard: bool = True,
     run_fn: Callable[[RunTask, Any], RunOutput] = execute_task,
     oracle_fn: OracleFn | None = None,
@@ -193,6 +195,7 @@ def compare(
     :param max_episode_steps: override of the env's time limit.
     :param env_kwargs: keyword arguments of ``gymnasium.make`` for every arm's env.
     :param checkpoint_freq: timesteps between checkpoints (0: final model only, no resume).
+    :param curve_every: training env steps between points of the held-out curve (0: none).
     :param tensorboard: write TensorBoard logs.
     :param run_fn: the run function handed to the backend (a top-level function for the
         process and Ray backends).
@@ -206,10 +209,13 @@ def compare(
         settings (nothing written then).
     :raises CompareError: if some runs failed (the others are saved).
     """
+    from dataclasses import replace
+
     from agents.comparison.oracles import oracle_returns
     from agents.comparison.summary import summarize, write_summary
     from agents.results_dir import prepare
     from agents.training.config import make_run_config
+    from agents.training.curve_settings import CurveSettings
 
     arms = parse_arms(arms)
     seeds = parse_seeds(seeds)
@@ -228,7 +234,7 @@ def compare(
     )
 
     def make(arm: str, seed: int) -> RunConfig:
-        return make_run_config(arm, seed, **options)
+        return replace(make_run_config(arm, seed, **options), curve=CurveSettings(curve_every))
 
     configs = [make(arm, seed) for arm in arms for seed in seeds]
     moved = prepare(out, _settings(make), force=force)
@@ -357,6 +363,9 @@ def _run_compare(args: argparse.Namespace) -> int:
         else (QUICK["eval_episodes"] if quick else 10)
     )
     out = args.out if args.out is not None else (DEFAULT_OUT + "-quick" if quick else DEFAULT_OUT)
+    curve_every = args.curve_every
+    if curve_every is None:
+        curve_every = QUICK["curve_every"] if quick else CURVE_EVERY
     try:
         summary = compare(
             args.arms,
@@ -374,6 +383,7 @@ def _run_compare(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             hyperparams_path=args.hyperparams,
             checkpoint_freq=args.checkpoint_freq,
+            curve_every=curve_every,
         )
     except CompareError as exc:
         print(f"safe-exo compare: {exc}", file=sys.stderr)

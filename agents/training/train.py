@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from agents.training.arms import ARMS, DEFAULT_COST_LIMIT, DEFAULT_PENALTY_LAMBDA
+from agents.training.curve_settings import CURVE_EVERY
 
 if TYPE_CHECKING:  # the heavy imports are in the functions, so that --help starts fast
     from agents.training.config import RunConfig
@@ -272,6 +273,13 @@ def add_training_options(p: argparse.ArgumentParser) -> None:
         help="timesteps between checkpoints (an interrupted run resumes from the latest); 0: none",
     )
     p.add_argument(
+        "--curve-every",
+        type=int,
+        default=None,
+        help="training env steps between points of the held-out evaluation curve (0: none; "
+        f"default {CURVE_EVERY:,}; compare --quick takes a shorter one)",
+    )
+    p.add_argument(
         "--no-progress", action="store_true", help="hide the progress bar and progress lines"
     )
 
@@ -318,9 +326,12 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
 
 
 def _run_train(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from agents.identity import result_identity
     from agents.results_dir import prepare
     from agents.training.config import make_run_config
+    from agents.training.curve_settings import CurveSettings
     from shields.fileio import atomic_write_bytes, dumps_json, read_json, write_json
 
     config = make_run_config(
@@ -333,6 +344,8 @@ def _run_train(args: argparse.Namespace) -> int:
         cost_limit=args.cost_limit,
         hyperparams_path=args.hyperparams,
     )
+    every = CURVE_EVERY if args.curve_every is None else args.curve_every
+    config = replace(config, curve=CurveSettings(every=every))
     run_dir = Path(args.out) / config.name
     # Refuses a folder of other settings before any work: a checkpoint or result of theirs
     # would otherwise be ignored and then overwritten.

@@ -85,7 +85,7 @@ def test_compare_writes_every_result_file(finished) -> None:
     for fname in ("summary.json", "summary.csv", "summary.md", "runs.csv", "settings.json"):
         assert (out / fname).stat().st_size > 0
     plots = (
-        "learning_curves.png",
+        "eval_curves.png",
         "final_performance.png",
         "train_violations.png",
         "eval_bars.png",
