@@ -22,6 +22,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from agents.comparison.compare import add_compare_parser
+from agents.comparison.robustness import add_robustness_parser
 from agents.errors import AgentError
 from agents.paper.reproduce import add_reproduce_parser
 from agents.paper.synthesize import add_synthesize_parser
@@ -36,6 +37,7 @@ SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], object], ...] = (
     add_reproduce_parser,
     add_train_parser,
     add_compare_parser,
+    add_robustness_parser,
     add_verify_parser,
 )
 

@@ -153,7 +153,11 @@ def test_ctrl_c_in_any_command_is_one_line_and_status_130(
 
         sub.set_defaults(handler=interrupted)
         monkeypatch.setattr(cli, "build_parser", lambda: parser)
-        argv = {"check-plant": ["x.toml"], "synthesize": ["--preset", "paper"]}.get(name, [])
+        argv = {
+            "check-plant": ["x.toml"],
+            "synthesize": ["--preset", "paper"],
+            "robustness": ["--from", "x"],
+        }.get(name, [])
         assert cli.main([name, *argv]) == 130, name
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith(f"safe-exo {name}: interrupted; "), err
