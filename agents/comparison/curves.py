@@ -19,17 +19,19 @@ from agents.comparison.figures import (
     arm_label,
     caption,
     cost_limit,
+    fill_legend,
     interval_text,
     new_figure,
     run_configs,
     run_eval_seeds,
     seeds_text,
     style,
+    with_legend_row,
 )
 
 #: The share of training whose curve sets the return axis's range (the untrained policy's
 #: large losses would otherwise flatten the final differences); the title says so.
-FITTED_SHARE = 0.9
+FITTED_SHARE = 0.5
 #: Where the series of a run are, by name: the training history (one entry per rollout), the
 #: held-out curve's points and its λ samples (:mod:`agents.training.eval_curve`).
 SERIES = {
@@ -143,25 +145,25 @@ def make_eval_curves(runs_by_arm: Mapping[str, Sequence[Mapping[str, Any]]]) -> 
     :return: the figure.
     """
     configs = run_configs(runs_by_arm)
-    fig = new_figure(11.0, 4.6, caption(configs, run_eval_seeds(runs_by_arm)))
-    ax_r, ax_c = fig.subplots(1, 2)
+    fig = new_figure(11.0, 5.4, caption(configs, run_eval_seeds(runs_by_arm)))
+    (ax_r, ax_c), slot = with_legend_row(fig, 2)
     how = interval_text([len(r) for r in runs_by_arm.values()])
     _curve(ax_r, runs_by_arm, "return_mean", "curve", fit=True)
     ax_r.set_ylabel("return per episode (task reward)")
     ax_r.set_title(
-        f"Return ({how}; y axis fitted to the last {FITTED_SHARE:.0%} of training)", fontsize=9
+        f"Return ({how})\ny axis fitted to the last {FITTED_SHARE:.0%} of training: earlier "
+        "points may lie below",
+        fontsize=9,
     )
     _curve(ax_c, runs_by_arm, "cost_mean", "curve")
     ax_c.set_ylabel(COST_LABEL)
-    ax_c.set_title(f"Cost ({how})", fontsize=9)
+    ax_c.set_title(f"Cost ({how})\n ", fontsize=9)  # a second line: the panels align
     limit = cost_limit(configs)
     if limit is not None:
         ax_c.axhline(limit, color="k", ls="--", lw=1, label=f"cost limit d = {limit:g}")
     lo, hi = ax_c.get_ylim()
     ax_c.set_ylim(min(0.0, lo), max(hi, 1.05 * (limit or 0.0), 1.0))
-    for ax in (ax_r, ax_c):
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7)
+    fill_legend(slot, (ax_r, ax_c))
     fig.suptitle(
         "Held-out evaluation during training: deterministic policy on the curve's own "
         f"episodes ({_curve_episodes(runs_by_arm)}), not the reported ones",

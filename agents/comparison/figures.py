@@ -145,3 +145,34 @@ def cost_limit(configs: Sequence[Mapping[str, Any]]) -> float | None:
     """
     limits = {c.get("cost_limit") for c in configs} - {None}
     return min(limits) if limits else None
+
+
+def with_legend_row(fig: Figure, columns: int, height: float = 0.22) -> tuple[list[Any], Any]:
+    """Data axes in one row over a row of their own for the legend (the caption line goes
+    under both), so that a legend hides no data, title or caption.
+
+    :param fig: the figure (:func:`new_figure`).
+    :param columns: the data axes, side by side.
+    :param height: the legend row's height over the data row's.
+    :return: ``(data axes, legend axes)``; :func:`fill_legend` fills the latter.
+    """
+    grid = fig.add_gridspec(2, columns, height_ratios=[1.0, height])
+    axes = [fig.add_subplot(grid[0, j]) for j in range(columns)]
+    slot = fig.add_subplot(grid[1, :])
+    slot.set_axis_off()
+    return axes, slot
+
+
+def fill_legend(slot: Any, axes: Sequence[Any], ncols: int = 2) -> None:
+    """The legend of ``axes``' artists, each label once, in the legend axes ``slot``.
+
+    :param slot: the legend axes of :func:`with_legend_row`.
+    :param axes: the data axes whose artists it names, in order.
+    :param ncols: columns of the legend.
+    """
+    handles: dict[str, Any] = {}
+    for ax in axes:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, handle)
+    if handles:
+        slot.legend(list(handles.values()), list(handles), loc="center", ncols=ncols, fontsize=7)

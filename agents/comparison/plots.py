@@ -39,10 +39,12 @@ from agents.comparison.figures import (
     arm_label,
     caption,
     cost_limit,
+    fill_legend,
     interval_text,
     new_figure,
     seeds_text,
     style,
+    with_legend_row,
 )
 from agents.io import save_figure
 
@@ -65,7 +67,7 @@ EVAL_BAR_METRICS = (
 )
 
 
-def _summaryrun_configs(summary: Mapping[str, Any]) -> list[dict[str, Any]]:
+def _summary_configs(summary: Mapping[str, Any]) -> list[dict[str, Any]]:
     return list(summary.get("config", {}).get("configs", {}).values())
 
 
@@ -78,8 +80,8 @@ def make_final_performance(summary: Mapping[str, Any]) -> Figure:
     :param summary: the comparison summary (``arms``, ``oracles``, ``config``).
     :return: the figure.
     """
-    fig = new_figure(7.0, 4.8, caption(_summaryrun_configs(summary), summary.get("eval_seeds", [])))
-    ax = fig.add_subplot()
+    fig = new_figure(7.5, 6.4, caption(_summary_configs(summary), summary.get("eval_seeds", [])))
+    (ax,), slot = with_legend_row(fig, 1, height=0.4)
     arms = summary["arms"]
     for i, (arm, e) in enumerate(arms.items()):
         x, y = e["eval_cost_per_episode_mean"], e["eval_return_mean"]
@@ -109,9 +111,9 @@ def make_final_performance(summary: Mapping[str, Any]) -> Figure:
         value = (summary.get("oracles", {}).get(name) or {}).get("eval_return_mean")
         if value is not None:
             words = "clairvoyant optimum" + (", inside Ω_c" if name.endswith("certified") else "")
-            words += " (upper bound: knows kh and the future reference)"
+            words += " (an upper bound: it knows kh and the future reference)"
             ax.axhline(value, color="grey", ls=dash, lw=1, label=words)
-    limit = cost_limit(_summaryrun_configs(summary))
+    limit = cost_limit(_summary_configs(summary))
     if limit is not None:
         ax.axvline(limit, color="k", ls="--", lw=1, label=f"cost limit d = {limit:g}")
     ax.set_xlabel(f"evaluation cost: {COST_LABEL}")
@@ -121,8 +123,7 @@ def make_final_performance(summary: Mapping[str, Any]) -> Figure:
     ax.xaxis.set_major_locator(MaxNLocator(TICKS))
     ax.yaxis.set_major_locator(MaxNLocator(TICKS))
     ax.grid(alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7)
+    fill_legend(slot, [ax], ncols=1)
     return fig
 
 
@@ -134,9 +135,7 @@ def make_eval_bars(summary: Mapping[str, Any]) -> Figure:
     """
     arms = summary["arms"]
     names = list(arms)
-    fig = new_figure(
-        12.0, 4.8, caption(_summaryrun_configs(summary), summary.get("eval_seeds", []))
-    )
+    fig = new_figure(12.0, 4.8, caption(_summary_configs(summary), summary.get("eval_seeds", [])))
     axes = fig.subplots(1, len(EVAL_BAR_METRICS))
     colours = [style(a, i)[0] for i, a in enumerate(names)]
     hatches = ["", "//", "..", "xx", "\\\\"]

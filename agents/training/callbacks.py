@@ -9,6 +9,7 @@ was trained on while :class:`EpisodeSafetyStats` reports the task reward.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import deque
 from pathlib import Path
@@ -101,7 +102,26 @@ class EpisodeSafetyStats(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
-class SafetyLoggerCallback(BaseCallback):
+class KeptState:
+    """``state_dict``/``load_state_dict`` of a callback's attributes named by ``STATE_KEYS``
+    (deep copies), for a resumable checkpoint (:mod:`agents.training.resume`)."""
+
+    STATE_KEYS: tuple[str, ...] = ()
+
+    def state_dict(self) -> dict[str, Any]:
+        """The attributes of ``STATE_KEYS`` (for a resumable checkpoint)."""
+        return copy.deepcopy({k: getattr(self, k) for k in self.STATE_KEYS})
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`.
+
+        :param state: a state from :meth:`state_dict`.
+        """
+        for key in self.STATE_KEYS:
+            setattr(self, key, copy.deepcopy(state[key]))
+
+
+class SafetyLoggerCallback(KeptState, BaseCallback):
     """Log cost, violations and interventions per rollout, summed over all envs.
 
     Writes ``safety/*`` scalars to SB3's logger (TensorBoard when configured) at the end of
@@ -142,22 +162,6 @@ class SafetyLoggerCallback(BaseCallback):
         "_recent_costs",
         "_rollout",
     )
-
-    def state_dict(self) -> dict[str, Any]:
-        """The counters and history (for a resumable checkpoint)."""
-        import copy
-
-        return copy.deepcopy({k: getattr(self, k) for k in self.STATE_KEYS})
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`state_dict`.
-
-        :param state: a state from :meth:`state_dict`.
-        """
-        import copy
-
-        for key in self.STATE_KEYS:
-            setattr(self, key, copy.deepcopy(state[key]))
 
     @staticmethod
     def _empty_rollout() -> dict[str, Any]:

@@ -32,6 +32,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.errors import AgentInputError
 from agents.training import metrics
+from agents.training.callbacks import KeptState
 from agents.training.config import RunConfig
 
 
@@ -111,7 +112,7 @@ def curve_point(episodes: Sequence[metrics.EpisodeMetrics]) -> dict[str, Any]:
     }
 
 
-class EvalCurveCallback(BaseCallback):
+class EvalCurveCallback(KeptState, BaseCallback):
     """The held-out evaluation curve and λ over time of one run (see the module docstring).
 
     :param config: the run (its ``curve``, with ``every`` > 0, its env and, for the shielded
@@ -121,7 +122,7 @@ class EvalCurveCallback(BaseCallback):
     :raises AgentInputError: for a config without a curve (``every`` 0).
     """
 
-    #: The attributes a resumable checkpoint keeps.
+    #: The attributes a resumable checkpoint keeps: the points, the λ samples, the next due step.
     STATE_KEYS = ("points", "lambdas", "_next")
 
     def __init__(self, config: RunConfig, make_venv: Callable[[], Any] | None = None) -> None:
@@ -136,22 +137,6 @@ class EvalCurveCallback(BaseCallback):
         self._next = 0
         self._venv: Any = None
         self.wall_s = 0.0
-
-    def state_dict(self) -> dict[str, Any]:
-        """The points, the λ samples and the next due step (for a resumable checkpoint)."""
-        import copy
-
-        return copy.deepcopy({k: getattr(self, k) for k in self.STATE_KEYS})
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`state_dict`.
-
-        :param state: a state from :meth:`state_dict`.
-        """
-        import copy
-
-        for key in self.STATE_KEYS:
-            setattr(self, key, copy.deepcopy(state[key]))
 
     def _on_training_start(self) -> None:
         if self._venv is None:

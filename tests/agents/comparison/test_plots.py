@@ -113,6 +113,19 @@ def legend_texts(ax: Any) -> list[str]:
     return [t.get_text() for t in ax.get_legend().get_texts()]
 
 
+def data_axes(fig: Any) -> list[Any]:
+    return [ax for ax in fig.axes if ax.axison]
+
+
+def figure_legend(fig: Any) -> list[str]:
+    """The one legend, in a row of its own under the data axes (which carry none)."""
+    (slot,) = [ax for ax in fig.axes if not ax.axison]
+    data = data_axes(fig)
+    assert all(ax.get_legend() is None for ax in data)
+    assert slot.get_position().y1 <= min(ax.get_position().y0 for ax in data)
+    return [t.get_text() for t in slot.get_legend().get_texts()]
+
+
 def check_caption(fig: Any, n_seeds: int) -> None:
     text = fig.get_supxlabel()
     assert "env SafeExo-v0" in text and f"{STEPS[-1]:,} training env steps per run" in text
@@ -143,7 +156,7 @@ def band_limits(collection: Any, t: list[int]) -> tuple[np.ndarray, np.ndarray]:
 def test_eval_curves_show_held_out_return_and_cost_with_t_bands(n_seeds: int) -> None:
     runs = runs_by_arm(n_seeds)
     fig = make_eval_curves(runs)
-    ax_r, ax_c = fig.axes
+    ax_r, ax_c = data_axes(fig)
     check_caption(fig, n_seeds)
     assert "30000–30015" in fig.get_suptitle() and "not the reported" in fig.get_suptitle()
     assert ax_c.get_ylabel() == "constraint violations per episode"
@@ -154,9 +167,9 @@ def test_eval_curves_show_held_out_return_and_cost_with_t_bands(n_seeds: int) ->
         assert visible_ticks(ax.yaxis, *ax.get_ylim()) >= 4
         assert ("1 seed, no interval" in ax.get_title()) == (n_seeds == 1)
     words = f"({'1 seed, no interval' if n_seeds == 1 else f'{n_seeds} seeds, 95% interval'})"
-    assert legend_texts(ax_r) == [f"{ARM_LABELS[a]} {words}" for a in ARMS[:3]]
-    assert "cost limit d = 25" in legend_texts(ax_c)
-    curves = [line for line in ax_r.get_lines() if line.get_label() in legend_texts(ax_r)]
+    names = [f"{ARM_LABELS[a]} {words}" for a in ARMS[:3]]
+    assert figure_legend(fig) == [*names, "cost limit d = 25"]  # each label once
+    curves = [line for line in ax_r.get_lines() if line.get_label() in names]
     assert [c.get_xdata().tolist() for c in curves] == [CURVE_STEPS] * 3
     # no two arms share a marker or a line style, so equal curves stay distinguishable
     assert len({c.get_marker() for c in curves}) == 3
@@ -166,8 +179,11 @@ def test_eval_curves_show_held_out_return_and_cost_with_t_bands(n_seeds: int) ->
     ]
     assert shielded_cost[0].get_ydata().tolist() == [0.0] * len(CURVE_STEPS)
     assert ax_c.get_ylim()[0] <= 0.0
-    # the return axis is fitted to the last 90%: the untrained policy's -305 lies below it
-    assert -305 < ax_r.get_ylim()[0]
+    # the return axis is fitted to the second half of training (from step 20480: about -105
+    # and up); the first points (-305, -155) lie below it, and the title says so
+    assert -155 < ax_r.get_ylim()[
+        0
+    ] < -105 and "earlier points may lie below" in ax_r.get_title().replace("\n", " ")
     assert len(ax_r.collections) == (0 if n_seeds == 1 else 3)  # no degenerate band
     if n_seeds > 1:
         values = np.array(
@@ -200,9 +216,9 @@ def test_lambda_is_drawn_for_the_arms_that_have_one() -> None:
 @pytest.mark.parametrize("n_seeds", [1, 3])
 def test_final_performance_keeps_equal_points_visible(n_seeds: int) -> None:
     fig = make_final_performance(summary(n_seeds))
-    (ax,) = fig.axes
+    (ax,) = data_axes(fig)
     check_caption(fig, n_seeds)
-    texts = legend_texts(ax)
+    texts = figure_legend(fig)
     for arm in ARMS:
         assert any(t.startswith(ARM_LABELS[arm]) for t in texts)
     assert not any(arm in t for arm in ARMS for t in texts)  # no code identifiers
