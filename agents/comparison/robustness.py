@@ -38,7 +38,7 @@ from typing import Any
 
 from agents.comparison.conditions import CONDITION_NAMES, Y_NOISE, Condition, conditions
 from agents.errors import AgentInputError
-from agents.training.arms import DEPLOY_ARM
+from agents.training.arms import ARMS, DEPLOY_ARM
 
 SCHEMA = "safe-exo/robustness/1"
 #: The arms evaluated behind a shield, whose intervention rate the table gives.
@@ -103,10 +103,12 @@ def _deployments(runs: Sequence[Mapping[str, Any]]) -> list[tuple[str, Mapping[s
 
 
 def _model(run: Mapping[str, Any]) -> Any:
+    import torch
     from stable_baselines3 import PPO
 
     from agents.training.ppo_lagrangian import MULTIPLIER_ARMS, PPOLagrangian
 
+    torch.set_num_threads(1)  # as in training: a small MLP's forward pass is slower on more
     algorithm = PPOLagrangian if run["arm"] in MULTIPLIER_ARMS else PPO
     return algorithm.load(run["model_file"], device="cpu")
 
@@ -151,8 +153,10 @@ def _arm_table(per_run: Mapping[str, Mapping[str, Any]], shared: bool) -> dict[s
     arms: dict[str, list[Mapping[str, Any]]] = {}
     for cell in per_run.values():
         arms.setdefault(cell["arm"], []).append(cell)
+    order = [*ARMS, DEPLOY_ARM]
     out = {}
-    for arm, cells in arms.items():
+    for arm in sorted(arms, key=lambda a: order.index(a) if a in order else len(order)):
+        cells = arms[arm]
         cells = sorted(cells, key=lambda c: c["seed"])
         returns = np.array([c["returns"] for c in cells])
         costs = np.array([c["costs"] for c in cells])

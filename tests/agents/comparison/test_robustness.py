@@ -58,7 +58,7 @@ def test_the_table_has_every_arm_under_every_condition(report) -> None:
     assert json.loads((dest / "robustness.json").read_text()) == rep
     assert rep["episodes"]["per_run"] == 3 and rep["episodes"]["shared"] is True
     for name, entry in rep["conditions"].items():
-        assert set(entry["arms"]) == {"unshielded", "shielded", DEPLOY_ARM}, name
+        assert list(entry["arms"]) == ["unshielded", "shielded", DEPLOY_ARM], name  # arm order
         for arm, e in entry["arms"].items():
             assert e["n_seeds"] == 2 and e["seeds"] == [0, 1]
             assert e["eval_episodes_per_run"] == 3
