@@ -219,6 +219,7 @@ def _markdown(report: Mapping[str, Any]) -> str:
     lines = ["# safe-exo robustness", ""]
     lines.append(
         f"The trained models of {report['source']}, evaluated deterministically on "
+        f"{'the first ' if report['episodes']['subset'] else ''}"
         f"{report['episodes']['per_run']} {report['episodes']['source']} per run, under each "
         "condition. Intervals: 95%, over seeds × episodes (Student t; failure rate: "
         "Korn-Graubard); one seed: no interval. Cost counts the constraints violated per step, "

@@ -90,8 +90,9 @@ def train_model(
     :param log: receives the line that says what a resumed run resumes, before it starts.
     :return: ``(model, training figures, wall time of learn)``; the figures are
         :meth:`agents.training.callbacks.SafetyLoggerCallback.summary`, plus ``resumed_from`` (the
-        steps of the checkpoint it started from, 0 for none) and, for the lagrangian arm,
-        ``lagrangian`` (the multiplier's history).
+        steps of the checkpoint it started from, 0 for none), ``eval_curve`` (the held-out
+        curve and λ over time, :mod:`agents.training.eval_curve`; with ``config.curve.every``
+        > 0) and, for the lagrangian arm, ``lagrangian`` (the multiplier's history).
     """
     import torch
     from stable_baselines3 import PPO
@@ -372,7 +373,11 @@ def _run_train(args: argparse.Namespace) -> int:
     brief = {
         "arm": config.arm,
         "seed": config.seed,
-        "train": {k: v for k, v in result["train"].items() if not isinstance(v, list)},
+        "train": {
+            k: v
+            for k, v in result["train"].items()
+            if not isinstance(v, list) and k != "eval_curve"  # in result.json, not the brief
+        },
         "eval": {k: v for k, v in result["eval"].items() if k != "per_episode"},
     }
     sys.stdout.write(dumps_json(brief))
