@@ -134,3 +134,22 @@ def test_a_curve_needs_a_period_and_its_settings_are_checked() -> None:
     for bad, name in (({"every": -1}, "every"), ({"episodes": 0}, "episodes")):
         with pytest.raises(AgentInputError, match=f"curve {name} must be an int"):
             CurveSettings(**bad)
+
+
+def test_lambda_of_a_cost_critic_learner_is_its_multiplier() -> None:
+    from agents.training.ppo_lagrangian import make_ppo_lagrangian
+
+    config = small("unshielded", every=64)
+    venv = SB3VecEnv(make_vec_env(config, 2, shielded=False))
+    model = make_ppo_lagrangian(
+        "cppo_pid", venv, cost_limit=0.0, n_steps=32, batch_size=32, n_epochs=1, seed=0
+    )
+    curve = EvalCurveCallback(config)
+    model.learn(256, callback=curve)
+    samples = curve.summary()["lambda"]
+    assert [s["timesteps"] for s in samples] == list(range(0, 257, 64))
+    assert samples[-1]["lambda"] == model.multiplier.value > 0  # the violations raised it
+    # every update of λ shows in the samples taken after it
+    for update in model.lambda_history:
+        later = [s["lambda"] for s in samples if s["timesteps"] >= update["timesteps"]]
+        assert later and later[0] == pytest.approx(update["lambda"])
