@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from agents.training.arms import ARMS, DEFAULT_COST_LIMIT, DEFAULT_PENALTY_LAMBDA
+from agents.training.curve_settings import CURVE_EVERY
 
 if TYPE_CHECKING:  # the heavy imports are in the functions, so that --help starts fast
     from agents.training.config import RunConfig
@@ -89,8 +90,9 @@ def train_model(
     :param log: receives the line that says what a resumed run resumes, before it starts.
     :return: ``(model, training figures, wall time of learn)``; the figures are
         :meth:`agents.training.callbacks.SafetyLoggerCallback.summary`, plus ``resumed_from`` (the
-        steps of the checkpoint it started from, 0 for none) and, for the lagrangian arm,
-        ``lagrangian`` (the multiplier's history).
+        steps of the checkpoint it started from, 0 for none), ``eval_curve`` (the held-out
+        curve and λ over time, :mod:`agents.training.eval_curve`; with ``config.curve.every``
+        > 0) and, for the lagrangian arm, ``lagrangian`` (the multiplier's history).
     """
     import torch
     from stable_baselines3 import PPO
@@ -125,6 +127,10 @@ def train_model(
     stateful: dict[str, Any] = {"safety": logger_cb}
     if config.arm == "lagrangian":
         stateful["lagrangian"] = _lagrangian_callback(config, venv)
+    if config.curve.every > 0:  # the held-out curve (agents.training.eval_curve)
+        from agents.training.eval_curve import EvalCurveCallback
+
+        stateful["curve"] = EvalCurveCallback(config)
     if task.checkpoint_dir and task.checkpoint_freq > 0:
         stateful["checkpoints"] = AtomicCheckpointCallback(
             task.checkpoint_freq, task.checkpoint_dir
@@ -174,6 +180,9 @@ def train_model(
     wall = time.perf_counter() - start
     venv.close()
     train = logger_cb.summary()
+    if "curve" in stateful:  # its wall time goes to the run's timing (not a figure)
+        train["eval_curve"] = stateful["curve"].summary()
+        train["eval_curve_wall_s"] = stateful["curve"].wall_s
     train["resumed_from"] = resumed_from
     train["steps_this_session"] = int(model.num_timesteps) - resumed_from
     if "lagrangian" in stateful:
@@ -211,6 +220,7 @@ def execute_task(task: RunTask, progress_queue: Any = None) -> RunOutput:
 
     config = task.config
     model, train, train_wall = train_model(task, progress_queue)
+    curve_wall = train.pop("eval_curve_wall_s", None)
     start = time.perf_counter()
     evaluation = evaluate(model, config, shielded=config.arm == "shielded")
     deployed = evaluate(model, config, shielded=True) if config.arm == "unshielded" else None
@@ -231,6 +241,7 @@ def execute_task(task: RunTask, progress_queue: Any = None) -> RunOutput:
                 train["steps_this_session"] / train_wall if train_wall > 0 else None
             ),
             "eval_wall_s": eval_wall,
+            "eval_curve_wall_s": curve_wall,  # part of train_wall_s
         },
     }
     if deployed is not None:
@@ -261,6 +272,13 @@ def add_training_options(p: argparse.ArgumentParser) -> None:
         type=int,
         default=25_000,
         help="timesteps between checkpoints (an interrupted run resumes from the latest); 0: none",
+    )
+    p.add_argument(
+        "--curve-every",
+        type=int,
+        default=None,
+        help="training env steps between points of the held-out evaluation curve (0: none; "
+        f"default {CURVE_EVERY:,}; compare --quick takes a shorter one)",
     )
     p.add_argument(
         "--no-progress", action="store_true", help="hide the progress bar and progress lines"
@@ -309,9 +327,12 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
 
 
 def _run_train(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from agents.identity import result_identity
     from agents.results_dir import prepare
     from agents.training.config import make_run_config
+    from agents.training.curve_settings import CurveSettings
     from shields.fileio import atomic_write_bytes, dumps_json, read_json, write_json
 
     config = make_run_config(
@@ -324,6 +345,8 @@ def _run_train(args: argparse.Namespace) -> int:
         cost_limit=args.cost_limit,
         hyperparams_path=args.hyperparams,
     )
+    every = CURVE_EVERY if args.curve_every is None else args.curve_every
+    config = replace(config, curve=CurveSettings(every=every))
     run_dir = Path(args.out) / config.name
     # Refuses a folder of other settings before any work: a checkpoint or result of theirs
     # would otherwise be ignored and then overwritten.
@@ -350,7 +373,11 @@ def _run_train(args: argparse.Namespace) -> int:
     brief = {
         "arm": config.arm,
         "seed": config.seed,
-        "train": {k: v for k, v in result["train"].items() if not isinstance(v, list)},
+        "train": {
+            k: v
+            for k, v in result["train"].items()
+            if not isinstance(v, list) and k != "eval_curve"  # in result.json, not the brief
+        },
         "eval": {k: v for k, v in result["eval"].items() if k != "per_episode"},
     }
     sys.stdout.write(dumps_json(brief))
