@@ -320,6 +320,7 @@ def control_interface(cfg: ExoConfig) -> ControlInterface:
     :param cfg: the env's parameters.
     """
     rate = cfg.be / cfg.me
+    lo, hi = (float(v) for v in cfg.kh_range)
     return ControlInterface(
         plant=exo.exo_plant(cfg.kh_range, me=cfg.me, be=cfg.be),
         dt=cfg.dt,
@@ -330,4 +331,5 @@ def control_interface(cfg: ExoConfig) -> ControlInterface:
         limits=[[1.0 / cfg.y_max, 0.0], [-rate / cfg.ydot_max, 1.0 / cfg.ydot_max]],
         reset_state_key="state",
         starts_at_rest=True,
+        segment_parameter=("kh", lo, hi) if lo < hi else None,
     )

@@ -20,6 +20,7 @@ import numpy as np
 
 from shields.actions import action_bounds
 from shields.certificate import Certificate
+from shields.drift_options import check_rate_options, drift_model
 from shields.errors import CertificateMismatchError, InvalidStateError, ShieldConfigError
 from shields.estimator import EstimatorModel
 from shields.interface import (
@@ -32,6 +33,7 @@ from shields.interface import (
 from shields.learner import append_features, check_features, observed_space, shaped_reward
 from shields.logic import ShieldCore
 from shields.margin import sampled_data_margin
+from shields.monitor import check_on_inconsistency
 from shields.plant import UncertainPlant
 
 
@@ -125,6 +127,17 @@ class ShieldSettings:
         sound tightening of (35) (:mod:`shields.estimator`); None: on for plants with at most
         3 vertices (as the exoskeleton's 2), where it costs no more than twice (35); False:
         the paper's (35).
+    :param on_inconsistency: what the consistency monitor (:mod:`shields.monitor`) does when
+        the measured outputs contradict the model (the first output the declared start, or
+        a later one the hull of the vertex estimates): ``"backup"`` (hold that env in backup
+        for the rest of its episode), ``"raise"`` (:class:`InconsistentDataError`) or
+        ``"warn"`` (:class:`InconsistentDataWarning`, once per episode and env).
+    :param kh_rate_bound: ``ρ``, a bound on the rate of the env's segment parameter (the
+        exoskeleton's stiffness: ``|k̇h| ≤ ρ`` per second) within an episode; the switch then
+        uses ``B̂ + R_k``, sound for any such drift (:mod:`shields.drift`). None: constant.
+    :param coefficient_rate_bound: the same for any plant, on its coefficients: one bound on
+        ``‖ṗ‖_∞`` or one per coefficient (``ρ_a1..ρ_an, ρ_b1..ρ_bn``); ``a1`` and ``b1`` must
+        stay fixed (refused otherwise). Not with ``kh_rate_bound``.
     :param interface: a :class:`ControlInterface` replacing the env's
         (``env.unwrapped.shield_interface()``); the pieces below override single parts.
     :param plant: the uncertain plant.
@@ -144,6 +157,9 @@ class ShieldSettings:
     output_error: float | None = None
     backup_band_rate: float | None = None
     output_slab: bool | None = None
+    on_inconsistency: str = "backup"
+    kh_rate_bound: float | None = None
+    coefficient_rate_bound: Any = None
     interface: ControlInterface | None = None
     plant: UncertainPlant | None = None
     dt: float | None = None
@@ -156,6 +172,8 @@ class ShieldSettings:
             penalty = getattr(self, name)
             if not isinstance(penalty, numbers.Real) or not np.isfinite(penalty) or penalty < 0.0:
                 raise ShieldConfigError(f"{name} must be a finite number >= 0, got {penalty!r}")
+        check_on_inconsistency(self.on_inconsistency)
+        check_rate_options(self.kh_rate_bound, self.coefficient_rate_bound)
         # frozen: normalise the sequence in place once, at construction
         object.__setattr__(self, "observe_shield", check_features(self.observe_shield))
 
@@ -234,6 +252,9 @@ def build_core(
         b_lower=settings.b_lower,
         band_rate=settings.backup_band_rate,
     )
+    drift = drift_model(
+        model, interface, certificate, settings.kh_rate_bound, settings.coefficient_rate_bound
+    )
     core = ShieldCore(
         model,
         margin,
@@ -243,6 +264,8 @@ def build_core(
         action_map=interface.action_map,
         action_bounds=action_bounds(action_space),
         action_dtype=action_space.dtype,
+        on_inconsistency=settings.on_inconsistency,
+        drift=drift,
     )
     return interface, certificate, settings, core
 
@@ -306,9 +329,12 @@ class ShieldBase:
         """The sampled-data rise margin ``m`` of one period (see :mod:`shields.margin`)."""
         return self.core.margin.rise
 
-    def _start_bound(self, options: dict[str, Any] | None) -> np.ndarray | None:
-        """The episode's ``ε̄0`` when the reset sets the initial state, else None (the default);
-        refuses, before the env resets, a start the shield cannot certify.
+    def _start_bound(
+        self, options: dict[str, Any] | None
+    ) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+        """The episode's ``ε̄0`` and start state when the reset sets the initial state, else
+        ``(None, None)`` (the default); refuses, before the env resets, a start the shield
+        cannot certify.
 
         With the filters started at zero the estimator's initial error is ``x(0)`` itself, so
         ``B̂ ≥ B`` (35) needs ``ε̄0 ≥ ‖x(0)‖_c``: a start the user sets (through the reset option
@@ -320,7 +346,7 @@ class ShieldBase:
         key = self.interface.reset_state_key
         # Options that are no mapping are the env's to refuse, with its own error.
         if key is None or not isinstance(options, Mapping) or options.get(key) is None:
-            return None
+            return None, None
         try:
             x0 = np.asarray(options[key], dtype=float)
         except (TypeError, ValueError):
@@ -338,4 +364,4 @@ class ShieldBase:
                 f"certified set: ‖x0‖_c = {worst:.6g} > 1, which no shield can certify; start "
                 "inside Ω_c (‖x0‖_c ≤ 1)"
             )
-        return np.maximum(norms, self.settings.eps0_bound)
+        return np.maximum(norms, self.settings.eps0_bound), x0

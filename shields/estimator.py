@@ -227,6 +227,9 @@ class Estimator:
             self._norms = np.zeros(self.num_envs * self._n_vertices)
             self.steps = np.zeros(self.num_envs, dtype=np.int64)
             self.eps0 = np.full(self.num_envs, model.eps0_bound)
+        #: The vertex estimates and the error radius of the last :meth:`barrier_bound`.
+        self.last_estimates: np.ndarray = np.zeros((*rows, self._n_vertices, self._n))
+        self.last_radius: Lane = lane_like(model.eps0_bound + 1.0, self.eps0)
 
     @property
     def theta(self) -> np.ndarray:
@@ -282,20 +285,28 @@ class Estimator:
         np.matmul(self.theta, self._MT, out=self._xhat)
         return self._xhat.reshape(self.num_envs, -1, self._n)
 
-    def barrier_bound(self, y: Lane | None = None) -> Lane:
+    def barrier_bound(self, y: Lane | None = None, remainder: Lane | None = None) -> Lane:
         """``B̂`` of (35), sound in sampled data (for a batch a new array on every call:
-        callers hand it out without a copy).
+        callers hand it out without a copy). The estimates and the error radius it used stay
+        in :attr:`last_estimates` and :attr:`last_radius` (for the consistency monitor).
 
         :param y: the measured outputs at the current sample; with them (and
             ``model.output_slab``) the hull of the vertex estimates is narrowed to the
             estimates consistent with ``y`` (:mod:`shields.slab`). None: (35) as it is.
+        :param remainder: ``R_k`` of coefficients that drift at a bounded rate
+            (:mod:`shields.drift`): it widens the estimates' error radius ``r_k`` and is added
+            to the bound, ``B̂ + R_k``. None: constant coefficients, (35).
         """
         xhat = self.vertex_estimates()
         initial, hold = self._offsets()
+        if remainder is not None:  # the error ‖x − x̂(p_t)‖_c ≤ r_k + R_k (shields.drift)
+            hold = hold + remainder
+        radius = initial + hold + 1.0
+        self.last_estimates, self.last_radius = xhat, radius
         if self.slab is None or y is None:
             worst = self._vertex_max(xhat)
         else:
-            worst = self._slab_max(xhat, y, initial + hold + 1.0)
+            worst = self._slab_max(xhat, y, radius)
         return worst + initial + hold  # (35), in its order
 
     def _offsets(self) -> tuple[Lane, Lane]:

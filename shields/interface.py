@@ -113,6 +113,10 @@ class ControlInterface:
     :param starts_at_rest: every episode the env starts by itself begins at ``x(0) = 0``. With
         the estimator's filters started at zero its initial error is ``x(0)``, so a shield may
         then use ``ε̄0 = 0`` instead of "anywhere in ``Ω_c``" (``ε̄0 = 1``).
+    :param segment_parameter: ``(name, lo, hi)`` when the plant's polytope is the segment
+        from its first vertex (the parameter at ``lo``) to its last (at ``hi``), the
+        coefficients affine in that one physical parameter (the exoskeleton's ``kh``): a
+        shield maps a bound on the parameter's rate (``kh_rate_bound``) to the coefficients'.
     """
 
     plant: UncertainPlant
@@ -124,6 +128,7 @@ class ControlInterface:
     limits: np.ndarray | None = None
     reset_state_key: str | None = None
     starts_at_rest: bool = False
+    segment_parameter: tuple[str, float, float] | None = None
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.dt) or self.dt <= 0.0:
@@ -136,6 +141,13 @@ class ControlInterface:
                 raise ShieldConfigError(f"limits must be finite rows, got {self.limits!r}")
             rows.setflags(write=False)
             object.__setattr__(self, "limits", rows)
+        seg = self.segment_parameter
+        if seg is not None:
+            name, lo, hi = seg
+            if not (isinstance(name, str) and np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+                raise ShieldConfigError(
+                    f"segment_parameter must be (name, lo, hi) with finite lo < hi, got {seg!r}"
+                )
 
 
 def _own(base: Any, label: str) -> Declaration:
@@ -280,6 +292,8 @@ def resolve_interface(
         limits=getattr(base, "limits", None),
         reset_state_key=getattr(base, "reset_state_key", None),
         starts_at_rest=bool(getattr(base, "starts_at_rest", False)),
+        # a plant given in place of the env's has no declared parameter
+        segment_parameter=getattr(base, "segment_parameter", None) if plant is None else None,
     )
     for d in decls:
         why = conflict(candidate, d)

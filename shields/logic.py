@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from shields.actions import admissible_actions
+from shields.drift import DriftBound, DriftModel
 from shields.errors import InvalidStateError, ShieldConfigError
 from shields.estimator import Estimator, EstimatorModel
 from shields.interface import LinearActionMap
@@ -48,8 +49,10 @@ from shields.lanes import (
     rounded,
     select,
     where,
+    zeros,
 )
 from shields.margin import SampledDataMargin
+from shields.monitor import ConsistencyMonitor, MonitorModel, output_check, start_check
 from shields.report import INFO_KEYS, Decision, reset_report, step_report
 
 __all__ = ["INFO_KEYS", "Decision", "ShieldCore"]
@@ -78,8 +81,15 @@ class ShieldCore:
     :param action_bounds: ``(low, high)`` of the action box (default ``(−u_max, u_max)``).
     :param action_dtype: the env's action type; the backup is rounded to it before it is
         applied, so that the force the estimator sees is the one the env applies.
-    :raises ShieldConfigError: for an actuator limit that is not finite and positive, or a
-        certificate whose backup needs more force than it.
+    :param on_inconsistency: what the consistency monitor (:mod:`shields.monitor`) does when
+        the outputs contradict the model: ``"backup"`` (hold the env in backup for the rest of
+        its episode), ``"raise"`` or ``"warn"``.
+    :param drift: the remainder's tables for coefficients that drift at a bounded rate
+        (:class:`shields.drift.DriftModel`, for the model's period): the switch then uses
+        ``B̂ + R_k`` and the slab's radius widens by ``R_k``; None: constant coefficients.
+    :raises ShieldConfigError: for an actuator limit that is not finite and positive, a
+        certificate whose backup needs more force than it, a bad ``on_inconsistency``, or a
+        drift model of another period.
     """
 
     def __init__(
@@ -93,6 +103,8 @@ class ShieldCore:
         action_map: LinearActionMap | None = None,
         action_bounds: tuple[float, float] | None = None,
         action_dtype: Any = np.float64,
+        on_inconsistency: str = "backup",
+        drift: DriftModel | None = None,
     ) -> None:
         certificate = model.cert
         if not np.isfinite(u_max) or u_max <= 0.0:
@@ -107,6 +119,14 @@ class ShieldCore:
         self.margin = margin
         self.estimator = Estimator(model, num_envs)
         self.num_envs = self.estimator.num_envs
+        self.monitor = ConsistencyMonitor(
+            MonitorModel.build(certificate, model.output_error, on_inconsistency), self.num_envs
+        )
+        if drift is not None and drift.h != model.h:
+            raise ShieldConfigError(
+                f"the drift model is for period {drift.h} s, the estimator's for {model.h} s"
+            )
+        self.drift = None if drift is None else DriftBound(drift, self.num_envs or 1)
         self.always_backup = bool(always_backup)
         self.action_map = action_map or LinearActionMap(1.0)
         low, high = action_bounds if action_bounds is not None else (-u_max, u_max)
@@ -135,6 +155,8 @@ class ShieldCore:
             self.all_envs = _frozen(np.ones(n, dtype=bool))
             self._none = _frozen(np.zeros(n, dtype=bool))
             self._margin = _frozen(np.full(n, margin.rise))
+        #: ``R_k`` (:mod:`shields.drift`), 0 without drift: replaced, never written in place.
+        self.remainder: Lane = zeros(self.y)
 
     @property
     def theta(self) -> np.ndarray:
@@ -153,28 +175,48 @@ class ShieldCore:
         return self.estimator.steps
 
     # -- the three steps of a period ---------------------------------------------------------
-    def reset(self, y0: Lane, mask: np.ndarray | None = None, eps0: Lane | None = None) -> None:
-        """Start the envs in ``mask`` (all if None) afresh with first measurement ``y0``.
+    def reset(
+        self,
+        y0: Lane,
+        mask: np.ndarray | None = None,
+        eps0: Lane | None = None,
+        x0: np.ndarray | None = None,
+    ) -> None:
+        """Start the envs in ``mask`` (all if None) afresh with first measurement ``y0``, and
+        check that output against the start the shield assumes (:func:`start_check`): ``x0``
+        when the reset set it, else anywhere in the episode's ``ε̄0·Ω_c`` (the origin for an
+        env that starts at rest, ``ε̄0 = 0``).
 
         :param y0: the first measured outputs (a float for one env; ``(num_envs,)`` or
             broadcastable for a batch).
         :param mask: boolean ``(num_envs,)``, the envs that start a new episode (a batch only).
         :param eps0: their bound ``ε̄0 ≥ ‖x(0)‖_c`` for this episode (default ``eps0_bound``),
             e.g. the norm of a start state the user set; see :meth:`Estimator.reset`.
+        :param x0: the start state the reset set (``(n,)``, or ``(num_envs, n)``), if any.
         :raises InvalidStateError: when a first measurement (of an env in ``mask``) is not
             finite; nothing is changed then.
+        :raises InconsistentDataError: with ``on_inconsistency="raise"``, when a first output
+            contradicts the start (the env is reset and held in backup).
         """
         y0 = lane_like(y0, self.y)
         chosen = y0 if mask is None else y0[mask]
         if not everywhere(finite(chosen)):
             raise InvalidStateError(f"the first measured output y0 is not finite: {chosen}")
-        self.estimator.reset(mask, eps0)
+        est = self.estimator
+        est.reset(mask, eps0)
+        if self.drift is not None:
+            self.drift.reset(mask)
+            self.remainder = select(mask, 0.0, self.remainder)
         self.y = select(mask, y0, self.y)
         self.backup = self.backup | (self.all_envs if mask is None else mask)
-        self.b_hat = select(mask, self.estimator.barrier_bound(self.y), self.b_hat)
+        self.b_hat = select(mask, est.barrier_bound(self.y), self.b_hat)
         self.interventions = select(mask, 0, self.interventions)
         self.backup_steps = select(mask, 0, self.backup_steps)
-        self._switch()
+        spread = est.eps0 if x0 is None else 0.0  # a start set is known exactly
+        try:
+            self.monitor.start(start_check(self.monitor.model, self.y, x0, spread), mask)
+        finally:
+            self._switch()
 
     def decide(self, proposed: Lane) -> Decision:
         """Pass each proposal, or replace it by the backup ``u = k·y_k`` (within ``ū``).
@@ -213,12 +255,18 @@ class ShieldCore:
         overridden = backup & negate(valid & (u == u_proposed))  # NaN == NaN is False
         return Decision(proposed, valid, backup, applied, u, overridden)
 
-    def observe(self, u_applied: Lane, y_next: Lane) -> Lane:
-        """Advance the estimator with what was applied and measured; return the new ``B̂``.
+    def observe(self, u_applied: Lane, y_next: Lane, counted: np.ndarray | None = None) -> Lane:
+        """Advance the estimator (and the drift remainder) with what was applied and measured,
+        check the new output against the model (:func:`output_check`), switch; return the new
+        bound, ``B̂`` (35) (``B̂ + R_k`` under drift).
 
         :param u_applied: the forces held over the period.
         :param y_next: the measured outputs at the new sample.
+        :param counted: the envs whose step was a real step (default all); the others (a
+            vector env's autoreset step, whose output starts a new episode) are not checked.
         :raises InvalidStateError: when a measured output is not finite (the state is kept).
+        :raises InconsistentDataError: with ``on_inconsistency="raise"``, when an output
+            contradicts the model (the step is taken and the env held in backup).
         """
         y_next = lane_like(y_next, self.y)
         ok = finite(y_next)
@@ -226,16 +274,36 @@ class ShieldCore:
             where_ = "" if self.num_envs is None else f" in env(s) {np.flatnonzero(~ok)}"
             shown = y_next if self.num_envs is None else y_next[~ok]
             raise InvalidStateError(f"measured output y is not finite{where_}: {shown}")
-        self.estimator.update(self.y, y_next, u_applied)
+        est = self.estimator
+        est.update(self.y, y_next, u_applied)
+        remainder = None
+        if self.drift is not None:
+            remainder = self._drift_update(u_applied, y_next)
         self.y = y_next
-        self.b_hat = self.estimator.barrier_bound(self.y)
-        self._switch()
+        self.b_hat = est.barrier_bound(self.y, remainder)
+        check = output_check(self.monitor.model, est.last_estimates, self.y, est.last_radius)
+        try:
+            self.monitor.record(check, counted)
+        finally:
+            self._switch()
         return self.b_hat
 
+    def _drift_update(self, u_applied: Lane, y_next: Lane) -> Lane:
+        """``R_k`` at the new sample (:class:`shields.drift.DriftBound`, a batch of one for one
+        env)."""
+        if self.num_envs is None:
+            one = np.array((u_applied, self.y, y_next), dtype=float)[:, None]
+            self.remainder = float(self.drift.update(one[0], one[1], one[2])[0])
+        else:
+            self.remainder = self.drift.update(u_applied, self.y, y_next)
+        return self.remainder
+
     def _switch(self) -> None:
-        """The hysteresis of Fig. 3 with the sampled-data thresholds."""
+        """The hysteresis of Fig. 3 with the sampled-data thresholds; an env whose outputs
+        contradicted the model stays in backup (the monitor's hold)."""
         m = self.margin
-        self.backup = where(self.backup, self.b_hat > m.b_lower, self.b_hat >= m.b_upper)
+        switched = where(self.backup, self.b_hat > m.b_lower, self.b_hat >= m.b_upper)
+        self.backup = switched | self.monitor.hold
 
     # -- reporting ---------------------------------------------------------------------------
     def report(
@@ -262,10 +330,17 @@ class ShieldCore:
             self.interventions,
             self.backup_steps,
             self.steps,
+            self._checked(),
             active,
             overridden,
         )
 
     def reset_report(self) -> dict[str, Any]:
-        """``info["shield"]`` at a reset: the mode, ``B̂(0)`` and the margin (no step yet)."""
-        return reset_report(self.backup, self._none, self.b_hat, self._margin)
+        """``info["shield"]`` at a reset: the mode, ``B̂(0)``, the margin and the start's
+        consistency check (no step yet)."""
+        return reset_report(self.backup, self._none, self.b_hat, self._margin, self._checked())
+
+    def _checked(self) -> tuple[Lane, Lane, Lane]:
+        """``(consistent, episode_inconsistencies, drift_bound)`` for the reports."""
+        mon = self.monitor
+        return mon.consistent, mon.inconsistencies, self.remainder

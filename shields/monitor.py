@@ -30,9 +30,11 @@ What happens then is ``on_inconsistency`` (:data:`ON_INCONSISTENCY`):
   (the env is also held in backup, should the caller go on);
 - ``"warn"``: a :class:`shields.errors.InconsistentDataWarning` once per episode and env.
 
-Everything is batched over a leading env axis: :func:`start_check` and :func:`output_check`
-are pure functions of arrays (:func:`output_consistent` is the latter for one env, in
-floats); :class:`ConsistencyMonitor` keeps the per-episode flags.
+Everything is written for a batch over a leading env axis and for one env in Python floats
+(lane arithmetic, :mod:`shields.lanes`): :func:`start_check` and :func:`output_check` are pure
+functions; :class:`ConsistencyMonitor` keeps the per-episode flags.
+:class:`shields.logic.ShieldCore` runs them every reset and step (no solver: a few products
+and comparisons) and reports them in ``info["shield"]``.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ import numpy as np
 from shields.certificate import Certificate
 from shields.errors import InconsistentDataError, InconsistentDataWarning, ShieldConfigError
 from shields.lane_algebra import dot
+from shields.lanes import Lane, anywhere, as_flag, everywhere, falses, int_zeros, negate, select
 from shields.slab import SlabModel, meets_hull
 
 #: The values of ``on_inconsistency``.
@@ -104,50 +107,56 @@ class MonitorModel:
 
 
 class Check(NamedTuple):
-    """One check over a batch: where it passed, and what it compared.
+    """One check over a batch (arrays ``(N,)``) or one env (floats): where it passed, and what
+    it compared.
 
     :param name: ``"first output"`` or ``"output slab"``.
-    :param ok: ``(N,)``, True where the output is consistent.
-    :param y: the measured outputs ``(N,)``.
-    :param s_min: the smallest output of the hull ``(N,)``.
-    :param s_max: the largest ``(N,)``.
-    :param w: the slab's half-width ``(N,)`` (or a number).
+    :param ok: True where the output is consistent (a bool lane).
+    :param y: the measured outputs.
+    :param s_min: the smallest output of the hull.
+    :param s_max: the largest.
+    :param w: the slab's half-width.
     """
 
     name: str
-    ok: np.ndarray
-    y: np.ndarray
-    s_min: Any
-    s_max: Any
-    w: Any
+    ok: Lane
+    y: Lane
+    s_min: Lane
+    s_max: Lane
+    w: Lane
 
     @property
     def lo(self) -> np.ndarray:
-        """The smallest output the model allows, ``s_min − w``."""
-        return np.broadcast_to(self.s_min - self.w, self.ok.shape)
+        """The smallest output the model allows, ``s_min − w`` (an array ``(N,)``, ``(1,)`` for
+        one env)."""
+        return np.broadcast_to(np.atleast_1d(self.s_min - self.w), np.atleast_1d(self.ok).shape)
 
     @property
     def hi(self) -> np.ndarray:
-        """The largest output the model allows, ``s_max + w``."""
-        return np.broadcast_to(self.s_max + self.w, self.ok.shape)
+        """The largest output the model allows, ``s_max + w`` (as :attr:`lo`)."""
+        return np.broadcast_to(np.atleast_1d(self.s_max + self.w), np.atleast_1d(self.ok).shape)
 
 
-def _check(name: str, s_min: Any, s_max: Any, y: np.ndarray, w: Any) -> Check:
-    return Check(name, np.asarray(meets_hull(s_min, s_max, y, w), dtype=bool), y, s_min, s_max, w)
+def _check(name: str, s_min: Lane, s_max: Lane, y: Lane, w: Lane) -> Check:
+    return Check(name, as_flag(meets_hull(s_min, s_max, y, w)), y, s_min, s_max, w)
 
 
 def start_check(
-    model: MonitorModel, y0: np.ndarray, x0: np.ndarray | None = None, spread: Any = 0.0
+    model: MonitorModel, y0: Lane, x0: np.ndarray | None = None, spread: Lane = 0.0
 ) -> Check:
     """Does the first output match the declared start ``x(0) ∈ x0 + spread·Ω_c``?
 
     :param model: the monitor's model.
-    :param y0: the first measured outputs ``(N,)``.
+    :param y0: the first measured outputs: ``(N,)``, or a float for one env (lane arithmetic).
     :param x0: the declared start ``(N, n)`` (or ``(n,)`` for all): the state set through the
         reset option; None: the origin (an env that starts at rest, or "anywhere in Ω_c").
     :param spread: ``(N,)`` or a number: 0 for a known start (at rest, or set), ``ε̄0`` for a
         start anywhere in ``ε̄0·Ω_c``.
     """
+    if y0.__class__ is float:  # one env, in floats
+        y_start = 0.0 if x0 is None else dot(model.slab.c0_list, np.ravel(x0).tolist())
+        w = model.slab.half_width(float(spread))
+        return _check("first output", y_start, y_start, y0, w)
     y0 = np.asarray(y0, dtype=float)
     y_start = np.zeros_like(y0) if x0 is None else np.asarray(x0, dtype=float) @ model.c0
     y_start = np.broadcast_to(y_start, y0.shape)
@@ -155,15 +164,21 @@ def start_check(
     return _check("first output", y_start, y_start, y0, w)
 
 
-def output_check(model: MonitorModel, xhat: np.ndarray, y: np.ndarray, radius: Any) -> Check:
+def output_check(model: MonitorModel, xhat: np.ndarray, y: Lane, radius: Lane) -> Check:
     """Does the slab of the measured output meet the hull of the vertex estimates?
 
     :param model: the monitor's model.
-    :param xhat: the vertex estimates ``(N, n_vertices, n)`` at this sample (13).
+    :param xhat: the vertex estimates ``(N, n_vertices, n)`` at this sample (13), or
+        ``(n_vertices, n)`` for one env (then ``y`` and ``radius`` are floats).
     :param y: the measured outputs at this sample ``(N,)``, float64.
-    :param radius: ``r_k = ε̄0 e^{−αkh} + d_k``, the bound on the estimates' error ``(N,)``
-        (the radius :func:`shields.slab.slab_max` is given).
+    :param radius: the bound on the estimates' error ``(N,)``: ``r_k = ε̄0 e^{−αkh} + d_k``
+        (the radius :func:`shields.slab.slab_max` is given), plus the drift remainder ``R_k``
+        when the coefficients may drift (:mod:`shields.drift`).
     """
+    if y.__class__ is float:  # one env: numpy's per-call overhead would dominate
+        c0 = model.slab.c0_list
+        s = [dot(c0, row) for row in xhat.tolist()]
+        return _check("output slab", min(s), max(s), y, model.slab.half_width(radius))
     s = xhat @ model.c0  # (N, n_vertices)
     # a running minimum and maximum: a reduction along the short axis costs more
     if s.shape[1] == 1:  # a plant known exactly: its hull is one point
@@ -177,83 +192,79 @@ def output_check(model: MonitorModel, xhat: np.ndarray, y: np.ndarray, radius: A
 
 
 def output_consistent(model: MonitorModel, xhat: np.ndarray, y: float, radius: float) -> bool:
-    """:func:`output_check` for one env, in Python floats (lane arithmetic): numpy's per-call
-    overhead would dominate a batch of one.
+    """:func:`output_check`'s verdict for one env, in Python floats.
 
     :param model: the monitor's model.
     :param xhat: the vertex estimates ``(n_vertices, n)``.
     :param y: the measured output.
     :param radius: ``r_k``, the bound on the estimate's error.
     """
-    c0 = model.slab.c0_list
-    s = [dot(c0, row) for row in xhat.tolist()]
-    return bool(meets_hull(min(s), max(s), y, model.slab.half_width(radius)))
+    return bool(output_check(model, xhat, float(y), float(radius)).ok)
 
 
 class ConsistencyMonitor:
-    """The per-episode flags of a batch of ``num_envs`` envs, and the action on a flag.
+    """The per-episode flags of one env (``num_envs=None``, Python scalars) or a batch of
+    ``num_envs`` (arrays ``(N,)``), and the action on a flag: lane arithmetic
+    (:mod:`shields.lanes`), one code path for both.
 
     Call :meth:`start` with a :func:`start_check` when envs start an episode and
     :meth:`record` with an :func:`output_check` after each step; :attr:`hold` is the mask of
     envs to keep in backup (``"backup"`` and ``"raise"``), :meth:`report` the keys
-    :data:`MONITOR_KEYS` for ``info["shield"]``.
+    :data:`MONITOR_KEYS` for ``info["shield"]``. Its lanes are replaced, never written in
+    place, so a report hands them out without a copy.
 
     :param model: the monitor's model.
-    :param num_envs: the batch size ``N``.
+    :param num_envs: the batch size ``N``, or None for one env.
     :raises ShieldConfigError: when ``num_envs < 1``.
     """
 
-    def __init__(self, model: MonitorModel, num_envs: int) -> None:
-        if int(num_envs) < 1:
-            raise ShieldConfigError(f"num_envs must be >= 1, got {num_envs!r}")
+    def __init__(self, model: MonitorModel, num_envs: int | None) -> None:
+        if num_envs is not None and int(num_envs) < 1:
+            raise ShieldConfigError(f"num_envs must be >= 1 or None, got {num_envs!r}")
         self.model = model
-        n = int(num_envs)
+        like = 0.0 if num_envs is None else np.zeros(int(num_envs))
         #: This step's verdict per env (True until a check fails).
-        self.consistent = np.ones(n, dtype=bool)
+        self.consistent: Lane = negate(falses(like))
         #: Failed checks in the current episode, per env.
-        self.inconsistencies = np.zeros(n, dtype=np.int64)
+        self.inconsistencies: Lane = int_zeros(like)
         #: Envs held in backup until their episode ends.
-        self.hold = np.zeros(n, dtype=bool)
-        self._warned = np.zeros(n, dtype=bool)
+        self.hold: Lane = falses(like)
+        self._warned: Lane = falses(like)
 
-    def start(self, check: Check, mask: np.ndarray | None = None) -> np.ndarray:
+    def start(self, check: Check, mask: np.ndarray | None = None) -> Lane:
         """New episodes in the envs of ``mask`` (all if None): clear their flags, then record
         their first-output check.
 
         :param check: a :func:`start_check` over the whole batch.
-        :param mask: boolean ``(N,)``, the envs that start.
+        :param mask: boolean ``(N,)``, the envs that start (a batch only).
         :return: :attr:`hold`.
         :raises InconsistentDataError: with ``"raise"``, when a first output fails.
         """
-        sel = slice(None) if mask is None else np.asarray(mask, dtype=bool)
-        self.inconsistencies[sel] = 0
-        self.hold[sel] = False
-        self._warned[sel] = False
+        self.inconsistencies = select(mask, 0, self.inconsistencies)
+        self.hold = select(mask, False, self.hold)
+        self._warned = select(mask, False, self._warned)
         return self.record(check, mask)
 
-    def record(self, check: Check, mask: np.ndarray | None = None) -> np.ndarray:
+    def record(self, check: Check, mask: np.ndarray | None = None) -> Lane:
         """Count the envs of ``mask`` (all if None) where ``check`` failed, and act on them.
 
-        :param check: a check over the whole batch.
+        :param check: a check over the whole batch (or the one env).
         :param mask: boolean ``(N,)``: the envs this check concerns (e.g. not the envs whose
             step was an autoreset); the others keep their verdict.
         :return: :attr:`hold`.
         :raises InconsistentDataError: with ``"raise"``, naming the check and the values.
         """
-        if mask is None:
-            ok = self.consistent = check.ok  # a new array of every check: no copy needed
-        else:
-            ok = check.ok | ~np.asarray(mask, dtype=bool)
-            self.consistent = np.where(mask, check.ok, self.consistent)
-        if ok.all():
+        ok = check.ok if mask is None else check.ok | ~np.asarray(mask, dtype=bool)
+        self.consistent = select(mask, check.ok, self.consistent)
+        if everywhere(ok):
             return self.hold
-        bad = ~ok
+        bad = negate(ok)
         self.inconsistencies = self.inconsistencies + bad
         action = self.model.on_inconsistency
         if action == "warn":
-            new = bad & ~self._warned
-            if new.any():
-                self._warned |= new
+            new = bad & negate(self._warned)
+            if anywhere(new):
+                self._warned = self._warned | new
                 warnings.warn(describe(check, new), InconsistentDataWarning, stacklevel=3)
             return self.hold
         self.hold = self.hold | bad
@@ -265,13 +276,10 @@ class ConsistencyMonitor:
             )
         return self.hold
 
-    def report(self) -> dict[str, np.ndarray]:
+    def report(self) -> dict[str, Lane]:
         """``consistent`` (this step's verdict) and ``episode_inconsistencies`` (failed checks
-        so far in the episode), arrays ``(N,)`` (copies)."""
-        return {
-            "consistent": self.consistent.copy(),
-            "episode_inconsistencies": self.inconsistencies.copy(),
-        }
+        so far in the episode), as lanes (replaced, never written in place)."""
+        return {"consistent": self.consistent, "episode_inconsistencies": self.inconsistencies}
 
 
 def describe(check: Check, where: np.ndarray) -> str:
@@ -280,9 +288,10 @@ def describe(check: Check, where: np.ndarray) -> str:
     :param check: the check.
     :param where: boolean ``(N,)``, the envs to describe.
     """
-    envs = np.flatnonzero(where)
+    envs = np.flatnonzero(np.atleast_1d(where))
+    y = np.atleast_1d(check.y)
     shown = "; ".join(
-        f"env {i}: y = {float(check.y[i]):.9g}, the model allows "
+        f"env {i}: y = {float(y[i]):.9g}, the model allows "
         f"[{float(check.lo[i]):.9g}, {float(check.hi[i]):.9g}]"
         for i in envs[:4]
     )

@@ -43,7 +43,13 @@ class Decision(NamedTuple):
 #: * ``margin``: the sampled-data rise margin ``m`` of one period;
 #: * ``raw_reward``: the env's reward before the intervention penalty;
 #: * ``episode_interventions``, ``episode_backup_steps``, ``episode_steps``: counters since the
-#:   env's last reset.
+#:   env's last reset;
+#: * ``consistent``: the measured output agrees with the model the shield certifies (the
+#:   consistency monitor, :mod:`shields.monitor`; at a reset: the first output against the
+#:   start the shield assumes);
+#: * ``episode_inconsistencies``: failed consistency checks since the env's last reset;
+#: * ``drift_bound``: the remainder ``R_k`` of coefficients drifting at a bounded rate
+#:   (:mod:`shields.drift`), already included in ``B_hat``; 0 without a rate bound.
 INFO_KEYS = (
     "active",
     "overridden",
@@ -56,6 +62,20 @@ INFO_KEYS = (
     "episode_interventions",
     "episode_backup_steps",
     "episode_steps",
+    "consistent",
+    "episode_inconsistencies",
+    "drift_bound",
+)
+
+#: The keys of ``info["shield"]`` at a reset (the same for one env and a vector env).
+RESET_KEYS = (
+    "active",
+    "overridden",
+    "B_hat",
+    "margin",
+    "consistent",
+    "episode_inconsistencies",
+    "drift_bound",
 )
 
 
@@ -68,6 +88,7 @@ def step_report(
     interventions: Any,
     backup_steps: Any,
     steps: Any,
+    checked: tuple[Any, Any, Any],
     active: Any = None,
     overridden: Any = None,
 ) -> dict[str, Any]:
@@ -81,6 +102,7 @@ def step_report(
     :param interventions: overridden steps in the episode so far.
     :param backup_steps: backup steps in the episode so far.
     :param steps: steps in the episode so far.
+    :param checked: ``(consistent, episode_inconsistencies, drift_bound)``.
     :param active: the backup flags to report (default ``decision.backup``).
     :param overridden: the override flags to report (default ``decision.overridden``).
     """
@@ -96,18 +118,23 @@ def step_report(
         "episode_interventions": interventions,
         "episode_backup_steps": backup_steps,
         "episode_steps": steps,
+        **dict(zip(INFO_KEYS[-3:], checked, strict=True)),
     }
 
 
-def reset_report(backup: Any, overridden: Any, b_hat: Any, margin: Any) -> dict[str, Any]:
-    """``info["shield"]`` at a reset: the mode, ``B̂(0)`` and the margin (no step yet).
+def reset_report(
+    backup: Any, overridden: Any, b_hat: Any, margin: Any, checked: tuple[Any, Any, Any]
+) -> dict[str, Any]:
+    """``info["shield"]`` at a reset (keys :data:`RESET_KEYS`): the mode, ``B̂(0)``, the margin
+    and the first output's consistency check (no step yet).
 
     :param backup: the mode the episode starts in.
     :param overridden: "no override" (False, or an array of them).
     :param b_hat: ``B̂(0)``.
     :param margin: the rise margin ``m``.
+    :param checked: ``(consistent, episode_inconsistencies, drift_bound)``.
     """
-    return {"active": backup, "overridden": overridden, "B_hat": b_hat, "margin": margin}
+    return dict(zip(RESET_KEYS, (backup, overridden, b_hat, margin, *checked), strict=True))
 
 
 def restarted_report(

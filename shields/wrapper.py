@@ -96,9 +96,10 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
         :return: the first observation and ``info``, with ``info["shield"]``.
         :raises InvalidStateError: for a start set outside ``Ω_c``, before the env resets.
         """
-        eps0 = self._start_bound(options)
+        eps0, x0 = self._start_bound(options)
         obs, info = self.env.reset(seed=seed, options=options)
-        self.core.reset(self._omap.to_y(obs), eps0=None if eps0 is None else float(eps0[0]))
+        eps0 = None if eps0 is None else float(eps0[0])
+        self.core.reset(self._omap.to_y(obs), eps0=eps0, x0=x0)
         info["shield"] = self.core.reset_report()
         return self._observation(obs), info
 
@@ -192,9 +193,9 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
         # Read before the call: Gymnasium's vector envs pop the mask from the options.
         mask = None if options is None else options.get("reset_mask")
         mask = None if mask is None else np.array(mask, dtype=bool)
-        eps0 = self._start_bound(options)
+        eps0, x0 = self._start_bound(options)
         obs, info = self.env.reset(seed=seed, options=options)
-        self.core.reset(self._omap.to_y(obs), mask, eps0)
+        self.core.reset(self._omap.to_y(obs), mask, eps0, x0)
         if mask is None:
             self._pending_reset[:] = False
         else:
@@ -222,12 +223,13 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
             y_first = y
             y = y.copy()
             y[done] = self._omap.to_y(np.stack(info["final_obs"][done]))
-        core.observe(decision.u, y)
         resetting = self._pending_reset  # next-step autoreset: this step was a reset
         counted = None  # every env's step counts, unless some were autoreset steps
         if resetting.any():
-            core.reset(y, resetting)
             counted = ~resetting
+        core.observe(decision.u, y, counted)
+        if counted is not None:
+            core.reset(y, resetting)
         report = core.report(decision, reward, counted=counted)
         info = dict(info)
         if final:  # Gymnasium's layout: the finished step under final_info, the reset on top
