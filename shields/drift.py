@@ -138,7 +138,7 @@ def drift_channels(cert: Certificate, rate_bound: float | np.ndarray) -> list[Ch
         along = diffs @ vt[0]
         d = V[np.argmax(along)] - V[np.argmin(along)]  # from one end to the other, as given
         scale = np.abs(d)
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore"):
             lam_rate = float(np.min(np.where(scale > 0.0, rates / scale, np.inf)))
         if lam_rate == 0.0:
             return []

@@ -124,11 +124,15 @@ class SetsTheStart(gym.Wrapper):
 
 def test_a_transparent_wrapper_that_sets_the_start_fails_the_first_output_check() -> None:
     shield = BarrierShield(SetsTheStart(gym.make("SafeExo-v0")))
-    obs, _ = shield.reset(seed=0)
+    obs, info = shield.reset(seed=0)
     m = MonitorModel.build(shield.certificate, shield.core.model.output_error)
     y0 = np.array([shield.interface.output_map.to_y(obs)])
     check = start_check(m, y0, None, shield.settings.eps0_bound)  # declared: at rest
     assert not check.ok[0] and check.y[0] == pytest.approx(0.6, abs=1e-6)
+    # the shield runs that check itself, and holds the backup for the episode
+    assert not info["shield"]["consistent"] and info["shield"]["active"]
+    for _ in range(50):
+        assert shield.step(np.array([1.0], np.float32))[4]["shield"]["active"]
 
 
 # -- (4) every sub-env's limits -------------------------------------------------------------

@@ -375,3 +375,30 @@ def test_the_reported_raw_reward_is_a_copy(
     rep = core.report(d, reward)
     reward -= 5.0
     assert rep["raw_reward"].tolist() == [-1.0, -2.0]
+
+
+def test_the_monitor_s_hold_is_per_env_and_a_masked_reset_clears_only_its_own(
+    paper_certificate: Certificate, growth: GrowthBounds
+) -> None:
+    """Outputs that contradict the model hold those envs in backup (``"backup"``) until their
+    own reset; the mode comes from the hold, not from ``B̂``."""
+    model = EstimatorModel.build(paper_certificate, 0.02, eps0_bound=0.0, output_error=1e-6)
+    margin = sampled_data_margin(model, b_upper=-0.01, b_lower=-0.02, growth=growth)
+    core = ShieldCore(model, margin, u_max=1.2, num_envs=3)  # starts at rest: |y0| <= ε_y
+    core.reset(np.zeros(3))
+    core.observe(np.zeros(3), np.array([0.0, 0.2, 0.0]))  # no force, and y jumps: impossible
+    assert core.monitor.consistent.tolist() == [True, False, True]
+    assert core.backup.tolist() == [False, True, False]
+    assert core.b_hat[1] < core.margin.b_lower  # held by the monitor, not switched by B̂
+    for _ in range(5):
+        d = core.decide(np.zeros(3))
+        core.observe(d.u, np.zeros(3))
+    rep = core.report(d, np.zeros(3))
+    assert rep["active"].tolist() == [False, True, False]
+    assert rep["episode_inconsistencies"].tolist() == [0, 1, 0]
+    core.reset(np.zeros(3), np.array([False, True, False]))
+    assert not core.monitor.hold.any() and core.reset_report()["episode_inconsistencies"][1] == 0
+    assert not core.backup.any()
+    core.reset(np.array([0.5, 0.0, 0.0]), np.array([True, False, False]))  # not at rest
+    assert core.monitor.hold.tolist() == [True, False, False]
+    assert core.backup.tolist() == [True, False, False]

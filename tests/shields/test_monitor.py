@@ -22,9 +22,12 @@ from scipy.optimize import linprog
 import safe_exo_env  # noqa: F401  (registers SafeExo-v0)
 from safe_exo_env.env import SafeExoEnv
 from safe_exo_env.exo import CERTIFICATE_PATH
-from shields import Certificate, ShieldConfigError, VectorBarrierShield
-from shields.errors import InconsistentDataError, InconsistentDataWarning
-from shields.estimator import offset_tables
+from shields import BarrierShield, Certificate, ShieldConfigError, VectorBarrierShield
+from shields.errors import (
+    InconsistentDataError,
+    InconsistentDataWarning,
+    ShieldAssumptionWarning,
+)
 from shields.monitor import (
     ON_INCONSISTENCY,
     ConsistencyMonitor,
@@ -207,14 +210,6 @@ def uniform(rng: np.random.Generator, n: int) -> np.ndarray:
     return rng.uniform(-1.0, 1.0, size=(n, 1)).astype(np.float32)
 
 
-def _radius(shield: VectorBarrierShield) -> np.ndarray:
-    """``r_k = ε̄0 e^{−αkh} + d_k`` of every env (the estimator's own tables)."""
-    est = shield.core.estimator
-    decays, holds = offset_tables(shield.core.model)
-    k = est.steps
-    return est.eps0 * decays.take(k, mode="clip") + holds.take(k, mode="clip") + 1.0
-
-
 @dataclasses.dataclass
 class Tally:
     episodes: int = 0
@@ -232,37 +227,29 @@ def monitored(
     episodes: int,
     steps: int,
     options: Callable[[np.random.Generator, int], dict] | None = None,
-    eps0_bound: float | None = None,
     seed: int = 0,
+    **shield_options: Any,
 ) -> Tally:
-    """Run a shielded vector env with the monitor beside its core; count flags and breaches."""
-    shield = VectorBarrierShield(venv, eps0_bound=eps0_bound)
-    core, omap, n = shield.core, shield.interface.output_map, shield.num_envs
-    m = MonitorModel.build(core.certificate, core.model.output_error, "warn")
-    mon = ConsistencyMonitor(m, n)
-    rng = np.random.default_rng(seed)
-    tally = Tally()
-    key = shield.interface.reset_state_key
+    """Run a shielded vector env (``on_inconsistency="warn"`` unless told: the run is the
+    one without a monitor) and count the flags of ``info["shield"]`` and the breaches."""
+    shield = VectorBarrierShield(venv, **{"on_inconsistency": "warn", **shield_options})
+    n, rng, tally = shield.num_envs, np.random.default_rng(seed), Tally()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", InconsistentDataWarning)
         for episode in range(episodes):
             opts = options(rng, n) if options is not None else None
-            obs, _ = shield.reset(seed=seed + 1000 * episode, options=opts)
-            x0 = None if not opts or key not in opts else opts[key]
-            spread = 0.0 if x0 is not None else shield.settings.eps0_bound
-            mon.start(start_check(m, omap.to_y(obs), x0, spread))
-            tally.first_flags += int((~mon.consistent).sum())
+            _, info = shield.reset(seed=seed + 1000 * episode, options=opts)
+            tally.first_flags += int((~info["shield"]["consistent"]).sum())
             first = np.full(n, -1)
             for k in range(steps):
-                obs, _, _, _, info = shield.step(policy(rng, n))
-                xhat = core.estimator.vertex_estimates()
-                mon.record(output_check(m, xhat, omap.to_y(obs), _radius(shield)))
-                first = np.where((first < 0) & ~mon.consistent, k + 1, first)
-                B = core.certificate.norm(np.stack(info["privileged"]["x"])) - 1.0
+                _, _, _, _, info = shield.step(policy(rng, n))
+                first = np.where((first < 0) & ~info["shield"]["consistent"], k + 1, first)
+                B = CERT.norm(np.stack(info["privileged"]["x"])) - 1.0
                 tally.breaches += int((info["shield"]["B_hat"] < B).sum())
+            count = info["shield"]["episode_inconsistencies"]
             tally.episodes += n
-            tally.flags += int(mon.inconsistencies.sum())
-            tally.flagged_episodes += int((mon.inconsistencies > 0).sum())
+            tally.flags += int(count.sum())
+            tally.flagged_episodes += int((count > 0).sum())
             tally.first_flag_step += first[first >= 0].tolist()
     return tally
 
@@ -292,6 +279,7 @@ def test_inside_the_guarantee_the_monitor_never_flags(policy: Policy, start: str
         steps=250,
         options=starts_inside if start == "options" else None,
         eps0_bound=1.0 if start == "undeclared" else None,
+        on_inconsistency="backup",
     )
     assert t.episodes == 96
     assert (t.breaches, t.first_flags, t.flags) == (0, 0, 0)
@@ -348,3 +336,166 @@ def test_outside_the_guarantee_the_monitor_flags(make: Callable[[], gym.Env]) ->
 def test_a_false_start_is_flagged_at_the_first_output() -> None:
     t = monitored(_sync(lambda: StartsElsewhere()), bang_bang, episodes=2, steps=5)
     assert t.first_flags == t.episodes == 16
+
+
+# -- wired into the shield: the modes, one env and many -------------------------------------
+class NoisySensor(gym.ObservationWrapper):
+    """A force sensor off by up to ``tol`` (uniform), read as float32, like a real one."""
+
+    def __init__(self, env: gym.Env, tol: float) -> None:
+        super().__init__(env)
+        self.tol = tol
+
+    def observation(self, obs: np.ndarray) -> np.ndarray:
+        noisy = obs.astype(float)
+        noisy[0] += self.np_random.uniform(-self.tol, self.tol)
+        return noisy.astype(np.float32)
+
+
+@pytest.mark.parametrize("policy", [bang_bang, uniform], ids=["bang-bang", "uniform"])
+def test_with_a_sensor_tolerance_the_monitor_never_flags(policy: Policy) -> None:
+    """A sensor error within the declared ``output_error`` (plus the float32 rounding) is
+    inside the guarantee: 0 flags and 0 breaches over 96 episodes at constant kh drawn in
+    [4, 12] (the env's default)."""
+    tol = 1e-3
+
+    def make() -> gym.Env:
+        return NoisySensor(SafeExoEnv(), tol)
+
+    with pytest.warns(ShieldAssumptionWarning, match="cannot see into"):
+        t = monitored(
+            _sync(make, 32),
+            policy,
+            episodes=3,
+            steps=250,
+            interface=SafeExoEnv().shield_interface(),
+            output_error=tol + 1e-6,  # the sensor's, and the float32 rounding of |y| <= 1
+            on_inconsistency="raise",  # a single flag would fail the test here
+        )
+    assert (t.episodes, t.breaches, t.first_flags, t.flags) == (96, 0, 0, 0)
+
+
+def _episode(shield: Any, steps: int, seed: int = 0) -> list[dict]:
+    """One episode of bang-bang proposals of a one-env shield: the reset's and the steps'
+    ``info["shield"]``."""
+    rng = np.random.default_rng(seed)
+    _, info = shield.reset(seed=seed)
+    out = [info["shield"]]
+    for _ in range(steps):
+        out.append(shield.step(bang_bang(rng, 1)[0])[4]["shield"])
+    return out
+
+
+def test_backup_holds_a_flagged_env_in_backup_for_the_rest_of_its_episode() -> None:
+    """A stiffness outside the certified interval (kh = 20): flagged, and from the first flag
+    on every step is the backup's; a reset starts the episode clean."""
+    shield = BarrierShield(OtherStiffness(kh=20.0))
+    reports = _episode(shield, 300)
+    flags = [not r["consistent"] for r in reports]
+    first = flags.index(True)
+    assert 0 < first and reports[-1]["episode_inconsistencies"] == sum(flags) > 0
+    assert all(r["active"] for r in reports[first + 1 :])
+    _, info = shield.reset(seed=1)
+    assert info["shield"]["consistent"] and info["shield"]["episode_inconsistencies"] == 0
+    assert not shield.core.monitor.hold
+
+
+def test_warn_warns_once_and_leaves_the_switch_alone() -> None:
+    shield = BarrierShield(OtherStiffness(kh=20.0), on_inconsistency="warn")
+    with pytest.warns(InconsistentDataWarning, match="output slab check failed") as caught:
+        reports = _episode(shield, 300)
+    assert len([w for w in caught if w.category is InconsistentDataWarning]) == 1
+    first = [r["consistent"] for r in reports].index(False)
+    assert not all(r["active"] for r in reports[first + 1 :])  # control handed back
+
+
+def test_raise_raises_at_the_first_inconsistent_output() -> None:
+    shield = BarrierShield(OtherStiffness(kh=20.0), on_inconsistency="raise")
+    backup = BarrierShield(OtherStiffness(kh=20.0))
+    first = [r["consistent"] for r in _episode(backup, 300)].index(False)
+    with pytest.raises(InconsistentDataError, match=r"output slab check failed in 1 env") as err:
+        _episode(shield, 300)
+    assert shield.core.steps == first  # the step that showed it, not later
+    assert "on_inconsistency='backup'" in str(err.value)
+    with pytest.raises(InconsistentDataError, match="first output check failed"):
+        BarrierShield(StartsElsewhere(), on_inconsistency="raise").reset(seed=0)
+
+
+@pytest.mark.parametrize(
+    ("make", "eps0_bound", "consistent"),
+    [
+        (lambda: StartsElsewhere(), None, False),  # declared at rest: |y0| <= ε_y
+        (lambda: StartsElsewhere(), 1.0, True),  # declared anywhere in Ω_c: |y0| <= ρ + ε_y
+        (lambda: SafeExoEnv(), None, True),
+    ],
+)
+def test_the_start_check_uses_the_start_the_shield_assumes(make, eps0_bound, consistent) -> None:
+    shield = BarrierShield(make(), eps0_bound=eps0_bound)
+    _, info = shield.reset(seed=0)
+    assert info["shield"]["consistent"] is consistent
+    assert info["shield"]["episode_inconsistencies"] == int(not consistent)
+    assert info["shield"]["active"] is (not consistent or eps0_bound == 1.0)
+    # a start set through the reset option: its output is c0·x0
+    _, info = BarrierShield(SafeExoEnv()).reset(seed=0, options={"state": [0.5, 1.0]})
+    assert info["shield"]["consistent"]
+
+
+def test_one_env_and_a_batch_flag_alike() -> None:
+    """The same episodes through BarrierShield and VectorBarrierShield: the same verdicts and
+    counts, step by step (one code path)."""
+    single = [_episode(BarrierShield(OtherStiffness(kh=k)), 200) for k in (20.0, 1.0)]
+    venv = gym.vector.SyncVectorEnv(
+        [lambda: OtherStiffness(kh=20.0), lambda: OtherStiffness(kh=1.0)]
+    )
+    vector = VectorBarrierShield(venv)
+    rngs = [np.random.default_rng(0), np.random.default_rng(0)]
+    _, info = vector.reset(seed=[0, 0])
+    reports = [info["shield"]]
+    for _ in range(200):
+        actions = np.stack([bang_bang(r, 1)[0] for r in rngs])
+        reports.append(vector.step(actions)[4]["shield"])
+    for i in range(2):
+        for key in ("consistent", "episode_inconsistencies", "active"):
+            assert [r[key][i] for r in reports] == [r[key] for r in single[i]], key
+        np.testing.assert_allclose(  # the filters' products may round apart in the last bit
+            [r["B_hat"][i] for r in reports], [r["B_hat"] for r in single[i]], rtol=1e-12
+        )
+    assert sum(not r["consistent"] for r in single[0]) > 0
+
+
+def test_a_vector_autoreset_step_is_not_checked_and_clears_the_flags() -> None:
+    """Next-step autoreset: the autoreset step's output starts a new episode, so it is not
+    checked against the old estimates (with ``"raise"`` that would raise); the new episode
+    starts with no flag and no hold."""
+    clean = VectorBarrierShield(native(4, max_episode_steps=20), on_inconsistency="raise")
+    clean.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(70):
+        info = clean.step(bang_bang(rng, 4))[4]
+        assert info["shield"]["consistent"].all()
+    venv = gym.vector.SyncVectorEnv(
+        [lambda: gym.wrappers.TimeLimit(OtherStiffness(kh=20.0), 60)] * 2
+    )
+    shield = VectorBarrierShield(venv)
+    shield.reset(seed=0)
+    seen_flag = False
+    for k in range(62):
+        info = shield.step(bang_bang(rng, 2))[4]
+        seen_flag |= bool((info["shield"]["episode_inconsistencies"] > 0).any())
+        if k == 60:  # the autoreset step
+            assert seen_flag and not info["shield"]["episode_inconsistencies"].any()
+            assert info["shield"]["consistent"].all() and not shield.core.monitor.hold.any()
+
+
+@pytest.mark.parametrize(
+    "make",
+    [lambda: OtherStiffness(kh=20.0), lambda: HalvesActions(SafeExoEnv())],
+    ids=["kh=20", "action-scale-halved"],
+)
+def test_outside_the_guarantee_the_default_backup_keeps_the_state_safer(make) -> None:
+    """Outside the polytope the monitor flags every episode; with the default hold the
+    shielded run violates no more than with the monitor only warning."""
+    held = monitored(_sync(make), bang_bang, episodes=2, steps=300, on_inconsistency="backup")
+    warned = monitored(_sync(make), bang_bang, episodes=2, steps=300)
+    assert held.flagged_episodes == warned.flagged_episodes == 16
+    assert held.breaches <= warned.breaches
