@@ -32,12 +32,29 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
     Every step, the proposed action passes unless the barrier estimate ``B̂`` (35) calls for
     the backup ``u = k y``, or the proposal is not one finite admissible action (then the
     backup is applied and ``invalid_proposal`` is set). ``info["shield"]`` holds the keys of
-    :data:`shields.logic.INFO_KEYS` as Python scalars (at reset: ``active``, ``overridden``,
-    ``B_hat`` and ``margin``). The reward is reduced by ``intervention_penalty`` per overridden
+    :data:`shields.logic.INFO_KEYS` as Python scalars (at reset those of
+    :data:`shields.report.RESET_KEYS`). The reward is reduced by ``intervention_penalty`` per overridden
     step and by ``correction_penalty`` per unit of correction; the raw reward stays in
     ``info["shield"]["raw_reward"]``. With ``observe_shield`` the observation gains the shield's
     ``B̂``, mode or filter state (:mod:`shields.learner`). The vector version is
     :class:`VectorBarrierShield`.
+
+    **Checked, not trusted** (:mod:`shields.monitor`). At every reset the first output is
+    checked against the start the shield assumes (at rest, the state set through the reset
+    option, or anywhere in ``ε̄0·Ω_c``), and after every step the measured output against the
+    model (its slab must meet the hull of the vertex estimates), within the output error
+    ``output_error``. ``info["shield"]["consistent"]`` is that verdict and
+    ``info["shield"]["episode_inconsistencies"]`` counts the failed checks of the episode.
+    Inside the guarantee no check fails. When one does, the shield's assumptions are false
+    (another plant, another action scale, another start), and ``on_inconsistency`` says what
+    follows: ``"backup"`` (default) holds the backup for the rest of the episode, ``"raise"``
+    raises :class:`shields.errors.InconsistentDataError`, ``"warn"`` warns once per episode.
+
+    **A stiffness that drifts** (:mod:`shields.drift`). With ``kh_rate_bound=ρ`` (the
+    exoskeleton's ``|k̇h| ≤ ρ`` per second; ``coefficient_rate_bound`` for any plant) the
+    shield switches on ``B̂ + R_k``, sound for any drift at that rate inside the polytope;
+    ``info["shield"]["B_hat"]`` is that sum and ``info["shield"]["drift_bound"]`` its part
+    ``R_k`` (0 without a rate bound).
 
     Example:
         >>> import gymnasium as gym
@@ -126,7 +143,9 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
 
     Same options as :class:`BarrierShield`; ``info["shield"]`` holds the same keys
     (:data:`shields.logic.INFO_KEYS`) as arrays of shape ``(num_envs,)`` (at reset, as for one
-    env, only ``active``, ``overridden``, ``B_hat`` and ``margin``). A batch of actions must
+    env, those of :data:`shields.report.RESET_KEYS`), ``consistent``,
+    ``episode_inconsistencies`` and ``drift_bound`` included: the monitor's hold and its
+    counter are per sub-env, and a sub-env that starts a new episode clears its own. A batch of actions must
     have shape ``(num_envs,)`` or ``(num_envs, 1)`` (else ``ValueError``). Handles the autoreset
     modes of Gymnasium's vector envs: a sub-env that starts a new episode (next-step and
     same-step autoreset, or ``reset(options={"reset_mask": m})`` in disabled mode) starts its
