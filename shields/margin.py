@@ -30,18 +30,19 @@ largest ``δ̄`` with ``σ(D) ≤ r`` for a stated rate ``r < 0``: in backup mod
 pass, clipped into ``[k y_k − δ̄, k y_k + δ̄]``, and ``Ω_c`` stays invariant (``δ̄ = 0`` is the
 paper's backup).
 
-**Coefficients that vary in time** (``kh_rate_bound``, :mod:`shields.drift`). Every bound here
-is a rate at an instant, not a map over a whole period: ``ρ_i(r)``, ``σ`` and ``Ẏ`` maximise
-over directions ``v`` an expression that, for a fixed ``v``, is affine in ``(A(p), b(p))`` plus
-a ``|vᵀ b(p)|`` term, so convex in the coefficients ``p``; a maximum of convex functions is
-convex, its supremum over the polytope sits at a vertex, and each vertex's exact value lies
-below its relaxation: ``ρ_p(r) ≤ max_i ρ_i(r)`` for every ``p`` in the polytope. The comparison ODE ``Ṅ ≤ ρ(1) + s (1 − N)`` needs that bound only at
-each instant, so ``m`` holds along any path ``p(t)`` in the polytope, however fast; likewise
-``σ < 0`` keeps ``Ω_c`` invariant under the held backup for time-varying ``p`` (the
-ellipsoids' LMIs (33) share one ``Q_j`` over the vertices). ``Ÿ`` of the estimator's hold
-bound (:meth:`Certificate.output_derivative_bound`) is a vertex maximum of ``c0 A² x +
-c0 A b u``, affine in ``p`` while ``a1`` and ``b1`` stay fixed (which :mod:`shields.drift`
+**Coefficients that vary in time** (``kh_rate_bound``, :mod:`shields.drift`). Every bound here is a
+rate at an instant, not a map over a whole period: ``ρ_i(r)``, ``σ`` and ``Ẏ`` maximise over
+directions ``v`` an expression that, for a fixed ``v``, is affine in ``(A(p), b(p))`` plus a ``|vᵀ
+b(p)|`` term, so convex in the coefficients ``p``; a maximum of convex functions is convex, its
+supremum over the polytope sits at a vertex, and each vertex's exact value lies below its
+relaxation: ``ρ_p(r) ≤ max_i ρ_i(r)`` for every ``p`` in the polytope. The comparison ODE ``Ṅ ≤ ρ(1)
++ s (1 − N)`` needs that bound only at each instant, so ``m`` holds along any path ``p(t)`` in the
+polytope, however fast; likewise ``σ < 0`` keeps ``Ω_c`` invariant under the held backup for
+time-varying ``p`` (the ellipsoids' LMIs (33) share one ``Q_j`` over the vertices). ``Ÿ`` of the
+estimator's hold bound (:meth:`Certificate.output_derivative_bound`) is a vertex maximum of ``c0 A²
+x + c0 A b u``, affine in ``p`` while ``a1`` and ``b1`` stay fixed (which :mod:`shields.drift`
 requires). So no margin changes under drift; only ``B̂`` gains the remainder ``R_k``.
+
 
 **Thresholds.** With ``B̂ ≥ B`` (see :mod:`shields.estimator`), switching to backup when
 ``B̂ ≥ B̄_eff = min(B̄, −m)`` keeps every nominal step inside ``Ω_c``; the return threshold

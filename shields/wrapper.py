@@ -33,8 +33,8 @@ class BarrierShield(ShieldBase, gym.Wrapper, RecordConstructorArgs):
     the backup ``u = k y``, or the proposal is not one finite admissible action (then the
     backup is applied and ``invalid_proposal`` is set). ``info["shield"]`` holds the keys of
     :data:`shields.logic.INFO_KEYS` as Python scalars (at reset those of
-    :data:`shields.report.RESET_KEYS`). The reward is reduced by ``intervention_penalty`` per overridden
-    step and by ``correction_penalty`` per unit of correction; the raw reward stays in
+    :data:`shields.report.RESET_KEYS`). The reward is reduced by ``intervention_penalty`` per
+    overridden step and by ``correction_penalty`` per unit of correction; the raw reward stays in
     ``info["shield"]["raw_reward"]``. With ``observe_shield`` the observation gains the shield's
     ``B̂``, mode or filter state (:mod:`shields.learner`). The vector version is
     :class:`VectorBarrierShield`.
@@ -142,17 +142,18 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
     """:class:`BarrierShield` for a :class:`gymnasium.vector.VectorEnv`: one batched core.
 
     Same options as :class:`BarrierShield`; ``info["shield"]`` holds the same keys
-    (:data:`shields.logic.INFO_KEYS`) as arrays of shape ``(num_envs,)`` (at reset, as for one
-    env, those of :data:`shields.report.RESET_KEYS`), ``consistent``,
-    ``episode_inconsistencies`` and ``drift_bound`` included: the monitor's hold and its
-    counter are per sub-env, and a sub-env that starts a new episode clears its own. A batch of actions must
-    have shape ``(num_envs,)`` or ``(num_envs, 1)`` (else ``ValueError``). Handles the autoreset
-    modes of Gymnasium's vector envs: a sub-env that starts a new episode (next-step and
-    same-step autoreset, or ``reset(options={"reset_mask": m})`` in disabled mode) starts its
-    estimator afresh, and only that sub-env's. In same-step mode, as ``SyncVectorEnv`` lays
-    out its info, a finished sub-env's last step is reported in
-    ``info["final_info"]["shield"]`` (mask ``info["final_info"]["_shield"]``) and its new
-    episode's reset at the top level (:func:`shields.report.restarted_report`).
+    (:data:`shields.logic.INFO_KEYS`) as arrays of shape ``(num_envs,)`` (at reset, as for one env,
+    those of :data:`shields.report.RESET_KEYS`), ``consistent``, ``episode_inconsistencies`` and
+    ``drift_bound`` included: the monitor's hold and its counter are per sub-env, and a sub-env that
+    starts a new episode clears its own. A batch of actions must have shape ``(num_envs,)`` or
+    ``(num_envs, 1)`` (else ``ValueError``). Handles the autoreset modes of Gymnasium's vector envs:
+    a sub-env that starts a new episode (next-step and same-step autoreset, or
+    ``reset(options={"reset_mask": m})`` in disabled mode) starts its estimator afresh, and only
+    that sub-env's. In same-step mode, as ``SyncVectorEnv`` lays out its info, a finished sub-env's
+    last step is reported in ``info["final_info"]["shield"]`` (mask
+    ``info["final_info"]["_shield"]``) and its new episode's reset at the top level
+    (:func:`shields.report.restarted_report`).
+
 
     Example:
         >>> import gymnasium as gym
