@@ -154,7 +154,6 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
     ``info["final_info"]["_shield"]``) and its new episode's reset at the top level
     (:func:`shields.report.restarted_report`).
 
-
     Example:
         >>> import gymnasium as gym
         >>> import numpy as np
