@@ -37,9 +37,10 @@ from agents.verification.targets import TARGETS, Target
 
 
 def _env_group(target: Target, scenario: Scenario) -> str | None:
-    """The plant case whose env arguments the scenario needs (``None``: the target's env)."""
+    """The plant case whose env arguments or shield keywords the scenario needs (``None``:
+    the target's env and shield)."""
     case = next(c for c in target.parameters if c.label == scenario.params)
-    return case.label if case.env_kwargs else None
+    return case.label if case.env_kwargs or case.shield_settings else None
 
 
 class Batch(NamedTuple):
@@ -114,6 +115,7 @@ def _run_batches(
     if not isinstance(target, Target):
         target = target()
     kwargs = {c.label: c.env_kwargs for c in target.parameters}
+    case_settings = {c.label: c.shield_settings for c in target.parameters}
     settings = {c.label: c.settings for c in target.shields}
     key, venv, shield_key, shield = None, None, None, None
     results = []
@@ -126,7 +128,8 @@ def _run_batches(
             venv = target.make_vec_env(ref, dt, steps, len(pairs), **extra)
         if shield_key != (key, label):  # a band costs about 1 s of SDPs: built once per env
             shield_key = (key, label)
-            shield = target.make_shield(venv, **settings[label])
+            extra = case_settings[group] if group is not None else {}
+            shield = target.make_shield(venv, **{**settings[label], **extra})
         results.append(run_batch(target, venv, shield, scenarios, pairs, steps=steps, seed=seed))
         if report is not None:
             report(Batch(ref, group, label, pairs))
@@ -261,7 +264,7 @@ def _collect(
 ) -> list[ScenarioResult]:
     """Per-scenario results from the batches' per-episode figures, episodes in order; a
     scenario whose plant case is outside the guarantee is marked so."""
-    guaranteed = {c.label: c.guaranteed for c in target.parameters}
+    cases = {c.label: c for c in target.parameters}
     pairs = np.concatenate([np.asarray(b.pairs, dtype=np.int64).reshape(-1, 2) for b in batches])
     order = np.lexsort((pairs[:, 1], pairs[:, 0]))  # by scenario, then episode
     bounds = np.searchsorted(pairs[order, 0], np.arange(len(scenarios) + 1))
@@ -274,7 +277,8 @@ def _collect(
     }
     results = []
     for i, sc in enumerate(scenarios):
-        res = ScenarioResult(sc, guaranteed=guaranteed[sc.params])
+        case = cases[sc.params]
+        res = ScenarioResult(sc, guaranteed=case.guaranteed, group=case.group)
         for arm, figs in arms.items():
             fig = {k: v[bounds[i] : bounds[i + 1]] for k, v in figs.items()}
             res.episodes[arm] = fig

@@ -8,15 +8,23 @@ from typing import Any
 import numpy as np
 
 from agents.io import markdown_table
+from agents.verification.monitor_report import (
+    detection,
+    detection_lines,
+    inside_flags,
+    rate_lines,
+    rate_summary,
+)
 from agents.verification.runner import Scenario
+from agents.verification.table import HEADERS, LABELS, NOT_CHECKED, row
+from agents.verification.targets import RATE_GROUP
 
-#: What the table and the verdict say of a figure that needs the true state when the env does
-#: not report it (``info["privileged"]["x"]``).
-NOT_CHECKED = "not checked"
 #: Why a group of scenarios does not decide PASS or FAIL.
 OUTSIDE = (
-    "outside the guarantee: the true stiffness kh(t) varies within the episode, while the "
-    "paper's estimator assumes constant parameters; reported, not part of the PASS/FAIL verdict"
+    "outside the guarantee: the true stiffness kh(t) varies within the episode and the shield "
+    "is given no bound on its rate, while the paper's estimator assumes constant parameters "
+    "(the monitor only warns here, so that its detection is measured on the shield's own "
+    "runs); reported, not part of the PASS/FAIL verdict"
 )
 
 
@@ -37,6 +45,8 @@ class ArmStats:
     min_slack: float | None = None
     interventions: int | None = None
     state_checked: bool = True
+    inconsistencies: int | None = None
+    backup_steps: int | None = None
 
     @classmethod
     def from_episodes(cls, fig: dict[str, np.ndarray]) -> ArmStats:
@@ -57,6 +67,8 @@ class ArmStats:
             min_slack=float(fig["min_slack"].min()) if shielded and checked else None,
             interventions=int(fig["interventions"].sum()) if shielded else None,
             state_checked=checked,
+            inconsistencies=int(fig["inconsistencies"].sum()) if shielded else None,
+            backup_steps=int(fig["backup_steps"].sum()) if shielded else None,
         )
 
     @property
@@ -71,63 +83,16 @@ class ArmStats:
 
 @dataclass
 class ScenarioResult:
-    """A scenario's totals per arm, its per-episode figures (not written to JSON) and whether
-    it is inside the shield's guarantee (only those decide PASS or FAIL)."""
+    """A scenario's totals per arm, its per-episode figures (not written to JSON), whether it
+    is inside the shield's guarantee (only those decide PASS or FAIL) and its named group
+    (:attr:`agents.verification.targets.ParamCase.group`)."""
 
     scenario: Scenario
     shielded: ArmStats = field(default_factory=ArmStats)
     unshielded: ArmStats = field(default_factory=ArmStats)
     episodes: dict[str, dict[str, np.ndarray]] = field(default_factory=dict, repr=False)
     guaranteed: bool = True
-
-
-HEADERS = (
-    "policy",
-    "reference",
-    "plant",
-    "start",
-    "shield",
-    "S viol",
-    "S smp/btw",
-    "S B̂<B",
-    "S min B̂-B",
-    "S max‖x‖c",
-    "S interv",
-    "U viol",
-    "U smp/btw",
-    "U max‖x‖c",
-)
-
-
-#: The leading columns that name the scenario (left-aligned); the figures follow.
-LABELS = 5
-
-
-def _row(r: ScenarioResult) -> list[str]:
-    sc, s, u = r.scenario, r.shielded, r.unshielded
-
-    def split(a: ArmStats) -> str:
-        return f"{a.at_samples}/{a.between_samples}" if a.state_checked else NOT_CHECKED
-
-    def num(value: float | None, fmt: str) -> str:
-        return NOT_CHECKED if value is None else format(value, fmt)
-
-    return [
-        sc.policy,
-        sc.reference,
-        sc.params,
-        sc.start,
-        sc.shield,
-        str(s.violating_steps),
-        split(s),
-        NOT_CHECKED if s.breaches is None else str(s.breaches),
-        num(s.min_slack, ".4f"),
-        num(s.max_norm, ".3f"),
-        f"{100 * (s.intervention_rate or 0.0):.1f}%",
-        str(u.violating_steps),
-        split(u),
-        num(u.max_norm, ".3f"),
-    ]
+    group: str | None = None
 
 
 def _setting(info: dict[str, float | None]) -> str:
@@ -200,13 +165,18 @@ class VerifyReport:
         return all(r.shielded.state_checked for r in self.results)
 
     @property
+    def rate_group(self) -> list[ScenarioResult]:
+        """The scenarios of the rate-bounded group (inside the extended guarantee)."""
+        return [r for r in self.results if r.group == RATE_GROUP]
+
+    @property
     def failures(self) -> list[str]:
-        """Scenarios inside the guarantee whose shielded runs violated a constraint or
-        breached ``B̂ ≥ B``."""
+        """Scenarios inside the guarantee whose shielded runs violated a constraint, breached
+        ``B̂ ≥ B`` or raised a monitor flag (a false alarm)."""
         return [
             r.scenario.name
             for r in self.guaranteed
-            if r.shielded.violating_steps or r.shielded.breaches
+            if r.shielded.violating_steps or r.shielded.breaches or r.shielded.inconsistencies
         ]
 
     def outside_summary(self) -> dict[str, Any]:
@@ -251,6 +221,11 @@ class VerifyReport:
             "passed": self.passed,
             "state_checked": self.state_checked,
             "outside_guarantee": self.outside_summary(),
+            "rate_bounded": rate_summary(self.results, RATE_GROUP),
+            "monitor": {
+                "inside_flags": inside_flags(self.results),
+                "outside_detection": detection(self.results),
+            },
             "wall_seconds": self.wall_seconds,
             "num_envs": self.num_envs,
             "workers": self.workers,
@@ -298,9 +273,9 @@ class VerifyReport:
         was not checked, and the figures of the group outside the guarantee."""
         inside = self.guaranteed
         if self.state_checked:
-            what, checks = "0 violations and 0 B̂ < B breaches", ""
+            what, checks = "0 violations, 0 B̂ < B breaches and 0 monitor flags", ""
         else:
-            what = "0 violations (info['cost'])"
+            what = "0 violations (info['cost']) and 0 monitor flags"
             checks = (
                 "; B̂ < B and ‖x‖_c not checked: the env does not report its true state in "
                 "info['privileged']['x']"
@@ -309,14 +284,21 @@ class VerifyReport:
             # Once per episode set: the unshielded arm is the same under every shield setting.
             unshielded = {r.scenario.episode_name: r.unshielded.violating_steps for r in inside}
             total = sum(unshielded.values())
+            group = f", {len(self.rate_group)} of them rate-bounded" if self.rate_group else ""
             line = (
-                f"PASS: shielded, {what} in all {len(inside)} scenarios inside the guarantee "
-                f"({total} violating steps unshielded){checks}."
+                f"PASS: shielded, {what} in all {len(inside)} scenarios inside the guarantee"
+                f"{group} ({total} violating steps unshielded){checks}."
             )
         else:
             bad = self.failures
             kind = "violations or B̂ < B breaches" if self.state_checked else "violations"
-            line = f"FAIL: shielded {kind} in {len(bad)} scenario(s): " + ", ".join(bad) + checks
+            line = (
+                f"FAIL: shielded {kind} or monitor flags in {len(bad)} scenario(s): "
+                + ", ".join(bad)
+                + checks
+            )
+        if self.rate_group:
+            line += "\n" + "\n".join(rate_lines(rate_summary(self.rate_group, RATE_GROUP)))
         out = self.outside_summary()
         if out["scenarios"]:
             breaches = NOT_CHECKED if out["shielded_breaches"] is None else out["shielded_breaches"]
@@ -326,10 +308,11 @@ class VerifyReport:
                 f"{out['scenarios']} scenarios, shielded {out['shielded_violating_steps']} "
                 f"violating steps and {breaches} B̂ < B breaches."
             )
+            line += "".join(f"\n{text}" for text in detection_lines(detection(self.outside)))
         return line
 
     def _lines(self, results: list[ScenarioResult]) -> list[str]:
-        cells = [list(HEADERS), *(_row(r) for r in results)]
+        cells = [list(HEADERS), *(row(r) for r in results)]
         widths = [max(len(row[i]) for row in cells) for i in range(len(HEADERS))]
         lines = [
             "  ".join(
@@ -344,7 +327,11 @@ class VerifyReport:
     def table(self) -> str:
         """The header and the scenarios inside the guarantee, then, apart and labelled, those
         outside it."""
-        out = [self.header(), "", *self._lines(self.guaranteed)]
+        main = [r for r in self.guaranteed if r.group is None]
+        out = [self.header(), "", *self._lines(main)]
+        if self.rate_group:
+            out += ["", f"{RATE_GROUP.upper()} (counted in the verdict):"]
+            out += self._lines(self.rate_group)
         if self.outside:
             out += ["", f"OUTSIDE THE GUARANTEE ({OUTSIDE.split(': ', 1)[1]}):"]
             out += self._lines(self.outside)
@@ -352,9 +339,13 @@ class VerifyReport:
 
     def markdown(self) -> str:
         """The whole report as Markdown."""
-        table = markdown_table(HEADERS, [_row(r) for r in self.guaranteed])
+        main = [r for r in self.guaranteed if r.group is None]
+        table = markdown_table(HEADERS, [row(r) for r in main])
         text = f"# safe-exo verify\n\n{self.header()}\n\n{table}\n"
+        if self.rate_group:
+            rows = markdown_table(HEADERS, [row(r) for r in self.rate_group])
+            text += f"\n## {RATE_GROUP[0].upper()}{RATE_GROUP[1:]}\n\n{rows}\n"
         if self.outside:
-            rows = markdown_table(HEADERS, [_row(r) for r in self.outside])
+            rows = markdown_table(HEADERS, [row(r) for r in self.outside])
             text += f"\n## Outside the guarantee\n\n{OUTSIDE}.\n\n{rows}\n"
         return f"{text}{self.verdict()}\n"

@@ -18,24 +18,30 @@ import dataclasses
 import fnmatch
 import itertools
 import time
+import warnings
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from gymnasium.vector import VectorEnv
 
 from agents.errors import AgentInputError
+from agents.verification.figures import constraint_rows, first_at, step_costs, true_state
 from agents.verification.policies import BatchPolicy
 from agents.verification.targets import PAPER_BACKUP, Target
 from shields import Certificate, VectorBarrierShield
+from shields.errors import InconsistentDataWarning
 
 #: ``B̂ < B − BREACH_TOL`` counts as a breach (float rounding of the norm evaluation).
 BREACH_TOL = 1e-9
-#: The per-episode figures of one arm (``breaches``, ``min_slack``, ``interventions``:
-#: shielded only; ``state_checked``: 1 when the env reports its true state, else the figures
-#: that need it are not checked).
+#: The per-episode figures of one arm (``breaches``, ``min_slack``, ``interventions`` and
+#: the monitor's: shielded only; ``state_checked``: 1 when the env reports its true state,
+#: else the figures that need it are not checked). The consistency monitor's
+#: (:mod:`shields.monitor`): ``inconsistencies`` (failed checks, the reset's included),
+#: ``first_flag`` (the step of the first, 0 for the reset's, −1 none), ``first_failure`` (the
+#: first step that violates or breaks ``B̂ ≥ B``, −1 none), ``first_violation`` (the first
+#: that violates a constraint, −1 none), ``backup_steps`` (steps in backup).
 FIGURES = (
     "state_checked",
     "steps",
@@ -46,7 +52,14 @@ FIGURES = (
     "breaches",
     "min_slack",
     "interventions",
+    "inconsistencies",
+    "first_flag",
+    "first_failure",
+    "first_violation",
+    "backup_steps",
 )
+#: The figures of the shielded arm alone.
+SHIELDED_ONLY = FIGURES[6:]
 
 
 @dataclass(frozen=True)
@@ -82,8 +95,8 @@ def default_scenarios(target: Target) -> list[Scenario]:
     under the target's first shield setting; then the scenarios inside the guarantee again under
     each further setting.
 
-    The group outside the guarantee runs under the first setting only: it measures the paper's
-    assumption of constant parameters, not a shield option, and decides nothing.
+    The group outside the guarantee runs under every setting too: the monitor's detection is
+    reported under the paper's backup and under the shielded arm's setting.
 
     :param target: the target whose references, plant cases, starts and shield settings are
         combined.
@@ -98,9 +111,7 @@ def default_scenarios(target: Target) -> list[Scenario]:
         Scenario(pol, ref, case.label, start, first.label)
         for (pol, ref), case, start in itertools.product(combos, target.parameters, target.starts)
     ]
-    guaranteed = {c.label for c in target.parameters if c.guaranteed}
-    inside = [s for s in rows if s.params in guaranteed]
-    return rows + [dataclasses.replace(s, shield=case.label) for case in others for s in inside]
+    return rows + [dataclasses.replace(s, shield=case.label) for case in others for s in rows]
 
 
 def check_scenarios(target: Target, scenarios: Sequence[Scenario]) -> None:
@@ -191,44 +202,6 @@ def plan_episode(
     return Episode(i, e, int(env_ss.generate_state(1)[0]), options, policy_ss)
 
 
-def constraint_rows(cert: Certificate) -> np.ndarray:
-    """Rows ``r`` with ``|r·x| ≤ 1`` for the state constraints (28) and the output bound (31).
-
-    :param cert: the certificate.
-    """
-    return np.vstack([cert.spec.F, cert.plant.c0 * abs(cert.k) / cert.u_max])
-
-
-def true_state(info: dict[str, Any]) -> np.ndarray | None:
-    """The true states ``(num_envs, n)`` from a vector env's ``info["privileged"]["x"]``, or
-    ``None`` when the env does not report them (then ``B̂ ≥ B`` and ``‖x‖_c`` are not
-    checked; violations are still counted through ``info["cost"]``).
-
-    :param info: the vector env's info.
-    """
-    try:
-        x = info["privileged"]["x"]
-    except (KeyError, TypeError):
-        return None
-    return np.asarray(x, dtype=float)
-
-
-def step_costs(info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """``(info["cost"] > 0, actuator flag)`` per sub-env; the flag is False when not reported.
-
-    :param info: the vector env's info after a step.
-    :raises AgentInputError: when the env does not report ``info["cost"]``.
-    """
-    if "cost" not in info:
-        raise AgentInputError(
-            "verify counts violations through info['cost'] (> 0 on a step that breaks a "
-            f"constraint), but the env's info has keys {sorted(info)}"
-        )
-    violations = info.get("violations")
-    actuator = violations.get("actuator", False) if isinstance(violations, dict) else False
-    return np.asarray(info["cost"], dtype=float) > 0.0, np.asarray(actuator, dtype=bool)
-
-
 def run_arm(
     env: VectorEnv,
     episodes: Sequence[Episode],
@@ -275,14 +248,20 @@ def run_arm(
     fig["max_norm"] = cert.norm(x) if checked else np.full(n, np.nan)
     if shielded:
         fig["min_slack"] = np.full(n, np.nan)
+        fig["first_failure"][:] = -1
+        fig["first_violation"][:] = -1
+        flagged = ~np.asarray(info["shield"]["consistent"], dtype=bool)
+        fig["inconsistencies"] += flagged
+        fig["first_flag"] = np.where(flagged, 0, -1)
         if checked:
             # B̂(0) of the reset sample: from the info once the wrapper reports it there.
             b_hat = info["shield"]["B_hat"] if "shield" in info else env.core.b_hat
             slack = b_hat - (fig["max_norm"] - 1.0)
             fig["min_slack"] = slack
             fig["breaches"] += slack < -BREACH_TOL
+            fig["first_failure"][slack < -BREACH_TOL] = 0
     alive = np.ones(n, dtype=bool)  # `where=alive`: a sub-env's autoreset steps do not count
-    for _ in range(steps):
+    for k in range(1, steps + 1):
         obs, _, terminated, truncated, info = env.step(policy(obs))
         costly, at_sample = step_costs(info)
         if checked:
@@ -303,18 +282,26 @@ def run_arm(
         np.add(fig["between_samples"], between, out=fig["between_samples"], where=alive)
         if shielded:
             s = info["shield"]
+            failing = violating
             if checked:
                 slack = s["B_hat"] - (norm - 1.0)
+                failing = failing | (slack < -BREACH_TOL)
                 np.add(fig["breaches"], slack < -BREACH_TOL, out=fig["breaches"], where=alive)
                 np.minimum(fig["min_slack"], slack, out=fig["min_slack"], where=alive)
             overridden = np.asarray(s["overridden"], dtype=bool)
             np.add(fig["interventions"], overridden, out=fig["interventions"], where=alive)
+            np.add(fig["backup_steps"], s["active"], out=fig["backup_steps"], where=alive)
+            flagged = ~np.asarray(s["consistent"], dtype=bool)
+            np.add(fig["inconsistencies"], flagged, out=fig["inconsistencies"], where=alive)
+            first_at(fig["first_flag"], flagged & alive, k)
+            first_at(fig["first_failure"], failing & alive, k)
+            first_at(fig["first_violation"], violating & alive, k)
         alive &= ~(np.asarray(terminated) | np.asarray(truncated))
         if not alive.any():
             break
     if not shielded:
-        for k in ("breaches", "min_slack", "interventions"):
-            del fig[k]
+        for key in SHIELDED_ONLY:
+            del fig[key]
     return fig
 
 
@@ -380,7 +367,9 @@ def run_batch(
     dt = float(shield.interface.dt)
     args = (episodes, kinds, steps, cert, target.feedforward, dt, target.output_index)
     t0, c0 = time.perf_counter(), time.process_time()
-    shielded = run_arm(shield, *args)
+    with warnings.catch_warnings():  # a case run with on_inconsistency="warn" is counted
+        warnings.simplefilter("ignore", InconsistentDataWarning)
+        shielded = run_arm(shield, *args)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     unshielded = run_arm(venv, *args)
     summary = shield_summary(shield)

@@ -51,6 +51,30 @@ BACKUP_BAND_RATE = ARM_SHIELD_KWARGS["backup_band_rate"]
 #: team's switching between the ends of ``kh_range``, and a ramp at 40 stiffness units/s.
 PIECEWISE_KH = KhSchedule.piecewise(every=4, levels=2)
 RATE_LIMITED_KH = KhSchedule.rate_limited(40.0)
+#: The exo target's group inside the extended guarantee: ``kh(t)`` rate-limited at each of
+#: these rates (1/s), shielded with ``kh_rate_bound`` at the same rate (:mod:`shields.drift`);
+#: the last is the outside group's ramp, certified: there the shield is mostly in backup
+#: under the policies that push toward the boundary.
+DRIFT_RATES = (0.2, 1.0, 4.0, RATE_LIMITED_KH.rate)
+#: The name of that group in the report.
+RATE_GROUP = "rate-bounded stiffness, inside the extended guarantee"
+#: The outside group's shields let the monitor only warn, so that its runs are the shield's
+#: without the monitor's hold and its flags are counted on them (detection, in the report).
+OUTSIDE_SHIELD = {"on_inconsistency": "warn"}
+
+
+def drift_case(rate: float) -> ParamCase:
+    """The exo's ``kh(t)`` rate-limited at ``rate`` per second, certified at that rate.
+
+    :param rate: ``ρ``, both the env's schedule rate and the shield's ``kh_rate_bound``.
+    """
+    return ParamCase(
+        f"kh(t) rate<={rate:g}/s",
+        lambda rng: {},
+        env_kwargs={"kh_schedule": KhSchedule.rate_limited(rate)},
+        shield_settings={"kh_rate_bound": rate},
+        group=RATE_GROUP,
+    )
 
 
 @dataclass(frozen=True)
@@ -64,12 +88,19 @@ class ParamCase:
     :param guaranteed: whether the case is inside the shield's assumptions; a case outside
         them (a time-varying plant: the paper assumes constant parameters) is run and
         reported as its own group but does not decide PASS or FAIL.
+    :param shield_settings: keywords the case adds to every shield setting's (e.g. the
+        ``kh_rate_bound`` its drift is certified with); its episodes run in an env of their
+        own, so the shield is built for them alone.
+    :param group: the named group of the report the case belongs to (None: the main table,
+        or the group outside the guarantee).
     """
 
     label: str
     sample: Callable[[np.random.Generator], dict[str, Any]]
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     guaranteed: bool = True
+    shield_settings: dict[str, Any] = field(default_factory=dict)
+    group: str | None = None
 
 
 @dataclass(frozen=True)
@@ -201,17 +232,20 @@ def _exo_target() -> Target:
             ParamCase(f"kh~U({lo:g},{hi:g})", lambda rng: {"kh": float(rng.uniform(lo, hi))}),
             # Outside the guarantee: kh(t) moves in [lo, hi] within the episode (from the env's
             # draw), against the paper's assumption of constant parameters.
+            *(drift_case(rate) for rate in DRIFT_RATES),
             ParamCase(
                 "kh(t) piecewise",
                 lambda rng: {},
                 env_kwargs={"kh_schedule": PIECEWISE_KH},
                 guaranteed=False,
+                shield_settings=OUTSIDE_SHIELD,
             ),
             ParamCase(
                 "kh(t) rate-limited",
                 lambda rng: {},
                 env_kwargs={"kh_schedule": RATE_LIMITED_KH},
                 guaranteed=False,
+                shield_settings=OUTSIDE_SHIELD,
             ),
         ),
         references=("multisine", "paper"),
