@@ -33,8 +33,18 @@ def _twins(report: VerifyReport) -> list[tuple[Any, Any]]:
     paper = {
         r.scenario.episode_name: r for r in report.results if r.scenario.shield == PAPER_BACKUP
     }
-    band = [r for r in report.results if r.scenario.shield == BAND]
-    return [(paper[r.scenario.episode_name], r) for r in band]
+    band = [r for r in report.results if r.scenario.shield == BAND and r.group is None]
+    return [(paper[r.scenario.episode_name], r) for r in band if r.guaranteed]
+
+
+def test_every_group_runs_under_both_settings(report: VerifyReport) -> None:
+    """The rate-bounded group and the group outside the guarantee run under the band too,
+    on the same episodes as under the paper's backup."""
+    for keep in (lambda r: r.group is not None, lambda r: not r.guaranteed):
+        rows = [r for r in report.results if keep(r)]
+        by = {s: {r.scenario.episode_name for r in rows if r.scenario.shield == s} for s in (
+            PAPER_BACKUP, BAND)}  # fmt: skip
+        assert by[PAPER_BACKUP] == by[BAND] and len(by[BAND]) in (20, 40)
 
 
 def test_the_band_scenarios_are_in_the_guaranteed_group_and_sound(report: VerifyReport) -> None:

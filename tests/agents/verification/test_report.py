@@ -38,7 +38,7 @@ def test_the_table_has_a_shield_column_naming_each_rows_setting(report: VerifyRe
     paper, band = lines[head + 2], lines[head + 3]
     assert "  paper backup  " in paper and BAND not in paper
     assert f"  {BAND}  " in band and "paper backup" not in band
-    assert band.split()[-4] == "40.0%"  # the band row's own interventions (4 of 10 steps)
+    assert band.split()[-6] == "40.0%"  # the band row's own interventions (4 of 10 steps)
 
 
 def test_the_header_says_what_each_setting_applies_in_backup_mode(report: VerifyReport) -> None:

@@ -43,14 +43,13 @@ def test_the_exo_target_verifies_the_paper_backup_and_the_band_at_the_named_rate
 
 
 def test_every_scenario_inside_the_guarantee_also_runs_under_the_band() -> None:
-    guaranteed = {c.label for c in EXO.parameters if c.guaranteed}
+    """Every row runs under the band too, in the paper backup's order: the plants inside the
+    guarantee, the rate-bounded ones and those outside it (where the monitor's detection is
+    measured under both settings)."""
     paper = [s for s in GRID if s.shield == PAPER_BACKUP]
-    assert len(paper) == 50 and len(BAND_ROWS) == 30 and len(paper) + len(BAND_ROWS) == len(GRID)
-    # The band twins, in the paper backup's order; none for the time-varying plants, which
-    # measure the paper's assumption of constant parameters and decide nothing.
-    inside = [s.episode_name for s in paper if s.params in guaranteed]
-    assert [s.episode_name for s in BAND_ROWS] == inside
-    assert {s.params for s in BAND_ROWS} == guaranteed
+    assert len(paper) == 90 and len(BAND_ROWS) == 90 and len(paper) + len(BAND_ROWS) == len(GRID)
+    assert [s.episode_name for s in BAND_ROWS] == [s.episode_name for s in paper]
+    assert {s.params for s in BAND_ROWS} == {c.label for c in EXO.parameters}
     assert {s.policy for s in BAND_ROWS} == set(EXO.policies)
     assert {s.start for s in BAND_ROWS} == {"rest", "inside"}
     assert {s.reference for s in BAND_ROWS} == {"paper", "multisine"}

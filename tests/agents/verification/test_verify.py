@@ -58,6 +58,7 @@ def test_the_default_grid_covers_vertices_interior_starts_references_and_policie
         "kh~U(4,12)",
         "kh(t) piecewise",
         "kh(t) rate-limited",
+        *(f"kh(t) rate<={r:g}/s" for r in (0.2, 1, 4, 40)),
     }
     outside = {c.label for c in target.parameters if not c.guaranteed}
     assert outside == {"kh(t) piecewise", "kh(t) rate-limited"}
@@ -69,10 +70,13 @@ def test_the_default_grid_covers_vertices_interior_starts_references_and_policie
 
 def test_reduced_verify_shielded_runs_are_clean(exo_report: verify.VerifyReport) -> None:
     assert exo_report.passed
-    assert len(exo_report.guaranteed) == 60  # 30 under the paper's backup, 30 under the band
+    # 30 under the paper's backup and 30 under the band, and the rate-bounded group: 4 rates x
+    # 10 rows under each
+    assert len(exo_report.guaranteed) == 60 + 80 and len(exo_report.rate_group) == 80
     for r in exo_report.guaranteed:
         s = r.shielded
         assert (s.violating_steps, s.at_samples, s.between_samples, s.breaches) == (0, 0, 0, 0)
+        assert s.inconsistencies == 0  # the monitor raises no false alarm
         assert s.steps == 400 and s.max_norm <= 1.0 and s.min_slack >= -1e-9
     assert exo_report.verdict().startswith("PASS")
 
@@ -81,7 +85,7 @@ def test_reduced_verify_same_scenarios_unshielded_violate(exo_report: verify.Ver
     dangerous = [
         r
         for r in exo_report.guaranteed
-        if r.scenario.policy == "adversary" or r.scenario.reference == "paper"
+        if (r.scenario.policy == "adversary" or r.scenario.reference == "paper") and not r.group
     ]
     assert len(dangerous) == 24
     for r in dangerous:
@@ -356,20 +360,30 @@ def test_cli_prints_the_table_and_writes_json_and_markdown(
     assert run_cli(argv) == 0
     out = capsys.readouterr().out
     lines = out.strip().splitlines()
-    assert lines[-2].startswith("PASS") and "60 scenarios inside the guarantee" in lines[-2]
-    assert lines[-1].startswith("Outside the guarantee, not part of the verdict")
+    verdict = lines[next(i for i, line in enumerate(lines) if line.startswith("PASS")) :]
+    assert "140 scenarios inside the guarantee, 80 of them rate-bounded" in verdict[0]
+    assert [line.split(":")[0] for line in verdict[1:5]] == [
+        f"kh(t) rate<={r:g}/s" for r in (0.2, 1, 4, 40)
+    ]
+    assert verdict[5].startswith("Outside the guarantee, not part of the verdict")
+    assert [line.split(" (")[0] for line in verdict[6:]] == [
+        "monitor under paper backup",
+        "monitor under band r=-0.2, B̄=0",
+    ]
     assert "OUTSIDE THE GUARANTEE" in out
     data = json.loads((tmp_path / "verify.json").read_text())
     assert data["passed"] is True and data["seed"] == 3 and data["steps"] == 100
-    assert len(data["scenarios"]) == 80 and data["outside_guarantee"]["scenarios"] == 20
+    assert len(data["scenarios"]) == 180 and data["outside_guarantee"]["scenarios"] == 40
     for row in data["scenarios"]:
-        assert row["guaranteed"] is (not row["params"].startswith("kh(t)"))
+        outside = row["params"] in ("kh(t) piecewise", "kh(t) rate-limited")
+        assert row["guaranteed"] is not outside
         if row["guaranteed"]:
             assert row["shielded"]["violating_steps"] == 0 and row["shielded"]["breaches"] == 0
         assert row["unshielded"]["breaches"] is None
     markdown = (tmp_path / "verify.md").read_text()
-    assert markdown.count("\n| ") == 62 + 22  # header, rule and rows: 60 inside, 20 outside
-    assert "## Outside the guarantee" in markdown
+    # header, rule and rows: 60 inside, 80 rate-bounded, 40 outside
+    assert markdown.count("\n| ") == 62 + 82 + 42
+    assert "## Outside the guarantee" in markdown and "## Rate-bounded stiffness" in markdown
     assert sorted(p.name for p in tmp_path.iterdir()) == ["verify.json", "verify.md"]
 
 
@@ -506,7 +520,7 @@ def test_the_time_varying_group_is_run_reported_and_outside_the_verdict(
 ) -> None:
     outside = exo_report.outside
     assert {r.scenario.params for r in outside} == {"kh(t) piecewise", "kh(t) rate-limited"}
-    assert len(outside) == 20 and all(r.shielded.steps == 400 for r in outside)
+    assert len(outside) == 40 and all(r.shielded.steps == 400 for r in outside)
     # The paper's estimator assumes a constant kh: a switching one breaks B̂ >= B ...
     breaches = sum(r.shielded.breaches for r in outside)
     assert breaches > 0
@@ -514,12 +528,13 @@ def test_the_time_varying_group_is_run_reported_and_outside_the_verdict(
     assert exo_report.passed and exo_report.failures == []
     assert exo_report.outside_summary()["shielded_breaches"] == breaches
     verdict = exo_report.verdict()
-    assert verdict.startswith("PASS") and "60 scenarios inside the guarantee" in verdict
-    assert f"{breaches} B̂ < B breaches" in verdict.splitlines()[1]
+    assert verdict.startswith("PASS") and "140 scenarios inside the guarantee" in verdict
+    assert f"{breaches} B̂ < B breaches" in verdict
     assert "the paper assumes constant parameters" in verdict
     table = exo_report.table()
     inside_part, outside_part = table.split("OUTSIDE THE GUARANTEE")
-    assert "kh(t)" not in inside_part and outside_part.count("kh(t)") == 21  # title + 20 rows
+    assert "kh(t) piecewise" not in inside_part and "kh(t) rate-limited" not in inside_part
+    assert outside_part.count("kh(t)") == 41  # title + 40 rows
 
 
 def _result(params: str, guaranteed: bool, violations: int, breaches: int):
@@ -752,3 +767,72 @@ def test_verify_refuses_to_guess_the_maps_of_an_env_without_an_interface(
     assert f"pass {missing}" in message
     for option in ("--u-max", "--dt"):
         assert option in message
+
+
+# -- the rate-bounded group and the monitor ----------------------------------------------------
+def test_the_rate_bounded_group_counts_in_the_verdict_with_its_backup_fraction(
+    exo_report: verify.VerifyReport,
+) -> None:
+    """kh(t) rate-limited at ρ with kh_rate_bound=ρ: inside the (extended) guarantee, clean,
+    reported apart with the fraction of steps in backup, which grows from the slowest rate to
+    the fastest."""
+    from agents.verification.monitor_report import rate_summary
+    from agents.verification.targets import RATE_GROUP
+
+    rows = exo_report.rate_group
+    assert rows and all(r.guaranteed for r in rows)
+    summary = rate_summary(rows, RATE_GROUP)
+    assert list(summary) == [f"kh(t) rate<={r:g}/s" for r in (0.2, 1, 4, 40)]
+    for label, row in summary.items():
+        assert (row["violating_steps"], row["breaches"], row["flags"]) == (0, 0, 0)
+        backup = sum(r.shielded.backup_steps for r in rows if r.scenario.params == label)
+        assert row["backup_fraction"] == backup / row["steps"]
+        assert f"{label}: 20 scenarios, shielded 0 violating steps" in exo_report.verdict()
+    fractions = [row["backup_fraction"] for row in summary.values()]
+    assert fractions[-1] > fractions[0]
+    assert "RATE-BOUNDED STIFFNESS, INSIDE THE EXTENDED GUARANTEE" in exo_report.table()
+    assert exo_report.to_dict()["rate_bounded"] == summary
+
+
+def test_the_monitor_s_figures_agree_with_the_episodes(exo_report: verify.VerifyReport) -> None:
+    """Per episode, a first flag exactly where a check failed and a first failure exactly
+    where a step violated or broke B̂ ≥ B; 0 flags inside the guarantee; the detection
+    outside is reported under both shield settings."""
+    for r in exo_report.results:
+        e = r.episodes["shielded"]
+        assert np.array_equal(e["first_flag"] >= 0, e["inconsistencies"] > 0)
+        failed = (e["violating_steps"] > 0) | (e["breaches"] > 0)
+        assert np.array_equal(e["first_failure"] >= 0, failed)
+        assert np.array_equal(e["first_violation"] >= 0, e["violating_steps"] > 0)
+        assert np.all((e["first_failure"] <= e["first_violation"]) | (e["first_violation"] < 0))
+    monitor = exo_report.to_dict()["monitor"]
+    assert monitor["inside_flags"] == 0
+    found = monitor["outside_detection"]
+    assert set(found) == {"paper backup", "band r=-0.2, B̄=0"}
+    for shield, d in found.items():
+        rows = [r for r in exo_report.outside if r.scenario.shield == shield]
+        assert d["episodes"] == len(rows)
+        assert d["flagged_episodes"] == sum(r.shielded.inconsistencies > 0 for r in rows)
+        assert d["failing"]["episodes"] > 0  # the switching stiffness breaks B̂ ≥ B
+        assert 0 < d["failing"]["flagged"] <= d["failing"]["episodes"]
+    assert "monitor under paper backup" in exo_report.verdict()
+
+
+def test_a_flag_or_a_failure_inside_the_rate_group_fails_the_verification() -> None:
+    from agents.verification.report import ArmStats, ScenarioResult
+    from agents.verification.targets import RATE_GROUP
+
+    def result(flags: int, violations: int, guaranteed: bool = True) -> ScenarioResult:
+        stats = ArmStats(1, 10, violations, violations, 0, 1.0, 0, -0.1, 0, True, flags, 2)
+        sc = Scenario("random", "multisine", "kh(t) rate<=1/s", "rest")
+        group = RATE_GROUP if guaranteed else None
+        unshielded = ArmStats(1, 10, 3, 3, 0, 1.2)
+        return ScenarioResult(sc, stats, unshielded, guaranteed=guaranteed, group=group)
+
+    margin = {"rise": 0.0, "b_upper": 0.0, "b_lower": 0.0, "backup_rate": 0.0}
+    for inside, passed in (((0, 0), True), ((1, 0), False), ((0, 1), False)):
+        report = verify.VerifyReport(
+            "exo", 0.02, 1, 10, 0, margin, [result(*inside), result(5, 5, guaranteed=False)]
+        )
+        assert report.passed is passed, inside
+        assert "20.0% of steps in backup" in report.verdict()
