@@ -20,8 +20,11 @@ monitor flags, the mean return, and two ratios of losses (returns are negative; 
 ``return_a / return_b``, how many times ``b``'s loss ``a`` loses):
 
 - ``vs uncertified``: against the same controller on the same drifting episodes behind the
-  shield without ``kh_rate_bound`` (outside its guarantee: its ``B̂ < B`` breaches are the
-  ``unc. B̂<B`` column). 1 = certifying the drift costs nothing.
+  shield without ``kh_rate_bound`` and with the monitor only warning (``on_inconsistency=
+  "warn"``: the shield as it was before either), which is outside its guarantee: its
+  ``B̂ < B`` breaches are the ``unc. B̂<B`` column and its monitor flags ``unc. flags`` (with
+  the default ``"backup"`` those flags would hold the backup). 1 = certifying the drift
+  costs nothing.
 - ``loss ratio``: against the certified clairvoyant optimum of
   :mod:`agents.comparison.clairvoyant` on the same seeds (1 = optimal). That oracle assumes a
   constant stiffness, so it is the optimum of the same episodes only at ``ρ = 0``; for
@@ -40,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -49,6 +53,7 @@ import numpy as np
 from safe_exo_env.exo import paper_problem
 from shields import synthesize
 from shields.drift import DriftBound
+from shields.errors import InconsistentDataWarning
 from shields.estimator import BatchEstimator, EstimatorModel
 from tests.shields.test_drift import H, bang_bang, exo_paths, run_open_loop
 
@@ -257,8 +262,12 @@ def cost_table(model: Any, episodes: int) -> list[dict[str, Any]]:
             row["loss_ratio"] = row["return_mean"] / best if rate == 0.0 else None
             plain = row
             if rate > 0.0:  # the same drifting episodes behind the uncertified shield
-                plain = shielded_episodes(*policy(), rate, seeds, kwargs, certified=False)
+                warn = {**kwargs, "on_inconsistency": "warn"}
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", InconsistentDataWarning)
+                    plain = shielded_episodes(*policy(), rate, seeds, warn, certified=False)
             row["uncertified_breaches"] = plain["breaches"]
+            row["uncertified_flags"] = plain["flags"]
             row["vs_uncertified"] = row["return_mean"] / plain["return_mean"]
             rows.append(row)
     return rows
@@ -284,15 +293,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"BarrierShield(kh_rate_bound=ρ); PPO model {path}"
         )
         print("| ρ (1/s) | controller | interventions | backup | violating | B̂+R<B | flags | "
-              "return | vs uncertified | unc. B̂<B | loss ratio |")  # fmt: skip
-        print("|---" * 11 + "|")
+              "return | vs uncertified | unc. B̂<B | unc. flags | loss ratio |")  # fmt: skip
+        print("|---" * 12 + "|")
         for r in rows:
             ratio = "n/a" if r["loss_ratio"] is None else f"{r['loss_ratio']:.3f}"
             print(
                 f"| {r['rate']:g} | {r['controller']} | {100 * r['intervention_rate']:.1f}% | "
                 f"{100 * r['backup_rate']:.1f}% | {r['violating']} | {r['breaches']} | "
                 f"{r['flags']} | {r['return_mean']:.2f} | {r['vs_uncertified']:.3f} | "
-                f"{r['uncertified_breaches']} | {ratio} |"
+                f"{r['uncertified_breaches']} | {r['uncertified_flags']} | {ratio} |"
             )
         print(f"clairvoyant optimum inside Ω_c (ρ = 0): mean return {rows[0]['clairvoyant']:.3f}")
         return 0

@@ -194,7 +194,8 @@ def test_per_episode_figures_do_not_depend_on_the_batch_size_or_the_other_scenar
 
 @pytest.mark.slow
 def test_two_workers_give_the_figures_of_one() -> None:
-    kwargs = {"episodes": 3, "steps": 60, "seed": 2, "num_envs": 16}
+    # one policy on every plant case (inside, rate-bounded, outside) under both settings
+    kwargs = {"episodes": 3, "steps": 60, "seed": 2, "num_envs": 16, "select": "bang-bang/*"}
     one = run_verify("exo", workers=1, **kwargs)
     two = run_verify("exo", workers=2, **kwargs)
     assert two.workers == 2 and one.workers == 1
