@@ -49,5 +49,10 @@ def step_costs(info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def first_at(first: np.ndarray, now: np.ndarray, k: int) -> None:
-    """Record step ``k`` in ``first`` where ``now`` holds and nothing was recorded yet."""
+    """Record step ``k`` in ``first`` where ``now`` holds and nothing was recorded yet.
+
+    :param first: per episode, the first step recorded (−1: none yet), updated in place.
+    :param now: per episode, whether the event happens at step ``k``.
+    :param k: the step.
+    """
     first[(first < 0) & now] = k
