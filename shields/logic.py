@@ -52,7 +52,7 @@ from shields.lanes import (
     zeros,
 )
 from shields.margin import SampledDataMargin
-from shields.monitor import ConsistencyMonitor, MonitorModel, output_check, start_check
+from shields.monitor import ConsistencyMonitor, MonitorModel, start_check
 from shields.report import INFO_KEYS, Decision, reset_report, step_report
 
 __all__ = ["INFO_KEYS", "Decision", "ShieldCore"]
@@ -281,9 +281,8 @@ class ShieldCore:
             remainder = self._drift_update(u_applied, y_next)
         self.y = y_next
         self.b_hat = est.barrier_bound(self.y, remainder)
-        check = output_check(self.monitor.model, est.last_estimates, self.y, est.last_radius)
         try:
-            self.monitor.record(check, counted)
+            self.monitor.record_output(est.last_estimates, self.y, est.last_radius, counted)
         finally:
             self._switch()
         return self.b_hat

@@ -81,11 +81,14 @@ class MonitorModel:
         rounding slack), from :class:`shields.slab.SlabModel`.
     :param c0: the output row ``(n,)``.
     :param on_inconsistency: what to do on a flag (:data:`ON_INCONSISTENCY`).
+    :param first_coordinate: ``c0 = e_1`` (observable canonical form (4)-(5)): the output of a
+        vertex estimate is its first coordinate, read without a product.
     """
 
     slab: SlabModel
     c0: np.ndarray
     on_inconsistency: str = "backup"
+    first_coordinate: bool = False
 
     @classmethod
     def build(
@@ -103,7 +106,8 @@ class MonitorModel:
             raise ShieldConfigError(f"output_error must be finite and >= 0, got {output_error!r}")
         c0 = np.array(cert.plant.c0, dtype=float)
         c0.setflags(write=False)
-        return cls(SlabModel.build(cert, output_error), c0, on_inconsistency)
+        first = bool(c0[0] == 1.0 and not c0[1:].any())
+        return cls(SlabModel.build(cert, output_error), c0, on_inconsistency, first)
 
 
 class Check(NamedTuple):
@@ -176,9 +180,8 @@ def output_check(model: MonitorModel, xhat: np.ndarray, y: Lane, radius: Lane) -
         when the coefficients may drift (:mod:`shields.drift`).
     """
     if y.__class__ is float:  # one env: numpy's per-call overhead would dominate
-        c0 = model.slab.c0_list
-        s = [dot(c0, row) for row in xhat.tolist()]
-        return _check("output slab", min(s), max(s), y, model.slab.half_width(radius))
+        s_min, s_max, w = _hull_outputs(model, xhat, radius)
+        return Check("output slab", meets_hull(s_min, s_max, y, w), y, s_min, s_max, w)
     s = xhat @ model.c0  # (N, n_vertices)
     # a running minimum and maximum: a reduction along the short axis costs more
     if s.shape[1] == 1:  # a plant known exactly: its hull is one point
@@ -189,6 +192,17 @@ def output_check(model: MonitorModel, xhat: np.ndarray, y: Lane, radius: Lane) -
         np.minimum(s_min, s[:, i], out=s_min)
         np.maximum(s_max, s[:, i], out=s_max)
     return _check("output slab", s_min, s_max, y, model.slab.half_width(radius))
+
+
+def _hull_outputs(model: MonitorModel, xhat: np.ndarray, radius: float) -> tuple[float, ...]:
+    """One env's ``(s_min, s_max, w)``: the hull's outputs and the slab's half-width."""
+    slab = model.slab
+    rows = xhat.tolist()
+    if model.first_coordinate:  # c0 x = x_1 exactly, as the product gives it
+        s = [row[0] for row in rows]
+    else:
+        s = [dot(slab.c0_list, row) for row in rows]
+    return min(s), max(s), slab.half_width(radius)
 
 
 def output_consistent(model: MonitorModel, xhat: np.ndarray, y: float, radius: float) -> bool:
@@ -275,6 +289,26 @@ class ConsistencyMonitor:
                 "declares, or pass on_inconsistency='backup' to hold the backup instead"
             )
         return self.hold
+
+    def record_output(
+        self, xhat: np.ndarray, y: Lane, radius: Lane, mask: np.ndarray | None = None
+    ) -> Lane:
+        """:meth:`record` of :func:`output_check`; for one env whose output is consistent (the
+        common case) the same test without building the :class:`Check`.
+
+        :param xhat: the vertex estimates (as :func:`output_check`).
+        :param y: the measured outputs.
+        :param radius: the bound on the estimates' error.
+        :param mask: as :meth:`record`.
+        :return: :attr:`hold`.
+        :raises InconsistentDataError: with ``"raise"``, naming the check and the values.
+        """
+        if y.__class__ is float:
+            s_min, s_max, w = _hull_outputs(self.model, xhat, radius)
+            if meets_hull(s_min, s_max, y, w):
+                self.consistent = True
+                return self.hold
+        return self.record(output_check(self.model, xhat, y, radius), mask)
 
     def report(self) -> dict[str, Lane]:
         """``consistent`` (this step's verdict) and ``episode_inconsistencies`` (failed checks
