@@ -230,6 +230,10 @@ class Estimator:
         #: The vertex estimates and the error radius of the last :meth:`barrier_bound`.
         self.last_estimates: np.ndarray = np.zeros((*rows, self._n_vertices, self._n))
         self.last_radius: Lane = lane_like(model.eps0_bound + 1.0, self.eps0)
+        #: Whether the slab of the last :meth:`barrier_bound` met the hull (the monitor's
+        #: output check, :func:`shields.slab.meets_hull`, found on the way); None when that
+        #: bound did not use the slab.
+        self.last_consistent: Lane | None = None
 
     @property
     def theta(self) -> np.ndarray:
@@ -304,6 +308,7 @@ class Estimator:
         radius = initial + hold + 1.0
         self.last_estimates, self.last_radius = xhat, radius
         if self.slab is None or y is None:
+            self.last_consistent = None
             worst = self._vertex_max(xhat)
         else:
             worst = self._slab_max(xhat, y, radius)
@@ -330,17 +335,21 @@ class Estimator:
 
     def _slab_max(self, xhat: np.ndarray, y: Lane, radius: Lane) -> Lane:
         """The largest norm over the slab's part of the hull, or (35) where the slab misses
-        it (the output contradicts the model) or, for one env, holds all of it."""
+        it (the output contradicts the model) or, for one env, holds all of it. Where it
+        misses is recorded in :attr:`last_consistent`."""
         slab = self.slab
         if self.num_envs is None:
             worst = largest_on_slab(xhat, y, radius, slab, self._composite)
-            return self._vertex_max(xhat) if worst is None else worst
+            self.last_consistent = worst != -math.inf
+            return self._vertex_max(xhat) if worst is None or worst == -math.inf else worst
         ends = xhat if slab.ends is None else xhat[:, slab.ends]
         # lanes (n, 2·n_edges, N): each coordinate of each end contiguous over the envs
         x = np.ascontiguousarray(ends.transpose(2, 1, 0))
         worst = slab_max(x, y, radius, slab, self._composite)
-        if worst.min() == -np.inf:
-            worst = np.where(worst == -np.inf, self._vertex_max(xhat), worst)
+        missed = worst == -np.inf
+        self.last_consistent = ~missed
+        if missed.any():
+            worst = np.where(missed, self._vertex_max(xhat), worst)
         return worst
 
 

@@ -282,7 +282,9 @@ class ShieldCore:
         self.y = y_next
         self.b_hat = est.barrier_bound(self.y, remainder)
         try:
-            self.monitor.record_output(est.last_estimates, self.y, est.last_radius, counted)
+            self.monitor.record_output(
+                est.last_estimates, self.y, est.last_radius, counted, est.last_consistent
+            )
         finally:
             self._switch()
         return self.b_hat

@@ -291,23 +291,32 @@ class ConsistencyMonitor:
         return self.hold
 
     def record_output(
-        self, xhat: np.ndarray, y: Lane, radius: Lane, mask: np.ndarray | None = None
+        self,
+        xhat: np.ndarray,
+        y: Lane,
+        radius: Lane,
+        mask: np.ndarray | None = None,
+        known: Lane | None = None,
     ) -> Lane:
-        """:meth:`record` of :func:`output_check`; for one env whose output is consistent (the
-        common case) the same test without building the :class:`Check`.
+        """:meth:`record` of :func:`output_check`; where the outputs are consistent (the common
+        case) the same test without building the :class:`Check`.
 
         :param xhat: the vertex estimates (as :func:`output_check`).
         :param y: the measured outputs.
         :param radius: the bound on the estimates' error.
         :param mask: as :meth:`record`.
+        :param known: the check's verdict when the caller has it already: the estimator's
+            slab test is :func:`meets_hull` with this model's half-width
+            (:attr:`shields.estimator.Estimator.last_consistent`). None: tested here.
         :return: :attr:`hold`.
         :raises InconsistentDataError: with ``"raise"``, naming the check and the values.
         """
-        if y.__class__ is float:
+        if known is None and y.__class__ is float:
             s_min, s_max, w = _hull_outputs(self.model, xhat, radius)
-            if meets_hull(s_min, s_max, y, w):
-                self.consistent = True
-                return self.hold
+            known = meets_hull(s_min, s_max, y, w)
+        if known is not None and everywhere(known if mask is None else known | ~mask):
+            self.consistent = select(mask, known, self.consistent)
+            return self.hold
         return self.record(output_check(self.model, xhat, y, radius), mask)
 
     def report(self) -> dict[str, Lane]:

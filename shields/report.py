@@ -118,7 +118,9 @@ def step_report(
         "episode_interventions": interventions,
         "episode_backup_steps": backup_steps,
         "episode_steps": steps,
-        **dict(zip(INFO_KEYS[-3:], checked, strict=True)),
+        "consistent": checked[0],
+        "episode_inconsistencies": checked[1],
+        "drift_bound": checked[2],
     }
 
 

@@ -25,6 +25,7 @@ against each other).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -201,9 +202,9 @@ def slab_max(
 def largest_on_slab(
     xhat: np.ndarray, y: float, radius: float, slab: SlabModel, norm: Any
 ) -> float | None:
-    """:func:`slab_max` for one env, on Python floats; None when the slab misses the hull
-    (where (35) applies as it is) or holds all of it (where (35) is the same number, and
-    cheaper).
+    """:func:`slab_max` for one env, on Python floats; ``−inf`` when the slab misses the hull
+    (where (35) applies as it is, and the output contradicts the model: :func:`meets_hull` is
+    False), None when it holds all of it (where (35) is the same number, and cheaper).
 
     :param xhat: the vertex estimates ``(n_v, n)``.
     :param y: the measured output.
@@ -227,4 +228,4 @@ def largest_on_slab(
                 norm.row([along(a, b, t_b) for a, b in ab]),
             )
             best = top if best is None or top > best else best
-    return best
+    return -math.inf if best is None else best

@@ -10,7 +10,15 @@ from scipy.optimize import linprog
 
 from shields.errors import InvalidStateError
 from shields.norms import CompositeNorm
-from shields.slab import SlabModel, along, largest_on_slab, slab_cut, slab_max, vertex_pairs
+from shields.slab import (
+    SlabModel,
+    along,
+    largest_on_slab,
+    meets_hull,
+    slab_cut,
+    slab_max,
+    vertex_pairs,
+)
 
 
 def _case(seed: int, nv: int, n: int, width: float, batch: int = 1):
@@ -101,8 +109,9 @@ def test_the_batch_takes_the_largest_norm_of_the_valid_ends(
     seed: int, nv: int, n: int, k: int, width: float
 ) -> None:
     """slab_max is the largest composite norm over the valid ends of each env (−inf when the
-    slab misses the hull), and the float path gives the same number for each env, or None
-    exactly when the slab misses the hull or holds all of it."""
+    slab misses the hull), and the float path gives the same number for each env: −inf
+    exactly when the slab misses the hull (where meets_hull is False), None exactly when it
+    holds all of it."""
     xhat, s, lo, hi, c0 = _case(seed, nv, n, width, batch=7)
     slab, norm = _model(nv, c0), _norm(seed, n, k)
     y = 0.5 * (lo + hi)
@@ -115,9 +124,13 @@ def test_the_batch_takes_the_largest_norm_of_the_valid_ends(
         assert got[env] == pytest.approx(want, rel=1e-12, abs=1e-15)
         single = largest_on_slab(xhat[env], float(y[env]), width, slab, norm)
         holds_all = lo[env] <= s[env].min() and s[env].max() <= hi[env]
-        if not len(points) or holds_all:
+        met = meets_hull(s[env].min(), s[env].max(), float(y[env]), 0.5 * (hi[env] - lo[env]))
+        if holds_all:
             assert single is None
+        elif not len(points):
+            assert single == -np.inf and not met
         else:
+            assert met
             assert single == got[env]
 
 
