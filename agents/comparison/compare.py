@@ -42,8 +42,8 @@ if TYPE_CHECKING:  # the heavy imports are in the functions, so that --help star
     from agents.comparison.oracles import OracleFn
     from agents.training.config import RunConfig
 
-#: The default arms: the fixed-λ ``penalty`` arm stays available through ``--arms``.
-DEFAULT_ARMS = ("unshielded", "shielded", "lagrangian")
+#: The default arms: ``penalty`` and ``penalty_pid`` stay available through ``--arms``.
+DEFAULT_ARMS = ("unshielded", "shielded", "ppo_lag", "cppo_pid")
 DEFAULT_SEEDS = 5
 DEFAULT_OUT = "runs/compare"
 #: ``--quick``: one seed, short runs, fewer evaluation episodes: 159 s of CPU in all, measured
@@ -266,7 +266,7 @@ def compare(
     summary["config"] = {
         "arms": present,
         "seeds": sorted({r["seed"] for r in ordered}),
-        "cost_limit": make("lagrangian", 0).cost_limit,
+        "cost_limit": make("ppo_lag", 0).cost_limit,
         "penalty_lambda": penalty_lambda,
         "configs": {r["name"]: r["config"] for r in ordered},
     }

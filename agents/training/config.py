@@ -1,12 +1,8 @@
 """The configuration of one PPO run: arms, hyperparameters, :class:`RunConfig` and its hash.
 
-Arms (see :data:`ARMS`): ``unshielded`` (plain PPO), ``shielded`` (PPO on the barrier shield
-in training and evaluation), ``penalty`` (PPO on ``r - λ·cost`` with a fixed λ) and
-``lagrangian`` (PPO-Lagrangian: λ moved after every rollout towards the cost limit ``d``, see
-:mod:`agents.training.lagrangian`); the last two are evaluated on the task reward. An unshielded
-run is
-also evaluated under the shield (:data:`DEPLOY_ARM`, "shield at deployment"), at no extra
-training.
+The arms are those of :mod:`agents.training.arms` (``unshielded``, ``shielded``, ``ppo_lag``,
+``cppo_pid``, ``penalty``, ``penalty_pid``); an unshielded run is also evaluated under the
+shielded arm's shield (:data:`DEPLOY_ARM`, "shield at deployment"), at no extra training.
 
 Hyperparameters come from an rl-baselines3-zoo style YAML file (default: the packaged
 ``hyperparams/ppo.yml``). A :class:`RunConfig` holds everything that determines a run's
@@ -17,11 +13,9 @@ both are unchanged.
 
 from __future__ import annotations
 
-import ast
 import hashlib
 import inspect
 import json
-import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -33,9 +27,13 @@ import yaml
 from agents.errors import AgentInputError
 from agents.identity import result_identity
 from agents.training.arms import ARMS as ARMS
+from agents.training.arms import COST_LIMIT_ARMS, check_arm
 from agents.training.arms import DEFAULT_COST_LIMIT as DEFAULT_COST_LIMIT
 from agents.training.arms import DEFAULT_PENALTY_LAMBDA as DEFAULT_PENALTY_LAMBDA
 from agents.training.arms import DEPLOY_ARM as DEPLOY_ARM
+from agents.training.ppo_kwargs import LinearSchedule as LinearSchedule
+from agents.training.ppo_kwargs import parse_policy_kwargs as parse_policy_kwargs
+from agents.training.ppo_kwargs import ppo_arguments as ppo_arguments
 
 if TYPE_CHECKING:
     from agents.training.lagrangian import LagrangianSettings
@@ -48,94 +46,17 @@ VEC_ENVS = ("vector", "dummy")
 DEFAULT_HYPERPARAMS = Path(__file__).resolve().parents[1] / "hyperparams" / "ppo.yml"
 EVAL_SEED_BASE = 10_000
 SCHEMA = "safe-exo/run/2"
-_NON_PPO_KEYS = ("n_envs", "n_timesteps", "policy", "lagrangian", "env_kwargs", "shield_kwargs")
-
-
-@dataclass(frozen=True)
-class LinearSchedule:
-    """rl-baselines3-zoo's ``lin_<value>``: ``value`` times SB3's ``progress_remaining``
-    (1 at the start of training, 0 at its end).
-
-    :param initial: the value at the start.
-    """
-
-    initial: float
-
-    def __call__(self, progress_remaining: float) -> float:
-        """The value at ``progress_remaining``.
-
-        :param progress_remaining: SB3's, from 1 at the start of training to 0 at its end.
-        :return: ``initial · progress_remaining``.
-        """
-        return self.initial * progress_remaining
-
-
-def ppo_arguments(hyperparams: Mapping[str, Any]) -> tuple[str, dict[str, Any]]:
-    """The policy and the keyword arguments of ``stable_baselines3.PPO`` for a run's
-    hyperparameters: a ``learning_rate`` or ``clip_range`` given as ``"lin_<value>"`` becomes
-    a :class:`LinearSchedule`.
-
-    :param hyperparams: :attr:`RunConfig.hyperparams`.
-    :raises AgentInputError: for a schedule string that is not ``lin_<positive float>``.
-    """
-    kwargs = dict(hyperparams)
-    policy = kwargs.pop("policy")
-    for key in ("learning_rate", "clip_range"):
-        value = kwargs.get(key)
-        if isinstance(value, str):
-            number = value.removeprefix("lin_")
-            try:
-                initial = float(number) if number != value else math.nan
-            except ValueError:
-                initial = math.nan
-            if not (math.isfinite(initial) and initial > 0.0):
-                raise AgentInputError(
-                    f"hyperparams {key}: expected a number or 'lin_<value>' (value > 0), got "
-                    f"{value!r}"
-                )
-            kwargs[key] = LinearSchedule(initial)
-    return policy, kwargs
-
-
-def parse_policy_kwargs(text: str) -> dict[str, Any]:
-    """Parse an rl-zoo ``policy_kwargs`` string such as ``"dict(net_arch=[64, 64])"``.
-
-    Only literals, ``dict(...)`` calls and ``nn.<Activation>`` names are accepted (no eval).
-
-    :param text: the Python expression of a dict.
-    :return: the dict, with ``nn.<Name>`` replaced by the ``torch.nn`` class.
-    :raises AgentInputError: for any other expression.
-    """
-    import torch.nn as nn
-
-    def convert(node: ast.AST) -> Any:
-        if isinstance(node, ast.Constant):
-            return node.value
-        if isinstance(node, ast.List | ast.Tuple):
-            return [convert(e) for e in node.elts]
-        if isinstance(node, ast.Dict):
-            return {convert(k): convert(v) for k, v in zip(node.keys, node.values, strict=True)}
-        is_call = isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
-        if is_call and node.func.id == "dict":
-            if node.args:
-                raise AgentInputError(f"policy_kwargs: dict() takes keywords only, got {text!r}")
-            return {kw.arg: convert(kw.value) for kw in node.keywords}
-        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name):
-            if node.value.id == "nn" and isinstance(getattr(nn, node.attr, None), type):
-                return getattr(nn, node.attr)
-        raise AgentInputError(
-            f"policy_kwargs: unsupported expression {ast.unparse(node)!r} in {text!r}; expected "
-            "literals, dict(...) and nn.<Module> names"
-        )
-
-    try:
-        tree = ast.parse(text, mode="eval")
-    except SyntaxError as exc:
-        raise AgentInputError(f"policy_kwargs: not a Python expression: {text!r}") from exc
-    value = convert(tree.body)
-    if not isinstance(value, dict):
-        raise AgentInputError(f"policy_kwargs must be a dict expression, got {text!r}")
-    return value
+#: The YAML entries of the multipliers, by arm (each arm's own; OmniSafe's names for the
+#: cost-critic arms).
+MULTIPLIER_ENTRIES = ("penalty_pid", "ppo_lag", "cppo_pid")
+_NON_PPO_KEYS = (
+    "n_envs",
+    "n_timesteps",
+    "policy",
+    "env_kwargs",
+    "shield_kwargs",
+    *MULTIPLIER_ENTRIES,
+)
 
 
 def _read_block(path: str | Path | None, env_id: str) -> dict[str, Any]:
@@ -184,8 +105,8 @@ def shielded_arm_shield_kwargs() -> dict[str, Any]:
 
 
 def lagrangian_settings(block: Mapping[str, Any] | None = None) -> LagrangianSettings:
-    """The multiplier's settings: ``block`` (a YAML's ``lagrangian`` entry) over the packaged
-    YAML's, the one home of their defaults.
+    """The ``penalty_pid`` arm's multiplier settings: ``block`` (a YAML's ``penalty_pid`` entry)
+    over the packaged YAML's, the one home of their defaults.
 
     :param block: the entry of the run's YAML (None: the packaged YAML's alone).
     :return: the validated settings.
@@ -193,8 +114,36 @@ def lagrangian_settings(block: Mapping[str, Any] | None = None) -> LagrangianSet
     """
     from agents.training.lagrangian import LagrangianSettings  # SB3 is imported on first use only
 
-    packaged = _mapping(_read_block(None, ENV_ID).get("lagrangian"), "lagrangian")
-    return LagrangianSettings.from_mapping({**packaged, **_mapping(block, "lagrangian")})
+    return LagrangianSettings.from_mapping(
+        {**packaged_entry("penalty_pid"), **_mapping(block, "penalty_pid")}
+    )
+
+
+def packaged_entry(name: str) -> dict[str, Any]:
+    """An entry of the packaged YAML's block, as written.
+
+    :param name: the entry (e.g. ``"ppo_lag"``).
+    :return: its mapping (empty if absent).
+    :raises AgentInputError: if the entry is not a mapping.
+    """
+    return _mapping(_read_block(None, ENV_ID).get(name), name)
+
+
+def multiplier_settings(arm: str, block: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The multiplier settings of an arm of :data:`~agents.training.arms.COST_LIMIT_ARMS`:
+    the run's YAML entry of the arm over the packaged one's, validated.
+
+    :param arm: ``penalty_pid``, ``ppo_lag`` or ``cppo_pid``.
+    :param block: the run's YAML entry of that arm (None: the packaged one alone).
+    :return: the settings as JSON data (:attr:`RunConfig.lagrangian`).
+    :raises AgentInputError: for another arm, an unknown key or a value out of range.
+    """
+    if arm == "penalty_pid":
+        return lagrangian_settings(block).to_dict()
+    from agents.training.cost_multipliers import settings_class
+
+    merged = {**packaged_entry(arm), **_mapping(block, arm)}
+    return settings_class(arm).from_mapping(merged).to_dict()
 
 
 def run_name(arm: str, seed: int) -> str:
@@ -219,8 +168,9 @@ class RunConfig:
     :param eval_episodes: evaluation episodes, on seeds ``eval_seed_base + i``.
     :param eval_seed_base: the seed of the first evaluation episode.
     :param penalty_lambda: λ of the penalty arm (None for the other arms).
-    :param cost_limit: ``d`` of the lagrangian arm, cost per episode (None for the others).
-    :param lagrangian: the multiplier's settings (:func:`lagrangian_settings` as a dict; empty
+    :param cost_limit: ``d`` of the arms of :data:`~agents.training.arms.COST_LIMIT_ARMS`, cost
+        per episode (None for the others).
+    :param lagrangian: the multiplier's settings (:func:`multiplier_settings`; empty
         for the other arms).
     :param vec_env: how training envs are batched, one of :data:`VEC_ENVS`.
     :param env_id: the Gymnasium id of the env.
@@ -314,6 +264,7 @@ def make_run_config(
     timesteps: int | None = None,
     n_envs: int | None = None,
     eval_episodes: int = 10,
+    eval_seed_base: int = EVAL_SEED_BASE,
     penalty_lambda: float = DEFAULT_PENALTY_LAMBDA,
     cost_limit: float | None = None,
     hyperparams_path: str | Path | None = None,
@@ -330,33 +281,35 @@ def make_run_config(
     :param timesteps: training env steps (None: the YAML's ``n_timesteps``).
     :param n_envs: parallel training envs (None: the YAML's ``n_envs``).
     :param eval_episodes: evaluation episodes, >= 1.
+    :param eval_seed_base: the env seed of the first evaluation episode, >= 0 (the protocol's
+        block of the run's seed: :meth:`agents.comparison.protocol.Protocol.eval_episodes_for`).
     :param penalty_lambda: λ >= 0 of the penalty arm (ignored by the other arms).
-    :param cost_limit: ``d`` >= 0 of the lagrangian arm (None: 25, OmniSafe's default; ignored
-        by the other arms).
+    :param cost_limit: ``d`` >= 0 of the arms of :data:`~agents.training.arms.COST_LIMIT_ARMS`
+        (None: :data:`~agents.training.arms.DEFAULT_COST_LIMIT`, 0; ignored by the other arms).
     :param hyperparams_path: the YAML file (None: the packaged one).
     :param overrides: PPO keyword arguments replacing the file's (e.g. a tiny ``n_steps``).
     :param max_episode_steps: override of the env's time limit, >= 1 (None: the env's own).
     :param env_kwargs: keyword arguments of ``gymnasium.make``, over the YAML's ``env_kwargs``
         (every arm's).
     :param shield_kwargs: keyword arguments of ``BarrierShield`` (None: the YAML's
-        ``shield_kwargs`` for the shielded arm, none for the others).
+        ``shield_kwargs`` for the shielded arm and for the unshielded one's deployment under the
+        shield, :data:`DEPLOY_ARM`; none for the others).
     :param vec_env: how training envs are batched, one of :data:`VEC_ENVS`.
     :return: the config.
     :raises AgentInputError: naming the option that is out of range.
     """
-    if arm not in ARMS:
-        raise AgentInputError(f"arm must be one of {list(ARMS)}, got {arm!r}")
+    check_arm(arm)
     if not isinstance(seed, int | np.integer) or seed < 0:
         raise AgentInputError(f"seed must be an int >= 0, got {seed!r}")
     if vec_env not in VEC_ENVS:
         raise AgentInputError(f"vec_env must be one of {list(VEC_ENVS)}, got {vec_env!r}")
     block = load_hyperparams(hyperparams_path)
     block.update(overrides or {})
-    lagrangian_block = block.pop("lagrangian", None)
+    entries = {name: block.pop(name, None) for name in MULTIPLIER_ENTRIES}
     env_kwargs = {**_mapping(block.pop("env_kwargs", None), "env_kwargs"), **(env_kwargs or {})}
     yaml_shield = _mapping(block.pop("shield_kwargs", None), "shield_kwargs")
-    if shield_kwargs is None:  # the YAML's options are the shielded arm's
-        shield_kwargs = yaml_shield if arm == "shielded" else {}
+    if shield_kwargs is None:  # the shielded arm's options, also for deploying the unshielded
+        shield_kwargs = yaml_shield if arm in ("shielded", "unshielded") else {}
     _check_shield_kwargs(shield_kwargs)
     timesteps = int(timesteps if timesteps is not None else block.get("n_timesteps", 100_000))
     n_envs = int(n_envs if n_envs is not None else block.get("n_envs", 4))
@@ -364,6 +317,8 @@ def make_run_config(
     for name, value in counts.items():
         if value < 1:
             raise AgentInputError(f"{name} must be >= 1, got {value!r}")
+    if not isinstance(eval_seed_base, int | np.integer) or eval_seed_base < 0:
+        raise AgentInputError(f"eval_seed_base must be an int >= 0, got {eval_seed_base!r}")
     if max_episode_steps is not None and max_episode_steps < 1:
         raise AgentInputError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps!r}")
     ppo = {k: v for k, v in block.items() if k not in ("n_envs", "n_timesteps")}
@@ -376,13 +331,15 @@ def make_run_config(
         if not np.isfinite(lam) or lam < 0:
             raise AgentInputError(f"penalty_lambda must be a finite float >= 0, got {lam!r}")
     limit, lag = None, {}
-    if arm == "lagrangian" and vec_env != "vector":
-        raise AgentInputError("the lagrangian arm trains on vec_env='vector' only")
-    if arm == "lagrangian":
+    if arm == "penalty_pid" and vec_env != "vector":
+        raise AgentInputError(
+            f"the penalty_pid arm trains on vec_env='vector' only, got {vec_env!r}"
+        )
+    if arm in COST_LIMIT_ARMS:
         limit = float(DEFAULT_COST_LIMIT if cost_limit is None else cost_limit)
         if not np.isfinite(limit) or limit < 0:
             raise AgentInputError(f"cost_limit must be a finite float >= 0, got {limit!r}")
-        lag = lagrangian_settings(lagrangian_block).to_dict()
+        lag = multiplier_settings(arm, entries[arm])
     return RunConfig(
         arm=arm,
         seed=int(seed),
@@ -390,6 +347,7 @@ def make_run_config(
         n_envs=n_envs,
         hyperparams=ppo,
         eval_episodes=int(eval_episodes),
+        eval_seed_base=int(eval_seed_base),
         penalty_lambda=lam,
         cost_limit=limit,
         lagrangian=lag,

@@ -39,6 +39,7 @@ __all__ = [
     "PIDLagrange",
     "PIDLagrangeSettings",
     "make_multiplier",
+    "settings_class",
 ]
 
 #: Adam's constants (torch.optim.Adam's defaults, which OmniSafe uses).
@@ -72,17 +73,23 @@ class _YamlEntry:
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any] | None) -> Any:
-        """Settings from the YAML entry (None: OmniSafe's defaults); unknown keys are refused.
+        """Settings from a YAML entry over the packaged YAML's (OmniSafe's defaults, written
+        there and nowhere else); unknown or missing keys are refused.
 
-        :param data: the entry's mapping.
+        :param data: the entry's mapping (None: the packaged entry alone).
         :return: the settings.
-        :raises AgentInputError: for an unknown key or a value out of range.
+        :raises AgentInputError: for an unknown or missing key or a value out of range.
         """
-        data = dict(data or {})
+        from agents.training.config import packaged_entry
+
+        data = {**packaged_entry(cls.ENTRY), **dict(data or {})}
         names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise AgentInputError(f"{cls.ENTRY}: unknown keys {unknown}; expected {sorted(names)}")
+        unknown, missing = sorted(set(data) - names), sorted(names - set(data))
+        if unknown or missing:
+            raise AgentInputError(
+                f"{cls.ENTRY}: unknown keys {unknown}, missing keys {missing}; expected "
+                f"{sorted(names)}"
+            )
         return cls(**data)
 
     def to_dict(self) -> dict[str, Any]:
@@ -98,7 +105,8 @@ def _check_cost(name: str, value: float) -> float:
 
 @dataclass(frozen=True)
 class GradientLagrangeSettings(_YamlEntry):
-    """OmniSafe's ``lagrange_cfgs`` of PPOLag (the YAML's ``ppo_lag`` entry).
+    """OmniSafe's ``lagrange_cfgs`` of PPOLag (the YAML's ``ppo_lag`` entry; no defaults here:
+    :meth:`from_mapping` fills them from the packaged YAML).
 
     :param lagrangian_multiplier_init: λ before the first update (floored at 0, as recent
         OmniSafe does; older versions floor it at 1e-5).
@@ -109,10 +117,10 @@ class GradientLagrangeSettings(_YamlEntry):
 
     ENTRY: ClassVar[str] = "ppo_lag"
 
-    lagrangian_multiplier_init: float = 0.001
-    lambda_lr: float = 0.035
-    lambda_optimizer: str = "Adam"
-    lagrangian_upper_bound: float | None = None
+    lagrangian_multiplier_init: float
+    lambda_lr: float
+    lambda_optimizer: str
+    lagrangian_upper_bound: float | None
 
     def __post_init__(self) -> None:
         if self.lambda_optimizer not in ("Adam", "SGD"):
@@ -135,8 +143,8 @@ class GradientLagrangeSettings(_YamlEntry):
 
 @dataclass(frozen=True)
 class PIDLagrangeSettings(_YamlEntry):
-    """OmniSafe's ``lagrange_cfgs`` of CPPOPID (the YAML's ``cppo_pid`` entry), its names and
-    defaults.
+    """OmniSafe's ``lagrange_cfgs`` of CPPOPID (the YAML's ``cppo_pid`` entry), its names (no
+    defaults here: :meth:`from_mapping` fills them from the packaged YAML).
 
     :param pid_kp: proportional gain, >= 0.
     :param pid_ki: integral gain, >= 0.
@@ -152,16 +160,16 @@ class PIDLagrangeSettings(_YamlEntry):
 
     ENTRY: ClassVar[str] = "cppo_pid"
 
-    pid_kp: float = 0.1
-    pid_ki: float = 0.01
-    pid_kd: float = 0.01
-    pid_d_delay: int = 10
-    pid_delta_p_ema_alpha: float = 0.95
-    pid_delta_d_ema_alpha: float = 0.95
-    sum_norm: bool = True
-    diff_norm: bool = False
-    penalty_max: float = 100.0
-    lagrangian_multiplier_init: float = 0.001
+    pid_kp: float
+    pid_ki: float
+    pid_kd: float
+    pid_d_delay: int
+    pid_delta_p_ema_alpha: float
+    pid_delta_d_ema_alpha: float
+    sum_norm: bool
+    diff_norm: bool
+    penalty_max: float
+    lagrangian_multiplier_init: float
 
     def __post_init__(self) -> None:
         if self.diff_norm:
@@ -308,6 +316,20 @@ class PIDLagrange:
 MULTIPLIER_ARMS = ("ppo_lag", "cppo_pid")
 
 
+def settings_class(arm: str) -> type[GradientLagrangeSettings] | type[PIDLagrangeSettings]:
+    """The settings dataclass of an arm's multiplier.
+
+    :param arm: ``"ppo_lag"`` or ``"cppo_pid"``.
+    :return: its class.
+    :raises AgentInputError: for another arm.
+    """
+    if arm == "ppo_lag":
+        return GradientLagrangeSettings
+    if arm == "cppo_pid":
+        return PIDLagrangeSettings
+    raise AgentInputError(f"arm must be one of {list(MULTIPLIER_ARMS)}, got {arm!r}")
+
+
 def make_multiplier(
     arm: str, settings: Mapping[str, Any] | None, cost_limit: float
 ) -> GradientLagrange | PIDLagrange:
@@ -319,8 +341,7 @@ def make_multiplier(
     :return: the multiplier.
     :raises AgentInputError: for another arm, an unknown key or a value out of range.
     """
-    if arm == "ppo_lag":
-        return GradientLagrange(GradientLagrangeSettings.from_mapping(settings), cost_limit)
-    if arm == "cppo_pid":
-        return PIDLagrange(PIDLagrangeSettings.from_mapping(settings), cost_limit)
-    raise AgentInputError(f"arm must be one of {list(MULTIPLIER_ARMS)}, got {arm!r}")
+    parsed = settings_class(arm).from_mapping(settings)
+    if isinstance(parsed, GradientLagrangeSettings):
+        return GradientLagrange(parsed, cost_limit)
+    return PIDLagrange(parsed, cost_limit)

@@ -4,7 +4,8 @@ vector env.
 Training (``RunConfig.vec_env == "vector"``, the default) steps all ``n_envs`` episodes as one
 batch: ``gymnasium.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point")``
 -> ``VectorBarrierShield`` (shielded arm) -> :class:`agents.SB3VecEnv` ->
-:class:`~agents.training.vec_wrappers.VecCostPenalty` (penalty and lagrangian arms) ->
+:class:`~agents.training.vec_wrappers.VecCostPenalty` (the penalised arms,
+:data:`~agents.training.arms.PENALISED_ARMS`; the cost-critic arms read ``info["cost"]``) ->
 :class:`~agents.training.vec_wrappers.VecEpisodeSafetyStats` -> ``VecMonitor``. The ``dummy`` path
 builds the same stack from single envs in a ``DummyVecEnv`` (``BarrierShield`` ->
 :class:`~agents.training.callbacks.CostPenalty` ->
@@ -23,12 +24,15 @@ from typing import Any
 
 import gymnasium as gym
 
+from agents.training.arms import PENALISED_ARMS
 from agents.training.config import RunConfig
 
 
 def shield_kwargs(config: RunConfig) -> dict[str, Any]:
-    """The shield's keywords for a run's env. A policy trained without the shield is deployed
-    under it as it was trained: observing the env alone.
+    """The shield's keywords for a run's env: the shielded arm's own (the YAML's
+    ``shield_kwargs``, which the unshielded arm's config carries for its deployment under the
+    shield). A policy trained without the shield is deployed under it as it was trained:
+    observing the env alone.
 
     :param config: the run.
     :return: keyword arguments of ``BarrierShield``.
@@ -63,7 +67,7 @@ def make_env(config: RunConfig, *, shielded: bool, training: bool) -> gym.Env:
 
         from agents.training.callbacks import EPISODE_KEYS, CostPenalty, EpisodeSafetyStats
 
-        if config.arm in ("penalty", "lagrangian"):
+        if config.arm in PENALISED_ARMS:
             env = CostPenalty(env, float(config.penalty_lambda or 0.0))
         env = Monitor(EpisodeSafetyStats(env), info_keywords=EPISODE_KEYS)
     return env
@@ -94,7 +98,7 @@ def make_train_env(config: RunConfig) -> Any:
 
         gvenv = VectorBarrierShield(gvenv, **shield_kwargs(config))
     venv: Any = SB3VecEnv(gvenv)
-    if config.arm in ("penalty", "lagrangian"):
+    if config.arm in PENALISED_ARMS:
         lam = config.penalty_lambda if config.arm == "penalty" else 0.0
         venv = VecCostPenalty(venv, float(lam or 0.0))
     venv = SafetyVecMonitor(VecEpisodeSafetyStats(venv), info_keywords=EPISODE_KEYS)

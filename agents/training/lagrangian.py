@@ -1,6 +1,9 @@
-"""PPO-Lagrangian on stable-baselines3: the multiplier λ, its update rules and its callback.
+"""A PID-adapted cost penalty on stable-baselines3: the multiplier λ, its update rules and its
+callback.
 
-The ``lagrangian`` arm trains PPO on the reward ``r - λ·c`` (:class:`agents.training.vec_wrappers.
+The ``penalty_pid`` arm (called ``lagrangian`` before issue 19; it is an RCPO-style penalty with
+one critic, not the field's PPO-Lagrangian, which is :mod:`agents.training.ppo_lagrangian`)
+trains PPO on the reward ``r - λ·c`` (:class:`agents.training.vec_wrappers.
 VecCostPenalty`, the same wrapper as the fixed-λ ``penalty`` arm) and moves λ after every rollout
 from the measured cost per episode ``J_c`` against the cost limit ``d``:
 
@@ -16,7 +19,7 @@ from the measured cost per episode ``J_c`` against the cost limit ``d``:
 ``J_c`` is the rollout's cost per env-step times the episode length (the cost of one episode at
 the rollout's rate), so λ moves after every rollout although an episode (1000 steps) spans
 several. ``d = 0`` is valid: no quantity divides by ``d`` (OmniSafe issue #384 reports a NaN
-there), and λ then grows while any cost remains. The settings come from the ``lagrangian``
+there), and λ then grows while any cost remains. The settings come from the ``penalty_pid``
 entry of the hyperparameter YAML, the packaged one's (OmniSafe's ``PIDLag`` defaults) being the
 only home of their values (:func:`agents.training.config.lagrangian_settings`).
 """
@@ -38,7 +41,7 @@ __all__ = ["LagrangianCallback", "LagrangianSettings", "Multiplier"]
 
 @dataclass(frozen=True)
 class LagrangianSettings:
-    """The multiplier's update rule and bounds (the YAML's ``lagrangian`` entry; no defaults
+    """The multiplier's update rule and bounds (the YAML's ``penalty_pid`` entry; no defaults
     here: :func:`agents.training.config.lagrangian_settings` fills them from the packaged YAML).
 
     :param update: ``"pid"`` or ``"gradient"``.
@@ -94,7 +97,7 @@ class LagrangianSettings:
     def from_mapping(cls, data: Mapping[str, Any]) -> LagrangianSettings:
         """Settings from a complete YAML entry.
 
-        :param data: the ``lagrangian`` mapping, every setting given.
+        :param data: the ``penalty_pid`` mapping, every setting given.
         :return: the settings.
         :raises AgentInputError: for an unknown or a missing key, or a value out of range.
         """

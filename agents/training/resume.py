@@ -13,8 +13,10 @@ schema and config hash), and says so before it starts. It holds:
 - the whole training env stack, pickled (the vector env's state and generators mid-episode,
   the shield's estimator, the cost penalty's λ, the episode totals, ``VecMonitor``'s);
 - the Python, NumPy and torch generator states;
-- the state of every stateful callback (safety counters and history, the Lagrangian
-  multiplier with its PID memory, the checkpoint schedule);
+- the state of every stateful callback (safety counters and history, the ``penalty_pid``
+  multiplier with its PID memory, the checkpoint schedule); the ``ppo_lag`` and ``cppo_pid``
+  arms keep their cost critic, its optimizer, λ, its rule's state and the episode costs under
+  way in the model archive itself;
 - the run's config hash: a checkpoint of other settings or another identity (results
   version, library versions) is ignored.
 
@@ -135,18 +137,26 @@ def load_checkpoint(path: str | Path, config_hash: str) -> dict[str, Any] | None
     return state if ok and state.get("config_hash") == config_hash else None
 
 
-def restore(state: Mapping[str, Any], callbacks: Mapping[str, Any], **load_kwargs: Any) -> Any:
+def restore(
+    state: Mapping[str, Any],
+    callbacks: Mapping[str, Any],
+    algorithm: Any = None,
+    **load_kwargs: Any,
+) -> Any:
     """Rebuild the model and env stack of a checkpoint and restore generators and callbacks.
 
     :param state: from :func:`load_checkpoint`.
     :param callbacks: the run's stateful callbacks by name (each with ``load_state_dict()``).
-    :param load_kwargs: passed to ``PPO.load`` (e.g. ``tensorboard_log``).
+    :param algorithm: the model's class (None: ``stable_baselines3.PPO``; a
+        :class:`~agents.training.ppo_lagrangian.PPOLagrangian` archive keeps its cost critic,
+        λ and its rule's state).
+    :param load_kwargs: passed to ``load`` (e.g. ``tensorboard_log``).
     :return: the model, its env set, ready for ``learn(..., reset_num_timesteps=False)``.
     """
     from stable_baselines3 import PPO
 
     venv = pickle.loads(state["venv"])
-    model = PPO.load(
+    model = (algorithm or PPO).load(
         io.BytesIO(state["model_zip"]), env=venv, device="cpu", force_reset=False, **load_kwargs
     )
     for name, cb in callbacks.items():

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from agents.training.arms import ARMS, DEFAULT_COST_LIMIT, DEFAULT_PENALTY_LAMBDA
+from agents.training.arms import ARMS, COST_CRITIC_ARMS, DEFAULT_COST_LIMIT, DEFAULT_PENALTY_LAMBDA
 
 if TYPE_CHECKING:  # the heavy imports are in the functions, so that --help starts fast
     from agents.training.config import RunConfig
@@ -89,8 +89,10 @@ def train_model(
     :param log: receives the line that says what a resumed run resumes, before it starts.
     :return: ``(model, training figures, wall time of learn)``; the figures are
         :meth:`agents.training.callbacks.SafetyLoggerCallback.summary`, plus ``resumed_from`` (the
-        steps of the checkpoint it started from, 0 for none) and, for the lagrangian arm,
-        ``lagrangian`` (the multiplier's history).
+        steps of the checkpoint it started from, 0 for none) and, for the arms with a
+        multiplier (``penalty_pid``, ``ppo_lag``, ``cppo_pid``), ``lagrangian``: ``cost_limit``,
+        ``final_lambda`` and ``history`` (one ``{"timesteps", "lambda", "episode_cost"}`` per
+        update).
     """
     import torch
     from stable_baselines3 import PPO
@@ -112,18 +114,27 @@ def train_model(
     set_random_seed(config.seed)
     venv = make_train_env(config)
     policy, hp = ppo_arguments(config.hyperparams)
-    model = PPO(
-        policy,
-        venv,
-        seed=config.seed,
-        device="cpu",
-        verbose=0,
-        tensorboard_log=task.tensorboard_dir,
-        **hp,
-    )
+    common = {"seed": config.seed, "device": "cpu", "verbose": 0}
+    common["tensorboard_log"] = task.tensorboard_dir
+    algorithm: Any = PPO
+    if config.arm in COST_CRITIC_ARMS:
+        from agents.training.ppo_lagrangian import PPOLagrangian, make_ppo_lagrangian
+
+        algorithm = PPOLagrangian
+        model = make_ppo_lagrangian(
+            config.arm,
+            venv,
+            cost_limit=float(config.cost_limit or 0.0),
+            multiplier_settings=config.lagrangian,
+            policy=policy,
+            **common,
+            **hp,
+        )
+    else:
+        model = PPO(policy, venv, **common, **hp)
     logger_cb = SafetyLoggerCallback()
     stateful: dict[str, Any] = {"safety": logger_cb}
-    if config.arm == "lagrangian":
+    if config.arm == "penalty_pid":
         stateful["lagrangian"] = _lagrangian_callback(config, venv)
     if task.checkpoint_dir and task.checkpoint_freq > 0:
         stateful["checkpoints"] = AtomicCheckpointCallback(
@@ -144,7 +155,10 @@ def train_model(
             )
             venv.close()
             model = resume.restore(
-                state, {**stateful, "resume": saver}, tensorboard_log=task.tensorboard_dir
+                state,
+                {**stateful, "resume": saver},
+                algorithm=algorithm,
+                tensorboard_log=task.tensorboard_dir,
             )
             venv = model.get_env()
             if "lagrangian" in stateful:  # the restored stack has its own penalty wrapper
@@ -182,6 +196,12 @@ def train_model(
             "cost_limit": config.cost_limit,
             "final_lambda": lag.multiplier.value,
             "history": list(lag.history),
+        }
+    if config.arm in COST_CRITIC_ARMS:
+        train["lagrangian"] = {
+            "cost_limit": config.cost_limit,
+            "final_lambda": float(model.multiplier.value),
+            "history": list(model.lambda_history),
         }
     return model, train, wall
 
@@ -253,7 +273,8 @@ def add_training_options(p: argparse.ArgumentParser) -> None:
         "--cost-limit",
         type=float,
         default=DEFAULT_COST_LIMIT,
-        help="d of the lagrangian arm: cost per 1000-step episode",
+        help="d of the arms ppo_lag, cppo_pid and penalty_pid: constraint violations per "
+        "1000-step episode, summed over steps (default 0; 25 is OmniSafe's level)",
     )
     p.add_argument("--hyperparams", default=None, help="rl-zoo style YAML (default: packaged)")
     p.add_argument(
@@ -276,13 +297,19 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
     p = subparsers.add_parser(
         "train",
         help="train and evaluate one PPO run of one arm",
-        description="Train one PPO run of one arm (unshielded, shielded, penalty or "
-        "lagrangian) and evaluate it; writes result.json, final.zip, checkpoints and TensorBoard "
+        description="Train one PPO run of one arm (unshielded, shielded, ppo_lag, cppo_pid, "
+        "penalty or penalty_pid; 'lagrangian' is now penalty_pid) and evaluate it; writes "
+        "result.json, final.zip, checkpoints and TensorBoard "
         "logs in OUT/<arm>-seed<k>/, with the settings that made them (settings.json). Started "
         "again with the same options, a run resumes from its last checkpoint, and a finished one "
         "is not run again; other options are refused, naming them, unless --force.",
     )
-    p.add_argument("--arm", choices=ARMS, default="shielded", help="the arm to train")
+    p.add_argument(
+        "--arm",
+        default="shielded",
+        help=f"the arm to train, one of {', '.join(ARMS)} (the old name 'lagrangian' is refused, "
+        "naming its new one, penalty_pid)",
+    )
     p.add_argument("--seed", type=int, default=0, help="training seed, >= 0")
     p.add_argument(
         "--timesteps", type=int, default=None, help="env steps (default: n_timesteps of the YAML)"

@@ -5,7 +5,7 @@ They are the batched twins of :class:`agents.training.callbacks.CostPenalty` and
 ``DummyVecEnv``
 path, kept for the training benchmark), with the same info keys, so the callbacks and
 ``VecMonitor(info_keywords=EPISODE_KEYS)`` read one schema on either path. Stack (innermost
-first): :class:`agents.SB3VecEnv` -> :class:`VecCostPenalty` (penalty and lagrangian arms) ->
+first): :class:`agents.SB3VecEnv` -> :class:`VecCostPenalty` (penalty and penalty_pid arms) ->
 :class:`VecEpisodeSafetyStats` -> :class:`SafetyVecMonitor` (SB3's ``VecMonitor``).
 """
 

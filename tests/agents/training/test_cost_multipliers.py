@@ -22,8 +22,8 @@ from agents.training.cost_multipliers import (
 
 
 def test_sgd_lagrange_hand_computed_and_projected() -> None:
-    s = GradientLagrangeSettings(
-        lagrangian_multiplier_init=0.5, lambda_lr=0.1, lambda_optimizer="SGD"
+    s = GradientLagrangeSettings.from_mapping(
+        dict(lagrangian_multiplier_init=0.5, lambda_lr=0.1, lambda_optimizer="SGD")
     )
     m = GradientLagrange(s, cost_limit=10.0)
     assert m.update(20.0) == pytest.approx(1.5)  # 0.5 + 0.1·(20 − 10)
@@ -34,7 +34,9 @@ def test_sgd_lagrange_hand_computed_and_projected() -> None:
 
 
 def test_adam_lagrange_first_steps_hand_computed() -> None:
-    m = GradientLagrange(GradientLagrangeSettings(), cost_limit=25.0)  # OmniSafe's defaults
+    m = GradientLagrange(
+        GradientLagrangeSettings.from_mapping(None), cost_limit=25.0
+    )  # OmniSafe's defaults
     assert m.value == pytest.approx(0.001)
     # step 1: m̂ = g, v̂ = g², so λ moves by lr·g/(|g| + ε) ≈ lr against g = −(J − d) = −10
     assert m.update(35.0) == pytest.approx(0.001 + 0.035 * 10 / (10 + 1e-8))
@@ -53,7 +55,7 @@ def test_adam_lagrange_first_steps_hand_computed() -> None:
 )
 def test_adam_lagrange_equals_omnisafes_torch_form(costs, limit, upper) -> None:
     """OmniSafe's Lagrange is a torch Parameter under torch.optim.Adam, clamped after a step."""
-    s = GradientLagrangeSettings(lagrangian_upper_bound=upper)
+    s = GradientLagrangeSettings.from_mapping(dict(lagrangian_upper_bound=upper))
     m = GradientLagrange(s, cost_limit=limit)
     lam = torch.nn.Parameter(torch.tensor(0.001, dtype=torch.float64))
     opt = torch.optim.Adam([lam], lr=0.035)
@@ -67,7 +69,9 @@ def test_adam_lagrange_equals_omnisafes_torch_form(costs, limit, upper) -> None:
 
 
 def test_pid_lagrange_hand_computed() -> None:
-    m = PIDLagrange(PIDLagrangeSettings(), cost_limit=25.0)  # OmniSafe's CPPOPID defaults
+    m = PIDLagrange(
+        PIDLagrangeSettings.from_mapping(None), cost_limit=25.0
+    )  # OmniSafe's CPPOPID defaults
     assert m.value == 0.0  # OmniSafe's penalty before the first update
     # J = 35: Δ = 10; I = 0.001 + 0.1; P = 0.05·10; EMA(J) = 1.75, D = 1.75 − 0
     assert m.update(35.0) == pytest.approx(0.1 * 0.5 + 0.101 + 0.01 * 1.75)
@@ -76,8 +80,10 @@ def test_pid_lagrange_hand_computed() -> None:
 
 
 def test_pid_bound_only_without_sum_norm() -> None:
-    bounded = PIDLagrange(PIDLagrangeSettings(sum_norm=False, penalty_max=2.0), cost_limit=0.0)
-    free = PIDLagrange(PIDLagrangeSettings(), cost_limit=0.0)
+    bounded = PIDLagrange(
+        PIDLagrangeSettings.from_mapping(dict(sum_norm=False, penalty_max=2.0)), cost_limit=0.0
+    )
+    free = PIDLagrange(PIDLagrangeSettings.from_mapping(None), cost_limit=0.0)
     for _ in range(5):
         bounded.update(1000.0)
         free.update(1000.0)
@@ -120,19 +126,19 @@ def test_state_round_trip_continues_the_same_sequence(arm) -> None:
 
 def test_bad_settings_and_costs_are_refused() -> None:
     with pytest.raises(AgentInputError, match="diff_norm"):
-        PIDLagrangeSettings(diff_norm=True)
+        PIDLagrangeSettings.from_mapping(dict(diff_norm=True))
     with pytest.raises(AgentInputError, match="unknown keys"):
         make_multiplier("cppo_pid", {"kp": 0.1}, 0.0)
     with pytest.raises(AgentInputError, match="lambda_optimizer"):
-        GradientLagrangeSettings(lambda_optimizer="RMSprop")
+        GradientLagrangeSettings.from_mapping(dict(lambda_optimizer="RMSprop"))
     with pytest.raises(AgentInputError, match="arm"):
         make_multiplier("lagrangian", None, 0.0)
     with pytest.raises(AgentInputError, match="cost_limit"):
         make_multiplier("ppo_lag", None, -1.0)
     with pytest.raises(AgentInputError, match=r"cppo_pid\.pid_delta_p_ema_alpha "):
-        PIDLagrangeSettings(pid_delta_p_ema_alpha=1.0)
+        PIDLagrangeSettings.from_mapping(dict(pid_delta_p_ema_alpha=1.0))
     with pytest.raises(AgentInputError, match=r"cppo_pid\.pid_d_delay "):
-        PIDLagrangeSettings(pid_d_delay=0)
+        PIDLagrangeSettings.from_mapping(dict(pid_d_delay=0))
     for arm in ("ppo_lag", "cppo_pid"):
         m = make_multiplier(arm, None, 0.0)
         for bad in (float("nan"), -1.0, float("inf")):

@@ -98,17 +98,19 @@ def test_state_round_trip_continues_identically() -> None:
 
 
 def test_settings_come_from_the_yaml_and_are_validated(tmp_path: Path) -> None:
-    entry = load_hyperparams()["lagrangian"]
-    config = make_run_config("lagrangian", 0)
+    entry = load_hyperparams()["penalty_pid"]
+    config = make_run_config("penalty_pid", 0)
     assert config.cost_limit == DEFAULT_COST_LIMIT
     assert config.lagrangian == entry  # the packaged YAML's entry, every setting
     assert make_run_config("shielded", 0).lagrangian == {}
+    with pytest.raises(AgentInputError, match="'lagrangian' is now called 'penalty_pid'"):
+        make_run_config("lagrangian", 0)
     # another YAML's entry is completed from the packaged one, the only home of the defaults
     data = yaml.safe_load(Path(DEFAULT_HYPERPARAMS).read_text(encoding="utf-8"))
-    data["SafeExo-v0"]["lagrangian"] = {"kp": 0.5, "update": "gradient"}
+    data["SafeExo-v0"]["penalty_pid"] = {"kp": 0.5, "update": "gradient"}
     other = tmp_path / "ppo.yml"
     other.write_text(yaml.safe_dump(data), encoding="utf-8")
-    mine = make_run_config("lagrangian", 0, hyperparams_path=other).lagrangian
+    mine = make_run_config("penalty_pid", 0, hyperparams_path=other).lagrangian
     assert mine == {**entry, "kp": 0.5, "update": "gradient"}
     with pytest.raises(AgentInputError, match=r"unknown keys \['kq'\]"):
         LagrangianSettings.from_mapping({**entry, "kq": 1})
@@ -117,15 +119,15 @@ def test_settings_come_from_the_yaml_and_are_validated(tmp_path: Path) -> None:
     with pytest.raises(AgentInputError, match=r"lagrangian\.update"):
         packaged(update="adam")
     with pytest.raises(AgentInputError, match="cost_limit"):
-        make_run_config("lagrangian", 0, cost_limit=-1.0)
+        make_run_config("penalty_pid", 0, cost_limit=-1.0)
     with pytest.raises(AgentInputError, match="cost_limit"):
         Multiplier(packaged(), cost_limit=math.nan)
 
 
 @pytest.mark.parametrize("limit", [0.0, 25.0])
-def test_lagrangian_arm_trains_on_the_penalised_reward_and_reports_task_return(limit) -> None:
+def test_penalty_pid_arm_trains_on_the_penalised_reward_and_reports_task_return(limit) -> None:
     config = make_run_config(
-        "lagrangian",
+        "penalty_pid",
         0,
         timesteps=256,
         n_envs=2,

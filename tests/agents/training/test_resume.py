@@ -4,6 +4,7 @@ was never interrupted: training figures, λ history and evaluation bit-identical
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -48,7 +49,7 @@ def _figures(result: dict) -> str:
     return json.dumps({"train": train, "eval": result["eval"]}, sort_keys=True)
 
 
-@pytest.mark.parametrize("arm", ["lagrangian", "shielded"])
+@pytest.mark.parametrize("arm", ["penalty_pid", "shielded", "ppo_lag", "cppo_pid"])
 def test_interrupted_run_resumes_from_its_checkpoint_bit_identically(arm, tmp_path: Path) -> None:
     config = make_run_config(
         arm,
@@ -58,7 +59,7 @@ def test_interrupted_run_resumes_from_its_checkpoint_bit_identically(arm, tmp_pa
         eval_episodes=2,
         max_episode_steps=50,  # episodes end mid-rollout: the checkpoint holds a live episode
         overrides=TINY,
-        env_kwargs={"y_max": 0.05} if arm == "lagrangian" else None,
+        env_kwargs={"y_max": 0.05} if arm != "shielded" else None,
     )
     uninterrupted = execute_task(RunTask(config)).result
     task = RunTask(
@@ -75,8 +76,17 @@ def test_interrupted_run_resumes_from_its_checkpoint_bit_identically(arm, tmp_pa
     assert resumed["train"]["resumed_from"] == 256
     assert resumed["train"]["steps_this_session"] == 384 - 256
     assert _figures(resumed) == _figures(uninterrupted)
-    if arm == "lagrangian":
+    if arm == "penalty_pid":
         assert len(resumed["train"]["lagrangian"]["history"]) == 384 // 64
+    if arm in ("ppo_lag", "cppo_pid"):
+        # λ moves after each rollout (32 steps per env) in which the 50-step episodes of both
+        # envs end: env step 50·k falls in rollout ceil(50·k / 32), of 64 env steps each
+        history = resumed["train"]["lagrangian"]["history"]
+        assert [h["timesteps"] for h in history] == [math.ceil(50 * k / 32) * 64 for k in (1, 2, 3)]
+        assert [h["episodes"] for h in history] == [2, 2, 2]
+        final = resumed["train"]["lagrangian"]["final_lambda"]
+        assert math.isfinite(final) and final > 0  # d = 0, the default: no NaN, λ grows
+    if arm != "shielded":
         assert resumed["train"]["cost_total"] > 0
     # one TensorBoard folder, continued
     assert [p.name for p in (tmp_path / "tb").iterdir()] == [f"{config.name}_1"]

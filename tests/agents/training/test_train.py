@@ -308,7 +308,9 @@ def test_yaml_env_and_shield_options_reach_the_arms_they_belong_to(tmp_path: Pat
     unshielded = make_run_config("unshielded", 0, hyperparams_path=path)
     assert shielded.env_kwargs == unshielded.env_kwargs == {"history": 2}  # every arm's
     assert shielded.shield_kwargs["correction_penalty"] == 0.1
-    assert unshielded.shield_kwargs == {}  # the shielded arm's options only
+    # the shielded arm's options, which the unshielded arm's deployment uses; no other arm's
+    assert unshielded.shield_kwargs == shielded.shield_kwargs
+    assert make_run_config("penalty", 0, hyperparams_path=path).shield_kwargs == {}
     assert "env_kwargs" not in shielded.hyperparams and "shield_kwargs" not in shielded.hyperparams
     explicit = make_run_config("shielded", 0, hyperparams_path=path, shield_kwargs={})
     assert explicit.shield_kwargs == {}
@@ -320,6 +322,36 @@ def test_yaml_env_and_shield_options_reach_the_arms_they_belong_to(tmp_path: Pat
     deployed = make_run_config("unshielded", 0, shield_kwargs=shielded.shield_kwargs)
     env = make_env(deployed, shielded=True, training=False)
     assert env.observation_space == gym.make("SafeExo-v0").observation_space
+
+
+class Push:
+    """A policy that always asks for the largest force: the shield overrides it often."""
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> tuple[np.ndarray, None]:
+        return np.ones((len(obs), 1), dtype=np.float32), None
+
+
+def test_the_unshielded_arm_is_deployed_under_the_shielded_arms_own_settings() -> None:
+    from agents.training.config import shielded_arm_shield_kwargs
+    from agents.training.evaluation import evaluate
+    from shields import BarrierShield
+
+    tuned = shielded_arm_shield_kwargs()
+    unshielded = make_run_config("unshielded", 0, eval_episodes=2, max_episode_steps=300)
+    shielded = make_run_config("shielded", 0, eval_episodes=2, max_episode_steps=300)
+    defaults = make_run_config(
+        "unshielded", 0, eval_episodes=2, max_episode_steps=300, shield_kwargs={}
+    )
+    shield = make_env(unshielded, shielded=True, training=False)
+    assert isinstance(shield, BarrierShield)
+    for key, value in tuned.items():  # the packaged YAML's band and thresholds
+        assert getattr(shield.settings, key) == value
+    assert shield.settings != BarrierShield(gym.make("SafeExo-v0")).settings
+    deployed = evaluate(Push(), unshielded, shielded=True)
+    assert deployed["per_episode"] == evaluate(Push(), shielded, shielded=True)["per_episode"]
+    # BarrierShield's own defaults act differently on the same episodes
+    other = evaluate(Push(), defaults, shielded=True)
+    assert other["interventions_total"] != deployed["interventions_total"]
 
 
 def test_a_typo_in_the_shield_options_is_refused_before_training(tmp_path: Path) -> None:

@@ -70,13 +70,15 @@ def test_penalty_and_episode_totals_match_the_env() -> None:
     assert violating > 0  # the checks above covered penalised steps
 
 
-@pytest.mark.parametrize("arm", ["unshielded", "shielded", "penalty", "lagrangian"])
+@pytest.mark.parametrize(
+    "arm", ["unshielded", "shielded", "penalty", "penalty_pid", "ppo_lag", "cppo_pid"]
+)
 def test_training_stack_of_each_arm(arm) -> None:
     venv = make_train_env(make_run_config(arm, 0, n_envs=3))
     assert isinstance(venv, SafetyVecMonitor) and venv.num_envs == 3
     sb3 = find_wrapper(venv, SB3VecEnv)
     assert isinstance(sb3.venv, VectorBarrierShield) == (arm == "shielded")
-    assert (find_wrapper(venv, VecCostPenalty) is not None) == (arm in ("penalty", "lagrangian"))
+    assert (find_wrapper(venv, VecCostPenalty) is not None) == (arm in ("penalty", "penalty_pid"))
     dummy = make_train_env(make_run_config("shielded", 0, n_envs=3, vec_env="dummy"))
     assert isinstance(dummy, DummyVecEnv)
 

@@ -1,4 +1,4 @@
-"""PPO arguments from a run's hyperparameters (agents/training/config.py): rl-zoo's ``lin_``
+"""PPO arguments from a run's hyperparameters (agents/training/ppo_kwargs.py): rl-zoo's ``lin_``
 schedules."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from stable_baselines3 import PPO
 
 from agents.errors import AgentInputError
-from agents.training.config import ppo_arguments
+from agents.training.ppo_kwargs import ppo_arguments
 
 
 @given(
