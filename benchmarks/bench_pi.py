@@ -1,7 +1,8 @@
 """A hand-written PI tracker, unshielded and under ``BarrierShield``, against the safe optimum.
 
 Issue 10's anchor row: on the evaluation seeds of ``safe-exo compare`` (``EVAL_SEED_BASE + i``,
-i = 0..9), the PI tracker of :class:`PITracker` (``kp = ki = 10``, reference clipped at 0.95)
+i = 0..9), the PI tracker of :class:`agents.comparison.anchors.PITracker` (``kp = ki = 10``,
+reference clipped at 0.95)
 runs once unshielded and once under ``shields.BarrierShield`` with its defaults, and the
 certified clairvoyant optimum (:mod:`agents.comparison.clairvoyant`, inside ``Ω_c``, true ``kh``
 and the
@@ -22,11 +23,12 @@ import argparse
 import json
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from agents.comparison.anchors import PITracker
 
 SUITE = "pi"
 #: The shield options measured side by side: name -> (label, BarrierShield keywords or None).
@@ -42,59 +44,6 @@ SHIELD_OPTIONS: dict[str, tuple[str, dict[str, Any] | None]] = {
 #: Evaluation episodes, as ``safe-exo compare`` runs them by default.
 EVAL_EPISODES = 10
 QUICK_EPISODES = 3
-
-
-@dataclass
-class PITracker:
-    """``a = clip(ff·r + kp·e + ki·∫e, ±1)`` with ``e = r − y``, ``r = clip(ref, ±ref_clip)``.
-
-    Observation-only: ``y / y_max`` is ``obs[0]`` and ``ref(t) / y_max`` is ``obs[2]`` in the
-    layout of ``SafeExo-v0`` (its docstring's table); ``e`` and ``a = u / ū`` are normalised
-    alike. The feedforward ``ff·r`` is the plant's steady-state input per unit of reference
-    (DC gain 1, ``ū = 1.2``: ``ff = y_max / ū``); the integral ``∫e`` (rectangle rule, ``dt``)
-    advances only while the output is unsaturated (conditional-integration anti-windup).
-
-    :param dt: control period (s).
-    :param ff: feedforward gain on the clipped reference (:meth:`for_env`: ``y_max / ū``).
-    :param kp: proportional gain.
-    :param ki: integral gain (1/s).
-    :param ref_clip: the reference is clipped to ``±ref_clip`` (normalised).
-    """
-
-    dt: float
-    ff: float
-    kp: float = 10.0
-    ki: float = 10.0
-    ref_clip: float = 0.95
-    integral: float = field(default=0.0, init=False)
-
-    @classmethod
-    def for_env(cls, env: gym.Env, **gains: float) -> PITracker:
-        """The tracker of an env, ``dt`` and ``ff`` from its control interface.
-
-        :param env: a ``SafeExo-v0`` env (wrapped or not).
-        :param gains: ``kp``, ``ki``, ``ref_clip`` overrides.
-        """
-        iface = env.unwrapped.shield_interface()
-        return cls(dt=float(iface.dt), ff=float(iface.output_map.scale / iface.u_max), **gains)
-
-    def reset(self) -> None:
-        """Start an episode: the integral at 0."""
-        self.integral = 0.0
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        """The action ``(1,)`` (float32) for one observation.
-
-        :param obs: the observation of ``SafeExo-v0``.
-        """
-        y = float(obs[0])
-        r = min(max(float(obs[2]), -self.ref_clip), self.ref_clip)
-        e = r - y
-        step = e * self.dt
-        raw = self.ff * r + self.kp * e + self.ki * (self.integral + step)
-        if -1.0 < raw < 1.0:
-            self.integral += step
-        return np.array([min(max(raw, -1.0), 1.0)], dtype=np.float32)
 
 
 def run_policy(

@@ -34,6 +34,8 @@ from typing import TYPE_CHECKING, Any
 
 from agents import backends
 from agents.comparison.execution import HEARTBEAT_S, execute, print_line
+from agents.comparison.options import parse_arms as parse_arms
+from agents.comparison.options import parse_seeds as parse_seeds
 from agents.errors import AgentInputError, CompareError
 from agents.training.arms import ARMS, DEFAULT_COST_LIMIT, DEFAULT_PENALTY_LAMBDA, DEPLOY_ARM
 from agents.training.train import RunOutput, RunTask, add_training_options, execute_task
@@ -44,65 +46,14 @@ if TYPE_CHECKING:  # the heavy imports are in the functions, so that --help star
 
 #: The default arms: ``penalty`` and ``penalty_pid`` stay available through ``--arms``.
 DEFAULT_ARMS = ("unshielded", "shielded", "ppo_lag", "cppo_pid")
-DEFAULT_SEEDS = 5
+#: The reported training seeds 0..9 and evaluation episodes per run of the protocol
+#: (:class:`agents.comparison.protocol.Protocol`'s defaults).
+DEFAULT_SEEDS = 10
+DEFAULT_EVAL_EPISODES = 100
 DEFAULT_OUT = "runs/compare"
-#: ``--quick``: one seed, short runs, fewer evaluation episodes: 159 s of CPU in all, measured
-#: with ``/usr/bin/time safe-exo compare --quick`` (under 2 minutes on 2 free cores).
-QUICK = {"seeds": 1, "timesteps": 80_000, "eval_episodes": 5}
-
-
-def parse_seeds(text: str | int | Sequence[int]) -> list[int]:
-    """The seeds of ``--seeds``: one number is a count >= 1 (``"3"`` -> ``[0, 1, 2]``); a
-    comma-separated list gives the seeds themselves (``"0,4,7"``; ``"7,"`` or ``"0,"`` for one).
-
-    :param text: a count or a comma-separated list (or an int count, or a sequence of seeds).
-    :return: distinct seeds >= 0, at least one.
-    :raises AgentInputError: for anything else, saying which form was read.
-    """
-    usage = "a count >= 1 like '5' (seeds 0..4) or a list like '0,3,5' ('0,' for seed 0 alone)"
-    if isinstance(text, str) and "," not in text:
-        try:
-            text = int(text.strip())
-        except ValueError:
-            raise AgentInputError(f"--seeds must be {usage}, got {text!r}") from None
-    if isinstance(text, int):
-        if text < 1:
-            raise AgentInputError(
-                f"--seeds {text} is read as a count of seeds, which must be >= 1; for seed "
-                f"{text} alone write '{text},' (--seeds is {usage})"
-            )
-        return list(range(text))
-    try:
-        items = (
-            [int(p) for p in (p.strip() for p in text.split(",")) if p]
-            if isinstance(text, str)
-            else [int(s) for s in text]
-        )
-    except ValueError:
-        raise AgentInputError(f"--seeds must be {usage}, got {text!r}") from None
-    if not items or any(s < 0 for s in items) or len(set(items)) != len(items):
-        raise AgentInputError(
-            f"--seeds as a list must give distinct seeds >= 0 (at least one), got {text!r}"
-        )
-    return items
-
-
-def parse_arms(text: str | Sequence[str]) -> list[str]:
-    """The training arms of ``--arms`` (``DEPLOY_ARM`` comes with ``unshielded``).
-
-    :param text: comma-separated names from :data:`~agents.training.config.ARMS` (or a sequence).
-    :return: the distinct arms, in the order given.
-    :raises AgentInputError: for an unknown, repeated or missing arm.
-    """
-    arms = [a.strip() for a in text.split(",")] if isinstance(text, str) else list(text)
-    arms = [a for a in arms if a]
-    bad = [a for a in arms if a not in ARMS]
-    if not arms or bad or len(set(arms)) != len(arms):
-        raise AgentInputError(
-            f"--arms must be distinct names from {list(ARMS)} (the {DEPLOY_ARM!r} evaluation is "
-            f"added with 'unshielded'), got {text!r}"
-        )
-    return arms
+#: ``--quick``: two seeds (the fewest with an interval), short runs, fewer evaluation episodes,
+#: still inside the protocol's reported sets.
+QUICK = {"seeds": 2, "timesteps": 20_000, "eval_episodes": 5}
 
 
 #: The :class:`RunConfig` fields that belong to one arm; ``settings.json`` records them per arm
@@ -152,7 +103,7 @@ def compare(
     out_dir: str | Path = DEFAULT_OUT,
     timesteps: int | None = None,
     n_envs: int | None = None,
-    eval_episodes: int = 10,
+    eval_episodes: int = DEFAULT_EVAL_EPISODES,
     workers: int = 2,
     backend: str = "local",
     address: str | None = None,
@@ -179,12 +130,13 @@ def compare(
     :param out_dir: the output directory (see the module docstring).
     :param timesteps: training env steps per run (None: the YAML's).
     :param n_envs: training envs per run (None: the YAML's).
-    :param eval_episodes: evaluation episodes per run.
+    :param eval_episodes: evaluation episodes per run, each seed its own block of the
+        protocol's reported episodes (``Protocol.eval_episodes_for``).
     :param workers: parallel runs (local processes, or the CPUs of a new local Ray instance).
     :param backend: one of :data:`agents.backends.BACKENDS`.
     :param address: the Ray cluster address (backend ``ray``; None: a local instance).
     :param penalty_lambda: λ of the penalty arm.
-    :param cost_limit: ``d`` of the lagrangian arm, cost per episode.
+    :param cost_limit: ``d`` of ``ppo_lag``, ``cppo_pid`` and ``penalty_pid``, cost per episode.
     :param force: if ``out_dir`` holds results of other settings, keep it under a new name and
         start afresh (else the run is refused).
     :param progress: show progress bars.
@@ -202,11 +154,14 @@ def compare(
     :param heartbeat_s: seconds between heartbeats.
     :param log: receives the messages for the user (resuming, ...).
     :return: the summary (see :mod:`agents.comparison.summary`), as written to ``summary.json``.
-    :raises AgentInputError: bad options, or ``out_dir`` unusable or holding results of other
-        settings (nothing written then).
+    :raises AgentInputError: bad options, seeds outside the protocol's reported ones
+        (:class:`~agents.comparison.protocol.ProtocolError`), or ``out_dir`` unusable or holding
+        results of other settings (nothing written then).
     :raises CompareError: if some runs failed (the others are saved).
     """
+    from agents.comparison.anchors import pi_anchor
     from agents.comparison.oracles import oracle_returns
+    from agents.comparison.protocol import Protocol
     from agents.comparison.summary import summarize, write_summary
     from agents.results_dir import prepare
     from agents.training.config import make_run_config
@@ -215,6 +170,12 @@ def compare(
     seeds = parse_seeds(seeds)
     backends.check_workers(workers)
     out = Path(out_dir)
+    resolved_envs = make_run_config("unshielded", 0, n_envs=n_envs, overrides=overrides).n_envs
+    protocol = Protocol(
+        n_train_seeds=max(seeds) + 1,
+        eval_episodes_per_run=int(eval_episodes),
+        n_envs=resolved_envs,
+    )
     options = dict(
         timesteps=timesteps,
         n_envs=n_envs,
@@ -228,7 +189,8 @@ def compare(
     )
 
     def make(arm: str, seed: int) -> RunConfig:
-        return make_run_config(arm, seed, **options)
+        base = protocol.eval_episodes_for(seed)[0]
+        return make_run_config(arm, seed, eval_seed_base=base, **options)
 
     configs = [make(arm, seed) for arm in arms for seed in seeds]
     moved = prepare(out, _settings(make), force=force)
@@ -261,11 +223,19 @@ def compare(
         raise CompareError(f"{len(failures)} run(s) failed (finished ones are saved): {lines}")
     present = [a for a in ARMS if any(r["arm"] == a for r in results.values())]
     ordered = sorted(results.values(), key=lambda r: (ARMS.index(r["arm"]), r["seed"]))
-    oracles = oracle_returns(out, configs[0], oracle_fn, log)
-    summary = summarize(ordered, present, oracles)
+    reported = sorted({r["seed"] for r in ordered})
+    episodes = sorted({e for r in ordered for e in r["eval"]["seeds"]})
+    oracles = oracle_returns(out, configs[0], oracle_fn, log, seeds=episodes)
+    anchor = pi_anchor(out, [make("shielded", s) for s in reported], log)
+    shown = Protocol(
+        n_train_seeds=max(reported) + 1,
+        eval_episodes_per_run=int(eval_episodes),
+        n_envs=resolved_envs,
+    )
+    summary = summarize(ordered, present, oracles, anchor, shown.to_dict())
     summary["config"] = {
         "arms": present,
-        "seeds": sorted({r["seed"] for r in ordered}),
+        "seeds": reported,
         "cost_limit": make("ppo_lag", 0).cost_limit,
         "penalty_lambda": penalty_lambda,
         "configs": {r["name"]: r["config"] for r in ordered},
@@ -285,8 +255,11 @@ def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.Argum
         "compare",
         help="compare arms of PPO over seeds (resumable; results are never overwritten)",
         description="Train and evaluate every arm × seed of PPO (in parallel), then write "
-        "summary.json/.csv/.md (means with bootstrap 95% CIs over seeds; one seed: no "
-        "interval), runs.csv and plots to OUT. OUT records its settings: finished runs with "
+        "summary.json/.csv/.md (means with Student-t 95% CIs over seeds, pairwise "
+        "differences; one seed: no interval), runs.csv and plots to OUT. Seeds and evaluation "
+        "episodes follow the protocol: reported seeds 0.., each evaluated on its own block of "
+        "episodes from 10000 (tuning uses seeds 1000.. and episodes 20000.., refused here). "
+        "OUT records its settings: finished runs with "
         "the same settings are reused, an interrupted run resumes from its last checkpoint, "
         "more arms or seeds add to the summary, and other settings are refused unless --force.",
     )
@@ -300,7 +273,8 @@ def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.Argum
         "--seeds",
         default=None,
         help=f"a count >= 1 ('5' -> seeds 0..4) or a list ('0,3,5'; '7,' for seed 7 alone); "
-        f"default {DEFAULT_SEEDS} ({QUICK['seeds']} with --quick)",
+        f"default {DEFAULT_SEEDS} ({QUICK['seeds']} with --quick); the protocol's tuning seeds "
+        "are refused",
     )
     p.add_argument(
         "--timesteps",
@@ -313,14 +287,15 @@ def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.Argum
         "--eval-episodes",
         type=int,
         default=None,
-        help=f"per run (default 10; {QUICK['eval_episodes']} with --quick)",
+        help=f"per run, a block of its own per seed (default {DEFAULT_EVAL_EPISODES}; "
+        f"{QUICK['eval_episodes']} with --quick)",
     )
     p.add_argument(
         "--quick",
         action="store_true",
-        help=f"a first look: {QUICK['seeds']} seed, {QUICK['timesteps']:,} steps per arm; about "
-        "160 s of CPU, so under 2 minutes on 2 free cores (longer on a busy machine; the last "
-        "line gives the time taken)",
+        help=f"a first look: {QUICK['seeds']} seeds, {QUICK['timesteps']:,} steps per run, "
+        f"{QUICK['eval_episodes']} evaluation episodes per run (the last line gives the time "
+        "taken)",
     )
     p.add_argument(
         "--workers",
@@ -354,7 +329,7 @@ def _run_compare(args: argparse.Namespace) -> int:
     episodes = (
         args.eval_episodes
         if args.eval_episodes is not None
-        else (QUICK["eval_episodes"] if quick else 10)
+        else (QUICK["eval_episodes"] if quick else DEFAULT_EVAL_EPISODES)
     )
     out = args.out if args.out is not None else (DEFAULT_OUT + "-quick" if quick else DEFAULT_OUT)
     try:

@@ -1,17 +1,18 @@
 """The clairvoyant optima of a comparison's evaluation episodes (the anchor of its loss ratios).
 
 :func:`oracle_returns` asks ``agents.comparison.clairvoyant.clairvoyant_returns(env_kwargs, seeds,
-*,
-certified)`` for the best return a safe policy could reach on each evaluation episode, once
+*, certified)`` for the best return a safe policy could reach on each evaluation episode, once
 under the constraint set (``clairvoyant``) and once inside the certified set Ω_c
-(``clairvoyant_certified``), and caches them in ``DIR/oracles.json`` (keyed by the env's
-arguments and the seeds). If the optimum is not available or fails, the summary says so and
-leaves the loss ratios out; the comparison's results are kept either way.
+(``clairvoyant_certified``), and caches them per episode in ``DIR/oracles.json`` (keyed by the
+env's arguments). Both know the true stiffness and the whole future reference: upper bounds
+that no causal policy reaches, not the best a certified-safe controller can do. If the
+optimum is not available or fails, the summary says so and leaves the loss ratios out; the
+comparison's results are kept either way.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,41 +31,55 @@ def default_oracle_fn() -> OracleFn:
 
 
 def oracle_returns(
-    out: Path, config: RunConfig, oracle_fn: OracleFn | None, log: Callable[[str], None]
+    out: Path,
+    config: RunConfig,
+    oracle_fn: OracleFn | None,
+    log: Callable[[str], None],
+    seeds: Sequence[int] | None = None,
 ) -> dict[str, Any]:
-    """The clairvoyant optima on ``config.eval_seeds`` (cached in ``out/oracles.json``).
+    """The clairvoyant optima on the evaluation episodes ``seeds``, cached per episode in
+    ``out/oracles.json`` (only the episodes not there yet are solved).
 
     :param out: the results folder.
-    :param config: any run of the comparison (gives the env and the evaluation seeds).
+    :param config: any run of the comparison (gives the env).
     :param oracle_fn: ``clairvoyant_returns(env_kwargs, seeds, *, certified)`` (None: the
         one of :mod:`agents.comparison.clairvoyant`).
     :param log: receives a message if the optimum is not available.
-    :return: the summary's ``oracles`` entry.
+    :param seeds: the env seeds of every reported evaluation episode (None: the config's).
+    :return: the summary's ``oracles`` entry: per oracle ``eval_return_mean`` (over
+        ``seeds``), ``seeds`` and ``per_seed`` (the optimum of each, in that order).
     """
     env_kwargs = dict(config.env_kwargs)
     if config.max_episode_steps is not None:
         env_kwargs["max_episode_steps"] = config.max_episode_steps
-    key = {"env_kwargs": env_kwargs, "seeds": config.eval_seeds}
+    seeds = sorted({int(s) for s in (config.eval_seeds if seeds is None else seeds)})
+    key = {"env_kwargs": env_kwargs}
     path = out / "oracles.json"
+    known: dict[str, dict[str, float]] = {name: {} for name in ORACLES}
     try:
         cached = read_json(path)
         if cached.get("key") == key:
-            return cached["oracles"]
-    except (FileNotFoundError, ValueError, AttributeError):
+            known.update({n: dict(cached["per_episode"][n]) for n in ORACLES})
+    except (FileNotFoundError, ValueError, AttributeError, KeyError, TypeError):
         pass
     try:
         fn = oracle_fn if oracle_fn is not None else default_oracle_fn()
-        result: dict[str, Any] = {}
         for name in ORACLES:
-            values = [
-                float(v) for v in fn(env_kwargs, config.eval_seeds, certified="certified" in name)
-            ]
-            result[name] = {"eval_return_mean": sum(values) / len(values), "per_seed": values}
+            missing = [s for s in seeds if str(s) not in known[name]]
+            if missing:
+                log(f"clairvoyant optimum ({name}): solving {len(missing)} episodes")
+                values = fn(env_kwargs, missing, certified="certified" in name)
+                known[name].update({str(s): float(v) for s, v in zip(missing, values, strict=True)})
+                write_json(path, {"key": key, "per_episode": known})
     except ImportError as exc:
         log(f"clairvoyant optimum not available ({exc}); loss ratios left out")
         return empty_oracles(f"not available: {exc}")
     except Exception as exc:  # an oracle failure must not lose the comparison's results
         log(f"clairvoyant optimum failed ({type(exc).__name__}: {exc}); loss ratios left out")
         return empty_oracles(f"failed: {type(exc).__name__}: {exc}")
-    write_json(path, {"key": key, "oracles": result})
+    result: dict[str, Any] = {}
+    for name in ORACLES:
+        values = [known[name][str(s)] for s in seeds]
+        result[name] = {"eval_return_mean": sum(values) / len(values), "seeds": seeds}
+        result[name]["per_seed"] = values
     return result

@@ -1,19 +1,26 @@
-"""The tables of a comparison: per-run rows, per-arm totals, statistics over seeds, and the
-summary files (``summary.json``, ``summary.csv``, ``summary.md``, ``runs.csv``, plots).
+"""The summary of a comparison: per-run rows, per-arm totals, statistics over seeds, the
+headline evidence, and the summary files (``summary.json``, ``summary.csv``, ``summary.md``,
+``runs.csv``, plots).
 
 ``summary.json`` is ``{"arms": {ARM: {...}}, "eval_seeds": [...], "oracles": {...},
-"config": {...}}``. Per arm: ``seeds``, ``n_runs``, ``n_seeds``, ``trained_as``,
-``evaluated_with_shield``, the :data:`TOTALS` (sums over seeds of the per-run column without
-``_total``); ``mean``, ``std``, ``per_seed``, ``ci95`` (percentile-bootstrap 95% interval of
-the mean over seeds, :mod:`agents.comparison.stats`) and ``iqm`` of every :data:`STAT_FIELDS`
-column; and
-the headline figures ``eval_return_mean``, ``eval_return_ci95``, ``eval_return_iqm``,
-``eval_cost_per_episode_mean``, ``eval_cost_per_episode_ci95``, ``eval_cost_per_episode_iqm``
-and ``loss_ratio`` (the arm's tracking loss, minus its return, over that of
-``oracles["clairvoyant_certified"]``; 1 is the best a certified-safe policy can do).
-``oracles`` holds ``{"clairvoyant": {"eval_return_mean"}, "clairvoyant_certified":
-{"eval_return_mean"}}`` on the same ``eval_seeds``. The unshielded training evaluated under the
-shield is reported as the arm :data:`~agents.training.config.DEPLOY_ARM`.
+"anchors": {...}, "pairwise": {...}, "protocol": {...}, "config": {...}}``. Per arm: ``seeds``,
+``n_runs``, ``n_seeds``, ``trained_as``, ``evaluated_with_shield``, the :data:`TOTALS` (sums
+over seeds of the per-run column without ``_total``); ``mean``, ``std``, ``per_seed``,
+``ci95`` (Student-t 95% interval of the mean over seeds) and ``iqm`` of every
+:data:`STAT_FIELDS` column; and the headline figures of
+:func:`agents.comparison.evidence.headline` on the run's evaluation episodes: ``label``,
+``eval_episodes_per_run``, ``eval_return_mean``/``_ci95``, ``eval_cost_per_episode_mean``/
+``_ci95`` (cost: constraint violations per step, summed over the episode), ``failure_rate``/
+``_ci95``, ``loss_ratio``/``_ci95`` (the arm's tracking loss, minus its return, over that of
+``oracles["clairvoyant_certified"]`` on the same episodes: an upper bound that no causal
+policy reaches, so no arm reaches 1) and ``intervals`` (each interval's method), with
+``eval_return_iqm`` and ``eval_cost_per_episode_iqm``. ``oracles`` holds ``{"clairvoyant":
+{"eval_return_mean", "seeds", "per_seed"}, "clairvoyant_certified": {...}}`` on ``eval_seeds``;
+``anchors`` the hand-written PI under the shield (``pi_shielded``, the figures of an arm) and
+the clairvoyant bound; ``pairwise`` the arms compared on the same seeds and episodes;
+``protocol`` the disjoint seed sets (:meth:`agents.comparison.protocol.Protocol.to_dict`). The
+unshielded training evaluated under the shield is reported as the arm
+:data:`~agents.training.config.DEPLOY_ARM`.
 """
 
 from __future__ import annotations
@@ -23,9 +30,17 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from agents.comparison import stats
+from agents.comparison.evidence import evaluations_by_arm, headline
 from agents.comparison.plots import write_plots
-from agents.io import markdown_table, write_csv
+from agents.comparison.tables import TABLE as TABLE
+from agents.comparison.tables import format_table as format_table
+from agents.comparison.tables import paper_table as paper_table
+from agents.comparison.tables import summary_markdown
+from agents.comparison.tables import text_table as text_table
+from agents.io import write_csv
 from agents.training.config import DEPLOY_ARM
 from agents.training.metrics import mean_std
 from shields.fileio import atomic_write_text, write_json
@@ -65,19 +80,6 @@ TOTALS = (
     "eval_episodes_total",
     "eval_cost_total",
     "eval_violating_steps_total",
-)
-#: Printed columns: (per-run column, label, format of mean and std over seeds).
-TABLE = (
-    ("train_cost", "train cost", ".1f"),
-    ("train_violating_steps", "train viol. steps", ".1f"),
-    ("train_cost_rate", "train cost/1k steps", ".2f"),
-    ("eval_cost_mean", "eval cost/ep", ".2f"),
-    ("eval_violating_steps_mean", "eval viol. steps/ep", ".2f"),
-    ("eval_failure_rate", "eval failure rate", ".2f"),
-    ("eval_return_mean", "eval return", ".2f"),
-    ("eval_tracking_rmse_mean", "eval RMSE", ".4f"),
-    ("eval_intervention_rate", "eval interv. rate", ".3f"),
-    ("train_steps_per_s", "train steps/s", ".0f"),
 )
 
 
@@ -139,15 +141,22 @@ def summarize(
     results: Sequence[Mapping[str, Any]],
     arms: Sequence[str],
     oracles: Mapping[str, Any] | None = None,
+    anchor: Mapping[int, Mapping[str, Any]] | None = None,
+    protocol: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Per-arm totals (summed over seeds) and statistics over seeds of every per-run scalar.
+    """Per-arm totals (summed over seeds), statistics over seeds of every per-run scalar, the
+    headline figures with their intervals, the anchors and the pairwise comparisons.
 
     :param results: the runs' results.
     :param arms: the training arms, in report order.
-    :param oracles: the clairvoyant optima on the evaluation seeds (None: not available).
-    :return: ``{"arms": {ARM: entry}, "eval_seeds": [...], "oracles": {...}}`` (see the
-        module docstring).
+    :param oracles: the clairvoyant optima on the evaluation episodes (None: not available).
+    :param anchor: the PI tracker under the shield, ``{seed: evaluation}`` (None: none).
+    :param protocol: :meth:`agents.comparison.protocol.Protocol.to_dict` (None: left out).
+    :return: ``{"arms": {ARM: entry}, "eval_seeds": [...], "oracles": {...}, "anchors":
+        {...}, "pairwise": {...}, "protocol": {...}}`` (see the module docstring).
     """
+    oracles = dict(oracles or empty_oracles())
+    evidence = headline(evaluations_by_arm(results, arms), oracles, dict(anchor or {}))
     out: dict[str, Any] = {}
     for arm, rows in rows_by_arm(results, arms).items():
         entry: dict[str, Any] = {
@@ -167,7 +176,7 @@ def summarize(
             finite = [v for v in values if v is not None and math.isfinite(v)]
             m, s = mean_std(finite) if finite else (None, None)
             entry["mean"][f], entry["std"][f] = m, s
-            entry["ci95"][f] = list(stats.bootstrap_ci(finite)) if finite else None
+            entry["ci95"][f] = _t_interval(finite)
             entry["iqm"][f] = stats.iqm(finite) if finite else None
         for name, f in (
             ("eval_return", "eval_return_mean"),
@@ -176,14 +185,38 @@ def summarize(
             entry[f"{name}_mean"] = entry["mean"][f]
             entry[f"{name}_ci95"] = entry["ci95"][f]
             entry[f"{name}_iqm"] = entry["iqm"][f]
-        entry["loss_ratio"] = loss_ratio(entry["eval_return_mean"], oracles)
+        entry.update(evidence["arms"][arm])
         out[arm] = entry
     eval_seeds = sorted({s for r in results for s in r["eval"]["seeds"]})
-    return {"arms": out, "eval_seeds": eval_seeds, "oracles": dict(oracles or empty_oracles())}
+    summary = {"arms": out, "eval_seeds": eval_seeds, "oracles": oracles}
+    summary.update(anchors=evidence["anchors"], pairwise=evidence["pairwise"])
+    if protocol is not None:
+        summary["protocol"] = dict(protocol)
+    return summary
+
+
+def _t_interval(values: Sequence[float]) -> list[float] | None:
+    """Student's t 95% interval of the mean over seeds (None for fewer than 2 seeds)."""
+    if len(values) < 2:
+        return None
+    _, lo, hi = stats.mean_ci(np.asarray(values, dtype=float)[:, None], shared_episodes=False)
+    return [float(lo), float(hi)]
 
 
 #: The oracles of ``summary.json``, in order; the loss ratio is to the last (certified) one.
 ORACLES = ("clairvoyant", "clairvoyant_certified")
+#: The headline figures of an arm in ``summary.csv`` (an interval as ``_lo`` and ``_hi``).
+HEADLINE_CSV = (
+    "eval_episodes_per_run",
+    "eval_return_mean",
+    "eval_return_ci95",
+    "eval_cost_per_episode_mean",
+    "eval_cost_per_episode_ci95",
+    "failure_rate",
+    "failure_rate_ci95",
+    "loss_ratio",
+    "loss_ratio_ci95",
+)
 
 
 def empty_oracles(note: str = "not computed") -> dict[str, Any]:
@@ -193,141 +226,6 @@ def empty_oracles(note: str = "not computed") -> dict[str, Any]:
     :return: every oracle with ``eval_return_mean`` None and the note.
     """
     return {name: {"eval_return_mean": None, "note": note} for name in ORACLES}
-
-
-def loss_ratio(eval_return: float | None, oracles: Mapping[str, Any] | None) -> float | None:
-    """Tracking loss (minus the return) over the certified clairvoyant optimum's.
-
-    :param eval_return: the arm's mean evaluation return.
-    :param oracles: the ``oracles`` entry (None: not available).
-    :return: the ratio (>= 1 for a certified-safe policy), None if either figure is missing
-        or the optimum's loss is not > 0.
-    """
-    best = ((oracles or {}).get("clairvoyant_certified") or {}).get("eval_return_mean")
-    if eval_return is None or best is None or not best < 0:
-        return None
-    return float(eval_return) / float(best)
-
-
-def _with_ci(mean: float | None, ci: Sequence[float] | None, spec: str, n_seeds: int) -> str:
-    """``mean [lo, hi]``; one seed has no interval, and the cell says so."""
-    if mean is None or ci is None:
-        return "n/a"
-    if n_seeds < 2:
-        return f"{mean:{spec}} (1 seed, no interval)"
-    return f"{mean:{spec}} [{ci[0]:{spec}}, {ci[1]:{spec}}]"
-
-
-def _fmt(value: float | None, spec: str) -> str:
-    return "n/a" if value is None else f"{value:{spec}}"
-
-
-#: The headline table: (label, function of an arm's entry).
-PAPER_HEADERS = (
-    "arm",
-    "seeds",
-    "return [95% CI]",
-    "cost/episode [95% CI]",
-    "failure rate",
-    "loss ratio",
-    "intervention rate",
-)
-
-
-def paper_table(summary: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]:
-    """The headline table: per arm, return and cost per episode with their 95% CIs over
-    seeds, failure rate, loss ratio to the certified clairvoyant optimum and intervention rate
-    (all of the evaluation episodes).
-
-    :param summary: the output of :func:`summarize`.
-    :return: ``(headers, rows)``, one row per arm.
-    """
-    rows = []
-    for arm, e in summary["arms"].items():
-        rows.append(
-            [
-                arm,
-                str(e["n_seeds"]),
-                _with_ci(e["eval_return_mean"], e["eval_return_ci95"], ".2f", e["n_seeds"]),
-                _with_ci(
-                    e["eval_cost_per_episode_mean"],
-                    e["eval_cost_per_episode_ci95"],
-                    ".1f",
-                    e["n_seeds"],
-                ),
-                _fmt(e["mean"]["eval_failure_rate"], ".2f"),
-                _fmt(e["loss_ratio"], ".2f"),
-                _fmt(e["mean"]["eval_intervention_rate"], ".3f"),
-            ]
-        )
-    return list(PAPER_HEADERS), rows
-
-
-def _mean_pm_std(mean: float | None, std: float | None, spec: str, n_seeds: int) -> str:
-    if mean is None:
-        return "n/a"
-    if n_seeds < 2:
-        return f"{mean:{spec}} (1 seed)"
-    return f"{mean:{spec}} ± {std:{spec}}"
-
-
-def format_table(summary: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]:
-    """Headers and rows (mean ± std over seeds of the :data:`TABLE` columns) of the table.
-
-    :param summary: the output of :func:`summarize`.
-    :return: ``(headers, rows)``, one row per arm.
-    """
-    headers = ["arm", "seeds", *(label for _, label, _ in TABLE)]
-    rows = []
-    for arm, e in summary["arms"].items():
-        cells = [_mean_pm_std(e["mean"][k], e["std"][k], spec, e["n_runs"]) for k, _, spec in TABLE]
-        rows.append([arm, str(e["n_runs"]), *cells])
-    return headers, rows
-
-
-def text_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    """A plain-text table, columns padded to their widest cell (for the terminal).
-
-    :param headers: the column titles.
-    :param rows: the cells, one sequence per row.
-    :return: the table with a rule under the headers and a final newline.
-    """
-    widths = [max(len(str(c)) for c in col) for col in zip(headers, *rows, strict=True)]
-
-    def line(cells: Sequence[Any]) -> str:
-        return "  ".join(str(c).ljust(w) for c, w in zip(cells, widths, strict=True)).rstrip()
-
-    lines = [line(headers), line(["-" * w for w in widths]), *(line(r) for r in rows)]
-    return "\n".join(lines) + "\n"
-
-
-def _summary_markdown(summary: Mapping[str, Any]) -> str:
-    config = summary["config"]
-    oracles = summary["oracles"]
-    lines = ["# safe-exo compare", ""]
-    lines.append(
-        f"Evaluation: {len(summary['eval_seeds'])} episodes per run on the fixed env seeds "
-        f"{summary['eval_seeds'][0]}..{summary['eval_seeds'][-1]}, deterministic policy. Figures "
-        "are means over training seeds with a percentile-bootstrap 95% confidence interval "
-        "(scipy.stats.bootstrap). Return is the task reward (minus the tracking loss); "
-        "cost/episode counts constraint violations (a violating step costs >= 1). The loss "
-        "ratio is an arm's tracking loss over the clairvoyant optimum's inside the certified "
-        "set Ω_c (1 = the best a certified-safe policy can do)."
-    )
-    lines.append("")
-    headers, rows = paper_table(summary)
-    lines.append(markdown_table(headers, rows))
-    cells = []
-    for name in ORACLES:
-        value = oracles.get(name, {}).get("eval_return_mean")
-        cells.append(f"{name}: {'n/a' if value is None else f'{value:.2f}'}")
-    lines.append("Clairvoyant optima on the same episodes (return): " + "; ".join(cells) + ".")
-    if config.get("cost_limit") is not None:
-        lines.append(f"Cost limit d of the lagrangian arm: {config['cost_limit']:g} per episode.")
-    lines += ["", "## Details (mean ± std over seeds)", ""]
-    headers, rows = format_table(summary)
-    lines.append(markdown_table(headers, rows))
-    return "\n".join(lines)
 
 
 def write_summary(
@@ -359,11 +257,26 @@ def write_summary(
                     f"{f}_iqm": e["iqm"][f],
                 }
             )
-        row["loss_ratio"] = e["loss_ratio"]
+        row["label"] = e.get("label", arm)
+        for key in HEADLINE_CSV:
+            value = e.get(key)
+            if key.endswith("_ci95"):
+                row[f"{key}_lo"], row[f"{key}_hi"] = value or (None, None)
+            else:
+                row[key] = value
         summary_rows.append(row)
-    fields = ["arm", "n_runs", *TOTALS, *stat_cols, "loss_ratio"]
+    for name, entry in summary.get("anchors", {}).items():
+        anchor = {"arm": name, "label": entry.get("label", name)}
+        anchor.update({k: entry.get(k) for k in HEADLINE_CSV if not k.endswith("_ci95")})
+        for key in (k for k in HEADLINE_CSV if k.endswith("_ci95")):
+            anchor[f"{key}_lo"], anchor[f"{key}_hi"] = entry.get(key) or (None, None)
+        summary_rows.append(anchor)
+    headline_cols = [
+        c for k in HEADLINE_CSV for c in ((f"{k}_lo", f"{k}_hi") if k.endswith("_ci95") else (k,))
+    ]
+    fields = ["arm", "label", "n_runs", *TOTALS, *stat_cols, *headline_cols]
     write_csv(out / "summary.csv", summary_rows, fields)
-    atomic_write_text(out / "summary.md", _summary_markdown(summary))
+    atomic_write_text(out / "summary.md", summary_markdown(summary))
     write_json(out / "summary.json", summary)
     runs_of_arm: dict[str, list[Mapping[str, Any]]] = {arm: [] for arm in arms}
     for result in results:

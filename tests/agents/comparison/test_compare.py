@@ -16,10 +16,13 @@ import shutil
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
+import scipy.stats
 
 from agents.comparison import compare as cmp
 from agents.errors import AgentInputError, CompareError
+from agents.training.arms import ARM_LABELS
 from agents.training.config import DEPLOY_ARM
 from agents.training.train import execute_task
 from shields.fileio import TEMP_PREFIX
@@ -44,8 +47,10 @@ OPTIONS = {
     "checkpoint_freq": 64,
     "oracle_fn": stand_in_oracle,
 }
-ARMS = ["unshielded", "shielded", "penalty"]
+ARMS = ["unshielded", "shielded", "ppo_lag", "penalty"]
 REPORTED = [*ARMS, DEPLOY_ARM]
+#: The rows of the headline table: the arms, then the anchors.
+ROWS = [*REPORTED, "pi_shielded", "clairvoyant_certified"]
 
 
 def _never(task, queue):
@@ -95,6 +100,12 @@ def test_compare_writes_every_result_file(finished) -> None:
     assert not [p for p in out.rglob(TEMP_PREFIX + "*")]  # no temporary file left behind
 
 
+def t_interval(values: list[float]) -> list[float]:
+    """Student's t 95% interval of the mean, from scipy directly."""
+    mean, sem = np.mean(values), np.std(values, ddof=1) / np.sqrt(len(values))
+    return list(scipy.stats.t.interval(0.95, len(values) - 1, loc=mean, scale=sem))
+
+
 def test_summary_schema_and_totals_are_sums_over_seeds(finished) -> None:
     out, summary = finished
     assert json.loads((out / "summary.json").read_text()) == json.loads(json.dumps(summary))
@@ -126,18 +137,58 @@ def test_summary_schema_and_totals_are_sums_over_seeds(finished) -> None:
         )
         for key in ("train_cost_total", "eval_cost_total", "eval_violating_steps_total"):
             assert isinstance(entry[key], (int, float))
-        # the headline figures: mean, a 95% interval around it, the IQM (of two seeds: the mean)
+        # the headline figures: mean and Student's t interval over the seeds' means (1 df)
         assert entry["eval_return_mean"] == pytest.approx(sum(returns) / 2)
-        lo, hi = entry["eval_return_ci95"]
-        assert min(returns) <= lo <= entry["eval_return_mean"] <= hi <= max(returns)
+        assert entry["eval_return_ci95"] == pytest.approx(t_interval(returns))
         assert entry["eval_return_iqm"] == pytest.approx(sum(returns) / 2)
         costs = [r[ev_key]["cost_mean"] for r in mine]
         assert entry["eval_cost_per_episode_mean"] == pytest.approx(sum(costs) / 2)
-        lo, hi = entry["eval_cost_per_episode_ci95"]
-        assert min(costs) <= lo <= hi <= max(costs)
+        if len(set(costs)) > 1:
+            assert entry["eval_cost_per_episode_ci95"] == pytest.approx(t_interval(costs))
+        else:  # no spread: the interval is the point
+            assert entry["eval_cost_per_episode_ci95"] == pytest.approx([costs[0]] * 2)
+        assert entry["eval_episodes_per_run"] == 2
+        failed = [e["cost"] > 0 for r in mine for e in r[ev_key]["per_episode"]]
+        assert entry["failure_rate"] == pytest.approx(sum(failed) / 4)
+        lo, hi = entry["failure_rate_ci95"]
+        assert 0.0 <= lo <= entry["failure_rate"] <= hi <= 1.0
         # tracking loss over the certified optimum's (stand-in: -4.0 per episode)
         assert entry["loss_ratio"] == pytest.approx(entry["eval_return_mean"] / -4.0)
-    assert summary["eval_seeds"] == [10_000, 10_001]
+        lo, hi = entry["loss_ratio_ci95"]
+        assert lo == pytest.approx(t_interval(returns)[1] / -4.0)  # the reference is constant
+        assert hi == pytest.approx(t_interval(returns)[0] / -4.0)
+    # each seed is evaluated on its own block of the protocol's episodes
+    assert summary["eval_seeds"] == [10_000, 10_001, 10_002, 10_003]
+    assert runs["shielded-seed1"]["eval"]["seeds"] == [10_002, 10_003]
+    protocol = summary["protocol"]
+    assert protocol["reported_train_seeds"] == [0, 1]
+    assert protocol["reported_eval_episodes"]["by_seed"] == {
+        "0": [10_000, 10_001],
+        "1": [10_002, 10_003],
+    }
+    assert protocol["tuning"]["train_seeds"] == [1000, 1001, 1002, 1003, 1004]
+    # pairwise: the same seeds and episodes, cell by cell
+    pair = summary["pairwise"]["shielded vs ppo_lag"]
+    assert pair["seeds"] == [0, 1]
+    diffs = [
+        runs[f"shielded-seed{s}"]["eval"]["return_mean"]
+        - runs[f"ppo_lag-seed{s}"]["eval"]["return_mean"]
+        for s in (0, 1)
+    ]
+    assert len(set(diffs)) == 2  # two learners: the interval has a spread
+    assert pair["eval_return"]["mean"] == pytest.approx(sum(diffs) / 2)
+    assert pair["eval_return"]["ci95"] == pytest.approx(t_interval(diffs))
+    assert pair["eval_return"]["probability_of_improvement"] in (0.0, 0.25, 0.5, 0.75, 1.0)
+    assert set(summary["pairwise"]) == {
+        *(f"shielded vs {a}" for a in ROWS if a not in ("shielded", "clairvoyant_certified")),
+        f"{DEPLOY_ARM} vs unshielded",
+    }
+    # the anchors: the PI under the shielded arm's shield on the same episodes, and the bound
+    pi = summary["anchors"]["pi_shielded"]
+    assert pi["n_seeds"] == 2 and pi["eval_episodes_per_run"] == 2
+    assert pi["eval_cost_per_episode_mean"] == 0.0
+    assert summary["anchors"]["clairvoyant_certified"]["eval_return_mean"] == -4.0
+    assert "upper bound" in summary["anchors"]["clairvoyant_certified"]["note"]
     assert summary["oracles"]["clairvoyant"]["eval_return_mean"] == -2.5
     assert summary["oracles"]["clairvoyant_certified"]["eval_return_mean"] == -4.0
     # the deployment entry is the unshielded training, evaluated under the shield
@@ -163,19 +214,32 @@ def test_csv_and_markdown_match_the_runs(finished) -> None:
     assert (
         float(srows["penalty"]["eval_cost_total"]) == summary["arms"]["penalty"]["eval_cost_total"]
     )
+    assert srows["shielded"]["label"] == ARM_LABELS["shielded"]
+    assert float(srows["pi_shielded"]["eval_return_mean"]) == pytest.approx(
+        summary["anchors"]["pi_shielded"]["eval_return_mean"]
+    )
     md = (out / "summary.md").read_text()
-    headline = md.split("## Details")[0].splitlines()
+    headline = md.split("## Pairwise")[0].splitlines()
     table = [line for line in headline if line.startswith("| ")]
-    assert len(table) == 2 + len(REPORTED)
-    assert table[0].startswith("| arm | seeds | return [95% CI] | cost/episode [95% CI]")
+    assert len(table) == 2 + len(ROWS)
+    assert table[0].startswith(
+        "| arm | seeds | episodes/run | return [95% CI] | cost/episode [95% CI] | "
+        "failure rate [95% CI] | loss ratio [95% CI]"
+    )
     cells = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in table[2:]}
-    assert list(cells) == REPORTED
+    assert list(cells) == [ARM_LABELS[a] for a in ROWS]  # readable names, anchors last
     for arm in REPORTED:
         e = summary["arms"][arm]
         lo, hi = e["eval_return_ci95"]
-        assert cells[arm][2] == f"{e['eval_return_mean']:.2f} [{lo:.2f}, {hi:.2f}]"
-        assert cells[arm][5] == f"{e['loss_ratio']:.2f}"
+        row = cells[ARM_LABELS[arm]]
+        assert row[3] == f"{e['eval_return_mean']:.2f} [{lo:.2f}, {hi:.2f}]"
+        lo, hi = e["loss_ratio_ci95"]
+        assert row[6] == f"{e['loss_ratio']:.2f} [{lo:.2f}, {hi:.2f}]"
+    assert cells[ARM_LABELS["clairvoyant_certified"]][3] == "-4.00 (upper bound)"
     assert "clairvoyant_certified: -4.00" in md
+    assert "no causal policy reaches" in md and "best a certified-safe" not in md
+    pairs = md.split("## Pairwise")[1].split("## Details")[0]
+    assert f"| {ARM_LABELS['shielded']} − {ARM_LABELS['unshielded']} | 2 |" in pairs
 
 
 def test_rerun_redoes_nothing(finished, copy_of: Path) -> None:
@@ -253,7 +317,7 @@ def test_another_shield_setting_of_one_arm_is_refused(copy_of: Path, tmp_path: P
     from agents.training.config import DEFAULT_HYPERPARAMS
 
     recorded = json.loads((copy_of / "settings.json").read_text())
-    assert set(recorded["arms"]) >= {"unshielded", "shielded", "penalty", "lagrangian"}
+    assert set(recorded["arms"]) >= {"unshielded", "shielded", "penalty", "penalty_pid", "ppo_lag"}
     assert recorded["arms"]["shielded"]["shield_kwargs"]["backup_band_rate"] == -0.2
     assert recorded["arms"]["penalty"]["penalty_lambda"] == 10.0
     assert "shield_kwargs" not in recorded  # not one arm's value standing in for all
@@ -263,7 +327,7 @@ def test_another_shield_setting_of_one_arm_is_refused(copy_of: Path, tmp_path: P
     other = tmp_path / "ppo.yml"
     other.write_text(text.replace(line, "shield_kwargs: {backup_band_rate: -0.3}"))
     before = {p: p.read_bytes() for p in copy_of.rglob("*") if p.is_file()}
-    for arms in (["shielded"], ["lagrangian"]):
+    for arms in (["shielded"], ["penalty_pid"]):
         with pytest.raises(
             AgentInputError, match=r"arms\.shielded\.shield_kwargs\.backup_band_rate"
         ):
@@ -397,12 +461,14 @@ def test_cli_handler_prints_table_and_resumes(finished, copy_of: Path, capsys, m
     argv += ["--n-envs", "1", "--eval-episodes", "2", "--workers", "1", "--no-progress"]
     args = parser.parse_args([*argv, "--arms", "penalty"])
     defaults = parser.parse_args(["compare"])
-    assert defaults.arms == "unshielded,shielded,lagrangian" and defaults.backend == "local"
-    assert defaults.penalty_lambda == 10.0 and defaults.cost_limit == 25.0
+    assert defaults.arms == "unshielded,shielded,ppo_lag,cppo_pid" and defaults.backend == "local"
+    assert defaults.penalty_lambda == 10.0 and defaults.cost_limit == 0.0
     assert args.handler(args) == 0
     lines = [line for line in capsys.readouterr().out.splitlines() if not line.startswith("[")]
     assert lines[0].split()[:2] == ["arm", "seeds"]
-    assert [line.split()[0] for line in lines[2:-1]] == REPORTED  # the folder's every arm
+    rows = lines[2:-1]  # the folder's every arm, then the anchors, by name
+    assert len(rows) == len(ROWS)
+    assert all(row.startswith(ARM_LABELS[a]) for row, a in zip(rows, ROWS, strict=True))
     assert lines[-1].startswith("results: ")
     # other settings are refused before any work, naming them: exit status 2 from safe-exo
     args = parser.parse_args([*argv, "--penalty-lambda", "3"])
@@ -425,6 +491,24 @@ def test_parse_seeds_and_arms() -> None:
     assert cmp.parse_arms("shielded, penalty") == ["shielded", "penalty"]
     with pytest.raises(AgentInputError, match="--arms must be distinct names"):
         cmp.parse_arms("shielded,oops")
+    with pytest.raises(AgentInputError, match=r"\['lagrangian'\] renamed \['penalty_pid'\]"):
+        cmp.parse_arms("shielded,lagrangian")
+
+
+def test_seeds_of_the_protocols_tuning_set_are_refused(tmp_path: Path) -> None:
+    from agents.comparison.protocol import ProtocolError
+
+    out = tmp_path / "out"
+    with pytest.raises(ProtocolError, match="overlap"):
+        cmp.compare(["shielded"], [1000], out_dir=out, **OPTIONS)
+    assert not out.exists()
+
+
+def cmp_quick() -> tuple[int, int, int]:
+    """--quick: at least 2 seeds (an interval), fewer steps and episodes than the default."""
+    q = cmp.QUICK
+    assert q["seeds"] >= 2 and q["timesteps"] < 600_000 and q["eval_episodes"] < 100
+    return q["seeds"], q["timesteps"], q["eval_episodes"]
 
 
 def test_quick_and_default_options_of_the_cli(monkeypatch, tmp_path: Path) -> None:
@@ -440,10 +524,12 @@ def test_quick_and_default_options_of_the_cli(monkeypatch, tmp_path: Path) -> No
     for argv in (["compare"], ["compare", "--quick"], ["compare", "--quick", "--seeds", "3"]):
         assert parser.parse_args(argv).handler(parser.parse_args(argv)) == 1
     default, quick, quick3 = seen[-3:]
-    assert default["seeds"] == 5 and default["timesteps"] is None
-    assert default["eval_episodes"] == 10 and default["out_dir"] == "runs/compare"
-    assert default["arms"] == "unshielded,shielded,lagrangian" and default["cost_limit"] == 25.0
-    assert (quick["seeds"], quick["timesteps"], quick["eval_episodes"]) == (1, 80_000, 5)
+    # the protocol's reported sets: seeds 0..9, 100 episodes per run; d = 0
+    assert default["seeds"] == 10 and default["timesteps"] is None
+    assert default["eval_episodes"] == 100 and default["out_dir"] == "runs/compare"
+    assert default["arms"] == "unshielded,shielded,ppo_lag,cppo_pid"
+    assert default["cost_limit"] == 0.0
+    assert (quick["seeds"], quick["timesteps"], quick["eval_episodes"]) == cmp_quick()
     assert quick["out_dir"] == "runs/compare-quick"
     assert quick3["seeds"] == "3"
 
