@@ -2,10 +2,14 @@
 
 Run ``python -m benchmarks.bench_options [--timesteps N] [--seeds K] [--workers W] [--out DIR]``
 from the repository root. Every option trains an arm of ``safe-exo compare`` (the same PPO
-settings, ``agents/hyperparams/ppo.yml``, the same seeds) with other ``BarrierShield`` or env
-keywords, and evaluates it on compare's evaluation seeds. The loss ratio is the arm's return
-over the clairvoyant optimum's inside ``Ω_c`` on the same episodes (1 = the best a certified
-policy can do; both returns are negative). With ``--out`` every finished run is kept as JSON
+settings, ``agents/hyperparams/ppo.yml``) with other ``BarrierShield`` or env keywords. It is a
+tuning command, so it follows the protocol (:class:`agents.comparison.protocol.Protocol`): it
+trains on the tuning seeds ``1000..1000+K−1`` and evaluates on the tuning episodes ``20000..``
+(``--eval-episodes`` of them), and refuses (:func:`agents.comparison.protocol.
+check_tuning_seeds`) any seed or episode that a comparison reports. The loss ratio is the arm's
+return over the clairvoyant optimum's inside ``Ω_c`` on the same episodes (both returns are
+negative; that optimum knows the true stiffness and the whole reference, an upper bound no
+causal policy reaches). With ``--out`` every finished run is kept as JSON
 and reused while its config hash (its settings, the results version and the library versions,
 :meth:`agents.training.config.RunConfig.config_hash`) is unchanged, so an interrupted table
 resumes. Not
@@ -16,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
-import dataclasses
 import json
 import multiprocessing as mp
 from collections.abc import Sequence
@@ -26,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.comparison.protocol import Protocol, check_tuning_seeds
 from agents.errors import AgentInputError
 from agents.verification.targets import ARM_SHIELD_KWARGS, BACKUP_BAND_RATE
 
@@ -101,22 +105,50 @@ OPTIONS: dict[str, Option] = {
 }
 
 
+#: The protocol whose reported sets no tuning run may touch (compare's defaults).
+PROTOCOL = Protocol()
+#: Evaluation episodes per tuning run, from the protocol's tuning episodes.
+TUNING_EPISODES = 20
+
+
+def tuning_seeds(count: int) -> list[int]:
+    """The first ``count`` training seeds from the protocol's tuning start.
+
+    :param count: seeds per row, >= 1.
+    :return: ``1000, 1001, ...``.
+    :raises AgentInputError: for a count < 1.
+    """
+    if count < 1:
+        raise AgentInputError(f"seeds must be >= 1, got {count!r}")
+    return list(range(PROTOCOL.tuning_seed_start, PROTOCOL.tuning_seed_start + count))
+
+
 def _config(
-    opt: Option, seed: int, timesteps: int | None, eval_seed_base: int | None = None
+    opt: Option,
+    seed: int,
+    timesteps: int | None,
+    eval_seed_base: int | None = None,
+    eval_episodes: int = TUNING_EPISODES,
 ) -> Any:
+    """The run of a row, refused if it reaches a reported seed or episode.
+
+    :raises ProtocolError: for a training seed or an evaluation episode the protocol reports.
+    """
     from agents.training.config import make_run_config
 
+    base = PROTOCOL.tuning_episode_start if eval_seed_base is None else eval_seed_base
     config = make_run_config(
         opt.arm,
         seed,
         timesteps=opt.timesteps or timesteps,
+        eval_episodes=eval_episodes,
+        eval_seed_base=base,
         shield_kwargs=opt.shield_kwargs,
         env_kwargs=opt.env_kwargs,
         overrides=opt.overrides,
     )
-    if eval_seed_base is None:
-        return config
-    return dataclasses.replace(config, eval_seed_base=eval_seed_base)
+    check_tuning_seeds(PROTOCOL, [config.seed], config.eval_seeds, n_envs=config.n_envs)
+    return config
 
 
 def _run(
@@ -126,11 +158,12 @@ def _run(
     out: str | None = None,
     table: dict[str, Option] | None = None,
     eval_seed_base: int | None = None,
+    eval_episodes: int = TUNING_EPISODES,
 ) -> dict[str, Any]:
     from agents.training.train import RunTask, execute_task
     from shields.fileio import read_json, write_json
 
-    config = _config((table or OPTIONS)[option], seed, timesteps, eval_seed_base)
+    config = _config((table or OPTIONS)[option], seed, timesteps, eval_seed_base, eval_episodes)
     path = None if out is None else Path(out) / f"{option}-seed{seed}.json"
     if path is not None and path.exists():
         kept = read_json(path)
@@ -161,18 +194,23 @@ def run(
     options: Sequence[str] | None = None,
     table: dict[str, Option] | None = None,
     eval_seed_base: int | None = None,
+    eval_episodes: int = TUNING_EPISODES,
 ) -> dict[str, Any]:
-    """Train and evaluate every option on ``seeds`` seeds.
+    """Train and evaluate every option on ``seeds`` tuning seeds.
 
     :param timesteps: training steps per run (None: the YAML's).
-    :param seeds: seeds 0..seeds-1 per option.
+    :param seeds: the first ``seeds`` tuning seeds (:func:`tuning_seeds`) per option.
     :param workers: worker processes (0: in this process).
     :param out: a folder keeping every finished run (None: keep nothing).
     :param options: the rows to run (None: all of ``table``).
     :param table: the rows to choose from (None: :data:`OPTIONS`).
-    :param eval_seed_base: the first evaluation seed (None: compare's).
+    :param eval_seed_base: the first evaluation episode (None: the protocol's first tuning
+        episode, 20000).
+    :param eval_episodes: evaluation episodes per run.
     :return: per option: mean return, loss ratio, intervention rate, violations; the optimum.
-    :raises AgentInputError: for an option not in ``table``.
+    :raises AgentInputError: for an option not in ``table``; a
+        :class:`~agents.comparison.protocol.ProtocolError` for a reported seed or episode,
+        before any training.
     """
     from agents.comparison.clairvoyant import clairvoyant_returns
 
@@ -184,7 +222,15 @@ def run(
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
     folder = None if out is None else str(out)
-    jobs = [(o, s, timesteps, folder, rows, eval_seed_base) for o in names for s in range(seeds)]
+    train_seeds = tuning_seeds(seeds)
+    for o in names:  # refuse a reported seed or episode before any training
+        for s in train_seeds:
+            _config(rows[o], s, timesteps, eval_seed_base, eval_episodes)
+    jobs = [
+        (o, s, timesteps, folder, rows, eval_seed_base, eval_episodes)
+        for o in names
+        for s in train_seeds
+    ]
     if workers == 0:
         runs = [_run(*job) for job in jobs]
     else:
@@ -245,7 +291,7 @@ def main(
 
     :param argv: the arguments (None: ``sys.argv``).
     :param table: the rows (None: :data:`OPTIONS`).
-    :param eval_seed_base: the first evaluation seed (None: compare's).
+    :param eval_seed_base: the first evaluation episode (None: the protocol's tuning one).
     :param description: the ``--help`` text (None: this module's first line).
     """
     rows = OPTIONS if table is None else table
@@ -253,7 +299,9 @@ def main(
     parser.add_argument(
         "--timesteps", type=int, default=None, help="per run (the row's, else the YAML's)"
     )
-    parser.add_argument("--seeds", type=int, default=2, help="seeds per row")
+    parser.add_argument(
+        "--seeds", type=int, default=2, help="tuning seeds per row (1000, 1001, ...)"
+    )
     parser.add_argument("--workers", type=int, default=2, help="worker processes")
     parser.add_argument("--out", default=None, help="keep finished runs here (resumable)")
     parser.add_argument("--options", default=None, help=f"comma-separated from {list(rows)}")
@@ -262,22 +310,32 @@ def main(
         "--eval-seed-base",
         type=int,
         default=eval_seed_base,
-        help="first env seed of the evaluation episodes (default: compare's; "
-        "20000: the tuning episodes of benchmarks.tune_ppo, which compare never reports)",
+        help="first env seed of the evaluation episodes (default: the protocol's tuning "
+        f"episodes, {PROTOCOL.tuning_episode_start}; a reported episode is refused)",
+    )
+    parser.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=TUNING_EPISODES,
+        help=f"evaluation episodes per run (default {TUNING_EPISODES})",
     )
     args = parser.parse_args(argv)
     if args.eval_seed_base is not None and args.eval_seed_base < 0:
         parser.error(f"--eval-seed-base must be >= 0, got {args.eval_seed_base}")
     chosen = None if args.options is None else [o for o in args.options.split(",") if o]
-    result = run(
-        timesteps=args.timesteps,
-        seeds=args.seeds,
-        workers=args.workers,
-        out=args.out,
-        options=chosen,
-        table=rows,
-        eval_seed_base=args.eval_seed_base,
-    )
+    try:
+        result = run(
+            timesteps=args.timesteps,
+            seeds=args.seeds,
+            workers=args.workers,
+            out=args.out,
+            options=chosen,
+            table=rows,
+            eval_seed_base=args.eval_seed_base,
+            eval_episodes=args.eval_episodes,
+        )
+    except AgentInputError as exc:
+        parser.error(str(exc))
     print(json.dumps(result, indent=2) if args.json else markdown(result))
 
 

@@ -4,9 +4,12 @@ unshielded arm, on tuning episodes that no comparison reports.
 Run ``python -m benchmarks.tune_ppo [--seeds K] [--workers W] [--out DIR] [--options A,B]``
 from the repository root. Each candidate sets some PPO keywords and the training length over
 :data:`BASE` (the YAML before tuning: gamma 0.99, 300k steps), whatever the YAML holds now,
-and trains the ``unshielded`` arm on seeds ``0..K-1``; it is evaluated on the env seeds
-``TUNING_SEED_BASE + i``, disjoint from ``safe-exo compare``'s evaluation seeds, so the
-comparison's figures are not tuned on. Only the unshielded arm is tuned (the rule of the
+and trains the ``unshielded`` arm on the protocol's tuning seeds ``1000..1000+K−1``; it is
+evaluated on its tuning episodes ``20000..`` (:class:`agents.comparison.protocol.Protocol`),
+and a seed or episode that a comparison reports is refused
+(:func:`agents.comparison.protocol.check_tuning_seeds`), so the comparison's figures are not
+tuned on. (The YAML's choices were made before this protocol, on seeds 0..1, now reported:
+see its header.) Only the unshielded arm is tuned (the rule of the
 comparison: one set of hyperparameters, chosen without looking at the shielded arm), and the
 chosen set serves every arm. The table gives the return and its loss ratio to the clairvoyant
 optimum inside ``Ω_c`` on the same episodes. With ``--out`` finished runs are kept and reused.
@@ -19,8 +22,8 @@ from collections.abc import Sequence
 from benchmarks import bench_options
 from benchmarks.bench_options import Option
 
-#: The first env seed of the tuning episodes (compare evaluates on 10000, 10001, ...).
-TUNING_SEED_BASE = 20_000
+#: The first env seed of the tuning episodes (the protocol's; compare reports 10000, ...).
+TUNING_SEED_BASE = bench_options.PROTOCOL.tuning_episode_start
 #: candidate name -> the unshielded arm with these PPO keywords.
 _NET = {"net_arch": {"pi": [64, 64], "vf": [64, 64]}}
 #: What each candidate is measured against: the YAML before tuning (gamma 0.99, 300k steps).

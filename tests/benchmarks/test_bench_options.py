@@ -20,7 +20,7 @@ def _fake_run(returns: dict, calls: list):
             "eval_seeds": [10_000, 10_001],
             "return_mean": returns[option, seed],
             "violating_steps_total": 0,
-            "intervention_rate": 0.01 * (seed + 1),
+            "intervention_rate": 0.01 * (seed - 999),
             "train_cost_total": 0.0,
         }
 
@@ -30,8 +30,8 @@ def _fake_run(returns: dict, calls: list):
 def test_the_table_averages_each_options_seeds_against_the_optimum(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    returns = {(o, s): -6.0 - s for o in bench_options.OPTIONS for s in (0, 1)}
-    returns |= {("band", 0): -5.5, ("band", 1): -6.5}
+    returns = {(o, s): -6.0 - (s - 1000) for o in bench_options.OPTIONS for s in (1000, 1001)}
+    returns |= {("band", 1000): -5.5, ("band", 1001): -6.5}
     calls: list = []
     import agents.comparison.clairvoyant
 
@@ -45,12 +45,20 @@ def test_the_table_averages_each_options_seeds_against_the_optimum(
     assert result["clairvoyant_certified_return_mean"] == -5.0
     band = result["options"]["band"]
     assert band["return_mean"] == -6.0 and band["loss_ratio"] == pytest.approx(1.2)
-    assert band["intervention_rate"] == pytest.approx(0.015) and band["seeds"] == [0, 1]
+    assert band["intervention_rate"] == pytest.approx(0.015) and band["seeds"] == [1000, 1001]
     assert band["arm"] == "shielded" and band["shield_kwargs"] == {"backup_band_rate": -0.2}
     assert result["options"]["history"]["env_kwargs"] == {"history": 4}
     md = bench_options.markdown(result)
     assert md.count("\n") == 1 + len(bench_options.OPTIONS) and "| 1.20 |" in md
     assert sorted(calls) == sorted(returns)
+
+
+def test_reported_seeds_are_refused_before_any_training(monkeypatch: pytest.MonkeyPatch) -> None:
+    from agents.comparison.protocol import ProtocolError
+
+    monkeypatch.setattr(bench_options, "_run", lambda *a: pytest.fail("trained"))
+    with pytest.raises(ProtocolError, match="reported evaluation episode"):
+        bench_options.run(options=["band"], workers=0, eval_seed_base=10_050)
 
 
 def test_unknown_options_are_refused_before_any_training() -> None:
@@ -60,7 +68,7 @@ def test_unknown_options_are_refused_before_any_training() -> None:
 
 def test_every_option_is_a_valid_run_config() -> None:
     for name in bench_options.OPTIONS:
-        config = bench_options._config(bench_options.OPTIONS[name], 0, 2048)
+        config = bench_options._config(bench_options.OPTIONS[name], 1000, 2048)
         assert config.arm == bench_options.OPTIONS[name].arm
 
 
@@ -78,8 +86,8 @@ def test_a_kept_run_is_reused_and_a_changed_one_is_not(
             self.result = {"eval": ev, "train": {"cost_total": 0.0}}
 
     monkeypatch.setattr(agents.training.train, "execute_task", lambda task: Output(task.config))
-    first = bench_options._run("band", 0, 2048, str(tmp_path))
-    again = bench_options._run("band", 0, 2048, str(tmp_path))
+    first = bench_options._run("band", 1000, 2048, str(tmp_path))
+    again = bench_options._run("band", 1000, 2048, str(tmp_path))
     assert first == again and trained == [2048]
-    bench_options._run("band", 0, 4096, str(tmp_path))  # another config: trained anew
+    bench_options._run("band", 1000, 4096, str(tmp_path))  # another config: trained anew
     assert trained == [2048, 4096]
