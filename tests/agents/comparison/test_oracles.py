@@ -1,0 +1,49 @@
+"""The oracles of a comparison: cached per episode, so that more seeds solve only the episodes
+not solved yet; a failure leaves the loss ratios out instead of losing the results."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from agents.comparison.oracles import oracle_returns
+from agents.training.config import make_run_config
+
+
+def test_only_the_episodes_not_cached_yet_are_solved(tmp_path: Path) -> None:
+    asked: list[tuple[list[int], bool]] = []
+
+    def oracle(env_kwargs, seeds, *, certified):
+        asked.append((list(seeds), certified))
+        return [-(s - 9_999) * (2.0 if certified else 1.0) for s in seeds]
+
+    config = make_run_config("shielded", 0, eval_episodes=2, max_episode_steps=50)
+    first = oracle_returns(tmp_path, config, oracle, print, seeds=[10_000, 10_001])
+    assert first["clairvoyant_certified"] == {
+        "eval_return_mean": -3.0,
+        "seeds": [10_000, 10_001],
+        "per_seed": [-2.0, -4.0],
+    }
+    more = oracle_returns(tmp_path, config, oracle, print, seeds=[10_001, 10_000, 10_002])
+    assert more["clairvoyant"]["per_seed"] == [-1.0, -2.0, -3.0]
+    assert more["clairvoyant"]["eval_return_mean"] == -2.0
+    assert asked == [
+        ([10_000, 10_001], False),
+        ([10_000, 10_001], True),
+        ([10_002], False),
+        ([10_002], True),
+    ]
+    # another env is another key: everything is solved again
+    other = make_run_config("shielded", 0, eval_episodes=2, max_episode_steps=60)
+    oracle_returns(tmp_path, other, oracle, print, seeds=[10_000])
+    assert asked[-2:] == [([10_000], False), ([10_000], True)]
+
+
+def test_a_failing_oracle_leaves_the_loss_ratios_out(tmp_path: Path) -> None:
+    def broken(env_kwargs, seeds, *, certified):
+        raise RuntimeError("solver")
+
+    lines: list[str] = []
+    config = make_run_config("shielded", 0, eval_episodes=1, max_episode_steps=50)
+    out = oracle_returns(tmp_path, config, broken, lines.append)
+    assert out["clairvoyant_certified"]["eval_return_mean"] is None
+    assert "RuntimeError: solver" in lines[-1]
