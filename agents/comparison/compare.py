@@ -225,7 +225,8 @@ def compare(
     ordered = sorted(results.values(), key=lambda r: (ARMS.index(r["arm"]), r["seed"]))
     reported = sorted({r["seed"] for r in ordered})
     episodes = sorted({e for r in ordered for e in r["eval"]["seeds"]})
-    oracles = oracle_returns(out, configs[0], oracle_fn, log, seeds=episodes)
+    solvers = workers if backend == "local" else 1
+    oracles = oracle_returns(out, configs[0], oracle_fn, log, seeds=episodes, workers=solvers)
     anchor = pi_anchor(out, [make("shielded", s) for s in reported], log)
     shown = Protocol(
         n_train_seeds=max(reported) + 1,

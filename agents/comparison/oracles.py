@@ -36,6 +36,7 @@ def oracle_returns(
     oracle_fn: OracleFn | None,
     log: Callable[[str], None],
     seeds: Sequence[int] | None = None,
+    workers: int = 1,
 ) -> dict[str, Any]:
     """The clairvoyant optima on the evaluation episodes ``seeds``, cached per episode in
     ``out/oracles.json`` (only the episodes not there yet are solved).
@@ -46,6 +47,8 @@ def oracle_returns(
         one of :mod:`agents.comparison.clairvoyant`).
     :param log: receives a message if the optimum is not available.
     :param seeds: the env seeds of every reported evaluation episode (None: the config's).
+    :param workers: processes solving the default oracle's episodes side by side (each
+        episode's optimum does not depend on the others, so the figures are the same).
     :return: the summary's ``oracles`` entry: per oracle ``eval_return_mean`` (over
         ``seeds``), ``seeds`` and ``per_seed`` (the optimum of each, in that order).
     """
@@ -68,7 +71,11 @@ def oracle_returns(
             missing = [s for s in seeds if str(s) not in known[name]]
             if missing:
                 log(f"clairvoyant optimum ({name}): solving {len(missing)} episodes")
-                values = fn(env_kwargs, missing, certified="certified" in name)
+                certified = "certified" in name
+                if oracle_fn is None and workers > 1 and len(missing) > 1:
+                    values = _in_parallel(fn, env_kwargs, missing, certified, workers)
+                else:
+                    values = fn(env_kwargs, missing, certified=certified)
                 known[name].update({str(s): float(v) for s, v in zip(missing, values, strict=True)})
                 write_json(path, {"key": key, "per_episode": known})
     except ImportError as exc:
@@ -83,3 +90,28 @@ def oracle_returns(
         result[name] = {"eval_return_mean": sum(values) / len(values), "seeds": seeds}
         result[name]["per_seed"] = values
     return result
+
+
+def _in_parallel(
+    fn: OracleFn, env_kwargs: dict[str, Any], seeds: list[int], certified: bool, workers: int
+) -> list[float]:
+    """``fn`` over ``seeds`` in ``workers`` spawned processes (strided chunks), in order."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    n = min(workers, len(seeds))
+    chunks = [seeds[i::n] for i in range(n)]
+    with cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as pool:
+        parts = list(pool.map(_solve, [fn] * n, [env_kwargs] * n, chunks, [certified] * n))
+    by_seed = {
+        s: v
+        for chunk, part in zip(chunks, parts, strict=True)
+        for s, v in zip(chunk, part, strict=True)
+    }
+    return [by_seed[s] for s in seeds]
+
+
+def _solve(
+    fn: OracleFn, env_kwargs: dict[str, Any], seeds: list[int], certified: bool
+) -> list[float]:
+    return [float(v) for v in fn(env_kwargs, seeds, certified=certified)]

@@ -47,3 +47,22 @@ def test_a_failing_oracle_leaves_the_loss_ratios_out(tmp_path: Path) -> None:
     out = oracle_returns(tmp_path, config, broken, lines.append)
     assert out["clairvoyant_certified"]["eval_return_mean"] is None
     assert "RuntimeError: solver" in lines[-1]
+
+
+def seed_valued_oracle(env_kwargs, seeds, *, certified):
+    """A stand-in for the clairvoyant optimum, importable by spawned processes."""
+    return [-(s % 100) - (0.5 if certified else 0.0) for s in seeds]
+
+
+def test_the_default_oracle_is_solved_in_parallel_in_the_order_of_the_episodes(
+    tmp_path: Path, monkeypatch
+) -> None:
+    import agents.comparison.oracles as oracles
+
+    monkeypatch.setattr(oracles, "default_oracle_fn", lambda: seed_valued_oracle)
+    config = make_run_config("shielded", 0, eval_episodes=1, max_episode_steps=50)
+    seeds = [10_004, 10_001, 10_002, 10_003, 10_000]
+    out = oracle_returns(tmp_path, config, None, print, seeds=seeds, workers=2)
+    assert out["clairvoyant"]["seeds"] == sorted(seeds)
+    assert out["clairvoyant"]["per_seed"] == [-0.0, -1.0, -2.0, -3.0, -4.0]
+    assert out["clairvoyant_certified"]["per_seed"] == [-0.5, -1.5, -2.5, -3.5, -4.5]
