@@ -1,4 +1,5 @@
-"""The clairvoyant optimum of a ``SafeExo-v0`` episode: the best return any safe policy can reach.
+"""The clairvoyant optimum of a ``SafeExo-v0`` episode: an upper bound on the return of every safe
+policy (it knows the true stiffness and the whole future reference; no causal policy reaches it).
 
 An oracle for evaluation, not a controller: it reads the episode's true stiffness ``kh``
 (``info["privileged"]``), its start and its whole future reference, and solves one convex
@@ -293,7 +294,7 @@ def solve_episodes(
 def clairvoyant_returns(
     env_kwargs: dict[str, Any], seeds: Sequence[int], *, certified: bool
 ) -> list[float]:
-    """The best return any safe policy could reach, per seeded ``SafeExo-v0`` episode.
+    """An upper bound on the return of every safe policy, per seeded ``SafeExo-v0`` episode.
 
     :param env_kwargs: keyword arguments of ``gymnasium.make("SafeExo-v0", ...)``.
     :param seeds: the env seeds, one episode each (the seed fixes kh, the reference and the

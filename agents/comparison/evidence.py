@@ -115,7 +115,8 @@ def headline(
         }
     }
     if PI_ANCHOR in figures:
-        anchors[PI_ANCHOR] = figures.pop(PI_ANCHOR)
+        rate = float(np.mean([ev["intervention_rate"] for ev in rows[PI_ANCHOR].values()]))
+        anchors[PI_ANCHOR] = {**figures.pop(PI_ANCHOR), "mean": {"eval_intervention_rate": rate}}
     pairwise: dict[str, Any] = {}
     for a, b in comparisons(list(rows)):
         seeds = sorted(set(rows[a]) & set(rows[b]))
