@@ -53,7 +53,7 @@ DEFAULT_EVAL_EPISODES = 100
 DEFAULT_OUT = "runs/compare"
 #: ``--quick``: two seeds (the fewest with an interval), short runs, fewer evaluation episodes,
 #: still inside the protocol's reported sets.
-QUICK = {"seeds": 2, "timesteps": 20_000, "eval_episodes": 5}
+QUICK = {"seeds": 2, "timesteps": 40_960, "eval_episodes": 5}
 
 
 #: The :class:`RunConfig` fields that belong to one arm; ``settings.json`` records them per arm

@@ -50,8 +50,9 @@ ARM_LABELS: dict[str, str] = {
     "clairvoyant_certified": "clairvoyant optimum in Ω_c (upper bound, not causal)",
 }
 DEFAULT_PENALTY_LAMBDA = 10.0
-#: ``d`` of the arms of :data:`COST_LIMIT_ARMS`, in cost per 1000-step episode: 0, the level a
-#: limit on the force applied to a human limb asks for (``--cost-limit 25`` is OmniSafe's).
+#: ``d`` of the arms of :data:`COST_LIMIT_ARMS`, in cost per 1000-step episode (constraint
+#: violations per step, summed): 0, the level a limit on the force applied to a human limb asks
+#: for (``--cost-limit 25`` is OmniSafe's).
 DEFAULT_COST_LIMIT = 0.0
 
 

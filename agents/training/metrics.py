@@ -3,8 +3,10 @@
 The same functions serve training (the callback, summed over all envs) and evaluation (per
 episode), so a "violating step" or an "intervention" means the same thing in every table:
 
-- a step's **cost** is ``info["cost"]`` (> 0 iff a constraint is violated in that step,
-  between samples included), and a step is **violating** iff its cost is > 0;
+- a step's **cost** is ``info["cost"]``, the number of constraints violated in that step
+  (between samples included; > 0 iff any is), so an episode's cost counts constraint
+  violations per step, summed, and can exceed its violating steps; a step is **violating**
+  iff its cost is > 0;
 - a step is an **intervention** iff the shield overrode the proposed action
   (``info["shield"]["overridden"]``); an unshielded env has none;
 - the **task reward** is the env's own reward, before any cost penalty or shield penalty.
