@@ -19,10 +19,9 @@ import json
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
-import yaml
 
 from agents.errors import AgentInputError
 from agents.identity import result_identity
@@ -31,19 +30,20 @@ from agents.training.arms import COST_LIMIT_ARMS, check_arm
 from agents.training.arms import DEFAULT_COST_LIMIT as DEFAULT_COST_LIMIT
 from agents.training.arms import DEFAULT_PENALTY_LAMBDA as DEFAULT_PENALTY_LAMBDA
 from agents.training.arms import DEPLOY_ARM as DEPLOY_ARM
+from agents.training.hyperparams import DEFAULT_HYPERPARAMS as DEFAULT_HYPERPARAMS
+from agents.training.hyperparams import ENV_ID as ENV_ID
+from agents.training.hyperparams import lagrangian_settings as lagrangian_settings
+from agents.training.hyperparams import packaged_entry as packaged_entry
+from agents.training.hyperparams import read_block as _read_block
+from agents.training.hyperparams import to_mapping as _mapping
 from agents.training.ppo_kwargs import LinearSchedule as LinearSchedule
 from agents.training.ppo_kwargs import parse_policy_kwargs as parse_policy_kwargs
 from agents.training.ppo_kwargs import ppo_arguments as ppo_arguments
 
-if TYPE_CHECKING:
-    from agents.training.lagrangian import LagrangianSettings
-
-ENV_ID = "SafeExo-v0"
 #: How training envs are batched: ``vector`` (the native vector env, shielded by
 #: ``VectorBarrierShield``, through :class:`agents.SB3VecEnv`; the default) or ``dummy`` (SB3's
 #: ``DummyVecEnv`` of single envs; kept for the training benchmark).
 VEC_ENVS = ("vector", "dummy")
-DEFAULT_HYPERPARAMS = Path(__file__).resolve().parents[1] / "hyperparams" / "ppo.yml"
 EVAL_SEED_BASE = 10_000
 SCHEMA = "safe-exo/run/2"
 #: The YAML entries of the multipliers, by arm (each arm's own; OmniSafe's names for the
@@ -57,19 +57,6 @@ _NON_PPO_KEYS = (
     "shield_kwargs",
     *MULTIPLIER_ENTRIES,
 )
-
-
-def _read_block(path: str | Path | None, env_id: str) -> dict[str, Any]:
-    """The YAML block of ``env_id`` as written (see :func:`load_hyperparams`)."""
-    path = Path(path) if path is not None else DEFAULT_HYPERPARAMS
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise AgentInputError(f"hyperparams file {str(path)!r} does not exist") from exc
-    if not isinstance(data, dict) or env_id not in data:
-        keys = sorted(data) if isinstance(data, dict) else []
-        raise AgentInputError(f"hyperparams file {str(path)!r} has no block {env_id!r}: {keys}")
-    return dict(data[env_id])
 
 
 def load_hyperparams(path: str | Path | None = None, env_id: str = ENV_ID) -> dict[str, Any]:
@@ -102,31 +89,6 @@ def shielded_arm_shield_kwargs() -> dict[str, Any]:
     :raises AgentInputError: if the entry is not a mapping.
     """
     return _mapping(_read_block(None, ENV_ID).get("shield_kwargs"), "shield_kwargs")
-
-
-def lagrangian_settings(block: Mapping[str, Any] | None = None) -> LagrangianSettings:
-    """The ``penalty_pid`` arm's multiplier settings: ``block`` (a YAML's ``penalty_pid`` entry)
-    over the packaged YAML's, the one home of their defaults.
-
-    :param block: the entry of the run's YAML (None: the packaged YAML's alone).
-    :return: the validated settings.
-    :raises AgentInputError: for an unknown key or a value out of range.
-    """
-    from agents.training.lagrangian import LagrangianSettings  # SB3 is imported on first use only
-
-    return LagrangianSettings.from_mapping(
-        {**packaged_entry("penalty_pid"), **_mapping(block, "penalty_pid")}
-    )
-
-
-def packaged_entry(name: str) -> dict[str, Any]:
-    """An entry of the packaged YAML's block, as written.
-
-    :param name: the entry (e.g. ``"ppo_lag"``).
-    :return: its mapping (empty if absent).
-    :raises AgentInputError: if the entry is not a mapping.
-    """
-    return _mapping(_read_block(None, ENV_ID).get(name), name)
 
 
 def multiplier_settings(arm: str, block: Mapping[str, Any] | None = None) -> dict[str, Any]:
@@ -234,14 +196,6 @@ def _describe(value: Any) -> Any:
     if isinstance(value, type):
         return f"{value.__module__}.{value.__qualname__}"
     return value
-
-
-def _mapping(value: Any, name: str) -> dict[str, Any]:
-    if value is None:
-        return {}
-    if not isinstance(value, Mapping):
-        raise AgentInputError(f"hyperparams {name} must be a mapping of keywords, got {value!r}")
-    return dict(value)
 
 
 def _check_shield_kwargs(kwargs: Mapping[str, Any]) -> None:

@@ -80,7 +80,7 @@ class _YamlEntry:
         :return: the settings.
         :raises AgentInputError: for an unknown or missing key or a value out of range.
         """
-        from agents.training.config import packaged_entry
+        from agents.training.hyperparams import packaged_entry
 
         data = {**packaged_entry(cls.ENTRY), **dict(data or {})}
         names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
@@ -193,7 +193,7 @@ class PIDLagrangeSettings(_YamlEntry):
         :return: the ``pid`` settings (``lambda_max`` the largest float under ``sum_norm``).
         :raises AgentInputError: for a gain or factor out of range.
         """
-        from agents.training.config import lagrangian_settings  # the packaged YAML fills the rest
+        from agents.training.hyperparams import lagrangian_settings  # the YAML fills the rest
 
         return lagrangian_settings(
             {
