@@ -144,3 +144,29 @@ def test_bad_settings_and_costs_are_refused() -> None:
         for bad in (float("nan"), -1.0, float("inf")):
             with pytest.raises(AgentInputError, match="episode_cost"):
                 m.update(bad)
+
+
+@pytest.mark.parametrize("arm", ["ppo_lag", "cppo_pid"])
+def test_a_runs_multiplier_settings_are_the_yamls_entry_of_its_arm(arm, tmp_path) -> None:
+    import yaml
+
+    from agents.training.config import DEFAULT_HYPERPARAMS, load_hyperparams, make_run_config
+
+    config = make_run_config(arm, 0)
+    assert config.lagrangian == load_hyperparams()[arm]  # every setting, written in the YAML
+    assert config.cost_limit == 0.0  # the default d
+    assert make_run_config(arm, 0, cost_limit=25.0).cost_limit == 25.0
+    assert make_run_config("shielded", 0).cost_limit is None
+    data = yaml.safe_load(DEFAULT_HYPERPARAMS.read_text(encoding="utf-8"))
+    key = "lambda_lr" if arm == "ppo_lag" else "pid_kp"
+    data["SafeExo-v0"][arm] = {key: 0.5}
+    other = tmp_path / "ppo.yml"
+    other.write_text(yaml.safe_dump(data), encoding="utf-8")
+    assert make_run_config(arm, 0, hyperparams_path=other).lagrangian == {
+        **load_hyperparams()[arm],
+        key: 0.5,
+    }
+    data["SafeExo-v0"][arm] = {"kp": 0.5}
+    other.write_text(yaml.safe_dump(data), encoding="utf-8")
+    with pytest.raises(AgentInputError, match=rf"{arm}: unknown keys \['kp'\]"):
+        make_run_config(arm, 0, hyperparams_path=other)
