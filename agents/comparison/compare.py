@@ -170,12 +170,6 @@ def compare(
     seeds = parse_seeds(seeds)
     backends.check_workers(workers)
     out = Path(out_dir)
-    resolved_envs = make_run_config("unshielded", 0, n_envs=n_envs, overrides=overrides).n_envs
-    protocol = Protocol(
-        n_train_seeds=max(seeds) + 1,
-        eval_episodes_per_run=int(eval_episodes),
-        n_envs=resolved_envs,
-    )
     options = dict(
         timesteps=timesteps,
         n_envs=n_envs,
@@ -188,8 +182,21 @@ def compare(
         env_kwargs=env_kwargs,
     )
 
+    resolved_envs = make_run_config("unshielded", 0, **options).n_envs
+
+    def protocol(largest: int) -> Protocol:
+        """The protocol whose reported seeds run up to ``largest``; a seed's episodes are the
+        block of its index, whatever the other seeds, so runs of other invocations pair."""
+        return Protocol(
+            n_train_seeds=largest + 1,
+            eval_episodes_per_run=int(eval_episodes),
+            n_envs=resolved_envs,
+        )
+
+    protocol(max(seeds))  # refuses seeds that reach the tuning sets, before any work
+
     def make(arm: str, seed: int) -> RunConfig:
-        base = protocol.eval_episodes_for(seed)[0]
+        base = protocol(seed).eval_episodes_for(seed)[0]
         return make_run_config(arm, seed, eval_seed_base=base, **options)
 
     configs = [make(arm, seed) for arm in arms for seed in seeds]
@@ -228,12 +235,8 @@ def compare(
     solvers = workers if backend == "local" else 1
     oracles = oracle_returns(out, configs[0], oracle_fn, log, seeds=episodes, workers=solvers)
     anchor = pi_anchor(out, [make("shielded", s) for s in reported], log)
-    shown = Protocol(
-        n_train_seeds=max(reported) + 1,
-        eval_episodes_per_run=int(eval_episodes),
-        n_envs=resolved_envs,
-    )
-    summary = summarize(ordered, present, oracles, anchor, shown.to_dict())
+    summary = summarize(ordered, present, oracles, anchor, protocol(max(reported)).to_dict())
+    summary["protocol"]["seeds_in_summary"] = reported
     summary["config"] = {
         "arms": present,
         "seeds": reported,

@@ -351,6 +351,10 @@ def test_a_subset_of_arms_adds_to_the_summary(finished, copy_of: Path) -> None:
     summary = cmp.compare(["penalty"], [0, 1], out_dir=copy_of, run_fn=_never, **OPTIONS)
     assert list(summary["arms"]) == REPORTED
     assert summary["arms"] == finished[1]["arms"]
+    # so does a subset of seeds: seed 1's runs stay, on their own episodes
+    summary = cmp.compare(["penalty"], [0], out_dir=copy_of, run_fn=_never, **OPTIONS)
+    assert summary["arms"] == finished[1]["arms"]
+    assert summary["protocol"]["seeds_in_summary"] == [0, 1]
     # a new seed of one arm runs only that run and joins the others
     calls: list[str] = []
 
