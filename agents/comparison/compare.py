@@ -1,5 +1,10 @@
 """``safe-exo compare``: arms × seeds of PPO, in parallel, with results that are never lost.
 
+Seeds and evaluation episodes follow :class:`agents.comparison.protocol.Protocol`: by default
+the reported training seeds 0..9, each evaluated on its own block of 100 episodes (seed ``k``:
+env seeds ``10000 + 100·k ..``), the same for every arm; seeds that reach the protocol's tuning
+sets are refused.
+
 Files under ``--out DIR``:
 
 - ``settings.json``: the settings that made the folder (:mod:`agents.results_dir`), with
@@ -13,7 +18,9 @@ Files under ``--out DIR``:
   latest valid of which an interrupted run resumes (:mod:`agents.training.resume`);
   ``tb/<arm>-seed<k>_1/`` (TensorBoard, one
   folder per run, continued on resume);
-- ``oracles.json``: the clairvoyant optima on the evaluation seeds (computed once);
+- ``oracles.json``: the clairvoyant optima of every evaluation episode (each solved once);
+  ``anchors.json``: the hand-written PI under the shielded arm's shield on the same episodes
+  (:mod:`agents.comparison.anchors`);
 - ``summary.json``, ``summary.csv``, ``summary.md``, ``runs.csv`` and ``plots/*.png``, written
   by :func:`agents.comparison.summary.write_summary`, over every finished run in the folder: a
   subset of
