@@ -115,7 +115,8 @@ def headline(
         }
     }
     if PI_ANCHOR in figures:
-        rate = float(np.mean([ev["intervention_rate"] for ev in rows[PI_ANCHOR].values()]))
+        rates = [ev.get("intervention_rate") for ev in rows[PI_ANCHOR].values()]
+        rate = None if None in rates else float(np.mean(rates))
         anchors[PI_ANCHOR] = {**figures.pop(PI_ANCHOR), "mean": {"eval_intervention_rate": rate}}
     pairwise: dict[str, Any] = {}
     for a, b in comparisons(list(rows)):

@@ -14,7 +14,8 @@ from agents.training.arms import ARM_LABELS, DEPLOY_ARM
 
 def evaluation(base: int, returns: list[float], costs: list[float]) -> dict:
     episodes = [{"task_return": r, "cost": c} for r, c in zip(returns, costs, strict=True)]
-    return {"seeds": [base + i for i in range(len(returns))], "per_episode": episodes}
+    seeds = [base + i for i in range(len(returns))]
+    return {"seeds": seeds, "per_episode": episodes, "intervention_rate": 0.01 * len(returns)}
 
 
 def t_interval(values: list[float]) -> list[float]:
@@ -73,6 +74,7 @@ def test_pairs_are_compared_on_the_seeds_they_share_cell_by_cell() -> None:
     assert out["pairwise"]["shielded vs pi_shielded"]["seeds"] == [0]
     assert out["pairwise"]["shielded vs pi_shielded"]["eval_return"]["ci95"] is None
     assert out["anchors"]["pi_shielded"]["eval_return_mean"] == -6.0
+    assert out["anchors"]["pi_shielded"]["mean"]["eval_intervention_rate"] == pytest.approx(0.02)
     assert "pi_shielded" not in out["arms"]
 
 
