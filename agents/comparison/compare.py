@@ -193,7 +193,12 @@ def compare(
 
     def protocol(largest: int) -> Protocol:
         """The protocol whose reported seeds run up to ``largest``; a seed's episodes are the
-        block of its index, whatever the other seeds, so runs of other invocations pair."""
+        block of its index, whatever the other seeds, so runs of other invocations pair.
+
+        :param largest: the largest reported seed.
+        :return: the protocol.
+        :raises ProtocolError: if the reported sets would reach the tuning ones.
+        """
         return Protocol(
             n_train_seeds=largest + 1,
             eval_episodes_per_run=int(eval_episodes),
