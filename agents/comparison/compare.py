@@ -168,7 +168,7 @@ def compare(
     """
     from agents.comparison.anchors import pi_anchor
     from agents.comparison.oracles import oracle_returns
-    from agents.comparison.protocol import Protocol
+    from agents.comparison.protocol import Protocol, ProtocolError
     from agents.comparison.summary import summarize, write_summary
     from agents.results_dir import prepare
     from agents.training.config import make_run_config
@@ -205,7 +205,13 @@ def compare(
             n_envs=resolved_envs,
         )
 
-    protocol(max(seeds))  # refuses seeds that reach the tuning sets, before any work
+    try:  # refuse seeds that reach the tuning sets, before any work
+        protocol(max(seeds))
+    except ProtocolError as exc:
+        raise ProtocolError(
+            f"--seeds {seeds}: the reported seeds must stay clear of the protocol's tuning "
+            f"seeds and episodes ({exc})"
+        ) from exc
 
     def make(arm: str, seed: int) -> RunConfig:
         base = protocol(seed).eval_episodes_for(seed)[0]
