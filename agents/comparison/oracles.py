@@ -21,6 +21,8 @@ from agents.training.config import RunConfig
 from shields.fileio import read_json, write_json
 
 OracleFn = Callable[..., list[float]]
+#: Episodes per worker solved between two writes of ``oracles.json`` (and progress lines).
+CHUNK = 100
 
 
 def default_oracle_fn() -> OracleFn:
@@ -39,7 +41,9 @@ def oracle_returns(
     workers: int = 1,
 ) -> dict[str, Any]:
     """The clairvoyant optima on the evaluation episodes ``seeds``, cached per episode in
-    ``out/oracles.json`` (only the episodes not there yet are solved).
+    ``out/oracles.json`` (only the episodes not there yet are solved; the file is written after
+    every :data:`CHUNK` episodes per worker, with a progress line, so an interrupted
+    comparison keeps what was solved).
 
     :param out: the results folder.
     :param config: any run of the comparison (gives the env).
@@ -69,15 +73,21 @@ def oracle_returns(
         fn = oracle_fn if oracle_fn is not None else default_oracle_fn()
         for name in ORACLES:
             missing = [s for s in seeds if str(s) not in known[name]]
-            if missing:
-                log(f"clairvoyant optimum ({name}): solving {len(missing)} episodes")
-                certified = "certified" in name
-                if oracle_fn is None and workers > 1 and len(missing) > 1:
-                    values = _in_parallel(fn, env_kwargs, missing, certified, workers)
+            certified = "certified" in name
+            parallel = oracle_fn is None and workers > 1
+            size = CHUNK * (workers if parallel else 1)
+            for start in range(0, len(missing), size):
+                chunk = missing[start : start + size]
+                log(
+                    f"clairvoyant optimum ({name}): solving episodes {start + 1}.."
+                    f"{start + len(chunk)} of {len(missing)}"
+                )
+                if parallel and len(chunk) > 1:
+                    values = _in_parallel(fn, env_kwargs, chunk, certified, workers)
                 else:
-                    values = fn(env_kwargs, missing, certified=certified)
-                known[name].update({str(s): float(v) for s, v in zip(missing, values, strict=True)})
-                write_json(path, {"key": key, "per_episode": known})
+                    values = fn(env_kwargs, chunk, certified=certified)
+                known[name].update({str(s): float(v) for s, v in zip(chunk, values, strict=True)})
+                write_json(path, {"key": key, "per_episode": known})  # kept if interrupted
     except ImportError as exc:
         log(f"clairvoyant optimum not available ({exc}); loss ratios left out")
         return empty_oracles(f"not available: {exc}")

@@ -9,7 +9,10 @@ from agents.comparison.oracles import oracle_returns
 from agents.training.config import make_run_config
 
 
-def test_only_the_episodes_not_cached_yet_are_solved(tmp_path: Path) -> None:
+def test_only_the_episodes_not_cached_yet_are_solved(tmp_path: Path, monkeypatch) -> None:
+    import agents.comparison.oracles as oracles
+
+    monkeypatch.setattr(oracles, "CHUNK", 2)  # three episodes: two chunks, two writes
     asked: list[tuple[list[int], bool]] = []
 
     def oracle(env_kwargs, seeds, *, certified):
@@ -23,15 +26,30 @@ def test_only_the_episodes_not_cached_yet_are_solved(tmp_path: Path) -> None:
         "seeds": [10_000, 10_001],
         "per_seed": [-2.0, -4.0],
     }
-    more = oracle_returns(tmp_path, config, oracle, print, seeds=[10_001, 10_000, 10_002])
-    assert more["clairvoyant"]["per_seed"] == [-1.0, -2.0, -3.0]
-    assert more["clairvoyant"]["eval_return_mean"] == -2.0
+    more = oracle_returns(tmp_path, config, oracle, print, seeds=[10_001, 10_000, 10_002, 10_003])
+    assert more["clairvoyant"]["per_seed"] == [-1.0, -2.0, -3.0, -4.0]
+    assert more["clairvoyant"]["eval_return_mean"] == -2.5
     assert asked == [
         ([10_000, 10_001], False),
         ([10_000, 10_001], True),
-        ([10_002], False),
-        ([10_002], True),
+        ([10_002, 10_003], False),
+        ([10_002, 10_003], True),
     ]
+    # an interruption after the first chunk keeps it: the next call solves the rest only
+    asked.clear()
+
+    def interrupted(env_kwargs, seeds, *, certified):
+        if asked:
+            raise KeyboardInterrupt
+        return oracle(env_kwargs, seeds, certified=certified)
+
+    try:
+        oracle_returns(tmp_path, config, interrupted, print, seeds=list(range(10_000, 10_008)))
+    except KeyboardInterrupt:
+        pass
+    assert asked == [([10_004, 10_005], False)]
+    oracle_returns(tmp_path, config, oracle, print, seeds=list(range(10_000, 10_008)))
+    assert asked[1:3] == [([10_006, 10_007], False), ([10_004, 10_005], True)]
     # another env is another key: everything is solved again
     other = make_run_config("shielded", 0, eval_episodes=2, max_episode_steps=60)
     oracle_returns(tmp_path, other, oracle, print, seeds=[10_000])
