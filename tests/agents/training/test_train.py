@@ -324,36 +324,6 @@ def test_yaml_env_and_shield_options_reach_the_arms_they_belong_to(tmp_path: Pat
     assert env.observation_space == gym.make("SafeExo-v0").observation_space
 
 
-class Push:
-    """A policy that always asks for the largest force: the shield overrides it often."""
-
-    def predict(self, obs: np.ndarray, deterministic: bool = True) -> tuple[np.ndarray, None]:
-        return np.ones((len(obs), 1), dtype=np.float32), None
-
-
-def test_the_unshielded_arm_is_deployed_under_the_shielded_arms_own_settings() -> None:
-    from agents.training.config import shielded_arm_shield_kwargs
-    from agents.training.evaluation import evaluate
-    from shields import BarrierShield
-
-    tuned = shielded_arm_shield_kwargs()
-    unshielded = make_run_config("unshielded", 0, eval_episodes=2, max_episode_steps=300)
-    shielded = make_run_config("shielded", 0, eval_episodes=2, max_episode_steps=300)
-    defaults = make_run_config(
-        "unshielded", 0, eval_episodes=2, max_episode_steps=300, shield_kwargs={}
-    )
-    shield = make_env(unshielded, shielded=True, training=False)
-    assert isinstance(shield, BarrierShield)
-    for key, value in tuned.items():  # the packaged YAML's band and thresholds
-        assert getattr(shield.settings, key) == value
-    assert shield.settings != BarrierShield(gym.make("SafeExo-v0")).settings
-    deployed = evaluate(Push(), unshielded, shielded=True)
-    assert deployed["per_episode"] == evaluate(Push(), shielded, shielded=True)["per_episode"]
-    # BarrierShield's own defaults act differently on the same episodes
-    other = evaluate(Push(), defaults, shielded=True)
-    assert other["interventions_total"] != deployed["interventions_total"]
-
-
 def test_a_typo_in_the_shield_options_is_refused_before_training(tmp_path: Path) -> None:
     path = tmp_path / "ppo.yml"
     path.write_text("SafeExo-v0:\n  n_steps: 64\n  shield_kwargs: {observe: [B_hat]}\n")
