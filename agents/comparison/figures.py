@@ -10,25 +10,14 @@ from typing import Any
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-try:  # the one home of the arms' names once the evidence branch is merged
-    from agents.training.arms import ARM_LABELS
-except ImportError:  # until then (delete this fallback after the merge)
-    ARM_LABELS = {
-        "unshielded": "PPO, no shield",
-        "shielded": "PPO + shield (training and deployment)",
-        "penalty": "PPO + fixed cost penalty",
-        "lagrangian": "PPO + PID-adapted cost penalty (one critic)",
-        "ppo_lag": "PPO-Lagrangian (OmniSafe PPOLag)",
-        "cppo_pid": "CPPO-PID (OmniSafe)",
-        "unshielded_deployed_shielded": "PPO trained without, deployed with the shield",
-    }
+from agents.training.arms import ARM_LABELS
+
 #: Colour, marker and line style per arm: no two arms share any of them.
 STYLE = {
     "unshielded": ("tab:red", "o", "-"),
     "shielded": ("tab:blue", "s", "--"),
     "penalty": ("tab:orange", "^", "-."),
-    "lagrangian": ("tab:purple", "D", ":"),
-    "penalty_pid": ("tab:purple", "D", ":"),  # the lagrangian arm's new name
+    "penalty_pid": ("tab:purple", "D", ":"),
     "unshielded_deployed_shielded": ("tab:green", "v", (0, (5, 1, 1, 1))),
     "ppo_lag": ("tab:brown", "P", (0, (3, 1, 1, 1, 1, 1))),
     "cppo_pid": ("tab:pink", "X", (0, (1, 1))),

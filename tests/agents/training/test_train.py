@@ -313,7 +313,9 @@ def test_yaml_env_and_shield_options_reach_the_arms_they_belong_to(tmp_path: Pat
     unshielded = make_run_config("unshielded", 0, hyperparams_path=path)
     assert shielded.env_kwargs == unshielded.env_kwargs == {"history": 2}  # every arm's
     assert shielded.shield_kwargs["correction_penalty"] == 0.1
-    assert unshielded.shield_kwargs == {}  # the shielded arm's options only
+    # the shielded arm's options, which the unshielded arm's deployment uses; no other arm's
+    assert unshielded.shield_kwargs == shielded.shield_kwargs
+    assert make_run_config("penalty", 0, hyperparams_path=path).shield_kwargs == {}
     assert "env_kwargs" not in shielded.hyperparams and "shield_kwargs" not in shielded.hyperparams
     explicit = make_run_config("shielded", 0, hyperparams_path=path, shield_kwargs={})
     assert explicit.shield_kwargs == {}
