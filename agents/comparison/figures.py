@@ -16,11 +16,12 @@ from agents.training.arms import ARM_LABELS
 STYLE = {
     "unshielded": ("tab:red", "o", "-"),
     "shielded": ("tab:blue", "s", "--"),
-    "penalty": ("tab:orange", "^", "-."),
-    "penalty_pid": ("tab:purple", "D", ":"),
+    "penalty": ("tab:orange", "^", (0, (3, 1, 1, 1, 1, 1))),
+    "penalty_pid": ("tab:purple", "D", (0, (1, 1))),
     "unshielded_deployed_shielded": ("tab:green", "v", (0, (5, 1, 1, 1))),
-    "ppo_lag": ("tab:brown", "P", (0, (3, 1, 1, 1, 1, 1))),
-    "cppo_pid": ("tab:pink", "X", (0, (1, 1))),
+    # the default arms get the four named styles
+    "ppo_lag": ("tab:brown", "P", ":"),
+    "cppo_pid": ("tab:pink", "X", "-."),
     "pi_shielded": ("tab:olive", "*", (0, (5, 2))),
 }
 #: The cost axis's name: a step's cost counts the constraints it violates.

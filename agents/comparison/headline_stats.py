@@ -119,9 +119,15 @@ def arm_figures(
     returns, costs = episode_matrix(returns, "returns"), episode_matrix(costs, "costs")
     if returns.shape != costs.shape:
         raise AgentInputError(f"returns {returns.shape} and costs {costs.shape} differ in shape")
+    cost = describe_figure(costs, shared_episodes=shared_episodes)
+    if cost["ci95"] is not None and cost["ci95"][0] < 0.0:
+        # a cost is >= 0, so is its mean: the clipped interval covers whenever the t-interval
+        # does (at 2 seeds the t-interval reaches far below 0)
+        cost["ci95"][0] = 0.0
+        cost["method"] += ", clipped at 0"
     figures = {
         "eval_return": describe_figure(returns, shared_episodes=shared_episodes),
-        "eval_cost_per_episode": describe_figure(costs, shared_episodes=shared_episodes),
+        "eval_cost_per_episode": cost,
         "failure_rate": describe_figure(
             (costs > 0).astype(float), shared_episodes=shared_episodes, kind="proportion"
         ),

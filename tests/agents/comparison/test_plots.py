@@ -22,7 +22,7 @@ from agents.comparison.plots import (
     write_plots,
 )
 
-ARMS = ("unshielded", "shielded", "lagrangian", "unshielded_deployed_shielded")
+ARMS = ("unshielded", "shielded", "ppo_lag", "unshielded_deployed_shielded")
 STEPS = [2048 * k for k in range(1, 21)]
 
 
@@ -49,12 +49,12 @@ def run(arm: str, seed: int) -> dict[str, Any]:
         for k, t in enumerate(CURVE_STEPS)
     ]
     curve: dict[str, Any] = {"episode_seeds": [30_000, 30_015], "points": points, "lambda": []}
-    if arm == "lagrangian":
+    if arm == "ppo_lag":
         curve["lambda"] = [
             {"timesteps": t, "lambda": 0.5 * k + rng.uniform(0, 0.2)} for k, t in enumerate(STEPS)
         ]
     config = {"env_id": "SafeExo-v0", "env_kwargs": {}, "timesteps": STEPS[-1], "eval_episodes": 5}
-    config["cost_limit"] = 25.0 if arm == "lagrangian" else None
+    config["cost_limit"] = 25.0 if arm == "ppo_lag" else None
     return {
         "arm": arm,
         "seed": seed,
@@ -93,7 +93,7 @@ def summary(n_seeds: int) -> dict[str, Any]:
         "arms": {
             "unshielded": entry(-9.45, 20.0),
             "shielded": entry(-6.0, 0.0),
-            "lagrangian": entry(-7.0, 24.0),
+            "ppo_lag": entry(-7.0, 24.0),
             "unshielded_deployed_shielded": entry(-6.0, 0.0),
         },
         "oracles": {"clairvoyant_certified": {"eval_return_mean": -5.0}},
@@ -202,10 +202,10 @@ def test_lambda_is_drawn_for_the_arms_that_have_one() -> None:
     runs = runs_by_arm(3)
     fig = make_lambda(runs)
     (ax,) = fig.axes
-    assert legend_texts(ax) == [f"{ARM_LABELS['lagrangian']} (3 seeds, 95% interval)"]
+    assert legend_texts(ax) == [f"{ARM_LABELS['ppo_lag']} (3 seeds, 95% interval)"]
     (line,) = [c for c in ax.get_lines() if c.get_label() in legend_texts(ax)]
     values = np.array(
-        [[s["lambda"] for s in r["train"]["eval_curve"]["lambda"]] for r in runs["lagrangian"]]
+        [[s["lambda"] for s in r["train"]["eval_curve"]["lambda"]] for r in runs["ppo_lag"]]
     )
     assert line.get_xdata().tolist() == STEPS
     assert line.get_ydata() == pytest.approx(values.mean(axis=0))
@@ -240,10 +240,10 @@ def test_final_performance_keeps_equal_points_visible(n_seeds: int) -> None:
     assert "cost limit d = 25" in texts
     assert any("upper bound" in t for t in texts)  # the clairvoyant optimum is no causal policy
     if n_seeds > 1:  # the summary's intervals on both axes, as given
-        (lagrangian,) = [
-            c for c in ax.containers if c.get_label().startswith(ARM_LABELS["lagrangian"])
+        (lag,) = [
+            c for c in ax.containers if c.get_label().startswith(ARM_LABELS["ppo_lag"])
         ]
-        _, caps, (xbar, ybar) = lagrangian.lines[0], lagrangian.lines[1], lagrangian.lines[2]
+        _, caps, (xbar, ybar) = lag.lines[0], lag.lines[1], lag.lines[2]
         assert xbar.get_segments()[0][:, 0].tolist() == [23.5, 24.5]
         assert ybar.get_segments()[0][:, 1].tolist() == [-7.5, -6.5]
 
@@ -275,6 +275,6 @@ def test_write_plots_writes_the_figures(tmp_path) -> None:
         "eval_bars.png",
     ]
     assert all(p.read_bytes()[:4] == b"\x89PNG" for p in paths)
-    without = {a: r for a, r in runs_by_arm(2).items() if a != "lagrangian"}
+    without = {a: r for a, r in runs_by_arm(2).items() if a != "ppo_lag"}
     names = [p.name for p in write_plots(tmp_path / "b", without, summary(2))]
     assert "lambda.png" not in names  # no arm with a multiplier: no empty figure

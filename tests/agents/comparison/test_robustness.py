@@ -56,7 +56,8 @@ def test_the_table_has_every_arm_under_every_condition(report) -> None:
     dest, rep, lines = report
     assert list(rep["conditions"]) == list(CONDITION_NAMES)
     assert json.loads((dest / "robustness.json").read_text()) == rep
-    assert rep["episodes"]["per_run"] == 3 and rep["episodes"]["shared"] is True
+    # compare follows the protocol: each seed is scored on its own block of episodes
+    assert rep["episodes"]["per_run"] == 3 and rep["episodes"]["shared"] is False
     for name, entry in rep["conditions"].items():
         assert list(entry["arms"]) == ["unshielded", "shielded", DEPLOY_ARM], name  # arm order
         for arm, e in entry["arms"].items():
