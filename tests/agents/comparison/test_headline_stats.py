@@ -54,7 +54,7 @@ def test_all_zero_costs_give_a_zero_cost_and_an_upper_bound_on_failures(shared) 
 
 def test_a_cost_interval_stays_at_or_above_zero_and_keeps_its_upper_end() -> None:
     costs = np.array([[0.0, 0.0], [50.0, 70.0]])  # two seeds far apart: t reaches below 0
-    mean, lo, hi = stats.mean_ci(costs, shared_episodes=False)
+    _mean, lo, hi = stats.mean_ci(costs, shared_episodes=False)
     assert lo < 0.0
     f = hs.arm_figures(-costs, costs, shared_episodes=False)
     assert f["eval_cost_per_episode_ci95"] == [0.0, pytest.approx(hi)]

@@ -240,9 +240,7 @@ def test_final_performance_keeps_equal_points_visible(n_seeds: int) -> None:
     assert "cost limit d = 25" in texts
     assert any("upper bound" in t for t in texts)  # the clairvoyant optimum is no causal policy
     if n_seeds > 1:  # the summary's intervals on both axes, as given
-        (lag,) = [
-            c for c in ax.containers if c.get_label().startswith(ARM_LABELS["ppo_lag"])
-        ]
+        (lag,) = [c for c in ax.containers if c.get_label().startswith(ARM_LABELS["ppo_lag"])]
         _, caps, (xbar, ybar) = lag.lines[0], lag.lines[1], lag.lines[2]
         assert xbar.get_segments()[0][:, 0].tolist() == [23.5, 24.5]
         assert ybar.get_segments()[0][:, 1].tolist() == [-7.5, -6.5]
