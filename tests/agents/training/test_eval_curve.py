@@ -110,7 +110,7 @@ def test_training_is_the_same_with_or_without_the_curve() -> None:
 
 
 def test_a_resumed_run_has_every_point_once_and_the_same_curve(tmp_path: Path) -> None:
-    config = small("lagrangian", every=64, cost_limit=0.0)
+    config = small("penalty_pid", every=64, cost_limit=0.0)
     uninterrupted = execute_task(RunTask(config)).result["train"]
     task = RunTask(config, checkpoint_dir=str(tmp_path), checkpoint_freq=128)
     # stopped at step 331: the point at 320 was measured after the checkpoint at 256
