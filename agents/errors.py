@@ -9,6 +9,8 @@ extra), so both ``except agents.errors.AgentError`` and ``except ValueError`` wo
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 
 class AgentError(Exception):
     """Base class of every error raised by :mod:`agents`."""
@@ -28,3 +30,19 @@ class MissingExtraError(AgentError, ImportError):
 
 class ClairvoyantError(AgentError, RuntimeError):
     """The clairvoyant programme failed, or its solution replayed differently in the env."""
+
+
+def check_exact_keys(owner: str, given: Iterable[str], expected: Iterable[str]) -> None:
+    """Refuse a settings mapping whose keys are not exactly ``expected``.
+
+    :param owner: what the settings belong to, for the message (e.g. a YAML entry's name).
+    :param given: the keys given.
+    :param expected: the keys the settings have.
+    :raises AgentInputError: naming the unknown and the missing keys and the expected ones.
+    """
+    given, expected = set(given), set(expected)
+    unknown, missing = sorted(given - expected), sorted(expected - given)
+    if unknown or missing:
+        raise AgentInputError(
+            f"{owner}: unknown keys {unknown}, missing keys {missing}; expected {sorted(expected)}"
+        )

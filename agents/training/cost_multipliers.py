@@ -29,7 +29,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from typing import Any, ClassVar, Protocol
 
-from agents.errors import AgentInputError
+from agents.errors import AgentInputError, check_exact_keys
 from agents.training.lagrangian import LagrangianSettings, Multiplier
 
 __all__ = [
@@ -83,13 +83,7 @@ class _YamlEntry:
         from agents.training.hyperparams import packaged_entry
 
         data = {**packaged_entry(cls.ENTRY), **dict(data or {})}
-        names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
-        unknown, missing = sorted(set(data) - names), sorted(names - set(data))
-        if unknown or missing:
-            raise AgentInputError(
-                f"{cls.ENTRY}: unknown keys {unknown}, missing keys {missing}; expected "
-                f"{sorted(names)}"
-            )
+        check_exact_keys(cls.ENTRY, data, (f.name for f in fields(cls)))  # type: ignore[arg-type]
         return cls(**data)
 
     def to_dict(self) -> dict[str, Any]:

@@ -34,7 +34,7 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from agents.errors import AgentInputError
+from agents.errors import AgentInputError, check_exact_keys
 
 __all__ = ["LagrangianCallback", "LagrangianSettings", "Multiplier"]
 
@@ -101,13 +101,7 @@ class LagrangianSettings:
         :return: the settings.
         :raises AgentInputError: for an unknown or a missing key, or a value out of range.
         """
-        fields = set(cls.__dataclass_fields__)
-        unknown, missing = sorted(set(data) - fields), sorted(fields - set(data))
-        if unknown or missing:
-            raise AgentInputError(
-                f"lagrangian: unknown keys {unknown}, missing keys {missing}; expected "
-                f"{sorted(fields)}"
-            )
+        check_exact_keys("lagrangian", data, cls.__dataclass_fields__)
         return cls(**data)
 
     def to_dict(self) -> dict[str, Any]:
