@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
+import dataclasses
 import json
 import multiprocessing as mp
 from collections.abc import Sequence
@@ -31,6 +32,7 @@ import numpy as np
 
 from agents.comparison.protocol import Protocol, check_tuning_seeds
 from agents.errors import AgentInputError
+from agents.training.curve_settings import CurveSettings
 from agents.verification.targets import ARM_SHIELD_KWARGS, BACKUP_BAND_RATE
 
 
@@ -102,6 +104,18 @@ OPTIONS: dict[str, Option] = {
         "the shielded arm's (the YAML's shield_kwargs; used: B̄ = −m = −0.005)",
         _ARM,
     ),
+    # The shield's candidates under the protocol (issue 19; with the band_thresholds row):
+    # the same threshold without the band, and with a band half as steep.
+    "thresholds": Option(
+        "shielded",
+        "no band, B̄ = 0, B_ = −0.01 (used: B̄ = −m = −0.005)",
+        {"b_upper": 0.0, "b_lower": -0.01},
+    ),
+    "band_0.1_thresholds": Option(
+        "shielded",
+        "band r = −0.1, B̄ = 0, B_ = −0.01 (used: B̄ = −m = −0.005)",
+        {"backup_band_rate": -0.1, "b_upper": 0.0, "b_lower": -0.01},
+    ),
 }
 
 
@@ -148,7 +162,8 @@ def _config(
         overrides=opt.overrides,
     )
     check_tuning_seeds(PROTOCOL, [config.seed], config.eval_seeds, n_envs=config.n_envs)
-    return config
+    # A row is judged on its final evaluation only, so it skips the held-out curve's episodes.
+    return dataclasses.replace(config, curve=CurveSettings(every=0))
 
 
 def _run(
@@ -177,6 +192,7 @@ def _run(
         "eval_seeds": config.eval_seeds,
         "return_mean": ev["return_mean"],
         "violating_steps_total": ev["violating_steps_total"],
+        "cost_mean": ev["cost_mean"],
         "intervention_rate": ev.get("intervention_rate") or 0.0,
         "train_cost_total": result["train"].get("cost_total"),
     }
@@ -256,9 +272,15 @@ def run(
             "loss_ratio": ret / best,
             "intervention_rate": float(np.mean([r["intervention_rate"] for r in mine])),
             "eval_violating_steps": int(sum(r["violating_steps_total"] for r in mine)),
+            # per evaluation episode, mean over seeds (runs kept before this key: None)
+            "eval_cost_mean": _mean_or_none([r.get("cost_mean") for r in mine]),
             "train_cost_total": float(sum(r["train_cost_total"] or 0.0 for r in mine)),
         }
     return {"options": table, "clairvoyant_certified_return_mean": best, "eval_seeds": eval_seeds}
+
+
+def _mean_or_none(values: Sequence[float | None]) -> float | None:
+    return None if any(v is None for v in values) else float(np.mean(values))
 
 
 def markdown(result: dict[str, Any]) -> str:
@@ -268,14 +290,15 @@ def markdown(result: dict[str, Any]) -> str:
     """
     lines = [
         "| arm | option | return (mean over seeds) | loss ratio | intervention rate "
-        "| eval violating steps | train cost |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| eval violating steps | eval cost per episode | train cost |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for o in result["options"].values():
+        cost = o.get("eval_cost_mean")
         lines.append(
             f"| {o['arm']} | {o['what']} | {o['return_mean']:.2f} | {o['loss_ratio']:.2f} | "
             f"{o['intervention_rate']:.3f} | {o['eval_violating_steps']} | "
-            f"{o['train_cost_total']:g} |"
+            f"{'n/a' if cost is None else f'{cost:.2f}'} | {o['train_cost_total']:g} |"
         )
     return "\n".join(lines)
 

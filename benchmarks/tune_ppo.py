@@ -74,6 +74,36 @@ CANDIDATES: dict[str, Option] = {
         n_envs=32,
         n_steps=64,
     ),
+    # Issue 19: the default compare must finish in about 30 min on 2 cores, which the YAML's
+    # 16 envs x 128 steps, batch 256, 10 epochs (about 2.9k shielded steps/s per worker on a
+    # slowed machine) do not reach. Three settings that do (1.9x to 2.3x its steps/s, fewer
+    # and larger gradient steps per sample), tuned under the protocol with the budget every
+    # learner gets: 3 candidates x 2 tuning seeds x 600k steps, 100 tuning episodes each.
+    "fast_32x64_b512_e5": _candidate(
+        "gamma 0.98, 600k, 32 envs x 64 steps, batch 512, 5 epochs",
+        600_000,
+        gamma=0.98,
+        n_envs=32,
+        n_steps=64,
+        batch_size=512,
+        n_epochs=5,
+    ),
+    "fast_16x128_b512_e5": _candidate(
+        "gamma 0.98, 600k, 16 envs x 128 steps, batch 512, 5 epochs",
+        600_000,
+        gamma=0.98,
+        batch_size=512,
+        n_epochs=5,
+    ),
+    "fast_32x64_b1024_e10": _candidate(
+        "gamma 0.98, 600k, 32 envs x 64 steps, batch 1024, 10 epochs",
+        600_000,
+        gamma=0.98,
+        n_envs=32,
+        n_steps=64,
+        batch_size=1024,
+        n_epochs=10,
+    ),
 }
 
 

@@ -251,17 +251,24 @@ def backup_band(cert: Certificate, hold_error: float, *, rate: float, rtol: floa
     :param hold_error: ``|k| (Ẏ h + ε_y)``, the held backup's own mismatch.
     :param rate: ``r < 0``, the boundary rate the band must keep.
     :param rtol: relative width of the final bracket.
-    :return: ``δ̄`` (0 when even the plain backup does not reach ``σ ≤ r``).
-    :raises ShieldConfigError: for a rate that is not negative.
+    :return: ``δ̄``.
+    :raises ShieldConfigError: for a rate that is not negative, or one that even the plain
+        backup does not keep (no band can: asking for it silently would give none).
     """
     if not np.isfinite(rate) or rate >= 0.0:
         raise ShieldConfigError(f"band rate must be finite and < 0 (1/s), got {rate!r}")
+    plain = backup_boundary_rate(cert, float(hold_error))
+    if plain > rate:
+        raise ShieldConfigError(
+            f"backup_band_rate={rate!r} 1/s is stricter than the plain backup's own boundary "
+            f"rate σ = {plain:.4g} 1/s on this certificate (its held mismatch {hold_error:.4g}): "
+            f"no band keeps it. Choose a rate above {plain:.4g}, or leave the band off "
+            "(backup_band_rate=None)"
+        )
     return _bisect_band(cert, float(hold_error), float(rate), rtol)
 
 
 def _bisect_band(cert: Certificate, hold_error: float, rate: float, rtol: float) -> float:
-    if backup_boundary_rate(cert, hold_error) > rate:
-        return 0.0
     lo, hi = 0.0, cert.u_max
     while backup_boundary_rate(cert, hold_error + hi) <= rate:  # find a bracket
         lo, hi = hi, 2.0 * hi

@@ -32,6 +32,10 @@ from agents.comparison.figures import (
 #: The share of training whose curve sets the return axis's range (the untrained policy's
 #: large losses would otherwise flatten the final differences); the title says so.
 FITTED_SHARE = 0.5
+#: Entries that cannot be negative (costs, counts, λ): their band stops at 0, as
+#: :mod:`agents.comparison.headline_stats` clips a cost's interval (the mean is >= 0, so the
+#: clipped interval covers it whenever the t-interval does).
+NONNEGATIVE = frozenset({"cost_mean", "mean_episode_cost", "lambda", "cumulative_violating_steps"})
 #: Where the series of a run are, by name: the training history (one entry per rollout), the
 #: held-out curve's points and its λ samples (:mod:`agents.training.eval_curve`).
 SERIES = {
@@ -76,7 +80,7 @@ def seed_band(
     band = None
     if len(series) >= 2:  # (points, seeds, 1): one value per seed, a t-interval over seeds
         _, lo, hi = stats.mean_ci(values.T[:, :, None], shared_episodes=False)
-        band = np.stack([lo, hi])
+        band = np.stack([np.maximum(lo, 0.0) if key in NONNEGATIVE else lo, hi])
     return np.array(steps), values.mean(axis=0), band
 
 

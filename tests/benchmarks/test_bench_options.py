@@ -20,6 +20,7 @@ def _fake_run(returns: dict, calls: list):
             "eval_seeds": [10_000, 10_001],
             "return_mean": returns[option, seed],
             "violating_steps_total": 0,
+            "cost_mean": 0.0,
             "intervention_rate": 0.01 * (seed - 999),
             "train_cost_total": 0.0,
         }
@@ -82,7 +83,12 @@ def test_a_kept_run_is_reused_and_a_changed_one_is_not(
     class Output:
         def __init__(self, config) -> None:
             trained.append(config.timesteps)
-            ev = {"return_mean": -7.0, "violating_steps_total": 0, "intervention_rate": 0.1}
+            ev = {
+                "return_mean": -7.0,
+                "violating_steps_total": 0,
+                "cost_mean": 0.0,
+                "intervention_rate": 0.1,
+            }
             self.result = {"eval": ev, "train": {"cost_total": 0.0}}
 
     monkeypatch.setattr(agents.training.train, "execute_task", lambda task: Output(task.config))

@@ -159,7 +159,7 @@ def test_backup_band_is_the_largest_that_keeps_the_rate(paper_certificate, rate:
     assert all(b >= a - 1e-9 for a, b in itertools.pairwise(rates))
 
 
-def test_backup_band_needs_a_negative_rate_and_may_be_empty(paper_certificate) -> None:
+def test_backup_band_needs_a_negative_rate_the_plain_backup_keeps(paper_certificate) -> None:
     from shields.errors import ShieldConfigError
     from shields.margin import backup_band, backup_boundary_rate
 
@@ -167,7 +167,10 @@ def test_backup_band_needs_a_negative_rate_and_may_be_empty(paper_certificate) -
     with pytest.raises(ShieldConfigError, match="band rate must be finite and < 0"):
         backup_band(cert, 0.1, rate=0.0)
     plain = backup_boundary_rate(cert, 0.1)
-    assert backup_band(cert, 0.1, rate=plain - 0.05) == 0.0  # stricter than the plain backup
+    # stricter than the plain backup: no band keeps it, and the error says which rate would
+    with pytest.raises(ShieldConfigError, match=f"stricter than the plain backup.*{plain:.4g}"):
+        backup_band(cert, 0.1, rate=plain - 0.05)
+    assert backup_band(cert, 0.1, rate=plain + 0.05) > 0.0
 
 
 def test_each_relaxation_is_solved_once_per_certificate(

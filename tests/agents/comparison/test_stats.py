@@ -79,6 +79,19 @@ def test_seed_band_aligns_rollouts_and_skips_missing_points() -> None:
     assert seed_band([run([None])], "mean_episode_cost") is None
 
 
+def test_a_costs_band_stops_at_zero_and_a_returns_does_not() -> None:
+    def run(key, values):
+        return {"train": {"history": [{"timesteps": 1, key: v} for v in values]}}
+
+    # seeds at 0, 0, 9: the t-interval of the mean reaches below 0, a cost cannot
+    costs = [run("mean_episode_cost", [v]) for v in (0.0, 0.0, 9.0)]
+    _, mean, band = seed_band(costs, "mean_episode_cost")
+    assert band[0, 0] == 0.0 < mean[0] < band[1, 0]
+    returns = [run("return_mean", [v]) for v in (0.0, 0.0, 9.0)]
+    _, _, band = seed_band(returns, "return_mean")
+    assert band[0, 0] < 0.0  # a return may be negative: its interval is left alone
+
+
 # --- headline intervals: hand computations, coverage by simulation, edge cases ----------------
 
 R, SEEDS, EPISODES = 2000, 10, 100  # replicates; the protocol's minimum sizes
