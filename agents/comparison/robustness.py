@@ -118,7 +118,7 @@ def _evaluate(
 ) -> dict[str, Any]:
     """One run under one condition: its episodes' returns, costs and interventions."""
     from agents.comparison.perturbed import PerturbedExoVectorEnv
-    from agents.training.eval_curve import run_episodes
+    from agents.training.evaluation import run_episodes
     from shields import VectorBarrierShield
 
     config = run["config"]

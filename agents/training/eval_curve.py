@@ -7,7 +7,8 @@ current policy deterministically on a fixed set of episodes of their own (env se
 ``config.curve.seeds``, 30000..30015 by default, disjoint from the tuning and the reported
 evaluation episodes: :class:`agents.comparison.protocol.Protocol` checks it), as the arm is
 deployed (the shielded arm behind ``VectorBarrierShield`` with its own settings), all episodes
-as one batch of the native vector env (:func:`run_episodes`), so a point costs about one
+as one batch of the native vector env (:func:`agents.training.evaluation.run_episodes`, the
+one evaluation path), so a point costs about one
 episode's worth of batched steps. Points are taken at the start of a rollout, right after
 PPO's update (the moment of the resumable checkpoint, :mod:`agents.training.resume`): at step
 0, at the first rollout past each multiple of ``every``, and at the end of training.
@@ -27,56 +28,13 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.errors import AgentInputError
 from agents.training import metrics
 from agents.training.callbacks import KeptState
 from agents.training.config import RunConfig
-
-
-def run_episodes(model: Any, venv: Any, seeds: Sequence[int]) -> list[metrics.EpisodeMetrics]:
-    """Run one deterministic episode per seed, all as one batch of a Gymnasium vector env.
-
-    Sub-env ``i`` is reset with ``seeds[i]``; an episode's figures cover its steps up to its
-    end (a sub-env that ends early keeps stepping, uncounted, until the last one ends).
-
-    :param model: anything with ``predict(obs, deterministic=True)``.
-    :param venv: a Gymnasium vector env of ``len(seeds)`` sub-envs (possibly shielded), in
-        ``NEXT_STEP`` autoreset (the native env's default), whose step infos are those of the
-        step itself.
-    :param seeds: the episodes' env seeds.
-    :return: the figures of each episode (:func:`agents.training.metrics.episode_metrics`).
-    :raises AgentInputError: for a vector env of another size or autoreset mode.
-    """
-    from gymnasium.vector import AutoresetMode
-
-    n = len(seeds)
-    mode = venv.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
-    if getattr(venv, "num_envs", None) != n or mode != AutoresetMode.NEXT_STEP:
-        raise AgentInputError(
-            f"run_episodes needs a NEXT_STEP vector env of {n} sub-envs (one per seed), got "
-            f"{getattr(venv, 'num_envs', None)} sub-envs in autoreset mode {mode!r}"
-        )
-    obs, _ = venv.reset(seed=[int(s) for s in seeds])
-    costs, rewards, errors, overridden = [], [], [], []
-    length = np.zeros(n, dtype=int)
-    alive = np.ones(n, dtype=bool)
-    while alive.any():
-        actions, _ = model.predict(obs, deterministic=True)
-        obs, reward, terminated, truncated, info = venv.step(actions)
-        costs.append(np.asarray(info["cost"], dtype=float))
-        rewards.append(metrics.task_rewards(reward, info))
-        errors.append(np.asarray(info["tracking_error"], dtype=float))
-        shield = info.get("shield")
-        overridden.append(
-            np.asarray(shield["overridden"], dtype=bool) if shield else np.zeros(n, dtype=bool)
-        )
-        length += alive
-        alive &= ~(np.asarray(terminated) | np.asarray(truncated))
-    columns = [np.stack(c) for c in (costs, rewards, errors, overridden)]
-    return [metrics.episode_metrics(*(c[: length[i], i] for c in columns)) for i in range(n)]
+from agents.training.evaluation import run_episodes
 
 
 def current_lambda(model: Any) -> float | None:

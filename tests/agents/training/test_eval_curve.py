@@ -14,11 +14,12 @@ import torch as th
 from stable_baselines3 import PPO
 
 from agents.errors import AgentInputError
+from agents.training import metrics
 from agents.training.config import make_run_config
 from agents.training.curve_settings import CurveSettings
-from agents.training.envs import make_vec_env
-from agents.training.eval_curve import EvalCurveCallback, curve_point, run_episodes
-from agents.training.evaluation import evaluate
+from agents.training.envs import make_env, make_vec_env
+from agents.training.eval_curve import EvalCurveCallback, curve_point
+from agents.training.evaluation import evaluate, run_episodes
 from agents.training.sb3_vec import SB3VecEnv
 from agents.training.train import RunTask, execute_task, train_model
 from tests.agents.training.test_resume import Interrupt
@@ -39,6 +40,27 @@ def _per_episode(episodes) -> list[dict]:
     return [dataclasses.asdict(e) for e in episodes]
 
 
+def one_after_another(model, config, *, shielded: bool) -> list[dict]:
+    """The oracle: each episode on its own single env (``BarrierShield`` when shielded), in
+    turn, to its end."""
+    out = []
+    for seed in config.eval_seeds:
+        env = make_env(config, shielded=shielded, training=False)
+        obs, _ = env.reset(seed=seed)
+        cost, reward, err, over, done = [], [], [], [], False
+        while not done:
+            action, _ = model.predict(obs[None], deterministic=True)
+            obs, r, terminated, truncated, info = env.step(action[0])
+            cost.append(metrics.step_cost(info))
+            reward.append(metrics.task_reward(float(r), info))
+            err.append(float(info["tracking_error"]))
+            over.append(metrics.step_overridden(info))
+            done = terminated or truncated
+        env.close()
+        out.append(dataclasses.asdict(metrics.episode_metrics(cost, reward, err, over)))
+    return out
+
+
 @pytest.mark.parametrize(
     ("arm", "env_kwargs"),
     [
@@ -46,7 +68,7 @@ def _per_episode(episodes) -> list[dict]:
         ("unshielded", {"y_max": 0.05, "terminate_on_violation": True}),  # ragged episodes
     ],
 )
-def test_batched_episodes_equal_the_single_env_evaluation(arm, env_kwargs) -> None:
+def test_the_batched_evaluation_equals_single_envs_run_one_after_another(arm, env_kwargs) -> None:
     config = dataclasses.replace(
         make_run_config(
             arm, 0, n_envs=2, eval_episodes=5, max_episode_steps=80, env_kwargs=env_kwargs
@@ -58,12 +80,15 @@ def test_batched_episodes_equal_the_single_env_evaluation(arm, env_kwargs) -> No
     if env_kwargs:  # a push that breaks the small force limit, sooner for a stiffer human
         with th.no_grad():
             model.policy.action_net.bias.fill_(0.3)
-    single = evaluate(model, config, shielded=shielded)["per_episode"]
+    single = one_after_another(model, config, shielded=shielded)
     venv = make_vec_env(config, 5, shielded=shielded)
     batched = _per_episode(run_episodes(model, venv, config.eval_seeds))
     assert len(batched) == 5
     for a, b in zip(batched, single, strict=True):
-        assert a == pytest.approx(b, rel=1e-9, abs=1e-12)
+        # a batched float32 forward pass rounds apart from a one-row one, by ~1e-8 relative
+        assert a["length"] == b["length"]
+        assert a == pytest.approx(b, rel=1e-6, abs=1e-9)
+    assert evaluate(model, config, shielded=shielded)["per_episode"] == batched
     if env_kwargs:  # episodes ended at different steps, each counted up to its own end
         assert len({e["length"] for e in batched}) > 1 and min(e["length"] for e in batched) < 80
     with pytest.raises(AgentInputError, match="5 sub-envs"):
