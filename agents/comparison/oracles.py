@@ -12,17 +12,21 @@ comparison's results are kept either way.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import time
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from agents.comparison.summary import ORACLES, empty_oracles
+from agents.progress import figures
 from agents.training.config import RunConfig
 from shields.fileio import read_json, write_json
 
 OracleFn = Callable[..., list[float]]
-#: Episodes per worker solved between two writes of ``oracles.json`` (and progress lines).
-CHUNK = 100
+#: Episodes per task handed to a solving process; ``oracles.json`` is written after each.
+TASK = 5
+#: Seconds between two progress lines (done/total, rate, ETA); a last one when all is solved.
+LINE_S = 30.0
 
 
 def default_oracle_fn() -> OracleFn:
@@ -41,9 +45,9 @@ def oracle_returns(
     workers: int = 1,
 ) -> dict[str, Any]:
     """The clairvoyant optima on the evaluation episodes ``seeds``, cached per episode in
-    ``out/oracles.json`` (only the episodes not there yet are solved; the file is written after
-    every :data:`CHUNK` episodes per worker, with a progress line, so an interrupted
-    comparison keeps what was solved).
+    ``out/oracles.json`` (only the episodes not there yet are solved; the file is written
+    after every :data:`TASK` episodes, so an interrupted comparison keeps what was solved; a
+    progress line with the rate and the ETA every :data:`LINE_S` seconds).
 
     :param out: the results folder.
     :param config: any run of the comparison (gives the env).
@@ -71,23 +75,18 @@ def oracle_returns(
         pass
     try:
         fn = oracle_fn if oracle_fn is not None else default_oracle_fn()
-        for name in ORACLES:
-            missing = [s for s in seeds if str(s) not in known[name]]
-            certified = "certified" in name
-            parallel = oracle_fn is None and workers > 1
-            size = CHUNK * (workers if parallel else 1)
-            for start in range(0, len(missing), size):
-                chunk = missing[start : start + size]
-                log(
-                    f"clairvoyant optimum ({name}): solving episodes {start + 1}.."
-                    f"{start + len(chunk)} of {len(missing)}"
-                )
-                if parallel and len(chunk) > 1:
-                    values = _in_parallel(fn, env_kwargs, chunk, certified, workers)
-                else:
-                    values = fn(env_kwargs, chunk, certified=certified)
-                known[name].update({str(s): float(v) for s, v in zip(chunk, values, strict=True)})
-                write_json(path, {"key": key, "per_episode": known})  # kept if interrupted
+        jobs = [(n, s) for n in ORACLES for s in seeds if str(s) not in known[n]]
+        parallel = oracle_fn is None and workers > 1 and len(jobs) > 1
+        started = last_line = time.perf_counter()
+        done = 0
+        for name, chunk, values in _solved(fn, env_kwargs, jobs, workers if parallel else 1):
+            known[name].update({str(s): float(v) for s, v in zip(chunk, values, strict=True)})
+            write_json(path, {"key": key, "per_episode": known})  # kept if interrupted
+            done += len(chunk)
+            now = time.perf_counter()
+            if now - last_line >= LINE_S or done == len(jobs):
+                last_line = now
+                log("clairvoyant optima: " + figures(done, len(jobs), now - started, "episodes"))
     except ImportError as exc:
         log(f"clairvoyant optimum not available ({exc}); loss ratios left out")
         return empty_oracles(f"not available: {exc}")
@@ -102,23 +101,31 @@ def oracle_returns(
     return result
 
 
-def _in_parallel(
-    fn: OracleFn, env_kwargs: dict[str, Any], seeds: list[int], certified: bool, workers: int
-) -> list[float]:
-    """``fn`` over ``seeds`` in ``workers`` spawned processes (strided chunks), in order."""
+def _solved(
+    fn: OracleFn, env_kwargs: dict[str, Any], jobs: list[tuple[str, int]], workers: int
+) -> Iterator[tuple[str, list[int], list[float]]]:
+    """``(oracle, seeds, optima)`` for every :data:`TASK` episodes of ``jobs``, as each is
+    solved: in this process for one worker, else in one pool of ``workers`` spawned processes
+    (each episode's optimum does not depend on the others, so the order does not matter)."""
+    tasks = []
+    for name in ORACLES:
+        mine = [s for n, s in jobs if n == name]
+        tasks += [(name, mine[i : i + TASK]) for i in range(0, len(mine), TASK)]
+    if workers <= 1:
+        for name, chunk in tasks:
+            yield name, chunk, _solve(fn, env_kwargs, chunk, "certified" in name)
+        return
     import concurrent.futures as cf
     import multiprocessing as mp
 
-    n = min(workers, len(seeds))
-    chunks = [seeds[i::n] for i in range(n)]
-    with cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as pool:
-        parts = list(pool.map(_solve, [fn] * n, [env_kwargs] * n, chunks, [certified] * n))
-    by_seed = {
-        s: v
-        for chunk, part in zip(chunks, parts, strict=True)
-        for s, v in zip(chunk, part, strict=True)
-    }
-    return [by_seed[s] for s in seeds]
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = {
+            pool.submit(_solve, fn, env_kwargs, chunk, "certified" in name): (name, chunk)
+            for name, chunk in tasks
+        }
+        for future in cf.as_completed(futures):
+            name, chunk = futures[future]
+            yield name, chunk, future.result()
 
 
 def _solve(

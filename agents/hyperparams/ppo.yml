@@ -45,12 +45,12 @@
 #     gamma 0.98, learning rate lin_1e-3 (linear decay)  1.17 (within the spread of two
 #       seeds: not taken)
 SafeExo-v0:
-  n_envs: 16
+  n_envs: 32
   n_timesteps: !!float 6e5
   policy: 'MlpPolicy'
-  n_steps: 128
-  batch_size: 256
-  n_epochs: 10
+  n_steps: 64
+  batch_size: 512
+  n_epochs: 5
   gamma: 0.98
   gae_lambda: 0.95
   clip_range: 0.2

@@ -12,7 +12,7 @@ from agents.training.config import make_run_config
 def test_only_the_episodes_not_cached_yet_are_solved(tmp_path: Path, monkeypatch) -> None:
     import agents.comparison.oracles as oracles
 
-    monkeypatch.setattr(oracles, "CHUNK", 2)  # three episodes: two chunks, two writes
+    monkeypatch.setattr(oracles, "TASK", 2)  # episodes per task, each task written
     asked: list[tuple[list[int], bool]] = []
 
     def oracle(env_kwargs, seeds, *, certified):
@@ -84,3 +84,12 @@ def test_the_default_oracle_is_solved_in_parallel_in_the_order_of_the_episodes(
     assert out["clairvoyant"]["seeds"] == sorted(seeds)
     assert out["clairvoyant"]["per_seed"] == [-0.0, -1.0, -2.0, -3.0, -4.0]
     assert out["clairvoyant_certified"]["per_seed"] == [-0.5, -1.5, -2.5, -3.5, -4.5]
+
+
+def test_the_phase_ends_with_a_line_of_episodes_done_rate_and_eta(tmp_path: Path) -> None:
+    lines: list[str] = []
+    config = make_run_config("shielded", 0, eval_episodes=3, max_episode_steps=50)
+    oracle_returns(tmp_path, config, seed_valued_oracle, lines.append)
+    # two oracles x three episodes, all solved
+    assert lines[-1].startswith("clairvoyant optima: 6/6 episodes (100%), ")
+    assert "episodes/s, ETA" in lines[-1]
