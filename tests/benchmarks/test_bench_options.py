@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from agents.errors import AgentInputError
+from agents.verification.targets import BACKUP_BAND_RATE
 from benchmarks import bench_options
 
 
@@ -47,7 +48,9 @@ def test_the_table_averages_each_options_seeds_against_the_optimum(
     band = result["options"]["band"]
     assert band["return_mean"] == -6.0 and band["loss_ratio"] == pytest.approx(1.2)
     assert band["intervention_rate"] == pytest.approx(0.015) and band["seeds"] == [1000, 1001]
-    assert band["arm"] == "shielded" and band["shield_kwargs"] == {"backup_band_rate": -0.2}
+    assert band["arm"] == "shielded" and band["shield_kwargs"] == {
+        "backup_band_rate": BACKUP_BAND_RATE
+    }
     assert result["options"]["history"]["env_kwargs"] == {"history": 4}
     md = bench_options.markdown(result)
     assert md.count("\n") == 1 + len(bench_options.OPTIONS) and "| 1.20 |" in md

@@ -314,18 +314,17 @@ def test_another_shield_setting_of_one_arm_is_refused(copy_of: Path, tmp_path: P
     """An arm's own settings (the shielded arm's shield_kwargs, here from another YAML) are
     recorded per arm, so a folder is never reused with them changed, even for an arm it holds
     no run of yet, and nothing in it is overwritten."""
-    from agents.training.config import DEFAULT_HYPERPARAMS
+    from agents.training.config import DEFAULT_HYPERPARAMS, shielded_arm_shield_kwargs
 
     recorded = json.loads((copy_of / "settings.json").read_text())
     assert set(recorded["arms"]) >= {"unshielded", "shielded", "penalty", "penalty_pid", "ppo_lag"}
-    assert recorded["arms"]["shielded"]["shield_kwargs"]["backup_band_rate"] == -0.2
+    assert recorded["arms"]["shielded"]["shield_kwargs"] == shielded_arm_shield_kwargs()
     assert recorded["arms"]["penalty"]["penalty_lambda"] == 10.0
     assert "shield_kwargs" not in recorded  # not one arm's value standing in for all
     text = Path(DEFAULT_HYPERPARAMS).read_text()
-    line = "shield_kwargs: {backup_band_rate: -0.2, b_upper: 0.0, b_lower: -0.01}"
-    assert line in text
+    line = next(ln for ln in text.splitlines() if ln.startswith("  shield_kwargs: {"))
     other = tmp_path / "ppo.yml"
-    other.write_text(text.replace(line, "shield_kwargs: {backup_band_rate: -0.3}"))
+    other.write_text(text.replace(line, "  shield_kwargs: {backup_band_rate: -0.3}"))
     before = {p: p.read_bytes() for p in copy_of.rglob("*") if p.is_file()}
     for arms in (["shielded"], ["penalty_pid"]):
         with pytest.raises(

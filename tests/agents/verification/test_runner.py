@@ -31,7 +31,7 @@ from shields import Certificate
 
 EXO = TARGETS["exo"]()
 EXO_CERT = Certificate.load("safe_exo_env/data/exo_certificate.json")
-BAND = "band r=-0.2, B̄=0"
+BAND = f"band r={BACKUP_BAND_RATE:g}, B̄=0"  # the shielded arm's, from the packaged YAML
 GRID = default_scenarios(EXO)
 BAND_ROWS = [s for s in GRID if s.shield == BAND]
 
@@ -66,7 +66,7 @@ def test_the_paper_backup_keeps_the_four_part_name_the_band_appends_its_label() 
     sc = Scenario("adversary", "multisine", "kh=12", "inside")
     assert sc.shield == PAPER_BACKUP and sc.name == "adversary/multisine/kh=12/inside"
     twin = dataclasses.replace(sc, shield=BAND)
-    assert twin.name == "adversary/multisine/kh=12/inside/band r=-0.2, B̄=0"
+    assert twin.name == f"adversary/multisine/kh=12/inside/{BAND}"
     assert twin.episode_name == sc.episode_name and scenario_key(twin) == scenario_key(sc)
     # benchmarks/bench_verify.py's exact pattern still selects one row; '*/band*' the band's.
     assert select_scenarios(GRID, sc.name) == [sc]
@@ -75,7 +75,7 @@ def test_the_paper_backup_keeps_the_four_part_name_the_band_appends_its_label() 
 
 def test_an_unknown_shield_setting_is_refused_naming_it() -> None:
     bad = Scenario("random", "multisine", "kh=4", "rest", "band r=-0.5")
-    match = r"shield setting in \['paper backup', 'band r=-0.2, B̄=0'\], got shield 'band r=-0.5'"
+    match = rf"shield setting in \['paper backup', '{BAND}'\], got shield 'band r=-0.5'"
     with pytest.raises(AgentInputError, match=match):
         check_scenarios(EXO, [bad])
 

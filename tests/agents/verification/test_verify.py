@@ -20,6 +20,7 @@ from agents.examples.third_order import PLANT_FILE
 from agents.training.metrics import AgentInputError
 from agents.verification import verify
 from agents.verification.policies import CHUNK, BatchPolicy
+from agents.verification.targets import BACKUP_BAND_RATE
 from agents.verification.verify import (
     Policy,
     Scenario,
@@ -369,7 +370,7 @@ def test_cli_prints_the_table_and_writes_json_and_markdown(
     assert verdict[5].startswith("Outside the guarantee, not part of the verdict")
     assert [line.split(" (")[0] for line in verdict[6:]] == [
         "monitor under paper backup",
-        "monitor under band r=-0.2, B̄=0",
+        f"monitor under band r={BACKUP_BAND_RATE:g}, B̄=0",
     ]
     assert "OUTSIDE THE GUARANTEE" in out
     data = json.loads((tmp_path / "verify.json").read_text())
@@ -809,7 +810,7 @@ def test_the_monitor_s_figures_agree_with_the_episodes(exo_report: verify.Verify
     monitor = exo_report.to_dict()["monitor"]
     assert monitor["inside_flags"] == 0
     found = monitor["outside_detection"]
-    assert set(found) == {"paper backup", "band r=-0.2, B̄=0"}
+    assert set(found) == {"paper backup", f"band r={BACKUP_BAND_RATE:g}, B̄=0"}
     for shield, d in found.items():
         rows = [r for r in exo_report.outside if r.scenario.shield == shield]
         assert d["episodes"] == len(rows)
