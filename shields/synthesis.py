@@ -73,8 +73,15 @@ def _problem(
     return SynthesisProblem(**fields)
 
 
-def _precheck(p: SynthesisProblem) -> None:
-    """Reasons for infeasibility that need no solver, stated in the user's terms."""
+def precheck(p: SynthesisProblem) -> None:
+    """Refuse a problem for the reasons that need no solver, stated in the user's terms: the
+    rule :func:`synthesize` applies first, and ``safe-exo check-plant`` reports.
+
+    :param p: the synthesis problem.
+    :raises InfeasibleSynthesisError: for a first-order plant, or a backup loop whose slowest
+        closed-loop pole at some vertex is not left of ``-alpha0``.
+    :raises PlantSpecError: for an all-zero constraint row.
+    """
     if p.plant.order == 1:
         raise InfeasibleSynthesisError(
             "plant order 1: (34) is unbounded (A0 = -â1 gives any rate α = â1), and no "
@@ -275,7 +282,7 @@ def synthesize(
     :raises PlantSpecError: malformed inputs.
     """
     p = _problem(problem, plant, spec, k, directions, alpha0)
-    _precheck(p)
+    precheck(p)
     pairs = [_ellipsoid(p, j, verbose) for j in range(p.directions.shape[0])]
     Qs = [Q for Q, _ in pairs]
     a_hat, alpha = _estimator(Qs, p.plant.order, verbose)

@@ -192,12 +192,12 @@ def describe(pf: PlantFile) -> dict[str, Any]:
     import numpy as np
 
     from shields.errors import ShieldError
-    from shields.synthesis import _precheck
+    from shields.synthesis import precheck
 
     p = pf.problem
     try:
         # synthesize's own checks: one rule, so the two commands cannot disagree
-        _precheck(p)
+        precheck(p)
         refusal = None
     except ShieldError as exc:
         refusal = str(exc)
