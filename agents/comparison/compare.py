@@ -104,6 +104,34 @@ def _finished_runs(out: Path, make: Callable[[str, int], RunConfig]) -> dict[str
     return found
 
 
+def _reuse(
+    src: Path, out: Path, make: Callable[[str, int], RunConfig], wanted: set[str]
+) -> list[str]:
+    """Copy into ``out`` the finished runs of another compare folder that this comparison
+    would make as they are (same config hash: same settings, results version and library
+    versions), with their models, and the per-episode caches of the optima and the PI anchor
+    (each checks its own key when read). Nothing in ``out`` is replaced.
+
+    :return: the names of the runs copied.
+    """
+    from shields.fileio import atomic_write_bytes, read_json, write_json
+
+    if not (src / "runs").is_dir():
+        raise AgentInputError(f"--reuse-from {src}: not a compare folder (it has no runs/)")
+    copied = []
+    for name, result in sorted(_finished_runs(src, make).items()):
+        model = src / "models" / f"{name}.zip"
+        if name not in wanted or (out / "runs" / f"{name}.json").exists() or not model.is_file():
+            continue
+        atomic_write_bytes(out / "models" / f"{name}.zip", model.read_bytes())
+        write_json(out / "runs" / f"{name}.json", result)  # after its model: never one alone
+        copied.append(name)
+    for cache in ("oracles.json", "anchors.json"):
+        if (src / cache).is_file() and not (out / cache).exists():
+            write_json(out / cache, read_json(src / cache))
+    return copied
+
+
 def compare(
     arms: Sequence[str] = DEFAULT_ARMS,
     seeds: Sequence[int] | int = DEFAULT_SEEDS,
@@ -131,6 +159,7 @@ def compare(
     status: Callable[[str], None] | None = None,
     heartbeat_s: float = HEARTBEAT_S,
     log: Callable[[str], None] = lambda msg: print(msg, file=sys.stderr),
+    reuse_from: str | Path | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) the comparison and write every result file; return the summary.
 
@@ -163,6 +192,9 @@ def compare(
         is not a terminal, else nothing).
     :param heartbeat_s: seconds between heartbeats.
     :param log: receives the messages for the user (resuming, ...).
+    :param reuse_from: another compare folder whose finished runs of the same settings are
+        copied in instead of trained again (e.g. the d = 0 folder for a ``--cost-limit 25``
+        one: the arms without a cost limit are the same runs), with its optima and anchors.
     :return: the summary (see :mod:`agents.comparison.summary`), as written to ``summary.json``.
     :raises AgentInputError: bad options, seeds outside the protocol's reported ones
         (:class:`~agents.comparison.protocol.ProtocolError`), or ``out_dir`` unusable or holding
@@ -231,6 +263,12 @@ def compare(
         log(f"--force: the results made with other settings are kept in {moved}")
     if status is None and not sys.stdout.isatty():
         status = print_line
+    if reuse_from is not None:
+        copied = _reuse(Path(reuse_from), out, make, {c.name for c in configs})
+        log(
+            f"--reuse-from {reuse_from}: {len(copied)} finished run(s) of the same settings "
+            f"copied ({', '.join(copied) or 'none'})"
+        )
     results = _finished_runs(out, make)
     pending = [c for c in configs if c.name not in results]
     if len(pending) < len(configs):
@@ -341,6 +379,15 @@ def add_compare_parser(subparsers: argparse._SubParsersAction) -> argparse.Argum
         action="store_true",
         help="if OUT holds results of other settings, keep it as OUT.old-<time> and start afresh",
     )
+    p.add_argument(
+        "--reuse-from",
+        default=None,
+        metavar="DIR",
+        help="copy in the finished runs of another compare folder that these settings would "
+        "make as they are (same config hash), with its optima, instead of training them "
+        "again; e.g. --cost-limit 25 --reuse-from runs/compare trains only the arms with a "
+        "cost limit",
+    )
     add_training_options(p)
     p.set_defaults(
         handler=_run_compare,
@@ -383,6 +430,7 @@ def _run_compare(args: argparse.Namespace) -> int:
             hyperparams_path=args.hyperparams,
             checkpoint_freq=args.checkpoint_freq,
             curve_every=curve_every,
+            reuse_from=args.reuse_from,
         )
     except CompareError as exc:
         print(f"safe-exo compare: {exc}", file=sys.stderr)

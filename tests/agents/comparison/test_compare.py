@@ -550,3 +550,38 @@ def test_compare_help_prints_percent_signs_as_they_read() -> None:
     (sub,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
     text = sub.choices["compare"].format_help()
     assert "95% CIs" in text and "%%" not in text
+
+
+def test_reuse_from_copies_the_runs_these_settings_would_make_and_trains_the_rest(
+    finished, tmp_path: Path
+) -> None:
+    src, _ = finished
+    calls: list[str] = []
+
+    def counting(task, queue):
+        calls.append(task.config.name)
+        return execute_task(task, queue)
+
+    out = tmp_path / "d25"
+    lines: list[str] = []
+    options = {**OPTIONS, "cost_limit": 25.0}
+    summary = cmp.compare(
+        ARMS, [0, 1], out_dir=out, run_fn=counting, reuse_from=src, log=lines.append, **options
+    )
+    # only the arm with a cost limit is another run at d = 25; the rest are the same runs
+    assert sorted(calls) == ["ppo_lag-seed0", "ppo_lag-seed1"]
+    copied = [n for n in _runs(src) if not n.startswith("ppo_lag")]
+    assert any(f"{len(copied)} finished run(s) of the same settings copied" in ln for ln in lines)
+    for name in copied:
+        assert (out / "runs" / f"{name}.json").read_bytes() == (
+            src / "runs" / f"{name}.json"
+        ).read_bytes()
+        assert (out / "models" / f"{name}.zip").read_bytes() == (
+            src / "models" / f"{name}.zip"
+        ).read_bytes()
+    assert summary["config"]["cost_limit"] == 25.0
+    assert json.loads((out / "oracles.json").read_text()) == json.loads(
+        (src / "oracles.json").read_text()
+    )
+    with pytest.raises(AgentInputError, match="not a compare folder"):
+        cmp.compare(ARMS, [0], out_dir=tmp_path / "x", reuse_from=tmp_path / "nothing", **OPTIONS)
