@@ -6,7 +6,7 @@ Paths (see :mod:`agents.training.envs`): ``vector`` (the native vector env, shie
 ``BarrierShield``; the path training used before).
 
 Method. The four (path, arm) models are built once, in this process, as
-:func:`agents.training.train.train_model` builds them (packaged hyperparameters: 16 envs x 128 steps
+:func:`agents.training.train.train_model` builds them (packaged hyperparameters: 32 envs x 64 steps
 per rollout; one torch thread; the same seed; the same :class:`agents.training.callbacks.
 SafetyLoggerCallback`), and each trains one rollout to warm up. Then every round trains each
 model for one more rollout and its update (``model.learn(2048, reset_num_timesteps=False)``),

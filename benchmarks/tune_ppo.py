@@ -26,8 +26,10 @@ from benchmarks.bench_options import Option
 TUNING_SEED_BASE = bench_options.PROTOCOL.tuning_episode_start
 #: candidate name -> the unshielded arm with these PPO keywords.
 _NET = {"net_arch": {"pi": [64, 64], "vf": [64, 64]}}
-#: What each candidate is measured against: the YAML before tuning (gamma 0.99, 300k steps).
-BASE = {"gamma": 0.99}
+#: What each candidate is measured against: the YAML before tuning (gamma 0.99, 300k steps, 16
+#: envs x 128 steps per rollout, batch 256, 10 epochs), every key a candidate may change
+#: spelled out, so that a candidate is the same run whatever the YAML holds now.
+BASE = {"gamma": 0.99, "n_envs": 16, "n_steps": 128, "batch_size": 256, "n_epochs": 10}
 BASE_STEPS = 300_000
 
 

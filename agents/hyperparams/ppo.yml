@@ -8,19 +8,55 @@
 # (agents.training.config.multiplier_settings).
 #
 # The protocol (agents/comparison/protocol.py, issue 19): tuning runs use the training seeds
-# 1000..1004 and the evaluation episodes 20000..20099; compare reports the training seeds 0..9
-# on the episodes 10000.. (a block of 100 per seed). The tuning commands (benchmarks.tune_ppo,
-# benchmarks.bench_options) now refuse the reported seeds and episodes.
+# 1000.. and the evaluation episodes 20000..20099; compare reports the training seeds 0..9 on
+# the episodes 10000.. (a block of 100 per seed). The tuning commands (benchmarks.tune_ppo,
+# benchmarks.bench_options, benchmarks.tune_lagrangian) refuse the reported seeds and episodes.
 #
-# PRE-PROTOCOL: every choice below except the multiplier entries was made before that protocol,
-# on training seeds 0..4 (now reported seeds) and, for the backup band, on compare's own
-# evaluation episodes 10000..10009. They have NOT been re-made under the protocol yet (re-tuning
-# with `python -m benchmarks.tune_ppo` and `python -m benchmarks.bench_options` on the tuning
-# seeds is pending); the figures reported with them are therefore not free of selection on the
-# reported runs. The multiplier entries are OmniSafe's defaults, not tuned at all.
+# UNDER THE PROTOCOL (2026-12-24). Every learner got the same tuning budget: 3 candidates x 2
+# tuning seeds (1000, 1001) x 600k steps, each run evaluated on the 100 tuning episodes
+# 20000..20099, where the clairvoyant optimum inside Omega_c (an upper bound no causal policy
+# reaches) returns -5.99. The learners were tuned in this order, each under the choices
+# before it:
+# 1. PPO's settings, on the unshielded arm only (one set for every arm):
+#    `python -m benchmarks.tune_ppo --seeds 2 --eval-episodes 100 --out runs/tuning/ppo
+#     --options fast_32x64_b512_e5,fast_16x128_b512_e5,fast_32x64_b1024_e10`
+#    The candidates are the three settings below that make the default compare fit its
+#    30-minute budget (fewer, larger gradient steps per sample; the settings before the
+#    protocol, 16 envs x 128 steps, batch 256, 10 epochs, train at about half their steps/s).
+#    Return per seed / loss ratio:
+#      32 envs x 64 steps, batch 512, 5 epochs (chosen)    -7.35 -7.82 / 1.265
+#      16 envs x 128 steps, batch 512, 5 epochs            -8.45 -10.07 / 1.544
+#      32 envs x 64 steps, batch 1024, 10 epochs           -8.54 -8.18 / 1.395
+#    (gamma 0.98, 600k steps, lr 1e-3 and 64x64 nets: the pre-protocol choices, kept.)
+#    The price of the speed, measured alongside (`--options gamma_0.98_600k`, not a
+#    candidate: it does not fit the budget): the settings before the protocol, 16 envs x 128
+#    steps, batch 256, 10 epochs, gave -7.14 -7.02 / 1.181, so the faster setting gives up
+#    about 7% of the loss ratio on the unshielded arm for about 2x the training steps/s.
+# 2. The shield's options, on the shielded arm (with the PPO settings of step 1):
+#    `python -m benchmarks.bench_options --seeds 2 --eval-episodes 100 --out
+#     runs/tuning/shield --options band_thresholds,thresholds,band_0.1_thresholds`
+#    All three switch at the highest sound threshold (b_upper 0: the shield uses
+#    min(b_upper, -m) = -0.005, hysteresis 0.01). Return per seed / loss ratio, 0 violations:
+#      band r = -0.1 (chosen)                  -9.08 -9.12 / 1.518
+#      band r = -0.2 (the choice before)       -9.08 -9.17 / 1.522
+#      no band                                 -9.13 -9.49 / 1.553
+#    (band -0.1 and -0.2 are within the spread of two seeds; the rule took the best mean.)
+# 3. The multipliers of ppo_lag and cppo_pid at d = 0 (see their entries below):
+#    `python -m benchmarks.tune_lagrangian --seeds 2 --eval-episodes 100 --out
+#     runs/tuning/lagrangian`; the rule (benchmarks.tune_lagrangian.choose): the lowest mean
+#    evaluation cost per episode, and among candidates at or below d the best return (none
+#    reached d = 0). Return per seed / evaluation cost per episode (mean over the seeds):
+#      ppo_lag, lambda lr 0.1 (chosen)                  -7.23 -7.03 / 25.5
+#      ppo_lag, lambda lr 0.035 (OmniSafe's)            -7.02 -7.08 / 29.4
+#      ppo_lag, lambda lr 0.01                          -7.09 -7.32 / 35.5
+#      cppo_pid, PID gains x 1 (OmniSafe's; chosen)     -8.12 -7.62 / 25.5
+#      cppo_pid, PID gains x 0.3                        -7.56 -7.26 / 36.3
+#      cppo_pid, PID gains x 3                          -9.93 -8.27 / 32.3
+# The penalty_pid arm (not in the default compare) keeps OmniSafe's PIDLag gains, untuned.
 #
-# How these were chosen (before the protocol; the same for every arm; nothing was tuned on a
-# shielded or Lagrangian run):
+# BEFORE THE PROTOCOL (kept for the record; these figures are on seeds 0..4, now reported,
+# and are not evidence). The earlier choices, made the same way on other seeds and episodes:
+# (nothing was tuned on a shielded or Lagrangian run)
 # - Start: SB3's PPO defaults (2048 steps per rollout, batch 64, 10 epochs, lr 3e-4, 64x64
 #   nets), which reached return -5.09 on the unshielded arm at 300k steps (seed 0).
 # - Training runs through the batched path (agents.SB3VecEnv on the native vector env), where
@@ -61,9 +97,8 @@ SafeExo-v0:
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]))"
   # gymnasium.make keywords of every arm's env (none: SafeExo-v0's defaults).
   env_kwargs: {}
-  # BarrierShield keywords of the shielded arm (training and evaluation), chosen by
-  # measurement on the shielded arm at these settings (600k steps):
-  # PRE-PROTOCOL (see the header):
+  # BarrierShield keywords of the shielded arm (training and evaluation): chosen under the
+  # protocol (the header, step 2). Before the protocol, at the earlier PPO settings:
   # - The backup band (r = -0.2): seeds 0 and 1, compare's evaluation episodes
   #   (`python -m benchmarks.bench_options --timesteps 600000 --options slab,band`), loss
   #   ratio 1.26 with the band, 1.29 without (at 300k steps 1.35 against 1.32: within the
@@ -78,7 +113,7 @@ SafeExo-v0:
   #   shield-aware PPO update (the applied action and its log-probability stored in the
   #   rollout buffer on overridden steps, 5 seeds) 1.26; that update is not part of the
   #   package.
-  shield_kwargs: {backup_band_rate: -0.2, b_upper: 0.0, b_lower: -0.01}
+  shield_kwargs: {backup_band_rate: -0.1, b_upper: 0.0, b_lower: -0.01}
   # The penalty_pid arm (PPO on r - lambda*cost with one critic, lambda moved after every
   # rollout; agents/training/lagrangian.py; called `lagrangian` before issue 19): the PID
   # Lagrangian of Stooke et al. (2020) with OmniSafe's PIDLag gains, not tuned. The cost limit d
@@ -95,15 +130,17 @@ SafeExo-v0:
     d_delay: 10
     lr: 0.05
   # The ppo_lag arm (OmniSafe's PPOLag, agents/training/ppo_lagrangian.py): OmniSafe's
-  # lagrange_cfgs defaults (omnisafe/configs/on-policy/PPOLag.yaml), not tuned: lambda by Adam,
-  # lr 0.035, from 0.001, no upper bound. d is --cost-limit (default 0; OmniSafe's is 25).
+  # lagrange_cfgs (omnisafe/configs/on-policy/PPOLag.yaml: lambda by Adam from 0.001, no upper
+  # bound) with its learning rate tuned under the protocol (the header, step 3): lr 0.1, where
+  # OmniSafe's 0.035 is a candidate. d is --cost-limit (default 0; OmniSafe's is 25).
   ppo_lag:
     lagrangian_multiplier_init: 0.001
-    lambda_lr: 0.035
+    lambda_lr: 0.1
     lambda_optimizer: Adam
     lagrangian_upper_bound: null
   # The cppo_pid arm (OmniSafe's CPPOPID): OmniSafe's lagrange_cfgs defaults
-  # (omnisafe/configs/on-policy/CPPOPID.yaml), not tuned.
+  # (omnisafe/configs/on-policy/CPPOPID.yaml), which won the protocol's tuning against the
+  # same gains scaled by 0.3 and by 3 (the header, step 3).
   cppo_pid:
     pid_kp: 0.1
     pid_ki: 0.01

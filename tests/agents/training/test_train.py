@@ -201,10 +201,11 @@ def test_hyperparams_file_and_policy_kwargs_parsing(tmp_path: Path) -> None:
     import torch.nn as nn
 
     block = load_hyperparams()
-    assert block["n_envs"] == 16 and block["n_timesteps"] == 600_000
     assert block["policy"] == "MlpPolicy" and isinstance(block["policy_kwargs"], str)
     config = make_run_config("unshielded", 0)
-    assert config.timesteps == 600_000 and config.n_envs == 16
+    # the run takes the file's counts (whatever they are) as ints, and leaves them out of PPO's
+    assert (config.timesteps, config.n_envs) == (int(block["n_timesteps"]), block["n_envs"])
+    assert "n_envs" not in config.hyperparams and "n_timesteps" not in config.hyperparams
     assert "lagrangian" not in config.hyperparams  # not a PPO argument
     assert config.hyperparams["policy_kwargs"] == {"net_arch": {"pi": [64, 64], "vf": [64, 64]}}
     parsed = parse_policy_kwargs("dict(net_arch=[32, 32], activation_fn=nn.Tanh, ortho_init=False)")
