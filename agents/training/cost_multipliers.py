@@ -73,8 +73,9 @@ class _YamlEntry:
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any] | None) -> Any:
-        """Settings from a YAML entry over the packaged YAML's (OmniSafe's defaults, written
-        there and nowhere else); unknown or missing keys are refused.
+        """Settings from a YAML entry over the packaged YAML's (OmniSafe's defaults or the
+        protocol's tuning of them, written there and nowhere else); unknown or missing keys
+        are refused.
 
         :param data: the entry's mapping (None: the packaged entry alone).
         :return: the settings.

@@ -33,10 +33,17 @@ def test_sgd_lagrange_hand_computed_and_projected() -> None:
     assert m.update(0.0) == 0.0  # 0 − 1 is projected to 0
 
 
+#: OmniSafe's PPOLag lagrange_cfgs (the packaged entry's learning rate is tuned, see the YAML).
+OMNISAFE_PPOLAG = {
+    "lagrangian_multiplier_init": 0.001,
+    "lambda_lr": 0.035,
+    "lambda_optimizer": "Adam",
+    "lagrangian_upper_bound": None,
+}
+
+
 def test_adam_lagrange_first_steps_hand_computed() -> None:
-    m = GradientLagrange(
-        GradientLagrangeSettings.from_mapping(None), cost_limit=25.0
-    )  # OmniSafe's defaults
+    m = GradientLagrange(GradientLagrangeSettings.from_mapping(OMNISAFE_PPOLAG), cost_limit=25.0)
     assert m.value == pytest.approx(0.001)
     # step 1: m̂ = g, v̂ = g², so λ moves by lr·g/(|g| + ε) ≈ lr against g = −(J − d) = −10
     assert m.update(35.0) == pytest.approx(0.001 + 0.035 * 10 / (10 + 1e-8))
@@ -55,7 +62,7 @@ def test_adam_lagrange_first_steps_hand_computed() -> None:
 )
 def test_adam_lagrange_equals_omnisafes_torch_form(costs, limit, upper) -> None:
     """OmniSafe's Lagrange is a torch Parameter under torch.optim.Adam, clamped after a step."""
-    s = GradientLagrangeSettings.from_mapping(dict(lagrangian_upper_bound=upper))
+    s = GradientLagrangeSettings.from_mapping(dict(OMNISAFE_PPOLAG, lagrangian_upper_bound=upper))
     m = GradientLagrange(s, cost_limit=limit)
     lam = torch.nn.Parameter(torch.tensor(0.001, dtype=torch.float64))
     opt = torch.optim.Adam([lam], lr=0.035)
