@@ -86,7 +86,7 @@ def test_the_bookkeeping_arm_passes_every_action_and_reports_the_whole_schema() 
     venv = trainer.venv
     venv.reset()
     for _ in range(300):  # the largest force every step: the real shield would override
-        venv.step_async(np.ones((16, 1), np.float32))
+        venv.step_async(np.ones((venv.num_envs, 1), np.float32))
         _, _, _, infos = venv.step_wait()
         assert all(set(info["shield"]) == set(INFO_KEYS) for info in infos)
         assert not any(info["shield"]["overridden"] for info in infos)
