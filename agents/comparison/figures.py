@@ -96,8 +96,30 @@ def new_figure(width: float, height: float, text: str) -> Figure:
     fig = Figure(figsize=(width, height), dpi=110, layout="constrained")
     FigureCanvasAgg(fig)
     if text:
-        fig.supxlabel(text, fontsize=7, color="0.3")
+        fig.supxlabel(wrap_caption(text, width), fontsize=7, color="0.3")
     return fig
+
+
+#: Characters of the 7-point caption that fit in one inch of figure width.
+CAPTION_CHARS_PER_INCH = 15
+
+
+def wrap_caption(text: str, width: float) -> str:
+    """Break the caption between its `` · `` parts, never inside one, so that each line fits
+    a figure ``width`` inches wide.
+
+    :param text: the caption (:func:`caption`).
+    :param width: the figure's width in inches.
+    :return: the caption with line breaks.
+    """
+    budget = int(width * CAPTION_CHARS_PER_INCH)
+    lines: list[str] = []
+    for part in text.split(" · "):
+        if lines and len(lines[-1]) + 3 + len(part) <= budget:
+            lines[-1] += " · " + part
+        else:
+            lines.append(part)
+    return "\n".join(lines)
 
 
 def run_configs(runs_by_arm: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[dict[str, Any]]:

@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from matplotlib.lines import Line2D
 from scipy import stats as sps
 
@@ -127,7 +129,11 @@ def figure_legend(fig: Any) -> list[str]:
 
 
 def check_caption(fig: Any, n_seeds: int) -> None:
+    from agents.comparison.figures import CAPTION_CHARS_PER_INCH
+
     text = fig.get_supxlabel()
+    budget = fig.get_figwidth() * CAPTION_CHARS_PER_INCH
+    assert all(len(line) <= budget or " · " not in line for line in text.splitlines())
     assert "env SafeExo-v0" in text and f"{STEPS[-1]:,} training env steps per run" in text
     assert f"training seeds {', '.join(map(str, range(n_seeds)))}" in text
     assert "5 evaluation episodes per run (env seeds 10000–10004)" in text
@@ -276,3 +282,17 @@ def test_write_plots_writes_the_figures(tmp_path) -> None:
     without = {a: r for a, r in runs_by_arm(2).items() if a != "ppo_lag"}
     names = [p.name for p in write_plots(tmp_path / "b", without, summary(2))]
     assert "lambda.png" not in names  # no arm with a multiplier: no empty figure
+
+
+@given(
+    st.lists(st.text("abc ,", min_size=1, max_size=40).filter(lambda t: "·" not in t), max_size=8),
+    st.floats(2.0, 14.0),
+)
+def test_the_caption_breaks_only_between_its_parts_and_each_line_fits(parts, width) -> None:
+    from agents.comparison.figures import CAPTION_CHARS_PER_INCH, wrap_caption
+
+    text = " · ".join(parts)
+    wrapped = wrap_caption(text, width)
+    assert wrapped.replace("\n", " · ") == text
+    for line in wrapped.splitlines():  # a line over the budget is one part that alone is
+        assert len(line) <= width * CAPTION_CHARS_PER_INCH or " · " not in line
