@@ -75,18 +75,19 @@ def oracle_returns(
         pass
     try:
         fn = oracle_fn if oracle_fn is not None else default_oracle_fn()
-        jobs = [(n, s) for n in ORACLES for s in seeds if str(s) not in known[n]]
-        parallel = oracle_fn is None and workers > 1 and len(jobs) > 1
+        missing = {n: [s for s in seeds if str(s) not in known[n]] for n in ORACLES}
+        total = sum(map(len, missing.values()))
+        parallel = oracle_fn is None and workers > 1 and total > 1
         started = last_line = time.perf_counter()
         done = 0
-        for name, chunk, values in _solved(fn, env_kwargs, jobs, workers if parallel else 1):
+        for name, chunk, values in _solved(fn, env_kwargs, missing, workers if parallel else 1):
             known[name].update({str(s): float(v) for s, v in zip(chunk, values, strict=True)})
             write_json(path, {"key": key, "per_episode": known})  # kept if interrupted
             done += len(chunk)
             now = time.perf_counter()
-            if now - last_line >= LINE_S or done == len(jobs):
+            if now - last_line >= LINE_S or done == total:
                 last_line = now
-                log("clairvoyant optima: " + figures(done, len(jobs), now - started, "episodes"))
+                log("clairvoyant optima: " + figures(done, total, now - started, "episodes"))
     except ImportError as exc:
         log(f"clairvoyant optimum not available ({exc}); loss ratios left out")
         return empty_oracles(f"not available: {exc}")
@@ -102,15 +103,17 @@ def oracle_returns(
 
 
 def _solved(
-    fn: OracleFn, env_kwargs: dict[str, Any], jobs: list[tuple[str, int]], workers: int
+    fn: OracleFn, env_kwargs: dict[str, Any], missing: dict[str, list[int]], workers: int
 ) -> Iterator[tuple[str, list[int], list[float]]]:
-    """``(oracle, seeds, optima)`` for every :data:`TASK` episodes of ``jobs``, as each is
+    """``(oracle, seeds, optima)`` for every :data:`TASK` episodes of ``missing`` (oracle ->
+    its unsolved seeds), as each is
     solved: in this process for one worker, else in one pool of ``workers`` spawned processes
     (each episode's optimum does not depend on the others, so the order does not matter)."""
-    tasks = []
-    for name in ORACLES:
-        mine = [s for n, s in jobs if n == name]
-        tasks += [(name, mine[i : i + TASK]) for i in range(0, len(mine), TASK)]
+    tasks = [
+        (name, mine[i : i + TASK])
+        for name, mine in missing.items()
+        for i in range(0, len(mine), TASK)
+    ]
     if workers <= 1:
         for name, chunk in tasks:
             yield name, chunk, _solve(fn, env_kwargs, chunk, "certified" in name)
