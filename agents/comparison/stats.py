@@ -251,7 +251,12 @@ def ratio_ci(
     lin = (num - ratio[..., None, None] * den) / den_mean[..., None, None]
     _, var, df = mean_var_df(lin, shared_episodes=shared_episodes)
     half = sps.t.ppf(0.5 + confidence / 2, df) * np.sqrt(var)
-    return ratio, ratio - half, ratio + half
+    lo = ratio - half
+    if (np.all(num <= 0) and np.all(den < 0)) or (np.all(num >= 0) and np.all(den > 0)):
+        # one sign throughout (two losses, say) makes the ratio ≥ 0: an end below 0 says
+        # nothing, so it is clipped, as a cost's is (coverage can only gain)
+        lo = np.maximum(lo, 0.0)
+    return ratio, lo, ratio + half
 
 
 def probability_of_improvement(x: Sequence[float], y: Sequence[float]) -> float:

@@ -166,6 +166,20 @@ def test_loss_ratio_interval_covers(shared) -> None:
     assert np.all(lo <= ratio) and np.all(ratio <= hi)
 
 
+def test_ratio_interval_of_one_signed_values_stays_at_or_above_zero() -> None:
+    # two seeds of very unequal losses: the delta-method end falls below 0 unless clipped
+    rng = np.random.default_rng(6)
+    arm = -np.abs(rng.normal(size=(R, 2, 5))) * np.array([[0.01], [20.0]])
+    optimum = -np.ones((1, 5))
+    ratio, lo, hi = stats.ratio_ci(arm, optimum, shared_episodes=True)
+    assert np.all(lo >= 0.0) and np.any(lo == 0.0)
+    # the clip moves the lower end only, and only where the symmetric interval fell below 0
+    assert np.allclose(lo, np.maximum(2 * ratio - hi, 0.0))
+    # values of mixed signs: the interval is left symmetric, below 0 or not
+    ratio, lo, hi = stats.ratio_ci(-arm, optimum, shared_episodes=True)
+    assert np.allclose(ratio - lo, hi - ratio)
+
+
 @pytest.mark.parametrize("shared", [False, True])
 def test_paired_difference_interval_covers_and_pairing_narrows_it(shared) -> None:
     rng = np.random.default_rng(4)
