@@ -212,6 +212,11 @@ class Estimator:
         if self.num_envs is None:
             self._step = model.step_matrix
             self._next = np.zeros(n2)
+            # views and buffers made once: a tiny product's cost is mostly numpy's per-call work
+            self._theta = self._inp[:n2]
+            self._M = np.ascontiguousarray(model.M)
+            self._xhat = np.zeros(model.M.shape[0])
+            self._xhat_rows = self._xhat.reshape(self._n_vertices, self._n)
             self._decays, self._holds = decays.tolist(), holds.tolist()
             self._norms = np.zeros(self._n_vertices)
             # With many vertices, CompositeNorm.largest (bounds first, few exact norms) pays;
@@ -278,14 +283,16 @@ class Estimator:
         inp, n2 = self._inp, self._n2
         if self.num_envs is None:
             np.dot(self._step, inp, out=self._next)
-            inp[:n2] = self._next
+            self._theta[:] = self._next
         else:
             inp[:, :n2] = inp @ self._stepT
 
     def vertex_estimates(self) -> np.ndarray:
-        """``x̂_i`` for every vertex (13): ``(n_vertices, n)``, or ``(N, n_vertices, n)``."""
+        """``x̂_i`` for every vertex (13): ``(n_vertices, n)``, or ``(N, n_vertices, n)``, in a
+        buffer that the next call overwrites."""
         if self.num_envs is None:
-            return (self.model.M @ self.theta).reshape(self._n_vertices, self._n)
+            np.dot(self._M, self._theta, out=self._xhat)
+            return self._xhat_rows
         np.matmul(self.theta, self._MT, out=self._xhat)
         return self._xhat.reshape(self.num_envs, -1, self._n)
 

@@ -86,6 +86,8 @@ class ObsOutputMap:
         :param obs: one observation ``(d,)`` (the output is a Python float) or a batch
             ``(N, d)`` (an array ``(N,)``).
         """
+        if obs.__class__ is np.ndarray and obs.ndim == 1:  # one env: skip the 0-d array
+            return float(obs[self.index]) * self.scale
         y = np.asarray(obs)[..., self.index]  # only this column is converted
         if y.ndim == 0:
             return float(y) * self.scale

@@ -194,6 +194,8 @@ def lane_like(value: Any, like: Lane) -> Lane:
     """
     if like.__class__ is not np.ndarray:
         return float(value)
+    if value.__class__ is np.ndarray and value.shape == like.shape:  # the common case
+        return value.astype(float)  # a copy, as below, without broadcast_to's overhead
     return np.array(np.broadcast_to(np.asarray(value, dtype=float), like.shape))
 
 

@@ -213,19 +213,21 @@ def largest_on_slab(
     :param norm: the composite norm (:class:`shields.norms.CompositeNorm`).
     """
     X = xhat.tolist()
-    s = [dot(slab.c0_list, x) for x in X]
+    c0 = slab.c0_list
+    s = [dot(c0, x) for x in X]
     w = slab.half_width(radius)
     lo, hi = y - w, y + w
     if lo <= min(s) and max(s) <= hi:  # the slab holds the whole hull: (35) is the answer
         return None
-    best = None
+    best, row = -math.inf, norm.row  # norms are ≥ 0: −inf stays only if no edge meets the slab
     for i, j in slab.edges:
         valid, t_a, t_b = slab_cut(s[i], s[j], lo, hi)
         if valid:
-            ab = list(zip(X[i], X[j], strict=True))
+            a, b = X[i], X[j]
             top = max(
-                norm.row([along(a, b, t_a) for a, b in ab]),
-                norm.row([along(a, b, t_b) for a, b in ab]),
+                row([along(p, q, t_a) for p, q in zip(a, b)]),
+                row([along(p, q, t_b) for p, q in zip(a, b)]),
             )
-            best = top if best is None or top > best else best
-    return -math.inf if best is None else best
+            if top > best:
+                best = top
+    return best
