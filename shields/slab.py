@@ -225,8 +225,8 @@ def largest_on_slab(
         if valid:
             a, b = X[i], X[j]
             top = max(
-                row([along(p, q, t_a) for p, q in zip(a, b)]),
-                row([along(p, q, t_b) for p, q in zip(a, b)]),
+                row([along(p, q, t_a) for p, q in zip(a, b, strict=True)]),
+                row([along(p, q, t_b) for p, q in zip(a, b, strict=True)]),
             )
             if top > best:
                 best = top
