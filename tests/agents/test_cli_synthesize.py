@@ -16,20 +16,9 @@ import pytest
 
 from agents.cli import main
 from shields import Certificate
+from tests.plants import paper_toml
 
-PAPER_TOML = """
-name = "exo-by-vertices"
-[plant]
-vertices = [{ a = [12.0, 4.0], b = [0.0, 4.0] }, { a = [12.0, 12.0], b = [0.0, 12.0] }]
-[backup]
-k = -1.2
-[constraints]
-u_max = 1.2
-F = [[-1.0, 0.08333333333333333]]
-[synthesis]
-directions = [[1.0, 0.0], [1.0, 12.0]]
-alpha0 = 0.5
-"""
+PAPER_TOML = paper_toml("exo-by-vertices")
 
 BOX_TOML = """
 [plant]

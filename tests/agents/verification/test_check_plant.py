@@ -16,20 +16,9 @@ from hypothesis import strategies as st
 from agents.cli import main
 from agents.verification.check_plant import add_check_plant_parser, coordinate_map
 from shields.plant import canonical_form
+from tests.plants import paper_toml
 
-EXO_TOML = """
-name = "exo"
-[plant]
-vertices = [{ a = [12.0, 4.0], b = [0.0, 4.0] }, { a = [12.0, 12.0], b = [0.0, 12.0] }]
-[backup]
-k = -1.2
-[constraints]
-u_max = 1.2
-F = [[-1.0, 0.08333333333333333]]
-[synthesis]
-directions = [[1.0, 0.0], [1.0, 12.0]]
-alpha0 = 0.5
-"""
+EXO_TOML = paper_toml()
 
 
 def msd_toml(c: str, *, pos: float = 0.8, vel: float = 2.0, c_nominal: float = 4.0) -> str:
