@@ -43,7 +43,7 @@ import numpy as np
 from shields.certificate import Certificate
 from shields.errors import ShieldConfigError
 from shields.filters import estimate_matrix, foh_filter_matrices, hold_error_table
-from shields.lanes import Lane, everywhere, lane_like, select
+from shields.lanes import Lane, anywhere, everywhere, lane_like, select
 from shields.slab import SLAB_AUTO_VERTICES, SlabModel, largest_on_slab, slab_max
 
 _OFFSET_FLOOR = 1e-17  # past the table, B̂ may exceed the exact bound by at most this much
@@ -211,9 +211,11 @@ class Estimator:
         self._inp = np.zeros((*rows, n2 + 3))
         if self.num_envs is None:
             self._step = model.step_matrix
-            self._next = np.zeros(n2)
-            # views and buffers made once: a tiny product's cost is mostly numpy's per-call work
+            # views and buffers made once: a tiny product's cost is mostly numpy's per-call work.
+            # The update writes θ_next into a second row and the two swap (no copy back).
+            self._spare = np.zeros(n2 + 3)
             self._theta = self._inp[:n2]
+            self._spare_theta = self._spare[:n2]
             self._M = np.ascontiguousarray(model.M)
             self._xhat = np.zeros(model.M.shape[0])
             self._xhat_rows = self._xhat.reshape(self._n_vertices, self._n)
@@ -282,8 +284,9 @@ class Estimator:
         """``θ ← [Φ G]·[θ; y_k; y_{k+1}; u_k]``."""
         inp, n2 = self._inp, self._n2
         if self.num_envs is None:
-            np.dot(self._step, inp, out=self._next)
-            self._theta[:] = self._next
+            np.dot(self._step, inp, out=self._spare_theta)
+            self._inp, self._spare = self._spare, inp
+            self._theta, self._spare_theta = self._spare_theta, self._theta
         else:
             inp[:, :n2] = inp @ self._stepT
 
@@ -355,7 +358,7 @@ class Estimator:
         worst = slab_max(x, y, radius, slab, self._composite)
         missed = worst == -np.inf
         self.last_consistent = ~missed
-        if missed.any():
+        if anywhere(missed):
             worst = np.where(missed, self._vertex_max(xhat), worst)
         return worst
 

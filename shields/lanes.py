@@ -136,7 +136,8 @@ def anywhere(cond: Lane) -> bool:
 
     :param cond: the bool lane.
     """
-    return cond if cond.__class__ is bool else bool(cond.any())
+    # count_nonzero is one C call; ndarray.any() goes through numpy's Python-level _methods
+    return cond if cond.__class__ is bool else np.count_nonzero(cond) > 0
 
 
 def everywhere(cond: Lane) -> bool:
@@ -144,7 +145,7 @@ def everywhere(cond: Lane) -> bool:
 
     :param cond: the bool lane.
     """
-    return cond if cond.__class__ is bool else bool(cond.all())
+    return cond if cond.__class__ is bool else np.count_nonzero(cond) == cond.size
 
 
 def constant(like: Lane, value: float) -> Lane:
@@ -328,7 +329,7 @@ def all_finite(a: Lane) -> bool:
 
     :param a: the lane.
     """
-    return math.isfinite(a) if a.__class__ is float else bool(np.isfinite(a).all())
+    return math.isfinite(a) if a.__class__ is float else everywhere(np.isfinite(a))
 
 
 def as_flag(cond: Any) -> Lane:

@@ -40,6 +40,7 @@ from shields.estimator import Estimator, EstimatorModel
 from shields.interface import LinearActionMap
 from shields.lanes import (
     Lane,
+    all_finite,
     anywhere,
     clip,
     everywhere,
@@ -269,8 +270,8 @@ class ShieldCore:
             contradicts the model (the step is taken and the env held in backup).
         """
         y_next = lane_like(y_next, self.y)
-        ok = finite(y_next)
-        if not everywhere(ok):
+        if not all_finite(y_next):
+            ok = finite(y_next)
             where_ = "" if self.num_envs is None else f" in env(s) {np.flatnonzero(~ok)}"
             shown = y_next if self.num_envs is None else y_next[~ok]
             raise InvalidStateError(f"measured output y is not finite{where_}: {shown}")

@@ -39,7 +39,7 @@ from scipy.linalg import solve_triangular
 from shields.edge import closed_form_applies, edge_parameters, edge_value, edge_weight
 from shields.errors import CertificateError, InvalidStateError
 from shields.lane_algebra import matvec
-from shields.lanes import columns
+from shields.lanes import all_finite, columns
 from shields.simplex import TRIANGLE_ROUNDS, Simplex, refine
 
 _SYM_RTOL = 1e-9  # asymmetry tolerated (relative to the largest entry) before symmetrising
@@ -368,7 +368,7 @@ class CompositeNorm:
                     raise InvalidStateError(f"X must be finite, got row {i}: {row}")
                 out[i] = sqrt(squared(row))
             return out
-        if not np.isfinite(X).all():
+        if not all_finite(X):
             raise InvalidStateError("X must be finite; into got a NaN/inf row")
         with self._quiet():
             np.sqrt(self._squared_columns(X), out=out)

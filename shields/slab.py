@@ -34,7 +34,7 @@ import numpy as np
 from shields.certificate import Certificate
 from shields.errors import InvalidStateError
 from shields.lane_algebra import dot
-from shields.lanes import Lane, maximum, minimum, where
+from shields.lanes import Lane, all_finite, maximum, minimum, where
 
 #: ``output_slab=None`` narrows the hull by the output for plants with at most this many vertices.
 SLAB_AUTO_VERTICES = 3
@@ -183,7 +183,7 @@ def slab_max(
     :raises InvalidStateError: when a vertex estimate is not finite.
     """
     s = dot(slab.c0_list, x)  # 0·inf = NaN, so a non-finite x̂ shows here
-    if not np.isfinite(s).all():
+    if not all_finite(s):
         raise InvalidStateError("the vertex estimates must be finite; got a NaN/inf estimate")
     w = slab.half_width(radius)
     e = len(slab.edges)

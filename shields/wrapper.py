@@ -22,6 +22,7 @@ from gymnasium.vector.utils import batch_space
 from shields.actions import as_proposal, batch_proposals
 from shields.certificate import Certificate
 from shields.configure import ShieldBase, ShieldSettings
+from shields.lanes import anywhere
 from shields.learner import append_features
 from shields.report import restarted_report
 
@@ -232,19 +233,19 @@ class VectorBarrierShield(ShieldBase, VectorWrapper):
         """
         core = self.core
         decision = core.decide(batch_proposals(actions, self.num_envs))
-        if decision.backup.any():
+        if anywhere(decision.backup):
             actions = decision.applied.astype(core.action_dtype).reshape(self._shape)
         obs, reward, terminated, truncated, info = self.env.step(actions)
         y = self._omap.to_y(obs)
         done = np.logical_or(terminated, truncated)
-        final = self._same_step and done.any()
+        final = self._same_step and anywhere(done)
         if final:  # obs is already the next episode's first; the last one is in final_obs
             y_first = y
             y = y.copy()
             y[done] = self._omap.to_y(np.stack(info["final_obs"][done]))
         resetting = self._pending_reset  # next-step autoreset: this step was a reset
         counted = None  # every env's step counts, unless some were autoreset steps
-        if resetting.any():
+        if anywhere(resetting):
             counted = ~resetting
         core.observe(decision.u, y, counted)
         if counted is not None:
