@@ -183,7 +183,7 @@ class Estimator:
     step counter and ``ε̄0`` as Python numbers and ``θ`` a ``(2n,)`` row; for a batch of
     ``num_envs`` rows, ``(N,)`` arrays and ``θ (N, 2n)``. The rules are written once; only the
     numeric kernels (the matrix products, the vertex maximum and the slab) pick their numpy or
-    Python form by the lane kind (:meth:`_advance`, :meth:`_vertex_max`, :meth:`_slab_max`),
+    Python form by the lane kind (:meth:`update`, :meth:`_vertex_max`, :meth:`_slab_max`),
     because a batch of one would pay numpy's per-call overhead for every lane operation.
 
     :param model: precomputed matrices, see :class:`EstimatorModel`.
@@ -277,18 +277,14 @@ class Estimator:
         inp[..., n2] = y_prev
         inp[..., n2 + 1] = y_next
         inp[..., n2 + 2] = u
-        self._advance()
-        self.steps = self.steps + 1  # replaced, not written in place: reports hand it out
-
-    def _advance(self) -> None:
-        """``θ ← [Φ G]·[θ; y_k; y_{k+1}; u_k]``."""
-        inp, n2 = self._inp, self._n2
+        # θ ← [Φ G]·[θ; y_k; y_{k+1}; u_k]
         if self.num_envs is None:
             np.dot(self._step, inp, out=self._spare_theta)
             self._inp, self._spare = self._spare, inp
             self._theta, self._spare_theta = self._spare_theta, self._theta
         else:
             inp[:, :n2] = inp @ self._stepT
+        self.steps = self.steps + 1  # replaced, not written in place: reports hand it out
 
     def vertex_estimates(self) -> np.ndarray:
         """``x̂_i`` for every vertex (13): ``(n_vertices, n)``, or ``(N, n_vertices, n)``, in a
