@@ -73,7 +73,6 @@ from scipy.linalg import expm
 
 from shields.certificate import Certificate
 from shields.errors import InvalidStateError, ShieldConfigError
-from shields.lanes import all_finite
 
 #: Parts per period in the kernel's quadrature (an upper sum; finer only tightens it).
 SUBDIVISIONS = 8
@@ -378,7 +377,7 @@ class DriftBound:
             ends + self._abs_gamma * m.y_hold,
             self._abs_beta * np.abs(u) + self._abs_gamma * m.y_max,
         )  # (C, N)
-        if not all_finite(signal):
+        if not np.isfinite(signal).all():
             raise InvalidStateError(
                 "the drift bound needs finite u and y; got a NaN/inf in env(s) "
                 f"{np.flatnonzero(~np.isfinite(signal).all(axis=0))}"

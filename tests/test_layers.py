@@ -58,3 +58,17 @@ def test_the_contracts_refuse_an_import_against_the_layers_and_a_cycle(tmp_path:
     assert "No cycles are allowed in agents" in out.stdout
     assert "No cycles are allowed in safe_exo_env" in out.stdout
     assert "No cycles are allowed in shields" not in out.stdout
+
+
+#: The redesign's budget: a module of a package is one concept, a few hundred lines at most.
+MAX_MODULE_LINES = 400
+
+
+def test_no_module_of_the_packages_is_over_400_lines() -> None:
+    sizes = {
+        str(path.relative_to(ROOT)): len(path.read_text(encoding="utf-8").splitlines())
+        for package in ("shields", "safe_exo_env", "agents", "benchmarks")
+        for path in (ROOT / package).rglob("*.py")
+    }
+    assert len(sizes) > 50  # the walk found the packages
+    assert {name: n for name, n in sizes.items() if n > MAX_MODULE_LINES} == {}

@@ -41,9 +41,10 @@ from typing import TYPE_CHECKING, Any
 
 from agents import backends
 from agents.comparison.execution import HEARTBEAT_S, execute, print_line
+from agents.comparison.finished import finished_runs, reuse_runs
 from agents.comparison.options import parse_arms as parse_arms
 from agents.comparison.options import parse_seeds as parse_seeds
-from agents.errors import AgentInputError, CompareError
+from agents.errors import CompareError
 from agents.training.arms import ARMS, DEFAULT_COST_LIMIT, DEFAULT_PENALTY_LAMBDA, DEPLOY_ARM
 from agents.training.curve_settings import CURVE_EVERY
 from agents.training.train import RunOutput, RunTask, add_training_options, execute_task
@@ -86,50 +87,6 @@ def _settings(make: Callable[[str, int], RunConfig]) -> dict[str, Any]:
     shared = {k: v for k, v in first.items() if k not in own and k not in ("arm", "seed")}
     arms = {arm: {k: c[k] for k in own} for arm, c in configs.items()}
     return {"run_schema": SCHEMA, "identity": result_identity(), **shared, "arms": arms}
-
-
-def _finished_runs(out: Path, make: Callable[[str, int], RunConfig]) -> dict[str, dict[str, Any]]:
-    """Every run JSON in ``out/runs`` that matches its config under these settings."""
-    from shields.fileio import read_json
-
-    found: dict[str, dict[str, Any]] = {}
-    for path in sorted((out / "runs").glob("*.json")):
-        try:
-            result = read_json(path)
-            config = make(result["arm"], int(result["seed"]))
-        except (ValueError, KeyError, TypeError, AgentInputError):
-            continue
-        if result.get("config_hash") == config.config_hash():
-            found[config.name] = result
-    return found
-
-
-def _reuse(
-    src: Path, out: Path, make: Callable[[str, int], RunConfig], wanted: set[str]
-) -> list[str]:
-    """Copy into ``out`` the finished runs of another compare folder that this comparison
-    would make as they are (same config hash: same settings, results version and library
-    versions), with their models, and the per-episode caches of the optima and the PI anchor
-    (each checks its own key when read). Nothing in ``out`` is replaced.
-
-    :return: the names of the runs copied.
-    """
-    from shields.fileio import atomic_write_bytes, read_json, write_json
-
-    if not (src / "runs").is_dir():
-        raise AgentInputError(f"--reuse-from {src}: not a compare folder (it has no runs/)")
-    copied = []
-    for name, result in sorted(_finished_runs(src, make).items()):
-        model = src / "models" / f"{name}.zip"
-        if name not in wanted or (out / "runs" / f"{name}.json").exists() or not model.is_file():
-            continue
-        atomic_write_bytes(out / "models" / f"{name}.zip", model.read_bytes())
-        write_json(out / "runs" / f"{name}.json", result)  # after its model: never one alone
-        copied.append(name)
-    for cache in ("oracles.json", "anchors.json"):
-        if (src / cache).is_file() and not (out / cache).exists():
-            write_json(out / cache, read_json(src / cache))
-    return copied
 
 
 def compare(
@@ -264,12 +221,12 @@ def compare(
     if status is None and not sys.stdout.isatty():
         status = print_line
     if reuse_from is not None:
-        copied = _reuse(Path(reuse_from), out, make, {c.name for c in configs})
+        copied = reuse_runs(Path(reuse_from), out, make, {c.name for c in configs})
         log(
             f"--reuse-from {reuse_from}: {len(copied)} finished run(s) of the same settings "
             f"copied ({', '.join(copied) or 'none'})"
         )
-    results = _finished_runs(out, make)
+    results = finished_runs(out, make)
     pending = [c for c in configs if c.name not in results]
     if len(pending) < len(configs):
         done = len(configs) - len(pending)

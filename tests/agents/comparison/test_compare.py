@@ -155,7 +155,8 @@ def test_summary_schema_and_totals_are_sums_over_seeds(finished) -> None:
         # tracking loss over the certified optimum's (stand-in: -4.0 per episode)
         assert entry["loss_ratio"] == pytest.approx(entry["eval_return_mean"] / -4.0)
         lo, hi = entry["loss_ratio_ci95"]
-        assert lo == pytest.approx(t_interval(returns)[1] / -4.0)  # the reference is constant
+        # the reference is constant; two losses make a ratio ≥ 0, so the end is clipped at 0
+        assert lo == pytest.approx(max(t_interval(returns)[1] / -4.0, 0.0))
         assert hi == pytest.approx(t_interval(returns)[0] / -4.0)
     # each seed is evaluated on its own block of the protocol's episodes
     assert summary["eval_seeds"] == [10_000, 10_001, 10_002, 10_003]
