@@ -42,7 +42,8 @@ class Option:
 
     :param arm: the arm of ``safe-exo compare`` it trains.
     :param what: the row's label.
-    :param shield_kwargs: ``BarrierShield`` keywords (replacing the YAML's).
+    :param shield_kwargs: ``BarrierShield`` keywords of a shielded row (replacing the YAML's; an
+        unshielded row is deployed under the YAML's, the shielded arm's, as in compare).
     :param env_kwargs: ``gymnasium.make`` keywords.
     :param overrides: PPO keywords replacing the YAML's (hyperparameter candidates).
     :param timesteps: training steps per run (None: the table's default).
@@ -157,7 +158,9 @@ def _config(
         timesteps=opt.timesteps or timesteps,
         eval_episodes=eval_episodes,
         eval_seed_base=base,
-        shield_kwargs=opt.shield_kwargs,
+        # an unshielded row's deployment under the shield uses the shielded arm's settings, as
+        # compare's does (None: the YAML's); a shielded row's settings are its own
+        shield_kwargs=opt.shield_kwargs if opt.arm == "shielded" else None,
         env_kwargs=opt.env_kwargs,
         overrides=opt.overrides,
     )

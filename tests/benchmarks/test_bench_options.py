@@ -76,6 +76,16 @@ def test_every_option_is_a_valid_run_config() -> None:
         assert config.arm == bench_options.OPTIONS[name].arm
 
 
+def test_an_unshielded_row_is_deployed_under_the_shielded_arms_settings() -> None:
+    from agents.training.config import make_run_config, shielded_arm_shield_kwargs
+
+    config = bench_options._config(bench_options.OPTIONS["unshielded"], 1000, 2048)
+    assert dict(config.shield_kwargs) == shielded_arm_shield_kwargs() != {}
+    assert config.shield_kwargs == make_run_config("unshielded", 1000).shield_kwargs
+    slab = bench_options._config(bench_options.OPTIONS["slab"], 1000, 2048)
+    assert dict(slab.shield_kwargs) == {}  # a shielded row keeps its own: the defaults here
+
+
 def test_a_kept_run_is_reused_and_a_changed_one_is_not(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
