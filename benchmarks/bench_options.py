@@ -42,8 +42,8 @@ class Option:
 
     :param arm: the arm of ``safe-exo compare`` it trains.
     :param what: the row's label.
-    :param shield_kwargs: ``BarrierShield`` keywords of a shielded row (replacing the YAML's; an
-        unshielded row is deployed under the YAML's, the shielded arm's, as in compare).
+    :param shield_kwargs: ``BarrierShield`` keywords replacing the YAML's (None: the YAML's, the
+        shielded arm's, which is also what an unshielded row is deployed under, as in compare).
     :param env_kwargs: ``gymnasium.make`` keywords.
     :param overrides: PPO keywords replacing the YAML's (hyperparameter candidates).
     :param timesteps: training steps per run (None: the table's default).
@@ -51,7 +51,7 @@ class Option:
 
     arm: str
     what: str
-    shield_kwargs: dict[str, Any] = field(default_factory=dict)
+    shield_kwargs: dict[str, Any] | None = None
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     overrides: dict[str, Any] = field(default_factory=dict)
     timesteps: int | None = None
@@ -73,7 +73,9 @@ OPTIONS: dict[str, Option] = {
         "shielded", "the paper's shield: ε̄0 = 1, bound (35)", {"eps0_bound": 1.0, **_PAPER_BOUND}
     ),
     "eps0_rest": Option("shielded", "ε̄0 = 0 (SafeExo-v0 starts at rest), bound (35)", _PAPER_BOUND),
-    "slab": Option("shielded", "ε̄0 = 0, bound narrowed by the output (BarrierShield's default)"),
+    "slab": Option(
+        "shielded", "ε̄0 = 0, bound narrowed by the output (BarrierShield's default)", {}
+    ),
     "band": Option("shielded", f"default + backup band {_R}", _BAND),
     "observe": Option("shielded", "default + observe B̂ and the mode", _OBSERVE),
     "correction": Option(
@@ -158,9 +160,7 @@ def _config(
         timesteps=opt.timesteps or timesteps,
         eval_episodes=eval_episodes,
         eval_seed_base=base,
-        # an unshielded row's deployment under the shield uses the shielded arm's settings, as
-        # compare's does (None: the YAML's); a shielded row's settings are its own
-        shield_kwargs=opt.shield_kwargs if opt.arm == "shielded" else None,
+        shield_kwargs=opt.shield_kwargs,
         env_kwargs=opt.env_kwargs,
         overrides=opt.overrides,
     )

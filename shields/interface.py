@@ -86,12 +86,10 @@ class ObsOutputMap:
         :param obs: one observation ``(d,)`` (the output is a Python float) or a batch
             ``(N, d)`` (an array ``(N,)``).
         """
-        if obs.__class__ is np.ndarray and obs.ndim == 1:  # one env: skip the 0-d array
+        obs = np.asarray(obs)
+        if obs.ndim == 1:  # one env: a Python float, read without a 0-d array
             return float(obs[self.index]) * self.scale
-        y = np.asarray(obs)[..., self.index]  # only this column is converted
-        if y.ndim == 0:
-            return float(y) * self.scale
-        y = np.asarray(y, dtype=float)
+        y = np.asarray(obs[..., self.index], dtype=float)  # only this column is converted
         return y if self.scale == 1.0 else y * self.scale  # x * 1.0 == x, bit for bit
 
 
