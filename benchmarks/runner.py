@@ -68,6 +68,12 @@ SUITES: dict[str, Suite] = {
             rows.vector_rows,
         ),
         Suite(
+            "lanes",
+            _B + "bench_lanes",
+            "run",
+            "a lane rule's constants as Python floats vs 0-d arrays",
+        ),
+        Suite(
             "norms",
             _B + "bench_norms",
             "run",

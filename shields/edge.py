@@ -15,9 +15,10 @@ a convex function of the weight ``γ ∈ [0, 1]`` of ``Q_a``. Its minimiser is f
   bisection, so it converges for every start.
 
 Everything is lane arithmetic (:mod:`shields.lanes`): one row in floats or many in numpy.
-An edge is given by its *parameters* ``(λ, c, k, k - 1, λ²)``, five lists of ``n`` lanes or
-floats with ``k_i = √|c_i|`` for the closed form and ``k_i = [c_i > 0]`` for Newton (which
-alone reads the last two); :func:`edge_parameters` computes them.
+An edge is given by its *parameters* ``(λ, c, k, k - 1, λ²)``, five lists of ``n`` numbers
+in the lanes' kind (:mod:`shields.lane_constants`) with ``k_i = √|c_i|`` for the closed form
+and ``k_i = [c_i > 0]`` for Newton (which alone reads the last two); :func:`edge_parameters`
+computes them.
 """
 
 from __future__ import annotations
@@ -27,20 +28,13 @@ from collections.abc import Sequence
 import numpy as np
 
 from shields.lane_algebra import dot
-from shields.lanes import (
-    TINY,
-    Lane,
-    clip01,
-    everywhere,
-    narrow,
-    negate,
-    positive_rsqrt,
-    where,
-)
+from shields.lane_constants import in_kinds, of_kind
+from shields.lanes import TINY, Lane, clip01, everywhere, narrow, negate, positive_rsqrt, where
 
 _NEWTON_ITER = 80  # bracketed Newton on f'(γ); bisection alone would need about 53
 _EPS = float(np.finfo(float).eps)
 _BRACKET = 4.0 * _EPS  # a bracket this narrow holds the root to round-off
+_TINY = in_kinds(TINY)
 
 
 def closed_form_applies(lam: np.ndarray) -> bool:
@@ -77,7 +71,7 @@ def edge_weight(w: Sequence[Lane], par: Sequence[Sequence[Lane]], closed: bool) 
         s2 = abs(w[1]) * k[1]
         # The denominator s2 |c1| + s1 |c2| is ≥ 0 and vanishes only at w = 0, where the
         # numerator does too and any γ is optimal; adding TINY changes no other value.
-        return clip01((s1 * lam[1] - s2 * lam[0]) / (s2 * c[0] - s1 * c[1] + TINY))
+        return clip01((s1 * lam[1] - s2 * lam[0]) / (s2 * c[0] - s1 * c[1] + of_kind(_TINY, s1)))
     return _newton(w, par)
 
 

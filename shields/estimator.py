@@ -43,6 +43,7 @@ import numpy as np
 from shields.certificate import Certificate
 from shields.errors import ShieldConfigError
 from shields.filters import estimate_matrix, foh_filter_matrices, hold_error_table
+from shields.lane_constants import in_kinds, of_kind
 from shields.lanes import Lane, anywhere, everywhere, lane_like, select
 from shields.slab import SLAB_AUTO_VERTICES, SlabModel, largest_on_slab, slab_max
 
@@ -50,6 +51,7 @@ _OFFSET_FLOOR = 1e-17  # past the table, B̂ may exceed the exact bound by at mo
 _OFFSET_MAX = 250_000  # cap on the table of offsets (2 MB as Python floats)
 #: Vertices from which one env takes the largest norm by bounds (see Estimator._vertex_max).
 _PRUNE_VERTICES = 4
+_ONE = in_kinds(1.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -311,7 +313,7 @@ class Estimator:
         initial, hold = self._offsets()
         if remainder is not None:  # the error ‖x − x̂(p_t)‖_c ≤ r_k + R_k (shields.drift)
             hold = hold + remainder
-        radius = initial + hold + 1.0
+        radius = initial + hold + of_kind(_ONE, initial)
         self.last_estimates, self.last_radius = xhat, radius
         if self.slab is None or y is None:
             self.last_consistent = None

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -24,10 +24,9 @@ import numpy as np
 from shields.certificate import Certificate
 from shields.declared import Declaration, all_limits, conflict, interface_difference
 from shields.errors import ShieldAssumptionWarning, ShieldConfigError
+from shields.lane_constants import in_kinds, of_kind
 from shields.plant import UncertainPlant
-from shields.visibility import (
-    TRANSPARENT_WRAPPERS as TRANSPARENT_WRAPPERS,
-)
+from shields.visibility import TRANSPARENT_WRAPPERS as TRANSPARENT_WRAPPERS
 from shields.visibility import (
     check_wrappers,
     opaque_reason,
@@ -43,6 +42,8 @@ class LinearActionMap:
 
     scale: float
     offset: float = 0.0
+    #: ``(scale, offset)`` in both lane kinds (:mod:`shields.lane_constants`).
+    numbers: tuple[Any, Any] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.scale) or self.scale == 0.0 or not np.isfinite(self.offset):
@@ -50,6 +51,7 @@ class LinearActionMap:
                 f"action map needs a finite non-zero scale and finite offset, got "
                 f"scale={self.scale!r}, offset={self.offset!r}"
             )
+        object.__setattr__(self, "numbers", in_kinds((self.scale, self.offset)))
 
     # Plain arithmetic, so that floats and arrays alike go through the one rule.
     def to_u(self, action: Any) -> Any:
@@ -57,16 +59,18 @@ class LinearActionMap:
 
         :param action: a float, or an array of them.
         """
-        u = action * self.scale
+        scale, offset = of_kind(self.numbers, action)
+        u = action * scale
         # an offset of 0 (the common case) changes nothing but the sign of a zero force
-        return u if self.offset == 0.0 else u + self.offset
+        return u if self.offset == 0.0 else u + offset
 
     def to_action(self, u: Any) -> Any:
         """The action of a force.
 
         :param u: a float, or an array of them.
         """
-        return (u if self.offset == 0.0 else u - self.offset) / self.scale  # u - 0.0 is u
+        scale, offset = of_kind(self.numbers, u)
+        return (u if self.offset == 0.0 else u - offset) / scale  # u - 0.0 is u
 
 
 @dataclass(frozen=True)

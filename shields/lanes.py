@@ -24,8 +24,12 @@ from typing import Any
 
 import numpy as np
 
+from shields.lane_constants import in_kinds
+
 Lane = Any  # float | np.ndarray of shape (m,), or bool / int lanes of the same shapes
 TINY = float(np.finfo(float).tiny)
+# the array branches' constants, as 0-d arrays (see shields.lane_constants)
+_ZERO, _ONE, _TINY = in_kinds((0.0, 1.0, TINY))[1]
 
 
 def where(cond: Lane, a: Lane, b: Lane) -> Lane:
@@ -47,7 +51,7 @@ def positive(a: Lane) -> Lane:
     """
     if a.__class__ is float:
         return a if a > TINY else TINY
-    return np.where(a > TINY, a, TINY)
+    return np.where(a > _TINY, a, _TINY)
 
 
 def sqrt_positive(a: Lane) -> Lane:
@@ -57,7 +61,7 @@ def sqrt_positive(a: Lane) -> Lane:
     """
     if a.__class__ is float:
         return math.sqrt(a if a > TINY else TINY)
-    return np.sqrt(np.where(a > TINY, a, TINY))
+    return np.sqrt(np.where(a > _TINY, a, _TINY))
 
 
 def positive_rsqrt(a: Lane, b: Lane) -> tuple[Lane, Lane, Lane, Lane]:
@@ -71,9 +75,9 @@ def positive_rsqrt(a: Lane, b: Lane) -> tuple[Lane, Lane, Lane, Lane]:
         p = a if a > TINY else TINY
         q = b if b > TINY else TINY
         return p, 1.0 / math.sqrt(p), q, 1.0 / math.sqrt(q)
-    p = np.where(a > TINY, a, TINY)
-    q = np.where(b > TINY, b, TINY)
-    return p, 1.0 / np.sqrt(p), q, 1.0 / np.sqrt(q)
+    p = np.where(a > _TINY, a, _TINY)
+    q = np.where(b > _TINY, b, _TINY)
+    return p, _ONE / np.sqrt(p), q, _ONE / np.sqrt(q)
 
 
 def narrow(up: Lane, down: Lane, g: Lane, lo: Lane, hi: Lane) -> tuple[Lane, Lane]:
@@ -120,7 +124,7 @@ def clip01(a: Lane) -> Lane:
     """
     if a.__class__ is float:
         return 0.0 if a < 0.0 else (1.0 if a > 1.0 else a)
-    return np.minimum(np.maximum(a, 0.0), 1.0)  # np.clip costs several times more
+    return np.minimum(np.maximum(a, _ZERO), _ONE)  # np.clip costs several times more
 
 
 def negate(cond: Lane) -> Lane:
@@ -255,54 +259,6 @@ def argmin(a: Sequence[Lane]) -> tuple[Lane, Lane]:
         best = where(better, a[j], best)
         idx = where(better, j, idx)
     return best, idx
-
-
-class Table:
-    """Constant arrays indexed by an integer lane: ``pick(j)`` is ``arr[j]`` as nested lists.
-
-    For an ``int`` index it returns precomputed nested lists of Python floats; for an int
-    array of ``m`` rows, nested lists of ``(m,)`` lanes.
-
-    :param arr: the table, shape ``(K, ...)``.
-    """
-
-    def __init__(self, arr: np.ndarray) -> None:
-        self.arr = np.ascontiguousarray(arr, dtype=float)
-        self.rows = self.arr.tolist()
-
-    def pick(self, j: Lane) -> Any:
-        """``arr[j]`` as nested lists of floats (``int`` index) or of lanes (int array).
-
-        :param j: the index lane.
-        """
-        if j.__class__ is int:
-            return self.rows[j]
-        return _nest(np.ascontiguousarray(np.moveaxis(self.arr[j], 0, -1)))
-
-
-class Tables:
-    """Several :class:`Table` indexed by the same integer lane, picked in one call:
-    ``pick(j)`` is the tuple of their picks.
-
-    :param arrs: the tables, each of shape ``(K, ...)`` with the same ``K``.
-    """
-
-    def __init__(self, *arrs: np.ndarray) -> None:
-        self.tables = tuple(Table(a) for a in arrs)
-        self.rows = list(zip(*(t.rows for t in self.tables), strict=True))
-
-    def pick(self, j: Lane) -> tuple[Any, ...]:
-        """The tuple of ``table.pick(j)``.
-
-        :param j: the index lane.
-        """
-        if j.__class__ is int:
-            return self.rows[j]
-        return tuple(t.pick(j) for t in self.tables)
-
-
-def _nest(a: np.ndarray) -> Any:
-    return list(a) if a.ndim == 2 else [_nest(s) for s in a]
 
 
 def columns(X: np.ndarray) -> list[np.ndarray]:

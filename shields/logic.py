@@ -38,6 +38,7 @@ from shields.drift import DriftBound, DriftModel
 from shields.errors import InvalidStateError, ShieldConfigError
 from shields.estimator import Estimator, EstimatorModel
 from shields.interface import LinearActionMap
+from shields.lane_constants import in_kinds, of_kind
 from shields.lanes import (
     Lane,
     all_finite,
@@ -134,6 +135,10 @@ class ShieldCore:
         self.action_bounds = (float(low), float(high))
         self.action_dtype = np.dtype(action_dtype)
         self.admissible = admissible_actions(low, high, self.action_map, certificate.u_max)
+        a_lo, a_hi = self.admissible
+        ubar = certificate.u_max
+        # decide's numbers in both lane kinds (shields.lane_constants)
+        self._limits = in_kinds((a_lo, a_hi, certificate.k, -ubar, ubar, *self.action_bounds))
         # The lanes of the state: b_hat, backup and the counters are replaced, never written
         # in place, so that a report can hand them out without a copy.
         n = self.num_envs
@@ -233,21 +238,21 @@ class ShieldCore:
         :param proposed: the proposed actions as floats (one float, or ``(num_envs,)``); NaN
             marks a proposal that was not a number (see :func:`shields.actions.as_proposals`).
         """
-        a_lo, a_hi = self.admissible
+        a_lo, a_hi, k, u_low, u_high, low, high = of_kind(self._limits, proposed)
         valid = (proposed >= a_lo) & (proposed <= a_hi)  # False for NaN
         backup = self.all_envs if self.always_backup else self.backup | negate(valid)
         amap = self.action_map
         u_proposed = amap.to_u(proposed)
         if not anywhere(backup):
             return Decision(proposed, valid, backup, proposed, u_proposed, self._none)
-        cert, (low, high) = self.certificate, self.action_bounds
-        force = clip(cert.k * self.y, -cert.u_max, cert.u_max)
-        band = self.margin.band
-        if band > 0.0:  # a valid proposal, clipped into the band around k·y_k
+        force = clip(k * self.y, u_low, u_high)
+        banded = self.margin.band > 0.0
+        if banded:  # a valid proposal, clipped into the band around k·y_k
             # (and so within ū: a valid proposal's force and k·y_k both are)
+            band = of_kind(self.margin.numbers, proposed)[2]
             force = where(valid, clip(u_proposed, force - band, force + band), force)
         action = clip(amap.to_action(force), low, high)
-        if band > 0.0:  # a proposal inside the band passes as it was sent
+        if banded:  # a proposal inside the band passes as it was sent
             action = where(valid & (force == u_proposed), proposed, action)
         # With a backup to send, the wrappers send the whole batch (or the one action) in the
         # env's action type: report, and feed the estimator, what the env then receives.
@@ -303,8 +308,8 @@ class ShieldCore:
     def _switch(self) -> None:
         """The hysteresis of Fig. 3 with the sampled-data thresholds; an env whose outputs
         contradicted the model stays in backup (the monitor's hold)."""
-        m = self.margin
-        switched = where(self.backup, self.b_hat > m.b_lower, self.b_hat >= m.b_upper)
+        b_lower, b_upper, _ = of_kind(self.margin.numbers, self.b_hat)
+        switched = where(self.backup, self.b_hat > b_lower, self.b_hat >= b_upper)
         self.backup = switched | self.monitor.hold
 
     # -- reporting ---------------------------------------------------------------------------

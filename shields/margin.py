@@ -53,7 +53,8 @@ keeps the user's hysteresis width: ``B_eff = B̄_eff − (B̄ − B_)``. A perio
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import cvxpy as cp
 import numpy as np
@@ -61,6 +62,7 @@ import numpy as np
 from shields.certificate import Certificate
 from shields.errors import SampledDataError, ShieldConfigError
 from shields.estimator import EstimatorModel
+from shields.lane_constants import in_kinds
 
 #: The level down to which the chord bound on ρ(r) is valid; margins beyond 1 − R_LO are refused.
 R_LO = 0.5
@@ -158,6 +160,12 @@ class SampledDataMargin:
     b_lower: float
     band: float = 0.0
     band_rate: float | None = None
+    #: ``(b_lower, b_upper, band)`` in both lane kinds (:mod:`shields.lane_constants`).
+    numbers: tuple[Any, Any] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        numbers = in_kinds((self.b_lower, self.b_upper, self.band))
+        object.__setattr__(self, "numbers", numbers)  # derived once: the class is frozen
 
 
 def sampled_data_margin(

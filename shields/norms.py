@@ -39,6 +39,7 @@ from scipy.linalg import solve_triangular
 from shields.edge import closed_form_applies, edge_parameters, edge_value, edge_weight
 from shields.errors import CertificateError, InvalidStateError
 from shields.lane_algebra import matvec
+from shields.lane_constants import in_kinds, of_kind
 from shields.lanes import all_finite, columns
 from shields.simplex import TRIANGLE_ROUNDS, Simplex, refine
 
@@ -170,8 +171,9 @@ class CompositeNorm:
                 self._mode = "pair"  # w = T x diagonalises both; γ is the weight of Q_a
                 self._T, self._lam = V.T @ Linv[a], lam
                 self._closed = closed_form_applies(lam)
-                self._edge = edge_parameters(lam, self._closed).tolist()
-                self._Tl = self._T.tolist()
+                # (T, the edge parameters) in both lane kinds (shields.lane_constants)
+                edge = edge_parameters(lam, self._closed).tolist()
+                self._pair = in_kinds((self._T.tolist(), edge))
         if method == "auto" and len(keep) == 1:
             self._mode = "single"
         self._keep = keep
@@ -191,9 +193,10 @@ class CompositeNorm:
         """``(‖x‖_c², γ* over the kept ellipsoids)`` for lanes ``x`` (one row of floats, or
         one ``(m,)`` column per coordinate)."""
         if self._mode == "pair":
-            w = matvec(self._Tl, x)
-            g = edge_weight(w, self._edge, self._closed)
-            return edge_value(w, self._edge, g)[0], [g, 1.0 - g]
+            T, edge = of_kind(self._pair, x[0])
+            w = matvec(T, x)
+            g = edge_weight(w, edge, self._closed)
+            return edge_value(w, edge, g)[0], [g, 1.0 - g]
         S, few = self._simplex, _SCALAR_ROWS["general"]
         f, *gam, open_, j0, k = S.vertex(x)
         # A row of floats runs each stage on itself (refine would have nothing to merge) and
@@ -217,19 +220,16 @@ class CompositeNorm:
         return f, gam
 
     def _squared(self, x: list[Any]) -> Any:
-        """``‖x‖_c²`` for one row ``x`` of floats (the value of :meth:`_solve` alone)."""
+        """``‖x‖_c²`` for lanes ``x`` (the value of :meth:`_solve` alone)."""
         if self._mode == "pair":
-            w = matvec(self._Tl, x)
-            return edge_value(w, self._edge, edge_weight(w, self._edge, self._closed))[0]
+            T, edge = of_kind(self._pair, x[0])
+            w = matvec(T, x)
+            return edge_value(w, edge, edge_weight(w, edge, self._closed))[0]
         return self._solve(x)[0]
 
     def _squared_columns(self, X: np.ndarray) -> np.ndarray:
         """``‖x‖_c²`` for the rows ``X (m, n)``, evaluated as numpy columns."""
-        x = columns(X)
-        if self._mode == "pair":
-            w = matvec(self._Tl, x)
-            return edge_value(w, self._edge, edge_weight(w, self._edge, self._closed))[0]
-        return self._solve(x)[0]
+        return self._squared(columns(X))
 
     def _squared_rows(self, X: np.ndarray) -> np.ndarray:
         """``‖x‖_c²`` of each row of the finite ``X (m, n)``."""

@@ -35,10 +35,9 @@ from scipy.linalg import solve_triangular
 
 from shields.edge import _EPS, closed_form_applies, edge_parameters, edge_value, edge_weight
 from shields.lane_algebra import backward, cholesky, dot, forward, matvec, packed, pairs
+from shields.lane_constants import Table, Tables
 from shields.lanes import (
     Lane,
-    Table,
-    Tables,
     anywhere,
     argmax,
     argmin,

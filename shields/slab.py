@@ -26,7 +26,7 @@ against each other).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -34,12 +34,15 @@ import numpy as np
 from shields.certificate import Certificate
 from shields.errors import InvalidStateError
 from shields.lane_algebra import dot
+from shields.lane_constants import in_kinds, of_kind
 from shields.lanes import Lane, all_finite, maximum, minimum, where
 
 #: ``output_slab=None`` narrows the hull by the output for plants with at most this many vertices.
 SLAB_AUTO_VERTICES = 3
 # Added to the slab's half-width: covers the rounding of c0 x̂_i (~1e-16 |x̂|) many times over.
 _SLAB_SLACK = 1e-9
+_FLAT = in_kinds((0.0, 1.0))  # an edge's output change that makes it flat, and its fractions
+_NO_EDGE = in_kinds(-math.inf)[1]  # slab_max's value where no edge meets the slab
 
 
 def vertex_pairs(n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
@@ -70,15 +73,16 @@ def slab_cut(si: Lane, sj: Lane, lo: Lane, hi: Lane) -> tuple[Lane, Lane, Lane]:
     :param hi: its upper end.
     :return: whether the edge meets the slab, and the fractions of its part's two ends.
     """
+    zero, one = of_kind(_FLAT, si)
     d = sj - si
-    flat = d == 0.0
-    step = where(flat, 1.0, d)
+    flat = d == zero
+    step = where(flat, one, d)
     s_min, s_max = minimum(si, sj), maximum(si, sj)
     low, high = maximum(lo, s_min), minimum(hi, s_max)
     valid = low <= high
     # only where the edge misses the slab do these move low and high (back onto the edge)
     low, high = minimum(low, s_max), maximum(high, s_min)
-    return valid, (low - si) / step, where(flat, 1.0, (high - si) / step)
+    return valid, (low - si) / step, where(flat, one, (high - si) / step)
 
 
 def along(a: Lane, b: Lane, t: Lane) -> Lane:
@@ -110,6 +114,12 @@ class SlabModel:
     width_offset: float
     edges: list[tuple[int, int]]
     ends: np.ndarray | None
+    #: ``(c0_list, rho, width_offset)`` in both lane kinds (:mod:`shields.lane_constants`).
+    numbers: tuple[Any, Any] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        numbers = in_kinds((self.c0_list, self.rho, self.width_offset))
+        object.__setattr__(self, "numbers", numbers)  # derived once: the class is frozen
 
     @classmethod
     def build(cls, cert: Certificate, output_error: float) -> SlabModel:
@@ -147,7 +157,8 @@ class SlabModel:
 
         :param radius: ``r``, a float or an array.
         """
-        return self.rho * radius + self.width_offset
+        _, rho, offset = of_kind(self.numbers, radius)
+        return rho * radius + offset
 
 
 def meets_hull(s_min: Lane, s_max: Lane, y: Lane, w: Lane) -> Lane:
@@ -182,7 +193,7 @@ def slab_max(
     :param norm: the composite norm (:class:`shields.norms.CompositeNorm`).
     :raises InvalidStateError: when a vertex estimate is not finite.
     """
-    s = dot(slab.c0_list, x)  # 0·inf = NaN, so a non-finite x̂ shows here
+    s = dot(of_kind(slab.numbers, x)[0], x)  # 0·inf = NaN, so a non-finite x̂ shows here
     if not all_finite(s):
         raise InvalidStateError("the vertex estimates must be finite; got a NaN/inf estimate")
     w = slab.half_width(radius)
@@ -191,7 +202,7 @@ def slab_max(
     t = np.concatenate((t_a, t_b)).reshape(2, *t_a.shape)
     ends = along(x[:, None, :e], x[:, None, e:], t)  # (n, 2, n_edges, N)
     squared = norm.squared_lanes(list(ends.reshape(len(x), -1)))
-    rows = np.where(valid, np.sqrt(squared).reshape(t.shape), -np.inf).reshape(2 * e, -1)
+    rows = np.where(valid, np.sqrt(squared).reshape(t.shape), _NO_EDGE).reshape(2 * e, -1)
     # a running maximum: a reduction along the short axis of 2·n_edges rows costs more
     worst = np.maximum(rows[0], rows[1])
     for row in rows[2:]:

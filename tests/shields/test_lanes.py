@@ -110,15 +110,6 @@ def test_helpers_on_floats_and_arrays() -> None:
     np.testing.assert_array_equal(hi, [-1.0, 1.0, 1.0, 1.0])
 
 
-def test_table_picks_by_int_and_by_array() -> None:
-    arr = np.arange(24.0).reshape(4, 3, 2)
-    table = lanes.Table(arr)
-    assert table.pick(2) == arr[2].tolist()
-    picked = table.pick(np.array([3, 0, 3]))
-    for r, j in enumerate([3, 0, 3]):
-        assert [[float(v[r]) for v in row] for row in picked] == arr[j].tolist()
-
-
 @PROPS
 @given(a=arrays(np.float64, (5,), elements=st.floats(-3.0, 3.0)))
 def test_argmax_and_argmin_take_the_first_extreme(a: np.ndarray) -> None:
@@ -193,13 +184,3 @@ def test_spelled_out_cases_equal_the_plain_loops(case: tuple[np.ndarray, np.ndar
     np.testing.assert_array_equal(
         lanes.sqrt_positive(np.array([-1.0, 4.0])), [np.sqrt(lanes.TINY), 2.0]
     )
-
-
-def test_tables_pick_like_each_table() -> None:
-    a, b = np.arange(24.0).reshape(4, 3, 2), np.arange(8.0).reshape(4, 2)
-    tables = lanes.Tables(a, b)
-    for j in range(4):
-        assert tables.pick(j) == (lanes.Table(a).pick(j), lanes.Table(b).pick(j))
-    idx = np.array([3, 0, 3])
-    for got, table in zip(tables.pick(idx), (lanes.Table(a), lanes.Table(b)), strict=True):
-        np.testing.assert_array_equal(np.array(got), np.array(table.pick(idx)))

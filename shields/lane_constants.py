@@ -1,0 +1,102 @@
+"""The numbers a lane rule reads (:mod:`shields.lanes`): constants in both lane kinds, and
+tables indexed by an integer lane.
+
+A rule written once for one row in Python floats and for a batch in numpy columns combines its
+lanes with constants (a norm's matrix, the slab's width, the switch's thresholds) and picks rows
+of constant tables (the simplex's vertices and faces). Both come here in the lane's kind:
+
+* :func:`in_kinds` and :func:`of_kind`: a constant as a Python float for a row of floats and
+  as a read-only 0-d float64 array for a batch. Numpy converts a Python float operand on every
+  call, about half again the cost of a small array operation; a 0-d float64 array costs what
+  an array operand does and gives the same IEEE result, bit for bit
+  (``python -m benchmarks.bench_lanes``). A row of floats keeps Python floats, since a 0-d
+  array would make its results numpy scalars.
+* :class:`Table` and :class:`Tables`: ``arr[j]`` as nested Python floats for an ``int`` index,
+  as nested ``(m,)`` lanes for an int array of ``m`` rows.
+"""
+
+from __future__ import annotations
+
+from typing import Any, TypeVar
+
+import numpy as np
+
+T = TypeVar("T")
+
+
+def _zero_d(value: Any) -> Any:
+    """``value`` with every number a read-only 0-d float64 array (nesting kept)."""
+    if isinstance(value, tuple) and hasattr(value, "_fields"):  # a NamedTuple
+        return type(value)._make(_zero_d(v) for v in value)
+    if isinstance(value, (list, tuple)):
+        return type(value)(_zero_d(v) for v in value)
+    arr = np.array(value, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+def in_kinds(values: T) -> tuple[T, T]:
+    """The constants of a lane rule in both lane kinds, for :func:`of_kind`: ``values`` as
+    given (Python floats, for a row of floats) and with every number a read-only 0-d float64
+    array (for numpy columns; see the module docstring).
+
+    :param values: a float, or a (nested) list, tuple or NamedTuple of floats.
+    """
+    return values, _zero_d(values)
+
+
+def of_kind(kinds: tuple[T, T], like: Any) -> T:
+    """The member of an :func:`in_kinds` pair that suits ``like``'s lane kind.
+
+    :param kinds: the pair.
+    :param like: a lane of the rule (a float for one row, an array for a batch).
+    """
+    return kinds[like.__class__ is np.ndarray]
+
+
+class Table:
+    """Constant arrays indexed by an integer lane: ``pick(j)`` is ``arr[j]`` as nested lists.
+
+    For an ``int`` index it returns precomputed nested lists of Python floats; for an int
+    array of ``m`` rows, nested lists of ``(m,)`` lanes.
+
+    :param arr: the table, shape ``(K, ...)``.
+    """
+
+    def __init__(self, arr: np.ndarray) -> None:
+        self.arr = np.ascontiguousarray(arr, dtype=float)
+        self.rows = self.arr.tolist()
+
+    def pick(self, j: Any) -> Any:
+        """``arr[j]`` as nested lists of floats (``int`` index) or of lanes (int array).
+
+        :param j: the index lane.
+        """
+        if j.__class__ is int:
+            return self.rows[j]
+        return _nest(np.ascontiguousarray(np.moveaxis(self.arr[j], 0, -1)))
+
+
+class Tables:
+    """Several :class:`Table` indexed by the same integer lane, picked in one call:
+    ``pick(j)`` is the tuple of their picks.
+
+    :param arrs: the tables, each of shape ``(K, ...)`` with the same ``K``.
+    """
+
+    def __init__(self, *arrs: np.ndarray) -> None:
+        self.tables = tuple(Table(a) for a in arrs)
+        self.rows = list(zip(*(t.rows for t in self.tables), strict=True))
+
+    def pick(self, j: Any) -> tuple[Any, ...]:
+        """The tuple of ``table.pick(j)``.
+
+        :param j: the index lane.
+        """
+        if j.__class__ is int:
+            return self.rows[j]
+        return tuple(t.pick(j) for t in self.tables)
+
+
+def _nest(a: np.ndarray) -> Any:
+    return list(a) if a.ndim == 2 else [_nest(s) for s in a]
