@@ -6,6 +6,7 @@ both cores of :mod:`shields.logic` build their reports here.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -31,6 +32,34 @@ class Decision(NamedTuple):
     overridden: np.ndarray
 
 
+def info_dict(v: Sequence[Any]) -> dict[str, Any]:
+    """``info["shield"]`` from its values in the schema's order: a batch's arrays, or one env's
+    scalars (a row of a batch's values, as :class:`agents.SB3VecEnv` splits it per env).
+
+    The schema's keys are written here once, as a dict display: it builds the dict at about
+    half the cost of ``dict(zip(INFO_KEYS, v))``, which SB3's adapter pays for every env of
+    every training step (``python -m benchmarks.bench_training``, bookkeeping row).
+
+    :param v: the 14 values, in the order of :data:`INFO_KEYS`.
+    """
+    return {
+        "active": v[0],
+        "overridden": v[1],
+        "invalid_proposal": v[2],
+        "B_hat": v[3],
+        "proposed_action": v[4],
+        "applied_action": v[5],
+        "margin": v[6],
+        "raw_reward": v[7],
+        "episode_interventions": v[8],
+        "episode_backup_steps": v[9],
+        "episode_steps": v[10],
+        "consistent": v[11],
+        "episode_inconsistencies": v[12],
+        "drift_bound": v[13],
+    }
+
+
 #: The keys of ``info["shield"]``, the same for one env (Python scalars) and a vector env
 #: (arrays of shape ``(num_envs,)``):
 #:
@@ -50,22 +79,7 @@ class Decision(NamedTuple):
 #: * ``episode_inconsistencies``: failed consistency checks since the env's last reset;
 #: * ``drift_bound``: the remainder ``R_k`` of coefficients drifting at a bounded rate
 #:   (:mod:`shields.drift`), already included in ``B_hat``; 0 without a rate bound.
-INFO_KEYS = (
-    "active",
-    "overridden",
-    "invalid_proposal",
-    "B_hat",
-    "proposed_action",
-    "applied_action",
-    "margin",
-    "raw_reward",
-    "episode_interventions",
-    "episode_backup_steps",
-    "episode_steps",
-    "consistent",
-    "episode_inconsistencies",
-    "drift_bound",
-)
+INFO_KEYS = tuple(info_dict(range(14)))
 
 #: The keys of ``info["shield"]`` at a reset (the same for one env and a vector env).
 RESET_KEYS = (
@@ -106,22 +120,22 @@ def step_report(
     :param active: the backup flags to report (default ``decision.backup``).
     :param overridden: the override flags to report (default ``decision.overridden``).
     """
-    return {
-        "active": decision.backup if active is None else active,
-        "overridden": decision.overridden if overridden is None else overridden,
-        "invalid_proposal": invalid,
-        "B_hat": b_hat,
-        "proposed_action": decision.proposed,
-        "applied_action": decision.applied,
-        "margin": margin,
-        "raw_reward": raw_reward,
-        "episode_interventions": interventions,
-        "episode_backup_steps": backup_steps,
-        "episode_steps": steps,
-        "consistent": checked[0],
-        "episode_inconsistencies": checked[1],
-        "drift_bound": checked[2],
-    }
+    return info_dict(
+        (
+            decision.backup if active is None else active,
+            decision.overridden if overridden is None else overridden,
+            invalid,
+            b_hat,
+            decision.proposed,
+            decision.applied,
+            margin,
+            raw_reward,
+            interventions,
+            backup_steps,
+            steps,
+            *checked,
+        )
+    )
 
 
 def reset_report(

@@ -59,6 +59,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 )
 
 from agents.errors import AgentInputError
+from shields.report import INFO_KEYS, info_dict
 
 
 def _mode(venv: VectorEnv) -> AutoresetMode:
@@ -90,7 +91,7 @@ def split_infos(info: Mapping[str, Any], num_envs: int) -> list[dict[str, Any]]:
             # one call for the whole column: Python floats/bools/ints
             items = value.tolist() if value.ndim == 1 and value.dtype != object else value
         elif isinstance(value, Mapping):
-            items = split_infos(value, num_envs)
+            items = _shield_rows(value, num_envs) or split_infos(value, num_envs)
         else:
             items = value
         mask = info.get("_" + key)
@@ -104,6 +105,21 @@ def split_infos(info: Mapping[str, Any], num_envs: int) -> list[dict[str, Any]]:
             for i in np.flatnonzero(mask).tolist():
                 out[i][key] = items[i]
     return out
+
+
+def _shield_rows(report: Mapping[str, Any], num_envs: int) -> list[dict[str, Any]] | None:
+    """A vector shield's ``info["shield"]`` split per env by :func:`shields.report.info_dict`
+    (the schema's dict display, about half the cost of building each dict key by key): the
+    same dicts as :func:`split_infos` gives; None when ``report`` is not such a report (then
+    :func:`split_infos` splits it)."""
+    if tuple(report) != INFO_KEYS:
+        return None
+    shape, columns = (num_envs,), []
+    for value in report.values():
+        if value.__class__ is not np.ndarray or value.shape != shape or value.dtype.hasobject:
+            return None
+        columns.append(value.tolist())
+    return list(map(info_dict, zip(*columns, strict=True)))
 
 
 class SB3VecEnv(VecEnv):

@@ -22,6 +22,7 @@ from agents import SB3VecEnv
 from agents.errors import AgentInputError
 from agents.training.sb3_vec import split_infos
 from shields import BarrierShield, VectorBarrierShield
+from shields.report import INFO_KEYS
 
 N = 3
 
@@ -328,3 +329,24 @@ def test_per_index_calls_on_sub_env_objects_act_on_those_sub_envs() -> None:
     ours.reset()
     ours.set_attr("marker", "c", indices=[0, 2])
     assert ours.env_method("get_wrapper_attr", "marker", indices=[2, 1]) == ["c", "b"]
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(1, 9), seed=st.integers(0, 2**32 - 1), extra=st.booleans())
+def test_a_shield_report_splits_into_the_dicts_read_entry_by_entry(
+    n: int, seed: int, extra: bool
+) -> None:
+    """The vector shield's info["shield"] takes the schema's own split (shields.report.
+    info_dict); the dicts are those read entry by entry with .item(), and a dict that is not
+    such a report (an extra key) is split generically, alike."""
+    rng = np.random.default_rng(seed)
+    kinds = (bool, float, np.int64)
+    report = {k: rng.normal(size=n).astype(kinds[i % 3]) for i, k in enumerate(INFO_KEYS)}
+    if extra:
+        report["extra"] = rng.normal(size=n)
+    expected = [{k: v[i].item() for k, v in report.items()} for i in range(n)]
+    got = split_infos({"shield": report, "_shield": np.ones(n, bool)}, n)
+    assert [part["shield"] for part in got] == expected
+    for part in got:
+        for k, v in part["shield"].items():
+            assert type(v) is type(report[k][0].item())
