@@ -181,13 +181,20 @@ def select(mask: Lane | None, new: Lane, old: Lane) -> Lane:
     """``new`` where ``mask`` holds, else ``old``; ``new`` everywhere for ``mask=None`` (as a
     lane of ``old``'s kind and shape).
 
+    Lanes are replaced, never written in place, so ``new`` itself is returned where it is
+    already that lane (an array of ``old``'s shape and type, for ``mask=None``).
+
     :param mask: a bool lane, or None for every row.
     :param new: the value where ``mask`` holds.
     :param old: the value elsewhere.
     """
     if old.__class__ is not np.ndarray:
         return new
-    return np.where(True if mask is None else mask, new, old)
+    if mask is None:
+        if new.__class__ is np.ndarray and new.shape == old.shape and new.dtype == old.dtype:
+            return new
+        return np.where(True, new, old)
+    return np.where(mask, new, old)
 
 
 def lane_like(value: Any, like: Lane) -> Lane:

@@ -184,3 +184,15 @@ def test_spelled_out_cases_equal_the_plain_loops(case: tuple[np.ndarray, np.ndar
     np.testing.assert_array_equal(
         lanes.sqrt_positive(np.array([-1.0, 4.0])), [np.sqrt(lanes.TINY), 2.0]
     )
+
+
+def test_select_for_every_row_gives_the_new_lane_in_the_old_ones_kind() -> None:
+    old = np.zeros(3)
+    new = np.array([1.0, 2.0, 3.0])
+    assert lanes.select(None, new, old) is new  # already that lane: lanes are never written to
+    ints = lanes.select(None, 0, np.ones(3, dtype=np.int64))
+    assert ints.dtype == np.int64 and ints.tolist() == [0, 0, 0]
+    widened = lanes.select(None, np.array([True, False, True]), old)
+    assert widened.dtype == np.float64 and widened.tolist() == [1.0, 0.0, 1.0]
+    np.testing.assert_array_equal(lanes.select(np.array([True, False, True]), new, old), [1, 0, 3])
+    assert lanes.select(None, 2.0, 1.0) == 2.0
