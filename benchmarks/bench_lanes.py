@@ -4,7 +4,7 @@ Run ``python -m benchmarks.bench_lanes [--quick]``. A batch's lane rules combine
 arrays with constants (a norm's matrix, the slab's width, the switch's thresholds). Numpy
 converts a Python float operand on every call; a read-only 0-d float64 array is an array
 operand, and the IEEE result is the same. So the rules read their constants through
-:func:`shields.lane_constants.of_kind`, 0-d arrays for a batch. This measures, side by side and
+:func:`shields.lane_constants.in_kinds`, 0-d arrays for a batch. This measures, side by side and
 alternating (ABAB blocks, medians of the blocks):
 
 * one multiplication of an ``(N,)`` array by a constant, both kinds, at N = 32 (the training

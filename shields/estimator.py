@@ -43,7 +43,7 @@ import numpy as np
 from shields.certificate import Certificate
 from shields.errors import ShieldConfigError
 from shields.filters import estimate_matrix, foh_filter_matrices, hold_error_table
-from shields.lane_constants import in_kinds, of_kind
+from shields.lane_constants import in_kinds
 from shields.lanes import Lane, anywhere, everywhere, lane_like, select
 from shields.slab import SLAB_AUTO_VERTICES, SlabModel, largest_on_slab, slab_max
 
@@ -200,6 +200,7 @@ class Estimator:
             )
         self.model = model
         self.num_envs = None if num_envs is None else int(num_envs)
+        self._one = _ONE[self.num_envs is not None]  # 1.0 in this estimator's lane kind
         n2 = model.Phi.shape[0]
         self._n2 = n2
         self._n = model.n
@@ -313,7 +314,7 @@ class Estimator:
         initial, hold = self._offsets()
         if remainder is not None:  # the error ‖x − x̂(p_t)‖_c ≤ r_k + R_k (shields.drift)
             hold = hold + remainder
-        radius = initial + hold + of_kind(_ONE, initial)
+        radius = initial + hold + self._one
         self.last_estimates, self.last_radius = xhat, radius
         if self.slab is None or y is None:
             self.last_consistent = None

@@ -24,7 +24,7 @@ import numpy as np
 from shields.certificate import Certificate
 from shields.declared import Declaration, all_limits, conflict, interface_difference
 from shields.errors import ShieldAssumptionWarning, ShieldConfigError
-from shields.lane_constants import in_kinds, of_kind
+from shields.lane_constants import in_kinds
 from shields.plant import UncertainPlant
 from shields.visibility import TRANSPARENT_WRAPPERS as TRANSPARENT_WRAPPERS
 from shields.visibility import (
@@ -59,7 +59,7 @@ class LinearActionMap:
 
         :param action: a float, or an array of them.
         """
-        scale, offset = of_kind(self.numbers, action)
+        scale, offset = self.numbers[action.__class__ is np.ndarray]
         u = action * scale
         # an offset of 0 (the common case) changes nothing but the sign of a zero force
         return u if self.offset == 0.0 else u + offset
@@ -69,7 +69,7 @@ class LinearActionMap:
 
         :param u: a float, or an array of them.
         """
-        scale, offset = of_kind(self.numbers, u)
+        scale, offset = self.numbers[u.__class__ is np.ndarray]
         return (u if self.offset == 0.0 else u - offset) / scale  # u - 0.0 is u
 
 

@@ -5,12 +5,14 @@ A rule written once for one row in Python floats and for a batch in numpy column
 lanes with constants (a norm's matrix, the slab's width, the switch's thresholds) and picks rows
 of constant tables (the simplex's vertices and faces). Both come here in the lane's kind:
 
-* :func:`in_kinds` and :func:`of_kind`: a constant as a Python float for a row of floats and
-  as a read-only 0-d float64 array for a batch. Numpy converts a Python float operand on every
-  call, about half again the cost of a small array operation; a 0-d float64 array costs what
-  an array operand does and gives the same IEEE result, bit for bit
-  (``python -m benchmarks.bench_lanes``). A row of floats keeps Python floats, since a 0-d
-  array would make its results numpy scalars.
+* :func:`in_kinds`: a constant as a Python float for a row of floats and as a read-only 0-d
+  float64 array for a batch. Numpy converts a Python float operand on every call, about half
+  again the cost of a small array operation; a 0-d float64 array costs what an array operand
+  does and gives the same IEEE result, bit for bit (``python -m benchmarks.bench_lanes``). A
+  row of floats keeps Python floats, since a 0-d array would make its results numpy scalars.
+  A rule indexes the pair with ``lane.__class__ is np.ndarray`` (False for one row, True for a
+  batch) in place, not through a helper whose call one env's step would feel, or picks its
+  member once where its kind is fixed at construction (the shield's core and estimator).
 * :class:`Table` and :class:`Tables`: ``arr[j]`` as nested Python floats for an ``int`` index,
   as nested ``(m,)`` lanes for an int array of ``m`` rows.
 """
@@ -36,22 +38,13 @@ def _zero_d(value: Any) -> Any:
 
 
 def in_kinds(values: T) -> tuple[T, T]:
-    """The constants of a lane rule in both lane kinds, for :func:`of_kind`: ``values`` as
-    given (Python floats, for a row of floats) and with every number a read-only 0-d float64
-    array (for numpy columns; see the module docstring).
+    """The constants of a lane rule in both lane kinds: ``(values as given, values with every
+    number a read-only 0-d float64 array)``, the first for a row of Python floats, the second
+    for numpy columns; index it with ``lane.__class__ is np.ndarray`` (module docstring).
 
     :param values: a float, or a (nested) list, tuple or NamedTuple of floats.
     """
     return values, _zero_d(values)
-
-
-def of_kind(kinds: tuple[T, T], like: Any) -> T:
-    """The member of an :func:`in_kinds` pair that suits ``like``'s lane kind.
-
-    :param kinds: the pair.
-    :param like: a lane of the rule (a float for one row, an array for a batch).
-    """
-    return kinds[like.__class__ is np.ndarray]
 
 
 class Table:

@@ -38,7 +38,7 @@ from shields.drift import DriftBound, DriftModel
 from shields.errors import InvalidStateError, ShieldConfigError
 from shields.estimator import Estimator, EstimatorModel
 from shields.interface import LinearActionMap
-from shields.lane_constants import in_kinds, of_kind
+from shields.lane_constants import in_kinds
 from shields.lanes import (
     Lane,
     all_finite,
@@ -137,8 +137,10 @@ class ShieldCore:
         self.admissible = admissible_actions(low, high, self.action_map, certificate.u_max)
         a_lo, a_hi = self.admissible
         ubar = certificate.u_max
-        # decide's numbers in both lane kinds (shields.lane_constants)
-        self._limits = in_kinds((a_lo, a_hi, certificate.k, -ubar, ubar, *self.action_bounds))
+        #: The index of this core's lane kind in a pair of shields.lane_constants.in_kinds.
+        self._batch = num_envs is not None
+        limits = (a_lo, a_hi, certificate.k, -ubar, ubar, *self.action_bounds)
+        self._limits = in_kinds(limits)[self._batch]  # decide's numbers, in that kind
         # The lanes of the state: b_hat, backup and the counters are replaced, never written
         # in place, so that a report can hand them out without a copy.
         n = self.num_envs
@@ -238,7 +240,7 @@ class ShieldCore:
         :param proposed: the proposed actions as floats (one float, or ``(num_envs,)``); NaN
             marks a proposal that was not a number (see :func:`shields.actions.as_proposals`).
         """
-        a_lo, a_hi, k, u_low, u_high, low, high = of_kind(self._limits, proposed)
+        a_lo, a_hi, k, u_low, u_high, low, high = self._limits
         valid = (proposed >= a_lo) & (proposed <= a_hi)  # False for NaN
         backup = self.all_envs if self.always_backup else self.backup | negate(valid)
         amap = self.action_map
@@ -249,7 +251,7 @@ class ShieldCore:
         banded = self.margin.band > 0.0
         if banded:  # a valid proposal, clipped into the band around k·y_k
             # (and so within ū: a valid proposal's force and k·y_k both are)
-            band = of_kind(self.margin.numbers, proposed)[2]
+            band = self.margin.numbers[self._batch][2]
             force = where(valid, clip(u_proposed, force - band, force + band), force)
         action = clip(amap.to_action(force), low, high)
         if banded:  # a proposal inside the band passes as it was sent
@@ -308,7 +310,7 @@ class ShieldCore:
     def _switch(self) -> None:
         """The hysteresis of Fig. 3 with the sampled-data thresholds; an env whose outputs
         contradicted the model stays in backup (the monitor's hold)."""
-        b_lower, b_upper, _ = of_kind(self.margin.numbers, self.b_hat)
+        b_lower, b_upper, _ = self.margin.numbers[self._batch]
         switched = where(self.backup, self.b_hat > b_lower, self.b_hat >= b_upper)
         self.backup = switched | self.monitor.hold
 

@@ -39,7 +39,7 @@ from scipy.linalg import solve_triangular
 from shields.edge import closed_form_applies, edge_parameters, edge_value, edge_weight
 from shields.errors import CertificateError, InvalidStateError
 from shields.lane_algebra import matvec
-from shields.lane_constants import in_kinds, of_kind
+from shields.lane_constants import in_kinds
 from shields.lanes import all_finite, columns
 from shields.simplex import TRIANGLE_ROUNDS, Simplex, refine
 
@@ -193,7 +193,7 @@ class CompositeNorm:
         """``(‖x‖_c², γ* over the kept ellipsoids)`` for lanes ``x`` (one row of floats, or
         one ``(m,)`` column per coordinate)."""
         if self._mode == "pair":
-            T, edge = of_kind(self._pair, x[0])
+            T, edge = self._pair[x[0].__class__ is np.ndarray]
             w = matvec(T, x)
             g = edge_weight(w, edge, self._closed)
             return edge_value(w, edge, g)[0], [g, 1.0 - g]
@@ -222,7 +222,7 @@ class CompositeNorm:
     def _squared(self, x: list[Any]) -> Any:
         """``‖x‖_c²`` for lanes ``x`` (the value of :meth:`_solve` alone)."""
         if self._mode == "pair":
-            T, edge = of_kind(self._pair, x[0])
+            T, edge = self._pair[x[0].__class__ is np.ndarray]
             w = matvec(T, x)
             return edge_value(w, edge, edge_weight(w, edge, self._closed))[0]
         return self._solve(x)[0]

@@ -34,7 +34,7 @@ import numpy as np
 from shields.certificate import Certificate
 from shields.errors import InvalidStateError
 from shields.lane_algebra import dot
-from shields.lane_constants import in_kinds, of_kind
+from shields.lane_constants import in_kinds
 from shields.lanes import Lane, all_finite, maximum, minimum, where
 
 #: ``output_slab=None`` narrows the hull by the output for plants with at most this many vertices.
@@ -73,7 +73,7 @@ def slab_cut(si: Lane, sj: Lane, lo: Lane, hi: Lane) -> tuple[Lane, Lane, Lane]:
     :param hi: its upper end.
     :return: whether the edge meets the slab, and the fractions of its part's two ends.
     """
-    zero, one = of_kind(_FLAT, si)
+    zero, one = _FLAT[si.__class__ is np.ndarray]
     d = sj - si
     flat = d == zero
     step = where(flat, one, d)
@@ -157,7 +157,7 @@ class SlabModel:
 
         :param radius: ``r``, a float or an array.
         """
-        _, rho, offset = of_kind(self.numbers, radius)
+        _, rho, offset = self.numbers[radius.__class__ is np.ndarray]
         return rho * radius + offset
 
 
@@ -193,7 +193,7 @@ def slab_max(
     :param norm: the composite norm (:class:`shields.norms.CompositeNorm`).
     :raises InvalidStateError: when a vertex estimate is not finite.
     """
-    s = dot(of_kind(slab.numbers, x)[0], x)  # 0·inf = NaN, so a non-finite x̂ shows here
+    s = dot(slab.numbers[True][0], x)  # 0·inf = NaN, so a non-finite x̂ shows here
     if not all_finite(s):
         raise InvalidStateError("the vertex estimates must be finite; got a NaN/inf estimate")
     w = slab.half_width(radius)

@@ -53,7 +53,7 @@ class _Pair(NamedTuple):
 def test_constants_of_either_kind_give_the_same_numbers(
     x: np.ndarray, scale: float, offsets: list[float]
 ) -> None:
-    """A rule reads its constants by the lane's kind (in_kinds / of_kind): Python floats for a
+    """A rule reads its constants by the lane's kind (in_kinds, indexed by the lane): floats for a
     row of floats (whose results stay Python floats), read-only 0-d float64 arrays for a batch;
     both give what the rule gives with the plain Python floats, bit for bit."""
     kinds = lane_constants.in_kinds(_Pair(scale, offsets))
@@ -64,7 +64,7 @@ def test_constants_of_either_kind_give_the_same_numbers(
     assert all(a.shape == () and a.dtype == np.float64 and not a.flags.writeable for a in leaves)
 
     def rule(v: lanes.Lane) -> lanes.Lane:
-        c = lane_constants.of_kind(kinds, v)
+        c = kinds[v.__class__ is np.ndarray]
         out = v * c.scale
         for d in c.offsets:
             out = lanes.where(out > d, out - d, out + d)
@@ -79,11 +79,3 @@ def test_constants_of_either_kind_give_the_same_numbers(
     rows = [rule(v) for v in x.tolist()]
     assert all(r.__class__ is float for r in rows)
     np.testing.assert_array_equal(np.array(rows), plain)
-
-
-def test_of_kind_picks_by_the_lane_not_by_its_value() -> None:
-    kinds = lane_constants.in_kinds((2.0, 3.0))
-    assert lane_constants.of_kind(kinds, 1.0) is kinds[0]
-    assert lane_constants.of_kind(kinds, True) is kinds[0]  # a bool lane of one row
-    assert lane_constants.of_kind(kinds, np.zeros(3)) is kinds[1]
-    assert lane_constants.of_kind(kinds, np.zeros(3, dtype=bool)) is kinds[1]
