@@ -57,6 +57,40 @@ def _same(x: Any, y: Any) -> None:
         raise AssertionError("the two kinds of constants gave different results")
 
 
+def _row(
+    what: str,
+    unit: str,
+    kinds: tuple[Callable[[], Any], Callable[[], Any]],
+    labels: tuple[str, str],
+    blocks: int,
+    note: str | None = None,
+) -> tuple[dict[str, Any], dict[str, float]]:
+    """One rule run with either kind of constants: checked equal, timed alternating.
+
+    :param what: the row's measurement.
+    :param unit: its unit.
+    :param kinds: the rule with Python-float constants, and with 0-d arrays.
+    :param labels: the two kinds' names, in that order.
+    :param blocks: timed blocks of each.
+    :param note: the row's remark.
+    :return: the table row (the 0-d kind over the Python floats) and the two figures.
+    """
+    with_floats, with_arrays = kinds
+    _same(with_floats(), with_arrays())
+    t_float, t_array = _alternating(with_floats, with_arrays, blocks)
+    row = make_row(
+        "lanes",
+        what,
+        (labels[1], t_array),
+        (labels[0], t_float),
+        unit,
+        goal=f"< {RATIO_GOAL:g}×",
+        meets_goal=t_array < RATIO_GOAL * t_float,
+        note=note,
+    )
+    return row, {"float": t_float, "zero_d": t_array}
+
+
 def run(quick: bool = False) -> dict[str, Any]:
     """Both measurements, as table rows.
 
@@ -69,20 +103,14 @@ def run(quick: bool = False) -> dict[str, Any]:
     c_float, c_array = in_kinds(1.2345)
     for n in SIZES:
         x = rng.normal(size=n)
-        _same(x * c_float, x * c_array)
-        t_float, t_array = _alternating(lambda x=x: x * c_float, lambda x=x: x * c_array, blocks)
-        figures[f"multiply_{n}"] = {"float": t_float, "zero_d": t_array}
-        rows.append(
-            make_row(
-                "lanes",
-                f"(N,) array times a constant, N = {n}",
-                ("0-d array", t_array),
-                ("Python float", t_float),
-                "µs/op",
-                goal=f"< {RATIO_GOAL:g}×",
-                meets_goal=t_array < RATIO_GOAL * t_float,
-            )
+        row, figures[f"multiply_{n}"] = _row(
+            f"(N,) array times a constant, N = {n}",
+            "µs/op",
+            (lambda x=x: x * c_float, lambda x=x: x * c_array),
+            ("Python float", "0-d array"),
+            blocks,
         )
+        rows.append(row)
     norm = CompositeNorm(exo_ellipsoids())
     floats, arrays = norm._pair  # its (T, edge parameters) in each kind: what squared_lanes reads
     closed = norm._closed
@@ -93,21 +121,15 @@ def run(quick: bool = False) -> dict[str, Any]:
         w = matvec(T, lanes)
         return edge_value(w, edge, edge_weight(w, edge, closed))[0]
 
-    _same(squared(floats), squared(arrays))
-    t_float, t_array = _alternating(lambda: squared(floats), lambda: squared(arrays), blocks)
-    figures["pair_norm_64"] = {"float": t_float, "zero_d": t_array}
-    rows.append(
-        make_row(
-            "lanes",
-            f"composite norm (two ellipsoids) of {NORM_LANES} lanes, its constants as",
-            ("0-d arrays", t_array),
-            ("Python floats", t_float),
-            "µs",
-            goal=f"< {RATIO_GOAL:g}×",
-            meets_goal=t_array < RATIO_GOAL * t_float,
-            note="the slab bound's norm at N = 32 (both ends of the exoskeleton's edge)",
-        )
+    row, figures["pair_norm_64"] = _row(
+        f"composite norm (two ellipsoids) of {NORM_LANES} lanes, its constants as",
+        "µs",
+        (lambda: squared(floats), lambda: squared(arrays)),
+        ("Python floats", "0-d arrays"),
+        blocks,
+        note="the slab bound's norm at N = 32 (both ends of the exoskeleton's edge)",
     )
+    rows.append(row)
     return {"rows": rows, "figures": figures}
 
 
