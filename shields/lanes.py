@@ -7,9 +7,9 @@ lists of lanes (their factorisations: :mod:`shields.lane_algebra`). The norm alg
 (:mod:`shields.logic`, :mod:`shields.estimator`) are written once with ``+ - * /``,
 comparisons, ``&``, ``|`` and the few helpers below, so the same function evaluates one row in
 plain floats (where numpy's per-call overhead of about a microsecond would dominate) and a
-batch in numpy. IEEE
-arithmetic is correctly rounded in both, and every reduction here is a left-to-right sum, so
-the two agree bit for bit.
+batch in numpy. IEEE arithmetic is correctly rounded in both, and every reduction here is a
+left-to-right sum, so the two agree bit for bit. The constants a rule combines its lanes with
+come in the lane's kind too (:mod:`shields.lane_constants`).
 
 Rules that keep floats and arrays alike: never use ``~`` (it is ``-2`` on a ``bool``), use
 :func:`where` instead of ``if`` on a lane, and divide only by lanes that cannot be 0 (Python
