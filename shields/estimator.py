@@ -186,7 +186,10 @@ class Estimator:
     ``num_envs`` rows, ``(N,)`` arrays and ``θ (N, 2n)``. The rules are written once; only the
     numeric kernels (the matrix products, the vertex maximum and the slab) pick their numpy or
     Python form by the lane kind (:meth:`update`, :meth:`_vertex_max`, :meth:`_slab_max`),
-    because a batch of one would pay numpy's per-call overhead for every lane operation.
+    because a batch of one would pay numpy's per-call overhead for every lane operation. The
+    products round as numpy's kernels do (``np.dot`` for one env, ``@`` for a batch), so one
+    env's ``θ`` and ``B̂`` may differ from a batch's in the last bits (up to 4e-16 on the
+    exoskeleton); the lane rules themselves agree bit for bit.
 
     :param model: precomputed matrices, see :class:`EstimatorModel`.
     :param num_envs: batch size ``N``, or None for one env in Python floats.
