@@ -28,13 +28,12 @@ from collections.abc import Sequence
 import numpy as np
 
 from shields.lane_algebra import dot
-from shields.lane_constants import in_kinds
-from shields.lanes import TINY, Lane, clip01, everywhere, narrow, negate, positive_rsqrt, where
+from shields.lane_constants import UNIT
+from shields.lanes import Lane, clip01, everywhere, narrow, negate, positive_rsqrt, where
 
 _NEWTON_ITER = 80  # bracketed Newton on f'(γ); bisection alone would need about 53
 _EPS = float(np.finfo(float).eps)
 _BRACKET = 4.0 * _EPS  # a bracket this narrow holds the root to round-off
-_TINY = in_kinds(TINY)
 
 
 def closed_form_applies(lam: np.ndarray) -> bool:
@@ -71,7 +70,7 @@ def edge_weight(w: Sequence[Lane], par: Sequence[Sequence[Lane]], closed: bool) 
         s2 = abs(w[1]) * k[1]
         # The denominator s2 |c1| + s1 |c2| is ≥ 0 and vanishes only at w = 0, where the
         # numerator does too and any γ is optimal; adding TINY changes no other value.
-        tiny = _TINY[s1.__class__ is np.ndarray]
+        tiny = UNIT[s1.__class__ is np.ndarray].tiny
         return clip01((s1 * lam[1] - s2 * lam[0]) / (s2 * c[0] - s1 * c[1] + tiny))
     return _newton(w, par)
 

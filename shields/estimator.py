@@ -43,7 +43,7 @@ import numpy as np
 from shields.certificate import Certificate
 from shields.errors import ShieldConfigError
 from shields.filters import estimate_matrix, foh_filter_matrices, hold_error_table
-from shields.lane_constants import in_kinds
+from shields.lane_constants import UNIT
 from shields.lanes import Lane, anywhere, everywhere, lane_like, select
 from shields.slab import SLAB_AUTO_VERTICES, SlabModel, largest_on_slab, slab_max
 
@@ -51,7 +51,6 @@ _OFFSET_FLOOR = 1e-17  # past the table, B̂ may exceed the exact bound by at mo
 _OFFSET_MAX = 250_000  # cap on the table of offsets (2 MB as Python floats)
 #: Vertices from which one env takes the largest norm by bounds (see Estimator._vertex_max).
 _PRUNE_VERTICES = 4
-_ONE = in_kinds(1.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -203,7 +202,7 @@ class Estimator:
             )
         self.model = model
         self.num_envs = None if num_envs is None else int(num_envs)
-        self._one = _ONE[self.num_envs is not None]  # 1.0 in this estimator's lane kind
+        self._one = UNIT[self.num_envs is not None].one  # 1.0 in this estimator's lane kind
         n2 = model.Phi.shape[0]
         self._n2 = n2
         self._n = model.n

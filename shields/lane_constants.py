@@ -13,13 +13,14 @@ of constant tables (the simplex's vertices and faces). Both come here in the lan
   A rule indexes the pair with ``lane.__class__ is np.ndarray`` (False for one row, True for a
   batch) in place, not through a helper whose call one env's step would feel, or picks its
   member once where its kind is fixed at construction (the shield's core and estimator).
+  :data:`UNIT` holds the numbers many rules share (0, 1 and :data:`TINY`) once.
 * :class:`Table` and :class:`Tables`: ``arr[j]`` as nested Python floats for an ``int`` index,
   as nested ``(m,)`` lanes for an int array of ``m`` rows.
 """
 
 from __future__ import annotations
 
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 
@@ -45,6 +46,27 @@ def in_kinds(values: T) -> tuple[T, T]:
     :param values: a float, or a (nested) list, tuple or NamedTuple of floats.
     """
     return values, _zero_d(values)
+
+
+#: The smallest normal float: a divisor that is safe (``shields.lanes.positive``).
+TINY = float(np.finfo(float).tiny)
+
+
+class Unit(NamedTuple):
+    """The numbers many lane rules share.
+
+    :param zero: 0.
+    :param one: 1.
+    :param tiny: :data:`TINY`.
+    """
+
+    zero: Any
+    one: Any
+    tiny: Any
+
+
+#: 0, 1 and :data:`TINY` in both lane kinds, held once for every rule.
+UNIT = in_kinds(Unit(0.0, 1.0, TINY))
 
 
 class Table:

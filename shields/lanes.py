@@ -24,12 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from shields.lane_constants import in_kinds
+from shields.lane_constants import TINY as TINY  # lanes.TINY, as before
+from shields.lane_constants import UNIT
 
 Lane = Any  # float | np.ndarray of shape (m,), or bool / int lanes of the same shapes
-TINY = float(np.finfo(float).tiny)
 # the array branches' constants, as 0-d arrays (see shields.lane_constants)
-_ZERO, _ONE, _TINY = in_kinds((0.0, 1.0, TINY))[1]
+_ZERO, _ONE, _TINY = UNIT[True]
 
 
 def where(cond: Lane, a: Lane, b: Lane) -> Lane:

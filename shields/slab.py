@@ -34,14 +34,13 @@ import numpy as np
 from shields.certificate import Certificate
 from shields.errors import InvalidStateError
 from shields.lane_algebra import dot
-from shields.lane_constants import in_kinds
+from shields.lane_constants import UNIT, in_kinds
 from shields.lanes import Lane, all_finite, maximum, minimum, where
 
 #: ``output_slab=None`` narrows the hull by the output for plants with at most this many vertices.
 SLAB_AUTO_VERTICES = 3
 # Added to the slab's half-width: covers the rounding of c0 x̂_i (~1e-16 |x̂|) many times over.
 _SLAB_SLACK = 1e-9
-_FLAT = in_kinds((0.0, 1.0))  # an edge's output change that makes it flat, and its fractions
 _NO_EDGE = in_kinds(-math.inf)[1]  # slab_max's value where no edge meets the slab
 
 
@@ -73,7 +72,7 @@ def slab_cut(si: Lane, sj: Lane, lo: Lane, hi: Lane) -> tuple[Lane, Lane, Lane]:
     :param hi: its upper end.
     :return: whether the edge meets the slab, and the fractions of its part's two ends.
     """
-    zero, one = _FLAT[si.__class__ is np.ndarray]
+    zero, one, _ = UNIT[si.__class__ is np.ndarray]
     d = sj - si
     flat = d == zero
     step = where(flat, one, d)

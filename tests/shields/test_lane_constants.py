@@ -79,3 +79,11 @@ def test_constants_of_either_kind_give_the_same_numbers(
     rows = [rule(v) for v in x.tolist()]
     assert all(r.__class__ is float for r in rows)
     np.testing.assert_array_equal(np.array(rows), plain)
+
+
+def test_the_shared_numbers_are_0_1_and_the_smallest_normal_float_in_both_kinds() -> None:
+    floats, arrays_ = lane_constants.UNIT
+    assert floats == (0.0, 1.0, float(np.finfo(float).tiny))
+    assert [float(a) for a in arrays_] == list(floats)
+    assert all(a.shape == () and not a.flags.writeable for a in arrays_)
+    assert lanes.TINY == lane_constants.TINY
