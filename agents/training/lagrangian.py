@@ -35,6 +35,7 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.errors import AgentInputError, check_exact_keys
+from agents.training.callbacks import KeptState
 
 __all__ = ["LagrangianCallback", "LagrangianSettings", "Multiplier"]
 
@@ -173,7 +174,7 @@ class Multiplier:
         self._cost_ds = deque(state["cost_ds"], maxlen=self.settings.d_delay)
 
 
-class LagrangianCallback(BaseCallback):
+class LagrangianCallback(KeptState, BaseCallback):
     """After every rollout, update λ from the rollout's cost per episode and hand it to the
     penalty wrapper; log ``lagrangian/*`` and keep :attr:`history`.
 
@@ -215,16 +216,14 @@ class LagrangianCallback(BaseCallback):
 
     def state_dict(self) -> dict[str, Any]:
         """The callback's and the multiplier's state (for a resumable checkpoint)."""
-        state = {k: getattr(self, k) for k in self.STATE_KEYS}
-        return {**state, "multiplier": self.multiplier.state_dict()}
+        return {**super().state_dict(), "multiplier": self.multiplier.state_dict()}
 
-    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict`.
 
         :param state: a state from :meth:`state_dict`.
         """
-        for key in self.STATE_KEYS:
-            setattr(self, key, state[key])
+        super().load_state_dict(state)
         self.multiplier.load_state_dict(state["multiplier"])
         self.penalty.penalty_lambda = self.multiplier.value
 

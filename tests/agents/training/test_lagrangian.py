@@ -21,7 +21,7 @@ from agents.training.config import (
     load_hyperparams,
     make_run_config,
 )
-from agents.training.lagrangian import LagrangianSettings, Multiplier
+from agents.training.lagrangian import LagrangianCallback, LagrangianSettings, Multiplier
 from agents.training.train import RunTask, execute_task
 
 TINY = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}
@@ -95,6 +95,29 @@ def test_state_round_trip_continues_identically() -> None:
     b = Multiplier(packaged(), cost_limit=10.0)
     b.load_state_dict(a.state_dict())
     assert [a.update(c) for c in (0.0, 80.0)] == [b.update(c) for c in (0.0, 80.0)]
+
+
+class _Penalty:
+    """The penalty wrapper's one attribute that the callback sets."""
+
+    penalty_lambda = -1.0
+
+
+def test_callback_state_is_a_copy_and_restores_lambda_and_history() -> None:
+    a = LagrangianCallback(Multiplier(packaged(), cost_limit=10.0), _Penalty(), episode_steps=100)
+    a.history.append({"timesteps": 64, "lambda": 0.5, "episode_cost": 12.0})
+    a._cost, a._steps = 3.0, 64
+    a.multiplier.update(40.0)
+    state = a.state_dict()
+    a.history[0]["lambda"] = 99.0  # the checkpoint must not follow the live callback
+    a.history.append({})
+    assert state["history"] == [{"timesteps": 64, "lambda": 0.5, "episode_cost": 12.0}]
+    penalty = _Penalty()
+    b = LagrangianCallback(Multiplier(packaged(), cost_limit=10.0), penalty, episode_steps=100)
+    b.load_state_dict(state)
+    assert (b.history, b._cost, b._steps) == (state["history"], 3.0, 64)
+    assert b.history is not state["history"]
+    assert penalty.penalty_lambda == b.multiplier.value == a.multiplier.value > 0.0
 
 
 def test_settings_come_from_the_yaml_and_are_validated(tmp_path: Path) -> None:
