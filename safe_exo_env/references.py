@@ -48,6 +48,12 @@ def _check_range(name: str, value: tuple[float, float], *, positive: bool = True
         )
 
 
+def _check_number(name: str, value: float, *, zero: bool = False) -> None:
+    """Refuse a ``value`` that is not finite and ``> 0`` (``>= 0`` with ``zero``)."""
+    if not (math.isfinite(value) and (value >= 0.0 if zero else value > 0.0)):
+        raise EnvConfigError(f"{name} must be finite and {'>=' if zero else '>'} 0, got {value!r}")
+
+
 @dataclass(frozen=True, eq=False)
 class SineSignal:
     """``clip(fade(t) Σ_k A_k sin(2π f_k t + φ_k), ±bound)``, ``fade``: 0→1 over ``fade_in`` s."""
@@ -167,10 +173,8 @@ class PaperReference:
     frequency: float = 0.05
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.amplitude) and self.amplitude > 0.0):
-            raise EnvConfigError(f"amplitude must be finite and > 0, got {self.amplitude!r}")
-        if not (math.isfinite(self.frequency) and self.frequency > 0.0):
-            raise EnvConfigError(f"frequency must be finite and > 0, got {self.frequency!r}")
+        _check_number("amplitude", self.amplitude)
+        _check_number("frequency", self.frequency)
 
     @property
     def bound(self) -> float:
@@ -213,10 +217,8 @@ class MultiSineReference:
             raise EnvConfigError(f"n_components must be an int >= 1, got {self.n_components!r}")
         _check_range("frequency_range", self.frequency_range)
         _check_range("peak_range", self.peak_range)
-        if not (math.isfinite(self.fade_in) and self.fade_in >= 0.0):
-            raise EnvConfigError(f"fade_in must be finite and >= 0, got {self.fade_in!r}")
-        if not (math.isfinite(self.window) and self.window > 0.0):
-            raise EnvConfigError(f"window must be finite and > 0, got {self.window!r}")
+        _check_number("fade_in", self.fade_in, zero=True)
+        _check_number("window", self.window)
 
     @property
     def bound(self) -> float:
@@ -268,10 +270,8 @@ class StepsReference:
     def __post_init__(self) -> None:
         _check_range("dwell_range", self.dwell_range)
         _check_range("peak_range", self.peak_range)
-        if not (math.isfinite(self.ramp) and self.ramp > 0.0):
-            raise EnvConfigError(f"ramp must be finite and > 0, got {self.ramp!r}")
-        if not (math.isfinite(self.window) and self.window > 0.0):
-            raise EnvConfigError(f"window must be finite and > 0, got {self.window!r}")
+        _check_number("ramp", self.ramp)
+        _check_number("window", self.window)
 
     @property
     def bound(self) -> float:
@@ -364,8 +364,7 @@ def make_reference(reference: str | ReferenceGenerator) -> ReferenceGenerator:
             ) from None
     if isinstance(reference, ReferenceGenerator):
         bound = reference.bound
-        if not (math.isfinite(bound) and bound > 0.0):
-            raise EnvConfigError(f"reference.bound must be finite and > 0, got {bound!r}")
+        _check_number("reference.bound", bound)
         return reference
     raise EnvConfigError(
         f"reference must be a name in {sorted(REFERENCES)} or an object with `bound` and "

@@ -85,6 +85,37 @@ def test_reference_arguments_are_validated() -> None:
     assert env.observation_space.high[2] == np.float32(1.3)
 
 
+@pytest.mark.parametrize(
+    ("cls", "field", "zero"),
+    [
+        (PaperReference, "amplitude", False),
+        (PaperReference, "frequency", False),
+        (MultiSineReference, "fade_in", True),
+        (MultiSineReference, "window", False),
+        (StepsReference, "ramp", False),
+        (StepsReference, "window", False),
+    ],
+)
+def test_number_arguments_name_the_field_and_the_bound(cls, field, zero) -> None:
+    for bad in (float("nan"), float("inf"), -1.0, *(() if zero else (0.0,))):
+        with pytest.raises(
+            EnvConfigError, match=f"{field} must be finite and {'>=' if zero else '>'} 0"
+        ):
+            cls(**{field: bad})
+    assert getattr(cls(**{field: 0.0 if zero else 0.5}), field) == (0.0 if zero else 0.5)
+
+
+class _Unbounded(StepsReference):
+    @property
+    def bound(self) -> float:
+        return 0.0
+
+
+def test_a_generator_object_needs_a_positive_bound() -> None:
+    with pytest.raises(EnvConfigError, match=r"reference\.bound must be finite and > 0, got 0\.0"):
+        make_reference(_Unbounded())
+
+
 def _pi_episodes(clip: float | None, n: int = 100, seed: int = 0) -> dict:
     """A PI tracker of the observed reference (optionally clipped to ±clip), no shield."""
     venv = gym.make_vec("SafeExo-v0", num_envs=n)
