@@ -55,6 +55,15 @@ def _drive(core: ShieldCore, ys: np.ndarray, props: np.ndarray) -> list[dict]:
     return out
 
 
+def _assert_same_reports(batch: list[dict], i: int, other: list[dict], j: int | None) -> None:
+    """Env ``i`` of ``batch``'s reports equals ``other``'s (its env ``j``; None: one env's
+    scalars), every key over every step: one comparison per key, whose index is the step."""
+    for key in INFO_KEYS:
+        got = np.array([b[key][i] for b in batch])
+        want = np.array([o[key] if j is None else o[key][j] for o in other])
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14, err_msg=f"{key} by step")
+
+
 @settings(max_examples=15, deadline=None, suppress_health_check=FIXTURE_OK)
 @given(seed=st.integers(0, 2**31 - 1), num=st.integers(2, 6))
 def test_a_batch_is_independent_envs(
@@ -65,11 +74,8 @@ def test_a_batch_is_independent_envs(
     batch = _drive(_core(paper_certificate, growth, num), ys, props)
     for i in range(num):
         single = _drive(_core(paper_certificate, growth, 1), ys[:, i : i + 1], props[:, i : i + 1])
-        for t, (b, s) in enumerate(zip(batch, single, strict=True)):
-            for key in INFO_KEYS:
-                np.testing.assert_allclose(
-                    b[key][i], s[key][0], rtol=1e-12, atol=1e-14, err_msg=f"{key} t={t}"
-                )
+        assert len(single) == len(batch)
+        _assert_same_reports(batch, i, single, 0)
 
 
 def test_switch_has_hysteresis_at_the_effective_thresholds(
@@ -222,13 +228,11 @@ def test_one_env_in_floats_equals_a_batch_of_one(
     single = _drive_single(_core(paper_certificate, growth, None, **kw), ys, props)
     # The rules are the same code; the matrix products of numpy's vector and matrix kernels
     # may round differently in the last bit, hence the tolerance on the numbers.
-    for t, (b, s) in enumerate(zip(batch, single, strict=True)):
+    assert len(single) == len(batch)
+    for s in single:
         assert list(s) == list(INFO_KEYS)
-        for key in INFO_KEYS:
-            assert type(s[key]) in (bool, int, float), key
-            np.testing.assert_allclose(
-                b[key][0], s[key], rtol=1e-12, atol=1e-14, err_msg=f"{key} t={t}"
-            )
+        assert all(type(s[key]) in (bool, int, float) for key in INFO_KEYS), s
+    _assert_same_reports(batch, 0, single, None)
 
 
 def test_floats_equal_arrays_on_a_third_order_plant(
@@ -287,9 +291,9 @@ def test_floats_equal_arrays_with_a_band(
     ys, props = _signals(seed, 200, 1)
     batch = _drive(_banded(_core(paper_certificate, growth, 1), band), ys, props)
     one = _banded(_core(paper_certificate, growth, None), band)
-    for b, s in zip(batch, _drive_single(one, ys, props), strict=True):
-        for key in INFO_KEYS:
-            np.testing.assert_allclose(b[key][0], s[key], rtol=1e-12, atol=1e-14, err_msg=key)
+    single = _drive_single(one, ys, props)
+    assert len(single) == len(batch)
+    _assert_same_reports(batch, 0, single, None)
 
 
 def test_a_batch_of_no_envs_is_refused(
