@@ -39,8 +39,11 @@ def _smoothstep(s: np.ndarray) -> np.ndarray:
 
 
 def _check_range(name: str, value: tuple[float, float], *, positive: bool = True) -> None:
-    lo, hi = value
-    ok = math.isfinite(lo) and math.isfinite(hi) and lo <= hi and (lo > 0.0 or not positive)
+    try:
+        lo, hi = value
+        ok = math.isfinite(lo) and math.isfinite(hi) and lo <= hi and (lo > 0.0 or not positive)
+    except (TypeError, ValueError):  # not a pair of real numbers
+        ok = False
     if not ok:
         raise EnvConfigError(
             f"{name} must be a finite range (lo, hi) with {'0 < ' if positive else ''}lo <= hi, "
@@ -49,8 +52,12 @@ def _check_range(name: str, value: tuple[float, float], *, positive: bool = True
 
 
 def _check_number(name: str, value: float, *, zero: bool = False) -> None:
-    """Refuse a ``value`` that is not finite and ``> 0`` (``>= 0`` with ``zero``)."""
-    if not (math.isfinite(value) and (value >= 0.0 if zero else value > 0.0)):
+    """Refuse a ``value`` that is not a finite number ``> 0`` (``>= 0`` with ``zero``)."""
+    try:
+        ok = math.isfinite(value) and (value >= 0.0 if zero else value > 0.0)
+    except TypeError:  # not a real number at all, e.g. a string from a config file
+        ok = False
+    if not ok:
         raise EnvConfigError(f"{name} must be finite and {'>=' if zero else '>'} 0, got {value!r}")
 
 

@@ -75,6 +75,9 @@ def test_reference_arguments_are_validated() -> None:
         MultiSineReference(frequency_range=(0.2, 0.1))
     with pytest.raises(EnvConfigError, match="peak_range"):
         StepsReference(peak_range=(-1.0, 1.0))
+    for not_a_pair in (0.5, (0.1,), ("0.1", "0.2"), None):
+        with pytest.raises(EnvConfigError, match="dwell_range must be a finite range"):
+            StepsReference(dwell_range=not_a_pair)
     with pytest.raises(EnvConfigError, match="amplitude"):
         PaperReference(amplitude=float("inf"))
     with pytest.raises(EnvConfigError, match="sawtooth"):
@@ -97,7 +100,7 @@ def test_reference_arguments_are_validated() -> None:
     ],
 )
 def test_number_arguments_name_the_field_and_the_bound(cls, field, zero) -> None:
-    for bad in (float("nan"), float("inf"), -1.0, *(() if zero else (0.0,))):
+    for bad in (float("nan"), float("inf"), -1.0, "1.0", None, *(() if zero else (0.0,))):
         with pytest.raises(
             EnvConfigError, match=f"{field} must be finite and {'>=' if zero else '>'} 0"
         ):
