@@ -7,6 +7,7 @@ observation space, and what the env tells a shield (:func:`control_interface`).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -18,6 +19,7 @@ from safe_exo_env.dynamics import substeps_needed
 from safe_exo_env.errors import EnvConfigError, InvalidResetOptionError
 from safe_exo_env.references import ReferenceGenerator, make_reference
 from safe_exo_env.schedules import KhSchedule, as_schedule
+from shields.field_kinds import check_field_kinds
 from shields.interface import ControlInterface, LinearActionMap, ObsOutputMap
 
 #: Observed ``y`` is clipped at this multiple of ``max(y_max, u_max)`` (from rest ``|y| <= ū``:
@@ -39,6 +41,10 @@ def _positive(name: str, value: float) -> float:
 @dataclass(frozen=True)
 class ExoConfig:
     """Parameters of ``SafeExo-v0`` (validated; shared by the single and the vector env).
+
+    Each parameter annotated with one type is held to it first
+    (:func:`shields.field_kinds.check_field_kinds`: ``terminate_on_violation="false"`` is an
+    :class:`EnvConfigError`, not ``True``), then to its range.
 
     The defaults are the plant and limits of Section V (:mod:`safe_exo_env.exo`).
 
@@ -76,13 +82,14 @@ class ExoConfig:
     history: int = 0
     action_penalty: float = 0.01
     terminate_on_violation: bool = False
-    kh_schedule: KhSchedule | None = None
+    kh_schedule: KhSchedule | Mapping[str, Any] | None = None
     generator: ReferenceGenerator = field(init=False, repr=False)
     preview_steps: tuple[int, ...] = field(init=False, repr=False)
     #: Clip level of the observed ``y / y_max`` (12 with the defaults, :data:`OBS_Y_FACTOR`).
     obs_y_bound: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        check_field_kinds(self, EnvConfigError)
         put = object.__setattr__
         for name in ("me", "be", "u_max", "y_max", "ydot_max", "dt"):
             put(self, name, _positive(name, getattr(self, name)))

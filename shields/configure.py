@@ -23,6 +23,7 @@ from shields.certificate import Certificate
 from shields.drift_options import check_rate_options, drift_model
 from shields.errors import CertificateMismatchError, InvalidStateError, ShieldConfigError
 from shields.estimator import EstimatorModel
+from shields.field_kinds import check_field_kinds
 from shields.interface import (
     ControlInterface,
     DeclarationWatch,
@@ -102,7 +103,9 @@ INTERFACE_KEYS = ("interface", "plant", "dt", "u_max", "action_map", "output_map
 class ShieldSettings:
     """The options of :class:`BarrierShield` and :class:`VectorBarrierShield`: their one home,
     defaults and documentation. The wrappers take them as ``settings=`` and/or as keywords
-    (:meth:`with_overrides`).
+    (:meth:`with_overrides`). Each option is held to the type annotated here when the settings
+    are made (:func:`shields.field_kinds.check_field_kinds`: a string where a number belongs
+    is a :class:`ShieldConfigError` naming the option); ranges are checked where they are used.
 
     :param b_upper: ``B̄``: switch to backup at ``B̂ ≥ B̄`` (tightened by the margin).
     :param b_lower: ``B_``: hand back at ``B̂ ≤ B_`` (tightened alike).
@@ -168,6 +171,7 @@ class ShieldSettings:
     output_map: ObsOutputMap | None = None
 
     def __post_init__(self) -> None:
+        check_field_kinds(self, ShieldConfigError)
         for name in ("intervention_penalty", "correction_penalty"):
             penalty = getattr(self, name)
             if not isinstance(penalty, numbers.Real) or not np.isfinite(penalty) or penalty < 0.0:

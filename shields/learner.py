@@ -42,7 +42,13 @@ def check_features(names: Iterable[str] | str | None) -> tuple[str, ...]:
             f"observe_shield must be a sequence of names from {list(SHIELD_FEATURES)}, got the "
             f"string {names!r}; write ({names!r},)"
         )
-    names = list(names)
+    try:
+        names = list(names)
+    except TypeError:  # not a sequence at all
+        raise ShieldConfigError(
+            f"observe_shield must be a sequence of names from {list(SHIELD_FEATURES)}, got "
+            f"{names!r}"
+        ) from None
     unknown = [n for n in names if n not in SHIELD_FEATURES]
     if unknown or len(set(names)) != len(names):
         raise ShieldConfigError(

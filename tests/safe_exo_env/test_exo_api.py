@@ -234,6 +234,12 @@ def test_bad_reset_options_raise(options: dict, needle: str) -> None:
         ({"preview": 0.2}, "preview"),
         ({"preview": (0.2, float("inf"))}, "inf"),
         ({"action_penalty": -0.1}, "action_penalty"),
+        ({"action_penalty": None}, "action_penalty must be a real number, got None"),
+        ({"terminate_on_violation": "false"}, "terminate_on_violation must be True or False"),
+        ({"terminate_on_violation": 1}, "terminate_on_violation must be True or False"),
+        ({"me": "3.0"}, "me must be a real number, got '3.0' (str)"),
+        ({"substeps": 8.0}, "substeps must be an integer or None"),
+        ({"history": True}, "history must be an integer"),
         ({"render_mode": "human"}, "render_mode"),
         ({"max_episode_steps": 0}, "max_episode_steps"),
     ],
@@ -243,6 +249,16 @@ def test_bad_constructor_arguments_raise(kwargs: dict, needle: str) -> None:
         SafeExoEnv(**kwargs)
     assert needle in str(exc.value)
     assert isinstance(exc.value, ValueError)
+
+
+def test_numpy_numbers_and_a_schedule_mapping_are_arguments_of_their_kinds() -> None:
+    env = SafeExoEnv(
+        me=np.float32(3.0), substeps=np.int64(12), terminate_on_violation=np.bool_(True),
+        kh_schedule={"kind": "rate-limited", "rate": 1.0},
+    )  # fmt: skip
+    cfg = env.cfg
+    assert (cfg.me, cfg.substeps, cfg.terminate_on_violation) == (3.0, 12, True)
+    assert cfg.kh_schedule is not None
 
 
 def test_unknown_reference_name_lists_the_known_ones() -> None:

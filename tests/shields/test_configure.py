@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import gymnasium as gym
 import numpy as np
@@ -20,6 +21,32 @@ def test_an_unknown_option_is_refused_with_the_valid_ones() -> None:
         assert name in str(e.value)
     with pytest.raises(ShieldConfigError, match="unknown shield option"):
         VectorBarrierShield(gym.make_vec("SafeExo-v0", num_envs=2), bupper=0.0)
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "expected"),
+    [
+        ("b_upper", "-0.01", "a real number"),
+        ("eps0_bound", [1.0], "a real number or None"),
+        ("dt", True, "a real number or None"),
+        ("always_backup", "false", "True or False"),
+        ("output_slab", 0, "True or False or None"),
+        ("on_inconsistency", 1, "an instance of str"),
+        ("action_map", 1.2, "an instance of LinearActionMap or None"),
+        ("output_map", "y", "an instance of ObsOutputMap or None"),
+    ],
+)
+def test_an_option_of_the_wrong_kind_is_refused_naming_it(option, value, expected) -> None:
+    message = rf"^{option} must be {expected}, got {re.escape(repr(value))}"
+    with pytest.raises(ShieldConfigError, match=message):
+        ShieldSettings(**{option: value})
+    with pytest.raises(ShieldConfigError, match=message):  # the wrappers' keywords alike
+        BarrierShield(gym.make("SafeExo-v0"), **{option: value})
+
+
+def test_observe_shield_that_is_no_sequence_is_refused_naming_it() -> None:
+    with pytest.raises(ShieldConfigError, match="observe_shield must be a sequence of names"):
+        ShieldSettings(observe_shield=1.0)
 
 
 def test_settings_must_be_shield_settings() -> None:
