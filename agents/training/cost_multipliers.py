@@ -31,6 +31,7 @@ from typing import Any, ClassVar, Protocol
 
 from agents.errors import AgentInputError, check_exact_keys
 from agents.training.lagrangian import LagrangianSettings, Multiplier
+from shields.field_kinds import check_field_kinds
 
 __all__ = [
     "GradientLagrange",
@@ -118,6 +119,7 @@ class GradientLagrangeSettings(_YamlEntry):
     lagrangian_upper_bound: float | None
 
     def __post_init__(self) -> None:
+        check_field_kinds(self, AgentInputError)
         if self.lambda_optimizer not in ("Adam", "SGD"):
             raise AgentInputError(
                 f"ppo_lag.lambda_optimizer must be 'Adam' or 'SGD', got {self.lambda_optimizer!r}"
@@ -167,6 +169,7 @@ class PIDLagrangeSettings(_YamlEntry):
     lagrangian_multiplier_init: float
 
     def __post_init__(self) -> None:
+        check_field_kinds(self, AgentInputError)
         if self.diff_norm:
             raise AgentInputError(
                 "cppo_pid.diff_norm=True is not implemented (OmniSafe's default is False); "

@@ -36,6 +36,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.errors import AgentInputError, check_exact_keys
 from agents.training.callbacks import KeptState
+from shields.field_kinds import check_field_kinds
 
 __all__ = ["LagrangianCallback", "LagrangianSettings", "Multiplier"]
 
@@ -73,6 +74,7 @@ class LagrangianSettings:
 
         :raises AgentInputError: naming the setting and its value.
         """
+        check_field_kinds(self, AgentInputError)
         if self.update not in ("pid", "gradient"):
             raise AgentInputError(
                 f"lagrangian.update must be 'pid' or 'gradient', got {self.update!r}"

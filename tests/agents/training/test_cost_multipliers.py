@@ -153,6 +153,22 @@ def test_bad_settings_and_costs_are_refused() -> None:
                 m.update(bad)
 
 
+@pytest.mark.parametrize(
+    ("entry", "settings", "expected"),
+    [
+        ({"lambda_lr": "0.035"}, GradientLagrangeSettings, "lambda_lr must be a real number"),
+        ({"lagrangian_upper_bound": "none"}, GradientLagrangeSettings, "a real number or None"),
+        ({"pid_kp": None}, PIDLagrangeSettings, "pid_kp must be a real number, got None"),
+        ({"pid_d_delay": 10.0}, PIDLagrangeSettings, "pid_d_delay must be an integer"),
+        ({"sum_norm": "yes"}, PIDLagrangeSettings, "sum_norm must be True or False"),
+    ],
+)
+def test_a_yaml_value_of_the_wrong_type_is_refused_naming_it(entry, settings, expected) -> None:
+    # e.g. YAML reads 1e-3 (no dot) as a string
+    with pytest.raises(AgentInputError, match=expected):
+        settings.from_mapping(entry)
+
+
 @pytest.mark.parametrize("arm", ["ppo_lag", "cppo_pid"])
 def test_a_runs_multiplier_settings_are_the_yamls_entry_of_its_arm(arm, tmp_path) -> None:
     import yaml

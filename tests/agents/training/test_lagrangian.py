@@ -120,6 +120,13 @@ def test_callback_state_is_a_copy_and_restores_lambda_and_history() -> None:
     assert penalty.penalty_lambda == b.multiplier.value == a.multiplier.value > 0.0
 
 
+def test_settings_of_the_wrong_type_are_refused_naming_them() -> None:
+    with pytest.raises(AgentInputError, match=r"^lr must be a real number, got '1e-3' \(str\)"):
+        packaged(lr="1e-3")
+    with pytest.raises(AgentInputError, match="d_delay must be an integer, got True"):
+        packaged(d_delay=True)
+
+
 def test_settings_come_from_the_yaml_and_are_validated(tmp_path: Path) -> None:
     entry = load_hyperparams()["penalty_pid"]
     config = make_run_config("penalty_pid", 0)
