@@ -29,10 +29,7 @@ OBS_Y_FACTOR = 10.0
 
 
 def _positive(name: str, value: float) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise EnvConfigError(f"{name} must be a finite number > 0, got {value!r}") from None
+    v = float(value)  # a real number: ExoConfig holds its fields to their types first
     if not (math.isfinite(v) and v > 0.0):
         raise EnvConfigError(f"{name} must be a finite number > 0, got {value!r}")
     return v
@@ -111,7 +108,7 @@ class ExoConfig:
                 self.dt, self.me, self.be, hi, self.u_max, self.y_max, self.ydot_max
             )
             put(self, "substeps", m)
-        elif not (isinstance(self.substeps, int | np.integer) and self.substeps >= 1):
+        elif self.substeps < 1:  # an integer: check_field_kinds
             raise EnvConfigError(f"substeps must be an int >= 1 or None, got {self.substeps!r}")
         put(self, "substeps", int(self.substeps))
         put(self, "generator", make_reference(self.reference))
@@ -132,7 +129,7 @@ class ExoConfig:
             steps.append(s)
         put(self, "preview", offsets)
         put(self, "preview_steps", tuple(steps))
-        if not (isinstance(self.history, int | np.integer) and self.history >= 0):
+        if self.history < 0:  # an integer: check_field_kinds
             raise EnvConfigError(f"history must be an int >= 0, got {self.history!r}")
         put(self, "history", int(self.history))
         lam = float(self.action_penalty)

@@ -9,7 +9,6 @@ estimator and the sampled-data margin → :class:`shields.logic.ShieldCore`. The
 from __future__ import annotations
 
 import dataclasses
-import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -174,7 +173,7 @@ class ShieldSettings:
         check_field_kinds(self, ShieldConfigError)
         for name in ("intervention_penalty", "correction_penalty"):
             penalty = getattr(self, name)
-            if not isinstance(penalty, numbers.Real) or not np.isfinite(penalty) or penalty < 0.0:
+            if not np.isfinite(penalty) or penalty < 0.0:  # a real number: check_field_kinds
                 raise ShieldConfigError(f"{name} must be a finite number >= 0, got {penalty!r}")
         check_on_inconsistency(self.on_inconsistency)
         check_rate_options(self.kh_rate_bound, self.coefficient_rate_bound)
